@@ -1,0 +1,102 @@
+"""The ``mucaslam`` command: one subcommand per stage, each imported only when it runs.
+
+A stage module offers ``add_cli(parser)`` (its options, mostly built from its config dataclass) and
+``cli(args) -> int | None``. Package errors become one line on stderr and exit code 1; ``--debug``
+shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from collections.abc import Sequence
+
+from mucaslam import __version__
+from mucaslam.errors import MucaslamError
+
+COMMANDS: dict[str, tuple[str, str]] = {
+    "inspect": ("mucaslam.inspect", "summarise a source: cameras, frame sets, rates, sync report, contact sheet"),
+    "convert": ("mucaslam.convert", "convert any source (bag, EuRoC, video) to the folder layout + rig.yaml"),
+    "synth": ("mucaslam.synth.cli", "render a synthetic multi-camera dataset with ground truth"),
+    "label": ("mucaslam.labels_cli", "count good ORB features per frame (the training labels)"),
+    "train": ("mucaslam.train", "train a frame-quality network"),
+    "evaluate": ("mucaslam.evaluate", "Table I metrics and switch-to-best on a validation sequence"),
+    "export": ("mucaslam.export", "export a model to ONNX and check it against PyTorch"),
+    "select": ("mucaslam.select_cli", "score every camera and choose the best per frame set"),
+    "bench": ("mucaslam.bench", "time ORB matching against the selector backends"),
+    "vocab": ("mucaslam.slam.vocab_cli", "build an ORB vocabulary (DBoW2 text) for ORB-SLAM3"),
+    "slam": ("mucaslam.slam.cli", "run ORB-SLAM3 on a fixed, selected, oracle or every camera stream"),
+    "ros1": ("mucaslam.ros.node", "live ROS 1 node: camera topics in, best camera out"),
+    "demo": ("mucaslam.demo", "synthetic data -> labels -> train -> evaluate, end to end"),
+}
+
+log = logging.getLogger("mucaslam")
+
+
+def _verb(argv: Sequence[str]) -> str | None:
+    for arg in argv:
+        if not arg.startswith("-"):
+            return arg
+    return None
+
+
+def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mucaslam",
+        description="Choose the camera a visual SLAM will track best on.",
+    )
+    parser.add_argument("--version", action="version", version=f"mucaslam {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
+    parser.add_argument("-q", "--quiet", action="store_true", help="warnings and errors only")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    chosen = _verb(argv)
+    for name, (module, summary) in COMMANDS.items():
+        p = sub.add_parser(name, help=summary, description=summary)
+        if name == chosen:
+            try:
+                mod = importlib.import_module(module)
+            except ModuleNotFoundError as err:
+                if err.name and err.name.startswith("mucaslam"):
+                    raise MucaslamError(f"'mucaslam {name}' is not available in this build ({err.name} missing)") from err
+                raise
+            mod.add_cli(p)
+            p.set_defaults(_run=mod.cli)
+    return parser
+
+
+def configure_logging(debug: bool, quiet: bool) -> None:
+    level = logging.DEBUG if debug else (logging.WARNING if quiet else logging.INFO)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s" if debug else "%(message)s"))
+    root = logging.getLogger()
+    root.handlers[:] = [handler]
+    root.setLevel(logging.WARNING)
+    logging.getLogger("mucaslam").setLevel(level)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in args_list
+    try:
+        parser = build_parser(args_list)
+        args = parser.parse_args(args_list)
+        configure_logging(args.debug, args.quiet)
+        if not getattr(args, "_run", None):
+            parser.print_help()
+            return 0 if args.command is None else 2
+        code = args._run(args)
+        return int(code or 0)
+    except MucaslamError as err:
+        if debug:
+            raise
+        print(f"mucaslam: error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("mucaslam: interrupted (finished work is kept; rerun to resume)", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,47 @@
+"""``mucaslam convert``: any source to the folder layout plus ``rig.yaml``; a rerun resumes."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+from tqdm import tqdm
+
+from mucaslam.sources.folder import FolderWriter
+from mucaslam.sources.options import add_source_arguments, source_from_args
+from mucaslam.sources.sync import _merged_frames
+from mucaslam.types import Dataset
+
+log = logging.getLogger(__name__)
+
+
+def run(dataset: Dataset, out: Path, progress: bool = True) -> Path:
+    """Write every frame of every sequence as ``out/<seq>/<cam>/<timestamp_ns>.png``; existing files are kept."""
+    writer = FolderWriter(out, dataset.rig)
+    for name, seq in dataset.sequences.items():
+        total = sum(seq.frame_count(c) for c in dataset.rig.names)
+        written = skipped = 0
+        with tqdm(total=total, desc=f"convert {name}", unit="frame", disable=not progress) as bar:
+            for frame in _merged_frames(seq):
+                if writer.exists(name, frame.camera, frame.timestamp_ns):
+                    skipped += 1
+                else:
+                    writer.write(name, frame.camera, frame.timestamp_ns, frame.load())
+                    written += 1
+                bar.update(1)
+        log.info("sequence %s: %d frames written, %d already there", name, written, skipped)
+    return Path(out)
+
+
+def add_cli(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("source", type=Path, help="bag, bag folder, .mcap, EuRoC folder, video folder or folder dataset")
+    parser.add_argument("out", type=Path, help="output folder (<out>/<sequence>/<camera>/<timestamp_ns>.png)")
+    add_source_arguments(parser, sync=False)
+
+
+def cli(args: argparse.Namespace) -> int:
+    source_cfg, _ = source_from_args(args)
+    out = run(source_cfg.open(args.source), args.out)
+    print(f"folder dataset: {out}")
+    return 0

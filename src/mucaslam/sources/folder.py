@@ -1,0 +1,162 @@
+"""The folder layout: ``<root>/<sequence>/<camera>/<timestamp_ns>.png|jpg`` plus ``<root>/rig.yaml``.
+
+This is what the paper converted its bags into, what ``mucaslam convert`` and ``mucaslam synth`` write,
+and what every later stage reads. Ground truth, when present, is
+``<root>/<sequence>/groundtruth_<camera|body>.txt`` in TUM format.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mucaslam.errors import SourceError
+from mucaslam.rig import load_rig, save_rig
+from mucaslam.sources.images import IMAGE_SUFFIXES, read_image, write_png
+from mucaslam.sources.sync import check_increasing
+from mucaslam.types import Camera, Dataset, FrameRef, Image, Rig, Sequence
+
+log = logging.getLogger(__name__)
+
+RIG_FILE = "rig.yaml"
+
+
+def _stamp_of(path: Path) -> int | None:
+    try:
+        return int(path.stem)
+    except ValueError:
+        return None
+
+
+class FolderSequence(Sequence):
+    """One sequence folder; image listings are read once and cached, images on demand."""
+
+    def __init__(self, root: Path, rig: Rig) -> None:
+        self.root = Path(root)
+        self.name = self.root.name
+        self.rig = rig
+
+    @functools.cache  # noqa: B019 - one listing per sequence object is the point
+    def _listing(self, camera: str) -> tuple[NDArray[np.int64], tuple[Path, ...]]:
+        cam_dir = self.root / camera
+        if not cam_dir.is_dir():
+            log.warning("sequence %s has no folder for camera %s: every frame set has a gap there", self.name, camera)
+            return np.zeros(0, dtype=np.int64), ()
+        files = []
+        skipped = []
+        for p in cam_dir.iterdir():
+            if p.suffix.lower() not in IMAGE_SUFFIXES or p.name.startswith("."):
+                continue
+            t = _stamp_of(p)
+            if t is None:
+                skipped.append(p.name)
+                continue
+            files.append((t, p))
+        if skipped:
+            log.warning(
+                "%s: %d image(s) not named <timestamp_ns>.<ext> were ignored, e.g. %s",
+                cam_dir, len(skipped), skipped[0],
+            )
+        files.sort()
+        stamps = np.array([t for t, _ in files], dtype=np.int64)
+        check_increasing(camera, stamps, str(cam_dir))
+        return stamps, tuple(p for _, p in files)
+
+    def timestamps(self, camera: str) -> NDArray[np.int64]:
+        return self._listing(camera)[0]
+
+    def path(self, camera: str, index: int) -> Path:
+        return self._listing(camera)[1][index]
+
+    def frame(self, camera: str, index: int) -> FrameRef:
+        stamps, paths = self._listing(camera)
+        p = paths[index]
+        return FrameRef(camera, int(stamps[index]), index, str(p), functools.partial(read_image, p))
+
+    def frames(self, camera: str) -> Iterator[FrameRef]:
+        for i in range(len(self._listing(camera)[1])):
+            yield self.frame(camera, i)
+
+    def groundtruth_path(self, frame: str = "body") -> Path | None:
+        p = self.root / f"groundtruth_{frame}.txt"
+        return p if p.exists() else None
+
+
+def _is_sequence_dir(path: Path, cameras: tuple[str, ...] | None) -> bool:
+    if not path.is_dir():
+        return False
+    subdirs = [d for d in path.iterdir() if d.is_dir()]
+    if cameras is not None:
+        return any(d.name in cameras for d in subdirs)
+    return any(any(f.suffix.lower() in IMAGE_SUFFIXES for f in d.iterdir()) for d in subdirs)
+
+
+def rig_from_images(root: Path, sequences: list[Path]) -> Rig:
+    """A rig guessed from the images (no calibration): camera names from folders, size from a frame."""
+    names = sorted({d.name for s in sequences for d in s.iterdir() if d.is_dir()})
+    cams = []
+    for name in names:
+        sample = next((f for s in sequences for f in sorted((s / name).glob("*")) if f.suffix.lower() in IMAGE_SUFFIXES), None)
+        if sample is None:
+            continue
+        h, w = read_image(sample).shape[:2]
+        f = 0.8 * w
+        cams.append(Camera(name=name, width=w, height=h, fx=f, fy=f, cx=(w - 1) / 2, cy=(h - 1) / 2))
+    if not cams:
+        raise SourceError(f"{root}: no camera folders with images found")
+    log.warning(
+        "%s has no %s: camera intrinsics are guessed (fx = fy = 0.8 * width) and extrinsics are identity; "
+        "write one (mucaslam convert --rig, or a Kalibr camchain) for SLAM and ground-truth work", root, RIG_FILE,
+    )
+    return Rig(cameras=tuple(cams), name=root.name)
+
+
+def open_folder(root: Path, rig: Rig | None = None) -> Dataset:
+    """Open a folder dataset; ``root`` may also be a single sequence folder."""
+    root = Path(root)
+    if not root.is_dir():
+        raise SourceError(f"{root} is not a folder; expected <root>/<sequence>/<camera>/<timestamp_ns>.png")
+    if rig is None:
+        for candidate in (root / RIG_FILE, root.parent / RIG_FILE):
+            if candidate.exists():
+                rig = load_rig(candidate)
+                break
+    cams = rig.names if rig is not None else None
+    if _is_sequence_dir(root, cams) and not any(_is_sequence_dir(d, cams) for d in root.iterdir() if d.is_dir()):
+        seq_dirs = [root]
+    else:
+        seq_dirs = sorted(d for d in root.iterdir() if _is_sequence_dir(d, cams))
+    if not seq_dirs:
+        raise SourceError(
+            f"{root}: no sequences found; expected <root>/<sequence>/<camera>/<timestamp_ns>.png"
+            + (f" with camera folders {list(cams)} from rig.yaml" if cams else "")
+        )
+    if rig is None:
+        rig = rig_from_images(root, seq_dirs)
+    seqs = {d.name: FolderSequence(d, rig) for d in seq_dirs}
+    return Dataset(rig=rig, sequences=seqs, root=root)
+
+
+class FolderWriter:
+    """Writes frames into the folder layout; existing files are kept, so a rerun resumes."""
+
+    def __init__(self, root: Path, rig: Rig) -> None:
+        self.root = Path(root)
+        self.root.mkdir(parents=True, exist_ok=True)
+        save_rig(rig, self.root / RIG_FILE)
+
+    def frame_path(self, sequence: str, camera: str, timestamp_ns: int, suffix: str = ".png") -> Path:
+        return self.root / sequence / camera / f"{int(timestamp_ns)}{suffix}"
+
+    def exists(self, sequence: str, camera: str, timestamp_ns: int) -> bool:
+        return self.frame_path(sequence, camera, timestamp_ns).exists()
+
+    def write(self, sequence: str, camera: str, timestamp_ns: int, image: Image) -> Path:
+        path = self.frame_path(sequence, camera, timestamp_ns)
+        write_png(path, image)
+        return path

@@ -1,0 +1,78 @@
+"""Image decoding shared by every source: files, raw ROS buffers, compressed buffers.
+
+Everything comes out as uint8 ``(H, W)`` grey or ``(H, W, 3)`` BGR. 16-bit images are scaled to 8 bits by
+dropping the low byte (``>> 8``); alpha channels are dropped.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from mucaslam.errors import ImageDecodeError
+from mucaslam.types import Image
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".pgm", ".ppm", ".bmp", ".tif", ".tiff")
+
+
+def to_uint8(img: NDArray[np.generic], origin: str) -> Image:
+    """Normalise dtype and channels: uint16 -> uint8 (``>> 8``), BGRA -> BGR, ``(H, W, 1)`` -> ``(H, W)``."""
+    if img.dtype == np.uint16:
+        img = (img >> 8).astype(np.uint8)
+    elif img.dtype != np.uint8:
+        raise ImageDecodeError(f"{origin}: unsupported pixel type {img.dtype}; expected 8- or 16-bit images")
+    if img.ndim == 3 and img.shape[2] == 1:
+        img = img[:, :, 0]
+    elif img.ndim == 3 and img.shape[2] == 4:
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2BGR)
+    elif img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3):
+        raise ImageDecodeError(f"{origin}: unsupported image shape {img.shape}")
+    return np.ascontiguousarray(img)
+
+
+def read_image(path: Path) -> Image:
+    """Read one image file; a missing, empty, truncated or corrupt file raises :class:`ImageDecodeError`."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as err:
+        raise ImageDecodeError(f"cannot read image {path}: {err}") from err
+    return decode_buffer(data, str(path))
+
+
+def decode_buffer(data: bytes, origin: str) -> Image:
+    """Decode an encoded image (PNG, JPEG, ...) held in memory."""
+    if not data:
+        raise ImageDecodeError(f"{origin}: empty image file; re-export it or delete it (the frame becomes a gap)")
+    if data[:8] == b"\x89PNG\r\n\x1a\n" and not data.rstrip(b"\x00").endswith(b"IEND\xaeB`\x82"):
+        raise ImageDecodeError(
+            f"{origin}: truncated PNG (no IEND chunk, {len(data)} bytes); re-export it or delete it "
+            "(the frame becomes a gap)"
+        )
+    img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise ImageDecodeError(
+            f"{origin}: corrupt or unsupported image ({len(data)} bytes); re-export it or delete it "
+            "(the frame becomes a gap)"
+        )
+    return to_uint8(img, origin)
+
+
+def to_gray(img: Image) -> Image:
+    """``(H, W, 3)`` BGR or ``(H, W)`` grey to ``(H, W)`` grey."""
+    if img.ndim == 2:
+        return img
+    return np.asarray(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+
+
+def write_png(path: Path, img: Image, compression: int = 1) -> None:
+    """Write a PNG atomically (fast compression: these are working files, not archives)."""
+    from mucaslam._io import write_bytes_atomic
+
+    ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, compression])
+    if not ok:
+        raise ImageDecodeError(f"cannot encode {path} as PNG (shape {img.shape}, dtype {img.dtype})")
+    write_bytes_atomic(Path(path), buf.tobytes())
