@@ -59,7 +59,8 @@ def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
                 mod = importlib.import_module(module)
             except ModuleNotFoundError as err:
                 if err.name and err.name.startswith("mucaslam"):
-                    raise MucaslamError(f"'mucaslam {name}' is not available in this build ({err.name} missing)") from err
+                    msg = f"'mucaslam {name}' is not available in this build ({err.name} missing)"
+                    raise MucaslamError(msg) from err
                 raise
             mod.add_cli(p)
             p.set_defaults(_run=mod.cli)

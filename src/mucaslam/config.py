@@ -112,7 +112,8 @@ def _coerce(tp: Any, value: Any, where: str) -> Any:
         if dataclasses.is_dataclass(tp) and isinstance(value, Mapping):
             return build(tp, value)  # type: ignore[arg-type]
     except (TypeError, ValueError) as err:
-        choices = f"; choose one of {[m.value for m in tp]}" if isinstance(tp, type) and issubclass(tp, enum.Enum) else ""
+        is_enum = isinstance(tp, type) and issubclass(tp, enum.Enum)
+        choices = f"; choose one of {[m.value for m in tp]}" if is_enum else ""
         raise ConfigError(f"{where}: invalid value {value!r}{choices}") from err
     return value
 

@@ -35,7 +35,7 @@ def run(dataset: Dataset, out: Path, progress: bool = True) -> Path:
 
 
 def add_cli(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("source", type=Path, help="bag, bag folder, .mcap, EuRoC folder, video folder or folder dataset")
+    parser.add_argument("source", type=Path, help="bag, bag folder, .mcap, EuRoC, video folder or folder dataset")
     parser.add_argument("out", type=Path, help="output folder (<out>/<sequence>/<camera>/<timestamp_ns>.png)")
     add_source_arguments(parser, sync=False)
 

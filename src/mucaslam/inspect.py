@@ -24,7 +24,7 @@ def contact_sheet(sequence: Sequence, columns: int = 8, thumb_width: int = 200) 
         cam_info = sequence.rig.camera(cam)
         th = max(1, round(thumb_width * cam_info.height / cam_info.width))
         tiles = []
-        picks = np.linspace(0, n - 1, columns).round().astype(int) if n else []
+        picks = [int(v) for v in np.linspace(0, n - 1, columns).round()] if n else []
         frames = {}
         if n:
             wanted = set(int(p) for p in picks)
@@ -36,9 +36,10 @@ def contact_sheet(sequence: Sequence, columns: int = 8, thumb_width: int = 200) 
         for k in range(columns):
             tile = np.full((th, thumb_width, 3), 40, np.uint8)
             if n:
-                img = frames[int(picks[k])].load()
-                img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img
-                tile = cv2.resize(img, (thumb_width, th), interpolation=cv2.INTER_AREA)
+                img = frames[picks[k]].load()
+                if img.ndim == 2:
+                    img = np.asarray(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR), np.uint8)
+                tile = np.asarray(cv2.resize(img, (thumb_width, th), interpolation=cv2.INTER_AREA), np.uint8)
             tiles.append(tile)
         row = np.concatenate(tiles, axis=1)
         cv2.putText(row, cam, (6, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (0, 0, 0), 3, cv2.LINE_AA)
@@ -63,7 +64,9 @@ def describe(dataset: Dataset, sync: SyncConfig | None = None) -> list[str]:
     return lines
 
 
-def run(source: Path, out: Path | None = None, sync: SyncConfig | None = None, dataset: Dataset | None = None) -> Path | None:
+def run(
+    source: Path, out: Path | None = None, sync: SyncConfig | None = None, dataset: Dataset | None = None
+) -> Path | None:
     """Print the summary; write one contact sheet per sequence beside ``out`` (a PNG path or folder)."""
     if dataset is None:
         from mucaslam.sources import open_dataset
@@ -85,7 +88,7 @@ def run(source: Path, out: Path | None = None, sync: SyncConfig | None = None, d
 
 
 def add_cli(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("source", type=Path, help="bag, bag folder, .mcap, EuRoC folder, video folder or folder dataset")
+    parser.add_argument("source", type=Path, help="bag, bag folder, .mcap, EuRoC, video folder or folder dataset")
     parser.add_argument("--sheet", type=Path, default=Path("contact_sheet.png"),
                         help="contact-sheet PNG (or a folder for several sequences); 'none' to skip")
     add_source_arguments(parser)

@@ -169,7 +169,7 @@ class Sequence(ABC):
         """One camera's frames in time order."""
 
     def frame_count(self, camera: str) -> int:
-        return int(len(self.timestamps(camera)))
+        return len(self.timestamps(camera))
 
     def rate_hz(self, camera: str) -> float:
         """Median frame rate of one camera (0.0 with fewer than two frames)."""
