@@ -100,7 +100,8 @@ def export_onnx(net: Any, path: Path, shape: tuple[int, int, int], opset: int = 
     with atomic_path(path) as tmp, warnings.catch_warnings():
         # The TorchScript exporter needs no onnxscript; torch flags it as legacy.
         warnings.simplefilter("ignore", DeprecationWarning)
-        warnings.simplefilter("ignore", torch.jit.TracerWarning)  # shape checks in scores() are constants here
+        # The shape checks in model.scores() are constants for a traced graph.
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)  # type: ignore[attr-defined]
         try:
             torch.onnx.export(
                 net, (dummy,), str(tmp), dynamo=False, opset_version=opset,
