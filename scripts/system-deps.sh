@@ -4,7 +4,7 @@
 # Idempotent and quick when everything is there; uses sudo when not root.
 set -euo pipefail
 pkgs=(libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libglx0 libopengl0 libx11-6 libxext6 libsm6 libice6
-      ros-core python3-rospy python3-sensor-msgs python3-std-msgs python3-rosbag python3-message-filters)
+      ros-core python3-rospy python3-sensor-msgs python3-std-msgs python3-rosbag python3-message-filters python3-diagnostic-msgs)
 missing=()
 for p in "${pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
