@@ -13,7 +13,7 @@ from mucaslam.errors import SourceError
 from mucaslam.types import Dataset, Rig
 
 BAG_SUFFIXES = (".bag", ".mcap", ".db3")
-VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".webm")
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".webm", ".m4v")
 
 
 def detect_kind(path: Path) -> str:
@@ -26,14 +26,22 @@ def detect_kind(path: Path) -> str:
             return "bag"
         if path.suffix.lower() in VIDEO_SUFFIXES:
             return "video"
-        raise SourceError(f"{path}: unknown file type {path.suffix!r}; expected a bag ({', '.join(BAG_SUFFIXES)}) or a folder")
+        raise SourceError(
+            f"{path}: unknown file type {path.suffix!r}; expected a bag ({', '.join(BAG_SUFFIXES)}), "
+            f"a video ({', '.join(VIDEO_SUFFIXES)}) or a folder"
+        )
     if (path / "metadata.yaml").exists():
         return "bag"
+    from mucaslam.sources.bag import bag_paths
     from mucaslam.sources.euroc import is_euroc
 
-    if is_euroc(path) or any(is_euroc(d) for d in path.iterdir() if d.is_dir()):
+    subdirs = [d for d in path.iterdir() if d.is_dir()]
+    if is_euroc(path) or any(is_euroc(d) for d in subdirs):
         return "euroc"
-    if any(f.suffix.lower() in VIDEO_SUFFIXES for f in path.rglob("*") if f.is_file()):
+    if bag_paths(path):
+        return "bag"
+    # videos sit at <root>/<cam>.mp4 or <root>/<seq>/<cam>.mp4; never walk a whole image tree
+    if any(f.suffix.lower() in VIDEO_SUFFIXES and f.is_file() for d in [path, *subdirs] for f in d.iterdir()):
         return "video"
     return "folder"
 

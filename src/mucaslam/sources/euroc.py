@@ -100,7 +100,8 @@ class EurocSequence(Sequence):
 
     def frame(self, camera: str, index: int) -> FrameRef:
         stamps, paths = self._index(camera)
-        return FrameRef(camera, int(stamps[index]), index, str(paths[index]), functools.partial(read_image, paths[index]))
+        path = paths[index]
+        return FrameRef(camera, int(stamps[index]), index, str(path), functools.partial(read_image, path))
 
     def frames(self, camera: str) -> Iterator[FrameRef]:
         for i in range(len(self._index(camera)[1])):

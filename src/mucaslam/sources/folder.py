@@ -101,7 +101,8 @@ def rig_from_images(root: Path, sequences: list[Path]) -> Rig:
     names = sorted({d.name for s in sequences for d in s.iterdir() if d.is_dir()})
     cams = []
     for name in names:
-        sample = next((f for s in sequences for f in sorted((s / name).glob("*")) if f.suffix.lower() in IMAGE_SUFFIXES), None)
+        candidates = (f for s in sequences for f in sorted((s / name).glob("*")) if f.suffix.lower() in IMAGE_SUFFIXES)
+        sample = next(candidates, None)
         if sample is None:
             continue
         h, w = read_image(sample).shape[:2]

@@ -7,6 +7,7 @@ dropping the low byte (``>> 8``); alpha channels are dropped.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -18,7 +19,7 @@ from mucaslam.types import Image
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".pgm", ".ppm", ".bmp", ".tif", ".tiff")
 
 
-def to_uint8(img: NDArray[np.generic], origin: str) -> Image:
+def to_uint8(img: NDArray[Any], origin: str) -> Image:
     """Normalise dtype and channels: uint16 -> uint8 (``>> 8``), BGRA -> BGR, ``(H, W, 1)`` -> ``(H, W)``."""
     if img.dtype == np.uint16:
         img = (img >> 8).astype(np.uint8)

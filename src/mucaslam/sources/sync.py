@@ -112,8 +112,8 @@ def _match_nearest(ref: IntArray, stamps: IntArray, tol: int) -> IntArray:
         j = int(pick[r])
         if j not in best or dist[r] < dist[best[j]]:
             best[j] = int(r)
-    for j, r in best.items():
-        out[r] = j
+    for j, winner in best.items():
+        out[winner] = j
     return out
 
 

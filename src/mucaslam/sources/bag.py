@@ -1,0 +1,319 @@
+"""ROS bags through ``rosbags``: ROS 1 ``.bag``, ROS 2 bag folders (sqlite3 or mcap), bare ``.mcap`` / ``.db3``.
+
+One bag is one sequence (named after the bag). Opening a bag reads it once, parsing only the header
+stamp of each image message (bytes 4..12, no pixel data) to build per-camera indexes sorted by
+header stamp; the first ``CameraInfo`` of each camera fills the rig when no rig is given. Frames are
+streamed afterwards: a :class:`~mucaslam.types.FrameRef` holds the raw bytes of its own message only.
+
+Topic -> camera mapping: ``topics={"cam0": "/cam0/image_raw", ...}``, else the rig's ``topic`` fields,
+else every image topic, named after its namespace (``/cam0/image_raw`` -> ``cam0``).
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mucaslam.errors import ImageDecodeError, SourceError
+from mucaslam.sources.bagtopics import camera_from_info, guessed_camera, info_topic_for, resolve_topics
+from mucaslam.sources.rosimage import CAMERA_INFO_TYPE, header_stamp_ns, message_to_image
+from mucaslam.types import Camera, Dataset, FrameRef, Image, Rig, Sequence
+
+log = logging.getLogger(__name__)
+
+BAG_FILE_SUFFIXES = (".bag", ".mcap", ".db3")
+
+
+def is_bag(path: Path) -> bool:
+    """A ROS 1 bag file, a bare ``.mcap``/``.db3`` file or a ROS 2 bag folder (with ``metadata.yaml``)."""
+    path = Path(path)
+    return (path.is_file() and path.suffix.lower() in BAG_FILE_SUFFIXES) or (path / "metadata.yaml").is_file()
+
+
+def bag_paths(path: Path) -> list[Path]:
+    """The bags a path holds: itself, or the bags directly inside a folder (sorted)."""
+    path = Path(path)
+    if is_bag(path):
+        return [path]
+    if path.is_dir():
+        return sorted(p for p in path.iterdir() if is_bag(p) and not p.name.startswith("."))
+    return []
+
+
+@contextmanager
+def _reader(path: Path) -> Iterator[Any]:
+    from rosbags.highlevel import AnyReader, AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Reader1Error
+    from rosbags.rosbag2 import ReaderError as Reader2Error
+    from rosbags.typesys import Stores, get_typestore
+
+    ros2 = path.suffix != ".bag"
+    # ROS 2 bags without embedded definitions (old sqlite3) fall back to the standard message types
+    default = get_typestore(Stores.LATEST) if ros2 else None
+    try:
+        reader = AnyReader([path], default_typestore=default)
+        reader.open()
+    except (AnyReaderError, Reader1Error, Reader2Error, FileNotFoundError, OSError, KeyError, ValueError) as err:
+        raise SourceError(
+            f"cannot open bag {path}: {err}; expected a ROS 1 .bag, a ROS 2 bag folder with metadata.yaml, "
+            "or an .mcap/.db3 file"
+        ) from err
+    try:
+        yield reader
+    finally:
+        reader.close()
+
+
+@functools.cache
+def _standard_typestore(ros2: bool) -> Any:
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.LATEST if ros2 else Stores.ROS1_NOETIC)
+
+
+def decode_message(raw: bytes, msgtype: str, ros2: bool, origin: str) -> Image:
+    """Deserialise one raw Image/CompressedImage message and decode its pixels (the FrameRef loader)."""
+    store = _standard_typestore(ros2)
+    try:
+        msg = store.deserialize_cdr(raw, msgtype) if ros2 else store.deserialize_ros1(raw, msgtype)
+    except Exception as err:  # rosbags raises several unrelated types on malformed bytes
+        raise ImageDecodeError(
+            f"{origin}: cannot deserialise the {msgtype} message ({err}); the bag is damaged here"
+        ) from err
+    return message_to_image(msg, msgtype, origin)
+
+
+@dataclass(frozen=True)
+class CameraIndex:
+    """One camera's stream: sorted unique header stamps and what indexing found wrong."""
+
+    camera: str
+    topic: str
+    msgtype: str
+    stamps: NDArray[np.int64]
+    in_bag_order: bool  # stamps rise in bag order, so streaming needs no reordering
+    backwards: int  # messages whose stamp is earlier than one before them in the bag
+    duplicates: int  # later messages with an already seen stamp (dropped)
+    receive_time: bool  # header stamps are zero: the bag's receive time is used instead
+
+
+def _summarise(camera: str, topic: str, msgtype: str, stamps: list[int], receive_time: bool) -> CameraIndex:
+    arr = np.asarray(stamps, dtype=np.int64)
+    backwards = int((arr[1:] < np.maximum.accumulate(arr)[:-1]).sum()) if len(arr) > 1 else 0
+    uniq = np.unique(arr)
+    return CameraIndex(camera, topic, msgtype, uniq, backwards == 0, backwards, len(arr) - len(uniq), receive_time)
+
+
+class BagSequence(Sequence):
+    """One bag; ``index`` maps each camera to its :class:`CameraIndex` (built by :func:`index_bag`)."""
+
+    def __init__(self, path: Path, rig: Rig, index: Mapping[str, CameraIndex], ros2: bool) -> None:
+        self.path = Path(path)
+        self.name = self.path.stem if self.path.is_file() else self.path.name
+        self.rig = rig
+        self.index = dict(index)
+        self.ros2 = ros2
+        self.warnings: list[str] = []
+
+    def timestamps(self, camera: str) -> NDArray[np.int64]:
+        if camera not in self.index:
+            raise SourceError(f"bag {self.path} has no camera {camera!r}; cameras are {sorted(self.index)}")
+        return self.index[camera].stamps
+
+    def _stream(self, cameras: tuple[str, ...]) -> Iterator[FrameRef]:
+        """Frames of ``cameras`` in bag order, each with its index in its camera's sorted stream."""
+        by_topic = {self.index[c].topic: self.index[c] for c in cameras if c in self.index}
+        seen = {e.camera: np.zeros(len(e.stamps), dtype=bool) for e in by_topic.values()}
+        with _reader(self.path) as reader:
+            conns = [c for c in reader.connections if c.topic in by_topic]
+            if not conns:
+                return
+            for conn, log_time, raw in reader.messages(connections=conns):
+                entry = by_topic[conn.topic]
+                stamp = int(log_time) if entry.receive_time else header_stamp_ns(raw, self.ros2)
+                stamps = entry.stamps
+                i = int(np.searchsorted(stamps, stamp))
+                if i >= len(stamps) or stamps[i] != stamp:
+                    raise SourceError(f"{self.path}: {conn.topic} stamp {stamp} ns is not in the index; "
+                                      "was the bag changed while it was read? reopen it")
+                done = seen[entry.camera]
+                if done[i]:
+                    continue  # later duplicate, counted when indexing
+                done[i] = True
+                origin = f"{self.path}:{conn.topic}@{stamp}"
+                loader = functools.partial(decode_message, bytes(raw), entry.msgtype, self.ros2, origin)
+                yield FrameRef(entry.camera, stamp, i, origin, loader)
+
+    def frames(self, camera: str) -> Iterator[FrameRef]:
+        """One camera's frames in header-stamp order (out-of-order messages are held until their turn)."""
+        entry = self.index.get(camera)
+        if entry is None:
+            raise SourceError(f"bag {self.path} has no camera {camera!r}; cameras are {sorted(self.index)}")
+        if entry.in_bag_order:
+            yield from self._stream((camera,))
+            return
+        pending: dict[int, FrameRef] = {}
+        nxt = 0
+        for frame in self._stream((camera,)):
+            pending[frame.index] = frame
+            while nxt in pending:
+                yield pending.pop(nxt)
+                nxt += 1
+
+    def iter_all_frames(self) -> Iterator[FrameRef]:
+        """Every camera's frames in one pass, in bag order (what sync and convert stream from)."""
+        return self._stream(tuple(self.rig.names))
+
+
+@dataclass
+class _Pass:
+    stamps: dict[str, list[int]]
+    receive_time: dict[str, bool]
+    first_raw: dict[str, bytes]
+    infos: dict[str, Any]
+
+
+def _index_pass(reader: Any, image_topics: Mapping[str, str], info_topics: Mapping[str, str], ros2: bool) -> _Pass:
+    """One pass over the bag: header stamps of image topics, first message of each CameraInfo topic."""
+    from tqdm import tqdm
+
+    result = _Pass({t: [] for t in image_topics}, {}, {}, {})
+    conns = [c for c in reader.connections if c.topic in image_topics or c.topic in info_topics]
+    total = sum(c.msgcount for c in conns)
+    with tqdm(total=total, desc="index bag", unit="msg", disable=total < 5000, leave=False) as bar:
+        for conn, log_time, raw in reader.messages(connections=conns):
+            bar.update(1)
+            topic = conn.topic
+            if topic in image_topics:
+                stamp = header_stamp_ns(raw, ros2)
+                if topic not in result.receive_time:
+                    result.receive_time[topic] = stamp == 0
+                    result.first_raw[topic] = bytes(raw)
+                    if stamp == 0:
+                        log.warning("%s: header stamps are zero; using the bag's receive time instead", topic)
+                result.stamps[topic].append(int(log_time) if result.receive_time[topic] else stamp)
+            elif topic not in result.infos:
+                try:
+                    result.infos[topic] = reader.deserialize(raw, conn.msgtype)
+                except Exception as err:  # a damaged CameraInfo only costs the calibration
+                    log.warning("%s: cannot deserialise CameraInfo (%s); intrinsics are guessed", topic, err)
+                    result.infos[topic] = None
+    return result
+
+
+def _check_streams(seq: BagSequence) -> None:
+    """Counted warnings for what indexing repaired and cameras that start late or stop early."""
+    for entry in seq.index.values():
+        if entry.duplicates:
+            seq.warnings.append(f"{entry.topic}: {entry.duplicates} message(s) repeat an earlier header stamp "
+                                "and were dropped")
+        if entry.backwards:
+            seq.warnings.append(f"{entry.topic}: {entry.backwards} message(s) arrived with a stamp earlier than a "
+                                "previous one; frames are sorted by header stamp")
+    live = [e for e in seq.index.values() if len(e.stamps)]
+    for entry in seq.index.values():
+        if not len(entry.stamps):
+            seq.warnings.append(f"{entry.topic}: no messages; camera {entry.camera} is a gap in every frame set")
+    if len(live) > 1:
+        periods = [float(np.median(np.diff(e.stamps))) for e in live if len(e.stamps) > 1]
+        slack = 5 * (float(np.median(periods)) if periods else 1e8)
+        start = min(int(e.stamps[0]) for e in live)
+        end = max(int(e.stamps[-1]) for e in live)
+        for e in live:
+            if int(e.stamps[-1]) < end - slack:
+                seq.warnings.append(f"{e.topic}: camera {e.camera} stops at {int(e.stamps[-1])} ns after "
+                                    f"{len(e.stamps)} frames, {(end - int(e.stamps[-1])) / 1e9:.2f} s before the "
+                                    "others; later frame sets have a gap there")
+            if int(e.stamps[0]) > start + slack:
+                seq.warnings.append(f"{e.topic}: camera {e.camera} starts {(int(e.stamps[0]) - start) / 1e9:.2f} s "
+                                    "after the others; earlier frame sets have a gap there")
+    for line in seq.warnings:
+        log.warning("%s: %s", seq.name, line)
+
+
+def index_bag(path: Path, rig: Rig | None = None, topics: Mapping[str, str] | None = None) -> BagSequence:
+    """Read ``path`` once: resolve the cameras, index their header stamps, build or check the rig."""
+    path = Path(path)
+    with _reader(path) as reader:
+        ros2 = bool(reader.is2)
+        kinds = {name: info.msgtype for name, info in reader.topics.items()}
+        if not kinds:
+            raise SourceError(f"bag {path} is empty (no topics); record the camera topics first")
+        mapping = resolve_topics(path, kinds, rig, topics)
+        image_topics = {t: cam for cam, t in mapping.items()}
+        info_topics = {info_topic_for(t): cam for t, cam in image_topics.items()}
+        info_topics = {t: c for t, c in info_topics.items() if kinds.get(t) == CAMERA_INFO_TYPE}
+        scan = _index_pass(reader, image_topics, info_topics, ros2)
+    index = {
+        cam: _summarise(cam, topic, kinds[topic], scan.stamps[topic], scan.receive_time.get(topic, False))
+        for cam, topic in mapping.items()
+    }
+    if not any(len(e.stamps) for e in index.values()):
+        raise SourceError(f"bag {path}: the image topics {sorted(image_topics)} hold no messages")
+    info_by_cam = {cam: scan.infos.get(t) for t, cam in info_topics.items()}
+    cameras: list[Camera] = []
+    for cam, topic in mapping.items():
+        rate = _rate(index[cam].stamps)
+        info = info_by_cam.get(cam)
+        made = camera_from_info(cam, info, topic, rate) if info is not None else None
+        if rig is not None:
+            given = rig.camera(cam)
+            if made is not None and (made.width, made.height) != (given.width, given.height):
+                log.warning("%s: CameraInfo says %dx%d but the rig says %dx%d for %s; using the rig",
+                            topic, made.width, made.height, given.width, given.height, cam)
+            continue
+        if made is None:
+            made = _camera_from_first_frame(cam, topic, scan.first_raw.get(topic), kinds[topic], ros2, rate, path)
+        cameras.append(made)
+    if rig is None:
+        log.warning("%s: rig built from the bag (CameraInfo has no extrinsics: T_body_cam is identity); "
+                    "pass --rig rig.yaml or a Kalibr camchain for SLAM and ground-truth work", path.name)
+        rig = Rig(cameras=tuple(cameras), name=path.stem)
+    seq = BagSequence(path, rig, index, ros2)
+    _check_streams(seq)
+    return seq
+
+
+def _rate(stamps: NDArray[np.int64]) -> float | None:
+    return float(1e9 / np.median(np.diff(stamps))) if len(stamps) > 1 else None
+
+
+def _camera_from_first_frame(
+    cam: str, topic: str, raw: bytes | None, msgtype: str, ros2: bool, rate: float | None, path: Path
+) -> Camera:
+    if raw is None:
+        raise SourceError(f"bag {path}: topic {topic} has no messages and no CameraInfo, so camera {cam} has "
+                          "no size; pass a rig (--rig) or leave the topic out (--topics)")
+    img = decode_message(raw, msgtype, ros2, f"{path}:{topic} (first message)")
+    log.warning("%s: no CameraInfo; %s intrinsics are guessed (fx = fy = 0.8 * width); pass --rig for real ones",
+                topic, cam)
+    return guessed_camera(cam, img.shape[1], img.shape[0], topic, rate)
+
+
+def open_bag(path: Path, rig: Rig | None = None, topics: Mapping[str, str] | None = None) -> Dataset:
+    """Open one bag (one sequence) or a folder of bags (one sequence each, sharing the first bag's rig)."""
+    path = Path(path)
+    bags = bag_paths(path)
+    if not bags:
+        raise SourceError(f"{path}: no bag found (a .bag, .mcap or .db3 file, or a folder with metadata.yaml)")
+    first = index_bag(bags[0], rig, topics)
+    seqs: dict[str, Sequence] = {first.name: first}
+    if len(bags) > 1:
+        mapping = {c: first.index[c].topic for c in first.rig.names}
+        for bag in bags[1:]:
+            seq = index_bag(bag, first.rig, mapping)
+            if seq.name in seqs:
+                raise SourceError(f"{path}: two bags are both named {seq.name!r}; rename one")
+            seqs[seq.name] = seq
+    return Dataset(rig=first.rig, sequences=seqs, root=path)
+
+
+__all__ = ["BagSequence", "CameraIndex", "bag_paths", "decode_message", "index_bag", "is_bag", "open_bag"]
