@@ -1,0 +1,316 @@
+"""``mucaslam bench``: what one 6-camera iteration costs, ORB matching versus the selector (paper Sec. III-C).
+
+In one process and one run, on the same frames (6 cameras, 640x480, two consecutive frame sets):
+
+* ``orb``: what labelling / ORB-SLAM pays per iteration for every camera: ORB extraction on the 6 new
+  frames (1000 features, scale 1.2, 8 levels; OpenCV), brute-force Hamming matching (cross-check) against
+  the previous frame of the same camera (its descriptors cached, as a stream would have them) and a
+  fundamental-matrix RANSAC (1 px, 0.99).
+* cheap hand-made scores on the 6 frames: gradient energy and FAST count (on 160x120).
+* every selector backend x preset: ``Selector.score_images`` on the 6 raw frames, preprocessing
+  included. Presets are timed with random weights (the cost does not depend on them); the shipped
+  default model is timed as ``default``.
+
+Each method runs ``warmup`` iterations, then ``repeats`` timed ones; the table reports the median and
+p90 in ms and the ratio of ORB's median to the method's (how many times faster than ORB). All threads
+are pinned to the cores this process may use. ``--json PATH`` writes the machine and the numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import platform
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from mucaslam.config import add_arguments, from_namespace, opt, to_jsonable
+from mucaslam.errors import MucaslamError
+from mucaslam.types import Image
+
+log = logging.getLogger(__name__)
+
+DEFAULT_DATA = Path("data/demo")
+FRAME_SIZE = (640, 480)
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """What to time and how often."""
+
+    data: Path | None = opt(None, "dataset to take the 6 frames from; default data/demo, else built-in photos")
+    presets: tuple[str, ...] = opt((), "model presets to time; default all registered presets")
+    backends: tuple[str, ...] = opt(("onnx", "torch"), "selector backends to time (onnx, torch)")
+    default_model: bool = opt(True, "also time the shipped default model")
+    repeats: int = opt(50, "timed iterations per method")
+    warmup: int = opt(5, "untimed iterations before timing")
+    threads: int | None = opt(None, "threads for OpenCV, torch and ONNX Runtime; default all available cores")
+    cameras: int = opt(6, "frames per iteration (the paper's rig: 6)")
+    json_path: Path | None = opt(None, "write the results as JSON here", flag="--json")
+
+
+@dataclass(frozen=True)
+class Timing:
+    method: str
+    median_ms: float
+    p90_ms: float
+    ratio_to_orb: float
+    note: str = ""
+
+
+def builtin_frames(n: int = 6) -> tuple[list[Image], list[Image]]:
+    """``n`` textured 640x480 BGR frames and their "next" frames (a small camera motion, warped)."""
+    try:
+        from skimage import data as skdata
+
+        names = ["astronaut", "coffee", "chelsea", "rocket", "camera", "brick", "grass", "gravel"]
+        photos = [np.asarray(getattr(skdata, name)()) for name in names]
+    except ImportError:
+        rng = np.random.default_rng(0)
+        photos = [cv2.GaussianBlur(rng.integers(0, 256, (480, 640), dtype=np.uint8), (0, 0), 2) for _ in range(n)]
+    prev: list[Image] = []
+    cur: list[Image] = []
+    for i in range(n):
+        img = photos[i % len(photos)]
+        img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR) if img.ndim == 3 else cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+        img = cv2.resize(img, FRAME_SIZE, interpolation=cv2.INTER_AREA)
+        motion = cv2.getRotationMatrix2D((320.0, 240.0), 0.8 + 0.1 * i, 1.01)
+        motion[:, 2] += np.array([4.0, 2.0])
+        prev.append(np.ascontiguousarray(img))
+        cur.append(np.ascontiguousarray(cv2.warpAffine(img, motion, FRAME_SIZE, borderMode=cv2.BORDER_REFLECT)))
+    return prev, cur
+
+
+def dataset_frames(path: Path, n: int = 6) -> tuple[list[Image], list[Image]]:
+    """Two consecutive complete frame sets of the first sequence with ``n`` cameras, resized to 640x480."""
+    from mucaslam.sources import open_dataset
+
+    ds = open_dataset(path)
+    for name in sorted(ds.sequences):
+        seq = ds.sequences[name]
+        sets = []
+        for fs in seq.framesets():
+            if len(fs.present) >= n:
+                sets.append(fs)
+            if len(sets) == 2:
+                break
+        if len(sets) == 2:
+            cams = sets[0].present[:n]
+            if all(sets[1].frames.get(c) is not None for c in cams):
+
+                def load(fs: Any, cam: str) -> Image:
+                    img = fs.frames[cam].load()
+                    return np.ascontiguousarray(cv2.resize(img, FRAME_SIZE, interpolation=cv2.INTER_AREA))
+
+                return [load(sets[0], c) for c in cams], [load(sets[1], c) for c in cams]
+    raise MucaslamError(f"{path}: no sequence with two consecutive frame sets of {n} cameras to benchmark on")
+
+
+class OrbIteration:
+    """ORB extract on the new frames + match to the previous frames + F-RANSAC, per camera."""
+
+    def __init__(self, prev: Sequence[Image]) -> None:
+        self.orb = cv2.ORB_create(nfeatures=1000, scaleFactor=1.2, nlevels=8)  # type: ignore[attr-defined]
+        self.matcher = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
+        self.prev = [self.orb.detectAndCompute(self._grey(img), None) for img in prev]
+        self.last_good: list[int] = []
+
+    @staticmethod
+    def _grey(img: Image) -> Image:
+        return img if img.ndim == 2 else np.asarray(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+
+    def __call__(self, frames: Sequence[Image]) -> None:
+        good = []
+        for (kp0, des0), img in zip(self.prev, frames, strict=True):
+            kp1, des1 = self.orb.detectAndCompute(self._grey(img), None)
+            if des0 is None or des1 is None or len(kp0) < 8 or len(kp1) < 8:
+                good.append(0)  # too few keypoints for a fundamental matrix
+                continue
+            matches = self.matcher.match(des0, des1)
+            if len(matches) < 8:
+                good.append(0)
+                continue
+            p0 = np.asarray([kp0[m.queryIdx].pt for m in matches], dtype=np.float32)
+            p1 = np.asarray([kp1[m.trainIdx].pt for m in matches], dtype=np.float32)
+            _, mask = cv2.findFundamentalMat(p0, p1, cv2.FM_RANSAC, 1.0, 0.99)
+            good.append(int(mask.sum()) if mask is not None else 0)
+        self.last_good = good
+
+
+def gradient_energy(frames: Sequence[Image]) -> list[float]:
+    """Mean squared Sobel gradient on a 160x120 grey copy: a cheap texture score."""
+    out = []
+    for img in frames:
+        small = cv2.resize(OrbIteration._grey(img), (160, 120), interpolation=cv2.INTER_AREA).astype(np.float32)
+        gx = cv2.Sobel(small, cv2.CV_32F, 1, 0)
+        gy = cv2.Sobel(small, cv2.CV_32F, 0, 1)
+        out.append(float(np.mean(gx * gx + gy * gy)))
+    return out
+
+
+_FAST = cv2.FastFeatureDetector_create(threshold=20)  # type: ignore[attr-defined]
+
+
+def fast_count(frames: Sequence[Image]) -> list[float]:
+    """Number of FAST corners (threshold 20) on a 160x120 grey copy."""
+    return [
+        float(len(_FAST.detect(cv2.resize(OrbIteration._grey(img), (160, 120), interpolation=cv2.INTER_AREA))))
+        for img in frames
+    ]
+
+
+def time_it(fn: Callable[[], object], repeats: int, warmup: int) -> tuple[float, float]:
+    """Median and p90 wall time of ``fn`` in ms."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t0) * 1e3)
+    return float(np.median(times)), float(np.percentile(times, 90))
+
+
+def machine_info(threads: int) -> dict[str, Any]:
+    info: dict[str, Any] = {"platform": platform.platform(), "python": platform.python_version(), "threads": threads}
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import os
+
+    info.update(cpu_model=cpu, cores=os.cpu_count(), opencv=cv2.__version__, numpy=np.__version__)
+    try:
+        import torch
+
+        info["torch"] = torch.__version__
+        info["cuda"] = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
+    except ImportError:
+        info["torch"] = None
+    try:
+        import onnxruntime as ort
+
+        info["onnxruntime"] = ort.__version__
+        info["onnxruntime_providers"] = list(ort.get_available_providers())
+    except ImportError:
+        info["onnxruntime"] = None
+    return info
+
+
+def _selectors(config: BenchConfig, tmp: Path, threads: int) -> list[tuple[str, Any]]:
+    """``(method name, Selector)`` for each preset x backend (+ the default model)."""
+    from mucaslam.selector import DEFAULT_MODEL, Selector, SelectorConfig
+
+    out: list[tuple[str, Any]] = []
+    if config.default_model and DEFAULT_MODEL.exists():
+        preset = Selector.load(DEFAULT_MODEL, threads=threads).meta.preset
+        out.append((f"default ({preset}) onnx", Selector.load(DEFAULT_MODEL, threads=threads)))
+    import torch
+
+    from mucaslam._io import write_text_atomic
+    from mucaslam.export import export_onnx
+    from mucaslam.model import PRESETS, ScoringNet, build_model, save_safetensors, sidecar
+
+    devices = ["cpu", "cuda"] if torch.cuda.is_available() else ["cpu"]
+    for preset in config.presets or tuple(PRESETS):
+        net = build_model(preset, pretrained=False).eval()
+        for backend in config.backends:
+            if backend == "onnx":
+                onnx = export_onnx(ScoringNet(net).eval(), tmp / f"{preset}.onnx", net.config.preprocess.shape)
+                write_text_atomic(onnx.with_suffix(".json"), json.dumps(sidecar(net.config)))
+                sel = Selector.load(onnx, threads=threads)
+                out.append((f"{preset} {sel.backend.name}", sel))
+            elif backend == "torch":
+                st = save_safetensors(net, tmp / f"{preset}.safetensors")
+                for dev in devices:
+                    sel = Selector.load(st, backend="torch", config=SelectorConfig(device=dev), threads=threads)
+                    out.append((f"{preset} {sel.backend.name}", sel))
+            else:
+                raise MucaslamError(f"unknown backend {backend!r}; choose onnx or torch")
+    return out
+
+
+def run(config: BenchConfig) -> list[Timing]:
+    """Time every method on the same frames; returns the rows and writes ``--json`` when asked."""
+    from mucaslam.selector import available_cores
+
+    threads = config.threads or available_cores()
+    cv2.setNumThreads(threads)
+    try:
+        import torch
+
+        torch.set_num_threads(threads)
+    except ImportError:
+        pass
+    data = config.data if config.data is not None else (DEFAULT_DATA if DEFAULT_DATA.exists() else None)
+    prev, cur = dataset_frames(data, config.cameras) if data is not None else builtin_frames(config.cameras)
+    source = str(data) if data is not None else "built-in photos (scikit-image) with a warped next frame"
+    log.info("benchmark frames: %d x %s from %s; %d threads", len(cur), FRAME_SIZE, source, threads)
+
+    orb = OrbIteration(prev)
+    results: list[tuple[str, float, float, str]] = []
+    med, p90 = time_it(lambda: orb(cur), config.repeats, config.warmup)
+    results.append(("ORB extract+match+F-RANSAC", med, p90, f"good features {orb.last_good}"))
+    for name, fn in (("gradient energy", gradient_energy), ("FAST count", fast_count)):
+        med, p90 = time_it(partial(fn, cur), config.repeats, config.warmup)
+        results.append((name, med, p90, "hand-made score"))
+    with tempfile.TemporaryDirectory(prefix="mucaslam-bench-") as tmp:
+        from tqdm import tqdm
+
+        for name, sel in tqdm(_selectors(config, Path(tmp), threads), desc="selectors", unit="method"):
+            med, p90 = time_it(partial(sel.score_images, cur), config.repeats, config.warmup)
+            size = sel.meta.input
+            results.append((name, med, p90, f"{size.width}x{size.height} {size.color.value}"))
+    orb_ms = results[0][1]
+    rows = [Timing(n, m, p, orb_ms / m if m > 0 else float("inf"), note) for n, m, p, note in results]
+    if config.json_path is not None:
+        from mucaslam._io import write_text_atomic
+
+        payload = {
+            "machine": machine_info(threads),
+            "frames": {"count": len(cur), "size": list(FRAME_SIZE), "source": source},
+            "repeats": config.repeats,
+            "warmup": config.warmup,
+            "methods": {r.method: {"median_ms": r.median_ms, "p90_ms": r.p90_ms, "ratio_to_orb": r.ratio_to_orb,
+                                   "note": r.note} for r in rows},
+            "config": to_jsonable(config),
+        }
+        write_text_atomic(Path(config.json_path), json.dumps(payload, indent=2) + "\n")
+    return rows
+
+
+def table(rows: Sequence[Timing]) -> str:
+    """A Markdown table like the paper's Sec. III-C (ratio = how many times faster than ORB)."""
+    lines = [
+        "| method (6 frames 640x480) | median ms | p90 ms | x faster than ORB | input |",
+        "|---|---:|---:|---:|---|",
+    ]
+    for r in rows:
+        lines.append(f"| {r.method} | {r.median_ms:.2f} | {r.p90_ms:.2f} | {r.ratio_to_orb:.1f} | {r.note} |")
+    return "\n".join(lines)
+
+
+def add_cli(parser: argparse.ArgumentParser) -> None:
+    add_arguments(parser, BenchConfig)
+
+
+def cli(args: argparse.Namespace) -> int:
+    config = from_namespace(BenchConfig, args)
+    rows = run(config)
+    print(table(rows))
+    if config.json_path is not None:
+        print(f"wrote {config.json_path}")
+    return 0
