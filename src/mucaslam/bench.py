@@ -157,13 +157,11 @@ def gradient_energy(frames: Sequence[Image]) -> list[float]:
     return out
 
 
-_FAST = cv2.FastFeatureDetector_create(threshold=20)  # type: ignore[attr-defined]
-
-
 def fast_count(frames: Sequence[Image]) -> list[float]:
     """Number of FAST corners (threshold 20) on a 160x120 grey copy."""
+    fast = cv2.FastFeatureDetector_create(threshold=20)  # type: ignore[attr-defined]
     return [
-        float(len(_FAST.detect(cv2.resize(OrbIteration._grey(img), (160, 120), interpolation=cv2.INTER_AREA))))
+        float(len(fast.detect(cv2.resize(OrbIteration._grey(img), (160, 120), interpolation=cv2.INTER_AREA))))
         for img in frames
     ]
 
