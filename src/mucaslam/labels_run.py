@@ -1,0 +1,352 @@
+"""Labelling a whole dataset: a chunk plan, workers that count, atomic part files, resume, one merge.
+
+Work is cut per camera stream into contiguous frame ranges (``chunk_frames``), so every image is
+decoded once (plus one successor frame per chunk). Each finished chunk is written atomically to
+``<out>.parts/<chunk>.parquet``; a killed run (even ``kill -9``) leaves only complete part files,
+and the next run with the same config skips them. When every chunk is done the parts are merged into
+``out`` in one atomic rename and the part folder is removed.
+
+Workers open the dataset themselves (once per process), so any source works and nothing but the
+small :class:`ChunkJob` records crosses process (or Dask) boundaries.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import multiprocessing as mp
+import shutil
+import threading
+import zlib
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from itertools import islice
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import cv2
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from tqdm import tqdm
+
+from mucaslam._io import write_text_atomic
+from mucaslam.config import to_json, to_jsonable
+from mucaslam.errors import ImageDecodeError, LabelError, MucaslamError
+from mucaslam.labels import Features, LabelConfig, count_pair, extract
+from mucaslam.labels_io import (
+    KEY_COLUMNS,
+    NO_LABEL,
+    merge_tables,
+    read_config_json,
+    read_labels_table,
+    rows_table,
+    with_config,
+    write_table_atomic,
+)
+from mucaslam.types import Dataset, FrameRef, Sequence
+
+if TYPE_CHECKING:
+    from mucaslam.sources.options import SourceConfig
+
+log = logging.getLogger(__name__)
+
+PARTS_CONFIG = "config.json"
+# Fields that may differ between a finished file and a rerun without relabelling (chunking is layout).
+_FINAL_IGNORED = frozenset({"chunk_frames"})
+
+
+@dataclass(frozen=True)
+class ChunkJob:
+    """Frames ``start .. start + len(timestamps) - 1`` of one camera stream.
+
+    ``has_successor[k]`` says whether frame ``start + k`` is paired with the next frame;
+    ``successor_ts`` is the stamp of frame ``start + len(timestamps)`` when the last frame needs it.
+    """
+
+    sequence: str
+    camera: str
+    start: int
+    timestamps: tuple[int, ...]
+    has_successor: tuple[bool, ...]
+    successor_ts: int | None
+
+    @property
+    def stop(self) -> int:
+        return self.start + len(self.timestamps)
+
+    @property
+    def name(self) -> str:
+        """File name of the chunk's part file (safe characters plus a hash of the real names)."""
+        def safe(s: str) -> str:
+            return "".join(c if c.isalnum() or c in "-." else "_" for c in s)[:40]
+
+        tag = zlib.crc32(f"{self.sequence}\0{self.camera}".encode())
+        return f"{safe(self.sequence)}__{safe(self.camera)}__{tag:08x}__{self.start:08d}-{self.stop:08d}.parquet"
+
+
+@dataclass(frozen=True)
+class ChunkResult:
+    job: ChunkJob
+    n_keypoints: tuple[int, ...]
+    n_matches: tuple[int, ...]
+    n_good: tuple[int, ...]
+
+    def table(self) -> pa.Table:
+        j = self.job
+        frames = list(range(j.start, j.stop))
+        return rows_table(j.sequence, j.camera, frames, j.timestamps, self.n_keypoints, self.n_matches, self.n_good)
+
+
+def successors(timestamps: np.ndarray[Any, np.dtype[np.int64]], max_gap_periods: float) -> list[bool]:
+    """Per frame: is the next frame of the stream close enough (``<= k x`` median period) to pair with?"""
+    n = len(timestamps)
+    if n < 2:
+        return [False] * n
+    gaps = np.diff(timestamps)
+    period = float(np.median(gaps))
+    return [bool(g <= max_gap_periods * period) for g in gaps] + [False]
+
+
+def plan_chunks(dataset: Dataset, config: LabelConfig) -> list[ChunkJob]:
+    """Every frame of every camera of every sequence, cut into jobs of ``chunk_frames`` frames."""
+    jobs: list[ChunkJob] = []
+    for seq_name in sorted(dataset.sequences):
+        seq = dataset.sequences[seq_name]
+        for cam in dataset.rig.names:
+            ts = np.asarray(seq.timestamps(cam), dtype=np.int64)
+            if len(ts) == 0:
+                log.info("sequence %s has no frames of camera %s: no rows for it", seq_name, cam)
+                continue
+            succ = successors(ts, config.max_gap_periods)
+            for a in range(0, len(ts), config.chunk_frames):
+                b = min(a + config.chunk_frames, len(ts))
+                nxt = int(ts[b]) if b < len(ts) and succ[b - 1] else None
+                jobs.append(ChunkJob(seq_name, cam, a, tuple(int(t) for t in ts[a:b]), tuple(succ[a:b]), nxt))
+    return jobs
+
+
+_datasets: dict[tuple[str, str], Dataset] = {}
+_datasets_lock = threading.Lock()
+
+
+def open_source(dataset_path: str, source: SourceConfig | None) -> Dataset:
+    """The dataset, opened once per process (workers call this for every chunk)."""
+    key = (dataset_path, to_json(source) if source is not None else "")
+    with _datasets_lock:
+        if key not in _datasets:
+            if source is not None:
+                _datasets[key] = source.open(Path(dataset_path))
+            else:
+                from mucaslam.sources import open_dataset
+
+                _datasets[key] = open_dataset(Path(dataset_path))
+        return _datasets[key]
+
+
+def _frame_refs(seq: Sequence, camera: str, start: int, count: int) -> list[FrameRef]:
+    frame = getattr(seq, "frame", None)
+    if callable(frame):  # random access (folder sources): no walk over earlier frames
+        return [frame(camera, i) for i in range(start, start + count)]
+    return list(islice(seq.frames(camera), start, start + count))
+
+
+def label_chunk(job: ChunkJob, dataset_path: str, source: SourceConfig | None, config: LabelConfig) -> ChunkResult:
+    """Count one chunk (runs in a worker). Each image is decoded and extracted once."""
+    seq = open_source(dataset_path, source).sequence(job.sequence)
+    wanted = list(job.timestamps) + ([job.successor_ts] if job.successor_ts is not None else [])
+    refs = _frame_refs(seq, job.camera, job.start, len(wanted))
+    if [r.timestamp_ns for r in refs] != wanted:
+        raise LabelError(
+            f"{job.sequence}/{job.camera} frames {job.start}..{job.start + len(wanted) - 1} changed while "
+            "labelling (timestamps differ from the plan); rerun 'mucaslam label' once the data is stable"
+        )
+    cache: dict[int, Features | None] = {}
+
+    def features(k: int) -> Features | None:
+        if k not in cache:
+            cache.pop(k - 2, None)
+            try:
+                cache[k] = extract(refs[k].load(), config)
+            except ImageDecodeError as err:
+                log.warning("unreadable frame, labelled %d: %s", NO_LABEL, err)
+                cache[k] = None
+        return cache[k]
+
+    n_kp: list[int] = []
+    n_m: list[int] = []
+    n_g: list[int] = []
+    for k in range(len(job.timestamps)):
+        f0 = features(k)
+        if f0 is None:
+            counts = (NO_LABEL, NO_LABEL, NO_LABEL)
+        elif not job.has_successor[k]:
+            counts = (len(f0), NO_LABEL, NO_LABEL)
+        else:
+            f1 = features(k + 1)
+            counts = (len(f0), NO_LABEL, NO_LABEL) if f1 is None else (len(f0), *count_pair(f0, f1, config))
+        n_kp.append(counts[0])
+        n_m.append(counts[1])
+        n_g.append(counts[2])
+    return ChunkResult(job, tuple(n_kp), tuple(n_m), tuple(n_g))
+
+
+def init_worker() -> None:
+    """One OpenCV thread per worker process: the processes are the parallelism."""
+    cv2.setNumThreads(1)
+
+
+Mapper = Callable[[list[ChunkJob], str, "SourceConfig | None", LabelConfig], Iterator[ChunkResult]]
+
+
+def map_local(
+    jobs: list[ChunkJob], dataset_path: str, source: SourceConfig | None, config: LabelConfig
+) -> Iterator[ChunkResult]:
+    """Results in completion order, from ``config.workers`` processes (or this process for 1)."""
+    workers = min(config.resolved_workers(), len(jobs))
+    if workers <= 1:
+        previous = cv2.getNumThreads()
+        cv2.setNumThreads(1)
+        try:
+            for job in jobs:
+                yield label_chunk(job, dataset_path, source, config)
+        finally:
+            cv2.setNumThreads(previous)
+        return
+    # forkserver: workers start from a clean process, never a fork of a parent holding torch threads
+    method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context(method), initializer=init_worker) as pool:
+        futures = [pool.submit(label_chunk, job, dataset_path, source, config) for job in jobs]
+        try:
+            for fut in as_completed(futures):
+                yield fut.result()
+        finally:
+            for fut in futures:
+                fut.cancel()
+
+
+def _differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    return [f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
+
+
+def _plan_keys(jobs: list[ChunkJob]) -> list[tuple[str, str, int, int]]:
+    keys = [(j.sequence, j.camera, j.start + k, t) for j in jobs for k, t in enumerate(j.timestamps)]
+    return sorted(keys)
+
+
+def _finished(out: Path, config: LabelConfig, jobs: list[ChunkJob], overwrite: bool) -> bool:
+    """True when ``out`` already holds these labels (its metadata refreshed if only runtime fields differ)."""
+    if not out.exists() or overwrite:
+        return False
+    try:
+        stored = read_config_json(out)
+    except MucaslamError as err:
+        raise LabelError(f"{err}; or pass --overwrite to relabel into it") from err
+    new = {k: v for k, v in config.result_json().items() if k not in _FINAL_IGNORED}
+    old = {k: v for k, v in stored.items() if k in new}
+    diff = _differences(old, new)
+    if diff:
+        raise LabelError(
+            f"{out} was labelled with a different config ({'; '.join(diff)}); pass --overwrite to relabel, "
+            "or -o another file"
+        )
+    table = read_labels_table(out)
+    keys = sorted(zip(*(table.column(c).to_pylist() for c in KEY_COLUMNS), strict=True))
+    if keys != _plan_keys(jobs):
+        log.info("%s does not cover the dataset's frames any more (data changed): labelling again", out)
+        return False
+    if stored != to_jsonable(config):
+        write_table_atomic(with_config(pq.read_table(out), to_jsonable(config)), out)
+    return True
+
+
+def _load_parts(parts: Path, config: LabelConfig, jobs: list[ChunkJob], overwrite: bool) -> dict[str, pa.Table]:
+    """Part tables of an interrupted run that match the plan, keyed by chunk name."""
+    if overwrite and parts.exists():
+        shutil.rmtree(parts)
+    parts.mkdir(parents=True, exist_ok=True)
+    for stray in parts.glob(".*.tmp"):  # left by a writer killed mid-write
+        stray.unlink(missing_ok=True)
+    cfg_file = parts / PARTS_CONFIG
+    wanted = config.result_json()
+    if cfg_file.exists():
+        try:
+            old = json.loads(cfg_file.read_text())
+        except (OSError, json.JSONDecodeError) as err:
+            raise LabelError(f"{cfg_file} is unreadable ({err}); delete {parts} to start over") from err
+        diff = _differences(old, wanted)
+        if diff:
+            raise LabelError(
+                f"{parts} holds an interrupted run with a different config ({'; '.join(diff)}); rerun with "
+                f"the same options to resume it, or pass --overwrite (or delete {parts}) to start over"
+            )
+    else:
+        write_text_atomic(cfg_file, json.dumps(wanted, sort_keys=True))
+    done: dict[str, pa.Table] = {}
+    for job in jobs:
+        path = parts / job.name
+        if not path.exists():
+            continue
+        try:
+            table = pq.read_table(path)
+            ok = table.column("timestamp_ns").to_pylist() == list(job.timestamps)
+        except (OSError, pa.ArrowInvalid, KeyError) as err:
+            log.warning("part file %s is unreadable (%s): computing it again", path, err)
+            ok = False
+        if ok:
+            done[job.name] = table
+        else:
+            path.unlink(missing_ok=True)
+    return done
+
+
+def default_out(dataset_path: Path) -> Path:
+    if dataset_path.is_dir():
+        return dataset_path / "labels.parquet"
+    return dataset_path.with_name(dataset_path.name + ".labels.parquet")
+
+
+def run_labelling(
+    config: LabelConfig, dataset_path: Path, out: Path | None, *, source: SourceConfig | None, overwrite: bool
+) -> Path:
+    """See :func:`mucaslam.labels.run`."""
+    dataset_path = Path(dataset_path).resolve()
+    out = Path(out) if out is not None else default_out(dataset_path)
+    dataset = open_source(str(dataset_path), source)
+    jobs = plan_chunks(dataset, config)
+    if not jobs:
+        raise LabelError(f"{dataset_path} holds no frames of cameras {list(dataset.rig.names)}: nothing to label")
+    parts = out.with_name(out.name + ".parts")
+    if _finished(out, config, jobs, overwrite):
+        shutil.rmtree(parts, ignore_errors=True)
+        log.info("labels already complete: %s", out)
+        return out
+    done = _load_parts(parts, config, jobs, overwrite)
+    pending = [j for j in jobs if j.name not in done]
+    total = sum(len(j.timestamps) for j in jobs)
+    resumed = sum(len(j.timestamps) for j in jobs if j.name in done)
+    if resumed:
+        log.info("resuming: %d of %d frames already labelled in %s", resumed, total, parts)
+    mapper: Mapper = map_local
+    if config.scheduler:
+        from mucaslam.labels_dask import map_dask
+
+        mapper = map_dask
+    with tqdm(total=total, initial=resumed, unit="frame", desc="labels", disable=not config.progress) as bar:
+        for result in mapper(pending, str(dataset_path), source, config):
+            table = with_config(result.table(), config.result_json())
+            write_table_atomic(table, parts / result.job.name)
+            done[result.job.name] = table
+            bar.update(len(result.job.timestamps))
+    merged = merge_tables([done[j.name] for j in jobs], to_jsonable(config))
+    write_table_atomic(merged, out)
+    shutil.rmtree(parts, ignore_errors=True)
+    good = np.asarray(merged.column("n_good").to_numpy())
+    labelled = good[good >= 0]
+    log.info(
+        "%d frames, %d labelled: median n_good %s, %.0f%% >= threshold %d -> %s",
+        len(good), len(labelled), int(np.median(labelled)) if len(labelled) else "-",
+        100.0 * float(np.mean(labelled >= config.threshold)) if len(labelled) else 0.0, config.threshold, out,
+    )
+    return out
