@@ -39,7 +39,9 @@ def _camera_dirs(mav0: Path) -> list[Path]:
 def _read_sensor(cam_dir: Path) -> dict[str, Any]:
     path = cam_dir / "sensor.yaml"
     try:
-        data = yaml.safe_load(path.read_text())
+        text = path.read_text()
+        # OpenCV-style files start with '%YAML:1.0', which is not a YAML directive PyYAML accepts
+        data = yaml.safe_load(text.split("\n", 1)[1] if text.startswith("%YAML:") else text)
     except (OSError, yaml.YAMLError) as err:
         raise RigError(f"cannot read EuRoC camera calibration {path}: {err}") from err
     try:

@@ -169,7 +169,7 @@ def synchronise(stamps: Mapping[str, IntArray], config: SyncConfig | None = None
                 raise SyncError(f"reference camera {ref_cam!r} not among {list(cams)}")
             ts = arrays[ref_cam]
         else:
-            rate = config.rate_hz or (1e9 / period)
+            rate = config.rate_hz if config.rate_hz is not None else 1e9 / period
             if rate <= 0:
                 raise SyncError(f"rate_hz must be positive, got {rate}")
             nonempty = [a for a in arrays.values() if len(a)]
