@@ -3,9 +3,9 @@
 In one process and one run, on the same frames (6 cameras, 640x480, two consecutive frame sets):
 
 * ``orb``: what labelling / ORB-SLAM pays per iteration for every camera: ORB extraction on the 6 new
-  frames (1000 features, scale 1.2, 8 levels; OpenCV), brute-force Hamming matching (cross-check) against
-  the previous frame of the same camera (its descriptors cached, as a stream would have them) and a
-  fundamental-matrix RANSAC (1 px, 0.99).
+  frames (1000 features, scale 1.2, 8 levels; OpenCV), Hamming matching (ratio test) against the previous
+  frame of the same camera (its features cached, as a stream would have them) and a fundamental-matrix
+  RANSAC (2 px, 0.99) — the labelling code itself (:mod:`mucaslam.labels`).
 * cheap hand-made scores on the 6 frames: gradient energy and FAST count (on 160x120).
 * every selector backend x preset: ``Selector.score_images`` on the 6 raw frames, preprocessing
   included. Presets are timed with random weights (the cost does not depend on them); the shipped
@@ -116,41 +116,39 @@ def dataset_frames(path: Path, n: int = 6) -> tuple[list[Image], list[Image]]:
 
 
 class OrbIteration:
-    """ORB extract on the new frames + match to the previous frames + F-RANSAC, per camera."""
+    """What labelling computes, streamed: ORB on the new frames, match to the previous ones, F-RANSAC.
+
+    Uses :func:`mucaslam.labels.extract` and :func:`mucaslam.labels.count_pair` with the default
+    :class:`~mucaslam.labels.LabelConfig` (cv2 ORB 1000 / 1.2 / 8, ratio test, F-RANSAC 2 px); the previous
+    frames' features are computed once, as a stream has them from the last iteration.
+    """
 
     def __init__(self, prev: Sequence[Image]) -> None:
-        self.orb = cv2.ORB_create(nfeatures=1000, scaleFactor=1.2, nlevels=8)  # type: ignore[attr-defined]
-        self.matcher = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
-        self.prev = [self.orb.detectAndCompute(self._grey(img), None) for img in prev]
-        self.last_good: list[int] = []
+        from mucaslam.labels import LabelConfig, count_pair, extract
 
-    @staticmethod
-    def _grey(img: Image) -> Image:
-        return img if img.ndim == 2 else np.asarray(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+        self.config = LabelConfig(workers=1, progress=False)
+        self._extract = extract
+        self._count = count_pair
+        self.prev = [extract(img, self.config) for img in prev]
+        self.last_good: list[int] = []
 
     def __call__(self, frames: Sequence[Image]) -> None:
         good = []
-        for (kp0, des0), img in zip(self.prev, frames, strict=True):
-            kp1, des1 = self.orb.detectAndCompute(self._grey(img), None)
-            if des0 is None or des1 is None or len(kp0) < 8 or len(kp1) < 8:
-                good.append(0)  # too few keypoints for a fundamental matrix
-                continue
-            matches = self.matcher.match(des0, des1)
-            if len(matches) < 8:
-                good.append(0)
-                continue
-            p0 = np.asarray([kp0[m.queryIdx].pt for m in matches], dtype=np.float32)
-            p1 = np.asarray([kp1[m.trainIdx].pt for m in matches], dtype=np.float32)
-            _, mask = cv2.findFundamentalMat(p0, p1, cv2.FM_RANSAC, 1.0, 0.99)
-            good.append(int(mask.sum()) if mask is not None else 0)
+        for f0, img in zip(self.prev, frames, strict=True):
+            f1 = self._extract(img, self.config)
+            good.append(self._count(f0, f1, self.config)[1] if len(f0) and len(f1) else 0)
         self.last_good = good
+
+
+def _grey(img: Image) -> Image:
+    return img if img.ndim == 2 else np.asarray(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
 
 
 def gradient_energy(frames: Sequence[Image]) -> list[float]:
     """Mean squared Sobel gradient on a 160x120 grey copy: a cheap texture score."""
     out = []
     for img in frames:
-        small = cv2.resize(OrbIteration._grey(img), (160, 120), interpolation=cv2.INTER_AREA).astype(np.float32)
+        small = cv2.resize(_grey(img), (160, 120), interpolation=cv2.INTER_AREA).astype(np.float32)
         gx = cv2.Sobel(small, cv2.CV_32F, 1, 0)
         gy = cv2.Sobel(small, cv2.CV_32F, 0, 1)
         out.append(float(np.mean(gx * gx + gy * gy)))
@@ -161,7 +159,7 @@ def fast_count(frames: Sequence[Image]) -> list[float]:
     """Number of FAST corners (threshold 20) on a 160x120 grey copy."""
     fast = cv2.FastFeatureDetector_create(threshold=20)  # type: ignore[attr-defined]
     return [
-        float(len(fast.detect(cv2.resize(OrbIteration._grey(img), (160, 120), interpolation=cv2.INTER_AREA))))
+        float(len(fast.detect(cv2.resize(_grey(img), (160, 120), interpolation=cv2.INTER_AREA))))
         for img in frames
     ]
 
