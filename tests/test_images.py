@@ -44,7 +44,8 @@ def test_truncated_png_names_the_file(tmp_path: Path) -> None:
     data = cv2.imencode(".png", _picture())[1].tobytes()
     cut = tmp_path / "2000.png"
     cut.write_bytes(data[: len(data) // 2])
-    with pytest.raises(ImageDecodeError, match=rf"{re.escape(str(cut))}: truncated PNG \(no IEND chunk, {len(data) // 2} bytes\)"):
+    want = rf"{re.escape(str(cut))}: truncated PNG \(no IEND chunk, {len(data) // 2} bytes\)"
+    with pytest.raises(ImageDecodeError, match=want):
         read_image(cut)
 
 
