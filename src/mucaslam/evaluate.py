@@ -1,0 +1,259 @@
+"""``mucaslam evaluate``: the paper's Table I and switch-to-best, beside cheap hand-made baselines.
+
+One pass over the labelled frames of the evaluated sequences (default: the model's validation
+sequences) decodes each frame once and scores it three ways: the network, a FAST corner count on a
+downscaled grey image, and the gradient energy of that image; a seeded random score is the floor.
+Results: ``frame_scores.parquet`` (one row per frame), ``evaluation.json``, PNG plots and
+``report.md`` / ``report.html`` in the output folder. The switch logic lives in
+:mod:`mucaslam.switching` (torch-free) so other policies can be scored the same way.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from mucaslam.config import add_arguments, from_namespace, opt, to_jsonable
+from mucaslam.dataset import FrameTable, _frame_loader, read_labels
+from mucaslam.errors import EvaluateError
+from mucaslam.metrics import binary_metrics, roc_auc, spearman
+from mucaslam.model import FrameQualityNet, load_model, score_threshold, scores
+from mucaslam.preprocess import PreprocessConfig, normalise, resize_frame
+from mucaslam.sources.images import to_gray
+from mucaslam.switching import SwitchStats, switch_stats, switch_to_best
+from mucaslam.types import Dataset, Image
+
+log = logging.getLogger(__name__)
+
+METHODS = ("network", "fast", "gradient", "random")
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    model: Path = opt(Path("runs/train"), "run folder or model file (.safetensors / .pt)", cli=False)
+    data: Path | None = opt(None, "dataset folder (default: the one the model was trained on)")
+    labels: Path | None = opt(None, "labels Parquet (default <data>/labels.parquet)")
+    sequences: tuple[str, ...] = opt((), "sequences to evaluate (default: the model's validation sequences)")
+    out: Path | None = opt(None, "output folder (default <run folder>/eval)")
+    batch_size: int = opt(64, "frames per network batch")
+    device: str = opt("auto", "auto, cpu or cuda")
+    cheap_width: int = opt(160, "width of the downscaled grey image the cheap scores use")
+    fast_threshold: int = opt(20, "FAST threshold of the corner-count baseline")
+    seed: int = opt(0, "seed of the random baseline")
+    workers: int = opt(2, "threads decoding frames")
+    overwrite: bool = opt(False, "recompute even if results with the same inputs exist")
+
+
+def fast_count(image: Image, width: int = 160, threshold: int = 20) -> float:
+    """Number of FAST corners on the grey image downscaled to ``width`` (a cheap texture score)."""
+    small = _small_grey(image, width)
+    detector = cv2.FastFeatureDetector_create(threshold=threshold)  # type: ignore[attr-defined]
+    return float(len(detector.detect(small)))
+
+
+def gradient_energy(image: Image, width: int = 160) -> float:
+    """Mean squared Sobel gradient magnitude of the downscaled grey image."""
+    small = _small_grey(image, width).astype(np.float32)
+    gx, gy = cv2.Sobel(small, cv2.CV_32F, 1, 0), cv2.Sobel(small, cv2.CV_32F, 0, 1)
+    return float(np.mean(gx * gx + gy * gy))
+
+
+def _small_grey(image: Image, width: int) -> Image:
+    grey = to_gray(image)
+    h, w = grey.shape
+    return np.asarray(cv2.resize(grey, (width, max(1, round(h * width / w))), interpolation=cv2.INTER_AREA))
+
+
+def score_frames(
+    model: FrameQualityNet, dataset: Dataset, table: FrameTable, cfg: EvaluateConfig, device: torch.device
+) -> dict[str, NDArray[np.float64]]:
+    """``(N,)`` scores of every table row for each of :data:`METHODS`; each frame is decoded once."""
+    from tqdm import tqdm
+
+    pre: PreprocessConfig = model.config.preprocess
+    load = _frame_loader(dataset, table)
+
+    def work(i: int) -> tuple[NDArray[np.uint8], float, float]:
+        img = load(i)
+        fast_score = fast_count(img, cfg.cheap_width, cfg.fast_threshold)
+        return resize_frame(img, pre), fast_score, gradient_energy(img, cfg.cheap_width)
+
+    net, fast, grad = [], [], []
+    pending: list[NDArray[np.uint8]] = []
+
+    def flush() -> None:
+        if pending:
+            with torch.no_grad():
+                x = torch.from_numpy(normalise(np.stack(pending), pre)).to(device)
+                net.append(scores(model(x)).float().cpu().numpy())
+            pending.clear()
+
+    cv2.setNumThreads(1)
+    with ThreadPoolExecutor(max(1, cfg.workers)) as pool:
+        for small, f, g in tqdm(pool.map(work, range(len(table))), total=len(table), desc="evaluate", unit="frame"):
+            pending.append(small)
+            fast.append(f)
+            grad.append(g)
+            if len(pending) >= cfg.batch_size:
+                flush()
+        flush()
+    rng = np.random.default_rng(cfg.seed)
+    return {
+        "network": np.concatenate(net).astype(np.float64) if net else np.zeros(0),
+        "fast": np.asarray(fast, np.float64),
+        "gradient": np.asarray(grad, np.float64),
+        "random": rng.random(len(table)),
+    }
+
+
+def grids(
+    dataset: Dataset, table: FrameTable, values: dict[str, NDArray[np.float64]], sequence: str
+) -> tuple[NDArray[np.int64], tuple[str, ...], NDArray[np.bool_], dict[str, NDArray[np.float64]]]:
+    """Synchronise one sequence: timestamps ``(T,)``, cameras, present ``(T, C)`` and ``(T, C)`` grids."""
+    seq = dataset.sequence(sequence)
+    plan = seq.sync()
+    cols = zip(table.sequence, table.camera, table.frame, strict=True)
+    rows = {(str(c), int(f)): i for i, (s, c, f) in enumerate(cols) if s == sequence}
+    idx = np.full(plan.indices.shape, -1, dtype=np.int64)
+    for k, cam in enumerate(plan.cameras):
+        for t, frame in enumerate(plan.indices[:, k]):
+            if frame >= 0:
+                idx[t, k] = rows.get((cam, int(frame)), -1)
+    present = idx >= 0
+    out = {name: np.where(present, v[np.clip(idx, 0, None)], np.nan) for name, v in values.items()}
+    return plan.timestamps, plan.cameras, present, out
+
+
+def table_one(
+    table: FrameTable, net_scores: NDArray[np.float64], threshold: float, s_threshold: float
+) -> dict[str, Any]:
+    """Accuracy, F1, ROC-AUC per camera, their mean, and the pooled confusion matrix."""
+    labels = table.n_good >= threshold
+    per_camera = {}
+    for cam in table.cameras():
+        sel = table.camera == cam
+        per_camera[cam] = asdict(binary_metrics(labels[sel], net_scores[sel], s_threshold))
+    pooled = asdict(binary_metrics(labels, net_scores, s_threshold))
+    mean = {k: float(np.nanmean([m[k] for m in per_camera.values()])) for k in ("accuracy", "f1", "roc_auc")}
+    return {"per_camera": per_camera, "mean": mean, "pooled": pooled}
+
+
+def run(config: EvaluateConfig) -> Path:
+    """Evaluate and write the report; returns the output folder (skips when already done)."""
+    from mucaslam._io import write_text_atomic
+    from mucaslam.preprocess import read_sidecar
+    from mucaslam.report import write_report
+    from mucaslam.sources import open_dataset
+    from mucaslam.train import resolve_device
+
+    model_path = Path(config.model)
+    run_dir = model_path if model_path.is_dir() else model_path.parent
+    out = Path(config.out) if config.out else run_dir / "eval"
+    weights = run_dir / "model.safetensors" if model_path.is_dir() else model_path
+    training: dict[str, Any] = {}
+    if weights.suffix == ".safetensors" and weights.with_suffix(".json").exists():
+        training = read_sidecar(weights).get("training", {})
+    data = config.data or (Path(training["data"]) if "data" in training else None)
+    if data is None:
+        raise EvaluateError(f"no dataset given and {weights} does not name one; pass --data")
+    sequences = config.sequences or tuple(training.get("val_sequences", ()))
+    if not sequences:
+        raise EvaluateError("no sequences to evaluate; pass --sequences")
+    stamp = weights.stat().st_mtime_ns if weights.exists() else 0
+    key = {"config": to_jsonable(config), "weights": str(weights), "weights_mtime": stamp, "sequences": list(sequences)}
+    result_path = out / "evaluation.json"
+    if result_path.exists() and not config.overwrite and json.loads(result_path.read_text()).get("key") == key:
+        log.info("evaluation already done in %s: skipping", out)
+        return out
+    device = resolve_device(config.device)
+    model = load_model(weights if weights.exists() else model_path, device).to(device)
+    mcfg = model.config
+    threshold = float(training.get("threshold", mcfg.threshold))
+    table = read_labels(config.labels or Path(data) / "labels.parquet").only(sequences)
+    if len(table) == 0:
+        raise EvaluateError(f"no labelled frames in sequences {list(sequences)}")
+    dataset = open_dataset(Path(data))
+    values = score_frames(model, dataset, table, config, device)
+    _write_frame_scores(out / "frame_scores.parquet", table, values)
+    labels = table.n_good >= threshold
+    result: dict[str, Any] = {
+        "key": key, "model": str(weights), "preset": mcfg.preset,
+        "input": f"{mcfg.width}x{mcfg.height} {mcfg.color.value}",
+        "threshold": threshold, "sequences": list(sequences), "frames": len(table), "training": training,
+        "table1": table_one(table, values["network"], threshold, score_threshold(mcfg)),
+        "ranking": {m: {"spearman": spearman(values[m], table.n_good), "roc_auc": roc_auc(labels, values[m])}
+                    for m in METHODS},
+        "switch": {},
+    }
+    plots: list[Path] = []
+    from mucaslam.report import plot_roc, plot_switch
+
+    for seq_name in sequences:
+        ts, cams, present, grid = grids(dataset, table, {**values, "n_good": table.n_good.astype(np.float64)}, seq_name)
+        per_method: dict[str, SwitchStats] = {}
+        chosen_net = switch_to_best(grid["network"], present)
+        for m in METHODS:
+            per_method[m] = switch_stats(switch_to_best(grid[m], present), grid["n_good"], present, ts, cams)
+        result["switch"][seq_name] = {m: asdict(s) for m, s in per_method.items()}
+        title = f"{seq_name}: good features per camera, mean and switch-to-best ({mcfg.preset})"
+        plots.append(plot_switch(out / f"switch_{seq_name}.png", ts, cams, grid["n_good"], present, chosen_net, title))
+    plots.append(plot_roc(out / "roc.png", labels, {m: values[m] for m in METHODS}))
+    result["verdict"] = verdict(result)
+    write_text_atomic(result_path, json.dumps(to_jsonable(result), indent=2, sort_keys=True, default=float))
+    report = write_report(out, result, plots)
+    log.info("report: %s", report)
+    return out
+
+
+def verdict(result: dict[str, Any]) -> list[str]:
+    """Plain sentences: does the network beat the cheap scores on ranking and on switch-to-best?"""
+    rank = result["ranking"]
+    lines = []
+    cheap = max(("fast", "gradient"), key=lambda m: np.nan_to_num(rank[m]["spearman"], nan=-1))
+    net_rho, cheap_rho = rank["network"]["spearman"], rank[cheap]["spearman"]
+    if not net_rho > cheap_rho:
+        lines.append(f"The network does NOT beat the cheap {cheap} score on ranking frames by good features "
+                     f"(Spearman {net_rho:.3f} vs {cheap_rho:.3f}).")
+    else:
+        lines.append(f"The network ranks frames better than the best cheap score ({cheap}): Spearman {net_rho:.3f} vs "
+                     f"{cheap_rho:.3f}.")
+    for seq, stats in result["switch"].items():
+        net = stats["network"]["pct_of_oracle"]
+        best_cheap = max(stats["fast"]["pct_of_oracle"], stats["gradient"]["pct_of_oracle"])
+        word = "beats" if net > best_cheap else "does NOT beat"
+        lines.append(f"{seq}: switch-to-best with the network reaches {net:.1f}% of the oracle and {word} the cheap "
+                     f"scores ({best_cheap:.1f}%); random choice reaches {stats['random']['pct_of_oracle']:.1f}%.")
+    return lines
+
+
+def _write_frame_scores(path: Path, table: FrameTable, values: dict[str, NDArray[np.float64]]) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from mucaslam._io import atomic_path
+
+    cols = {"sequence": table.sequence, "camera": table.camera, "frame": table.frame,
+            "timestamp_ns": table.timestamp_ns, "n_good": table.n_good, **values}
+    with atomic_path(path) as tmp:
+        pq.write_table(pa.table({k: np.asarray(v) for k, v in cols.items()}), tmp)
+
+
+def add_cli(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("model", type=Path, help="run folder of `mucaslam train`, or a .safetensors / .pt file")
+    add_arguments(parser, EvaluateConfig)
+
+
+def cli(args: argparse.Namespace) -> int:
+    out = run(from_namespace(EvaluateConfig, args, model=args.model))
+    print(out / "report.html")
+    return 0
