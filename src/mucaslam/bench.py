@@ -48,6 +48,7 @@ class BenchConfig:
     """What to time and how often."""
 
     data: Path | None = opt(None, "dataset to take the 6 frames from; default data/demo, else built-in photos")
+    builtin: bool = opt(False, "use the built-in photos even when data/demo exists")
     presets: tuple[str, ...] = opt((), "model presets to time; default all registered presets")
     backends: tuple[str, ...] = opt(("onnx", "torch"), "selector backends to time (onnx, torch)")
     default_model: bool = opt(True, "also time the shipped default model")
@@ -252,7 +253,16 @@ def run(config: BenchConfig) -> list[Timing]:
     except ImportError:
         pass
     data = config.data if config.data is not None else (DEFAULT_DATA if DEFAULT_DATA.exists() else None)
-    prev, cur = dataset_frames(data, config.cameras) if data is not None else builtin_frames(config.cameras)
+    if config.builtin:
+        data = None
+    try:
+        prev, cur = dataset_frames(data, config.cameras) if data is not None else builtin_frames(config.cameras)
+    except MucaslamError as err:
+        if config.data is not None:
+            raise
+        log.warning("%s; using the built-in photos instead", err)
+        data = None
+        prev, cur = builtin_frames(config.cameras)
     source = str(data) if data is not None else "built-in photos (scikit-image) with a warped next frame"
     log.info("benchmark frames: %d x %s from %s; %d threads", len(cur), FRAME_SIZE, source, threads)
 

@@ -1,0 +1,33 @@
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("onnxruntime", reason="the onnx extra is not installed")
+
+from mucaslam.bench import BenchConfig, builtin_frames, run, table
+
+
+def test_builtin_frames_are_640x480_pairs() -> None:
+    prev, cur = builtin_frames(6)
+    assert len(prev) == len(cur) == 6
+    assert all(img.shape == (480, 640, 3) for img in prev + cur)
+    assert any((a != b).any() for a, b in zip(prev, cur, strict=True))  # the next frame moved
+
+
+def test_bench_json_has_machine_and_ratios(tmp_path: Path) -> None:
+    out = tmp_path / "bench.json"
+    cfg = BenchConfig(builtin=True, presets=("tiny-cnn",), backends=("onnx",), default_model=False, repeats=2, warmup=1,
+                      json_path=out)
+    rows = run(cfg)
+    names = [r.method for r in rows]
+    assert names[0].startswith("ORB") and "tiny-cnn onnx-cpu" in names
+    assert rows[0].ratio_to_orb == pytest.approx(1.0)
+    data = json.loads(out.read_text())
+    assert {"cpu_model", "cores", "torch", "onnxruntime"} <= set(data["machine"])
+    for m in data["methods"].values():
+        assert m["median_ms"] > 0 and m["p90_ms"] >= m["median_ms"] * 0.999
+        assert m["ratio_to_orb"] == pytest.approx(rows[0].median_ms / m["median_ms"])
+    assert "x faster than ORB" in table(rows)
