@@ -105,7 +105,7 @@ distortion_coefficients: [-0.28, 0.07, 0.0002, 1.8e-05]
 """
 
 
-def _write_euroc(seq_root: Path, n: int = 4) -> list[np.ndarray]:
+def write_euroc(seq_root: Path, n: int = 4) -> list[np.ndarray]:
     poses = []
     for c in range(2):
         cam_dir = seq_root / "mav0" / f"cam{c}"
@@ -125,8 +125,8 @@ def _write_euroc(seq_root: Path, n: int = 4) -> list[np.ndarray]:
 
 
 def test_euroc_layout_with_sensor_yaml(tmp_path: Path) -> None:
-    poses = _write_euroc(tmp_path / "MH_01")
-    _write_euroc(tmp_path / "MH_02", n=3)
+    poses = write_euroc(tmp_path / "MH_01")
+    write_euroc(tmp_path / "MH_02", n=3)
     assert detect_kind(tmp_path) == "euroc" and detect_kind(tmp_path / "MH_01") == "euroc"
     ds = open_dataset(tmp_path)
     assert sorted(ds.sequences) == ["MH_01", "MH_02"] and ds.rig.names == ("cam0", "cam1")
@@ -143,7 +143,7 @@ def test_euroc_layout_with_sensor_yaml(tmp_path: Path) -> None:
 
 
 def test_euroc_bad_calibration_and_csv(tmp_path: Path) -> None:
-    _write_euroc(tmp_path / "seq")
+    write_euroc(tmp_path / "seq")
     sensor = tmp_path / "seq" / "mav0" / "cam0" / "sensor.yaml"
     data = yaml.safe_load(sensor.read_text().split("\n", 1)[1])
     del data["intrinsics"]

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from mucaslam.errors import ImageDecodeError
 from mucaslam.sources.folder import FolderWriter
 from mucaslam.sources.options import add_source_arguments, source_from_args
 from mucaslam.sources.sync import _merged_frames
@@ -21,16 +22,25 @@ def run(dataset: Dataset, out: Path, progress: bool = True) -> Path:
     writer = FolderWriter(out, dataset.rig)
     for name, seq in dataset.sequences.items():
         total = sum(seq.frame_count(c) for c in dataset.rig.names)
-        written = skipped = 0
+        written = skipped = undecodable = 0
         with tqdm(total=total, desc=f"convert {name}", unit="frame", disable=not progress) as bar:
             for frame in _merged_frames(seq):
+                bar.update(1)
                 if writer.exists(name, frame.camera, frame.timestamp_ns):
                     skipped += 1
-                else:
-                    writer.write(name, frame.camera, frame.timestamp_ns, frame.load())
-                    written += 1
-                bar.update(1)
+                    continue
+                try:
+                    image = frame.load()
+                except ImageDecodeError as err:  # one damaged message must not stop a long conversion
+                    undecodable += 1
+                    log.warning("%s; not written (a gap in the output)", err)
+                    continue
+                writer.write(name, frame.camera, frame.timestamp_ns, image)
+                written += 1
         log.info("sequence %s: %d frames written, %d already there", name, written, skipped)
+        if undecodable:
+            log.warning("sequence %s: %d frame(s) could not be decoded and are gaps in %s (see above)",
+                        name, undecodable, out)
     return Path(out)
 
 

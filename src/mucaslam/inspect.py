@@ -9,34 +9,60 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from mucaslam.errors import ImageDecodeError
 from mucaslam.sources.options import add_source_arguments, source_from_args
 from mucaslam.sources.sync import SyncConfig
-from mucaslam.types import Dataset, Image, Sequence
+from mucaslam.types import Dataset, FrameRef, Image, Sequence
 
 log = logging.getLogger(__name__)
 
 
-def contact_sheet(sequence: Sequence, columns: int = 8, thumb_width: int = 200) -> Image:
-    """``(rows*h, columns*w, 3)`` mosaic: one row per camera, evenly spaced frames; gaps are dark grey."""
-    rows = []
+def _pick_frames(sequence: Sequence, columns: int) -> dict[str, dict[int, FrameRef]]:
+    """Evenly spaced frames of every camera, gathered in ONE pass over the source (bags are read once)."""
+    from mucaslam.sources.sync import _merged_frames
+
+    wanted = {}
     for cam in sequence.rig.names:
         n = sequence.frame_count(cam)
+        wanted[cam] = {int(v) for v in np.linspace(0, n - 1, columns).round()} if n else set()
+    picked: dict[str, dict[int, FrameRef]] = {cam: {} for cam in sequence.rig.names}
+    remaining = sum(len(w) for w in wanted.values())
+    if remaining == 0:
+        return picked
+    for frame in _merged_frames(sequence):
+        if frame.index in wanted.get(frame.camera, ()) and frame.index not in picked[frame.camera]:
+            picked[frame.camera][frame.index] = frame
+            remaining -= 1
+            if remaining == 0:
+                break
+    return picked
+
+
+def contact_sheet(sequence: Sequence, columns: int = 8, thumb_width: int = 200) -> Image:
+    """``(rows*h, columns*w, 3)`` mosaic: one row per camera, evenly spaced frames.
+
+    A camera without frames is a dark grey row; a frame that cannot be decoded is a red tile (and a
+    counted warning), so one bad message does not hide the rest of the recording.
+    """
+    picked = _pick_frames(sequence, columns)
+    rows = []
+    bad = 0
+    for cam in sequence.rig.names:
         cam_info = sequence.rig.camera(cam)
         th = max(1, round(thumb_width * cam_info.height / cam_info.width))
         tiles = []
-        picks = [int(v) for v in np.linspace(0, n - 1, columns).round()] if n else []
-        frames = {}
-        if n:
-            wanted = set(int(p) for p in picks)
-            for f in sequence.frames(cam):
-                if f.index in wanted:
-                    frames[f.index] = f
-                if f.index >= max(wanted):
-                    break
+        frames = [picked[cam][i] for i in sorted(picked[cam])]
         for k in range(columns):
             tile = np.full((th, thumb_width, 3), 40, np.uint8)
-            if n:
-                img = frames[picks[k]].load()
+            if frames:
+                frame = frames[min(len(frames) - 1, round(k * (len(frames) - 1) / max(1, columns - 1)))]
+                try:
+                    img = frame.load()
+                except ImageDecodeError as err:
+                    bad += 1
+                    log.warning("contact sheet: %s", err)
+                    img = np.zeros((th, thumb_width, 3), np.uint8)
+                    img[:, :, 2] = 200
                 if img.ndim == 2:
                     img = np.asarray(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR), np.uint8)
                 tile = np.asarray(cv2.resize(img, (thumb_width, th), interpolation=cv2.INTER_AREA), np.uint8)
@@ -45,6 +71,8 @@ def contact_sheet(sequence: Sequence, columns: int = 8, thumb_width: int = 200) 
         cv2.putText(row, cam, (6, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (0, 0, 0), 3, cv2.LINE_AA)
         cv2.putText(row, cam, (6, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (0, 255, 255), 1, cv2.LINE_AA)
         rows.append(row)
+    if bad:
+        log.warning("contact sheet of %s: %d frame(s) could not be decoded (red tiles)", sequence.name, bad)
     return np.concatenate(rows, axis=0)
 
 

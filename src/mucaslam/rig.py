@@ -190,7 +190,8 @@ def save_kalibr(rig: Rig, path: Path) -> Path:
         entry: dict[str, Any] = {
             "camera_model": "pinhole",
             "intrinsics": [c.fx, c.fy, c.cx, c.cy],
-            "distortion_model": c.distortion_model.value if c.distortion_model is not DistortionModel.NONE else "radtan",
+            # Kalibr has no "none": zero radtan coefficients are the same lens
+            "distortion_model": "radtan" if c.distortion_model is DistortionModel.NONE else c.distortion_model.value,
             "distortion_coeffs": list(c.distortion) or [0.0, 0.0, 0.0, 0.0],
             "resolution": [c.width, c.height],
             "T_cam_imu": np.linalg.inv(c.pose).round(12).tolist(),
