@@ -184,14 +184,14 @@ class BrightestCamera:
     def __init__(self) -> None:
         self.calls = 0
 
-    def choose(self, frameset: FrameSet, timestamp_ns: int = 0, index: int = 0) -> Choice:
+    def choose(self, frames: FrameSet, *, timestamp_ns: int | None = None, index: int | None = None) -> Choice:
         self.calls += 1
         scores = []
-        for cam, ref in frameset.frames.items():
+        for cam, ref in frames.frames.items():
             scores.append(Score(cam, float(ref.load().mean()) if ref is not None else float("nan")))
         usable = [s for s in scores if s.score == s.score]
         chosen = (max(usable, key=lambda s: s.score).camera,) if usable else ()
-        return Choice(index, timestamp_ns, chosen, tuple(scores))
+        return Choice(index or 0, timestamp_ns or 0, chosen, tuple(scores))
 
     def reset(self) -> None:
         self.calls = 0

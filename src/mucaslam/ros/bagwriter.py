@@ -1,0 +1,304 @@
+"""Write camera streams — above all the selected stream — to ROS 1 and ROS 2 bags with ``rosbags``.
+
+ROS 1 bags use the ROS 1 Noetic type store, so connection md5sums and message definitions are those of
+Debian's ``sensor_msgs``/``std_msgs``: ``rosbag info``, ``rosbag play`` and every ROS 1 node accept them.
+ROS 2 bags (``sqlite3`` or ``mcap`` storage) use the Humble type store (CDR). Bags are written under a
+temporary name and renamed when complete, so an interrupted run leaves no half bag behind.
+
+The selected stream (:func:`write_selection_bag`, ``mucaslam select --bag-out``) holds, per frame set,
+the chosen camera's image on ``/mucaslam/image_raw`` (header stamp = that frame's own stamp, ``frame_id``
+= the camera name), its ``CameraInfo`` from the rig on ``/mucaslam/camera_info`` and the selection as
+JSON (``std_msgs/String``, the live node's format) on ``/mucaslam/selection`` — what the live node would
+have published. With top-k, rank ``i > 0`` goes to ``..._<i+1>`` topics.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import logging
+import math
+import os
+import shutil
+import tempfile
+from collections.abc import Iterable, Iterator, Mapping
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+
+from mucaslam.errors import RosError
+from mucaslam.ros.config import output_topic
+from mucaslam.types import Camera, Dataset, Image
+
+log = logging.getLogger(__name__)
+
+
+class BagFormat(enum.Enum):
+    ROS1 = "ros1"
+    SQLITE3 = "sqlite3"
+    MCAP = "mcap"
+
+    @classmethod
+    def for_path(cls, path: Path, fmt: BagFormat | str | None = None) -> BagFormat:
+        """Explicit format, else from the name: ``.bag`` -> ROS 1, ``.mcap`` -> ROS 2 mcap, else ROS 2 sqlite3."""
+        if fmt is not None:
+            try:
+                return fmt if isinstance(fmt, BagFormat) else BagFormat(fmt)
+            except ValueError as err:
+                raise RosError(f"unknown bag format {fmt!r}; choose one of {[f.value for f in cls]}") from err
+        suffix = Path(path).suffix.lower()
+        return cls.ROS1 if suffix == ".bag" else cls.MCAP if suffix == ".mcap" else cls.SQLITE3
+
+
+class BagSink:
+    """Typed messages into one bag: images (raw or compressed), CameraInfo, strings.
+
+    ``with BagSink(path, BagFormat.ROS1) as bag: bag.image("/cam0/image_raw", t, img, "cam0")``.
+    Messages must be written in non-decreasing bag time per topic (``rosbag play`` replays in that order).
+    """
+
+    def __init__(self, path: Path, fmt: BagFormat | str | None = None) -> None:
+        from rosbags.typesys import Stores, get_typestore
+
+        self.path = Path(path)
+        self.format = BagFormat.for_path(self.path, fmt)
+        self.ros1 = self.format is BagFormat.ROS1
+        self.store = get_typestore(Stores.ROS1_NOETIC if self.ros1 else Stores.ROS2_HUMBLE)
+        self.types = self.store.types
+        if self.path.exists():
+            raise RosError(f"bag {self.path} already exists; delete it or choose another name")
+        self._tmpdir = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", dir=self.path.parent or Path(".")))
+        self._tmp = self._tmpdir / self.path.name
+        self._conns: dict[str, Any] = {}
+        self._seq: dict[str, int] = {}
+        self.counts: dict[str, int] = {}
+        if self.ros1:
+            from rosbags.rosbag1 import Writer as Writer1
+
+            self._writer: Any = Writer1(self._tmp)
+        else:
+            from rosbags.rosbag2 import StoragePlugin
+            from rosbags.rosbag2 import Writer as Writer2
+
+            plugin = StoragePlugin.MCAP if self.format is BagFormat.MCAP else StoragePlugin.SQLITE3
+            self._writer = Writer2(self._tmp, version=9, storage_plugin=plugin)
+        self._writer.open()
+
+    def __enter__(self) -> BagSink:
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, err: BaseException | None, tb: TracebackType | None) -> None:
+        if kind is None:
+            self.close()
+        else:
+            self.abort()
+
+    def close(self) -> Path:
+        """Finish the bag and move it into place."""
+        self._writer.close()
+        os.replace(self._tmp, self.path)
+        shutil.rmtree(self._tmpdir, ignore_errors=True)
+        return self.path
+
+    def abort(self) -> None:
+        try:
+            self._writer.close()
+        finally:
+            shutil.rmtree(self._tmpdir, ignore_errors=True)
+
+    def _header(self, topic: str, stamp_ns: int, frame_id: str) -> Any:
+        t = self.types["builtin_interfaces/msg/Time"](sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)
+        header = self.types["std_msgs/msg/Header"]
+        if self.ros1:
+            seq = self._seq.get(topic, 0)
+            self._seq[topic] = seq + 1
+            return header(seq=seq, stamp=t, frame_id=frame_id)
+        return header(stamp=t, frame_id=frame_id)
+
+    def write(self, topic: str, msgtype: str, bag_time_ns: int, msg: Any) -> None:
+        conn = self._conns.get(topic)
+        if conn is None:
+            conn = self._conns[topic] = self._writer.add_connection(topic, msgtype, typestore=self.store)
+        data = self.store.serialize_ros1(msg, msgtype) if self.ros1 else self.store.serialize_cdr(msg, msgtype)
+        self._writer.write(conn, int(bag_time_ns), data)
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def image(
+        self,
+        topic: str,
+        stamp_ns: int,
+        img: Image,
+        frame_id: str,
+        bag_time_ns: int | None = None,
+        compressed: str | None = None,
+    ) -> None:
+        """``(H, W)`` grey -> mono8, ``(H, W, 3)`` BGR -> bgr8; ``compressed="jpeg"|"png"`` -> CompressedImage."""
+        header = self._header(topic, stamp_ns, frame_id)
+        when = stamp_ns if bag_time_ns is None else bag_time_ns
+        if compressed:
+            import cv2
+
+            ok, buf = cv2.imencode(".jpg" if compressed == "jpeg" else ".png", img)
+            if not ok:
+                raise RosError(f"cannot encode a {img.shape} image as {compressed} for {topic}")
+            msg = self.types["sensor_msgs/msg/CompressedImage"](header=header, format=compressed, data=buf.ravel())
+            self.write(topic, "sensor_msgs/msg/CompressedImage", when, msg)
+            return
+        px = np.ascontiguousarray(img)
+        if px.dtype != np.uint8 or px.ndim not in (2, 3) or (px.ndim == 3 and px.shape[2] != 3):
+            raise RosError(f"{topic}: expected a uint8 (H, W) or (H, W, 3) image, got {px.dtype} {px.shape}")
+        msg = self.types["sensor_msgs/msg/Image"](
+            header=header,
+            height=px.shape[0],
+            width=px.shape[1],
+            encoding="mono8" if px.ndim == 2 else "bgr8",
+            is_bigendian=0,
+            step=int(px.strides[0]),
+            data=px.reshape(-1),
+        )
+        self.write(topic, "sensor_msgs/msg/Image", when, msg)
+
+    def camera_info(
+        self, topic: str, stamp_ns: int, camera: Camera, frame_id: str, bag_time_ns: int | None = None
+    ) -> None:
+        """The rig camera as ``sensor_msgs/CameraInfo`` (plumb_bob / equidistant, no rectification)."""
+        k = np.array([camera.fx, 0, camera.cx, 0, camera.fy, camera.cy, 0, 0, 1], np.float64)
+        p = np.array([camera.fx, 0, camera.cx, 0, 0, camera.fy, camera.cy, 0, 0, 0, 1, 0], np.float64)
+        d = np.array(camera.distortion or (0.0,) * 5, np.float64)
+        model = "equidistant" if camera.distortion_model.value == "equidistant" else "plumb_bob"
+        roi = self.types["sensor_msgs/msg/RegionOfInterest"](
+            x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+        )
+        fields = dict(
+            header=self._header(topic, stamp_ns, frame_id),
+            height=camera.height,
+            width=camera.width,
+            distortion_model=model,
+            binning_x=0,
+            binning_y=0,
+            roi=roi,
+        )
+        info_cls = self.types["sensor_msgs/msg/CameraInfo"]
+        if self.ros1:
+            msg = info_cls(D=d, K=k, R=np.eye(3).ravel(), P=p, **fields)
+        else:
+            msg = info_cls(d=d, k=k, r=np.eye(3).ravel(), p=p, **fields)
+        when = stamp_ns if bag_time_ns is None else bag_time_ns
+        self.write(topic, "sensor_msgs/msg/CameraInfo", when, msg)
+
+    def string(self, topic: str, bag_time_ns: int, text: str) -> None:
+        self.write(topic, "std_msgs/msg/String", bag_time_ns, self.types["std_msgs/msg/String"](data=text))
+
+
+def _choice_rows(choices: Path) -> Iterator[tuple[str, int, int, list[dict[str, Any]]]]:
+    """``(sequence, index, timestamp_ns, rows)`` per frame set of a ``mucaslam select`` Parquet file."""
+    import pyarrow.parquet as pq
+
+    try:
+        table = pq.read_table(choices)
+    except (OSError, ValueError) as err:
+        raise RosError(f"cannot read choices file {choices}: {err}") from err
+    groups: dict[tuple[str, int], list[dict[str, Any]]] = {}
+    for row in table.to_pylist():
+        groups.setdefault((str(row["sequence"]), int(row["index"])), []).append(row)
+    for (seq, index), rows in sorted(groups.items()):
+        yield seq, index, int(rows[0]["timestamp_ns"]), rows
+
+
+def selection_body(index: int, stamp_ns: int, rows: list[dict[str, Any]], policy: str = "") -> dict[str, Any]:
+    """The live node's selection JSON for one frame set of the choices table."""
+    ranked = sorted((r for r in rows if r["chosen"]), key=lambda r: (int(r["rank"]) or 10**6, str(r["camera"])))
+
+    def finite(v: Any) -> float | None:
+        return float(v) if v is not None and math.isfinite(float(v)) else None
+
+    return {
+        "index": index,
+        "stamp_ns": stamp_ns,
+        "chosen": [str(r["camera"]) for r in ranked],
+        "scores": {str(r["camera"]): finite(r["score"]) for r in rows},
+        "probabilities": {str(r["camera"]): finite(r["probability"]) for r in rows},
+        "present": [str(r["camera"]) for r in rows if r["present"]],
+        "policy": policy,
+    }
+
+
+def write_selection_bag(
+    dataset: Dataset,
+    choices: Path,
+    out: Path,
+    fmt: BagFormat | str | None = None,
+    sequence: str | None = None,
+    image_topic: str = "/mucaslam/image_raw",
+    info_topic: str = "/mucaslam/camera_info",
+    selection_topic: str = "/mucaslam/selection",
+    max_streams: int = 8,
+) -> Path:
+    """The selected stream of one sequence (default: the only one) as a bag; returns its path."""
+    policy = ""
+    try:
+        import pyarrow.parquet as pq
+
+        meta = json.loads((pq.read_schema(choices).metadata or {}).get(b"mucaslam.select.config", b"{}"))
+        policy = str(meta.get("policy", ""))
+    except (OSError, ValueError):
+        pass
+    rows_by_set = [r for r in _choice_rows(Path(choices)) if sequence is None or r[0] == sequence]
+    seqs = sorted({r[0] for r in rows_by_set})
+    if not seqs:
+        raise RosError(f"{choices} holds no frame sets" + (f" of sequence {sequence!r}" if sequence else ""))
+    if len(seqs) > 1:
+        raise RosError(f"{choices} holds sequences {seqs}; a bag holds one: pass sequence=... (--bag-sequence)")
+    seq = dataset.sequence(seqs[0])
+    frames = {fs.index: fs for fs in seq.framesets()}
+    n_written = 0
+    with BagSink(Path(out), fmt) as bag:
+        for _, index, stamp, rows in rows_by_set:
+            body = selection_body(index, stamp, rows, policy)
+            fs = frames.get(index)
+            if fs is None or fs.timestamp_ns != stamp:
+                raise RosError(
+                    f"frame set {index} at {stamp} ns of {choices} is not in {seqs[0]} of the dataset "
+                    "(was it selected from another dataset or sync setting?)"
+                )
+            for rank, cam in enumerate(body["chosen"][:max_streams]):
+                ref = fs.frames.get(cam)
+                if ref is None:
+                    continue
+                img = ref.load()
+                bag.image(output_topic(image_topic, rank), ref.timestamp_ns, img, cam, bag_time_ns=stamp)
+                bag.camera_info(
+                    output_topic(info_topic, rank), ref.timestamp_ns, dataset.rig.camera(cam), cam, bag_time_ns=stamp
+                )
+            bag.string(selection_topic, stamp, json.dumps(body))
+            n_written += 1
+    log.info("wrote %d frame sets of %s to %s (%s)", n_written, seqs[0], out, BagFormat.for_path(Path(out), fmt).value)
+    return Path(out)
+
+
+def write_camera_bag(
+    path: Path,
+    sets: Iterable[Mapping[str, tuple[int, Image] | None]],
+    rig_cameras: Mapping[str, Camera],
+    fmt: BagFormat | str | None = None,
+    compressed: Mapping[str, str] | None = None,
+    receive_delay_ns: int = 2_000_000,
+) -> Path:
+    """Per-camera image + CameraInfo topics (``/<cam>/image_raw[/compressed]``, ``/<cam>/camera_info``).
+
+    ``sets`` yields, per frame set, ``camera -> (stamp_ns, image)`` or None for a frame that is missing.
+    """
+    compressed = dict(compressed or {})
+    with BagSink(Path(path), fmt) as bag:
+        for frames in sets:
+            for cam, item in frames.items():
+                if item is None:
+                    continue
+                stamp, img = item
+                when = stamp + receive_delay_ns
+                topic = f"/{cam}/image_raw" + ("/compressed" if cam in compressed else "")
+                bag.camera_info(f"/{cam}/camera_info", stamp, rig_cameras[cam], cam, bag_time_ns=when)
+                bag.image(topic, stamp, img, cam, bag_time_ns=when, compressed=compressed.get(cam))
+    return Path(path)

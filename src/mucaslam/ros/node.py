@@ -1,0 +1,335 @@
+"""The live ROS 1 node: N camera topics in, the best camera's image + CameraInfo out (``mucaslam ros1``).
+
+Run it as ``mucaslam ros1 --image-topics /cam0/image_raw ...``, with ``rosrun mucaslam mucaslam_node``
+or from a launch file (``mucaslam.launch`` wires it in front of an ORB-SLAM monocular node). Parameters come
+from the parameter server (``~image_topics``, ``~policy``, ``~k``, ``~tolerance_ms``, ... see
+:mod:`mucaslam.ros.config`); command-line options override them.
+
+Threads: rospy calls each subscriber's callback in its own thread; callbacks only hand messages to the
+:class:`~mucaslam.ros.core.LiveSynchronizer` (cheap). One worker thread takes released sets from a
+drop-oldest queue, decodes only what the selector needs, scores, and publishes. The chosen image is the
+original message re-published (header, stamp and encoding untouched); CompressedImage input is decoded
+and published as a raw ``sensor_msgs/Image``.
+
+The selection message is a ``std_msgs/String`` holding JSON (chosen cameras, every score, per-camera
+stamps, latency): a custom message would need a catkin build and message generation on every machine
+that reads it (and a registered type in every bag reader), which a pip-installed package cannot give.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import logging
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from mucaslam._extras import require
+from mucaslam.config import add_arguments, to_jsonable
+from mucaslam.errors import MucaslamError, RosError
+from mucaslam.policy import PolicyConfig
+from mucaslam.ros.config import (
+    NodeConfig,
+    ResolvedConfig,
+    is_compressed,
+    output_topic,
+    parameter_names,
+    resolve,
+)
+from mucaslam.ros.core import (
+    DropOldestQueue,
+    LiveSyncConfig,
+    LiveSynchronizer,
+    Received,
+    Selection,
+    SetSelector,
+    SyncedSet,
+    select_set,
+)
+from mucaslam.ros.stats import NodeStats
+from mucaslam.types import Image
+
+log = logging.getLogger(__name__)
+
+
+def _ros() -> Any:
+    return require("rospy", "ros", "the ROS 1 node (apt-get install python3-rospy; scripts/link-ros.sh)")
+
+
+def make_selector(cfg: ResolvedConfig, cameras: tuple[str, ...]) -> SetSelector:
+    """The injected factory (``MODULE:FUNCTION``) or the real Selector with the chosen model and policy."""
+    factory = cfg.node.selector_factory
+    if factory:
+        mod_name, sep, fn_name = factory.partition(":")
+        if not sep:
+            raise RosError(f"selector_factory {factory!r} is not MODULE:FUNCTION")
+        try:
+            fn = getattr(importlib.import_module(mod_name), fn_name)
+        except (ImportError, AttributeError) as err:
+            raise RosError(f"cannot import selector_factory {factory!r}: {err}") from err
+        selector: SetSelector = fn(cfg.policy, cameras)
+        return selector
+    from mucaslam.selector import Selector
+
+    loaded: SetSelector = Selector.load(
+        cfg.node.model, backend=cfg.node.backend, policy=cfg.policy, threads=cfg.node.threads
+    )
+    return loaded
+
+
+class Ros1Node:
+    """Subscribers, the worker thread and publishers around the ROS-free core."""
+
+    def __init__(self, cfg: ResolvedConfig, selector: SetSelector) -> None:
+        rospy = _ros()
+        from sensor_msgs.msg import CameraInfo, CompressedImage
+        from sensor_msgs.msg import Image as ImageMsg
+        from std_msgs.msg import String
+
+        self.rospy = rospy
+        self.cfg = cfg
+        self.cameras = cfg.node.resolved_cameras()
+        self.selector = selector
+        self.stats = NodeStats(self.cameras)
+        self.sync: LiveSynchronizer[Any] = LiveSynchronizer(self.cameras, cfg.sync, self.stats, time.monotonic_ns())
+        self.queue: DropOldestQueue[SyncedSet[Any]] = DropOldestQueue(cfg.sync.queue_size)
+        self.infos: dict[str, Any] = {}
+        self._image_cls = ImageMsg
+        self._policy_name = cfg.policy.describe()
+        self._warned: set[str] = set()
+        n = cfg.n_outputs
+        latch = False
+        self.pub_images = [
+            rospy.Publisher(output_topic(cfg.node.output_image_topic, i), ImageMsg, queue_size=2, latch=latch)
+            for i in range(n)
+        ]
+        self.pub_infos = [
+            rospy.Publisher(output_topic(cfg.node.output_info_topic, i), CameraInfo, queue_size=2) for i in range(n)
+        ]
+        self.pub_selection = rospy.Publisher(cfg.node.selection_topic, String, queue_size=20)
+        self.pub_diag = self._diagnostics_publisher()
+        self.compressed = {c: is_compressed(t) for c, t in zip(self.cameras, cfg.node.image_topics, strict=True)}
+        buff = int(cfg.node.buff_size_mb) << 20
+        self.subs = []
+        for cam, topic, info in zip(self.cameras, cfg.node.image_topics, cfg.node.resolved_info_topics(), strict=True):
+            msg_cls = CompressedImage if self.compressed[cam] else ImageMsg
+            self.subs.append(
+                rospy.Subscriber(
+                    topic, msg_cls, self._on_image, callback_args=cam, queue_size=2, buff_size=buff, tcp_nodelay=True
+                )
+            )
+            self.subs.append(rospy.Subscriber(info, CameraInfo, self._on_info, callback_args=cam, queue_size=2))
+        self._stop = threading.Event()
+        self.worker = threading.Thread(target=self._work, name="mucaslam-select", daemon=True)
+        self._last_diag = 0
+
+    def _diagnostics_publisher(self) -> Any:
+        try:
+            from diagnostic_msgs.msg import DiagnosticArray
+        except ImportError:
+            from std_msgs.msg import String
+
+            log.warning("diagnostic_msgs not installed: diagnostics go to mucaslam/diagnostics as JSON")
+            self._diag_json = True
+            return self.rospy.Publisher("mucaslam/diagnostics", String, queue_size=2)
+        self._diag_json = False
+        return self.rospy.Publisher(self.cfg.node.diagnostics_topic, DiagnosticArray, queue_size=2)
+
+    # --- callbacks (rospy threads): cheap, never block --------------------------------------------------
+    def _on_image(self, msg: Any, cam: str) -> None:
+        now = time.monotonic_ns()
+        for synced in self.sync.add(cam, int(msg.header.stamp.to_nsec()), msg, now):
+            self._enqueue(synced)
+
+    def _on_info(self, msg: Any, cam: str) -> None:
+        self.infos[cam] = msg
+
+    def _enqueue(self, synced: SyncedSet[Any]) -> None:
+        dropped = self.queue.put(synced)
+        if dropped:
+            self.stats.on_dropped(len(dropped))
+            log.debug("selector behind: dropped %d set(s), oldest %d", len(dropped), dropped[0].index)
+
+    # --- worker -------------------------------------------------------------------------------------------
+    def start(self) -> None:
+        self.worker.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self.queue.close()
+        self.worker.join(timeout=5)
+        self.write_stats()
+
+    def _work(self) -> None:
+        while not self._stop.is_set():
+            synced = self.queue.get(timeout_s=0.05)
+            now = time.monotonic_ns()
+            if synced is None:
+                for s in self.sync.poll(now):
+                    self._enqueue(s)
+            else:
+                try:
+                    self._process(synced)
+                except MucaslamError as err:  # one bad message must not end the node
+                    self.stats.count("select_error")
+                    self._warn_once(type(err).__name__, f"set {synced.index} skipped: {err}")
+            if now - self._last_diag > self.cfg.node.diagnostics_period_s * 1e9:
+                self._last_diag = now
+                self.publish_diagnostics(now)
+
+    def _process(self, synced: SyncedSet[Any]) -> None:
+        cache: dict[str, Image] = {}
+
+        def decode(r: Received[Any]) -> Image:
+            from mucaslam.sources.rosimage import message_to_image
+
+            kind = "CompressedImage" if self.compressed[r.camera] else "Image"
+            img = message_to_image(r.payload, kind, f"ros:{r.camera}@{r.stamp_ns}")
+            cache[r.camera] = img
+            return img
+
+        sel = select_set(synced, self.selector, decode, time.monotonic_ns, self.stats)
+        self.publish(sel, cache)
+
+    def publish(self, sel: Selection[Any], decoded: dict[str, Image]) -> None:
+        String = self.pub_selection.data_class
+        for rank, cam in enumerate(sel.chosen[: len(self.pub_images)]):
+            msg = sel.payload(cam)
+            if self.compressed[cam]:
+                msg = self._to_raw(msg, decoded.get(cam))
+            self.pub_images[rank].publish(msg)
+            info = self.infos.get(cam)
+            if info is None:
+                self.stats.count("no_camera_info", cam)
+                self._warn_once(f"info-{cam}", f"no CameraInfo received for {cam} yet: image published without it")
+            else:
+                info.header.stamp = msg.header.stamp
+                self.pub_infos[rank].publish(info)
+        self.pub_selection.publish(String(data=json.dumps(sel.to_jsonable(self._policy_name))))
+
+    def _to_raw(self, msg: Any, img: Image | None) -> Any:
+        from mucaslam.sources.rosimage import message_to_image
+
+        if img is None:
+            img = message_to_image(msg, "CompressedImage", "ros:compressed")
+        out = self._image_cls()
+        out.header = msg.header
+        out.height, out.width = int(img.shape[0]), int(img.shape[1])
+        out.encoding = "mono8" if img.ndim == 2 else "bgr8"
+        out.step = int(img.strides[0])
+        out.is_bigendian = 0
+        out.data = img.tobytes()
+        return out
+
+    def publish_diagnostics(self, now_ns: int) -> None:
+        statuses = self.stats.diagnostics(now_ns, self.cfg.sync.camera_timeout_s)
+        if self._diag_json:
+            String = self.pub_diag.data_class
+            self.pub_diag.publish(String(data=json.dumps([to_jsonable(s) for s in statuses])))
+        else:
+            from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+            arr = DiagnosticArray()
+            arr.header.stamp = self.rospy.Time.now()
+            arr.status = [
+                DiagnosticStatus(
+                    level=s.level,
+                    name=s.name,
+                    message=s.message,
+                    hardware_id="mucaslam",
+                    values=[KeyValue(key=k, value=v) for k, v in s.values],
+                )
+                for s in statuses
+            ]
+            self.pub_diag.publish(arr)
+        self.write_stats(now_ns)
+
+    def write_stats(self, now_ns: int | None = None) -> None:
+        if not self.cfg.node.stats_path:
+            return
+        from pathlib import Path
+
+        from mucaslam._io import write_text_atomic
+
+        snap = self.stats.snapshot(now_ns or time.monotonic_ns())
+        snap["config"] = self.cfg.to_jsonable()
+        write_text_atomic(Path(self.cfg.node.stats_path), json.dumps(snap, indent=1))
+
+    def _warn_once(self, key: str, message: str) -> None:
+        if key not in self._warned:
+            self._warned.add(key)
+            log.warning(message)
+
+
+def read_params(rospy: Any) -> dict[str, Any]:
+    """The node's private parameters that are set (``~name``)."""
+    out = {}
+    for name in parameter_names():
+        if rospy.has_param("~" + name):
+            out[name] = rospy.get_param("~" + name)
+    return out
+
+
+def run_node(overrides: dict[str, Any], argv: Sequence[str] | None = None, node_name: str = "mucaslam") -> int:
+    """Start the node, spin until shutdown (Ctrl-C, ``rosnode kill``, master gone)."""
+    rospy = _ros()
+    import rosgraph
+
+    if not rosgraph.is_master_online():
+        raise RosError(f"no ROS master at {rosgraph.get_master_uri()}: start roscore or set ROS_MASTER_URI")
+    rospy.init_node(node_name, argv=list(argv) if argv is not None else None, disable_signals=False)
+    cfg = resolve(read_params(rospy), overrides)
+    cameras = cfg.node.resolved_cameras()
+    selector = make_selector(cfg, cameras)
+    node = Ros1Node(cfg, selector)
+    rospy.on_shutdown(node.stop)
+    node.start()
+    log.info(
+        "mucaslam node: %d cameras %s -> %s (%s)",
+        len(cameras),
+        list(cfg.node.image_topics),
+        cfg.node.output_image_topic,
+        cfg.policy.describe(),
+    )
+    rospy.spin()
+    node.stop()
+    return 0
+
+
+def add_cli(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--name", default="mucaslam", help="ROS node name (default: mucaslam)")
+    parser.add_argument(
+        "ros_args", nargs="*", metavar="NAME:=VALUE", help="ROS remappings and private parameters (_k:=2)"
+    )
+    add_arguments(parser, NodeConfig)
+    add_arguments(parser, LiveSyncConfig)
+    add_arguments(parser, PolicyConfig)
+
+
+def cli(args: argparse.Namespace) -> int:
+    overrides = {k: v for k, v in vars(args).items() if k in parameter_names()}
+    return run_node(overrides, argv=None, node_name=args.name)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry for ``rosrun``/``roslaunch``: strips ROS remapping args (``__name:=``, ``a:=b``), logs to stderr."""
+    rospy = _ros()
+    raw = list(sys.argv if argv is None else argv)
+    mine = rospy.myargv(raw)[1:]
+    parser = argparse.ArgumentParser(prog="mucaslam_node", description=__doc__.splitlines()[0])
+    parser.add_argument("--debug", action="store_true")
+    add_cli(parser)
+    args = parser.parse_args(mine)
+    from mucaslam.cli import configure_logging
+
+    configure_logging(args.debug, False)
+    try:
+        overrides = {k: v for k, v in vars(args).items() if k in parameter_names()}
+        return run_node(overrides, argv=raw, node_name=args.name)
+    except MucaslamError as err:
+        print(f"mucaslam_node: error: {err}", file=sys.stderr)
+        return 1
