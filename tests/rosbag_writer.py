@@ -23,6 +23,7 @@ class CamSpec:
     pad: int = 0  # extra bytes per row (step > width * pixel size)
     stop_after: int | None = None  # the camera stops after this many frames
     topic: str | None = None
+    zero_stamps: bool = False  # header stamps left at 0 (some drivers do that)
 
     @property
     def image_topic(self) -> str:
@@ -126,17 +127,18 @@ def write_bag(
                 continue
             stamp = T0_NS + i * period + spec.skew_ns
             bgr = source_bgr(c, i, width, height)
+            header_stamp = 0 if spec.zero_stamps else stamp
             if spec.encoding in ("jpeg", "png"):
                 ext = ".jpg" if spec.encoding == "jpeg" else ".png"
                 data = cv2.imencode(ext, bgr, [cv2.IMWRITE_JPEG_QUALITY, 95] if ext == ".jpg" else [])[1].tobytes()
                 if corrupt == (spec.name, i):
                     data = data[:20] + bytes(len(data) - 20)
-                msg: object = Compressed(header=header(stamp, i), format=spec.encoding,
+                msg: object = Compressed(header=header(header_stamp, i), format=spec.encoding,
                                          data=np.frombuffer(data, np.uint8))
                 mtype = "sensor_msgs/msg/CompressedImage"
             else:
                 data, step = _raw_pixels(spec, bgr)
-                msg = Image(header=header(stamp, i), height=height, width=width, encoding=spec.encoding,
+                msg = Image(header=header(header_stamp, i), height=height, width=width, encoding=spec.encoding,
                             is_bigendian=int(spec.bigendian), step=step, data=np.frombuffer(data, np.uint8))
                 mtype = "sensor_msgs/msg/Image"
             receive = stamp + 2_000_000 + c * 1000

@@ -183,7 +183,10 @@ def test_backwards_and_duplicate_stamps_are_repaired_and_counted(
     np.testing.assert_array_equal(frames[4].load(), expected_image(CamSpec("cam0"), 0, 4, 64, 48))
     dup = next(f for f in seq.frames("cam1") if f.index == 2)
     np.testing.assert_array_equal(dup.load(), expected_image(CamSpec("cam1"), 1, 2, 64, 48))  # the first copy
-    assert sum(1 for _ in seq.iter_all_frames()) == 16
+    order: dict[str, list[int]] = {}
+    for f in seq.iter_all_frames():
+        order.setdefault(f.camera, []).append(f.index)
+    assert order == {"cam0": list(range(8)), "cam1": list(range(8))}  # per camera in index order
     assert len(list(seq.framesets())) == 8
 
 
@@ -217,3 +220,13 @@ def test_folder_of_bags_is_one_dataset(tmp_path: Path) -> None:
     ds = open_dataset(tmp_path)
     assert sorted(ds.sequences) == ["seq1", "seq2"] and len(ds.rig) == 3
     assert all(len(s) == 4 for s in ds.sequences.values())
+
+
+def test_zero_header_stamps_fall_back_to_receive_time(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    path = write_bag(tmp_path / "zero.bag", "ros1", [CamSpec("cam0"), CamSpec("cam1", zero_stamps=True)], n_frames=4)
+    with caplog.at_level(logging.WARNING, logger="mucaslam"):
+        seq = _only_sequence(path)
+    assert "/cam1/image_raw: header stamps are zero; using the bag's receive time" in caplog.text
+    np.testing.assert_array_equal(seq.timestamps("cam1"), T0_NS + np.arange(4) * PERIOD + 2_000_000 + 1000)
+    assert [f.timestamp_ns for f in seq.frames("cam1")] == list(seq.timestamps("cam1"))
+    assert seq.sync().report.complete_sets == 4

@@ -152,25 +152,32 @@ class BagSequence(Sequence):
                 loader = functools.partial(decode_message, bytes(raw), entry.msgtype, self.ros2, origin)
                 yield FrameRef(entry.camera, stamp, i, origin, loader)
 
-    def frames(self, camera: str) -> Iterator[FrameRef]:
-        """One camera's frames in header-stamp order (out-of-order messages are held until their turn)."""
-        entry = self.index.get(camera)
-        if entry is None:
-            raise SourceError(f"bag {self.path} has no camera {camera!r}; cameras are {sorted(self.index)}")
-        if entry.in_bag_order:
-            yield from self._stream((camera,))
+    def _ordered(self, cameras: tuple[str, ...]) -> Iterator[FrameRef]:
+        """:meth:`_stream`, but each camera's frames in index order: a message that arrived early in the
+        bag (a backwards stamp) is held until the frames before it have been yielded."""
+        if all(self.index[c].in_bag_order for c in cameras if c in self.index):
+            yield from self._stream(cameras)
             return
-        pending: dict[int, FrameRef] = {}
-        nxt = 0
-        for frame in self._stream((camera,)):
-            pending[frame.index] = frame
-            while nxt in pending:
-                yield pending.pop(nxt)
-                nxt += 1
+        pending: dict[str, dict[int, FrameRef]] = {c: {} for c in cameras}
+        nxt = dict.fromkeys(cameras, 0)
+        for frame in self._stream(cameras):
+            held = pending[frame.camera]
+            held[frame.index] = frame
+            while nxt[frame.camera] in held:
+                yield held.pop(nxt[frame.camera])
+                nxt[frame.camera] += 1
+
+    def frames(self, camera: str) -> Iterator[FrameRef]:
+        """One camera's frames in header-stamp order. Each call reads the bag once: to walk all cameras,
+        use :meth:`iter_all_frames` (one pass for all)."""
+        if camera not in self.index:
+            raise SourceError(f"bag {self.path} has no camera {camera!r}; cameras are {sorted(self.index)}")
+        return self._ordered((camera,))
 
     def iter_all_frames(self) -> Iterator[FrameRef]:
-        """Every camera's frames in one pass, in bag order (what sync and convert stream from)."""
-        return self._stream(tuple(self.rig.names))
+        """Every camera's frames in ONE pass: cameras interleaved in bag order, each camera's frames in
+        index order (what sync, convert and the contact sheet stream from)."""
+        return self._ordered(tuple(self.rig.names))
 
 
 @dataclass

@@ -207,6 +207,12 @@ def sync_sequence(sequence: Sequence, config: SyncConfig | None = None) -> SyncR
     return synchronise({c: sequence.timestamps(c) for c in sequence.rig.names}, config)
 
 
+def all_frames(sequence: Sequence) -> Iterator[FrameRef]:
+    """Every frame of every camera, in one pass over the source when it offers ``iter_all_frames``
+    (bags, videos); else the cameras' streams merged by time. Each camera's frames come in index order."""
+    return _merged_frames(sequence)
+
+
 def _merged_frames(sequence: Sequence) -> Iterator[FrameRef]:
     merged = getattr(sequence, "iter_all_frames", None)
     if callable(merged):
