@@ -1,0 +1,17 @@
+"""Synthetic multi-camera indoor datasets with ground truth (headless OpenGL on the CPU).
+
+``run(SynthConfig(out=..., preset=Preset.DEMO))`` renders ``seq1..seq3`` into the folder layout;
+see :mod:`mucaslam.synth.runner`. moderngl and scikit-image (the ``synth`` extra) are imported lazily.
+"""
+
+from mucaslam.synth.presets import Preset, SynthConfig
+
+
+def run(config: SynthConfig):  # type: ignore[no-untyped-def]
+    """Render ``config``; see :func:`mucaslam.synth.runner.run`."""
+    from mucaslam.synth.runner import run as _run
+
+    return _run(config)
+
+
+__all__ = ["Preset", "SynthConfig", "run"]

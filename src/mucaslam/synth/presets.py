@@ -1,0 +1,92 @@
+"""The synth configuration and its presets (``paper``, ``demo``, ``test``).
+
+Every preset writes ``seq1``, ``seq2``, ``seq3``. ``seq2`` and ``seq3`` drive through the same building
+(training: they overlap in space); ``seq1`` drives through another building placed 300 m away
+(validation: it never crosses them).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from pathlib import Path
+
+from mucaslam.config import opt
+from mucaslam.errors import SynthError
+
+
+class Preset(enum.Enum):
+    PAPER = "paper"
+    DEMO = "demo"
+    TEST = "test"
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """What to render; ``None`` fields take the preset's value."""
+
+    out: Path = opt(Path("data/demo"), "output dataset folder", cli=False)
+    preset: Preset = opt(Preset.DEMO, "paper: 3 long sequences; demo: ~2 min to render; test: seconds")
+    seed: int = opt(0, "seed of worlds, routes and sensor noise (same seed, same images)")
+    rig: Path | None = opt(None, "rig.yaml or Kalibr camchain to render (default: the paper's 6-camera rig)")
+    frames: int | None = opt(None, "frames per sequence (default: the preset's)")
+    workers: int = opt(0, "render processes, each with its own EGL context (0: one per CPU core)")
+    motion_blur: bool | None = opt(None, "render sub-frames over the exposure time when the image moves")
+    max_subframes: int = opt(4, "most sub-frames per image for motion blur")
+    rolling_shutter_ms: float | None = opt(None, "row readout time (0: global shutter)")
+    movers: bool = opt(True, "people-sized boxes walking through corridors and the hall")
+    msaa: int = opt(4, "multisample anti-aliasing samples")
+    depth: bool = opt(False, "also write 16-bit depth PNGs in millimetres to <seq>/depth/<cam>/")
+    chunk: int = opt(40, "frames per work unit (resume granularity)")
+    progress: bool = opt(True, "show a progress bar")
+
+
+@dataclass(frozen=True)
+class SequenceSpec:
+    """One sequence: which building (``world_seed``, ``origin``), which way round, which time window."""
+
+    name: str
+    world_seed: int
+    origin: tuple[float, float]
+    route_seed: int
+    reverse: bool
+    start_s: float
+    frames: int
+    rooms_per_side: int
+
+
+@dataclass(frozen=True)
+class Resolved:
+    """A :class:`SynthConfig` with the preset's choices filled in."""
+
+    sequences: tuple[SequenceSpec, ...]
+    motion_blur: bool
+    rolling_shutter_ms: float
+
+
+_DEFAULTS = {
+    # frames, rooms per side, start offsets per sequence (s), motion blur, rolling shutter (ms)
+    Preset.PAPER: (3000, 5, (3.0, 3.0, 3.0), True, 0.0),
+    Preset.DEMO: (200, 4, (30.0, 12.0, 40.0), True, 0.0),
+    Preset.TEST: (10, 2, (5.0, 5.0, 9.0), False, 0.0),
+}
+
+
+def resolve(config: SynthConfig) -> Resolved:
+    """Sequence specs and effect switches for ``config`` (deterministic in ``config.seed``)."""
+    frames, rooms, starts, blur, rs = _DEFAULTS[config.preset]
+    n = config.frames if config.frames is not None else frames
+    if n < 2:
+        raise SynthError(f"--frames {n}: need at least 2 frames per sequence (labels match consecutive frames)")
+    s = config.seed * 1000
+    building_a, building_b = s + 11, s + 23
+    seqs = (
+        SequenceSpec("seq1", building_a, (0.0, 300.0), s + 1, False, starts[0], n, rooms),
+        SequenceSpec("seq2", building_b, (0.0, 0.0), s + 2, False, starts[1], n, rooms),
+        SequenceSpec("seq3", building_b, (0.0, 0.0), s + 3, True, starts[2], n, rooms),
+    )
+    return Resolved(
+        seqs,
+        blur if config.motion_blur is None else config.motion_blur,
+        rs if config.rolling_shutter_ms is None else float(config.rolling_shutter_ms),
+    )

@@ -1,0 +1,213 @@
+"""``run(config) -> Path``: render a preset into the folder layout, in parallel, resuming finished frames.
+
+Work units are ``(sequence, camera, chunk of frames)``; each worker process keeps one EGL context. A
+frame's pixels depend only on the seed, the sequence, the camera and the frame index (auto-exposure looks
+at a fixed window of earlier frames, noise is seeded per frame), so the number of workers, the chunk size
+and interrupted runs do not change the images.
+
+Output: ``<out>/rig.yaml``, ``<out>/synth.json`` (resolved config), ``<out>/seqN/camK/<timestamp_ns>.png``
+(grey uint8), ``<out>/seqN/groundtruth_body.txt`` (T_world_body) and ``groundtruth_camK.txt``
+(T_world_cam), TUM format; with ``depth``: ``<out>/seqN/depth/camK/<timestamp_ns>.png`` (uint16 mm).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+import multiprocessing as mp
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from tqdm import tqdm
+
+from mucaslam._io import write_text_atomic
+from mucaslam.config import to_jsonable
+from mucaslam.errors import MucaslamError, SynthError
+from mucaslam.poses import write_tum
+from mucaslam.rig import default_rig, load_rig
+from mucaslam.sources.folder import FolderWriter
+from mucaslam.sources.images import write_png
+from mucaslam.synth.presets import Resolved, SynthConfig, resolve
+from mucaslam.synth.render import Renderer
+from mucaslam.synth.scene import Scene, build_scene, frame_views, invert, render_depth_mm, rig_rate
+from mucaslam.synth.sensor import AE_WINDOW, auto_exposure, develop, meter_value, noise_bank
+from mucaslam.synth.textures import texture_array
+from mucaslam.types import Rig
+
+F32 = NDArray[np.float32]
+
+log = logging.getLogger(__name__)
+CONFIG_FILE = "synth.json"
+
+
+@dataclass(frozen=True)
+class Task:
+    seq_index: int
+    cam_index: int
+    start: int
+    stop: int
+
+
+@dataclass(frozen=True)
+class Job:
+    """Everything a worker needs (picklable)."""
+
+    config: SynthConfig
+    resolved: Resolved
+    rig: Rig
+
+
+_STATE: dict[str, Any] = {}
+
+
+def _renderer(job: Job, width: int, height: int) -> Renderer:
+    key = (width, height, job.config.msaa, job.config.seed)
+    if _STATE.get("key") != key:
+        if "renderer" in _STATE:
+            _STATE["renderer"].release()
+        _STATE["renderer"] = Renderer(width, height, texture_array(job.config.seed), samples=job.config.msaa)
+        _STATE["key"] = key
+    renderer: Renderer = _STATE["renderer"]
+    return renderer
+
+
+def _frame_path(out: Path, seq: str, cam: str, stamp: int, depth: bool = False) -> Path:
+    return out / seq / "depth" / cam / f"{stamp}.png" if depth else out / seq / cam / f"{stamp}.png"
+
+
+def render_task(job: Job, task: Task) -> int:
+    """Render the missing frames of one work unit; returns how many images were written."""
+    spec = job.resolved.sequences[task.seq_index]
+    camera = job.rig.cameras[task.cam_index]
+    scene = build_scene(spec, rig_rate(job.rig))
+    out = job.config.out
+    todo = [i for i in range(task.start, task.stop)
+            if not _frame_path(out, spec.name, camera.name, scene.timestamp(i)).exists()
+            or (job.config.depth and not _frame_path(out, spec.name, camera.name, scene.timestamp(i), True).exists())]
+    if not todo:
+        return 0
+    renderer = _renderer(job, camera.width, camera.height)
+    renderer.set_world((spec.world_seed, spec.rooms_per_side, spec.origin), scene.world.triangles)
+    noise = noise_bank(camera.width, camera.height, job.config.seed)
+    T_bc = camera.pose
+    todo_set = set(todo)
+    meters: list[float] = []
+    written = 0
+    for i in range(max(0, task.start - AE_WINDOW + 1), task.stop):
+        t = scene.time(i)
+        movers = scene.movers_at(t, job.config.movers)
+        view = invert(scene.body_pose(t) @ T_bc)
+        meters.append(meter_value(renderer.render_meter(camera, view, movers)))
+        if i not in todo_set:
+            continue
+        exposure = auto_exposure(meters)
+        views, sub_times = frame_views(scene, camera, t, exposure, job.resolved.motion_blur,
+                                       job.config.max_subframes, job.resolved.rolling_shutter_ms)
+        radiance = renderer.render(camera, views, functools.partial(_movers, scene, sub_times, job.config.movers),
+                                   n_sub=len(sub_times))
+        rng = np.random.default_rng([job.config.seed, task.seq_index, task.cam_index, i])
+        image = develop(radiance, exposure, rng, noise)
+        stamp = scene.timestamp(i)
+        write_png(_frame_path(out, spec.name, camera.name, stamp), image)
+        if job.config.depth:
+            write_png(_frame_path(out, spec.name, camera.name, stamp, True),
+                      render_depth_mm(renderer, camera, view, movers))  # type: ignore[arg-type]
+        written += 1
+    return written
+
+
+def _movers(scene: Scene, times: list[float], enabled: bool, k: int) -> F32 | None:
+    return scene.movers_at(times[k], enabled)
+
+
+def _init_worker(threads: int) -> None:
+    os.environ["LP_NUM_THREADS"] = str(threads)
+
+
+def _tasks(job: Job) -> list[Task]:
+    tasks = []
+    chunk = max(1, job.config.chunk)
+    for si, spec in enumerate(job.resolved.sequences):
+        for ci in range(len(job.rig.cameras)):
+            tasks += [Task(si, ci, s, min(spec.frames, s + chunk)) for s in range(0, spec.frames, chunk)]
+    return tasks
+
+
+def _missing(job: Job, task: Task, scene: Scene) -> int:
+    spec = job.resolved.sequences[task.seq_index]
+    cam = job.rig.cameras[task.cam_index].name
+    return sum(not _frame_path(job.config.out, spec.name, cam, scene.timestamp(i)).exists()
+               for i in range(task.start, task.stop))
+
+
+def write_groundtruth(out: Path, scene: Scene, rig: Rig) -> None:
+    """``groundtruth_body.txt`` (T_world_body) and ``groundtruth_<cam>.txt`` (T_world_cam) at frame times."""
+    n = scene.spec.frames
+    stamps = np.array([scene.timestamp(i) for i in range(n)], dtype=np.int64)
+    body = np.stack([scene.body_pose(scene.time(i)) for i in range(n)])
+    seq_dir = out / scene.spec.name
+    write_tum(seq_dir / "groundtruth_body.txt", stamps, body)
+    for cam in rig.cameras:
+        write_tum(seq_dir / f"groundtruth_{cam.name}.txt", stamps, body @ cam.pose)
+
+
+def _rig(config: SynthConfig) -> Rig:
+    return load_rig(config.rig) if config.rig is not None else default_rig()
+
+
+def run(config: SynthConfig) -> Path:
+    """Render ``config`` into ``config.out``; frames already on disk are kept (a rerun resumes)."""
+    rig = _rig(config)
+    resolved = resolve(config)
+    job = Job(config, resolved, rig)
+    out = Path(config.out)
+    FolderWriter(out, rig)
+    write_text_atomic(out / CONFIG_FILE, json.dumps({"config": to_jsonable(config), "resolved": to_jsonable(resolved)},
+                                                    indent=2, sort_keys=True))
+    rate = rig_rate(rig)
+    scenes = [build_scene(spec, rate) for spec in resolved.sequences]
+    for scene in scenes:
+        write_groundtruth(out, scene, rig)
+    tasks = [t for t in _tasks(job) if config.depth or _missing(job, t, scenes[t.seq_index]) > 0]
+    total = sum(t.stop - t.start for t in _tasks(job))
+    todo = sum(_missing(job, t, scenes[t.seq_index]) for t in tasks)
+    workers = min(config.workers or (os.cpu_count() or 1), max(1, len(tasks)))
+    log.info("synth %s: %d sequences x %d cameras, %d images, %d to render with %d worker(s)",
+             config.preset.value, len(scenes), len(rig.cameras), total, todo, workers)
+    start = time.perf_counter()
+    written = 0
+    with tqdm(total=todo, desc=f"synth {config.preset.value}", unit="img", disable=not config.progress) as bar:
+        if workers <= 1 or len(tasks) <= 1:
+            for task in tasks:
+                n = render_task(job, task)
+                written += n
+                bar.update(n)
+        else:
+            threads = max(1, (os.cpu_count() or 1) // workers)
+            ctx = mp.get_context("spawn")  # EGL contexts and forked GL state do not mix
+            with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(threads,)) as pool:
+                futures = [pool.submit(render_task, job, t) for t in tasks]
+                try:
+                    for fut in as_completed(futures):
+                        n = fut.result()
+                        written += n
+                        bar.update(n)
+                except MucaslamError:
+                    raise
+                except Exception as err:
+                    raise SynthError(f"a render worker failed: {type(err).__name__}: {err}") from err
+    elapsed = time.perf_counter() - start
+    if written:
+        log.info("synth: %d images in %.1f s = %.1f images/s (%.2f frame sets/s of %d cameras) -> %s",
+                 written, elapsed, written / elapsed, written / elapsed / len(rig.cameras), len(rig.cameras), out)
+    else:
+        log.info("synth: nothing to render, %s is complete", out)
+    return out
+

@@ -1,0 +1,313 @@
+"""Indoor worlds from a seed: a corridor with rooms on both sides and a hall at its end.
+
+World frame: x, y on the floor, z up, metres. Geometry is a flat list of textured triangles,
+``(N, 7)`` float32 rows ``x y z u v layer light``; ``light`` is the radiance scale of the surface (room
+lights on ~1, off ~0.1, windows emissive > 1). Obstacles stay in a 0.9 m strip along the walls and the
+robot's waypoints keep 1.2 m inside, so straight segments between waypoints never hit anything.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mucaslam.synth.textures import N_POSTERS, Tex
+
+F32 = NDArray[np.float32]
+WALL_H = 2.6
+STRIP = 0.9  # obstacles live within this distance of a wall
+INSET = 1.2  # waypoints keep this far from room walls
+HALL_LOOP = 2.0  # the hall route is the rectangle this far inside the hall walls
+HALL_CORE = 3.2  # hall pillars stand inside the rectangle this far inside the walls
+
+
+@dataclass(frozen=True)
+class Room:
+    """An axis-aligned room ``[x0, x1] x [y0, y1]``; ``door`` is the doorway centre on the corridor wall."""
+
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+    light: float
+    door: tuple[float, float]
+    inward: float  # +1 if the room lies at +y of its door, -1 otherwise
+
+
+@dataclass(frozen=True)
+class Mover:
+    """A people-sized box walking back and forth between ``a`` and ``b`` at ``speed`` m/s."""
+
+    a: tuple[float, float]
+    b: tuple[float, float]
+    speed: float
+    phase: float
+    light: float
+
+    def position(self, t: float) -> tuple[float, float]:
+        length = math.dist(self.a, self.b)
+        s = (self.phase + self.speed * t) % (2 * length)
+        f = (s if s < length else 2 * length - s) / length
+        return (self.a[0] + f * (self.b[0] - self.a[0]), self.a[1] + f * (self.b[1] - self.a[1]))
+
+
+@dataclass
+class World:
+    """Static triangles, rooms (with doors) for the route planner, and moving obstacles."""
+
+    triangles: F32
+    rooms: list[Room]
+    corridor: tuple[float, float, float]  # x_start, x_end, half width
+    hall: Room
+    movers: list[Mover] = field(default_factory=list)
+
+
+class Mesh:
+    """Accumulates textured quads as triangles."""
+
+    def __init__(self) -> None:
+        self.parts: list[F32] = []
+
+    def quad(self, corners: NDArray[np.float64], uv: NDArray[np.float64], layer: int, light: float) -> None:
+        """``corners`` ``(4, 3)`` in order top-left, top-right, bottom-right, bottom-left; ``uv`` ``(4, 2)``."""
+        idx = [0, 1, 2, 0, 2, 3]
+        rows = np.zeros((6, 7), np.float32)
+        rows[:, :3] = corners[idx]
+        rows[:, 3:5] = uv[idx]
+        rows[:, 5] = layer
+        rows[:, 6] = light
+        self.parts.append(rows)
+
+    def wall(self, a: tuple[float, float], b: tuple[float, float], z0: float, z1: float, layer: int, light: float,
+             scale: float = 1.0, whole: bool = False, offset: float = 0.0) -> None:
+        """A vertical quad over the floor segment ``a -> b``; ``whole`` maps the texture once (posters)."""
+        ax, ay = a
+        bx, by = b
+        length = math.hypot(bx - ax, by - ay)
+        if length < 1e-6:
+            return
+        nx, ny = (by - ay) / length * offset, -(bx - ax) / length * offset
+        c = np.array([[ax + nx, ay + ny, z1], [bx + nx, by + ny, z1], [bx + nx, by + ny, z0], [ax + nx, ay + ny, z0]])
+        if whole:
+            uv = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], np.float64)
+        else:
+            u1, v1 = length / scale, (z1 - z0) / scale
+            uv = np.array([[0, 0], [u1, 0], [u1, v1], [0, v1]], np.float64)
+        shade = 0.8 + 0.2 * abs((bx - ax) / length)  # walls of the two orientations differ a little
+        self.quad(c, uv, layer, light * shade)
+
+    def floor(self, x0: float, y0: float, x1: float, y1: float, z: float, layer: int, light: float,
+              scale: float = 2.0) -> None:
+        c = np.array([[x0, y1, z], [x1, y1, z], [x1, y0, z], [x0, y0, z]], np.float64)
+        uv = np.array([[0, 0], [(x1 - x0) / scale, 0], [(x1 - x0) / scale, (y1 - y0) / scale], [0, (y1 - y0) / scale]])
+        self.quad(c, uv, layer, light)
+
+    def box(self, cx: float, cy: float, sx: float, sy: float, h: float, layer: int, light: float,
+            top_layer: int | None = None, z0: float = 0.0) -> None:
+        x0, x1, y0, y1 = cx - sx / 2, cx + sx / 2, cy - sy / 2, cy + sy / 2
+        for a, b in (((x0, y0), (x1, y0)), ((x1, y0), (x1, y1)), ((x1, y1), (x0, y1)), ((x0, y1), (x0, y0))):
+            self.wall(a, b, z0, z0 + h, layer, light, scale=max(sx, sy, h), whole=True)
+        top = top_layer if top_layer is not None else layer
+        self.floor(x0, y0, x1, y1, z0 + h, top, light * 1.1, scale=max(sx, sy))
+
+    def array(self) -> F32:
+        return np.concatenate(self.parts).astype(np.float32) if self.parts else np.zeros((0, 7), np.float32)
+
+
+def _panel_material(rng: np.random.Generator, richness: float) -> str:
+    """Draw a wall panel's material; ``richness`` in [0, 1] shifts weight from plain to textured."""
+    poor = {"paint": 0.55, "dust": 0.15, "glass": 0.08, "window": 0.04}
+    rich = {"brick": 0.10, "books": 0.10, "poster": 0.14, "tiles": 0.05, "door": 0.07}
+    names = list(poor) + list(rich)
+    w = np.array([p * (1.2 - richness) for p in poor.values()] + [p * (0.1 + 1.6 * richness) for p in rich.values()])
+    return str(names[int(rng.choice(len(names), p=w / w.sum()))])
+
+
+def _wall_run(mesh: Mesh, rng: np.random.Generator, a: tuple[float, float], b: tuple[float, float], light: float,
+              richness: float, gaps: list[tuple[float, float]]) -> None:
+    """Split the wall ``a -> b`` into panels of 1.5-4 m (skipping doorway ``gaps`` in metres along it)."""
+    length = math.dist(a, b)
+    if length < 1e-6:
+        return
+    d = ((b[0] - a[0]) / length, (b[1] - a[1]) / length)
+    normal = (-d[1], d[0])  # the side the wall is seen from (left of a -> b)
+
+    def pts(s: float) -> tuple[float, float]:
+        return (a[0] + d[0] * s, a[1] + d[1] * s)
+
+    edges = sorted([0.0, length] + [g for gap in gaps for g in gap])
+    spans = [(edges[i], edges[i + 1]) for i in range(0, len(edges) - 1, 2)]
+    for g0, g1 in gaps:  # door frames on both sides of each gap
+        for s in (g0, g1):
+            p = pts(s)
+            mesh.box(p[0], p[1], 0.12, 0.12, 2.1, Tex.FRAME, light)
+        mesh.wall(pts(g0), pts(g1), 2.1, WALL_H, Tex.PAINT, light, offset=0.05)
+    for s0, s1 in spans:
+        s = s0
+        while s1 - s > 0.05:
+            w = min(float(rng.uniform(1.5, 4.0)), s1 - s)
+            if s1 - s - w < 1.0:
+                w = s1 - s
+            p0, p1 = pts(s), pts(s + w)
+            kind = _panel_material(rng, richness)
+            _panel(mesh, rng, kind, p0, p1, normal, light)
+            if rng.random() < 0.5:  # skirting board: a strong edge, few corners
+                mesh.wall(p0, p1, 0.0, 0.08, Tex.FRAME, light * 0.8, scale=0.5, offset=-0.01)
+            s += w
+
+
+def _panel(mesh: Mesh, rng: np.random.Generator, kind: str, p0: tuple[float, float], p1: tuple[float, float],
+           normal: tuple[float, float], light: float) -> None:
+    def off(p: tuple[float, float], k: float) -> tuple[float, float]:
+        return (p[0] + normal[0] * k, p[1] + normal[1] * k)
+
+    base = {"dust": Tex.PAINT_DUST, "glass": Tex.GLASS, "brick": Tex.BRICK, "tiles": Tex.TILES}.get(kind, Tex.PAINT)
+    scale = {"brick": 1.3, "tiles": 1.2}.get(kind, 2.0)
+    mesh.wall(p0, p1, 0.0, WALL_H, base, light, scale=scale)
+    length = math.dist(p0, p1)
+    mid = ((p0[0] + p1[0]) / 2, (p0[1] + p1[1]) / 2)
+    d = ((p1[0] - p0[0]) / length, (p1[1] - p0[1]) / length)
+
+    def along(c: tuple[float, float], s: float) -> tuple[float, float]:
+        return (c[0] + d[0] * s, c[1] + d[1] * s)
+
+    if kind == "window":
+        w = min(length - 0.4, 1.6)
+        mesh.wall(off(along(mid, -w / 2), 0.01), off(along(mid, w / 2), 0.01), 0.6, 2.2, Tex.WINDOW,
+                  float(rng.uniform(4.0, 8.0)), whole=True)
+    elif kind == "poster":
+        for _ in range(int(rng.integers(1, 3))):
+            w = float(rng.uniform(0.6, min(1.2, length - 0.2)))
+            c = along(mid, float(rng.uniform(-(length - w) / 2, (length - w) / 2)))
+            z0 = float(rng.uniform(0.25, 0.6))
+            layer = Tex.POSTER0 + int(rng.integers(0, N_POSTERS))
+            mesh.wall(off(along(c, -w / 2), 0.01), off(along(c, w / 2), 0.01), z0, z0 + w, layer, light, whole=True)
+    elif kind == "books":
+        depth = 0.35
+        c = off(mid, depth / 2 + 0.01)
+        sx, sy = (length - 0.1, depth) if abs(d[0]) > 0.5 else (depth, length - 0.1)
+        mesh.box(c[0], c[1], sx, sy, 1.9, Tex.WOOD, light)
+        mesh.wall(off(along(mid, -(length - 0.1) / 2), depth + 0.02), off(along(mid, (length - 0.1) / 2), depth + 0.02),
+                  0.05, 1.85, Tex.BOOKS, light, scale=1.8)
+    elif kind == "door":
+        w = 0.9
+        mesh.wall(off(along(mid, -w / 2), 0.02), off(along(mid, w / 2), 0.02), 0.0, 2.05, Tex.DOOR, light, whole=True)
+        for s in (-w / 2 - 0.05, w / 2 + 0.05):
+            p = off(along(mid, s), 0.04)
+            mesh.box(p[0], p[1], 0.1, 0.1, 2.1, Tex.FRAME, light)
+
+
+def _clutter(mesh: Mesh, rng: np.random.Generator, room: Room, n: int) -> None:
+    """Boxes, crates and tables along the walls (inside the obstacle strip), away from the doorway."""
+    for _ in range(n):
+        side = int(rng.integers(0, 4))
+        sx, sy = float(rng.uniform(0.3, 0.8)), float(rng.uniform(0.3, 0.8))
+        h = float(rng.uniform(0.3, 1.1))
+        margin = 0.1 + max(sx, sy) / 2
+        if side in (0, 1):  # along the x walls
+            cx = float(rng.uniform(room.x0 + margin, room.x1 - margin))
+            cy = room.y0 + margin if side == 0 else room.y1 - margin
+        else:
+            cy = float(rng.uniform(room.y0 + margin, room.y1 - margin))
+            cx = room.x0 + margin if side == 2 else room.x1 - margin
+        if math.dist((cx, cy), room.door) < 1.6 + max(sx, sy) / 2:
+            continue
+        layer = int(rng.choice([Tex.BOX, Tex.CLUTTER, Tex.WOOD, Tex.BOX, Tex.PAINT_DUST]))
+        mesh.box(cx, cy, sx, sy, h, layer, room.light, top_layer=Tex.CLUTTER if layer == Tex.WOOD else None)
+        if rng.random() < 0.35 and h < 0.8:
+            mesh.box(cx, cy, sx * 0.7, sy * 0.7, h * 0.8, Tex.BOX, room.light, z0=h)
+
+
+def _room_shell(mesh: Mesh, rng: np.random.Generator, room: Room, door_w: float) -> None:
+    richness = float(rng.beta(1.2, 1.5))
+    x0, y0, x1, y1 = room.x0, room.y0, room.x1, room.y1
+    # walls are listed so that the room lies to their left (seen from inside)
+    door_wall_y = room.door[1]
+    for a, b in (((x0, y0), (x1, y0)), ((x1, y0), (x1, y1)), ((x1, y1), (x0, y1)), ((x0, y1), (x0, y0))):
+        gaps: list[tuple[float, float]] = []
+        if abs(a[1] - b[1]) < 1e-9 and abs(a[1] - door_wall_y) < 1e-9:
+            s = abs(room.door[0] - a[0])
+            gaps = [(s - door_w / 2, s + door_w / 2)]
+        _wall_run(mesh, rng, a, b, room.light, richness, gaps)
+    floor_layer = Tex.FLOOR if rng.random() < 0.8 else Tex.TILES
+    mesh.floor(x0, y0, x1, y1, 0.0, floor_layer, room.light * 0.9, scale=2.0 if floor_layer == Tex.FLOOR else 1.5)
+    mesh.floor(x0, y0, x1, y1, WALL_H, Tex.CEILING, room.light * 0.7)
+    if rng.random() < 0.3:  # a rug: a textured patch on a plain floor
+        w, h = float(rng.uniform(1.0, 2.0)), float(rng.uniform(1.0, 2.0))
+        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+        mesh.floor(cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2, 0.005, Tex.GRAVEL, room.light * 0.8, scale=1.0)
+    _clutter(mesh, rng, room, int(rng.integers(2, 9)))
+
+
+def build_world(seed: int, n_rooms_per_side: int = 4, origin: tuple[float, float] = (0.0, 0.0)) -> World:
+    """A corridor along +x with ``n_rooms_per_side`` rooms on each side and a hall at its far end."""
+    rng = np.random.default_rng(seed)
+    ox, oy = origin
+    half = float(rng.uniform(1.0, 1.5))
+    door_w = 1.2
+    mesh = Mesh()
+    rooms: list[Room] = []
+    gaps: dict[int, list[tuple[float, float]]] = {1: [], -1: []}
+    corridor_end = 0.0
+    for side in (1, -1):
+        x = ox
+        for _ in range(n_rooms_per_side):
+            w, depth = float(rng.uniform(4.5, 7.0)), float(rng.uniform(4.5, 6.5))
+            lit = rng.random() > 0.25
+            light = float(rng.uniform(0.8, 1.2)) if lit else float(rng.uniform(0.05, 0.15))
+            door_x = float(rng.uniform(x + 1.4, x + w - 1.4))
+            wall_y = oy + side * (half + 0.1)
+            y_far = wall_y + side * depth
+            room = Room(x, min(wall_y, y_far), x + w, max(wall_y, y_far), light, (door_x, wall_y), float(side))
+            rooms.append(room)
+            _room_shell(mesh, rng, room, door_w)
+            gaps[side].append((door_x - ox - door_w / 2, door_x - ox + door_w / 2))
+            x += w
+        corridor_end = max(corridor_end, x)
+    length = corridor_end - ox
+    corridor_light = float(rng.uniform(0.8, 1.1))
+    # corridor walls: the +y wall seen from -y runs -x, so run it from the far end
+    _wall_run(mesh, rng, (ox, oy - half), (corridor_end, oy - half), corridor_light, float(rng.uniform(0.1, 0.5)),
+              gaps[-1])
+    rev = [(length - g1, length - g0) for g0, g1 in gaps[1]]
+    _wall_run(mesh, rng, (corridor_end, oy + half), (ox, oy + half), corridor_light, float(rng.uniform(0.1, 0.5)), rev)
+    mesh.wall((ox, oy + half), (ox, oy - half), 0.0, WALL_H, Tex.PAINT_DUST, corridor_light)
+    mesh.floor(ox, oy - half, corridor_end, oy + half, 0.0, Tex.FLOOR, corridor_light * 0.9)
+    mesh.floor(ox, oy - half, corridor_end, oy + half, WALL_H, Tex.CEILING, corridor_light * 0.7)
+    hw, hd = float(rng.uniform(9.0, 12.0)), float(rng.uniform(9.0, 12.0))
+    hall = Room(corridor_end, oy - hd / 2, corridor_end + hw, oy + hd / 2, float(rng.uniform(0.9, 1.3)),
+                (corridor_end, oy), 0.0)
+    _hall_shell(mesh, rng, hall, half)
+    movers = [
+        Mover((ox + 1.0, oy + s * (half - 0.35)), (corridor_end - 1.0, oy + s * (half - 0.35)),
+              float(rng.uniform(0.7, 1.3)), float(rng.uniform(0, 50)), corridor_light)
+        for s in (1, -1) if rng.random() < 0.8
+    ]
+    hx = hall.x0 + 0.6
+    movers.append(Mover((hx, hall.y0 + 0.6), (hx, hall.y1 - 0.6), 0.9, float(rng.uniform(0, 20)), hall.light))
+    movers.append(Mover((hall.x1 - 0.6, hall.y0 + 0.6), (hall.x1 - 0.6, hall.y1 - 0.6), 1.1, 3.0, hall.light))
+    return World(mesh.array(), rooms, (ox, corridor_end, half), hall, movers)
+
+
+def _hall_shell(mesh: Mesh, rng: np.random.Generator, hall: Room, corridor_half: float) -> None:
+    x0, y0, x1, y1 = hall.x0, hall.y0, hall.x1, hall.y1
+    richness = float(rng.uniform(0.3, 0.9))
+    oy = hall.door[1]
+    # the wall at x0 has the corridor opening
+    _wall_run(mesh, rng, (x0, y0), (x1, y0), hall.light, richness, [])
+    _wall_run(mesh, rng, (x1, y0), (x1, y1), hall.light, richness, [])
+    _wall_run(mesh, rng, (x1, y1), (x0, y1), hall.light, richness, [])
+    opening = (y1 - (oy + corridor_half), y1 - (oy - corridor_half))
+    _wall_run(mesh, rng, (x0, y1), (x0, y0), hall.light, richness, [opening])
+    mesh.floor(x0, y0, x1, y1, 0.0, Tex.FLOOR, hall.light * 0.9)
+    mesh.floor(x0, y0, x1, y1, WALL_H, Tex.CEILING, hall.light * 0.7)
+    for _ in range(int(rng.integers(3, 7))):  # pillars and crates inside the route's loop
+        cx = float(rng.uniform(x0 + HALL_CORE + 0.4, x1 - HALL_CORE - 0.4))
+        cy = float(rng.uniform(y0 + HALL_CORE + 0.4, y1 - HALL_CORE - 0.4))
+        layer = int(rng.choice([Tex.BOX, Tex.BRICK, Tex.PAINT, Tex.WOOD, Tex.BOOKS]))
+        mesh.box(cx, cy, 0.7, 0.7, float(rng.uniform(0.6, 3.5)), layer, hall.light)
+    inner = Room(x0 + 0.1, y0 + 0.1, x1 - 0.1, y1 - 0.1, hall.light, hall.door, 0.0)
+    _clutter(mesh, rng, inner, int(rng.integers(4, 10)))

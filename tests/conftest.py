@@ -1,0 +1,26 @@
+"""Shared fixtures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def synth_test_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The ``test`` synth preset (seq1..seq3, 6 cameras, 10 frames each, ground truth), rendered once.
+
+    Skips (with the reason) where moderngl / scikit-image or a headless EGL context is unavailable.
+    """
+    pytest.importorskip("moderngl", reason="synth extra (moderngl) not installed")
+    pytest.importorskip("skimage", reason="synth extra (scikit-image) not installed")
+    from mucaslam.synth.presets import Preset, SynthConfig
+    from mucaslam.synth.render import egl_available
+    from mucaslam.synth.runner import run
+
+    reason = egl_available()
+    if reason is not None:
+        pytest.skip(f"no headless EGL OpenGL context: {reason}")
+    out = tmp_path_factory.mktemp("synth") / "test"
+    return run(SynthConfig(out=out, preset=Preset.TEST, progress=False))

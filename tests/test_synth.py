@@ -1,0 +1,160 @@
+"""Synthetic data: layout, determinism, ground truth agreeing with the images, rig export, resume."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from mucaslam.config import add_arguments, from_namespace
+from mucaslam.errors import SynthError
+from mucaslam.poses import read_tum
+from mucaslam.rig import default_rig, load_rig
+from mucaslam.sources.folder import open_folder
+from mucaslam.synth.presets import Preset, SynthConfig, resolve
+from mucaslam.synth.render import projection
+from mucaslam.synth.trajectory import drive, plan_route
+from mucaslam.synth.world import build_world
+
+
+def _rot_deg(R: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
+
+
+def test_layout_shapes_and_groundtruth(synth_test_root: Path) -> None:
+    ds = open_folder(synth_test_root)
+    assert sorted(ds.sequences) == ["seq1", "seq2", "seq3"]
+    assert ds.rig.names == default_rig().names
+    n = resolve(SynthConfig(preset=Preset.TEST)).sequences[0].frames
+    for name, seq in ds.sequences.items():
+        stamps_body, body = read_tum(synth_test_root / name / "groundtruth_body.txt")
+        assert body.shape == (n, 4, 4)
+        for cam in ds.rig.cameras:
+            stamps = seq.timestamps(cam.name)
+            assert len(stamps) == n
+            assert np.array_equal(stamps, stamps_body)
+            assert np.all(np.diff(stamps) == 50_000_000)  # 20 FPS
+            img = seq.frame(cam.name, 0).load()
+            assert img.shape == (cam.height, cam.width) and img.dtype == np.uint8
+            _, T_wc = read_tum(synth_test_root / name / f"groundtruth_{cam.name}.txt")
+            np.testing.assert_allclose(T_wc, body @ cam.pose, atol=1e-5)
+        heights = body[:, 2, 3]
+        assert np.all(np.abs(heights) < 1e-6)  # a ground robot
+
+
+def test_rig_export_matches_the_rendered_rig(synth_test_root: Path) -> None:
+    rig = load_rig(synth_test_root / "rig.yaml")
+    ref = default_rig()
+    for a, b in zip(rig.cameras, ref.cameras, strict=True):
+        np.testing.assert_allclose(a.K, b.K)
+        np.testing.assert_allclose(a.pose, b.pose, atol=1e-9)
+
+
+def test_images_span_featureless_and_textured_views(synth_test_root: Path) -> None:
+    """Some views are nearly blank (few ORB corners), others rich: the contrast the selector is for."""
+    orb = cv2.ORB_create(1000, 1.2, 8)
+    ds = open_folder(synth_test_root)
+    counts = [len(orb.detect(seq.frame(c, 0).load(), None)) for seq in ds.sequences.values() for c in ds.rig.names]
+    assert min(counts) < 150
+    assert max(counts) > 700
+
+
+def test_groundtruth_agrees_with_the_images(synth_test_root: Path) -> None:
+    """Essential matrix from ORB matches between two frames vs the ground-truth relative pose."""
+    ds = open_folder(synth_test_root)
+    orb = cv2.ORB_create(2000)
+    bf = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
+    checked = 0
+    for name, seq in ds.sequences.items():
+        best = None
+        for cam in ds.rig.cameras:
+            _, T_wc = read_tum(synth_test_root / name / f"groundtruth_{cam.name}.txt")
+            i, j = 0, len(T_wc) - 1
+            T_ji = np.linalg.inv(T_wc[j]) @ T_wc[i]  # x_j = R x_i + t, what recoverPose returns
+            if np.linalg.norm(T_ji[:3, 3]) < 0.1:
+                continue  # turning on the spot: no translation direction to compare
+            k0, d0 = orb.detectAndCompute(seq.frame(cam.name, i).load(), None)
+            k1, d1 = orb.detectAndCompute(seq.frame(cam.name, j).load(), None)
+            if d0 is None or d1 is None:
+                continue
+            m = bf.match(d0, d1)
+            if best is None or len(m) > best[0]:
+                best = (len(m), cam, k0, k1, m, T_ji)
+        if best is None:
+            continue
+        _, cam, k0, k1, m, T_ji = best
+        p0 = np.float32([k0[x.queryIdx].pt for x in m])
+        p1 = np.float32([k1[x.trainIdx].pt for x in m])
+        E, mask = cv2.findEssentialMat(p0, p1, cam.K, cv2.RANSAC, 0.999, 1.0)
+        inliers, R, t, _ = cv2.recoverPose(E, p0, p1, cam.K, mask=mask)
+        assert inliers > 50
+        assert _rot_deg(R.T @ T_ji[:3, :3]) < 2.0
+        cos = float(t.ravel() @ T_ji[:3, 3] / np.linalg.norm(T_ji[:3, 3]))
+        assert cos > np.cos(np.radians(20.0))
+        checked += 1
+    assert checked >= 2
+
+
+def test_projection_maps_opencv_pixels_to_gl_rows_without_flip() -> None:
+    cam = default_rig().cameras[0]
+    P = projection(cam)
+    for u, v, z in ((0.0, 0.0, 2.0), (cam.width - 1.0, cam.height - 1.0, 5.0), (cam.cx, cam.cy, 1.0)):
+        X = np.linalg.inv(cam.K) @ np.array([u, v, 1.0]) * z
+        clip = P @ np.append(X, 1.0)
+        ndc = clip[:3] / clip[3]
+        # GL pixel centre of window column u / row v
+        assert ndc[0] == pytest.approx((2 * u + 1) / cam.width - 1, abs=1e-9)
+        assert ndc[1] == pytest.approx((2 * v + 1) / cam.height - 1, abs=1e-9)
+        assert -1 < ndc[2] < 1
+
+
+def test_same_seed_same_images_and_resume(synth_test_root: Path, tmp_path: Path) -> None:
+    from mucaslam.synth.runner import run
+
+    cfg = SynthConfig(out=tmp_path / "again", preset=Preset.TEST, frames=3, workers=1, chunk=2, progress=False)
+    run(cfg)
+    ref = open_folder(synth_test_root).sequences["seq2"]
+    new = open_folder(tmp_path / "again").sequences["seq2"]
+    for cam in ("cam0", "cam3"):
+        for i in range(3):  # different chunking and worker count, same pixels
+            assert np.array_equal(new.frame(cam, i).load(), ref.frame(cam, i).load())
+    victim = new.path("cam1", 1)
+    mtime = new.path("cam1", 0).stat().st_mtime_ns
+    victim.unlink()
+    run(cfg)
+    assert victim.exists()
+    assert new.path("cam1", 0).stat().st_mtime_ns == mtime  # finished frames are kept
+    other = tmp_path / "other"
+    run(SynthConfig(out=other, preset=Preset.TEST, frames=2, seed=1, workers=1, progress=False))
+    a = open_folder(other).sequences["seq2"].frame("cam0", 0).load()
+    assert not np.array_equal(a, ref.frame("cam0", 0).load())
+
+
+def test_routes_stay_inside_the_building_and_move_at_robot_speeds() -> None:
+    world = build_world(5, 3)
+    route = plan_route(world, np.random.default_rng(1), min_length_m=80.0)
+    traj = drive(route, 90.0)
+    speed = np.hypot(np.diff(traj.x), np.diff(traj.y)) / np.diff(traj.t)
+    assert speed.max() <= 1.0 + 1e-6
+    assert (speed < 0.02).mean() > 0.01  # stops and turns on the spot
+    assert np.percentile(speed, 90) > 0.3
+    x0, x1, half = world.corridor
+    rooms = [*world.rooms, world.hall]
+    inside = [any(r.x0 - 0.3 <= x <= r.x1 + 0.3 and r.y0 - 0.3 <= y <= r.y1 + 0.3 for r in rooms)
+              or (x0 <= x <= x1 + 0.3 and abs(y) <= half) for x, y in zip(traj.x, traj.y, strict=True)]
+    assert all(inside)
+
+
+def test_config_from_cli_and_bad_frames() -> None:
+    parser = argparse.ArgumentParser()
+    add_arguments(parser, SynthConfig)
+    cfg = from_namespace(SynthConfig, parser.parse_args(["--preset", "paper", "--frames", "50", "--seed", "3"]))
+    assert cfg.preset is Preset.PAPER and cfg.frames == 50 and cfg.seed == 3
+    seqs = resolve(cfg).sequences
+    assert [s.name for s in seqs] == ["seq1", "seq2", "seq3"]
+    assert seqs[1].world_seed == seqs[2].world_seed != seqs[0].world_seed  # train seqs share a building
+    with pytest.raises(SynthError, match="frames"):
+        resolve(SynthConfig(frames=1))
