@@ -86,10 +86,12 @@ def resize_frame(image: Image, cfg: PreprocessConfig) -> NDArray[np.uint8]:
         raise ModelError(f"empty image {image.shape}")
     h0, w0 = image.shape[:2]
     interp = cv2.INTER_AREA if (w0 >= cfg.width and h0 >= cfg.height) else cv2.INTER_LINEAR
-    small = cv2.resize(image, (cfg.width, cfg.height), interpolation=interp)
     if cfg.color is ColorMode.GREY:
-        grey = small if small.ndim == 2 else cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
+        # Grey first: resizing one channel instead of three is most of the selector's preprocessing time.
+        full = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        grey = cv2.resize(full, (cfg.width, cfg.height), interpolation=interp)
         return np.ascontiguousarray(grey[:, :, None], dtype=np.uint8)
+    small = cv2.resize(image, (cfg.width, cfg.height), interpolation=interp)
     rgb = cv2.cvtColor(small, cv2.COLOR_GRAY2RGB) if small.ndim == 2 else cv2.cvtColor(small, cv2.COLOR_BGR2RGB)
     return np.ascontiguousarray(rgb, dtype=np.uint8)
 
