@@ -269,6 +269,7 @@ def run(config: TrainConfig, progress: bool = True) -> Path:
         t0 = time.time()
         net.train()
         train_ds.set_epoch(epoch)
+        gen.manual_seed(config.seed * 100_003 + epoch)  # the order depends on (seed, epoch) only: resume == no stop
         if sampler is not None:
             sampler.set_epoch(epoch)
         bar = tqdm(train_loader, desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch",
