@@ -215,8 +215,12 @@ def map_local(
             cv2.setNumThreads(previous)
         return
     # forkserver: workers start from a clean process, never a fork of a parent holding torch threads
-    method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
-    with ProcessPoolExecutor(workers, mp_context=mp.get_context(method), initializer=init_worker) as pool:
+    if "forkserver" in mp.get_all_start_methods():
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload([__name__])  # import cv2 & co once in the server, not in every worker
+    else:
+        ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=init_worker) as pool:
         futures = [pool.submit(label_chunk, job, dataset_path, source, config) for job in jobs]
         try:
             for fut in as_completed(futures):

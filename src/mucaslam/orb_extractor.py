@@ -86,36 +86,47 @@ def ic_angles(level_image: Image, xy: NDArray[np.float32]) -> NDArray[np.float32
         return np.zeros(0, dtype=np.float32)
     x = np.rint(xy[:, 0]).astype(np.intp)
     y = np.rint(xy[:, 1]).astype(np.intp)
-    patches = level_image[y[:, None] + _DY[None, :], x[:, None] + _DX[None, :]].astype(np.int64)
-    m10 = patches @ _DX
-    m01 = patches @ _DY
+    img = np.ascontiguousarray(level_image)
+    offsets = _DY * img.shape[1] + _DX  # flat indexing: several times faster than 2-D fancy indexing
+    patches = np.take(img.ravel(), (y * img.shape[1] + x)[:, None] + offsets[None, :]).astype(np.float32)
+    m10 = patches @ _DX.astype(np.float32)  # float32 matmul goes through BLAS, integer matmul does not
+    m01 = patches @ _DY.astype(np.float32)
     angles: NDArray[np.float32] = np.mod(np.degrees(np.arctan2(m01, m10)), 360.0).astype(np.float32)
     return angles
 
 
-class _Node:
-    __slots__ = ("idx", "x0", "x1", "y0", "y1")
+IntArray = NDArray[np.int64]
 
-    def __init__(self, x0: int, y0: int, x1: int, y1: int, idx: NDArray[np.intp]) -> None:
-        self.x0, self.y0, self.x1, self.y1, self.idx = x0, y0, x1, y1, idx
 
-    def splittable(self) -> bool:
-        return len(self.idx) > 1 and (self.x1 - self.x0 > 1 or self.y1 - self.y0 > 1)
+def _splittable(boxes: IntArray, counts: IntArray) -> NDArray[np.bool_]:
+    return (counts > 1) & ((boxes[:, 2] - boxes[:, 0] > 1) | (boxes[:, 3] - boxes[:, 1] > 1))
 
-    def divide(self, xy: NDArray[np.float32]) -> list[_Node]:
-        """The non-empty quadrants (ORB-SLAM's ``DivideNode``)."""
-        hx = math.ceil((self.x1 - self.x0) / 2)
-        hy = math.ceil((self.y1 - self.y0) / 2)
-        mx, my = self.x0 + hx, self.y0 + hy
-        left = xy[self.idx, 0] < mx
-        top = xy[self.idx, 1] < my
-        quads = (
-            (self.x0, self.y0, mx, my, left & top),
-            (mx, self.y0, self.x1, my, ~left & top),
-            (self.x0, my, mx, self.y1, left & ~top),
-            (mx, my, self.x1, self.y1, ~left & ~top),
-        )
-        return [_Node(a, b, c, d, self.idx[m]) for a, b, c, d, m in quads if m.any()]
+
+def _divide(
+    boxes: IntArray, nid: IntArray, xy: NDArray[np.float32], split: NDArray[np.bool_]
+) -> tuple[IntArray, IntArray]:
+    """Replace every node with ``split`` by its non-empty quadrants (ORB-SLAM's ``DivideNode``).
+
+    ``boxes (M, 4)`` are ``x0, y0, x1, y1`` per node, ``nid (K,)`` the node of each keypoint; returns the
+    new ``(boxes, nid)``, nodes numbered in (old node, quadrant) order.
+    """
+    mid_x = boxes[:, 0] + -((boxes[:, 0] - boxes[:, 2]) // 2)  # x0 + ceil(width / 2)
+    mid_y = boxes[:, 1] + -((boxes[:, 1] - boxes[:, 3]) // 2)
+    right = xy[:, 0] >= mid_x[nid]
+    below = xy[:, 1] >= mid_y[nid]
+    quad = np.where(split[nid], right.astype(np.int64) + 2 * below.astype(np.int64), 0)
+    key = nid * 4 + quad
+    occupied = np.bincount(key, minlength=4 * len(boxes)) > 0  # dense relabelling: no sort needed
+    keys = np.flatnonzero(occupied)
+    new_nid = (np.cumsum(occupied) - 1)[key]
+    parent, q = keys // 4, keys % 4
+    b = boxes[parent].copy()
+    s = split[parent]
+    b[:, 0] = np.where(s & (q % 2 == 1), mid_x[parent], b[:, 0])
+    b[:, 2] = np.where(s & (q % 2 == 0), mid_x[parent], b[:, 2])
+    b[:, 1] = np.where(s & (q >= 2), mid_y[parent], b[:, 1])
+    b[:, 3] = np.where(s & (q < 2), mid_y[parent], b[:, 3])
+    return b, new_nid.astype(np.int64).reshape(-1)
 
 
 def distribute_quadtree(
@@ -124,61 +135,62 @@ def distribute_quadtree(
     """Indices of at most ``n`` keypoints spread by ORB-SLAM's quadtree (``DistributeOctTree``).
 
     ``xy (K, 2)`` are coordinates inside the ``width x height`` detection area; each final node keeps
-    its strongest ``response``.
+    its strongest ``response``. Each round splits every node holding more than one keypoint; once a
+    full round would overshoot ``n``, the most crowded nodes are split first until there are ``n``.
     """
     if n <= 0 or len(xy) == 0 or width <= 0 or height <= 0:
         return np.zeros(0, dtype=np.intp)
     n_ini = max(1, round(width / height))
     h_x = width / n_ini
-    col = np.clip((xy[:, 0] / h_x).astype(np.intp), 0, n_ini - 1)
-    nodes = [
-        _Node(int(h_x * i), 0, int(h_x * (i + 1)) if i < n_ini - 1 else width, height, np.flatnonzero(col == i))
-        for i in range(n_ini)
-    ]
-    nodes = [nd for nd in nodes if len(nd.idx)]
+    edges = [int(h_x * i) for i in range(n_ini)] + [width]
+    boxes = np.asarray([[edges[i], 0, edges[i + 1], height] for i in range(n_ini)], dtype=np.int64)
+    nid = np.clip((xy[:, 0] / h_x).astype(np.int64), 0, n_ini - 1)
+    boxes, nid = _divide(boxes, nid, xy, np.zeros(len(boxes), dtype=bool))  # drop empty initial nodes
     while True:
-        prev = len(nodes)
-        grown: list[_Node] = []
-        expandable: list[_Node] = []
-        for node in nodes:
-            if not node.splittable():
-                grown.append(node)
-                continue
-            for child in node.divide(xy):
-                grown.append(child)
-                if child.splittable():
-                    expandable.append(child)
-        nodes = grown
-        if len(nodes) >= n or len(nodes) == prev:
+        split = _splittable(boxes, np.bincount(nid, minlength=len(boxes)))
+        if not split.any():
             break
-        if len(nodes) + 3 * len(expandable) > n:
-            nodes = _split_largest_first(nodes, expandable, xy, n)
+        boxes, nid = _divide(boxes, nid, xy, split)
+        if len(boxes) >= n:
             break
-    best = np.asarray([nd.idx[np.argmax(response[nd.idx])] for nd in nodes], dtype=np.intp)
+        expandable = _splittable(boxes, np.bincount(nid, minlength=len(boxes)))
+        if len(boxes) + 3 * int(expandable.sum()) > n:
+            boxes, nid = _split_largest_first(boxes, nid, xy, expandable, n)
+            break
+    order = np.lexsort((-response, nid))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = nid[order][1:] != nid[order][:-1]
+    best = order[first]
     if len(best) > n:
         best = best[np.argsort(-response[best], kind="stable")[:n]]
-    return np.sort(best)
+    return np.sort(best).astype(np.intp)
 
 
 def _split_largest_first(
-    nodes: list[_Node], expandable: list[_Node], xy: NDArray[np.float32], n: int
-) -> list[_Node]:
-    """The last quadtree rounds: split the most crowded nodes first, stop once there are ``n`` nodes."""
-    alive = {id(nd): nd for nd in nodes}
-    while True:
-        prev = len(alive)
-        queue = sorted(expandable, key=lambda nd: len(nd.idx), reverse=True)
-        expandable = []
-        for node in queue:
-            del alive[id(node)]
-            for child in node.divide(xy):
-                alive[id(child)] = child
-                if child.splittable():
-                    expandable.append(child)
-            if len(alive) >= n:
-                return list(alive.values())
-        if len(alive) == prev or not expandable:
-            return list(alive.values())
+    boxes: IntArray, nid: IntArray, xy: NDArray[np.float32], expandable: NDArray[np.bool_], n: int
+) -> tuple[IntArray, IntArray]:
+    """ORB-SLAM's last rounds: split the most crowded nodes one by one, stop as soon as there are ``n``."""
+    while expandable.any():
+        counts = np.bincount(nid, minlength=len(boxes))
+        cand = np.flatnonzero(expandable)
+        cand = cand[np.argsort(-counts[cand], kind="stable")]
+        # How many nodes each candidate's split adds: its occupied quadrants minus itself.
+        trial_split = np.zeros(len(boxes), dtype=bool)
+        trial_split[cand] = True
+        trial_boxes, trial_nid = _divide(boxes, nid, xy, trial_split)
+        parent_of_child = np.zeros(len(trial_boxes), dtype=np.int64)
+        parent_of_child[trial_nid] = nid
+        gain = np.bincount(parent_of_child, minlength=len(boxes))[cand] - 1
+        reached = np.flatnonzero(len(boxes) + np.cumsum(gain) >= n)
+        chosen = cand[: reached[0] + 1] if len(reached) else cand
+        split = np.zeros(len(boxes), dtype=bool)
+        split[chosen] = True
+        before = len(boxes)
+        boxes, nid = _divide(boxes, nid, xy, split)
+        if len(reached) or len(boxes) == before:
+            break
+        expandable = _splittable(boxes, np.bincount(nid, minlength=len(boxes)))
+    return boxes, nid
 
 
 @dataclass(frozen=True)

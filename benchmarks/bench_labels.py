@@ -1,0 +1,100 @@
+"""Labelling throughput (frames/s) for 1 and 2 workers, both extractors, measured side by side in one run.
+
+    .venv/bin/python benchmarks/bench_labels.py [DATASET] [--frames 120] [--json out.json]
+
+Uses the same code path as ``mucaslam label`` (chunk plan -> worker pool -> per-chunk counting); only
+the Parquet writing (milliseconds) is left out. Wall time includes starting the worker processes.
+It also prints the mean counts per extractor, which is how docs/labels.md compares cv2.ORB with the
+ORB-SLAM-style extractor. Goal: >= 40 frames/s on 2 cores with the OpenCV extractor.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mucaslam.labels import Extractor, LabelConfig
+from mucaslam.labels_run import ChunkJob, map_local, open_source, plan_chunks
+
+DEFAULT_DATA = Path(__file__).resolve().parents[1] / "data" / "demo"
+
+
+def subset(jobs: list[ChunkJob], frames_per_stream: int) -> list[ChunkJob]:
+    """The first ``frames_per_stream`` frames of every camera stream (whole chunks)."""
+    return [j for j in jobs if j.start < frames_per_stream]
+
+
+def measure(dataset: Path, config: LabelConfig, frames_per_stream: int) -> dict[str, float]:
+    jobs = subset(plan_chunks(open_source(str(dataset), None), config), frames_per_stream)
+    n_frames = sum(len(j.timestamps) for j in jobs)
+    t0 = time.perf_counter()
+    results = list(map_local(jobs, str(dataset), None, config))
+    wall = time.perf_counter() - t0
+    kp = np.concatenate([r.n_keypoints for r in results])
+    matches = np.concatenate([r.n_matches for r in results])
+    good = np.concatenate([r.n_good for r in results])
+    lab = good >= 0
+    return {
+        "frames": n_frames,
+        "wall_s": wall,
+        "frames_per_s": n_frames / wall,
+        "mean_keypoints": float(kp[kp >= 0].mean()),
+        "mean_matches": float(matches[lab].mean()),
+        "mean_good": float(good[lab].mean()),
+        "median_good": float(np.median(good[lab])),
+    }
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("dataset", type=Path, nargs="?", default=DEFAULT_DATA)
+    parser.add_argument("--frames", type=int, default=120, help="frames per camera stream (default 120)")
+    parser.add_argument("--extractors", nargs="*", default=["opencv", "orbslam"])
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args()
+    load_before = os.getloadavg()
+    rows = []
+    for name in args.extractors:
+        for workers in (1, 2):
+            cfg = LabelConfig(extractor=Extractor(name), workers=workers, chunk_frames=20, progress=False)
+            res = measure(args.dataset, cfg, args.frames)
+            rows.append({"extractor": name, "workers": workers, **res})
+            print(
+                f"{name:8s} workers={workers}: {res['frames']:.0f} frames in {res['wall_s']:6.2f} s = "
+                f"{res['frames_per_s']:6.1f} frames/s | mean keypoints {res['mean_keypoints']:6.1f}, matches "
+                f"{res['mean_matches']:6.1f}, good {res['mean_good']:6.1f} (median {res['median_good']:.0f})",
+                flush=True,
+            )
+    for name in args.extractors:
+        one = next(r for r in rows if r["extractor"] == name and r["workers"] == 1)
+        two = next(r for r in rows if r["extractor"] == name and r["workers"] == 2)
+        print(f"{name:8s} speed-up 2 vs 1 workers: {two['frames_per_s'] / one['frames_per_s']:.2f}x")
+    load_after = os.getloadavg()
+    print(f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f} on {os.cpu_count()} cores")
+    if args.json:
+        report = {
+            "machine": {"cpu": cpu_model(), "cores": os.cpu_count(),
+                        "load_before": load_before, "load_after": load_after},
+            "dataset": str(args.dataset), "frames_per_stream": args.frames, "results": rows,
+        }
+        args.json.write_text(json.dumps(report, indent=2))
+
+
+if __name__ == "__main__":
+    main()
