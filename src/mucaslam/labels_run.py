@@ -22,6 +22,7 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from itertools import islice
+from multiprocessing.context import BaseContext
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -215,9 +216,11 @@ def map_local(
             cv2.setNumThreads(previous)
         return
     # forkserver: workers start from a clean process, never a fork of a parent holding torch threads
+    ctx: BaseContext
     if "forkserver" in mp.get_all_start_methods():
-        ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload([__name__])  # import cv2 & co once in the server, not in every worker
+        server = mp.get_context("forkserver")
+        server.set_forkserver_preload([__name__])  # import cv2 & co once in the server, not in every worker
+        ctx = server
     else:
         ctx = mp.get_context("spawn")
     with ProcessPoolExecutor(workers, mp_context=ctx, initializer=init_worker) as pool:
