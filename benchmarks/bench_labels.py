@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mucaslam.labels import Extractor, LabelConfig
+from mucaslam.labels import Extractor, LabelConfig, Matcher
 from mucaslam.labels_run import ChunkJob, map_local, open_source, plan_chunks
 
 DEFAULT_DATA = Path(__file__).resolve().parents[1] / "data" / "demo"
@@ -67,6 +67,8 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=120, help="frames per camera stream (default 120)")
     parser.add_argument("--extractors", nargs="*", default=["opencv", "orbslam"])
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--compare-matchers", action="store_true",
+                        help="also count with ratio 0.7 / 0.9 and cross-check (2 workers, opencv extractor)")
     args = parser.parse_args()
     load_before = os.getloadavg()
     rows = []
@@ -82,9 +84,18 @@ def main() -> None:
                 flush=True,
             )
     for name in args.extractors:
-        one = next(r for r in rows if r["extractor"] == name and r["workers"] == 1)
-        two = next(r for r in rows if r["extractor"] == name and r["workers"] == 2)
+        one = next(r for r in rows if r.get("extractor") == name and r.get("workers") == 1)
+        two = next(r for r in rows if r.get("extractor") == name and r.get("workers") == 2)
         print(f"{name:8s} speed-up 2 vs 1 workers: {two['frames_per_s'] / one['frames_per_s']:.2f}x")
+    if args.compare_matchers:
+        variants = {"ratio 0.7": {"ratio": 0.7}, "ratio 0.9": {"ratio": 0.9},
+                    "crosscheck": {"matcher": Matcher.CROSSCHECK}, "ransac 1px": {"ransac_px": 1.0}}
+        for label, fields in variants.items():
+            cfg = LabelConfig(workers=2, chunk_frames=20, progress=False, **fields)  # type: ignore[arg-type]
+            res = measure(args.dataset, cfg, args.frames)
+            rows.append({"variant": label, **res})
+            print(f"{label:12s}: mean matches {res['mean_matches']:6.1f}, good {res['mean_good']:6.1f} "
+                  f"(median {res['median_good']:.0f})", flush=True)
     load_after = os.getloadavg()
     print(f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f} on {os.cpu_count()} cores")
     if args.json:

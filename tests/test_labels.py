@@ -322,3 +322,12 @@ def test_cli_label_suggest_threshold_and_plots(
     assert pngs == ["labels_histogram.png", "labels_seq1_curves.png", "labels_seq2_curves.png"]
     assert main(["label", str(dataset), "-o", str(out), "--ransac-px", "1", "--no-progress"]) == 1
     assert "different config" in capsys.readouterr().err
+
+
+def test_scheduler_without_the_dask_extra_names_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    from mucaslam.errors import MissingExtraError
+    from mucaslam.labels_dask import connect
+
+    monkeypatch.setitem(sys.modules, "distributed", None)  # makes 'import distributed' fail
+    with pytest.raises(MissingExtraError, match=r"mucaslam\[dask\]"):
+        connect("tcp://127.0.0.1:8786")
