@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mucaslam.config import add_arguments, from_namespace, opt, to_jsonable
+from mucaslam.degrade import degrade, random_params
 from mucaslam.types import Image
 
 log = logging.getLogger(__name__)
@@ -39,7 +40,8 @@ W, H = 640, 480
 # Photos shipped with scikit-image; the synthetic renderer uses some as posters (see synth.textures).
 PHOTOS_UNSEEN = ("brick.png", "grass.png", "text.png", "page.png", "ihc.png", "cell.png")
 PHOTOS_SEEN = ("astronaut.png", "coffee.png", "chelsea.png", "rocket.jpg", "camera.png",
-               "motorcycle_left.png", "motorcycle_right.png", "coins.png", "moon.png", "hubble_deep_field.jpg", "gravel.png")
+               "motorcycle_left.png", "motorcycle_right.png", "coins.png", "moon.png", "hubble_deep_field.jpg",
+               "gravel.png")
 
 Pair = tuple[Image, Image]
 Scorer = Callable[[Sequence[Image]], NDArray[np.float64]]
@@ -63,44 +65,6 @@ def _photo(name: str) -> Image:
     if img is None:
         raise FileNotFoundError(name)
     return np.asarray(img, dtype=np.uint8)
-
-
-def degrade(img: Image, p: dict[str, float], seed: int) -> Image:
-    """One camera's imaging chain: exposure/gamma, blur (motion, defocus), noise, JPEG."""
-    rng = np.random.default_rng(seed)
-    x = img.astype(np.float32) / 255.0
-    x = np.clip(x * p["gain"], 0, 1) ** p["gamma"]
-    out = (x * 255).astype(np.float32)
-    if p["motion"] >= 2:
-        k = int(p["motion"])
-        kern = np.zeros((k, k), np.float32)
-        kern[k // 2, :] = 1.0 / k
-        rot = cv2.getRotationMatrix2D(((k - 1) / 2, (k - 1) / 2), p["angle"], 1.0)
-        kern = np.asarray(cv2.warpAffine(kern, rot, (k, k)), dtype=np.float32)
-        kern /= max(float(kern.sum()), 1e-6)
-        out = cv2.filter2D(out, -1, kern)
-    if p["defocus"] > 0.3:
-        out = cv2.GaussianBlur(out, (0, 0), p["defocus"])
-    out = out + rng.normal(0, p["noise"], out.shape).astype(np.float32)
-    u8 = np.clip(out, 0, 255).astype(np.uint8)
-    if p["jpeg"] < 95:
-        ok, buf = cv2.imencode(".jpg", u8, [cv2.IMWRITE_JPEG_QUALITY, int(p["jpeg"])])
-        if ok:
-            u8 = np.asarray(cv2.imdecode(buf, cv2.IMREAD_UNCHANGED), dtype=np.uint8)
-    return np.asarray(u8, dtype=np.uint8)
-
-
-def random_params(rng: np.random.Generator, strength: float = 1.0) -> dict[str, float]:
-    s = strength
-    return {
-        "gain": float(np.exp(rng.uniform(-1.2, 0.6) * s)),  # 0.3x .. 1.8x exposure
-        "gamma": float(np.exp(rng.uniform(-0.4, 0.4) * s)),
-        "noise": float(rng.uniform(0, 10) * s),
-        "motion": float(rng.choice([0, 0, 3, 6, 10, 16]) * s),
-        "angle": float(rng.uniform(0, 180)),
-        "defocus": float(rng.choice([0.0, 0.0, 1.0, 2.0, 3.5]) * s),
-        "jpeg": float(100 - rng.uniform(0, 70) * s),
-    }
 
 
 def _view(photo: Image, rng: np.random.Generator) -> tuple[Image, NDArray[np.float64]]:

@@ -1,0 +1,195 @@
+"""Degraded copies of sequences, relabelled: augmentation that keeps the labels true.
+
+Ordinary photometric augmentation changes a frame but not its label, which teaches a network to *ignore*
+blur, noise and under-exposure — the very things that make ORB lose features on a real camera. Here a
+camera's imaging chain (exposure gain, gamma, sensor noise, motion blur, defocus, JPEG) is changed in
+segments of consecutive frames, written as new sequences ``<seq>_d<k>`` of a folder dataset, and labelled
+with the labelling code, so every degraded frame carries its own good-feature count.
+
+``run(DegradeConfig(data=..., out=...)) -> Path`` writes ``<out>/`` with the original sequences (hard links)
+plus the degraded ones, and ``<out>/labels.parquet`` = the original labels + labels of the degraded
+frames (computed in ``<out>.degraded/``, whose files ``<out>`` links to). Windows of ``window`` frames
+every ``period`` frames keep the copy small; each window's last frame has no successor and no label.
+Rerunning resumes: existing frames and label parts are kept.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import shutil
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from mucaslam.config import add_arguments, from_namespace, opt, to_jsonable
+from mucaslam.errors import DatasetError
+from mucaslam.types import Image
+
+log = logging.getLogger(__name__)
+
+
+def random_params(rng: np.random.Generator, strength: float = 1.0) -> dict[str, float]:
+    """One camera setting: exposure 0.3-1.8x, gamma, noise std, motion blur length/angle, defocus, JPEG."""
+    s = strength
+    return {
+        "gain": float(np.exp(rng.uniform(-1.2, 0.6) * s)),
+        "gamma": float(np.exp(rng.uniform(-0.4, 0.4) * s)),
+        "noise": float(rng.uniform(0, 10) * s),
+        "motion": float(rng.choice([0, 0, 3, 6, 10, 16]) * s),
+        "angle": float(rng.uniform(0, 180)),
+        "defocus": float(rng.choice([0.0, 0.0, 1.0, 2.0, 3.5]) * s),
+        "jpeg": float(100 - rng.uniform(0, 70) * s),
+    }
+
+
+def degrade(img: Image, p: dict[str, float], seed: int) -> Image:
+    """One camera's imaging chain applied to a clean frame (grey or BGR uint8, same shape out)."""
+    rng = np.random.default_rng(seed)
+    x = img.astype(np.float32) / 255.0
+    out = (np.clip(x * p["gain"], 0, 1) ** p["gamma"] * 255).astype(np.float32)
+    if p["motion"] >= 2:
+        k = int(p["motion"])
+        kern = np.zeros((k, k), np.float32)
+        kern[k // 2, :] = 1.0 / k
+        rot = cv2.getRotationMatrix2D(((k - 1) / 2, (k - 1) / 2), p["angle"], 1.0)
+        kern = np.asarray(cv2.warpAffine(kern, rot, (k, k)), dtype=np.float32)
+        kern /= max(float(kern.sum()), 1e-6)
+        out = np.asarray(cv2.filter2D(out, -1, kern), dtype=np.float32)
+    if p["defocus"] > 0.3:
+        out = np.asarray(cv2.GaussianBlur(out, (0, 0), p["defocus"]), dtype=np.float32)
+    out = out + rng.normal(0, p["noise"], out.shape).astype(np.float32)
+    u8 = np.clip(out, 0, 255).astype(np.uint8)
+    if p["jpeg"] < 95:
+        ok, buf = cv2.imencode(".jpg", u8, [cv2.IMWRITE_JPEG_QUALITY, int(p["jpeg"])])
+        if ok:
+            u8 = np.asarray(cv2.imdecode(buf, cv2.IMREAD_UNCHANGED), dtype=np.uint8)
+    return np.asarray(u8, dtype=np.uint8)
+
+
+@dataclass(frozen=True)
+class DegradeConfig:
+    """Which sequences to degrade and how much."""
+
+    data: Path = opt(Path("data/paper"), "source dataset (folder layout, labelled)", cli=False)
+    out: Path = opt(Path("data/paper_degraded"), "dataset to write (originals linked + degraded copies)")
+    sequences: tuple[str, ...] = opt(("seq2", "seq3"), "sequences to degrade (the training ones)")
+    copies: int = opt(1, "degraded copies per sequence")
+    window: int = opt(40, "consecutive frames per degraded window")
+    period: int = opt(120, "a window starts every this many frames")
+    segment: int = opt(20, "frames per camera setting inside a window (settings change between segments)")
+    strength: float = opt(1.0, "scale of the degradations")
+    clean_fraction: float = opt(0.2, "fraction of segments left clean (keeps good frames among the copies)")
+    seed: int = opt(0, "seed of the settings and the noise")
+    workers: int = opt(2, "threads degrading and writing frames")
+
+
+def _link(src: Path, dst: Path) -> None:
+    if dst.exists():
+        return
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copyfile(src, dst)
+
+
+def _link_tree(src: Path, dst: Path) -> None:
+    for path in src.rglob("*"):
+        if path.is_file():
+            _link(path, dst / path.relative_to(src))
+
+
+def write_degraded(config: DegradeConfig, stage: Path) -> list[str]:
+    """Write the degraded sequences into ``stage`` (folder layout); returns their names."""
+    from tqdm import tqdm
+
+    from mucaslam.rig import load_rig, save_rig
+    from mucaslam.sources.folder import open_folder
+    from mucaslam.sources.images import write_png
+
+    ds = open_folder(config.data)
+    stage.mkdir(parents=True, exist_ok=True)
+    save_rig(load_rig(config.data / "rig.yaml"), stage / "rig.yaml")
+    jobs: list[tuple[Path, Path, dict[str, float], int]] = []
+    names = []
+    for s_idx, name in enumerate(config.sequences):
+        seq = ds.sequence(name)
+        for copy in range(config.copies):
+            new = f"{name}_d{copy}"
+            names.append(new)
+            for c_idx, cam in enumerate(seq.rig.names):
+                rng = np.random.default_rng([config.seed, s_idx, copy, c_idx])
+                params = random_params(rng, config.strength)
+                for i, ref in enumerate(seq.frames(cam)):
+                    if (i % config.period) >= config.window:
+                        continue
+                    if i % config.segment == 0:
+                        clean = rng.random() < config.clean_fraction
+                        params = random_params(rng, 0.0 if clean else config.strength)
+                    dst = stage / new / cam / f"{ref.timestamp_ns}.png"
+                    jobs.append((Path(ref.origin), dst, params, int(rng.integers(1 << 30))))
+
+    def work(job: tuple[Path, Path, dict[str, float], int]) -> None:
+        src, dst, params, seed = job
+        if dst.exists():
+            return
+        from mucaslam.sources.images import read_image
+
+        write_png(dst, degrade(read_image(src), params, seed))
+
+    cv2.setNumThreads(1)
+    with ThreadPoolExecutor(max(1, config.workers)) as pool:
+        list(tqdm(pool.map(work, jobs), total=len(jobs), desc="degrade", unit="frame"))
+    return names
+
+
+def run(config: DegradeConfig) -> Path:
+    """Degrade, label and merge; returns ``config.out`` (a labelled folder dataset)."""
+    import pyarrow as pa
+
+    from mucaslam import labels
+    from mucaslam.labels_io import read_config_json, read_labels_table, write_table_atomic
+
+    src_labels = config.data / "labels.parquet"
+    if not src_labels.exists():
+        raise DatasetError(f"{config.data} has no labels.parquet; run `mucaslam label {config.data}` first")
+    out = Path(config.out)
+    stage = out.with_name(out.name + ".degraded")
+    names = write_degraded(config, stage)
+    label_cfg = labels.labels_config(src_labels)
+    stage_labels = labels.run(label_cfg, stage)
+    for path in sorted(p for p in config.data.iterdir() if p.is_dir()):
+        _link_tree(path, out / path.name)
+    for name in names:
+        _link_tree(stage / name, out / name)
+    shutil.copyfile(config.data / "rig.yaml", out / "rig.yaml")
+    merged = pa.concat_tables([read_labels_table(src_labels), read_labels_table(stage_labels)])
+    meta = {**read_config_json(src_labels), "degraded": to_jsonable(config), "degraded_sequences": names}
+    from mucaslam.labels_io import with_config
+
+    write_table_atomic(with_config(merged, meta), out / "labels.parquet")
+    log.info("wrote %s: %s + degraded %s", out, sorted(p.name for p in config.data.iterdir() if p.is_dir()), names)
+    return out
+
+
+def add_cli(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("data", type=Path, help="labelled source dataset")
+    add_arguments(parser, DegradeConfig, skip=("data",))
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    parser = argparse.ArgumentParser(prog="python -m mucaslam.degrade", description=__doc__.splitlines()[0])
+    add_cli(parser)
+    args = parser.parse_args(argv)
+    print(run(from_namespace(DegradeConfig, args, data=args.data)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
