@@ -1,0 +1,72 @@
+"""``mucaslam demo --out runs/demo``: synthetic data -> labels -> train -> evaluate, end to end.
+
+Each stage's ``run()`` skips work it finds done, so a rerun (or a run killed half way) picks up where
+it stopped. Sized for a 2-core laptop: the ``demo`` synthetic preset, the light ``tiny-cnn`` preset for
+a few epochs. The paper's network is ``--preset resnet18-paper`` (much slower on a CPU).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from mucaslam.config import add_arguments, from_namespace, opt
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    out: Path = opt(Path("runs/demo"), "demo folder (data, labels, run, report)")
+    data: Path | None = opt(None, "use this dataset instead of rendering one (default <out>/data)")
+    synth_preset: str = opt("demo", "synthetic preset to render: demo (~2 min) or test (seconds)")
+    preset: str = opt("tiny-cnn", "model preset")
+    epochs: int = opt(6, "training epochs")
+    batch_size: int = opt(64, "batch size")
+    workers: int | None = opt(None, "processes for rendering and labelling (default: every core)")
+
+
+def _stage(name: str, t0: float) -> None:
+    log.info("== %s (%.0f s so far)", name, time.perf_counter() - t0)
+
+
+def run(config: DemoConfig) -> Path:
+    """Run every stage; returns the HTML report's path."""
+    from mucaslam import labels
+    from mucaslam.evaluate import EvaluateConfig
+    from mucaslam.evaluate import run as evaluate
+    from mucaslam.train import TrainConfig
+    from mucaslam.train import run as train
+
+    t0 = time.perf_counter()
+    out = Path(config.out)
+    data = Path(config.data) if config.data else out / "data"
+    if config.data is None:
+        from mucaslam.synth import Preset, SynthConfig
+        from mucaslam.synth import run as synth
+
+        _stage(f"1/4 render the '{config.synth_preset}' synthetic dataset into {data}", t0)
+        synth(SynthConfig(out=data, preset=Preset(config.synth_preset), workers=config.workers or 0))
+    _stage("2/4 label: good ORB features per frame (matched with the next frame, F-RANSAC inliers)", t0)
+    labels_path = labels.run(labels.LabelConfig(workers=config.workers), data)
+    _stage(f"3/4 train {config.preset} for {config.epochs} epochs (train seq2+seq3, validate seq1)", t0)
+    run_dir = train(TrainConfig(data=data, labels=labels_path, out=out / "train", preset=config.preset,
+                                epochs=config.epochs, batch_size=config.batch_size))
+    _stage("4/4 evaluate: Table I, switch-to-best, cheap baselines", t0)
+    eval_dir = evaluate(EvaluateConfig(model=run_dir, data=data, labels=labels_path, out=out / "eval"))
+    log.info("demo finished in %.0f s", time.perf_counter() - t0)
+    return eval_dir / "report.html"
+
+
+def add_cli(parser: argparse.ArgumentParser) -> None:
+    add_arguments(parser, DemoConfig)
+
+
+def cli(args: argparse.Namespace) -> int:
+    report = run(from_namespace(DemoConfig, args))
+    print(f"report: {report}")
+    print(f"        {report.with_suffix('.md')}")
+    return 0
