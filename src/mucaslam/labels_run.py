@@ -15,8 +15,10 @@ from __future__ import annotations
 import json
 import logging
 import multiprocessing as mp
+import os
 import shutil
 import threading
+import time
 import zlib
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -193,9 +195,23 @@ def label_chunk(job: ChunkJob, dataset_path: str, source: SourceConfig | None, c
     return ChunkResult(job, tuple(n_kp), tuple(n_m), tuple(n_g))
 
 
-def init_worker() -> None:
-    """One OpenCV thread per worker process: the processes are the parallelism."""
+def init_worker(parent_pid: int | None = None) -> None:
+    """One OpenCV thread per worker process (the processes are the parallelism); with ``parent_pid``,
+    exit as soon as that process is gone, so a ``kill -9`` of the run leaves no idle workers behind."""
     cv2.setNumThreads(1)
+    if parent_pid is not None:
+        threading.Thread(target=_exit_with_parent, args=(parent_pid,), daemon=True).start()
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    while True:
+        time.sleep(1.0)
+        try:
+            os.kill(parent_pid, 0)
+        except ProcessLookupError:
+            os._exit(1)
+        except PermissionError:  # alive, owned by someone else (cannot happen for our parent)
+            pass
 
 
 Mapper = Callable[[list[ChunkJob], str, "SourceConfig | None", LabelConfig], Iterator[ChunkResult]]
@@ -223,7 +239,7 @@ def map_local(
         ctx = server
     else:
         ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=init_worker) as pool:
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=init_worker, initargs=(os.getpid(),)) as pool:
         futures = [pool.submit(label_chunk, job, dataset_path, source, config) for job in jobs]
         try:
             for fut in as_completed(futures):
