@@ -61,6 +61,34 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def spread(dataset: Path, n_frames: int = 30, cell_px: int = 40) -> dict[str, dict[str, float]]:
+    """Per extractor: mean keypoints and the share of ``cell_px`` grid cells holding at least one."""
+    from mucaslam.labels import extract
+
+    ds = open_source(str(dataset), None)
+    refs = []
+    for seq in ds.sequences.values():
+        for cam in ds.rig.names:
+            refs += list(seq.frames(cam))[:: max(1, seq.frame_count(cam) // 3)][:3]
+    refs = refs[:n_frames]
+    out: dict[str, dict[str, float]] = {}
+    for name in ("opencv", "orbslam"):
+        cfg = LabelConfig(extractor=Extractor(name))
+        counts, coverage = [], []
+        for ref in refs:
+            img = ref.load()
+            pts = extract(img, cfg).points
+            h, w = img.shape[:2]
+            cells = {(int(x) // cell_px, int(y) // cell_px) for x, y in pts}
+            counts.append(len(pts))
+            coverage.append(len(cells) / (-(-w // cell_px) * -(-h // cell_px)))
+        out[name] = {"frames": len(refs), "mean_keypoints": float(np.mean(counts)),
+                     "cell_coverage": float(np.mean(coverage))}
+        print(f"{name:8s} spread over {len(refs)} frames: mean keypoints {np.mean(counts):6.1f}, "
+              f"{100 * np.mean(coverage):.0f}% of {cell_px}px cells hold a keypoint", flush=True)
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("dataset", type=Path, nargs="?", default=DEFAULT_DATA)
@@ -96,13 +124,14 @@ def main() -> None:
             rows.append({"variant": label, **res})
             print(f"{label:12s}: mean matches {res['mean_matches']:6.1f}, good {res['mean_good']:6.1f} "
                   f"(median {res['median_good']:.0f})", flush=True)
+    spread_report = spread(args.dataset)
     load_after = os.getloadavg()
     print(f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f} on {os.cpu_count()} cores")
     if args.json:
         report = {
             "machine": {"cpu": cpu_model(), "cores": os.cpu_count(),
                         "load_before": load_before, "load_after": load_after},
-            "dataset": str(args.dataset), "frames_per_stream": args.frames, "results": rows,
+            "dataset": str(args.dataset), "frames_per_stream": args.frames, "results": rows, "spread": spread_report,
         }
         args.json.write_text(json.dumps(report, indent=2))
 
