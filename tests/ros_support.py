@@ -112,8 +112,8 @@ def textured_frame(rng: np.random.Generator, contrast: float, h: int = 480, w: i
     base = np.full((h, w), 110, np.float32)
     blocks = rng.random((h // 16, w // 16)).astype(np.float32)
     tex = np.kron(blocks, np.ones((16, 16), np.float32)) * 255 - 128
-    noise = rng.normal(0, 6, (h, w)).astype(np.float32)
-    return np.clip(base + contrast * tex + noise, 0, 255).astype(np.uint8)
+    ramp = np.linspace(-8, 8, w, dtype=np.float32)[None, :]  # smooth: PNG stays small and fast to write
+    return np.clip(base + contrast * tex + ramp, 0, 255).astype(np.uint8)
 
 
 def make_dataset(root: Path, n_sets: int = 60, n_cams: int = 6, seed: int = 0, skew_ms: int = 2) -> Path:

@@ -241,3 +241,18 @@ def test_diagnostics_levels_and_snapshot():
     assert diag["camera cam2"].level == ERROR
     stats.on_dropped(3)
     assert stats.diagnostics(now, 1.0)[0].level == WARN
+
+
+def test_cameras_not_heard_yet_are_waited_for_when_the_stream_starts_late():
+    sync, stats = make(LiveSyncConfig(camera_timeout_s=1.0), start_ns=0)
+    late = 30 * 10**9  # the robot starts publishing 30 s after the node
+    assert sync.add("cam0", 0, "a", late) == []
+    assert sync.add("cam1", 0, "b", late + 1) == []
+    [s] = sync.add("cam2", 0, "c", late + 2)
+    assert s.present == CAMS and stats.events_total("sync_miss") == 0
+    # a camera that never speaks stops being waited for one timeout after the stream started
+    sync2, _ = make(LiveSyncConfig(camera_timeout_s=1.0), start_ns=0)
+    sync2.add("cam0", 0, "a", late)
+    sync2.add("cam1", 0, "b", late)
+    [s2] = sync2.poll(late + 2 * 10**9)
+    assert s2.excluded == ("cam2",)

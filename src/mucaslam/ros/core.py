@@ -111,6 +111,7 @@ class LiveSynchronizer(Generic[P]):
         self._tol = round(config.tolerance_ms * 1e6)
         self._timeout = round(config.camera_timeout_s * 1e9)
         self._start_ns = start_ns
+        self._first_ns: int | None = None
         self._pending: list[_Pending[P]] = []
         self._last_seen: dict[str, int | None] = dict.fromkeys(self.cameras)
         self._last_stamp: dict[str, int | None] = dict.fromkeys(self.cameras)
@@ -120,11 +121,12 @@ class LiveSynchronizer(Generic[P]):
         self._lock = threading.Lock()
 
     def active(self, now_ns: int) -> tuple[str, ...]:
-        """Cameras a set waits for: heard within the timeout (or not yet timed out since start)."""
+        """Cameras a set waits for: heard within the timeout; one never heard is waited for until the
+        timeout has passed since the first message of any camera (the node may start long before the robot)."""
         out = []
         for cam in self.cameras:
             seen = self._last_seen[cam]
-            ref = seen if seen is not None else self._start_ns
+            ref = seen if seen is not None else (self._first_ns if self._first_ns is not None else now_ns)
             if now_ns - ref <= self._timeout:
                 out.append(cam)
         return tuple(out)
@@ -135,6 +137,8 @@ class LiveSynchronizer(Generic[P]):
             raise RosError(f"message from unknown camera {camera!r}; cameras are {list(self.cameras)}")
         with self._lock:
             self.stats.on_message(camera, now_ns)
+            if self._first_ns is None:
+                self._first_ns = now_ns
             last = self._last_stamp[camera]
             if last is not None and stamp_ns <= last:
                 self.stats.count("out_of_order", camera)  # duplicate or backwards stamp: unusable

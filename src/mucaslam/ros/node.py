@@ -265,6 +265,20 @@ class Ros1Node:
             log.warning(message)
 
 
+def warm_up(selector: SetSelector, cameras: tuple[str, ...], size: tuple[int, int] = (480, 640)) -> None:
+    """Score a few blank sets before subscribing: the first inferences of a backend are several times
+    slower (allocation, kernel selection) and would otherwise overflow the queue on the first real sets."""
+    import numpy as np
+
+    from mucaslam.types import FrameRef, FrameSet
+
+    blank = np.zeros(size, np.uint8)
+    frames = {c: FrameRef(c, 0, 0, "warm-up", lambda: blank) for c in cameras}
+    for _ in range(3):
+        selector.choose(FrameSet(0, 0, frames), timestamp_ns=0, index=0)
+    selector.reset()
+
+
 def read_params(rospy: Any) -> dict[str, Any]:
     """The node's private parameters that are set (``~name``)."""
     out = {}
@@ -285,6 +299,7 @@ def run_node(overrides: dict[str, Any], argv: Sequence[str] | None = None, node_
     cfg = resolve(read_params(rospy), overrides)
     cameras = cfg.node.resolved_cameras()
     selector = make_selector(cfg, cameras)
+    warm_up(selector, cameras)
     node = Ros1Node(cfg, selector)
     rospy.on_shutdown(node.stop)
     node.start()
