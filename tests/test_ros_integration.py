@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from ros_support import (
     make_dataset,
     node_cmd,
