@@ -49,9 +49,10 @@ class BenchConfig:
 
     data: Path | None = opt(None, "dataset to take the 6 frames from; default data/demo, else built-in photos")
     builtin: bool = opt(False, "use the built-in photos even when data/demo exists")
-    presets: tuple[str, ...] = opt((), "model presets to time; default all registered presets")
+    presets: tuple[str, ...] = opt((), "model presets to time (random weights); default all; 'none' for none")
     backends: tuple[str, ...] = opt(("onnx", "torch"), "selector backends to time (onnx, torch)")
     default_model: bool = opt(True, "also time the shipped default model")
+    models: tuple[str, ...] = opt((), "trained model files (.onnx + .json) to time as well")
     repeats: int = opt(50, "timed iterations per method")
     warmup: int = opt(5, "untimed iterations before timing")
     threads: int | None = opt(None, "threads for OpenCV, torch and ONNX Runtime; default all available cores")
@@ -215,6 +216,9 @@ def _selectors(config: BenchConfig, tmp: Path, threads: int) -> list[tuple[str, 
     if config.default_model and DEFAULT_MODEL.exists():
         preset = Selector.load(DEFAULT_MODEL, threads=threads).meta.preset
         out.append((f"default ({preset}) onnx", Selector.load(DEFAULT_MODEL, threads=threads)))
+    for path in config.models:
+        sel = Selector.load(Path(path), threads=threads)
+        out.append((f"{Path(path).parent.name}/{Path(path).name} ({sel.meta.preset}) {sel.backend.name}", sel))
     import torch
 
     from mucaslam._io import write_text_atomic
@@ -223,6 +227,8 @@ def _selectors(config: BenchConfig, tmp: Path, threads: int) -> list[tuple[str, 
 
     devices = ["cpu", "cuda"] if torch.cuda.is_available() else ["cpu"]
     for preset in config.presets or tuple(PRESETS):
+        if preset == "none":
+            continue
         net = build_model(preset, pretrained=False).eval()
         for backend in config.backends:
             if backend == "onnx":
