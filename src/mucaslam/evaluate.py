@@ -45,6 +45,7 @@ class EvaluateConfig:
     labels: Path | None = opt(None, "labels Parquet (default <data>/labels.parquet)")
     sequences: tuple[str, ...] = opt((), "sequences to evaluate (default: the model's validation sequences)")
     out: Path | None = opt(None, "output folder (default <run folder>/eval)")
+    frame_stride: int = opt(1, "evaluate every k-th frame of each camera (frame index % k == 0); 1 = all")
     batch_size: int = opt(64, "frames per network batch")
     device: str = opt("auto", "auto, cpu or cuda")
     cheap_width: int = opt(160, "width of the downscaled grey image the cheap scores use")
@@ -180,6 +181,8 @@ def run(config: EvaluateConfig) -> Path:
     mcfg = model.config
     threshold = float(training.get("threshold", mcfg.threshold))
     table = read_labels(config.labels or Path(data) / "labels.parquet").only(sequences)
+    if config.frame_stride > 1:
+        table = table.take(table.frame % config.frame_stride == 0)
     if len(table) == 0:
         raise EvaluateError(f"no labelled frames in sequences {list(sequences)}")
     dataset = open_dataset(Path(data))
@@ -190,6 +193,7 @@ def run(config: EvaluateConfig) -> Path:
         "key": key, "model": str(weights), "preset": mcfg.preset,
         "input": f"{mcfg.width}x{mcfg.height} {mcfg.color.value}",
         "threshold": threshold, "sequences": list(sequences), "frames": len(table), "training": training,
+        "frame_stride": config.frame_stride,
         "table1": table_one(table, values["network"], threshold, score_threshold(mcfg)),
         "ranking": {m: {"spearman": spearman(values[m], table.n_good), "roc_auc": roc_auc(labels, values[m])}
                     for m in METHODS},

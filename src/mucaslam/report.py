@@ -80,10 +80,12 @@ def _f(x: Any, digits: int = 3) -> str:
 def blocks(result: Mapping[str, Any], plots: Sequence[Path]) -> list[Block]:
     """The report's content, shared by the Markdown and HTML renderers."""
     t1 = result["table1"]
+    k = int(result.get("frame_stride", 1))
+    sampled = f"; every {k}th frame of each camera." if k > 1 else "."
     out: list[Block] = [
         ("h", 1, f"Evaluation of {result['preset']} ({result['input']})"),
         ("p", f"Model {result['model']}; sequences {', '.join(result['sequences'])}; {result['frames']} labelled "
-              f"frames; good frame = n_good >= {result['threshold']:g}."),
+              f"frames; good frame = n_good >= {result['threshold']:g}{sampled}"),
         ("h", 2, "Verdict"),
         *[("p", line) for line in result["verdict"]],
         ("h", 2, "Table I: good/bad classification per camera"),
