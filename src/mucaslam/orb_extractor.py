@@ -13,7 +13,8 @@ Two shortcuts keep this fast in Python, both measured to change nothing that mat
   it: a corner is a corner at ``iniThFAST`` exactly when its FAST score is ``>= iniThFAST``, so this
   equals the per-cell double pass except for non-maximum suppression across cell borders.
 * Where the quadtree ends with a few nodes more than the budget (ORB-SLAM keeps them), the weakest are
-  dropped, so a frame never has more than ``n_features`` keypoints.
+  dropped, so a frame never has more than ``n_features`` keypoints; a level with no more corners than its
+  budget keeps them all (ORB-SLAM's tree can stop one round early there and drop one or two).
 
 Orientation is the intensity centroid on the radius-15 circular patch (ORB-SLAM's ``IC_Angle``);
 descriptors come from ``cv2.ORB.compute`` (same 256-bit pattern, same 7x7 sigma-2 blur per level).
@@ -140,6 +141,8 @@ def distribute_quadtree(
     """
     if n <= 0 or len(xy) == 0 or width <= 0 or height <= 0:
         return np.zeros(0, dtype=np.intp)
+    if len(xy) <= n:  # every corner fits the budget (ORB-SLAM may stop early and drop one or two here)
+        return np.arange(len(xy), dtype=np.intp)
     n_ini = max(1, round(width / height))
     h_x = width / n_ini
     edges = [int(h_x * i) for i in range(n_ini)] + [width]
@@ -150,8 +153,9 @@ def distribute_quadtree(
         split = _splittable(boxes, np.bincount(nid, minlength=len(boxes)))
         if not split.any():
             break
+        prev = len(boxes)
         boxes, nid = _divide(boxes, nid, xy, split)
-        if len(boxes) >= n:
+        if len(boxes) >= n or len(boxes) == prev:  # ORB-SLAM also stops when a round adds no node
             break
         expandable = _splittable(boxes, np.bincount(nid, minlength=len(boxes)))
         if len(boxes) + 3 * int(expandable.sum()) > n:
