@@ -81,7 +81,7 @@ def blocks(result: Mapping[str, Any], plots: Sequence[Path]) -> list[Block]:
     """The report's content, shared by the Markdown and HTML renderers."""
     t1 = result["table1"]
     k = int(result.get("frame_stride", 1))
-    sampled = f"; every {k}th frame of each camera." if k > 1 else "."
+    sampled = f"; every {k}-th frame of each camera." if k > 1 else "."
     out: list[Block] = [
         ("h", 1, f"Evaluation of {result['preset']} ({result['input']})"),
         ("p", f"Model {result['model']}; sequences {', '.join(result['sequences'])}; {result['frames']} labelled "
