@@ -134,6 +134,25 @@ def make_dataset(root: Path, n_sets: int = 60, n_cams: int = 6, seed: int = 0, s
     return root
 
 
+def dataset_from_synth(synth_root: Path, root: Path, n_sets: int = 60, seed: int = 0, skew_ms: int = 2) -> Path:
+    """``n_sets`` 20 Hz sets made of the synth ``test`` preset's rendered frames (its sequences one after
+    another, repeated), re-stamped as one sequence ``seq1`` with a small per-camera skew."""
+    from mucaslam.sources.folder import FolderWriter, open_folder
+
+    rng = np.random.default_rng(seed)
+    src = open_folder(synth_root)
+    pool = [fs for name in sorted(src.sequences) for fs in src.sequence(name).framesets()]
+    pool = [fs for fs in pool if not fs.missing]
+    writer = FolderWriter(root, src.rig)
+    t0 = 1_700_000_000_000_000_000
+    for k in range(n_sets):
+        fs = pool[k % len(pool)]
+        for cam, ref in fs.frames.items():
+            stamp = t0 + k * PERIOD_NS + int(rng.integers(-skew_ms, skew_ms + 1)) * 1_000_000
+            writer.write("seq1", cam, stamp, ref.load())  # type: ignore[union-attr]
+    return root
+
+
 class StandinSelector:
     """Selector-like (``choose``/``reset``): gradient energy on a 4x downscale + a real mucaslam policy."""
 

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from ros_support import (
+    dataset_from_synth,
     make_dataset,
     node_cmd,
     ros_missing_reason,
@@ -43,8 +44,14 @@ def work(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def dataset(work: Path) -> Path:
-    return make_dataset(work / "data", n_sets=N_SETS)
+def dataset(work: Path, request: pytest.FixtureRequest) -> Path:
+    """60 sets of the synthetic test renders (our own textured frames where the renderer cannot run)."""
+    try:
+        synth = request.getfixturevalue("synth_test_root")
+    except pytest.skip.Exception as why:
+        print(f"\nsynthetic renders unavailable ({why}); using generated textured frames")
+        return make_dataset(work / "data", n_sets=N_SETS)
+    return dataset_from_synth(synth, work / "data", n_sets=N_SETS)
 
 
 @pytest.fixture(scope="module")
