@@ -145,8 +145,14 @@ def table_one(
         sel = table.camera == cam
         per_camera[cam] = asdict(binary_metrics(labels[sel], net_scores[sel], s_threshold))
     pooled = asdict(binary_metrics(labels, net_scores, s_threshold))
-    mean = {k: float(np.nanmean([m[k] for m in per_camera.values()])) for k in ("accuracy", "f1", "roc_auc")}
+    mean = {k: _nanmean([m[k] for m in per_camera.values()]) for k in ("accuracy", "f1", "roc_auc")}
     return {"per_camera": per_camera, "mean": mean, "pooled": pooled}
+
+
+def _nanmean(values: list[float]) -> float:
+    """Mean over the cameras where a metric is defined (ROC-AUC is not for a one-class camera)."""
+    finite = [v for v in values if not np.isnan(v)]
+    return float(np.mean(finite)) if finite else float("nan")
 
 
 def run(config: EvaluateConfig) -> Path:
