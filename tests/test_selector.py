@@ -105,3 +105,17 @@ def test_load_errors_name_the_problem(tmp_path: Path, tiny_model: tuple[Path, Pa
     lone.write_bytes(onnx.read_bytes())
     with pytest.raises(SelectorError, match="sidecar"):
         Selector.load(lone)
+
+
+def test_export_sidecar_records_parity_and_rerun_is_skipped(tiny_model: tuple[Path, Path]) -> None:
+    import json
+
+    from mucaslam.export import ExportConfig, run
+
+    st, onnx = tiny_model
+    meta = json.loads(onnx.with_suffix(".json").read_text())
+    assert meta["export"]["passed"] and meta["export"]["parity_max_abs_diff"] <= 1e-4
+    assert meta["input"]["width"] == 32 and meta["head"] == "classify"
+    before = onnx.stat().st_mtime_ns
+    run(ExportConfig(checkpoint=st, output=onnx))
+    assert onnx.stat().st_mtime_ns == before
