@@ -49,6 +49,17 @@ def _step(name: str, bag: str) -> dict[str, float]:
         ds = open_bag(Path(bag))
         t = time.perf_counter()
         out["frames"] = sum(1 for _ in all_frames(next(iter(ds.sequences.values()))))
+    elif name == "random_access":  # what labelling/training do: frame(cam, i) in any order
+        import random
+
+        ds = open_bag(Path(bag))
+        seq = next(iter(ds.sequences.values()))
+        picks = random.Random(0).sample(range(seq.frame_count("cam3")), 100)
+        t = time.perf_counter()
+        for i in picks:
+            seq.frame("cam3", i).load()  # type: ignore[attr-defined]
+        out["frames"] = len(picks)
+        out["ms_per_frame"] = (time.perf_counter() - t) * 1000 / len(picks)
     out["seconds"] = time.perf_counter() - t
     out["peak_rss_mb"] = _peak_rss_mb()
     return out
@@ -85,7 +96,7 @@ def main() -> None:
     size = sum(f.stat().st_size for f in ([bag] if bag.is_file() else bag.iterdir()))
     result: dict[str, object] = {"bag": str(bag), "storage": args.storage, "bag_mb": round(size / 2**20, 1),
                                  "frames_per_camera": n}
-    for step in ("index", "deserialise_all", "stream_raw", "stream_framesets"):
+    for step in ("index", "deserialise_all", "stream_raw", "stream_framesets", "random_access"):
         proc = subprocess.run([sys.executable, __file__, str(args.out), "--step", step, "--bag", str(bag)],
                               capture_output=True, text=True, check=True)
         result[step] = json.loads(proc.stdout.strip().splitlines()[-1])

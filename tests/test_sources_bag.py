@@ -230,3 +230,33 @@ def test_zero_header_stamps_fall_back_to_receive_time(tmp_path: Path, caplog: py
     np.testing.assert_array_equal(seq.timestamps("cam1"), T0_NS + np.arange(4) * PERIOD + 2_000_000 + 1000)
     assert [f.timestamp_ns for f in seq.frames("cam1")] == list(seq.timestamps("cam1"))
     assert seq.sync().report.complete_sets == 4
+
+
+def test_random_access_matches_the_stream(six_cam_bag: tuple[str, Path]) -> None:
+    _, path = six_cam_bag
+    seq = _only_sequence(path)
+    for cam in ("cam2", "cam5"):
+        streamed = list(seq.frames(cam))
+        for i in (len(streamed) - 1, 0, 4):
+            got = seq.frame(cam, i)
+            assert (got.index, got.timestamp_ns, got.origin) == (i, streamed[i].timestamp_ns, streamed[i].origin)
+            np.testing.assert_array_equal(got.load(), streamed[i].load())
+    with pytest.raises(SourceError, match="camera cam2 has 9 frames, no frame 9"):
+        seq.frame("cam2", 9)
+    seq.close()
+    assert seq.frame("cam0", 1).timestamp_ns == T0_NS + PERIOD  # reopens after close
+    seq.close()
+
+
+def test_random_access_after_repairs_and_pickling(tmp_path: Path) -> None:
+    import pickle
+
+    path = write_bag(tmp_path / "messy2.bag", "ros1", [CamSpec("cam0"), CamSpec("cam1")], n_frames=6,
+                     shuffle=("cam0", 2), duplicate=("cam1", 3))
+    seq = pickle.loads(pickle.dumps(_only_sequence(path)))
+    for cam in ("cam0", "cam1"):
+        for f in seq.frames(cam):
+            np.testing.assert_array_equal(seq.frame(cam, f.index).load(), f.load())
+    frame = pickle.loads(pickle.dumps(seq.frame("cam1", 3)))  # FrameRefs travel to worker processes
+    np.testing.assert_array_equal(frame.load(), expected_image(CamSpec("cam1"), 1, 3, 64, 48))
+    seq.close()

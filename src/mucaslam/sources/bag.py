@@ -11,8 +11,11 @@ else every image topic, named after its namespace (``/cam0/image_raw`` -> ``cam0
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import logging
+import threading
+import weakref
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -48,8 +51,8 @@ def bag_paths(path: Path) -> list[Path]:
     return []
 
 
-@contextmanager
-def _reader(path: Path) -> Iterator[Any]:
+def _open_reader(path: Path) -> Any:
+    """An open ``AnyReader``; opening errors become :class:`SourceError`."""
     from rosbags.highlevel import AnyReader, AnyReaderError
     from rosbags.rosbag1 import ReaderError as Reader1Error
     from rosbags.rosbag2 import ReaderError as Reader2Error
@@ -66,6 +69,17 @@ def _reader(path: Path) -> Iterator[Any]:
             f"cannot open bag {path}: {err}; expected a ROS 1 .bag, a ROS 2 bag folder with metadata.yaml, "
             "or an .mcap/.db3 file"
         ) from err
+    return reader
+
+
+def _close_quietly(reader: Any) -> None:
+    with contextlib.suppress(Exception):  # at interpreter exit the reader may be half torn down
+        reader.close()
+
+
+@contextmanager
+def _reader(path: Path) -> Iterator[Any]:
+    reader = _open_reader(path)
     try:
         yield reader
     finally:
@@ -103,13 +117,21 @@ class CameraIndex:
     backwards: int  # messages whose stamp is earlier than one before them in the bag
     duplicates: int  # later messages with an already seen stamp (dropped)
     receive_time: bool  # header stamps are zero: the bag's receive time is used instead
+    log_times: NDArray[np.int64]  # the bag's receive time of each kept message (random access by time window)
 
 
-def _summarise(camera: str, topic: str, msgtype: str, stamps: list[int], receive_time: bool) -> CameraIndex:
+def _summarise(
+    camera: str, topic: str, msgtype: str, stamps: list[int], log_times: list[int], receive_time: bool
+) -> CameraIndex:
     arr = np.asarray(stamps, dtype=np.int64)
     backwards = int((arr[1:] < np.maximum.accumulate(arr)[:-1]).sum()) if len(arr) > 1 else 0
-    uniq = np.unique(arr)
-    return CameraIndex(camera, topic, msgtype, uniq, backwards == 0, backwards, len(arr) - len(uniq), receive_time)
+    order = np.argsort(arr, kind="stable")  # stable: among equal stamps the first in the bag is kept
+    ordered = arr[order]
+    keep = np.ones(len(arr), dtype=bool)
+    keep[1:] = ordered[1:] != ordered[:-1]
+    logs = np.asarray(log_times, dtype=np.int64)[order][keep]
+    return CameraIndex(camera, topic, msgtype, ordered[keep], backwards == 0, backwards, int((~keep).sum()),
+                       receive_time, logs)
 
 
 class BagSequence(Sequence):
@@ -122,6 +144,48 @@ class BagSequence(Sequence):
         self.index = dict(index)
         self.ros2 = ros2
         self.warnings: list[str] = []
+        self._lock = threading.Lock()
+        self._random_access: Any = None  # an open reader for frame(), opened on first use
+        self._finalizer: weakref.finalize[Any, Any] | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["_lock"], state["_random_access"], state["_finalizer"] = None, None, None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
+
+    def close(self) -> None:
+        """Close the reader :meth:`frame` keeps open (streaming readers close themselves)."""
+        with self._lock:
+            if self._finalizer is not None:
+                self._finalizer()  # runs at most once
+            self._random_access, self._finalizer = None, None
+
+    def frame(self, camera: str, index: int) -> FrameRef:
+        """Random access to one frame: a query of the bag at that message's receive time (no walk from the
+        start). Labelling and training use this; the reader stays open until :meth:`close`."""
+        entry = self.index.get(camera)
+        if entry is None:
+            raise SourceError(f"bag {self.path} has no camera {camera!r}; cameras are {sorted(self.index)}")
+        if not 0 <= index < len(entry.stamps):
+            raise SourceError(f"{self.path}: camera {camera} has {len(entry.stamps)} frames, no frame {index}")
+        stamp, log_time = int(entry.stamps[index]), int(entry.log_times[index])
+        with self._lock:
+            if self._random_access is None:
+                self._random_access = _open_reader(self.path)
+                self._finalizer = weakref.finalize(self, _close_quietly, self._random_access)
+            reader = self._random_access
+            conns = [c for c in reader.connections if c.topic == entry.topic]
+            for _, t, raw in reader.messages(connections=conns, start=log_time, stop=log_time + 1):
+                if (int(t) if entry.receive_time else header_stamp_ns(raw, self.ros2)) == stamp:
+                    origin = f"{self.path}:{entry.topic}@{stamp}"
+                    loader = functools.partial(decode_message, bytes(raw), entry.msgtype, self.ros2, origin)
+                    return FrameRef(camera, stamp, index, origin, loader)
+        raise SourceError(f"{self.path}: {entry.topic} has no message with stamp {stamp} at receive time "
+                          f"{log_time}; was the bag changed since it was opened? reopen it")
 
     def timestamps(self, camera: str) -> NDArray[np.int64]:
         if camera not in self.index:
@@ -183,6 +247,7 @@ class BagSequence(Sequence):
 @dataclass
 class _Pass:
     stamps: dict[str, list[int]]
+    log_times: dict[str, list[int]]
     receive_time: dict[str, bool]
     first_raw: dict[str, bytes]
     infos: dict[str, Any]
@@ -192,7 +257,7 @@ def _index_pass(reader: Any, image_topics: Mapping[str, str], info_topics: Mappi
     """One pass over the bag: header stamps of image topics, first message of each CameraInfo topic."""
     from tqdm import tqdm
 
-    result = _Pass({t: [] for t in image_topics}, {}, {}, {})
+    result = _Pass({t: [] for t in image_topics}, {t: [] for t in image_topics}, {}, {}, {})
     conns = [c for c in reader.connections if c.topic in image_topics or c.topic in info_topics]
     total = sum(c.msgcount for c in conns)
     with tqdm(total=total, desc="index bag", unit="msg", disable=total < 5000, leave=False) as bar:
@@ -207,6 +272,7 @@ def _index_pass(reader: Any, image_topics: Mapping[str, str], info_topics: Mappi
                     if stamp == 0:
                         log.warning("%s: header stamps are zero; using the bag's receive time instead", topic)
                 result.stamps[topic].append(int(log_time) if result.receive_time[topic] else stamp)
+                result.log_times[topic].append(int(log_time))
             elif topic not in result.infos:
                 try:
                     result.infos[topic] = reader.deserialize(raw, conn.msgtype)
@@ -260,7 +326,8 @@ def index_bag(path: Path, rig: Rig | None = None, topics: Mapping[str, str] | No
         info_topics = {t: c for t, c in info_topics.items() if kinds.get(t) == CAMERA_INFO_TYPE}
         scan = _index_pass(reader, image_topics, info_topics, ros2)
     index = {
-        cam: _summarise(cam, topic, kinds[topic], scan.stamps[topic], scan.receive_time.get(topic, False))
+        cam: _summarise(cam, topic, kinds[topic], scan.stamps[topic], scan.log_times[topic],
+                        scan.receive_time.get(topic, False))
         for cam, topic in mapping.items()
     }
     if not any(len(e.stamps) for e in index.values()):
