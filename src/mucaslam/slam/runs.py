@@ -1,0 +1,390 @@
+"""ORB-SLAM3 on a camera stream of one sequence: a fixed camera, the selected, the oracle, or every camera.
+
+A *plan* says which camera(s) feed the SLAM at each frame set:
+
+* ``camN`` — that camera, always;
+* ``selected`` — the selector's choice: a ``choices.parquet`` from ``mucaslam select`` (its ``chosen``
+  column, or ``--rescore`` to run ``--policy`` over its scores) or a model scored here (``--model``);
+* ``oracle`` — ``--policy`` (argmax by default) over the true ``n_good`` of the labels file;
+* ``all`` — every camera, one SLAM each (6xSLAM).
+
+Camera switching (``--switching``): ``per-camera`` (default) keeps one ORB-SLAM3 instance per camera and
+feeds an instance only while its camera is selected; an instance coming back relocalises in its own
+map or starts a new one, and its poses are mapped into the body frame through its ``T_body_cam``.
+``single`` is the paper's way: one instance is fed whichever camera is chosen, so a switch looks like a
+jump of the view and ORB-SLAM3 relocalises or starts a new Atlas map. Both are counted (new maps,
+re-initialisations, relocalisations, map changes). Poses and metrics: :mod:`mucaslam.slam.evaluation`.
+
+A run is not resumable mid-way (ORB-SLAM3's state lives in memory); a finished stream whose
+``summary.json`` holds the same config is skipped.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import logging
+import time
+from collections.abc import Sequence as Seq
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mucaslam.config import opt, to_jsonable
+from mucaslam.errors import SlamError
+from mucaslam.policy import PolicyConfig, apply_policy, make_policy
+from mucaslam.slam.evaluation import StreamMetrics, StreamRow, evaluate_stream
+from mucaslam.slam.worker import NOT_FED, FrameResult, SlamWorker
+from mucaslam.types import Dataset, FrameSet, Sequence
+
+log = logging.getLogger(__name__)
+
+SPECIAL_STREAMS = ("selected", "oracle", "all")
+
+
+class Switching(enum.Enum):
+    PER_CAMERA = "per-camera"
+    SINGLE = "single"
+
+
+@dataclass(frozen=True)
+class SlamConfig:
+    """What to run ORB-SLAM3 on and how."""
+
+    stream: str = opt("cam0", "camN (fixed camera), selected, oracle or all")
+    sequence: str | None = opt(None, "sequence to run (default: seq1 if present, else the first)")
+    switching: Switching = opt(
+        Switching.PER_CAMERA, "per-camera: one SLAM per camera fed while selected; single: one SLAM"
+    )
+    vocab: Path | None = opt(
+        None, "DBoW2 text vocabulary (ORBvoc.txt or 'mucaslam vocab build'); default DATASET/voc.txt"
+    )
+    choices: Path | None = opt(None, "selected stream: choices.parquet from 'mucaslam select'")
+    rescore: bool = opt(False, "selected stream: apply --policy to the choices file's scores instead of its 'chosen'")
+    model: Path | None = opt(None, "selected stream: score frames with this model (ONNX / checkpoint) here")
+    labels: Path | None = opt(None, "oracle stream: labels.parquet (default DATASET/labels.parquet)")
+    pace_ms: float = opt(40.0, "least time per frame and instance, so ORB-SLAM3's local mapping keeps up")
+    max_frames: int | None = opt(None, "only the first N frame sets")
+    n_features: int = opt(1000, "ORB-SLAM3 ORBextractor.nFeatures")
+    min_segment: int = opt(10, "map segments shorter than this are left out of ATE/RPE")
+
+
+@dataclass(frozen=True)
+class StreamRun:
+    """One finished stream: its label, rows and metrics."""
+
+    label: str
+    rows: tuple[StreamRow, ...]
+    metrics: StreamMetrics
+    aligned_body: dict[int, NDArray[np.float64]]
+
+
+def stream_label(config: SlamConfig, policy: PolicyConfig) -> str:
+    if config.stream == "selected":
+        return "selected" if config.choices and not config.rescore else f"selected-{policy.policy.value}"
+    if config.stream == "oracle" and policy.policy.value != "argmax":
+        return f"oracle-{policy.policy.value}"
+    return config.stream
+
+
+def pick_sequence(dataset: Dataset, name: str | None) -> Sequence:
+    if name is not None:
+        return dataset.sequence(name)
+    if "seq1" in dataset.sequences:
+        return dataset.sequences["seq1"]
+    return dataset.sequences[sorted(dataset.sequences)[0]]
+
+
+def _scores_to_plan(scores: NDArray[np.float64], cameras: Seq[str], policy: PolicyConfig) -> list[tuple[str, ...]]:
+    chosen = apply_policy(make_policy(policy), scores, cameras)
+    plan = []
+    for t in range(len(scores)):
+        picked = [cameras[int(j)] for j in np.flatnonzero(chosen[t])]
+        picked.sort(key=lambda c: -scores[t, cameras.index(c)])
+        plan.append(tuple(picked))
+    return plan
+
+
+def oracle_scores(labels: Path, sequence: str, framesets: Seq[FrameSet], cameras: Seq[str]) -> NDArray[np.float64]:
+    """``(T, C)`` true ``n_good`` of each frame set's frames (NaN: missing or unlabelled)."""
+    from mucaslam.labels_io import read_labels
+
+    if not Path(labels).exists():
+        raise SlamError(f"oracle stream needs labels: {labels} does not exist (run 'mucaslam label' first)")
+    df = read_labels(Path(labels))
+    df = df[(df["sequence"] == sequence) & (df["n_good"] >= 0)]
+    if df.empty:
+        raise SlamError(f"{labels} has no labelled frames of sequence {sequence!r}")
+    good = {(str(c), int(f)): float(g) for c, f, g in zip(df["camera"], df["frame"], df["n_good"], strict=True)}
+    out = np.full((len(framesets), len(cameras)), np.nan)
+    for t, fs in enumerate(framesets):
+        for j, cam in enumerate(cameras):
+            ref = fs.frames.get(cam)
+            if ref is not None:
+                out[t, j] = good.get((cam, ref.index), np.nan)
+    return out
+
+
+def choice_scores(
+    path: Path, sequence: str, framesets: Seq[FrameSet], cameras: Seq[str]
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """``(T, C)`` scores and chosen mask of a choices file, matched to frame sets by timestamp."""
+    import pyarrow.parquet as pq
+
+    try:
+        table = pq.read_table(Path(path)).to_pandas()
+    except (OSError, ValueError) as err:
+        raise SlamError(f"cannot read choices file {path}: {err}") from err
+    missing = {"timestamp_ns", "camera", "score", "chosen"} - set(table.columns)
+    if missing:
+        raise SlamError(f"choices file {path} lacks columns {sorted(missing)} (expected 'mucaslam select' output)")
+    if "sequence" in table.columns:
+        table = table[table["sequence"] == sequence]
+    stamp_index = {fs.timestamp_ns: t for t, fs in enumerate(framesets)}
+    col = {c: j for j, c in enumerate(cameras)}
+    scores = np.full((len(framesets), len(cameras)), np.nan)
+    chosen = np.zeros(scores.shape, dtype=bool)
+    for ts, cam, score, ch in zip(table["timestamp_ns"], table["camera"], table["score"], table["chosen"], strict=True):
+        t = stamp_index.get(int(ts))
+        if t is not None and cam in col:
+            scores[t, col[cam]] = float(score)
+            chosen[t, col[cam]] = bool(ch)
+    if not chosen.any():
+        raise SlamError(f"choices file {path} matches no frame set of {sequence!r} by timestamp_ns")
+    return scores, chosen
+
+
+def model_scores(model: Path, framesets: Seq[FrameSet], cameras: Seq[str]) -> NDArray[np.float64]:
+    """``(T, C)`` selector scores computed here, one batch per frame set."""
+    from tqdm import tqdm
+
+    from mucaslam.selector import Selector
+
+    selector = Selector.load(model)
+    out = np.full((len(framesets), len(cameras)), np.nan)
+    for t, fs in enumerate(tqdm(framesets, desc="scoring", unit="set")):
+        by_cam = {s.camera: s.score for s in selector.score(fs)}
+        out[t] = [by_cam.get(c, np.nan) for c in cameras]
+    return out
+
+
+def stream_plan(
+    config: SlamConfig, policy: PolicyConfig, dataset: Dataset, sequence: Sequence, framesets: Seq[FrameSet]
+) -> list[tuple[str, ...]]:
+    """Cameras to feed at each frame set, best first."""
+    cameras = list(sequence.rig.names)
+    if config.stream == "all":
+        return [tuple(cameras)] * len(framesets)
+    if config.stream in cameras:
+        return [(config.stream,)] * len(framesets)
+    if config.stream == "oracle":
+        labels = config.labels or (Path(dataset.root) / "labels.parquet" if dataset.root else None)
+        if labels is None:
+            raise SlamError("oracle stream needs --labels (the dataset has no root folder)")
+        return _scores_to_plan(oracle_scores(labels, sequence.name, framesets, cameras), cameras, policy)
+    if config.stream == "selected":
+        if config.choices is not None:
+            scores, chosen = choice_scores(config.choices, sequence.name, framesets, cameras)
+            if config.rescore:
+                return _scores_to_plan(scores, cameras, policy)
+            return [
+                tuple(sorted((cameras[j] for j in np.flatnonzero(row)), key=lambda c: -scores[t, cameras.index(c)]))
+                for t, row in enumerate(chosen)
+            ]
+        if config.model is not None:
+            return _scores_to_plan(model_scores(config.model, framesets, cameras), cameras, policy)
+        raise SlamError("selected stream needs --choices choices.parquet (from 'mucaslam select') or --model MODEL")
+    raise SlamError(f"unknown stream {config.stream!r}; use one of {cameras} or {list(SPECIAL_STREAMS)}")
+
+
+class _Instances:
+    """SLAM workers by instance name, started on first use and restarted (new map) after a crash."""
+
+    def __init__(self, dataset: Dataset, vocab: Path, work_dir: Path, config: SlamConfig) -> None:
+        self.rig = dataset.rig
+        self.vocab = vocab
+        self.work_dir = work_dir
+        self.config = config
+        self.workers: dict[str, SlamWorker] = {}
+        self.crashes: list[str] = []
+
+    def get(self, instance: str, camera: str) -> SlamWorker:
+        worker = self.workers.get(instance)
+        if worker is not None and worker.crash is not None:
+            self.crashes.append(worker.crash.describe())
+            worker.close()
+            worker = None
+        if worker is None:
+            from mucaslam.rig import orbslam3_settings
+
+            cam = self.rig.camera(camera)
+            worker = SlamWorker(
+                cam,
+                self.vocab,
+                work_dir=self.work_dir / instance,
+                pace_ms=self.config.pace_ms,
+                settings=orbslam3_settings(cam, n_features=self.config.n_features),
+            )
+            if not worker.start() and worker.crash is not None:
+                self.crashes.append(worker.crash.describe())
+            self.workers[instance] = worker
+        return worker
+
+    def close(self, save_to: Path | None = None) -> None:
+        for name, worker in self.workers.items():
+            if save_to is not None and worker.alive:
+                worker.save(save_to / name)
+            worker.close()
+            if worker.crash is not None and worker.crash.describe() not in self.crashes:
+                self.crashes.append(worker.crash.describe())
+
+
+def feed(
+    plan: Seq[tuple[str, ...]], framesets: Seq[FrameSet], instances: _Instances, all_cameras: bool, switching: Switching
+) -> dict[str, list[StreamRow]]:
+    """Run the SLAM instances over the frame sets; one list of rows per stream (per camera for ``all``)."""
+    from tqdm import tqdm
+
+    streams: dict[str, list[StreamRow]] = {}
+    for fs, cams in tqdm(list(zip(framesets, plan, strict=True)), desc="SLAM", unit="set"):
+        wanted = cams if all_cameras else cams[:1]
+        fed = []
+        for cam in wanted:
+            ref = fs.frames.get(cam)
+            instance = "slam" if (switching is Switching.SINGLE and not all_cameras) else cam
+            if ref is None:
+                continue
+            worker = instances.get(instance, cam)
+            worker.submit(ref.load(), fs.timestamp_ns, fs.index)
+            fed.append((cam, instance, worker))
+        results = {cam: StreamRow(instance, worker.collect()) for cam, instance, worker in fed}
+        keys = wanted if all_cameras else ("stream",)
+        for key in keys:
+            cam = key if all_cameras else (wanted[0] if wanted else "")
+            row = results.get(cam)
+            if row is None:
+                row = StreamRow("", FrameResult(fs.index, fs.timestamp_ns, cam, NOT_FED, 0, None, 0.0))
+            streams.setdefault(key, []).append(row)
+    return streams
+
+
+def _frames_table(rows: Seq[StreamRow], aligned: dict[int, NDArray[np.float64]]) -> str:
+    from mucaslam.poses import matrix_to_quat
+
+    head = "index,timestamp_ns,camera,instance,state,n_tracked,wall_ms,map_changed,x,y,z,qx,qy,qz,qw"
+    lines = [head]
+    for k, row in enumerate(rows):
+        r = row.result
+        pose = ""
+        if k in aligned:
+            T = aligned[k]
+            q = matrix_to_quat(T[:3, :3])
+            pose = ",".join(f"{v:.6f}" for v in (*T[:3, 3], *q))
+        else:
+            pose = ",,,,,,"
+        lines.append(
+            f"{r.index},{r.timestamp_ns},{r.camera},{row.instance},{r.state},{r.n_tracked},"
+            f"{r.wall_ms:.2f},{int(r.map_changed)},{pose}"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def run(config: SlamConfig, dataset: Dataset, out: Path, policy: PolicyConfig | None = None) -> Path:
+    """Run one stream into ``out/<label>/`` and merge its metrics into ``out/summary.json``; returns that file."""
+    from mucaslam._io import write_text_atomic
+
+    policy = policy or PolicyConfig()
+    out = Path(out)
+    sequence = pick_sequence(dataset, config.sequence)
+    label = stream_label(config, policy)
+    stream_dir = out / label
+    resolved = {
+        "slam": to_jsonable(config),
+        "policy": to_jsonable(policy),
+        "sequence": sequence.name,
+        "dataset": str(dataset.root) if dataset.root else None,
+    }
+    summary_path = stream_dir / "summary.json"
+    if summary_path.exists():
+        try:
+            if json.loads(summary_path.read_text()).get("config") == resolved:
+                log.info("stream %s is already done: %s", label, summary_path)
+                return _merge_summary(out, label, json.loads(summary_path.read_text()))
+        except (OSError, json.JSONDecodeError):
+            pass
+    vocab = config.vocab or (Path(dataset.root) / "voc.txt" if dataset.root else None)
+    if vocab is None or not Path(vocab).is_file():
+        raise SlamError(
+            f"vocabulary {vocab} not found: pass --vocab (ORBvoc.txt) or build one with "
+            f"'mucaslam vocab build DATASET -o voc.txt'"
+        )
+    framesets = list(sequence.framesets())
+    if config.max_frames is not None:
+        framesets = framesets[: config.max_frames]
+    if not framesets:
+        raise SlamError(f"sequence {sequence.name!r} has no frame sets")
+    plan = stream_plan(config, policy, dataset, sequence, framesets)
+    instances = _Instances(dataset, Path(vocab), stream_dir / "work", config)
+    start = time.perf_counter()
+    try:
+        streams = feed(plan, framesets, instances, config.stream == "all", config.switching)
+    finally:
+        instances.close(save_to=stream_dir / "trajectories")
+    elapsed = time.perf_counter() - start
+    T_body_cam = {c.name: c.pose for c in dataset.rig.cameras}
+    gt = _ground_truth(dataset, sequence)
+    result: dict[str, Any] = {
+        "config": resolved,
+        "label": label,
+        "frames": len(framesets),
+        "seconds": round(elapsed, 2),
+        "crashes": instances.crashes,
+        "ground_truth": gt is not None,
+        "streams": {},
+    }
+    for key, rows in streams.items():
+        metrics, aligned = evaluate_stream(rows, T_body_cam, gt, config.min_segment)
+        result["streams"][key] = to_jsonable(metrics)
+        name = "stream" if key == "stream" else key
+        write_text_atomic(stream_dir / f"frames_{name}.csv", _frames_table(rows, aligned))
+    if config.stream == "all":
+        tracked = np.array([[r.result.tracked for r in rows] for rows in streams.values()])
+        result["any_camera_coverage"] = float(tracked.any(axis=0).mean())
+    try:
+        from mucaslam.slam.plots import plot_stream
+
+        plot_stream(stream_dir, streams, gt, label)
+    except ImportError as err:  # plots are a convenience; metrics are already written
+        log.warning("no plots: %s", err)
+    write_text_atomic(summary_path, json.dumps(result, indent=2))
+    return _merge_summary(out, label, result)
+
+
+def _ground_truth(dataset: Dataset, sequence: Sequence) -> tuple[NDArray[np.int64], NDArray[np.float64]] | None:
+    if dataset.root is None:
+        return None
+    path = Path(dataset.root) / sequence.name / "groundtruth_body.txt"
+    if not path.exists():
+        log.warning("no ground truth at %s: ATE/RPE are left out", path)
+        return None
+    from mucaslam.poses import read_tum
+
+    return read_tum(path)
+
+
+def _merge_summary(out: Path, label: str, result: dict[str, Any]) -> Path:
+    from mucaslam._io import write_text_atomic
+
+    path = out / "summary.json"
+    merged: dict[str, Any] = {}
+    if path.exists():
+        try:
+            merged = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError):
+            merged = {}
+    merged.setdefault("runs", {})[label] = result
+    write_text_atomic(path, json.dumps(merged, indent=2))
+    return path
