@@ -70,7 +70,16 @@ def offline(work: Path, dataset: Path, model: Path) -> Path:
     """``mucaslam select`` on the same frames (the offline reference)."""
     from mucaslam.select_cli import SelectConfig, run
 
-    return run(SelectConfig(dataset=dataset, output=work / "choices.parquet", model=model, stream=False, threads=1))
+    return run(
+        SelectConfig(
+            dataset=dataset,
+            output=work / "choices.parquet",
+            model=model,
+            stream=False,
+            threads=1,
+            bag_out=work / "select_cli.bag",
+        )
+    )
 
 
 def _read_record(path: Path) -> tuple[dict, list[dict]]:
@@ -251,7 +260,9 @@ def test_selected_stream_bags(work, dataset, offline):
 
     ds = open_folder(dataset)
     chosen = _offline_choices(offline)
+    assert (work / "select_cli.bag").is_file()  # `mucaslam select --bag-out` wrote one too
     ros1 = write_selection_bag(ds, offline, work / "selected.bag")
+    assert (work / "selected.bag").read_bytes() == (work / "select_cli.bag").read_bytes()
     info = subprocess.run(["rosbag", "info", "--yaml", str(ros1)], capture_output=True, text=True, timeout=60)
     assert info.returncode == 0, info.stderr
     import yaml

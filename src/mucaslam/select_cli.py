@@ -57,6 +57,8 @@ class SelectConfig:
     min_dwell: int = opt(5, "hysteresis: frame sets to stay on a camera after a switch")
     stream: bool = opt(True, "write the selected stream as a folder dataset")
     stream_dir: Path | None = opt(None, "folder of the selected stream; default <output stem>_stream")
+    bag_out: Path | None = opt(None, "also write the selected stream as a bag (NAME.bag: ROS 1; NAME.mcap, DIR: ROS 2)")
+    bag_format: str | None = opt(None, "bag format: ros1, sqlite3 or mcap (default: from --bag-out's name)")
 
     @property
     def policy_config(self) -> PolicyConfig:
@@ -105,6 +107,14 @@ def _done(config: SelectConfig, meta: dict[str, Any]) -> bool:
         return False
     same = old.get("config") == meta["config"] and old.get("model", {}).get("sha256") == meta["model"]["sha256"]
     return bool(same and (not config.stream or config.stream_root.exists()))
+
+
+def _write_bags(config: SelectConfig, dataset: Dataset) -> None:
+    if config.bag_out is not None:
+        from mucaslam.ros.bagwriter import write_selection_bags
+
+        for path in write_selection_bags(dataset, config.output, config.bag_out, config.bag_format):
+            print(path)
 
 
 def _write_frame(ref: FrameRef, path: Path) -> None:
@@ -156,6 +166,7 @@ def run(config: SelectConfig, dataset: Dataset | None = None) -> Path:
     meta = _metadata(config, selector, Path(model))
     if _done(config, meta):
         log.info("%s is up to date (same config and model); delete it to select again", config.output)
+        _write_bags(config, dataset)
         return config.output
     names = list(config.sequences) or sorted(dataset.sequences)
     cols: dict[str, list[Any]] = {k: [] for k in
@@ -204,6 +215,7 @@ def run(config: SelectConfig, dataset: Dataset | None = None) -> Path:
     table = pa.Table.from_pydict(cols, schema=schema)
     config.output.parent.mkdir(parents=True, exist_ok=True)
     write_table_atomic(table, config.output)
+    _write_bags(config, dataset)
     return config.output
 
 

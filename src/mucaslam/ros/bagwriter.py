@@ -242,7 +242,8 @@ def write_selection_bag(
         import pyarrow.parquet as pq
 
         meta = json.loads((pq.read_schema(choices).metadata or {}).get(b"mucaslam.select.config", b"{}"))
-        policy = str(meta.get("policy", ""))
+        named = meta.get("policy", "")
+        policy = str(named.get("name", "")) if isinstance(named, dict) else str(named)
     except (OSError, ValueError):
         pass
     rows_by_set = [r for r in _choice_rows(Path(choices)) if sequence is None or r[0] == sequence]
@@ -276,6 +277,29 @@ def write_selection_bag(
             n_written += 1
     log.info("wrote %d frame sets of %s to %s (%s)", n_written, seqs[0], out, BagFormat.for_path(Path(out), fmt).value)
     return Path(out)
+
+
+def write_selection_bags(
+    dataset: Dataset, choices: Path, out: Path, fmt: BagFormat | str | None = None
+) -> list[Path]:
+    """One bag per sequence of the choices file (``out``, or ``<stem>_<sequence><suffix>`` when several);
+    bags that already exist are kept (a rerun resumes)."""
+    import pyarrow.parquet as pq
+
+    try:
+        names = sorted(set(pq.read_table(choices, columns=["sequence"]).column("sequence").to_pylist()))
+    except (OSError, ValueError, KeyError) as err:
+        raise RosError(f"cannot read the sequences of choices file {choices}: {err}") from err
+    out = Path(out)
+    paths = []
+    for name in names:
+        path = out if len(names) == 1 else out.with_name(f"{out.stem}_{name}{out.suffix}")
+        if path.exists():
+            log.info("%s exists; delete it to write it again", path)
+        else:
+            write_selection_bag(dataset, choices, path, fmt, sequence=name)
+        paths.append(path)
+    return paths
 
 
 def write_camera_bag(
