@@ -77,6 +77,10 @@ def _f(x: Any, digits: int = 3) -> str:
     return str(x)
 
 
+def _pct(x: float, of: float) -> str:
+    return _f(100.0 * x / of, 1) if of > 0 else "n/a"
+
+
 def blocks(result: Mapping[str, Any], plots: Sequence[Path]) -> list[Block]:
     """The report's content, shared by the Markdown and HTML renderers."""
     t1 = result["table1"]
@@ -105,10 +109,9 @@ def blocks(result: Mapping[str, Any], plots: Sequence[Path]) -> list[Block]:
         out.append(("h", 2, f"Switch-to-best on {seq} ({net['n_timestamps']} frame sets)"))
         srows = [[f"chosen by {m}", _f(s["chosen"], 1), _f(s["pct_of_oracle"], 1), _f(s["oracle_agreement"], 3),
                   _f(s["switches_per_minute"], 1)] for m, s in stats.items()]
-        pct_mean = 100 * net["mean_camera"] / net["oracle"]
-        srows.append(["mean camera", _f(net["mean_camera"], 1), _f(pct_mean, 1), "", ""])
+        srows.append(["mean camera", _f(net["mean_camera"], 1), _pct(net["mean_camera"], net["oracle"]), "", ""])
         for cam, v in net["per_camera"].items():
-            srows.append([f"fixed {cam}", _f(v, 1), _f(100 * v / net["oracle"], 1), "", ""])
+            srows.append([f"fixed {cam}", _f(v, 1), _pct(v, net["oracle"]), "", ""])
         srows.append(["oracle", _f(net["oracle"], 1), "100.0", "1.000", ""])
         srows.append(["paper: chosen / mean camera", f"{PAPER['chosen']:.0f} / {PAPER['mean_camera']:.0f}", "", "", ""])
         out.append(("table", ["stream", "avg good features", "% of oracle", "oracle's camera", "switches/min"], srows))

@@ -341,5 +341,6 @@ def add_cli(parser: argparse.ArgumentParser) -> None:
 
 def cli(args: argparse.Namespace) -> int:
     out = run(from_namespace(TrainConfig, args, data=args.data))
-    print(out / "model.safetensors")
+    if int(os.environ.get("RANK", "0")) == 0:
+        print(out / "model.safetensors")
     return 0
