@@ -24,6 +24,18 @@ def _rot_deg(R: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
 
 
+def _epipolar_px(p0: np.ndarray, p1: np.ndarray, K: np.ndarray, T_10: np.ndarray) -> np.ndarray:
+    """Distance (px) of each ``p1`` from the epipolar line of ``p0`` under the relative pose ``T_10``."""
+    t = T_10[:3, 3]
+    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+    Kinv = np.linalg.inv(K)
+    F = Kinv.T @ tx @ T_10[:3, :3] @ Kinv
+    h0 = np.hstack([p0, np.ones((len(p0), 1))])
+    h1 = np.hstack([p1, np.ones((len(p1), 1))])
+    lines = h0 @ F.T
+    return np.abs(np.sum(lines * h1, axis=1)) / np.hypot(lines[:, 0], lines[:, 1])
+
+
 def test_layout_shapes_and_groundtruth(synth_test_root: Path) -> None:
     ds = open_folder(synth_test_root)
     assert sorted(ds.sequences) == ["seq1", "seq2", "seq3"]
@@ -67,9 +79,9 @@ def test_groundtruth_agrees_with_the_images(synth_test_root: Path) -> None:
     ds = open_folder(synth_test_root)
     orb = cv2.ORB_create(2000)
     bf = cv2.BFMatcher(cv2.NORM_HAMMING, crossCheck=True)
+    cv2.setRNGSeed(0)
     checked = 0
     for name, seq in ds.sequences.items():
-        best = None
         for cam in ds.rig.cameras:
             _, T_wc = read_tum(synth_test_root / name / f"groundtruth_{cam.name}.txt")
             i, j = 0, len(T_wc) - 1
@@ -79,22 +91,24 @@ def test_groundtruth_agrees_with_the_images(synth_test_root: Path) -> None:
             k0, d0 = orb.detectAndCompute(seq.frame(cam.name, i).load(), None)
             k1, d1 = orb.detectAndCompute(seq.frame(cam.name, j).load(), None)
             if d0 is None or d1 is None:
-                continue
+                continue  # a blank wall: nothing to check here
             m = bf.match(d0, d1)
-            if best is None or len(m) > best[0]:
-                best = (len(m), cam, k0, k1, m, T_ji)
-        if best is None:
-            continue
-        _, cam, k0, k1, m, T_ji = best
-        p0 = np.float32([k0[x.queryIdx].pt for x in m])
-        p1 = np.float32([k1[x.trainIdx].pt for x in m])
-        E, mask = cv2.findEssentialMat(p0, p1, cam.K, cv2.RANSAC, 0.999, 1.0)
-        inliers, R, t, _ = cv2.recoverPose(E, p0, p1, cam.K, mask=mask)
-        assert inliers > 50
-        assert _rot_deg(R.T @ T_ji[:3, :3]) < 2.0
-        cos = float(t.ravel() @ T_ji[:3, 3] / np.linalg.norm(T_ji[:3, 3]))
-        assert cos > np.cos(np.radians(20.0))
-        checked += 1
+            if len(m) < 150:
+                continue
+            p0 = np.float32([k0[x.queryIdx].pt for x in m])
+            p1 = np.float32([k1[x.trainIdx].pt for x in m])
+            E, mask = cv2.findEssentialMat(p0, p1, cam.K, cv2.RANSAC, 0.999, 1.0)
+            inliers, R, t, _ = cv2.recoverPose(E, p0, p1, cam.K, mask=mask)
+            if inliers < 100:
+                continue
+            # near-planar views (a bookshelf) leave E a little ambiguous: loose pose bounds ...
+            assert _rot_deg(R.T @ T_ji[:3, :3]) < 3.0, (name, cam.name)
+            cos = float(t.ravel() @ T_ji[:3, 3] / np.linalg.norm(T_ji[:3, 3]))
+            assert cos > np.cos(np.radians(30.0)), (name, cam.name)
+            # ... and a tight one: the matches RANSAC kept lie on the epipolar lines of the GT pose
+            inl = mask.ravel().astype(bool)
+            assert np.median(_epipolar_px(p0[inl], p1[inl], cam.K, T_ji)) < 1.0, (name, cam.name)
+            checked += 1
     assert checked >= 2
 
 

@@ -35,7 +35,8 @@ class SynthConfig:
     max_subframes: int = opt(4, "most sub-frames per image for motion blur")
     rolling_shutter_ms: float | None = opt(None, "row readout time (0: global shutter)")
     movers: bool = opt(True, "people-sized boxes walking through corridors and the hall")
-    msaa: int = opt(4, "multisample anti-aliasing samples")
+    msaa: int = opt(0, "multisample anti-aliasing samples (costs ~2.5x on llvmpipe; the lens blur anti-aliases)")
+    lens_blur: float = opt(0.6, "Gaussian point-spread sigma in pixels (optics; also anti-aliases edges)")
     depth: bool = opt(False, "also write 16-bit depth PNGs in millimetres to <seq>/depth/<cam>/")
     chunk: int = opt(40, "frames per work unit (resume granularity)")
     progress: bool = opt(True, "show a progress bar")
@@ -66,7 +67,7 @@ class Resolved:
 
 _DEFAULTS = {
     # frames, rooms per side, start offsets per sequence (s), motion blur, rolling shutter (ms)
-    Preset.PAPER: (3000, 5, (3.0, 3.0, 3.0), True, 0.0),
+    Preset.PAPER: (3000, 5, (3.0, 3.0, 6.0), True, 0.0),
     Preset.DEMO: (200, 4, (30.0, 12.0, 40.0), True, 0.0),
     Preset.TEST: (10, 2, (5.0, 5.0, 9.0), False, 0.0),
 }
@@ -80,10 +81,13 @@ def resolve(config: SynthConfig) -> Resolved:
         raise SynthError(f"--frames {n}: need at least 2 frames per sequence (labels match consecutive frames)")
     s = config.seed * 1000
     building_a, building_b = s + 11, s + 23
+    # the paper preset's seq3 leaves from the same corridor end as seq2 (another route through other
+    # rooms), so even short renders overlap; demo's seq3 drives the building the other way round
+    reverse3 = config.preset is not Preset.PAPER
     seqs = (
         SequenceSpec("seq1", building_a, (0.0, 300.0), s + 1, False, starts[0], n, rooms),
         SequenceSpec("seq2", building_b, (0.0, 0.0), s + 2, False, starts[1], n, rooms),
-        SequenceSpec("seq3", building_b, (0.0, 0.0), s + 3, True, starts[2], n, rooms),
+        SequenceSpec("seq3", building_b, (0.0, 0.0), s + 3, reverse3, starts[2], n, rooms),
     )
     return Resolved(
         seqs,

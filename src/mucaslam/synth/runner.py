@@ -12,6 +12,7 @@ Output: ``<out>/rig.yaml``, ``<out>/synth.json`` (resolved config), ``<out>/seqN
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import logging
@@ -23,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
@@ -33,7 +35,6 @@ from mucaslam.errors import MucaslamError, SynthError
 from mucaslam.poses import write_tum
 from mucaslam.rig import default_rig, load_rig
 from mucaslam.sources.folder import FolderWriter
-from mucaslam.sources.images import write_png
 from mucaslam.synth.presets import Resolved, SynthConfig, resolve
 from mucaslam.synth.render import Renderer
 from mucaslam.synth.scene import Scene, build_scene, frame_views, invert, render_depth_mm, rig_rate
@@ -113,14 +114,25 @@ def render_task(job: Job, task: Task) -> int:
         radiance = renderer.render(camera, views, functools.partial(_movers, scene, sub_times, job.config.movers),
                                    n_sub=len(sub_times))
         rng = np.random.default_rng([job.config.seed, task.seq_index, task.cam_index, i])
-        image = develop(radiance, exposure, rng, noise)
+        image = develop(radiance, exposure, rng, noise, job.config.lens_blur)
         stamp = scene.timestamp(i)
-        write_png(_frame_path(out, spec.name, camera.name, stamp), image)
+        _write_png(_frame_path(out, spec.name, camera.name, stamp), image)
         if job.config.depth:
-            write_png(_frame_path(out, spec.name, camera.name, stamp, True),
-                      render_depth_mm(renderer, camera, view, movers))  # type: ignore[arg-type]
+            depth = render_depth_mm(renderer, camera, view, movers)
+            _write_png(_frame_path(out, spec.name, camera.name, stamp, True), depth)
         written += 1
     return written
+
+
+def _write_png(path: Path, image: NDArray[Any]) -> None:
+    """Encode and rename into place: atomic for readers, no fsync (a lost frame is re-rendered on resume)."""
+    ok, buf = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    if not ok:
+        raise SynthError(f"cannot encode {path} as PNG (shape {image.shape}, dtype {image.dtype})")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_bytes(buf.tobytes())
+    os.replace(tmp, path)
 
 
 def _movers(scene: Scene, times: list[float], enabled: bool, k: int) -> F32 | None:
@@ -164,6 +176,7 @@ def _rig(config: SynthConfig) -> Rig:
 
 def run(config: SynthConfig) -> Path:
     """Render ``config`` into ``config.out``; frames already on disk are kept (a rerun resumes)."""
+    config = dataclasses.replace(config, out=Path(config.out))
     rig = _rig(config)
     resolved = resolve(config)
     job = Job(config, resolved, rig)

@@ -13,6 +13,7 @@ import functools
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -67,10 +68,12 @@ def noise_bank(width: int, height: int, seed: int) -> F32:
     return rng.standard_normal((N_NOISE_BANK, height, width), dtype=np.float32)
 
 
-def develop(radiance: F32, exposure: Exposure, rng: np.random.Generator, noise: F32,
+def develop(radiance: F32, exposure: Exposure, rng: np.random.Generator, noise: F32, lens_blur: float = 0.6,
             read_noise: float = 0.004, shot_noise: float = 0.012, gamma: float = 2.2) -> NDArray[np.uint8]:
-    """Radiance ``(H, W)`` -> uint8 grey ``(H, W)``: exposure, vignetting, shot + read noise, gamma."""
+    """Radiance ``(H, W)`` -> uint8 grey ``(H, W)``: lens blur, exposure, vignetting, shot + read noise, gamma."""
     h, w = radiance.shape
+    if lens_blur > 0:
+        radiance = np.asarray(cv2.GaussianBlur(radiance, (0, 0), lens_blur), dtype=np.float32)
     signal = radiance * np.float32(exposure.value) * vignette(w, h)
     field = noise[int(rng.integers(0, noise.shape[0]))]
     field = np.roll(field, (int(rng.integers(0, h)), int(rng.integers(0, w))), axis=(0, 1))
