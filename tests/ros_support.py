@@ -1,4 +1,4 @@
-"""Helpers of the ROS tests and the soak benchmark: a roscore on a free loopback port, frames, processes.
+"""Helpers of the ROS tests: a private roscore, test frames, a stand-in selector, a tiny real model.
 
 Not collected by pytest (no ``test_`` prefix). ``standin_selector`` is a cheap Selector-like object (FAST-ish
 gradient energy + a real mucaslam policy) injected with ``~selector_factory`` where a test does not need
@@ -8,12 +8,9 @@ the network.
 from __future__ import annotations
 
 import contextlib
-import os
 import shutil
-import socket
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -36,70 +33,25 @@ def ros_missing_reason() -> str | None:
     return None
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def ros_env(port: int, home: Path) -> dict[str, str]:
-    env = dict(os.environ)
-    env.update(
-        ROS_MASTER_URI=f"http://127.0.0.1:{port}",
-        ROS_IP="127.0.0.1",
-        ROS_HOSTNAME="127.0.0.1",
-        ROS_HOME=str(home),
-        ROS_LOG_DIR=str(home / "log"),
-        PYTHONPATH=os.pathsep.join([str(REPO / "tests"), env.get("PYTHONPATH", "")]).rstrip(os.pathsep),
-        PYTHONUNBUFFERED="1",
-    )
-    return env
-
-
 @contextlib.contextmanager
 def roscore(home: Path) -> Iterator[dict[str, str]]:
-    """A private ROS master (``rosmaster --core``) on a free 127.0.0.1 port; yields the environment."""
-    home.mkdir(parents=True, exist_ok=True)
-    port = free_port()
-    env = ros_env(port, home)
-    log = (home / "roscore.log").open("w")
-    proc = subprocess.Popen(["rosmaster", "--core", "-p", str(port)], env=env, stdout=log, stderr=subprocess.STDOUT)
-    try:
-        deadline = time.monotonic() + 15
-        while time.monotonic() < deadline:
-            with socket.socket() as s:
-                if s.connect_ex(("127.0.0.1", port)) == 0:
-                    break
-            if proc.poll() is not None:
-                raise RuntimeError(f"rosmaster exited: {(home / 'roscore.log').read_text()}")
-            time.sleep(0.05)
+    """A private master; children also import this module (``~selector_factory:=ros_support:...``)."""
+    from mucaslam.ros.master import private_master
+
+    with private_master(home, extra_pythonpath=(str(REPO / "tests"),)) as env:
         yield env
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-        log.close()
 
 
 def start(cmd: list[str], env: dict[str, str], log_path: Path) -> subprocess.Popen[bytes]:
-    log = log_path.open("w")
-    return subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
+    from mucaslam.ros.master import start_process
+
+    return start_process(cmd, env, log_path)
 
 
 def stop(proc: subprocess.Popen[bytes], timeout: float = 10) -> int:
-    """SIGINT (rospy shuts down cleanly and writes its stats), then wait."""
-    import signal
+    from mucaslam.ros.master import stop_process
 
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    return int(proc.returncode)
+    return stop_process(proc, timeout)
 
 
 def node_cmd(*params: str) -> list[str]:

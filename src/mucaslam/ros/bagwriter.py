@@ -279,9 +279,7 @@ def write_selection_bag(
     return Path(out)
 
 
-def write_selection_bags(
-    dataset: Dataset, choices: Path, out: Path, fmt: BagFormat | str | None = None
-) -> list[Path]:
+def write_selection_bags(dataset: Dataset, choices: Path, out: Path, fmt: BagFormat | str | None = None) -> list[Path]:
     """One bag per sequence of the choices file (``out``, or ``<stem>_<sequence><suffix>`` when several);
     bags that already exist are kept (a rerun resumes)."""
     import pyarrow.parquet as pq

@@ -117,9 +117,11 @@ class Ros1Node:
         self.subs = []
         for cam, topic, info in zip(self.cameras, cfg.node.image_topics, cfg.node.resolved_info_topics(), strict=True):
             msg_cls = CompressedImage if self.compressed[cam] else ImageMsg
+            # queue of 4 (200 ms at 20 Hz): a callback thread starved for a moment must not lose frames;
+            # the backlog the node refuses to build is bounded by max_pending/queue_size, not here
             self.subs.append(
                 rospy.Subscriber(
-                    topic, msg_cls, self._on_image, callback_args=cam, queue_size=2, buff_size=buff, tcp_nodelay=True
+                    topic, msg_cls, self._on_image, callback_args=cam, queue_size=4, buff_size=buff, tcp_nodelay=True
                 )
             )
             self.subs.append(rospy.Subscriber(info, CameraInfo, self._on_info, callback_args=cam, queue_size=2))
