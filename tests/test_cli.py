@@ -79,3 +79,13 @@ def test_help_on_every_verb(verb: str, capsys: pytest.CaptureFixture[str]) -> No
     assert exit_info.value.code == 0
     out = capsys.readouterr().out
     assert out.startswith(f"usage: mucaslam {verb}") and COMMANDS[verb][1] in " ".join(out.split())
+
+
+def test_inspect_prints_what_the_reader_repaired(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from rosbag_writer import CamSpec
+
+    bag = write_bag(tmp_path / "messy.bag", "ros1", [CamSpec("cam0"), CamSpec("cam1")], n_frames=5,
+                    duplicate=("cam1", 2))
+    assert main(["inspect", str(bag), "--sheet", "none"]) == 0
+    out = capsys.readouterr().out
+    assert "warning: /cam1/image_raw: 1 message(s) repeat an earlier header stamp and were dropped" in out

@@ -55,7 +55,8 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type, *, skip: tuple[str
         flag = f.metadata.get("flag") or "--" + f.name.replace("_", "-")
         default = f.default if f.default is not dataclasses.MISSING else None
         shown = default.value if isinstance(default, enum.Enum) else default
-        help_text = f"{f.metadata.get('help', '')} (default: {shown})"
+        # argparse %-formats help text: a literal '%' (e.g. "top 10% of frames") must be doubled
+        help_text = f"{f.metadata.get('help', '')} (default: {shown})".replace("%", "%%")
         kwargs: dict[str, Any] = {"dest": f.name, "default": argparse.SUPPRESS, "help": help_text}
         if tp is bool:
             group.add_argument(flag, action=argparse.BooleanOptionalAction, **kwargs)

@@ -89,6 +89,7 @@ def describe(dataset: Dataset, sync: SyncConfig | None = None) -> list[str]:
         for cam in rig.names:
             lines.append(f"  {cam}: {seq.frame_count(cam)} frames, {seq.rate_hz(cam):.2f} Hz")
         lines += ["  " + line for line in plan.report.lines()]
+        lines += [f"  warning: {w}" for w in getattr(seq, "warnings", ())]  # what a reader repaired or found
     return lines
 
 
