@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import re
 import shutil
 from pathlib import Path
 
@@ -260,3 +261,14 @@ def test_random_access_after_repairs_and_pickling(tmp_path: Path) -> None:
     frame = pickle.loads(pickle.dumps(seq.frame("cam1", 3)))  # FrameRefs travel to worker processes
     np.testing.assert_array_equal(frame.load(), expected_image(CamSpec("cam1"), 1, 3, 64, 48))
     seq.close()
+
+
+@pytest.mark.parametrize("storage", ["ros1", "mcap"])
+def test_truncated_bag_says_how_to_repair(tmp_path: Path, storage: str) -> None:
+    written = write_bag(_bag_path(tmp_path, storage, "full"), storage, six_cameras()[:2], n_frames=4)
+    source = written if storage == "ros1" else next(written.glob("*.mcap"))
+    cut = tmp_path / f"cut{source.suffix}"
+    cut.write_bytes(source.read_bytes()[: source.stat().st_size * 3 // 4])
+    hint = "rosbag reindex cut.bag" if storage == "ros1" else "mcap recover cut.mcap"
+    with pytest.raises(SourceError, match=rf"cannot open bag {re.escape(str(cut))}: .*{hint}"):
+        open_bag(cut)

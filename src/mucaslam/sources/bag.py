@@ -65,11 +65,18 @@ def _open_reader(path: Path) -> Any:
         reader = AnyReader([path], default_typestore=default)
         reader.open()
     except (AnyReaderError, Reader1Error, Reader2Error, FileNotFoundError, OSError, KeyError, ValueError) as err:
-        raise SourceError(
-            f"cannot open bag {path}: {err}; expected a ROS 1 .bag, a ROS 2 bag folder with metadata.yaml, "
-            "or an .mcap/.db3 file"
-        ) from err
+        raise SourceError(f"cannot open bag {path}: {err}; {_repair_hint(path)}") from err
     return reader
+
+
+def _repair_hint(path: Path) -> str:
+    if path.suffix == ".bag":
+        return f"if the recording was interrupted, repair a copy with 'rosbag reindex {path.name}' (ROS 1)"
+    if path.suffix == ".mcap":
+        return f"if the file is truncated, recover it with 'mcap recover {path.name} -o fixed.mcap'"
+    if path.is_dir():
+        return f"check its metadata.yaml and storage files ('ros2 bag reindex {path}' rebuilds metadata.yaml)"
+    return "expected a ROS 1 .bag, a ROS 2 bag folder with metadata.yaml, or an .mcap/.db3 file"
 
 
 def _close_quietly(reader: Any) -> None:
