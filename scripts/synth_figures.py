@@ -79,19 +79,19 @@ def histogram(res: dict[tuple[str, str, int], int], path: Path, title: str) -> N
     plt.close(fig)
 
 
-def mosaic(root: Path, path: Path, seq: str, frames: list[int], res: dict[tuple[str, str, int], int]) -> None:
+def mosaic(root: Path, path: Path, picks: list[tuple[str, int]], res: dict[tuple[str, str, int], int]) -> None:
+    """One row of all cameras per ``(sequence, frame)`` pick, each tile labelled with its good-feature count."""
     ds = open_folder(root)
-    s = ds.sequences[seq]
     rows = []
-    for i in frames:
+    for seq, i in picks:
+        s = ds.sequences[seq]
         tiles = []
         for c in ds.rig.names:
-            img = cv2.resize(s.frame(c, i).load(), (256, 192), interpolation=cv2.INTER_AREA)
-            img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+            img = cv2.resize(s.frame(c, i).load(), (240, 180), interpolation=cv2.INTER_AREA)
             n = res.get((seq, c, i))
-            label = f"{c}  good={n}" if n is not None else c
-            cv2.putText(img, label, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3)
-            cv2.putText(img, label, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 255, 255), 1)
+            label = f"{seq} {c} good={n}" if n is not None else f"{seq} {c}"
+            cv2.rectangle(img, (0, 0), (240, 22), 0, -1)
+            cv2.putText(img, label, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.5, 255, 1, cv2.LINE_AA)
             tiles.append(img)
         rows.append(np.hstack(tiles))
     cv2.imwrite(str(path), np.vstack(rows), [cv2.IMWRITE_PNG_COMPRESSION, 9])
@@ -108,10 +108,11 @@ def main() -> None:
     res = counts(args.dataset, args.step)
     print(summary(res))
     histogram(res, args.out / f"{args.name}_hist.png", f"{args.dataset.name}: good ORB features per frame")
-    n = min(len(v) for v in [[k for k in res if k[0] == "seq2" and k[1] == "cam0"]])
-    picks = sorted({k[2] for k in res if k[0] == "seq2"})
-    chosen = [picks[len(picks) // 6], picks[len(picks) // 2], picks[(5 * len(picks)) // 6]] if n else []
-    mosaic(args.dataset, args.out / f"{args.name}_mosaic.png", "seq2", chosen, res)
+    picks = []
+    for seq in sorted({k[0] for k in res}):
+        frames = sorted({k[2] for k in res if k[0] == seq})
+        picks.append((seq, frames[len(frames) // 2]))
+    mosaic(args.dataset, args.out / f"{args.name}_mosaic.png", picks, res)
     print(f"wrote {args.out / (args.name + '_hist.png')} and {args.out / (args.name + '_mosaic.png')}")
 
 

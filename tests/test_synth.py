@@ -147,6 +147,22 @@ def test_same_seed_same_images_and_resume(synth_test_root: Path, tmp_path: Path)
     assert not np.array_equal(a, ref.frame("cam0", 0).load())
 
 
+def test_any_rig_yaml(tmp_path: Path) -> None:
+    from mucaslam.rig import save_rig
+    from mucaslam.synth.runner import run
+    from mucaslam.types import Rig
+
+    small = default_rig(width=320, height=240)
+    rig = Rig(cameras=(small.cameras[1], small.cameras[4]), name="two")
+    save_rig(rig, tmp_path / "two.yaml")
+    out = run(SynthConfig(out=tmp_path / "two", preset=Preset.TEST, rig=tmp_path / "two.yaml", frames=2,
+                          workers=1, progress=False))
+    ds = open_folder(out)
+    assert ds.rig.names == ("cam1", "cam4")
+    assert ds.sequences["seq1"].frame("cam4", 1).load().shape == (240, 320)
+    assert not (out / "seq1" / "cam0").exists()
+
+
 def test_routes_stay_inside_the_building_and_move_at_robot_speeds() -> None:
     world = build_world(5, 3)
     route = plan_route(world, np.random.default_rng(1), min_length_m=80.0)

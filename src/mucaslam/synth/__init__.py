@@ -4,10 +4,12 @@
 see :mod:`mucaslam.synth.runner`. moderngl and scikit-image (the ``synth`` extra) are imported lazily.
 """
 
+from pathlib import Path
+
 from mucaslam.synth.presets import Preset, SynthConfig
 
 
-def run(config: SynthConfig):  # type: ignore[no-untyped-def]
+def run(config: SynthConfig) -> Path:
     """Render ``config``; see :func:`mucaslam.synth.runner.run`."""
     from mucaslam.synth.runner import run as _run
 

@@ -171,7 +171,12 @@ def write_groundtruth(out: Path, scene: Scene, rig: Rig) -> None:
 
 
 def _rig(config: SynthConfig) -> Rig:
-    return load_rig(config.rig) if config.rig is not None else default_rig()
+    rig = load_rig(config.rig) if config.rig is not None else default_rig()
+    distorted = [c.name for c in rig.cameras if any(c.distortion)]
+    if distorted:
+        log.warning("synth renders pinhole images: the distortion of %s in %s is not applied (the images are "
+                    "undistorted ones)", ", ".join(distorted), config.rig)
+    return rig
 
 
 def run(config: SynthConfig) -> Path:
