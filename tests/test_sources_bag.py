@@ -200,7 +200,7 @@ def test_camera_that_stops_halfway_is_a_counted_gap(tmp_path: Path) -> None:
     assert len(list(seq.framesets())) == 20
 
 
-def test_topic_option_and_given_rig(tmp_path: Path) -> None:
+def test_topic_option_and_given_rig(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     path = write_bag(tmp_path / "map.bag", "ros1", six_cameras(), n_frames=3)
     ds = open_bag(path, topics={"left": "/cam3/image_raw", "right": "/cam5/image_raw/compressed"})
     assert ds.rig.names == ("left", "right")
@@ -208,8 +208,10 @@ def test_topic_option_and_given_rig(tmp_path: Path) -> None:
     seq = ds.sequence("map")
     np.testing.assert_array_equal(next(seq.frames("left")).load(), expected_image(six_cameras()[3], 3, 0, 64, 48))
     rig = Rig(cameras=(Camera("cam4", 64, 48, 10.0, 10.0, 5.0, 5.0), Camera("cam1", 64, 48, 20.0, 20.0, 5.0, 5.0)))
-    given = open_bag(path, rig=rig)
+    with caplog.at_level(logging.WARNING, logger="mucaslam"):
+        given = open_bag(path, rig=rig)
     assert given.rig is rig and given.sequence("map").frame_count("cam4") == 3
+    assert "'/cam0/image_raw', '/cam2/image_raw'" in caplog.text and "are left out" in caplog.text
     with pytest.raises(SourceError, match=r"rig camera 'front' has no topic"):
         open_bag(path, rig=Rig(cameras=(Camera("front", 64, 48, 1.0, 1.0, 1.0, 1.0),)))
 

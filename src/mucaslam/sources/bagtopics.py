@@ -94,6 +94,9 @@ def resolve_topics(
                 "give one CAMERA=TOPIC per rig camera"
             )
         wanted = {c: wanted[c] for c in rig.names}
+        unused = sorted(set(auto.values()) - set(wanted.values()))
+        if unused:
+            log.warning("bag %s: image topics %s are not mapped to a rig camera and are left out", path.name, unused)
     for cam_name, topic in wanted.items():
         if topic not in kinds:
             raise SourceError(

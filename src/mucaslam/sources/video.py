@@ -166,6 +166,9 @@ def open_video(path: Path, rig: Rig | None = None, fps: float | None = None) -> 
         unknown = [c for c in rig.names if c not in names]
         if unknown:
             raise SourceError(f"{path}: rig cameras {unknown} have no video (videos: {names}); name them <cam>.mp4")
+        ignored = [c for c in names if c not in rig.names]
+        if ignored:
+            log.warning("%s: videos %s are not rig cameras and are left out", path, ignored)
         names = list(rig.names)
     probes = {(s, c): _probe(f) for s, vids in layout.items() for c, f in vids.items() if c in names}
     seqs: dict[str, Sequence] = {}
