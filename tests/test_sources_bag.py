@@ -274,3 +274,19 @@ def test_truncated_bag_says_how_to_repair(tmp_path: Path, storage: str) -> None:
     hint = "rosbag reindex cut.bag" if storage == "ros1" else "mcap recover cut.mcap"
     with pytest.raises(SourceError, match=rf"cannot open bag {re.escape(str(cut))}: .*{hint}"):
         open_bag(cut)
+
+
+def test_kalibr_rostopics_pick_the_topics(tmp_path: Path) -> None:
+    import dataclasses
+
+    from mucaslam.rig import default_rig, load_rig, save_kalibr
+
+    path = write_bag(tmp_path / "k.bag", "ros1", six_cameras(), n_frames=3)
+    base = default_rig(n_cameras=2, width=64, height=48)
+    cams = (dataclasses.replace(base.cameras[0], topic="/cam5/image_raw/compressed"),
+            dataclasses.replace(base.cameras[1], topic="/cam1/image_raw"))
+    rig = load_rig(save_kalibr(Rig(cameras=cams), tmp_path / "camchain.yaml"))
+    seq = open_bag(path, rig=rig).sequence("k")
+    assert seq.rig.names == ("cam0", "cam1")
+    got = next(seq.frames("cam0")).load()  # kalibr cam0 reads /cam5 (JPEG)
+    assert np.abs(got.astype(int) - expected_image(six_cameras()[5], 5, 0, 64, 48)).mean() < 4.0
