@@ -295,3 +295,36 @@ def test_selected_stream_bags(work, dataset, offline):
             msgs = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections=conns)]
         assert len(msgs) == N_SETS and msgs[0].header.frame_id == chosen[first_t][0]
         assert np.array_equal(msgs[0].data.reshape(480, 640), want)
+
+
+def test_launch_file_and_rosrun_entry(master):
+    import os
+
+    import mucaslam.ros
+
+    pkg = Path(mucaslam.ros.__file__).parent
+    env = {
+        **master,
+        "ROS_PACKAGE_PATH": str(pkg),
+        "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
+    }
+    launch = pkg / "mucaslam.launch"
+    nodes = subprocess.run(
+        ["roslaunch", "--nodes", str(launch), "slam:=true"], env=env, capture_output=True, text=True, timeout=60
+    )
+    assert nodes.returncode == 0, nodes.stderr
+    assert nodes.stdout.split() == ["/mucaslam", "/orb_slam"]
+    args = subprocess.run(
+        ["roslaunch", "--args", "/mucaslam", str(launch), f"python:={sys.executable}"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert args.returncode == 0, args.stderr
+    assert "mucaslam_node" in args.stdout and "mucaslam/image_raw:=/camera/image_raw" in args.stdout
+    run = subprocess.run(
+        ["rosrun", "mucaslam", "mucaslam_node", "--help"], env=env, capture_output=True, text=True, timeout=60
+    )
+    assert run.returncode == 0, run.stderr
+    assert "--image-topics" in run.stdout and "--tolerance-ms" in run.stdout
