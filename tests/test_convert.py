@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from mucaslam import convert
-from mucaslam.sources import open_dataset
+from mucaslam.sources import detect_kind, open_dataset
 from mucaslam.sources.bag import open_bag
 from rosbag_writer import CamSpec, expected_image, six_cameras, write_bag
 from test_sources_folder import write_euroc
@@ -55,3 +55,12 @@ def test_euroc_and_video_to_folder(tmp_path: Path) -> None:
     out = convert.run(open_dataset(tmp_path / "vid"), tmp_path / "from_video", progress=False)
     seq = open_dataset(out).sequence("vid")
     assert [seq.frame_count(c) for c in ("cam0", "cam1")] == [5, 5] and len(seq) == 5
+
+
+def test_converted_beside_the_bag_is_a_folder_dataset(tmp_path: Path) -> None:
+    bag = write_bag(tmp_path / "drive.bag", "ros1", six_cameras()[:2], n_frames=3)
+    assert detect_kind(tmp_path) == "bag"
+    convert.run(open_bag(bag), tmp_path, progress=False)  # rig.yaml + drive/cam0/... next to drive.bag
+    assert detect_kind(tmp_path) == "folder"
+    seq = open_dataset(tmp_path).sequence("drive")
+    assert [seq.frame_count(c) for c in ("cam0", "cam1")] == [3, 3]

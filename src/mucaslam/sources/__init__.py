@@ -38,6 +38,11 @@ def detect_kind(path: Path) -> str:
     subdirs = [d for d in path.iterdir() if d.is_dir()]
     if is_euroc(path) or any(is_euroc(d) for d in subdirs):
         return "euroc"
+    from mucaslam.sources.folder import RIG_FILE, _is_sequence_dir
+
+    # convert/synth output (rig.yaml + sequence folders) stays a folder dataset even with a bag lying beside it
+    if (path / RIG_FILE).exists() and any(_is_sequence_dir(d, None) for d in subdirs):
+        return "folder"
     if bag_paths(path):
         return "bag"
     # videos sit at <root>/<cam>.mp4 or <root>/<seq>/<cam>.mp4; never walk a whole image tree
