@@ -73,3 +73,13 @@ def test_ros2_node_without_rclpy_names_the_extra():
 
     with pytest.raises(MissingExtraError, match="rclpy"):
         node_ros2.main([])
+
+
+def test_node_without_rospy_names_the_extra(monkeypatch: pytest.MonkeyPatch):
+    import sys
+
+    from mucaslam.ros.node import run_node
+
+    monkeypatch.setitem(sys.modules, "rospy", None)  # as if Debian's python3-rospy were not linked in
+    with pytest.raises(MissingExtraError, match=r"rospy.*mucaslam\[ros\]"):
+        run_node({"image_topics": ["/a/image_raw"]})

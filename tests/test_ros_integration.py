@@ -328,3 +328,14 @@ def test_launch_file_and_rosrun_entry(master):
     )
     assert run.returncode == 0, run.stderr
     assert "--image-topics" in run.stdout and "--tolerance-ms" in run.stdout
+
+
+def test_no_master_is_one_line_error(work):
+    from mucaslam.ros.master import free_port, ros_env
+
+    env = ros_env(free_port(), work / "nomaster")
+    res = subprocess.run(
+        node_cmd("--image-topics", "/cam0/image_raw"), env=env, capture_output=True, text=True, timeout=60
+    )
+    assert res.returncode == 1
+    assert res.stderr.strip().splitlines()[-1].startswith("mucaslam: error: no ROS master at http://127.0.0.1:")
