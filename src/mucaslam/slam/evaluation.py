@@ -12,6 +12,7 @@ without that has relocalised in its current map. ``map_changed`` (loop closure, 
 events are counted as ``map_changes``.
 
 Ground truth poses are ``T_world_body``; the camera that was fed is at ``T_world_body @ T_body_cam``.
+ATE and RPE are errors of the body position (see :func:`align_body`).
 """
 
 from __future__ import annotations
@@ -160,6 +161,32 @@ def align_segment(
     return np.asarray(est.poses_se3), np.asarray(ape.error, dtype=np.float64), rpe_err, float(scale)
 
 
+def align_body(
+    est_map_cam: NDArray[np.float64],
+    gt_world_body: NDArray[np.float64],
+    cameras: Sequence[str],
+    T_body_cam: Mapping[str, NDArray[np.float64]],
+    stamps_ns: NDArray[np.int64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float]:
+    """Body poses of one map segment, Sim(3)-aligned to the ground-truth body poses.
+
+    The camera-to-body lever arm is metric but the map is not: a first camera-to-camera alignment gives
+    the map's scale, the lever is applied in map units, then the body poses are aligned. Aligning the
+    cameras and adding the lever afterwards would turn any rotation left free by a nearly straight
+    segment into a body offset of lever-arm size.
+    """
+    ref_cam = np.stack([gt_world_body[i] @ T_body_cam[c] for i, c in enumerate(cameras)])
+    _, _, _, scale = align_segment(est_map_cam, ref_cam, stamps_ns)
+    if not math.isfinite(scale) or scale <= 0:
+        raise SlamError(f"segment of {len(cameras)} poses has a degenerate scale {scale}")
+    est_body = []
+    for T, cam in zip(est_map_cam, cameras, strict=True):
+        T_cam_body = np.linalg.inv(T_body_cam[cam])
+        T_cam_body[:3, 3] /= scale
+        est_body.append(T @ T_cam_body)
+    return align_segment(np.stack(est_body), gt_world_body, stamps_ns)
+
+
 def _rms(values: list[NDArray[np.float64]]) -> float | None:
     if not values or sum(len(v) for v in values) == 0:
         return None
@@ -190,14 +217,14 @@ def evaluate_stream(
             if len(where) < min_segment:
                 continue
             est = np.stack([np.asarray(rows[k].result.pose_wc).reshape(4, 4) for k in where])
-            ref = np.stack([gt_body[k] @ T_body_cam[rows[k].result.camera] for k in where])
+            cams = [rows[k].result.camera for k in where]
             try:
-                poses, ate, rpe, scale = align_segment(est, ref, stamps[where])
+                poses, ate, rpe, scale = align_body(est, gt_body[where], cams, T_body_cam, stamps[where])
             except SlamError as err:
                 log.warning("%s", err)
                 continue
             for k, T in zip(where, poses, strict=True):
-                aligned[k] = T @ np.linalg.inv(T_body_cam[rows[k].result.camera])
+                aligned[k] = T
             ate_errs.append(ate)
             rpe_errs.append(rpe)
             segments.append(

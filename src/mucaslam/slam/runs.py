@@ -21,6 +21,7 @@ A run is not resumable mid-way (ORB-SLAM3's state lives in memory); a finished s
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import json
 import logging
@@ -88,6 +89,16 @@ def stream_label(config: SlamConfig, policy: PolicyConfig) -> str:
     if config.stream == "oracle" and policy.policy.value != "argmax":
         return f"oracle-{policy.policy.value}"
     return config.stream
+
+
+def relevant(config: SlamConfig, policy: PolicyConfig) -> tuple[SlamConfig, PolicyConfig | None]:
+    """The config with options that cannot change this stream's result cleared (so reruns are skipped)."""
+    if config.stream not in ("selected", "oracle"):
+        return dataclasses.replace(config, choices=None, rescore=False, model=None, labels=None), None
+    if config.stream == "oracle":
+        return dataclasses.replace(config, choices=None, rescore=False, model=None), policy
+    uses_policy = config.choices is None or config.rescore
+    return dataclasses.replace(config, labels=None), (policy if uses_policy else None)
 
 
 def pick_sequence(dataset: Dataset, name: str | None) -> Sequence:
@@ -301,9 +312,10 @@ def run(config: SlamConfig, dataset: Dataset, out: Path, policy: PolicyConfig | 
     sequence = pick_sequence(dataset, config.sequence)
     label = stream_label(config, policy)
     stream_dir = out / label
+    kept, kept_policy = relevant(config, policy)
     resolved = {
-        "slam": to_jsonable(config),
-        "policy": to_jsonable(policy),
+        "slam": to_jsonable(kept),
+        "policy": to_jsonable(kept_policy),
         "sequence": sequence.name,
         "dataset": str(dataset.root) if dataset.root else None,
     }

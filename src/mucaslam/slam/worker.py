@@ -8,7 +8,7 @@ small messages; the child points file descriptors
 reported as a :class:`FrameResult` with state ``CRASHED`` and a :class:`WorkerCrash` naming the exit
 signal and the log's last lines, never as an exception in the caller.
 
-Protocol (parent -> child): ``("track", index, t_s, image)``, ``("save", folder)``, ``("stop",)``;
+Protocol (parent -> child): ``("track", index, t_s, image)``, ``("save", folder, unsafe)``, ``("stop",)``;
 (child -> parent): ``("ready", info)``, ``("result", dict)``, ``("saved", files)``, ``("error", text)``.
 Images are ``(H, W)`` uint8 grey or ``(H, W, 3)`` uint8 BGR.
 """
@@ -19,6 +19,7 @@ import contextlib
 import logging
 import os
 import secrets
+import shutil
 import signal
 import subprocess
 import sys
@@ -105,47 +106,60 @@ def _worker_main(conn: Connection, vocabulary: str, settings: str, log_path: str
             msg = conn.recv()
         except EOFError:
             break
-        kind = msg[0]
-        if kind == "track":
-            _, index, t_s, image = msg
-            start = time.perf_counter()
-            result = system.track_monocular(image, t_s)
-            wall = (time.perf_counter() - start) * 1000.0
-            pose = result.pose_wc
-            state = result.state.name
-            ever_tracked = ever_tracked or state in TRACKING_STATES
-            conn.send(
-                (
-                    "result",
-                    {
-                        "index": index,
-                        "state": state,
-                        "n_tracked": int(result.num_tracked_points),
-                        "pose_wc": tuple(float(v) for v in np.asarray(pose).ravel()) if pose is not None else None,
-                        "wall_ms": wall,
-                        "map_changed": bool(system.map_changed()),
-                    },
-                )
-            )
-            # local mapping runs in its own thread: frames faster than it keeps up starve it
-            rest = pace_ms / 1000.0 - (time.perf_counter() - start)
-            if rest > 0:
-                time.sleep(rest)
-        elif kind == "save":
-            folder = Path(msg[1])
-            folder.mkdir(parents=True, exist_ok=True)
-            system.shutdown()
-            files = []
-            if ever_tracked:  # an empty map segfaults the writers
-                path = folder / "keyframes_euroc.txt"
-                system.save_keyframe_trajectory_euroc(str(path))
-                files.append(str(path))
-            conn.send(("saved", files))
-        elif kind == "stop":
-            if not system.is_shutdown():
-                system.shutdown()
-            conn.send(("stopped",))
+        try:
+            reply, ever_tracked = _serve(system, msg, ever_tracked, pace_ms)
+        except Exception as err:  # a binding error ends this worker; the parent records it as a crash
+            conn.send(("error", f"{msg[0]}: {type(err).__name__}: {err}"))
             break
+        conn.send(reply)
+        if reply[0] == "stopped":
+            break
+
+
+def _serve(system: Any, msg: tuple[Any, ...], ever_tracked: bool, pace_ms: float) -> tuple[tuple[Any, ...], bool]:
+    """Answer one request inside the child; returns the reply and whether anything was ever tracked."""
+    kind = msg[0]
+    if kind == "track":
+        _, index, t_s, image = msg
+        start = time.perf_counter()
+        result = system.track_monocular(image, t_s)
+        wall = (time.perf_counter() - start) * 1000.0
+        pose = result.pose_wc
+        state = result.state.name
+        reply = (
+            "result",
+            {
+                "index": index,
+                "state": state,
+                "n_tracked": int(result.num_tracked_points),
+                "pose_wc": tuple(float(v) for v in np.asarray(pose).ravel()) if pose is not None else None,
+                "wall_ms": wall,
+                "map_changed": bool(system.map_changed()),
+            },
+        )
+        # local mapping runs in its own thread: frames faster than it keeps up starve it
+        rest = pace_ms / 1000.0 - (time.perf_counter() - start)
+        if rest > 0:
+            time.sleep(rest)
+        # after a map reset ORB-SLAM3's writers abort (futex error) or segfault: only save a live map
+        if state in TRACKING_STATES:
+            return reply, True
+        return reply, ever_tracked and state not in ("NOT_INITIALIZED", "NO_IMAGES_YET")
+    if kind == "save":
+        folder = Path(msg[1])
+        folder.mkdir(parents=True, exist_ok=True)
+        system.shutdown()
+        files = []
+        if ever_tracked or msg[2]:  # an empty or just reset map crashes the writers
+            path = folder / "keyframes_euroc.txt"
+            system.save_keyframe_trajectory_euroc(str(path))
+            files.append(str(path))
+        return ("saved", files), ever_tracked
+    if kind == "stop":
+        if not system.is_shutdown():
+            system.shutdown()
+        return ("stopped",), ever_tracked
+    raise ValueError(f"unknown request {kind!r}")
 
 
 class SlamWorker:
@@ -187,6 +201,7 @@ class SlamWorker:
         self._pending: tuple[int, int] | None = None
         self._process: Any = None
         self._conn: Connection | None = None
+        self._socket_dir: str | None = None
 
     # -- lifecycle ------------------------------------------------------------------------------------
 
@@ -195,7 +210,9 @@ class SlamWorker:
         from mucaslam._extras import require
 
         require("pyorbslam3", "slam", "running ORB-SLAM3")
-        address = str(self.work_dir / f".worker-{os.getpid()}-{id(self)}.sock")
+        # Unix socket paths are limited to ~107 bytes: keep it in a short private folder, not work_dir
+        self._socket_dir = tempfile.mkdtemp(prefix="mucaslam-")
+        address = os.path.join(self._socket_dir, "worker.sock")
         key = secrets.token_hex(16)
         env = dict(os.environ, MUCASLAM_WORKER_KEY=key)
         command = [
@@ -253,6 +270,10 @@ class SlamWorker:
         self.close()
 
     @property
+    def pid(self) -> int | None:
+        return self._process.pid if self._process is not None else None
+
+    @property
     def alive(self) -> bool:
         return self.crash is None and self._process is not None and self._process.poll() is None
 
@@ -284,6 +305,9 @@ class SlamWorker:
         index, ts = self._pending
         self._pending = None
         reply = self._receive(f"frame {index}", self.frame_timeout_s) if self.alive else None
+        if reply is not None and reply[0] == "error":
+            self._record_crash(f"frame {index}", reply[1])
+            self._stop_process()
         if reply is None or reply[0] != "result":
             return FrameResult(index, ts, self.camera.name, CRASHED, 0, None, 0.0)
         r = reply[1]
@@ -295,12 +319,19 @@ class SlamWorker:
         self.submit(image, timestamp_ns, index)
         return self.collect()
 
-    def save(self, folder: Path) -> list[Path]:
-        """Shut the system down and write its keyframe trajectory (EuRoC format) when its map has any."""
+    def save(self, folder: Path, *, unsafe: bool = False) -> list[Path]:
+        """Shut the system down and write its keyframe trajectory (EuRoC format) when its map has any.
+
+        ``unsafe`` writes even when nothing was ever tracked, which segfaults ORB-SLAM3 (kept to show
+        that such a crash is reported, not raised).
+        """
         if not self.alive or self._conn is None:
             return []
-        self._conn.send(("save", str(folder)))
+        self._conn.send(("save", str(folder), unsafe))
         reply = self._receive("save", 120.0)
+        if reply is not None and reply[0] == "error":
+            self._record_crash("save", reply[1])
+            self._stop_process()
         if reply is None or reply[0] != "saved":
             return []
         return [Path(p) for p in reply[1]]
@@ -355,6 +386,9 @@ class SlamWorker:
         if self._conn is not None:
             self._conn.close()
             self._conn = None
+        if self._socket_dir is not None:
+            shutil.rmtree(self._socket_dir, ignore_errors=True)
+            self._socket_dir = None
 
 
 def _wait(proc: subprocess.Popen[bytes], timeout_s: float) -> bool:
