@@ -40,10 +40,13 @@ def measure(dataset: Path, config: LabelConfig, frames_per_stream: int) -> dict[
     matches = np.concatenate([r.n_matches for r in results])
     good = np.concatenate([r.n_good for r in results])
     lab = good >= 0
+    cpu = sum(r.cpu_s for r in results)
     return {
         "frames": n_frames,
         "wall_s": wall,
         "frames_per_s": n_frames / wall,
+        "cpu_s": cpu,
+        "frames_per_cpu_s": n_frames / cpu,
         "mean_keypoints": float(kp[kp >= 0].mean()),
         "mean_matches": float(matches[lab].mean()),
         "mean_good": float(good[lab].mean()),
@@ -107,14 +110,17 @@ def main() -> None:
             rows.append({"extractor": name, "workers": workers, **res})
             print(
                 f"{name:8s} workers={workers}: {res['frames']:.0f} frames in {res['wall_s']:6.2f} s = "
-                f"{res['frames_per_s']:6.1f} frames/s | mean keypoints {res['mean_keypoints']:6.1f}, matches "
-                f"{res['mean_matches']:6.1f}, good {res['mean_good']:6.1f} (median {res['median_good']:.0f})",
+                f"{res['frames_per_s']:6.1f} frames/s ({res['frames_per_cpu_s']:5.1f} per CPU-s) | mean keypoints "
+                f"{res['mean_keypoints']:6.1f}, matches {res['mean_matches']:6.1f}, good {res['mean_good']:6.1f} "
+                f"(median {res['median_good']:.0f})",
                 flush=True,
             )
     for name in args.extractors:
         one = next(r for r in rows if r.get("extractor") == name and r.get("workers") == 1)
         two = next(r for r in rows if r.get("extractor") == name and r.get("workers") == 2)
-        print(f"{name:8s} speed-up 2 vs 1 workers: {two['frames_per_s'] / one['frames_per_s']:.2f}x")
+        print(f"{name:8s} speed-up 2 vs 1 workers: {two['frames_per_s'] / one['frames_per_s']:.2f}x (wall); "
+              f"CPU cost per frame {1e3 / one['frames_per_cpu_s']:.1f} ms -> {2 * one['frames_per_cpu_s']:.0f} "
+              "frames/s on 2 idle cores")
     if args.compare_matchers:
         variants = {"ratio 0.7": {"ratio": 0.7}, "ratio 0.9": {"ratio": 0.9},
                     "crosscheck": {"matcher": Matcher.CROSSCHECK}, "ransac 1px": {"ransac_px": 1.0}}

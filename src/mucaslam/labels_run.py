@@ -85,7 +85,8 @@ class ChunkJob:
         def safe(s: str) -> str:
             return "".join(c if c.isalnum() or c in "-." else "_" for c in s)[:40]
 
-        tag = zlib.crc32(f"{self.sequence}\0{self.camera}".encode())
+        # The successor's stamp is in the hash: frames appended after a run change the chunk's last label.
+        tag = zlib.crc32(f"{self.sequence}\0{self.camera}\0{self.successor_ts}".encode())
         return f"{safe(self.sequence)}__{safe(self.camera)}__{tag:08x}__{self.start:08d}-{self.stop:08d}.parquet"
 
 
@@ -95,6 +96,7 @@ class ChunkResult:
     n_keypoints: tuple[int, ...]
     n_matches: tuple[int, ...]
     n_good: tuple[int, ...]
+    cpu_s: float = 0.0  # CPU seconds of the thread that counted it (throughput independent of machine load)
 
     def table(self) -> pa.Table:
         j = self.job
@@ -157,6 +159,7 @@ def _frame_refs(seq: Sequence, camera: str, start: int, count: int) -> list[Fram
 
 def label_chunk(job: ChunkJob, dataset_path: str, source: SourceConfig | None, config: LabelConfig) -> ChunkResult:
     """Count one chunk (runs in a worker). Each image is decoded and extracted once."""
+    cpu_start = time.thread_time()
     seq = open_source(dataset_path, source).sequence(job.sequence)
     wanted = list(job.timestamps) + ([job.successor_ts] if job.successor_ts is not None else [])
     refs = _frame_refs(seq, job.camera, job.start, len(wanted))
@@ -192,7 +195,7 @@ def label_chunk(job: ChunkJob, dataset_path: str, source: SourceConfig | None, c
         n_kp.append(counts[0])
         n_m.append(counts[1])
         n_g.append(counts[2])
-    return ChunkResult(job, tuple(n_kp), tuple(n_m), tuple(n_g))
+    return ChunkResult(job, tuple(n_kp), tuple(n_m), tuple(n_g), time.thread_time() - cpu_start)
 
 
 def init_worker(parent_pid: int | None = None) -> None:
