@@ -180,6 +180,13 @@ class Selector:
     ) -> Selector:
         """Open a model file (``None``: the shipped default) with its sidecar."""
         model = Path(path) if path is not None else DEFAULT_MODEL
+        if model.is_dir():  # a training run folder: its export, else its weights
+            names = ("model.onnx", "model.safetensors", "checkpoints/last.pt")
+            found = [model / n for n in names if (model / n).exists()]
+            if not found:
+                raise SelectorError(f"{model} holds no model.onnx, model.safetensors or checkpoints/last.pt")
+            want_torch = backend in (Backend.TORCH, "torch")
+            model = next((f for f in found if f.suffix != ".onnx"), found[0]) if want_torch else found[0]
         if not model.exists():
             hint = "this build ships no default model; pass --model" if path is None else "check the path"
             raise SelectorError(f"model file {model} does not exist ({hint})")
