@@ -2,9 +2,23 @@
 
 from __future__ import annotations
 
+import logging
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
+
+@pytest.fixture(autouse=True)
+def _restore_logging() -> Iterator[None]:
+    """``mucaslam.cli.main`` points the root logger at the (captured) stderr of the test that called it;
+    put the handlers and levels back, or later tests log into a closed stream ("--- Logging error ---")."""
+    root, ours = logging.getLogger(), logging.getLogger("mucaslam")
+    handlers, level, our_level = root.handlers[:], root.level, ours.level
+    yield
+    root.handlers[:] = handlers
+    root.setLevel(level)
+    ours.setLevel(our_level)
 
 
 @pytest.fixture(scope="session")

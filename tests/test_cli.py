@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import importlib
-import logging
-from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
@@ -12,17 +10,6 @@ import pytest
 
 from mucaslam.cli import COMMANDS, main
 from rosbag_writer import six_cameras, write_bag
-
-
-@pytest.fixture(autouse=True)
-def _restore_logging() -> Iterator[None]:
-    """main() configures logging for a terminal; put pytest's handlers back afterwards."""
-    root, ours = logging.getLogger(), logging.getLogger("mucaslam")
-    handlers, level, our_level = root.handlers[:], root.level, ours.level
-    yield
-    root.handlers[:] = handlers
-    root.setLevel(level)
-    ours.setLevel(our_level)
 
 
 def test_inspect_six_camera_bag(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
