@@ -27,6 +27,9 @@ class DemoConfig:
     epochs: int = opt(4, "training epochs")
     frame_stride: int = opt(2, "train on every k-th frame of each camera (20 FPS neighbours are near copies)")
     batch_size: int = opt(64, "batch size")
+    suggest_threshold: bool = opt(
+        True, "good/bad threshold = median n_good of the training frames (350 is the paper's, for its real cameras)"
+    )
     workers: int | None = opt(None, "processes for rendering and labelling (default: every core)")
 
 
@@ -55,7 +58,8 @@ def run(config: DemoConfig) -> Path:
     labels_path = labels.run(labels.LabelConfig(workers=config.workers), data)
     _stage(f"3/4 train {config.preset} for {config.epochs} epochs (train seq2+seq3, validate seq1)", t0)
     run_dir = train(TrainConfig(data=data, labels=labels_path, out=out / "train", preset=config.preset,
-                                epochs=config.epochs, batch_size=config.batch_size, frame_stride=config.frame_stride))
+                                epochs=config.epochs, batch_size=config.batch_size, frame_stride=config.frame_stride,
+                                suggest_threshold=config.suggest_threshold))
     _stage("4/4 evaluate: Table I, switch-to-best, cheap baselines", t0)
     eval_dir = evaluate(EvaluateConfig(model=run_dir, data=data, labels=labels_path, out=out / "eval"))
     log.info("demo finished in %.0f s", time.perf_counter() - t0)
