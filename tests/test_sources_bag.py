@@ -134,6 +134,8 @@ def test_encodings_padding_and_endianness(tmp_path: Path, storage: str) -> None:
 def test_unknown_encoding_names_topic_and_stamp(tmp_path: Path) -> None:
     path = write_bag(tmp_path / "odd.bag", "ros1", [CamSpec("cam0", "yuv420")], n_frames=2)
     seq = _only_sequence(path)
+    assert any("camera cam0: /cam0/image_raw (first message): unknown image encoding 'yuv420'" in w
+               for w in seq.warnings)  # told at open time already
     frame = next(seq.frames("cam0"))
     with pytest.raises(ImageDecodeError, match=r"/cam0/image_raw@1700000000000000000.*unknown image encoding 'yuv420'"):
         frame.load()

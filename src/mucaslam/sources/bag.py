@@ -359,6 +359,13 @@ def index_bag(path: Path, rig: Rig | None = None, topics: Mapping[str, str] | No
                     "pass --rig rig.yaml or a Kalibr camchain for SLAM and ground-truth work", path.name)
         rig = Rig(cameras=tuple(cameras), name=path.stem)
     seq = BagSequence(path, rig, index, ros2)
+    for cam, topic in mapping.items():  # an unknown encoding shows up at open, not only at the first load()
+        raw = scan.first_raw.get(topic)
+        if raw is not None:
+            try:
+                decode_message(raw, kinds[topic], ros2, f"{topic} (first message)")
+            except ImageDecodeError as err:
+                seq.warnings.append(f"camera {cam}: {err}")
     _check_streams(seq)
     return seq
 
