@@ -56,9 +56,9 @@ def state_strip(ax, states_by_stream: Mapping[str, Sequence[str]], seconds: NDAr
 
     ax.legend(
         handles=[Patch(color=STATE_COLOURS[c], label=STATE_NAMES[c]) for c in (3, 2, 1, 0)],
-        loc="upper center",
-        bbox_to_anchor=(0.5, -0.35),
-        ncol=4,
+        loc="center left",
+        bbox_to_anchor=(1.01, 0.5),
+        ncol=1,
         fontsize=8,
         frameon=False,
     )
@@ -75,7 +75,7 @@ def plot_stream(
     first = next(iter(streams.values()))
     t0 = first[0].result.timestamp_ns if first else 0
     seconds = np.array([(r.result.timestamp_ns - t0) / 1e9 for r in first])
-    fig, ax = plt.subplots(figsize=(9, 0.5 + 0.35 * len(streams) + 0.8))
+    fig, ax = plt.subplots(figsize=(10, 1.4 + 0.3 * len(streams)))
     state_strip(
         ax, {(label if k == "stream" else k): [r.result.state for r in rows] for k, rows in streams.items()}, seconds
     )
@@ -117,7 +117,7 @@ def plot_comparison(summary: Mapping[str, dict], out: Path, runs_dir: Path) -> P
                 seconds = (t - t[0]) / 1e9
     n = max(len(s) for s in states.values()) if states else 0
     states = {k: v + ["NOT_FED"] * (n - len(v)) for k, v in states.items()}
-    fig, ax = plt.subplots(figsize=(10, 0.8 + 0.3 * len(states) + 0.8))
+    fig, ax = plt.subplots(figsize=(11, 1.4 + 0.3 * len(states)))
     state_strip(ax, states, seconds[:n] if n else seconds)
     ax.set_title("ORB-SLAM3 tracking state per stream")
     fig.tight_layout()

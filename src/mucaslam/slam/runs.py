@@ -70,7 +70,12 @@ class SlamConfig:
     pace_ms: float = opt(40.0, "least time per frame and instance, so ORB-SLAM3's local mapping keeps up")
     max_frames: int | None = opt(None, "only the first N frame sets")
     n_features: int = opt(1000, "ORB-SLAM3 ORBextractor.nFeatures")
+    ini_th_fast: int = opt(20, "ORB-SLAM3 ORBextractor.iniThFAST (lower finds corners on weak texture)")
+    min_th_fast: int = opt(7, "ORB-SLAM3 ORBextractor.minThFAST (fallback threshold per grid cell)")
     min_segment: int = opt(10, "map segments shorter than this are left out of ATE/RPE")
+    lost_reset_frames: int | None = opt(
+        10, "reset an instance's map after this many RECENTLY_LOST frames in a row (none: ORB-SLAM3's 5 s)"
+    )
 
 
 @dataclass(frozen=True)
@@ -221,6 +226,7 @@ class _Instances:
         self.config = config
         self.workers: dict[str, SlamWorker] = {}
         self.crashes: list[str] = []
+        self.resets = 0
 
     def get(self, instance: str, camera: str) -> SlamWorker:
         worker = self.workers.get(instance)
@@ -237,7 +243,12 @@ class _Instances:
                 self.vocab,
                 work_dir=self.work_dir / instance,
                 pace_ms=self.config.pace_ms,
-                settings=orbslam3_settings(cam, n_features=self.config.n_features),
+                settings=orbslam3_settings(
+                    cam,
+                    n_features=self.config.n_features,
+                    ini_th_fast=self.config.ini_th_fast,
+                    min_th_fast=self.config.min_th_fast,
+                ),
             )
             if not worker.start() and worker.crash is not None:
                 self.crashes.append(worker.crash.describe())
@@ -254,32 +265,58 @@ class _Instances:
 
 
 def feed(
-    plan: Seq[tuple[str, ...]], framesets: Seq[FrameSet], instances: _Instances, all_cameras: bool, switching: Switching
+    plan: Seq[tuple[str, ...]],
+    framesets: Seq[FrameSet],
+    instances: _Instances,
+    all_cameras: bool,
+    switching: Switching,
+    lost_reset_frames: int | None = None,
 ) -> dict[str, list[StreamRow]]:
-    """Run the SLAM instances over the frame sets; one list of rows per stream (per camera for ``all``)."""
+    """Run the SLAM instances over the frame sets; one list of rows per stream (per camera for ``all``).
+
+    Every camera of a plan entry is fed (top-k policies feed k instances in parallel); the stream's row
+    is the first of them that tracks, else the first. ``lost_reset_frames``: an instance that stays
+    ``RECENTLY_LOST`` that many fed frames in a row gets its active map reset, so that it initialises
+    again at once instead of after ORB-SLAM3's fixed 5 s.
+    """
     from tqdm import tqdm
 
     streams: dict[str, list[StreamRow]] = {}
+    lost_run: dict[str, int] = {}
+    single = switching is Switching.SINGLE and not all_cameras
     for fs, cams in tqdm(list(zip(framesets, plan, strict=True)), desc="SLAM", unit="set"):
-        wanted = cams if all_cameras else cams[:1]
+        wanted = cams[:1] if single else cams
         fed = []
         for cam in wanted:
             ref = fs.frames.get(cam)
-            instance = "slam" if (switching is Switching.SINGLE and not all_cameras) else cam
             if ref is None:
                 continue
+            instance = "slam" if single else cam
             worker = instances.get(instance, cam)
             worker.submit(ref.load(), fs.timestamp_ns, fs.index)
             fed.append((cam, instance, worker))
-        results = {cam: StreamRow(instance, worker.collect()) for cam, instance, worker in fed}
-        keys = wanted if all_cameras else ("stream",)
-        for key in keys:
-            cam = key if all_cameras else (wanted[0] if wanted else "")
-            row = results.get(cam)
-            if row is None:
-                row = StreamRow("", FrameResult(fs.index, fs.timestamp_ns, cam, NOT_FED, 0, None, 0.0))
-            streams.setdefault(key, []).append(row)
+        results = {}
+        for cam, instance, worker in fed:
+            result = worker.collect()
+            results[cam] = StreamRow(instance, result)
+            lost_run[instance] = lost_run.get(instance, 0) + 1 if result.state == "RECENTLY_LOST" else 0
+            if lost_reset_frames is not None and lost_run[instance] >= lost_reset_frames:
+                worker.reset_map()
+                instances.resets += 1
+                lost_run[instance] = 0
+        if all_cameras:
+            for cam in wanted:
+                streams.setdefault(cam, []).append(results.get(cam) or _not_fed(fs, cam))
+            continue
+        tracking = [results[c] for c in wanted if c in results and results[c].result.tracked]
+        first = wanted[0] if wanted else ""
+        row = tracking[0] if tracking else (results.get(first) or _not_fed(fs, first))
+        streams.setdefault("stream", []).append(row)
     return streams
+
+
+def _not_fed(fs: FrameSet, camera: str) -> StreamRow:
+    return StreamRow("", FrameResult(fs.index, fs.timestamp_ns, camera, NOT_FED, 0, None, 0.0))
 
 
 def _frames_table(rows: Seq[StreamRow], aligned: dict[int, NDArray[np.float64]]) -> str:
@@ -342,7 +379,7 @@ def run(config: SlamConfig, dataset: Dataset, out: Path, policy: PolicyConfig | 
     instances = _Instances(dataset, Path(vocab), stream_dir / "work", config)
     start = time.perf_counter()
     try:
-        streams = feed(plan, framesets, instances, config.stream == "all", config.switching)
+        streams = feed(plan, framesets, instances, config.stream == "all", config.switching, config.lost_reset_frames)
     finally:
         instances.close(save_to=stream_dir / "trajectories")
     elapsed = time.perf_counter() - start
@@ -354,6 +391,7 @@ def run(config: SlamConfig, dataset: Dataset, out: Path, policy: PolicyConfig | 
         "frames": len(framesets),
         "seconds": round(elapsed, 2),
         "crashes": instances.crashes,
+        "map_resets": instances.resets,
         "ground_truth": gt is not None,
         "streams": {},
     }

@@ -8,7 +8,8 @@ small messages; the child points file descriptors
 reported as a :class:`FrameResult` with state ``CRASHED`` and a :class:`WorkerCrash` naming the exit
 signal and the log's last lines, never as an exception in the caller.
 
-Protocol (parent -> child): ``("track", index, t_s, image)``, ``("save", folder, unsafe)``, ``("stop",)``;
+Protocol (parent -> child): ``("track", index, t_s, image)``, ``("save", folder, unsafe)``, ``("reset",)``,
+``("stop",)``;
 (child -> parent): ``("ready", info)``, ``("result", dict)``, ``("saved", files)``, ``("error", text)``.
 Images are ``(H, W)`` uint8 grey or ``(H, W, 3)`` uint8 BGR.
 """
@@ -155,6 +156,9 @@ def _serve(system: Any, msg: tuple[Any, ...], ever_tracked: bool, pace_ms: float
             system.save_keyframe_trajectory_euroc(str(path))
             files.append(str(path))
         return ("saved", files), ever_tracked
+    if kind == "reset":
+        system.reset_active_map()
+        return ("reset_done",), False
     if kind == "stop":
         if not system.is_shutdown():
             system.shutdown()
@@ -318,6 +322,14 @@ class SlamWorker:
     def track(self, image: Image, timestamp_ns: int, index: int = 0) -> FrameResult:
         self.submit(image, timestamp_ns, index)
         return self.collect()
+
+    def reset_map(self) -> bool:
+        """Drop the active map (ORB-SLAM3 initialises a new one from the next frames)."""
+        if not self.alive or self._conn is None:
+            return False
+        self._conn.send(("reset",))
+        reply = self._receive("reset", self.frame_timeout_s)
+        return reply is not None and reply[0] == "reset_done"
 
     def save(self, folder: Path, *, unsafe: bool = False) -> list[Path]:
         """Shut the system down and write its keyframe trajectory (EuRoC format) when its map has any.
