@@ -172,10 +172,25 @@ def test_drop_oldest_queue():
     assert len(q) == 2
     assert q.get(0) == 2 and q.get(0) == 3
     assert q.get(0.01) is None
+    # one release of several sets never drops its own sets, only older waiting ones
+    q.put(4)
+    assert q.put_many([5, 6, 7]) == [4]
+    assert [q.get(0), q.get(0), q.get(0)] == [5, 6, 7]
     q.close()
     assert q.get(None) is None
     with pytest.raises(RosError):
         DropOldestQueue(0)
+
+
+def test_drop_oldest_queue_spares_bursts_but_not_a_slow_selector():
+    q: DropOldestQueue[int] = DropOldestQueue(2, grace_ns=50 * MS, hard_cap=6)
+    # a timeout releases sets in two bursts 5 ms apart: nothing is dropped
+    assert q.put_many([1, 2], now_ns=0) == [] and q.put_many([3, 4], now_ns=5 * MS) == []
+    assert len(q) == 4
+    # the selector is slow: 100 ms later the waiting sets are stale and make room
+    assert q.put(5, now_ns=105 * MS) == [1, 2, 3]
+    assert q.put_many(list(range(10, 17)), now_ns=106 * MS) == [4, 5, 10]  # hard cap of 6
+    assert len(q) == 6
 
 
 class BrightestCamera:

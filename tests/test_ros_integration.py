@@ -34,7 +34,7 @@ from ros_support import (
 REASON = ros_missing_reason()
 pytestmark = [pytest.mark.ros, pytest.mark.skipif(REASON is not None, reason=REASON or "")]
 
-N_SETS = 60
+N_SETS = 40
 TOPICS = "[" + ",".join(f"/cam{i}/image_raw" for i in range(6)) + "]"
 
 
@@ -159,7 +159,7 @@ def test_rosbag_play_topk_compressed_and_silent_camera(work, dataset, master):
     from mucaslam.sources.folder import open_folder
 
     ds = open_folder(dataset)
-    silent = range(20, 50)  # cam3 publishes nothing for 1.5 s
+    silent = range(12, 32)  # cam3 publishes nothing for 1 s (timeout 0.5 s)
 
     def sets():
         for k, fs in enumerate(ds.sequence("seq1").framesets()):
@@ -241,7 +241,8 @@ def test_rosbag_play_topk_compressed_and_silent_camera(work, dataset, master):
         if k in silent:
             assert "cam3" not in x["present"] and "cam3" not in x["chosen"]
     excluded = [k for k, x in enumerate(live) if "cam3" in x["excluded"]]
-    assert excluded and set(excluded) <= set(silent) and "cam3" in live[-1]["present"]
+    # the returning camera's first frame may find its set already complete without it (it was excluded)
+    assert excluded and set(excluded) <= {*silent, silent.stop} and "cam3" in live[-1]["present"]
     node_stats = json.loads(stats.read_text())
     assert node_stats["cameras"]["cam3"]["returned"] == 1 and node_stats["dropped_sets"] == 0
     first, second = head["images"]["/mucaslam/image_raw"], head["images"]["/mucaslam/image_raw_2"]

@@ -47,6 +47,7 @@ class LiveSyncConfig:
     camera_timeout_s: float = opt(1.0, "a camera silent this long is excluded until it publishes again")
     max_pending: int = opt(4, "sets waiting for missing frames; beyond this the oldest goes out with gaps")
     queue_size: int = opt(2, "released sets waiting for the selector; beyond this the oldest is dropped")
+    burst_ms: float = opt(50.0, "sets released within this of each other (a timeout's burst) are not dropped")
     min_cameras: int = opt(1, "drop (and count) sets with fewer cameras present than this")
 
     def __post_init__(self) -> None:
@@ -219,23 +220,41 @@ def _median_stamp(stamps: list[int]) -> int:
 
 
 class DropOldestQueue(Generic[T]):
-    """A bounded hand-off between threads that drops the oldest item when full (never blocks the producer)."""
+    """A bounded hand-off between threads that drops the oldest items when full (never blocks the producer).
 
-    def __init__(self, maxlen: int) -> None:
+    "Full" means more than ``maxlen`` items, except that items which arrived within ``grace_ns`` of the
+    newest are never dropped to make room: a camera timing out releases several waiting sets within a few
+    milliseconds, and dropping them would punish the stream for the synchroniser's wait, not for a slow
+    selector. A selector that cannot keep up sees the items age past the grace and loses the oldest;
+    ``hard_cap`` bounds the queue in every case.
+    """
+
+    def __init__(self, maxlen: int, grace_ns: int = 0, hard_cap: int | None = None) -> None:
         if maxlen < 1:
             raise RosError(f"queue size must be >= 1, got {maxlen}")
-        self._items: deque[T] = deque()
+        self._items: deque[tuple[int, T]] = deque()
         self._maxlen = maxlen
+        self._grace = grace_ns
+        self._cap = max(hard_cap or 4 * maxlen, maxlen)
         self._cond = threading.Condition()
         self._closed = False
 
-    def put(self, item: T) -> list[T]:
+    def put(self, item: T, now_ns: int = 0) -> list[T]:
         """Add an item; return what was dropped to make room (oldest first)."""
+        return self.put_many([item], now_ns)
+
+    def put_many(self, items: Sequence[T], now_ns: int = 0) -> list[T]:
+        """Add the items one release produced (they never push each other out); return what was dropped."""
         with self._cond:
             dropped = []
-            while len(self._items) >= self._maxlen:
-                dropped.append(self._items.popleft())
-            self._items.append(item)
+            while self._items and (
+                len(self._items) + len(items) > self._cap
+                or (len(self._items) + len(items) > self._maxlen and now_ns - self._items[0][0] >= self._grace)
+            ):
+                dropped.append(self._items.popleft()[1])
+            self._items.extend((now_ns, item) for item in items)
+            while len(self._items) > self._cap:
+                dropped.append(self._items.popleft()[1])
             self._cond.notify()
             return dropped
 
@@ -244,7 +263,7 @@ class DropOldestQueue(Generic[T]):
         with self._cond:
             if not self._items and not self._closed:
                 self._cond.wait(timeout_s)
-            return self._items.popleft() if self._items else None
+            return self._items.popleft()[1] if self._items else None
 
     def close(self) -> None:
         with self._cond:

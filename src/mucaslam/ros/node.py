@@ -96,7 +96,9 @@ class Ros1Node:
         self.selector = selector
         self.stats = NodeStats(self.cameras)
         self.sync: LiveSynchronizer[Any] = LiveSynchronizer(self.cameras, cfg.sync, self.stats, time.monotonic_ns())
-        self.queue: DropOldestQueue[SyncedSet[Any]] = DropOldestQueue(cfg.sync.queue_size)
+        self.queue: DropOldestQueue[SyncedSet[Any]] = DropOldestQueue(
+            cfg.sync.queue_size, round(cfg.sync.burst_ms * 1e6), cfg.sync.queue_size + cfg.sync.max_pending
+        )
         self.infos: dict[str, Any] = {}
         self._image_cls = ImageMsg
         self._policy_name = cfg.policy.describe()
@@ -144,14 +146,15 @@ class Ros1Node:
     # --- callbacks (rospy threads): cheap, never block --------------------------------------------------
     def _on_image(self, msg: Any, cam: str) -> None:
         now = time.monotonic_ns()
-        for synced in self.sync.add(cam, int(msg.header.stamp.to_nsec()), msg, now):
-            self._enqueue(synced)
+        self._enqueue(self.sync.add(cam, int(msg.header.stamp.to_nsec()), msg, now))
 
     def _on_info(self, msg: Any, cam: str) -> None:
         self.infos[cam] = msg
 
-    def _enqueue(self, synced: SyncedSet[Any]) -> None:
-        dropped = self.queue.put(synced)
+    def _enqueue(self, released: list[SyncedSet[Any]]) -> None:
+        if not released:
+            return
+        dropped = self.queue.put_many(released, time.monotonic_ns())
         if dropped:
             self.stats.on_dropped(len(dropped))
             log.debug("selector behind: dropped %d set(s), oldest %d", len(dropped), dropped[0].index)
@@ -171,8 +174,7 @@ class Ros1Node:
             synced = self.queue.get(timeout_s=0.05)
             now = time.monotonic_ns()
             if synced is None:
-                for s in self.sync.poll(now):
-                    self._enqueue(s)
+                self._enqueue(self.sync.poll(now))
             else:
                 try:
                     self._process(synced)

@@ -59,7 +59,9 @@ class Ros2Node:
         self.cameras = cfg.node.resolved_cameras()
         self.stats = NodeStats(self.cameras)
         self.sync: LiveSynchronizer[Any] = LiveSynchronizer(self.cameras, cfg.sync, self.stats, time.monotonic_ns())
-        self.queue: DropOldestQueue[SyncedSet[Any]] = DropOldestQueue(cfg.sync.queue_size)
+        self.queue: DropOldestQueue[SyncedSet[Any]] = DropOldestQueue(
+            cfg.sync.queue_size, round(cfg.sync.burst_ms * 1e6), cfg.sync.queue_size + cfg.sync.max_pending
+        )
         self.infos: dict[str, Any] = {}
         self.compressed = {c: is_compressed(t) for c, t in zip(self.cameras, cfg.node.image_topics, strict=True)}
         self._string = String
@@ -90,10 +92,9 @@ class Ros2Node:
 
     def _on_image(self, msg: Any, cam: str) -> None:
         stamp = int(msg.header.stamp.sec) * 10**9 + int(msg.header.stamp.nanosec)
-        for synced in self.sync.add(cam, stamp, msg, time.monotonic_ns()):
-            dropped = self.queue.put(synced)
-            if dropped:
-                self.stats.on_dropped(len(dropped))
+        released = self.sync.add(cam, stamp, msg, time.monotonic_ns())
+        if released and (dropped := self.queue.put_many(released, time.monotonic_ns())):
+            self.stats.on_dropped(len(dropped))
 
     def _work(self) -> None:
         from mucaslam.sources.rosimage import message_to_image
@@ -105,8 +106,9 @@ class Ros2Node:
         while not self._stop.is_set():
             synced = self.queue.get(timeout_s=0.05)
             if synced is None:
-                for s in self.sync.poll(time.monotonic_ns()):
-                    self.queue.put(s)
+                released = self.sync.poll(time.monotonic_ns())
+                if released and (dropped := self.queue.put_many(released, time.monotonic_ns())):
+                    self.stats.on_dropped(len(dropped))
                 continue
             try:
                 sel = select_set(synced, self.selector, decode, time.monotonic_ns, self.stats)

@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from mucaslam._extras import require
-from mucaslam.types import Camera, FrameSet
+from mucaslam.types import Camera, FrameRef, FrameSet
 
 
 def _image_msg(rospy: Any, img: np.ndarray, stamp_ns: int, frame_id: str) -> Any:
@@ -170,7 +170,14 @@ def play(args: argparse.Namespace) -> int:
     if not sets:
         print("player: no frame sets in the sequence", file=sys.stderr)
         return 1
-    images = [{c: (f.load() if f is not None else None) for c, f in s.frames.items()} for s in sets]
+
+    def frame(ref: FrameRef | None) -> np.ndarray | None:
+        img = ref.load() if ref is not None else None
+        if args.bgr and img is not None and img.ndim == 2:  # grey datasets played as colour: 3x the bytes
+            return np.asarray(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
+        return img
+
+    images = [{c: frame(f) for c, f in s.frames.items()} for s in sets]
     period = round(1e9 / args.rate)
     span = sets[-1].timestamp_ns - sets[0].timestamp_ns + period
     pubs, info_pubs, infos = {}, {}, {}
@@ -249,6 +256,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--loops", type=int, default=1)
     p.add_argument("--duration", type=float, default=None, help="seconds to play (loops the sequence)")
     p.add_argument("--compressed", nargs="*", default=(), help="cameras published as CompressedImage (PNG)")
+    p.add_argument("--bgr", action="store_true", help="publish grey frames as bgr8 (3x the bytes)")
     p.add_argument("--shuffle", action="store_true", help="rotate the camera publish order every set")
     p.add_argument("--record", type=Path, default=None, help="write the received selections as JSON lines")
     p.add_argument("--selection-topic", default="/mucaslam/selection")
