@@ -331,3 +331,17 @@ def test_scheduler_without_the_dask_extra_names_it(monkeypatch: pytest.MonkeyPat
     monkeypatch.setitem(sys.modules, "distributed", None)  # makes 'import distributed' fail
     with pytest.raises(MissingExtraError, match=r"mucaslam\[dask\]"):
         connect("tcp://127.0.0.1:8786")
+
+
+def test_frames_added_after_a_run_are_labelled_on_the_next_run(tmp_path: Path) -> None:
+    root = write_dataset(tmp_path / "ds", frames=6)
+    cfg = LabelConfig(workers=1, chunk_frames=4, progress=False)
+    first = read_labels(run(cfg, root))
+    old_last = first[(first.sequence == "seq2") & (first.camera == "cam0") & (first.frame == 5)]
+    assert old_last.n_good.item() == NO_LABEL
+    for k in (6, 7):
+        cv2.imwrite(str(root / "seq2" / "cam0" / f"{10**9 + k * PERIOD_NS}.png"), crop(20 + 3 * k + 400))
+    second = read_labels(run(cfg, root))
+    assert len(second) == len(first) + 2
+    cam = second[(second.sequence == "seq2") & (second.camera == "cam0")].set_index("frame")
+    assert cam.loc[5, "n_good"] > 150 and cam.loc[7, "n_good"] == NO_LABEL

@@ -136,11 +136,12 @@ _datasets: dict[tuple[str, str], Dataset] = {}
 _datasets_lock = threading.Lock()
 
 
-def open_source(dataset_path: str, source: SourceConfig | None) -> Dataset:
-    """The dataset, opened once per process (workers call this for every chunk)."""
+def open_source(dataset_path: str, source: SourceConfig | None, fresh: bool = False) -> Dataset:
+    """The dataset, opened once per process (workers call this for every chunk); ``fresh`` reopens it
+    (a new run must see frames written since the last one)."""
     key = (dataset_path, to_json(source) if source is not None else "")
     with _datasets_lock:
-        if key not in _datasets:
+        if fresh or key not in _datasets:
             if source is not None:
                 _datasets[key] = source.open(Path(dataset_path))
             else:
@@ -339,7 +340,7 @@ def run_labelling(
     """See :func:`mucaslam.labels.run`."""
     dataset_path = Path(dataset_path).resolve()
     out = Path(out) if out is not None else default_out(dataset_path)
-    dataset = open_source(str(dataset_path), source)
+    dataset = open_source(str(dataset_path), source, fresh=True)
     jobs = plan_chunks(dataset, config)
     if not jobs:
         raise LabelError(f"{dataset_path} holds no frames of cameras {list(dataset.rig.names)}: nothing to label")
