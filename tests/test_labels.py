@@ -333,7 +333,7 @@ def test_scheduler_without_the_dask_extra_names_it(monkeypatch: pytest.MonkeyPat
         connect("tcp://127.0.0.1:8786")
 
 
-def test_frames_added_after_a_run_are_labelled_on_the_next_run(tmp_path: Path) -> None:
+def test_frames_added_after_a_run_are_labelled_on_the_next_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     root = write_dataset(tmp_path / "ds", frames=6)
     cfg = LabelConfig(workers=1, chunk_frames=4, progress=False)
     first = read_labels(run(cfg, root))
@@ -341,7 +341,18 @@ def test_frames_added_after_a_run_are_labelled_on_the_next_run(tmp_path: Path) -
     assert old_last.n_good.item() == NO_LABEL
     for k in (6, 7):
         cv2.imwrite(str(root / "seq2" / "cam0" / f"{10**9 + k * PERIOD_NS}.png"), crop(20 + 3 * k + 400))
+    real = labels_run.label_chunk
+    computed: list[tuple[str, str, int]] = []
+
+    def counting(job: labels_run.ChunkJob, *args: object) -> labels_run.ChunkResult:
+        computed.append((job.sequence, job.camera, job.start))
+        return real(job, *args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(labels_run, "label_chunk", counting)
     second = read_labels(run(cfg, root))
+    assert computed == [("seq2", "cam0", 4)]  # every other chunk is taken from the first file
     assert len(second) == len(first) + 2
     cam = second[(second.sequence == "seq2") & (second.camera == "cam0")].set_index("frame")
     assert cam.loc[5, "n_good"] > 150 and cam.loc[7, "n_good"] == NO_LABEL
+    fresh = run(cfg, root, tmp_path / "fresh.parquet")
+    assert list(second.itertuples(index=False, name=None)) == _rows(fresh)

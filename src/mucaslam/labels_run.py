@@ -12,7 +12,6 @@ small :class:`ChunkJob` records crosses process (or Dask) boundaries.
 
 from __future__ import annotations
 
-import json
 import logging
 import multiprocessing as mp
 import os
@@ -31,23 +30,19 @@ from typing import TYPE_CHECKING, Any
 import cv2
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 from tqdm import tqdm
 
-from mucaslam._io import write_text_atomic
 from mucaslam.config import to_json, to_jsonable
-from mucaslam.errors import ImageDecodeError, LabelError, MucaslamError
+from mucaslam.errors import ImageDecodeError, LabelError
 from mucaslam.labels import Features, LabelConfig, count_pair, extract
 from mucaslam.labels_io import (
-    KEY_COLUMNS,
     NO_LABEL,
     merge_tables,
-    read_config_json,
-    read_labels_table,
     rows_table,
     with_config,
     write_table_atomic,
 )
+from mucaslam.labels_resume import finished, load_parts, reuse_previous
 from mucaslam.types import Dataset, FrameRef, Sequence
 
 if TYPE_CHECKING:
@@ -55,9 +50,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-PARTS_CONFIG = "config.json"
-# Fields that may differ between a finished file and a rerun without relabelling (chunking is layout).
-_FINAL_IGNORED = frozenset({"chunk_frames"})
 
 
 @dataclass(frozen=True)
@@ -253,81 +245,6 @@ def map_local(
                 fut.cancel()
 
 
-def _differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
-    return [f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
-
-
-def _plan_keys(jobs: list[ChunkJob]) -> list[tuple[str, str, int, int]]:
-    keys = [(j.sequence, j.camera, j.start + k, t) for j in jobs for k, t in enumerate(j.timestamps)]
-    return sorted(keys)
-
-
-def _finished(out: Path, config: LabelConfig, jobs: list[ChunkJob], overwrite: bool) -> bool:
-    """True when ``out`` already holds these labels (its metadata refreshed if only runtime fields differ)."""
-    if not out.exists() or overwrite:
-        return False
-    try:
-        stored = read_config_json(out)
-    except MucaslamError as err:
-        raise LabelError(f"{err}; or pass --overwrite to relabel into it") from err
-    new = {k: v for k, v in config.result_json().items() if k not in _FINAL_IGNORED}
-    old = {k: v for k, v in stored.items() if k in new}
-    diff = _differences(old, new)
-    if diff:
-        raise LabelError(
-            f"{out} was labelled with a different config ({'; '.join(diff)}); pass --overwrite to relabel, "
-            "or -o another file"
-        )
-    table = read_labels_table(out)
-    keys = sorted(zip(*(table.column(c).to_pylist() for c in KEY_COLUMNS), strict=True))
-    if keys != _plan_keys(jobs):
-        log.info("%s does not cover the dataset's frames any more (data changed): labelling again", out)
-        return False
-    if stored != to_jsonable(config):
-        write_table_atomic(with_config(pq.read_table(out), to_jsonable(config)), out)
-    return True
-
-
-def _load_parts(parts: Path, config: LabelConfig, jobs: list[ChunkJob], overwrite: bool) -> dict[str, pa.Table]:
-    """Part tables of an interrupted run that match the plan, keyed by chunk name."""
-    if overwrite and parts.exists():
-        shutil.rmtree(parts)
-    parts.mkdir(parents=True, exist_ok=True)
-    for stray in parts.glob(".*.tmp"):  # left by a writer killed mid-write
-        stray.unlink(missing_ok=True)
-    cfg_file = parts / PARTS_CONFIG
-    wanted = config.result_json()
-    if cfg_file.exists():
-        try:
-            old = json.loads(cfg_file.read_text())
-        except (OSError, json.JSONDecodeError) as err:
-            raise LabelError(f"{cfg_file} is unreadable ({err}); delete {parts} to start over") from err
-        diff = _differences(old, wanted)
-        if diff:
-            raise LabelError(
-                f"{parts} holds an interrupted run with a different config ({'; '.join(diff)}); rerun with "
-                f"the same options to resume it, or pass --overwrite (or delete {parts}) to start over"
-            )
-    else:
-        write_text_atomic(cfg_file, json.dumps(wanted, sort_keys=True))
-    done: dict[str, pa.Table] = {}
-    for job in jobs:
-        path = parts / job.name
-        if not path.exists():
-            continue
-        try:
-            table = pq.read_table(path)
-            ok = table.column("timestamp_ns").to_pylist() == list(job.timestamps)
-        except (OSError, pa.ArrowInvalid, KeyError) as err:
-            log.warning("part file %s is unreadable (%s): computing it again", path, err)
-            ok = False
-        if ok:
-            done[job.name] = table
-        else:
-            path.unlink(missing_ok=True)
-    return done
-
-
 def default_out(dataset_path: Path) -> Path:
     if dataset_path.is_dir():
         return dataset_path / "labels.parquet"
@@ -345,16 +262,20 @@ def run_labelling(
     if not jobs:
         raise LabelError(f"{dataset_path} holds no frames of cameras {list(dataset.rig.names)}: nothing to label")
     parts = out.with_name(out.name + ".parts")
-    if _finished(out, config, jobs, overwrite):
+    if finished(out, config, jobs, overwrite):
         shutil.rmtree(parts, ignore_errors=True)
         log.info("labels already complete: %s", out)
         return out
-    done = _load_parts(parts, config, jobs, overwrite)
-    pending = [j for j in jobs if j.name not in done]
+    done = load_parts(parts, config, jobs, overwrite)
     total = sum(len(j.timestamps) for j in jobs)
     resumed = sum(len(j.timestamps) for j in jobs if j.name in done)
     if resumed:
         log.info("resuming: %d of %d frames already labelled in %s", resumed, total, parts)
+    if out.exists() and not overwrite:
+        kept = reuse_previous(out, jobs, done, config)
+        resumed += kept
+        log.info("%d of %d frames unchanged since %s was written: reused", kept, total, out)
+    pending = [j for j in jobs if j.name not in done]
     mapper: Mapper = map_local
     if config.scheduler:
         from mucaslam.labels_dask import map_dask
