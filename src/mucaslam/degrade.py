@@ -22,6 +22,7 @@ import shutil
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -86,6 +87,44 @@ class DegradeConfig:
     clean_fraction: float = opt(0.2, "fraction of segments left clean (keeps good frames among the copies)")
     seed: int = opt(0, "seed of the settings and the noise")
     workers: int = opt(2, "threads degrading and writing frames")
+    photo_pairs: int = opt(0, "also add this many labelled frame pairs cut from photos (sequence 'photos')")
+
+
+PHOTO_SEQUENCE = "photos"
+
+
+def write_photo_pairs(config: DegradeConfig, root: Path, cameras: tuple[str, ...]) -> list[Any]:
+    """Degraded photo pairs as sequence ``photos`` (camera ``k`` gets pairs ``k, k+C, ...``), labelled here.
+
+    Pairs are 1 s apart, so only the first frame of a pair has a successor; its label comes from
+    :func:`mucaslam.labels.count_good`, the second frame carries ``NO_LABEL``. Grey, like the renderer.
+    """
+    from tqdm import tqdm
+
+    from mucaslam.labels import NO_LABEL, LabelConfig, count_good
+    from mucaslam.labels_io import rows_table
+    from mucaslam.photos import PHOTOS_SEEN, photo_pairs
+    from mucaslam.sources.images import to_gray, write_png
+
+    rng = np.random.default_rng([config.seed, 7])
+    cfg = LabelConfig(workers=1, progress=False)
+    rows: dict[str, list[list[int]]] = {c: [[], [], [], [], []] for c in cameras}
+    for i in tqdm(range(config.photo_pairs), desc="photo pairs", unit="pair"):
+        (a, b), = photo_pairs(PHOTOS_SEEN, 1, rng)
+        params = random_params(rng, 0.0 if rng.random() < config.clean_fraction else config.strength)
+        s = int(rng.integers(1 << 30))
+        a, b = to_gray(degrade(a, params, s)), to_gray(degrade(b, params, s + 1))
+        cam = cameras[i % len(cameras)]
+        j = i // len(cameras)
+        t0 = 1_000_000_000_000 + j * 1_000_000_000
+        write_png(root / PHOTO_SEQUENCE / cam / f"{t0}.png", a)
+        write_png(root / PHOTO_SEQUENCE / cam / f"{t0 + 50_000_000}.png", b)
+        n_kp, n_match, n_good = count_good(a, b, cfg)
+        for col, v in zip(rows[cam], (2 * j, t0, n_kp, n_match, n_good), strict=True):
+            col.append(v)
+        for col, v in zip(rows[cam], (2 * j + 1, t0 + 50_000_000, n_kp, NO_LABEL, NO_LABEL), strict=True):
+            col.append(v)
+    return [rows_table(PHOTO_SEQUENCE, cam, *cols[:5]) for cam, cols in rows.items() if cols[0]]
 
 
 def _link(src: Path, dst: Path) -> None:
@@ -154,6 +193,7 @@ def run(config: DegradeConfig) -> Path:
 
     from mucaslam import labels
     from mucaslam.labels_io import read_config_json, read_labels_table, write_table_atomic
+    from mucaslam.rig import load_rig
 
     src_labels = config.data / "labels.parquet"
     if not src_labels.exists():
@@ -168,7 +208,12 @@ def run(config: DegradeConfig) -> Path:
     for name in names:
         _link_tree(stage / name, out / name)
     shutil.copyfile(config.data / "rig.yaml", out / "rig.yaml")
-    merged = pa.concat_tables([read_labels_table(src_labels), read_labels_table(stage_labels)])
+    tables = [read_labels_table(src_labels), read_labels_table(stage_labels)]
+    if config.photo_pairs > 0:
+        shutil.rmtree(out / PHOTO_SEQUENCE, ignore_errors=True)  # regenerated whole: labels stay consistent
+        tables += write_photo_pairs(config, out, load_rig(config.data / "rig.yaml").names)
+        names.append(PHOTO_SEQUENCE)
+    merged = pa.concat_tables([t.cast(tables[0].schema) for t in tables])
     meta = {**read_config_json(src_labels), "degraded": to_jsonable(config), "degraded_sequences": names}
     from mucaslam.labels_io import with_config
 

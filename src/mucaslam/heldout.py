@@ -26,24 +26,16 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from mucaslam.config import add_arguments, from_namespace, opt, to_jsonable
 from mucaslam.degrade import degrade, random_params
+from mucaslam.photos import PHOTOS_SEEN, PHOTOS_UNSEEN, Pair, photo_pairs
 from mucaslam.types import Image
 
 log = logging.getLogger(__name__)
 
-W, H = 640, 480
-# Photos shipped with scikit-image; the synthetic renderer uses some as posters (see synth.textures).
-PHOTOS_UNSEEN = ("brick.png", "grass.png", "text.png", "page.png", "ihc.png", "cell.png")
-PHOTOS_SEEN = ("astronaut.png", "coffee.png", "chelsea.png", "rocket.jpg", "camera.png",
-               "motorcycle_left.png", "motorcycle_right.png", "coins.png", "moon.png", "hubble_deep_field.jpg",
-               "gravel.png")
-
-Pair = tuple[Image, Image]
 Scorer = Callable[[Sequence[Image]], NDArray[np.float64]]
 
 
@@ -56,57 +48,6 @@ class HeldoutConfig:
     seed: int = opt(0, "seed of views, motions and degradations")
     strength: float = opt(1.0, "scale of the degradations (0 = none)")
     json_path: Path | None = opt(None, "write the results here", flag="--json")
-
-
-def _photo(name: str) -> Image:
-    from mucaslam.synth.textures import skimage_data_dir
-
-    img = cv2.imread(str(skimage_data_dir() / name), cv2.IMREAD_COLOR)
-    if img is None:
-        raise FileNotFoundError(name)
-    return np.asarray(img, dtype=np.uint8)
-
-
-def _view(photo: Image, rng: np.random.Generator) -> tuple[Image, NDArray[np.float64]]:
-    """A 640x480 perspective view of ``photo``, part of it a plain wall; and the homography used."""
-    h, w = photo.shape[:2]
-    zoom = rng.uniform(0.5, 1.0)
-    cw, ch = w * zoom, h * zoom
-    x0, y0 = rng.uniform(0, w - cw), rng.uniform(0, h - ch)
-    jitter = rng.uniform(-0.08, 0.08, (4, 2)) * [cw, ch]
-    corners = np.asarray([[x0, y0], [x0 + cw, y0], [x0 + cw, y0 + ch], [x0, y0 + ch]], dtype=np.float64)
-    src = (corners + jitter).astype(np.float32)
-    dst = np.asarray([[0, 0], [W, 0], [W, H], [0, H]], dtype=np.float32)
-    hom = cv2.getPerspectiveTransform(src, dst).astype(np.float64)
-    return np.asarray(cv2.warpPerspective(photo, hom, (W, H), borderMode=cv2.BORDER_REFLECT), np.uint8), hom
-
-
-def _wall(img: Image, rng: np.random.Generator) -> Image:
-    """Cover a random fraction of the view with a plain, faintly shaded wall (feature-poor)."""
-    frac = float(rng.choice([0.0, 0.0, rng.uniform(0.2, 0.95)]))
-    if frac == 0.0:
-        return img
-    yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
-    ang = rng.uniform(0, 2 * np.pi)
-    proj = np.cos(ang) * (xx - W / 2) + np.sin(ang) * (yy - H / 2)
-    mask = proj < np.quantile(proj, frac)
-    shade = 90 + 80 * rng.random() + 0.05 * (xx - W / 2)
-    wall = np.repeat(shade[:, :, None], 3, axis=2)
-    return np.where(mask[:, :, None], np.clip(wall, 0, 255), img).astype(np.uint8)
-
-
-def photo_pairs(names: Sequence[str], n: int, rng: np.random.Generator) -> list[Pair]:
-    """``n`` (frame, next frame) pairs from photos, with a wall part and a small camera motion."""
-    photos = [_photo(p) for p in names]
-    pairs: list[Pair] = []
-    for _ in range(n):
-        photo = photos[int(rng.integers(len(photos)))]
-        view = _wall(_view(photo, rng)[0], rng)
-        motion = cv2.getRotationMatrix2D((W / 2, H / 2), rng.uniform(-1.5, 1.5), rng.uniform(0.98, 1.03))
-        motion[:, 2] = motion[:, 2] + rng.uniform(-8, 8, 2)
-        a, b = view, np.asarray(cv2.warpAffine(view, motion, (W, H), borderMode=cv2.BORDER_REFLECT), np.uint8)
-        pairs.append((a, b))
-    return pairs
 
 
 def sequence_pairs(data: Path, sequence: str, groups: int, rng: np.random.Generator) -> list[list[Pair]]:
