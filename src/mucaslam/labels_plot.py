@@ -11,6 +11,10 @@ if TYPE_CHECKING:
     import pandas as pd
 
 
+# tab10 without brown (too close to red at thin line widths)
+_COLORS = ("C0", "C1", "C2", "C3", "C4", "C6", "C9", "C8", "C7", "C5")
+
+
 def _pyplot() -> Any:
     import matplotlib
 
@@ -49,9 +53,10 @@ def plot_curves(df: pd.DataFrame, threshold: int, out_dir: Path) -> list[Path]:
     for seq, part in df.groupby("sequence", sort=True):
         fig, ax = plt.subplots(figsize=(9, 4), dpi=100)
         t0 = int(part["timestamp_ns"].min())
-        for cam, rows in part.groupby("camera", sort=True):
+        for k, (cam, rows) in enumerate(part.groupby("camera", sort=True)):
             rows = rows[rows["n_good"] >= 0]
-            ax.plot((rows["timestamp_ns"].to_numpy() - t0) / 1e9, rows["n_good"].to_numpy(), lw=0.8, label=str(cam))
+            t = (rows["timestamp_ns"].to_numpy() - t0) / 1e9
+            ax.plot(t, rows["n_good"].to_numpy(), lw=0.9, color=_COLORS[k % len(_COLORS)], label=str(cam))
         ax.axhline(threshold, color="k", linestyle="--", lw=0.8)
         ax.set_title(f"{seq}: good features per camera")
         ax.set_xlabel("time (s)")
