@@ -356,3 +356,13 @@ def test_frames_added_after_a_run_are_labelled_on_the_next_run(tmp_path: Path, m
     assert cam.loc[5, "n_good"] > 150 and cam.loc[7, "n_good"] == NO_LABEL
     fresh = run(cfg, root, tmp_path / "fresh.parquet")
     assert list(second.itertuples(index=False, name=None)) == _rows(fresh)
+
+
+def test_unreadable_image_gets_no_label_and_so_does_its_predecessor(tmp_path: Path) -> None:
+    root = write_dataset(tmp_path / "ds", frames=5)
+    (root / "seq2" / "cam1" / f"{10**9 + 2 * PERIOD_NS}.png").write_bytes(b"\x89PNG\r\n\x1a\n broken")
+    df = read_labels(run(LabelConfig(workers=1, chunk_frames=2, progress=False), root))
+    cam = df[(df.sequence == "seq2") & (df.camera == "cam1")].set_index("frame")
+    assert cam.loc[2, ["n_keypoints", "n_matches", "n_good"]].tolist() == [NO_LABEL] * 3
+    assert cam.loc[1, "n_good"] == NO_LABEL and cam.loc[1, "n_keypoints"] > 0
+    assert cam.loc[0, "n_good"] > 150 and cam.loc[3, "n_good"] > 150
