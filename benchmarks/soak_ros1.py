@@ -135,6 +135,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--backend", default="auto")
     p.add_argument("--threads", type=int, default=1, help="selector threads (default 1: the player needs a core)")
     p.add_argument("--policy", default="argmax")
+    p.add_argument("--bgr", action="store_true", help="publish the frames as bgr8 (3x the bytes of mono8)")
+    p.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME:=VALUE",
+        help="extra node parameter, e.g. --param buff_size_mb:=4 (repeatable)",
+    )
     p.add_argument("--json", type=Path, default=REPO / "runs" / "soak_ros1.json")
     p.add_argument("--plot", type=Path, default=None, help="PNG of latency and memory over time")
     args = p.parse_args(argv)
@@ -163,6 +171,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"_threads:={args.threads}",
                 f"_policy:={args.policy}",
                 f"_stats_path:={work / 'node_stats.json'}",
+                *(f"_{x}" for x in args.param),
             ],
             env,
             work / "node.log",
@@ -200,14 +209,18 @@ def main(argv: list[str] | None = None) -> int:
         ]
         if args.sequence:
             cmd += ["--sequence", args.sequence]
-        import subprocess
-
-        player = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=args.duration + 300)
-        stop.set()
-        sampler.join()
-        node_rc = stop_process(node)
-    if player.returncode != 0:
-        print(player.stdout, player.stderr, (work / "node.log").read_text()[-3000:], file=sys.stderr)
+        if args.bgr:
+            cmd.append("--bgr")
+        player_proc = start_process(cmd, env, work / "player.log")
+        try:
+            player_rc = player_proc.wait(args.duration + 300)
+        finally:  # Ctrl-C or a timeout must not leave the node or the player behind
+            stop_process(player_proc)
+            stop.set()
+            sampler.join()
+            node_rc = stop_process(node)
+    if player_rc != 0:
+        print((work / "player.log").read_text()[-3000:], (work / "node.log").read_text()[-3000:], file=sys.stderr)
         return 1
     lines = [json.loads(x) for x in rec.read_text().splitlines()]
     head, live = lines[0], lines[1:]
@@ -231,11 +244,12 @@ def main(argv: list[str] | None = None) -> int:
         "title": f"ROS 1 soak: {len(ds.rig)} cameras x {head['rate_hz']:.0f} Hz, {args.duration:.0f} s, {model_name}",
         "duration_s": args.duration,
         "cameras": len(ds.rig),
-        "image": "x".join(str(v) for v in ds.rig.cameras[0].resolution),
+        "image": "x".join(str(v) for v in ds.rig.cameras[0].resolution) + (" bgr8" if args.bgr else " as stored"),
         "model": model_name,
         "backend": args.backend,
         "threads": args.threads,
         "policy": args.policy,
+        "node_params": list(args.param),
         "published_sets": len(published),
         "answered_sets": len(answered & set(published)),
         "dropped_sets": len(set(published) - answered),

@@ -34,12 +34,13 @@ def _rclpy() -> Any:
 
 def _declare_all(node: Any) -> dict[str, Any]:
     """Declare every config field as a parameter (default: unset) and return the ones that were set."""
-    from rclpy.parameter import Parameter
+    from rcl_interfaces.msg import ParameterDescriptor
 
     out: dict[str, Any] = {}
     for cls in CONFIG_CLASSES:
         for f in dataclasses.fields(cls):
-            node.declare_parameter(f.name, Parameter.Type.NOT_SET)
+            # no default and dynamic typing: unset unless given with --ros-args -p, any type accepted
+            node.declare_parameter(f.name, None, ParameterDescriptor(dynamic_typing=True))
             value = node.get_parameter(f.name).value
             if value is not None:
                 out[f.name] = value
