@@ -144,7 +144,7 @@ def balance_lines(name: str, balance: dict[str, dict[str, float]]) -> list[str]:
 # --- decode + resize cache -----------------------------------------------------------------------
 
 
-def _frame_loader(dataset: Dataset, table: FrameTable) -> Callable[[int], Image]:
+def frame_loader(dataset: Dataset, table: FrameTable) -> Callable[[int], Image]:
     """``load(i)`` decodes row ``i`` of the table, by random access when the source offers it."""
     refs: dict[tuple[str, str], dict[int, Any]] = {}
     lock = threading.Lock()
@@ -198,7 +198,7 @@ def build_cache(
         filled = np.zeros(len(table), dtype=bool)
         write_text_atomic(partial_key, json.dumps(key))
     todo = np.nonzero(~filled)[0]
-    load = _frame_loader(dataset, table)
+    load = frame_loader(dataset, table)
 
     def work(i: int) -> int:
         images[i] = resize_frame(load(int(i)), pre)

@@ -24,7 +24,7 @@ import torch
 from numpy.typing import NDArray
 
 from mucaslam.config import add_arguments, from_namespace, opt, to_jsonable
-from mucaslam.dataset import FrameTable, _frame_loader, read_labels
+from mucaslam.dataset import FrameTable, frame_loader, read_labels
 from mucaslam.errors import EvaluateError
 from mucaslam.metrics import binary_metrics, roc_auc, spearman
 from mucaslam.model import FrameQualityNet, load_model, score_threshold, scores
@@ -82,7 +82,7 @@ def score_frames(
     from tqdm import tqdm
 
     pre: PreprocessConfig = model.config.preprocess
-    load = _frame_loader(dataset, table)
+    load = frame_loader(dataset, table)
 
     def work(i: int) -> tuple[NDArray[np.uint8], float, float]:
         img = load(i)

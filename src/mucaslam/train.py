@@ -201,6 +201,8 @@ def run(config: TrainConfig, progress: bool = True) -> Path:
     table = read_labels(labels_path)
     train_t, val_t = split_by_sequence(table, config.train_sequences, config.val_sequences)
     train_t, val_t = _stride(train_t, config.frame_stride), _stride(val_t, config.val_stride)
+    if len(train_t) == 0 or len(val_t) == 0:
+        raise TrainError(f"no frames left after --frame-stride {config.frame_stride}, --val-stride {config.val_stride}")
     threshold = float(np.median(train_t.n_good)) if config.suggest_threshold else config.threshold
     mcfg: ModelConfig = model_config(
         config.preset, head=config.head, width=config.width, height=config.height, color=config.color,
