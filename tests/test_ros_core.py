@@ -26,9 +26,9 @@ MS = 1_000_000
 PERIOD = 50 * MS
 
 
-def make(config: LiveSyncConfig | None = None, cams=CAMS, start_ns=0):
+def make(config: LiveSyncConfig | None = None, cams=CAMS):
     stats = NodeStats(cams)
-    return LiveSynchronizer(cams, config or LiveSyncConfig(), stats, start_ns=start_ns), stats
+    return LiveSynchronizer(cams, config or LiveSyncConfig(), stats), stats
 
 
 def test_complete_sets_released_in_order_as_soon_as_full():
@@ -136,7 +136,7 @@ def test_unknown_camera_and_bad_config_raise():
     with pytest.raises(RosError, match="tolerance_ms"):
         LiveSyncConfig(tolerance_ms=0)
     with pytest.raises(RosError, match="unique"):
-        LiveSynchronizer(["a", "a"], LiveSyncConfig(), NodeStats(["a"]), 0)
+        LiveSynchronizer(["a", "a"], LiveSyncConfig(), NodeStats(["a"]))
 
 
 def test_online_sync_matches_offline_sync_on_jittered_streams_with_drops():
@@ -149,7 +149,7 @@ def test_online_sync_matches_offline_sync_on_jittered_streams_with_drops():
     offline = synchronise({c: np.array(v, dtype=np.int64) for c, v in stamps.items()}, SyncConfig(tolerance_ms=20))
     # delivery: each camera in order, cameras interleaved with a random transport delay
     events = sorted(((t + rng.randint(0, 8) * MS, c, t) for c in cams for t in stamps[c]), key=lambda e: e[0])
-    sync, stats = make(LiveSyncConfig(tolerance_ms=20), cams, start_ns=events[0][0])
+    sync, stats = make(LiveSyncConfig(tolerance_ms=20), cams)
     released = []
     for arrival, cam, t in events:
         released += sync.add(cam, t, t, arrival)
@@ -259,14 +259,14 @@ def test_diagnostics_levels_and_snapshot():
 
 
 def test_cameras_not_heard_yet_are_waited_for_when_the_stream_starts_late():
-    sync, stats = make(LiveSyncConfig(camera_timeout_s=1.0), start_ns=0)
+    sync, stats = make(LiveSyncConfig(camera_timeout_s=1.0))
     late = 30 * 10**9  # the robot starts publishing 30 s after the node
     assert sync.add("cam0", 0, "a", late) == []
     assert sync.add("cam1", 0, "b", late + 1) == []
     [s] = sync.add("cam2", 0, "c", late + 2)
     assert s.present == CAMS and stats.events_total("sync_miss") == 0
     # a camera that never speaks stops being waited for one timeout after the stream started
-    sync2, _ = make(LiveSyncConfig(camera_timeout_s=1.0), start_ns=0)
+    sync2, _ = make(LiveSyncConfig(camera_timeout_s=1.0))
     sync2.add("cam0", 0, "a", late)
     sync2.add("cam1", 0, "b", late)
     [s2] = sync2.poll(late + 2 * 10**9)

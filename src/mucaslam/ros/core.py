@@ -101,7 +101,7 @@ class _Pending(Generic[P]):
 class LiveSynchronizer(Generic[P]):
     """Approximate-time sync of live camera messages (thread-safe; see the module doc for the rules)."""
 
-    def __init__(self, cameras: Sequence[str], config: LiveSyncConfig, stats: NodeStats, start_ns: int) -> None:
+    def __init__(self, cameras: Sequence[str], config: LiveSyncConfig, stats: NodeStats) -> None:
         if not cameras:
             raise RosError("no cameras to synchronise: give at least one camera topic")
         if len(set(cameras)) != len(cameras):
@@ -111,7 +111,6 @@ class LiveSynchronizer(Generic[P]):
         self.stats = stats
         self._tol = round(config.tolerance_ms * 1e6)
         self._timeout = round(config.camera_timeout_s * 1e9)
-        self._start_ns = start_ns
         self._first_ns: int | None = None
         self._pending: list[_Pending[P]] = []
         self._last_seen: dict[str, int | None] = dict.fromkeys(self.cameras)

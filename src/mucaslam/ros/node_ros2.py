@@ -59,7 +59,7 @@ class Ros2Node:
         self.node, self.cfg, self.selector = node, cfg, selector
         self.cameras = cfg.node.resolved_cameras()
         self.stats = NodeStats(self.cameras)
-        self.sync: LiveSynchronizer[Any] = LiveSynchronizer(self.cameras, cfg.sync, self.stats, time.monotonic_ns())
+        self.sync: LiveSynchronizer[Any] = LiveSynchronizer(self.cameras, cfg.sync, self.stats)
         self.queue: DropOldestQueue[SyncedSet[Any]] = DropOldestQueue(
             cfg.sync.queue_size, round(cfg.sync.burst_ms * 1e6), cfg.sync.queue_size + cfg.sync.max_pending
         )
