@@ -163,6 +163,39 @@ def test_any_rig_yaml(tmp_path: Path) -> None:
     assert not (out / "seq1" / "cam0").exists()
 
 
+def test_depth_output_reprojects_onto_the_next_frame(tmp_path: Path) -> None:
+    """Depth + ground truth warp frame 0 onto frame 1 of the same camera with a small photometric error."""
+    from mucaslam.rig import save_rig
+    from mucaslam.synth.runner import run
+    from mucaslam.types import Rig
+
+    rig = Rig(cameras=(default_rig().cameras[2],), name="one")
+    save_rig(rig, tmp_path / "one.yaml")
+    out = run(SynthConfig(out=tmp_path / "d", preset=Preset.TEST, rig=tmp_path / "one.yaml", frames=2, depth=True,
+                          workers=1, progress=False))
+    seq = open_folder(out).sequences["seq3"]
+    cam = rig.cameras[0]
+    stamps = seq.timestamps(cam.name)
+    depth = cv2.imread(str(out / "seq3" / "depth" / cam.name / f"{stamps[0]}.png"), cv2.IMREAD_UNCHANGED)
+    assert depth.dtype == np.uint16 and depth.shape == (cam.height, cam.width)
+    z = depth.astype(np.float64) / 1000.0
+    assert 0.3 < np.median(z[z > 0]) < 30.0
+    _, T_wc = read_tum(out / "seq3" / f"groundtruth_{cam.name}.txt")
+    v, u = np.mgrid[0:cam.height:4, 0:cam.width:4]
+    zz = z[v, u]
+    ok = zz > 0
+    rays = np.linalg.inv(cam.K) @ np.stack([u[ok], v[ok], np.ones(ok.sum())])
+    p1 = (np.linalg.inv(T_wc[1]) @ T_wc[0] @ np.vstack([rays * zz[ok], np.ones(ok.sum())]))[:3]
+    uv1 = (cam.K @ (p1 / p1[2]))[:2]
+    inside = (uv1[0] >= 0) & (uv1[0] < cam.width - 1) & (uv1[1] >= 0) & (uv1[1] < cam.height - 1)
+    img0, img1 = seq.frame(cam.name, 0).load().astype(np.float64), seq.frame(cam.name, 1).load().astype(np.float64)
+    warped = img1[np.round(uv1[1][inside]).astype(int), np.round(uv1[0][inside]).astype(int)]
+    err = np.abs(warped - img0[v[ok][inside], u[ok][inside]])
+    shuffled = np.abs(np.roll(warped, 997) - img0[v[ok][inside], u[ok][inside]])
+    assert np.median(err) < 4.0
+    assert np.median(err) < 0.5 * np.median(shuffled)
+
+
 def test_routes_stay_inside_the_building_and_move_at_robot_speeds() -> None:
     world = build_world(5, 3)
     route = plan_route(world, np.random.default_rng(1), min_length_m=80.0)

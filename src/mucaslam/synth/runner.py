@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
+from mucaslam._extras import require
 from mucaslam._io import write_text_atomic
 from mucaslam.config import to_jsonable
 from mucaslam.errors import MucaslamError, SynthError
@@ -36,7 +37,7 @@ from mucaslam.poses import write_tum
 from mucaslam.rig import default_rig, load_rig
 from mucaslam.sources.folder import FolderWriter
 from mucaslam.synth.presets import Resolved, SynthConfig, resolve
-from mucaslam.synth.render import Renderer
+from mucaslam.synth.render import Renderer, egl_available
 from mucaslam.synth.scene import Scene, build_scene, frame_views, invert, render_depth_mm, rig_rate
 from mucaslam.synth.sensor import AE_WINDOW, auto_exposure, develop, meter_value, noise_bank
 from mucaslam.synth.textures import texture_array
@@ -170,6 +171,16 @@ def write_groundtruth(out: Path, scene: Scene, rig: Rig) -> None:
         write_tum(seq_dir / f"groundtruth_{cam.name}.txt", stamps, body @ cam.pose)
 
 
+def _check_renderer() -> None:
+    """Fail in the main process, with one clear line, before any worker starts."""
+    require("moderngl", "synth", "the synthetic renderer")
+    require("skimage", "synth", "synthetic textures")
+    reason = egl_available()
+    if reason is not None:
+        raise SynthError(f"cannot create a headless EGL OpenGL context ({reason}); install Mesa's EGL: "
+                         "scripts/system-deps.sh (libegl1 libegl-mesa0 libgl1-mesa-dri)")
+
+
 def _rig(config: SynthConfig) -> Rig:
     rig = load_rig(config.rig) if config.rig is not None else default_rig()
     distorted = [c.name for c in rig.cameras if any(c.distortion)]
@@ -199,6 +210,8 @@ def run(config: SynthConfig) -> Path:
     workers = min(config.workers or (os.cpu_count() or 1), max(1, len(tasks)))
     log.info("synth %s: %d sequences x %d cameras, %d images, %d to render with %d worker(s)",
              config.preset.value, len(scenes), len(rig.cameras), total, todo, workers)
+    if todo:
+        _check_renderer()
     start = time.perf_counter()
     written = 0
     with tqdm(total=todo, desc=f"synth {config.preset.value}", unit="img", disable=not config.progress) as bar:
