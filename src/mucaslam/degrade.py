@@ -49,10 +49,14 @@ def random_params(rng: np.random.Generator, strength: float = 1.0) -> dict[str, 
 
 
 def degrade(img: Image, p: dict[str, float], seed: int) -> Image:
-    """One camera's imaging chain applied to a clean frame (grey or BGR uint8, same shape out)."""
-    rng = np.random.default_rng(seed)
-    x = img.astype(np.float32) / 255.0
-    out = (np.clip(x * p["gain"], 0, 1) ** p["gamma"] * 255).astype(np.float32)
+    """One camera's imaging chain applied to a clean frame (grey or BGR uint8, same shape out).
+
+    Works in uint8 with OpenCV (LUT, filters, ``randn``): a few ms a frame, so it can run over whole
+    sequences.
+    """
+    levels = np.arange(256, dtype=np.float64) / 255.0
+    lut = np.clip(np.clip(levels * p["gain"], 0, 1) ** p["gamma"] * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    u8 = np.asarray(cv2.LUT(img, lut), dtype=np.uint8)
     if p["motion"] >= 2:
         k = int(p["motion"])
         kern = np.zeros((k, k), np.float32)
@@ -60,16 +64,19 @@ def degrade(img: Image, p: dict[str, float], seed: int) -> Image:
         rot = cv2.getRotationMatrix2D(((k - 1) / 2, (k - 1) / 2), p["angle"], 1.0)
         kern = np.asarray(cv2.warpAffine(kern, rot, (k, k)), dtype=np.float32)
         kern /= max(float(kern.sum()), 1e-6)
-        out = np.asarray(cv2.filter2D(out, -1, kern), dtype=np.float32)
+        u8 = np.asarray(cv2.filter2D(u8, -1, kern), dtype=np.uint8)
     if p["defocus"] > 0.3:
-        out = np.asarray(cv2.GaussianBlur(out, (0, 0), p["defocus"]), dtype=np.float32)
-    out = out + rng.normal(0, p["noise"], out.shape).astype(np.float32)
-    u8 = np.clip(out, 0, 255).astype(np.uint8)
+        u8 = np.asarray(cv2.GaussianBlur(u8, (0, 0), p["defocus"]), dtype=np.uint8)
+    if p["noise"] > 0:
+        noise = np.empty(u8.shape, dtype=np.int16)
+        cv2.setRNGSeed(int(seed) & 0x7FFFFFFF)
+        cv2.randn(noise, 0.0, float(p["noise"]))  # type: ignore[call-overload]
+        u8 = np.clip(u8.astype(np.int16) + noise, 0, 255).astype(np.uint8)
     if p["jpeg"] < 95:
         ok, buf = cv2.imencode(".jpg", u8, [cv2.IMWRITE_JPEG_QUALITY, int(p["jpeg"])])
         if ok:
-            u8 = np.asarray(cv2.imdecode(buf, cv2.IMREAD_UNCHANGED), dtype=np.uint8)
-    return np.asarray(u8, dtype=np.uint8)
+            u8 = np.asarray(cv2.imdecode(buf, cv2.IMREAD_UNCHANGED), dtype=np.uint8).reshape(u8.shape)
+    return u8
 
 
 @dataclass(frozen=True)
@@ -113,7 +120,7 @@ def write_photo_pairs(config: DegradeConfig, root: Path, cameras: tuple[str, ...
         (a, b), = photo_pairs(PHOTOS_SEEN, 1, rng)
         params = random_params(rng, 0.0 if rng.random() < config.clean_fraction else config.strength)
         s = int(rng.integers(1 << 30))
-        a, b = to_gray(degrade(a, params, s)), to_gray(degrade(b, params, s + 1))
+        a, b = degrade(to_gray(a), params, s), degrade(to_gray(b), params, s + 1)
         cam = cameras[i % len(cameras)]
         j = i // len(cameras)
         t0 = 1_000_000_000_000 + j * 1_000_000_000

@@ -8,6 +8,7 @@ good-feature counts spread from none to many.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import cv2
@@ -26,6 +27,7 @@ PHOTOS_SEEN = ("astronaut.png", "coffee.png", "chelsea.png", "rocket.jpg", "came
 Pair = tuple[Image, Image]
 
 
+@functools.cache
 def load_photo(name: str) -> Image:
     from mucaslam.synth.textures import skimage_data_dir
 
