@@ -83,3 +83,14 @@ def test_node_without_rospy_names_the_extra(monkeypatch: pytest.MonkeyPatch):
     monkeypatch.setitem(sys.modules, "rospy", None)  # as if Debian's python3-rospy were not linked in
     with pytest.raises(MissingExtraError, match=r"rospy.*mucaslam\[ros\]"):
         run_node({"image_topics": ["/a/image_raw"]})
+
+
+def test_link_ros_script_is_a_no_op_without_ros(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "link-ros.sh"
+    env = {"PATH": "/usr/bin:/bin", "ROS_DIST_PACKAGES": str(tmp_path)}  # a dist-packages without rospy
+    res = subprocess.run([str(script), sys.executable], env=env, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and "nothing to do" in res.stdout
