@@ -13,13 +13,14 @@ $(BIN)/python:
 
 $(VENV)/.installed: pyproject.toml | $(BIN)/python
 	$(BIN)/pip install -q -e ".[$(EXTRAS)]"
-	@[ -x scripts/link-ros.sh ] && scripts/link-ros.sh $(BIN)/python || true
 	touch $@
 
 system-deps:
 	scripts/system-deps.sh
 
+# link-ros.sh is idempotent and quick: run it every time, so ROS installed after the venv is picked up.
 install: system-deps $(VENV)/.installed
+	@scripts/link-ros.sh $(BIN)/python
 
 demo: install
 	$(BIN)/mucaslam demo --out $(DEMO_OUT)
