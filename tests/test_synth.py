@@ -136,10 +136,11 @@ def test_same_seed_same_images_and_resume(synth_test_root: Path, tmp_path: Path)
         for i in range(3):  # different chunking and worker count, same pixels
             assert np.array_equal(new.frame(cam, i).load(), ref.frame(cam, i).load())
     victim = new.path("cam1", 1)
+    before = new.frame("cam1", 1).load()
     mtime = new.path("cam1", 0).stat().st_mtime_ns
     victim.unlink()
-    run(cfg)
-    assert victim.exists()
+    run(cfg)  # same process: the renderer of the first run is reused
+    assert np.array_equal(cv2.imread(str(victim), cv2.IMREAD_UNCHANGED), before)
     assert new.path("cam1", 0).stat().st_mtime_ns == mtime  # finished frames are kept
     other = tmp_path / "other"
     run(SynthConfig(out=other, preset=Preset.TEST, frames=2, seed=1, workers=1, progress=False))

@@ -134,8 +134,13 @@ class Renderer:
     def _vao(self, buf: Any) -> Any:
         return self.ctx.vertex_array(self.prog, [(buf, "3f 2f 1f 1f", "in_pos", "in_uv", "in_layer", "in_light")])
 
+    def _make_current(self) -> None:
+        """Bind this context: creating or releasing another EGL context in the process unbinds it."""
+        self.ctx.__enter__()
+
     def set_world(self, key: object, triangles: F32) -> None:
         """Keep the static ``(N, 7)`` triangle rows of a world (``key`` identifies it; same key, no work)."""
+        self._make_current()
         if self._static_key == key:
             return
         if self._static is not None:
@@ -181,6 +186,7 @@ class Renderer:
         image rows ``(r0, r1)`` (``None`` = whole image); ``dynamic(k)`` gives sub-frame ``k``'s mover
         triangles; the views list is ``n_sub`` equal groups, one per sub-frame.
         """
+        self._make_current()
         ctx = self.ctx
         P = projection(camera)
         ctx.enable(self._gl.DEPTH_TEST)
@@ -208,6 +214,7 @@ class Renderer:
 
     def render_meter(self, camera: Camera, view: F64, dynamic: F32 | None = None) -> F32:
         """A small ``(h, w)`` render of the same view for exposure metering."""
+        self._make_current()
         w, h = self.meter_size
         self._order_for(view)
         self.meter.use()
@@ -220,6 +227,7 @@ class Renderer:
 
     def render_depth(self, camera: Camera, view: F64, dynamic: F32 | None = None) -> F32:
         """``(H, W)`` window depth in [0, 1] (1: nothing drawn), row 0 at the top, no anti-aliasing."""
+        self._make_current()
         self._order_for(view)
         self.resolved.use()
         self.ctx.scissor = None

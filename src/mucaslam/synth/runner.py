@@ -210,7 +210,7 @@ def run(config: SynthConfig) -> Path:
     workers = min(config.workers or (os.cpu_count() or 1), max(1, len(tasks)))
     log.info("synth %s: %d sequences x %d cameras, %d images, %d to render with %d worker(s)",
              config.preset.value, len(scenes), len(rig.cameras), total, todo, workers)
-    if todo:
+    if todo and "renderer" not in _STATE:
         _check_renderer()
     start = time.perf_counter()
     written = 0

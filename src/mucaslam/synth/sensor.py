@@ -72,6 +72,8 @@ def develop(radiance: F32, exposure: Exposure, rng: np.random.Generator, noise: 
             read_noise: float = 0.004, shot_noise: float = 0.012, gamma: float = 2.2) -> NDArray[np.uint8]:
     """Radiance ``(H, W)`` -> uint8 grey ``(H, W)``: lens blur, exposure, vignetting, shot + read noise, gamma."""
     h, w = radiance.shape
+    if not np.isfinite(radiance).all():  # a broken render must not turn into NaN casts and blur around
+        radiance = np.nan_to_num(radiance, nan=0.0, posinf=METER_CLIP, neginf=0.0)
     if lens_blur > 0:
         radiance = np.asarray(cv2.GaussianBlur(radiance, (0, 0), lens_blur), dtype=np.float32)
     signal = radiance * np.float32(exposure.value) * vignette(w, h)
