@@ -210,7 +210,7 @@ def run(config: DegradeConfig) -> Path:
     names = write_degraded(config, stage)
     label_cfg = labels.labels_config(src_labels)
     stage_labels = labels.run(label_cfg, stage)
-    for path in sorted(p for p in config.data.iterdir() if p.is_dir()):
+    for path in sorted(p for p in config.data.iterdir() if p.is_dir() and not p.name.startswith(".")):
         _link_tree(path, out / path.name)
     for name in names:
         _link_tree(stage / name, out / name)
@@ -225,7 +225,7 @@ def run(config: DegradeConfig) -> Path:
     from mucaslam.labels_io import with_config
 
     write_table_atomic(with_config(merged, meta), out / "labels.parquet")
-    log.info("wrote %s: %s + degraded %s", out, sorted(p.name for p in config.data.iterdir() if p.is_dir()), names)
+    log.info("wrote %s: the sequences of %s + degraded %s", out, config.data, names)
     return out
 
 
