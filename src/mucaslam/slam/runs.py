@@ -89,11 +89,14 @@ class StreamRun:
 
 
 def stream_label(config: SlamConfig, policy: PolicyConfig) -> str:
+    """Folder name of a stream: ``cam0``, ``all``, ``oracle``, ``oracle-hysteresis``, ``selected-top-k-single`` ..."""
+    label = config.stream
     if config.stream == "selected":
-        return "selected" if config.choices and not config.rescore else f"selected-{policy.policy.value}"
-    if config.stream == "oracle" and policy.policy.value != "argmax":
-        return f"oracle-{policy.policy.value}"
-    return config.stream
+        label = "selected" if config.choices and not config.rescore else f"selected-{policy.policy.value}"
+    elif config.stream == "oracle" and policy.policy.value != "argmax":
+        label = f"oracle-{policy.policy.value}"
+    switching = config.stream in ("selected", "oracle") and config.switching is Switching.SINGLE
+    return f"{label}-single" if switching else label
 
 
 def relevant(config: SlamConfig, policy: PolicyConfig) -> tuple[SlamConfig, PolicyConfig | None]:

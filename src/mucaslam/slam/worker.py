@@ -242,7 +242,7 @@ class SlamWorker:
                 self._conn = Client(address, family="AF_UNIX", authkey=key.encode())
             except (FileNotFoundError, ConnectionRefusedError):
                 if time.monotonic() > deadline:
-                    self._record_crash("start", "worker did not open its socket (killed)")
+                    self._record_crash("start", "worker did not open its socket (killed)", hung=True)
                     self._stop_process()
                     return False
                 time.sleep(0.05)
@@ -366,13 +366,15 @@ class SlamWorker:
                 self._record_crash(during, "")
                 return None
             if time.monotonic() > deadline:
-                self._record_crash(during, f"no answer within {timeout_s:.0f} s (killed)")
+                self._record_crash(during, f"no answer within {timeout_s:.0f} s (killed)", hung=True)
                 self._stop_process()
                 return None
 
-    def _record_crash(self, during: str, message: str) -> None:
+    def _record_crash(self, during: str, message: str, *, hung: bool = False) -> None:
         if self.crash is not None:
             return
+        if self._process is not None and not hung:
+            _wait(self._process, 5.0)  # a dying child may not be reaped yet: wait for its exit status
         code = self._process.poll() if self._process is not None else None
         sig = None
         if code is not None and code < 0:
