@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -32,7 +33,9 @@ from typing import Any
 import numpy as np
 
 
-def load_frames(dataset: Path, sequence: str | None, n: int) -> tuple[Any, list[int], list[dict[str, np.ndarray]]]:
+def load_frames(
+    dataset: Path, sequence: str | None, n: int, start: int = 0
+) -> tuple[Any, list[int], list[dict[str, np.ndarray]]]:
     from mucaslam.slam.runs import pick_sequence
     from mucaslam.sources import open_dataset
 
@@ -40,7 +43,7 @@ def load_frames(dataset: Path, sequence: str | None, n: int) -> tuple[Any, list[
     seq = pick_sequence(ds, sequence)
     stamps, frames = [], []
     for fs in seq.framesets():
-        if len(fs.present) < len(ds.rig):
+        if fs.index < start or len(fs.present) < len(ds.rig):
             continue
         stamps.append(fs.timestamp_ns)
         frames.append({c: fs.frames[c].load() for c in ds.rig.names})  # type: ignore[union-attr]
@@ -109,6 +112,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("dataset", type=Path)
     parser.add_argument("--sequence", default=None)
     parser.add_argument("--frames", type=int, default=80)
+    parser.add_argument("--start", type=int, default=0, help="first frame set (skip a stretch SLAM cannot start on)")
     parser.add_argument("--vocab", type=Path, required=True)
     parser.add_argument("--model", type=Path, default=None)
     parser.add_argument("--camera", default=None, help="camera of 1xSLAM (default: the rig's first)")
@@ -118,7 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from mucaslam.bench import machine_info
     from mucaslam.selector import available_cores
 
-    rig, stamps, frames = load_frames(args.dataset, args.sequence, args.frames + 1)
+    rig, stamps, frames = load_frames(args.dataset, args.sequence, args.frames + 1, args.start)
     if len(frames) < 3:
         raise SystemExit(f"{args.dataset}: fewer than 3 complete frame sets")
     cams = list(rig.names)
@@ -188,6 +192,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             "machine": info,
             "dataset": str(args.dataset),
             "sequence": args.sequence,
+            "start": args.start,
+            "load_average": list(os.getloadavg()),
             "iterations": n,
             "selector": getattr(selector, "name", None),
             "methods": rows,

@@ -300,7 +300,8 @@ def feed(
             fed.append((cam, instance, worker))
         results = {}
         for cam, instance, worker in fed:
-            result = worker.collect()
+            # one "single" instance sees several cameras: record the camera that was fed
+            result = dataclasses.replace(worker.collect(), camera=cam)
             results[cam] = StreamRow(instance, result)
             lost_run[instance] = lost_run.get(instance, 0) + 1 if result.state == "RECENTLY_LOST" else 0
             if lost_reset_frames is not None and lost_run[instance] >= lost_reset_frames:
