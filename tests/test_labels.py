@@ -366,3 +366,16 @@ def test_unreadable_image_gets_no_label_and_so_does_its_predecessor(tmp_path: Pa
     assert cam.loc[2, ["n_keypoints", "n_matches", "n_good"]].tolist() == [NO_LABEL] * 3
     assert cam.loc[1, "n_good"] == NO_LABEL and cam.loc[1, "n_keypoints"] > 0
     assert cam.loc[0, "n_good"] > 150 and cam.loc[3, "n_good"] > 150
+
+
+def test_a_second_run_on_the_same_output_is_refused(dataset: Path, tmp_path: Path) -> None:
+    import fcntl
+
+    out = tmp_path / "l.parquet"
+    parts = tmp_path / "l.parquet.parts"
+    parts.mkdir()
+    with open(parts / ".lock", "a") as held:
+        fcntl.flock(held.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)  # what a running labeller holds
+        with pytest.raises(LabelError, match="another 'mucaslam label' run"):
+            run(LabelConfig(workers=1, progress=False), dataset, out)
+    assert not out.exists()

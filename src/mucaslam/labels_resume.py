@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import logging
-import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -38,6 +37,7 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 PARTS_CONFIG = "config.json"
+LOCK_FILE = ".lock"
 # Fields that may differ between a finished file and a rerun without relabelling (chunking is layout).
 _FINAL_IGNORED = frozenset({"chunk_frames"})
 
@@ -79,9 +79,11 @@ def finished(out: Path, config: LabelConfig, jobs: list[ChunkJob], overwrite: bo
 
 def load_parts(parts: Path, config: LabelConfig, jobs: list[ChunkJob], overwrite: bool) -> dict[str, pa.Table]:
     """Part tables of an interrupted run that match the plan, keyed by chunk name."""
-    if overwrite and parts.exists():
-        shutil.rmtree(parts)
     parts.mkdir(parents=True, exist_ok=True)
+    if overwrite:  # keep the folder (and the run's lock file in it), drop what it holds
+        for old_file in parts.iterdir():
+            if old_file.name != LOCK_FILE and old_file.is_file():
+                old_file.unlink()
     for stray in parts.glob(".*.tmp"):  # left by a writer killed mid-write
         stray.unlink(missing_ok=True)
     cfg_file = parts / PARTS_CONFIG

@@ -12,6 +12,8 @@ small :class:`ChunkJob` records crosses process (or Dask) boundaries.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import logging
 import multiprocessing as mp
 import os
@@ -42,7 +44,7 @@ from mucaslam.labels_io import (
     with_config,
     write_table_atomic,
 )
-from mucaslam.labels_resume import finished, load_parts, reuse_previous
+from mucaslam.labels_resume import LOCK_FILE, finished, load_parts, reuse_previous
 from mucaslam.types import Dataset, FrameRef, Sequence
 
 if TYPE_CHECKING:
@@ -262,10 +264,33 @@ def run_labelling(
     if not jobs:
         raise LabelError(f"{dataset_path} holds no frames of cameras {list(dataset.rig.names)}: nothing to label")
     parts = out.with_name(out.name + ".parts")
-    if finished(out, config, jobs, overwrite):
-        shutil.rmtree(parts, ignore_errors=True)
-        log.info("labels already complete: %s", out)
-        return out
+    with _exclusive(parts, out):
+        if finished(out, config, jobs, overwrite):
+            shutil.rmtree(parts, ignore_errors=True)
+            log.info("labels already complete: %s", out)
+            return out
+        return _label_pending(config, dataset_path, out, parts, jobs, source, overwrite)
+
+
+@contextlib.contextmanager
+def _exclusive(parts: Path, out: Path) -> Iterator[None]:
+    """Hold an advisory lock on ``<out>.parts/.lock`` (released by the OS even on ``kill -9``)."""
+    parts.mkdir(parents=True, exist_ok=True)
+    with open(parts / LOCK_FILE, "a") as fh:
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError as err:
+            raise LabelError(
+                f"another 'mucaslam label' run is writing {out} (it holds {parts / LOCK_FILE}); wait for it "
+                "to finish, or stop it and rerun to resume"
+            ) from err
+        yield
+
+
+def _label_pending(
+    config: LabelConfig, dataset_path: Path, out: Path, parts: Path, jobs: list[ChunkJob],
+    source: SourceConfig | None, overwrite: bool,
+) -> Path:
     done = load_parts(parts, config, jobs, overwrite)
     total = sum(len(j.timestamps) for j in jobs)
     resumed = sum(len(j.timestamps) for j in jobs if j.name in done)
