@@ -197,6 +197,33 @@ def test_depth_output_reprojects_onto_the_next_frame(tmp_path: Path) -> None:
     assert np.median(err) < 0.5 * np.median(shuffled)
 
 
+def test_no_coplanar_overlaps_the_draw_order_never_shows() -> None:
+    """Overlapping coplanar surfaces z-fight (flickering stripes); then the image depends on the draw order."""
+    from mucaslam.synth.render import Renderer, egl_available
+    from mucaslam.synth.scene import build_scene, invert
+    from mucaslam.synth.textures import texture_array
+
+    if egl_available() is not None:
+        pytest.skip(f"no EGL: {egl_available()}")
+    rig = default_rig(width=320, height=240)
+    renderer = Renderer(320, 240, texture_array(0))
+    try:
+        for spec in resolve(SynthConfig(preset=Preset.DEMO, frames=200)).sequences[:2]:
+            scene = build_scene(spec, 20.0)
+            renderer.set_world(spec, scene.world.triangles)
+            for i in range(0, 200, 50):
+                for cam in rig.cameras:
+                    view = invert(scene.body_pose(scene.time(i)) @ cam.pose)
+                    renderer.back_to_front = False
+                    near_first = renderer.render(cam, [(view, None)])
+                    renderer.back_to_front = True
+                    renderer._eye = None  # force the re-sort
+                    far_first = renderer.render(cam, [(view, None)])
+                    assert np.mean(np.abs(near_first - far_first) > 0.02) < 1e-3, (spec.name, i, cam.name)
+    finally:
+        renderer.release()
+
+
 def test_routes_stay_inside_the_building_and_move_at_robot_speeds() -> None:
     world = build_world(5, 3)
     route = plan_route(world, np.random.default_rng(1), min_length_m=80.0)

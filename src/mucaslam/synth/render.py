@@ -125,6 +125,7 @@ class Renderer:
         self._dyn_vao = self._vao(self._dyn)
         self._static: Any = None
         self._static_key: object = None
+        self.back_to_front = False  # only to check that the draw order never shows (no coplanar overlaps)
 
     def _target(self, w: int, h: int, samples: int) -> Any:
         color = self.ctx.renderbuffer((w, h), components=1, samples=samples, dtype="f4")
@@ -164,7 +165,8 @@ class Renderer:
         key = tuple(np.round(eye, 2))
         if key == self._eye:
             return
-        order = np.argsort(np.einsum("ij,ij->i", self._centroids - eye, self._centroids - eye), kind="stable")
+        dist2 = np.einsum("ij,ij->i", self._centroids - eye, self._centroids - eye)
+        order = np.argsort(-dist2 if self.back_to_front else dist2, kind="stable")
         self._static[0].write(self._tris[order].tobytes())
         self._static = (self._static[0], self._static[1], len(order) * 3)
         self._eye = key

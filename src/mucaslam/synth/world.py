@@ -22,6 +22,7 @@ STRIP = 0.9  # obstacles live within this distance of a wall
 INSET = 1.2  # waypoints keep this far from room walls
 HALL_LOOP = 2.0  # the hall route is the rectangle this far inside the hall walls
 HALL_CORE = 3.2  # hall pillars stand inside the rectangle this far inside the walls
+WALL_GAP = 0.1  # between neighbouring rooms, and between the last room and the hall
 
 
 @dataclass(frozen=True)
@@ -127,7 +128,7 @@ def _panel_material(rng: np.random.Generator, richness: float) -> str:
 
 
 def _wall_run(mesh: Mesh, rng: np.random.Generator, a: tuple[float, float], b: tuple[float, float], light: float,
-              richness: float, gaps: list[tuple[float, float]]) -> None:
+              richness: float, gaps: list[tuple[float, float]], frames: bool = True) -> None:
     """Split the wall ``a -> b`` into panels of 1.5-4 m (skipping doorway ``gaps`` in metres along it)."""
     length = math.dist(a, b)
     if length < 1e-6:
@@ -140,11 +141,19 @@ def _wall_run(mesh: Mesh, rng: np.random.Generator, a: tuple[float, float], b: t
 
     edges = sorted([0.0, length] + [g for gap in gaps for g in gap])
     spans = [(edges[i], edges[i + 1]) for i in range(0, len(edges) - 1, 2)]
-    for g0, g1 in gaps:  # door frames on both sides of each gap
-        for s in (g0, g1):
-            p = pts(s)
-            mesh.box(p[0], p[1], 0.12, 0.12, 2.1, Tex.FRAME, light)
-        mesh.wall(pts(g0), pts(g1), 2.1, WALL_H, Tex.PAINT, light, offset=0.05)
+    for g0, g1 in gaps:  # door frames on both sides of each gap (one wall of a doorway draws them)
+        if frames:  # deep enough to close the slot between this wall and the corridor's, plus a soffit
+            along_x = abs(d[0]) > 0.5
+            for s in (g0, g1):
+                p = pts(s)
+                c = (p[0] - normal[0] * 0.05, p[1] - normal[1] * 0.05)
+                mesh.box(c[0], c[1], 0.12 if along_x else 0.22, 0.22 if along_x else 0.12, 2.1, Tex.FRAME, light)
+            a0, a1 = pts(g0), pts(g1)
+            b0 = (a0[0] - normal[0] * 0.16, a0[1] - normal[1] * 0.16)
+            b1 = (a1[0] - normal[0] * 0.16, a1[1] - normal[1] * 0.16)
+            corners = np.array([[*b0, 2.1], [*b1, 2.1], [*a1, 2.1], [*a0, 2.1]], np.float64)
+            mesh.quad(corners, np.array([[0, 0], [1, 0], [1, 0.1], [0, 0.1]], np.float64), Tex.FRAME, light)
+        mesh.wall(pts(g0), pts(g1), 2.1, WALL_H, Tex.PAINT, light)
     for s0, s1 in spans:
         s = s0
         while s1 - s > 0.05:
@@ -179,12 +188,13 @@ def _panel(mesh: Mesh, rng: np.random.Generator, kind: str, p0: tuple[float, flo
         mesh.wall(off(along(mid, -w / 2), 0.01), off(along(mid, w / 2), 0.01), 0.6, 2.2, Tex.WINDOW,
                   float(rng.uniform(4.0, 8.0)), whole=True)
     elif kind == "poster":
-        for _ in range(int(rng.integers(1, 3))):
+        for k in range(int(rng.integers(1, 3))):  # a second poster may overlap the first: hang it in front
             w = float(rng.uniform(0.6, min(1.2, length - 0.2)))
             c = along(mid, float(rng.uniform(-(length - w) / 2, (length - w) / 2)))
             z0 = float(rng.uniform(0.25, 0.6))
             layer = Tex.POSTER0 + int(rng.integers(0, N_POSTERS))
-            mesh.wall(off(along(c, -w / 2), 0.01), off(along(c, w / 2), 0.01), z0, z0 + w, layer, light, whole=True)
+            gap = 0.01 + 0.008 * k
+            mesh.wall(off(along(c, -w / 2), gap), off(along(c, w / 2), gap), z0, z0 + w, layer, light, whole=True)
     elif kind == "books":
         depth = 0.35
         c = off(mid, depth / 2 + 0.01)
@@ -265,15 +275,16 @@ def build_world(seed: int, n_rooms_per_side: int = 4, origin: tuple[float, float
             rooms.append(room)
             _room_shell(mesh, rng, room, door_w)
             gaps[side].append((door_x - ox - door_w / 2, door_x - ox + door_w / 2))
-            x += w
+            x += w + WALL_GAP  # neighbouring rooms' walls must not be coplanar (z-fighting)
         corridor_end = max(corridor_end, x)
     length = corridor_end - ox
     corridor_light = float(rng.uniform(0.8, 1.1))
     # corridor walls: the +y wall seen from -y runs -x, so run it from the far end
     _wall_run(mesh, rng, (ox, oy - half), (corridor_end, oy - half), corridor_light, float(rng.uniform(0.1, 0.5)),
-              gaps[-1])
+              gaps[-1], frames=False)
     rev = [(length - g1, length - g0) for g0, g1 in gaps[1]]
-    _wall_run(mesh, rng, (corridor_end, oy + half), (ox, oy + half), corridor_light, float(rng.uniform(0.1, 0.5)), rev)
+    _wall_run(mesh, rng, (corridor_end, oy + half), (ox, oy + half), corridor_light, float(rng.uniform(0.1, 0.5)), rev,
+              frames=False)
     mesh.wall((ox, oy + half), (ox, oy - half), 0.0, WALL_H, Tex.PAINT_DUST, corridor_light)
     mesh.floor(ox, oy - half, corridor_end, oy + half, 0.0, Tex.FLOOR, corridor_light * 0.9)
     mesh.floor(ox, oy - half, corridor_end, oy + half, WALL_H, Tex.CEILING, corridor_light * 0.7)
