@@ -176,3 +176,55 @@ def test_slam_cli_fixed_and_selected_streams(
     before = (out / "cam1" / "summary.json").stat().st_mtime_ns
     assert main(["slam", str(room_dataset), "--stream", "cam1", "--out", str(out), "--pace-ms", "30"]) == 0
     assert (out / "cam1" / "summary.json").stat().st_mtime_ns == before
+
+
+class FakeWorker:
+    """Answers OK for cameras in ``good``, NOT_INITIALIZED otherwise (no ORB-SLAM3 needed)."""
+
+    def __init__(self, name: str, good: set[str]) -> None:
+        self.name, self.good, self.fed, self.resets = name, good, [], 0
+
+    def submit(self, image: np.ndarray, timestamp_ns: int, index: int) -> None:
+        self.fed.append((index, int(image[0, 0])))
+        self._last = (index, timestamp_ns)
+
+    def collect(self) -> FrameResult:
+        index, ts = self._last
+        cam = f"cam{self.fed[-1][1]}"
+        state = "OK" if cam in self.good else "NOT_INITIALIZED"
+        return FrameResult(index, ts, self.name, state, 10, tuple(np.eye(4).ravel()) if state == "OK" else None, 1.0)
+
+    def reset_map(self) -> bool:
+        self.resets += 1
+        return True
+
+
+class FakeInstances:
+    def __init__(self, good: set[str]) -> None:
+        self.good, self.workers, self.resets = good, {}, 0
+
+    def get(self, instance: str, camera: str) -> FakeWorker:
+        return self.workers.setdefault(instance, FakeWorker(instance, self.good))
+
+
+def framesets(n: int, cams: tuple[str, ...]) -> list:
+    from mucaslam.types import FrameRef, FrameSet
+
+    def image(c: str):  # the image's first pixel names its camera
+        return lambda: np.full((4, 4), int(c[3:]), np.uint8)
+
+    return [FrameSet(i, 1_000 + i, {c: FrameRef(c, 1_000 + i, i, "fake", image(c)) for c in cams}) for i in range(n)]
+
+
+def test_feed_records_the_fed_camera_and_prefers_a_tracking_instance() -> None:
+    from mucaslam.slam.runs import Switching, feed
+
+    sets = framesets(4, ("cam0", "cam1"))
+    single = FakeInstances({"cam1"})
+    rows = feed([("cam0",), ("cam1",), ("cam1",), ("cam0",)], sets, single, False, Switching.SINGLE)["stream"]
+    assert [r.result.camera for r in rows] == ["cam0", "cam1", "cam1", "cam0"]
+    assert list(single.workers) == ["slam"]
+    per_camera = FakeInstances({"cam1"})
+    rows = feed([("cam0", "cam1")] * 4, sets, per_camera, False, Switching.PER_CAMERA)["stream"]
+    assert sorted(per_camera.workers) == ["cam0", "cam1"]
+    assert all(r.instance == "cam1" and r.result.tracked for r in rows), "top-2: the tracking instance wins"
