@@ -50,6 +50,7 @@ class Backbone(enum.Enum):
     RESNET18 = "resnet18"
     MOBILENET_V3_SMALL = "mobilenet_v3_small"
     TINY_CNN = "tiny_cnn"
+    CORNER = "corner"  # mucaslam.corner_net: fixed corner responses + learned counting
 
 
 class Head(enum.Enum):
@@ -115,6 +116,13 @@ register_preset(
     ModelConfig(
         preset="tiny-cnn", backbone=Backbone.TINY_CNN, width=128, height=96, color=ColorMode.GREY,
         mean=GREY_MEAN, std=GREY_STD, hidden=(64,), pretrained=False,
+    )
+)
+# A learned corner counter (mucaslam.corner_net); the selector trains it with --head regress.
+register_preset(
+    ModelConfig(
+        preset="corner-cnn", backbone=Backbone.CORNER, width=128, height=96, color=ColorMode.GREY,
+        mean=GREY_MEAN, std=GREY_STD, hidden=(32,), conv_channels=(16,), pretrained=False,
     )
 )
 
@@ -236,10 +244,20 @@ def _tiny_cnn(cfg: ModelConfig, init: bool) -> tuple[nn.Module, int]:
     return TinyCNN(cfg.color.channels, cfg.conv_channels), cfg.conv_channels[-1]
 
 
+def _corner(cfg: ModelConfig, init: bool) -> tuple[nn.Module, int]:
+    from mucaslam.corner_net import CornerNet
+
+    if cfg.color is not ColorMode.GREY:
+        raise ModelError("the corner backbone needs grey input (color=grey)")
+    width = cfg.conv_channels[0] if cfg.conv_channels else 16
+    return CornerNet(width), 2 * width
+
+
 _BACKBONES: dict[Backbone, Callable[[ModelConfig, bool], tuple[nn.Module, int]]] = {
     Backbone.RESNET18: _resnet18,
     Backbone.MOBILENET_V3_SMALL: _mobilenet_v3_small,
     Backbone.TINY_CNN: _tiny_cnn,
+    Backbone.CORNER: _corner,
 }
 
 
