@@ -122,7 +122,7 @@ register_preset(
 register_preset(
     ModelConfig(
         preset="corner-cnn", backbone=Backbone.CORNER, width=128, height=96, color=ColorMode.GREY,
-        mean=GREY_MEAN, std=GREY_STD, hidden=(32,), conv_channels=(16,), pretrained=False,
+        mean=GREY_MEAN, std=GREY_STD, hidden=(32,), conv_channels=(8,), pretrained=False,
     )
 )
 
