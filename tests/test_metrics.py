@@ -21,7 +21,8 @@ def test_binary_metrics_by_hand():
 def test_auc_ties_and_degenerate_cases():
     assert roc_auc([1, 0], [0.5, 0.5]) == 0.5
     assert math.isnan(roc_auc([1, 1], [0.1, 0.2]))
-    assert f1_score([0, 0], [0, 0]) == 0.0
+    assert math.isnan(f1_score([0, 0], [0, 0]))  # no positive anywhere: undefined, not 0
+    assert f1_score([1, 0], [0, 0]) == 0.0
     np.testing.assert_array_equal(confusion_matrix([1, 0], [1, 1]), [[0, 1], [0, 1]])
 
 

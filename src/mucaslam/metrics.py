@@ -33,10 +33,10 @@ def confusion_matrix(labels: ArrayLike, predicted: ArrayLike) -> NDArray[np.int6
 
 
 def f1_score(labels: ArrayLike, predicted: ArrayLike) -> float:
-    """F1 of the good class; 0.0 when there are no true and no predicted positives."""
+    """F1 of the good class; NaN (undefined) when there are no true and no predicted positives."""
     (_, fp), (fn, tp) = confusion_matrix(labels, predicted)
     denom = 2 * tp + fp + fn
-    return float(2 * tp / denom) if denom else 0.0
+    return float(2 * tp / denom) if denom else float("nan")
 
 
 def rankdata(values: ArrayLike) -> FloatArray:

@@ -96,8 +96,11 @@ def blocks(result: Mapping[str, Any], plots: Sequence[Path]) -> list[Block]:
     ]
     rows = [[cam, m["n"], _f(m["accuracy"]), _f(m["f1"]), _f(m["roc_auc"])] for cam, m in t1["per_camera"].items()]
     rows.append(["**mean**", "", _f(t1["mean"]["accuracy"]), _f(t1["mean"]["f1"]), _f(t1["mean"]["roc_auc"])])
+    pooled = t1["pooled"]
+    rows.append(["all frames pooled", pooled["n"], _f(pooled["accuracy"]), _f(pooled["f1"]), _f(pooled["roc_auc"])])
     rows.append(["paper (real data)", "", _f(PAPER["accuracy"]), _f(PAPER["f1"]), ""])
     out.append(("table", ["camera", "frames", "accuracy", "F1", "ROC-AUC"], rows))
+    out.append(("p", "F1 and ROC-AUC are undefined (n/a) for a camera without good frames; the mean skips them."))
     (tn, fp), (fn, tp) = t1["pooled"]["confusion"]
     out += [("p", "Confusion matrix, all cameras pooled (rows: true class):"),
             ("table", ["", "predicted bad", "predicted good"], [["true bad", tn, fp], ["true good", fn, tp]])]
