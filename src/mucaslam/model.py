@@ -275,7 +275,11 @@ class FrameQualityNet(nn.Module):
                 layers.append(nn.Dropout(config.dropout))
             layers += [nn.Linear(prev, size), nn.ReLU(inplace=True)]
             prev = size
-        layers.append(nn.Linear(prev, config.outputs))
+        last = nn.Linear(prev, config.outputs)
+        if config.head is Head.REGRESS:
+            # Start near a typical log-count (~100 good features), not 0: Adam moves a bias ~lr per step.
+            nn.init.constant_(last.bias, math.log1p(100.0))
+        layers.append(last)
         self.head = nn.Sequential(*layers)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
