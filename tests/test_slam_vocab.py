@@ -22,6 +22,7 @@ from mucaslam.slam.vocab import (
 def photo_descriptors(n_images: int = 12) -> list[np.ndarray]:
     """ORB descriptors of rotated / scaled crops of scikit-image photos (one array per image)."""
     cv2 = pytest.importorskip("cv2")
+    pytest.importorskip("skimage", reason="scikit-image (synth extra) provides the test photos")
     from mucaslam.slam.vocab_cli import orb_descriptors
     from slam_scene import textures
 

@@ -23,6 +23,7 @@ CAMERA = default_rig().camera("cam1")
 
 @pytest.fixture(scope="module")
 def room_frames() -> list[np.ndarray]:
+    pytest.importorskip("skimage", reason="scikit-image (synth extra) provides the room's textures")
     tex = textures()
     return [render(T @ CAMERA.pose, CAMERA.K, tex) for T in circle_poses(40)]
 
