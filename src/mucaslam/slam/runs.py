@@ -92,7 +92,10 @@ def stream_label(config: SlamConfig, policy: PolicyConfig) -> str:
     """Folder name of a stream: ``cam0``, ``all``, ``oracle``, ``oracle-hysteresis``, ``selected-top-k-single`` ..."""
     label = config.stream
     if config.stream == "selected":
-        label = "selected" if config.choices and not config.rescore else f"selected-{policy.policy.value}"
+        if config.choices is None:
+            label = f"model-{policy.policy.value}"  # scored here with --model
+        else:
+            label = "selected" if not config.rescore else f"selected-{policy.policy.value}"
     elif config.stream == "oracle" and policy.policy.value != "argmax":
         label = f"oracle-{policy.policy.value}"
     switching = config.stream in ("selected", "oracle") and config.switching is Switching.SINGLE
