@@ -120,7 +120,10 @@ def score_frames(
 def grids(
     dataset: Dataset, table: FrameTable, values: dict[str, NDArray[np.float64]], sequence: str
 ) -> tuple[NDArray[np.int64], tuple[str, ...], NDArray[np.bool_], dict[str, NDArray[np.float64]]]:
-    """Synchronise one sequence: timestamps ``(T,)``, cameras, present ``(T, C)`` and ``(T, C)`` grids."""
+    """Synchronise one sequence: timestamps ``(T,)``, cameras, present ``(T, C)`` and ``(T, C)`` grids.
+
+    Only frame sets with at least one labelled frame are kept.
+    """
     seq = dataset.sequence(sequence)
     plan = seq.sync()
     cols = zip(table.sequence, table.camera, table.frame, strict=True)
@@ -130,9 +133,11 @@ def grids(
         for t, frame in enumerate(plan.indices[:, k]):
             if frame >= 0:
                 idx[t, k] = rows.get((cam, int(frame)), -1)
+    keep = (idx >= 0).any(axis=1)  # frame sets with no labelled frame (e.g. skipped by a stride) are left out
+    idx = idx[keep]
     present = idx >= 0
     out = {name: np.where(present, v[np.clip(idx, 0, None)], np.nan) for name, v in values.items()}
-    return plan.timestamps, plan.cameras, present, out
+    return plan.timestamps[keep], plan.cameras, present, out
 
 
 def table_one(

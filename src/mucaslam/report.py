@@ -34,7 +34,7 @@ def plot_switch(
     t = (timestamps_ns - timestamps_ns[0]) / 1e9 if len(timestamps_ns) else np.zeros(0)
     fig, ax = plt.subplots(figsize=(10, 4), dpi=90)
     for k, cam in enumerate(cameras):
-        ax.plot(t, np.where(present[:, k], n_good[:, k], np.nan), lw=0.7, alpha=0.6, label=cam)
+        ax.plot(t[present[:, k]], n_good[present[:, k], k], lw=0.7, alpha=0.6, label=cam)
     counts = present.sum(axis=1)
     mean = np.where(counts > 0, np.where(present, n_good, 0).sum(axis=1) / np.maximum(counts, 1), np.nan)
     ax.plot(t, mean, color="black", lw=1.5, ls="--", label="mean camera")
