@@ -119,8 +119,6 @@ def _write_bags(config: SelectConfig, dataset: Dataset) -> None:
 
 def _write_frame(ref: FrameRef, path: Path) -> None:
     """Link or copy the source PNG when there is one (no re-encoding), else decode and write a PNG."""
-    if path.exists():
-        return
     path.parent.mkdir(parents=True, exist_ok=True)
     src = Path(ref.origin)
     if src.suffix.lower() == ".png" and src.is_file():
@@ -177,6 +175,8 @@ def run(config: SelectConfig, dataset: Dataset | None = None) -> Path:
     for name in names:
         seq = dataset.sequence(name)
         selector.reset()
+        if config.stream:  # a stale stream from another model or policy must not survive in part
+            shutil.rmtree(config.stream_root / name / STREAM_CAMERA, ignore_errors=True)
         picked: list[str] = []
         for fs in tqdm(seq.framesets(), desc=f"select {name}", unit="set", total=len(seq)):
             choice = selector.choose(fs)
