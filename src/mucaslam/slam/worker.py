@@ -2,7 +2,7 @@
 
 ORB-SLAM3 ends the process on a bad settings key or a real-valued ``Camera.fps``, segfaults when asked
 to save an empty map, and prints to the C++ ``stdout``. :class:`SlamWorker` therefore runs each instance
-in a child process (``python -m mucaslam.slam.worker``, connected over a Unix socket) that sends back
+in a child process (``python -m mucaslam.slam.worker_child``, connected over a Unix socket) that sends back
 small messages; the child points file descriptors
 1 and 2 at a log file (``os.dup2``), so C++ output goes there, not into ours. A child that dies is
 reported as a :class:`FrameResult` with state ``CRASHED`` and a :class:`WorkerCrash` naming the exit
@@ -27,7 +27,7 @@ import sys
 import tempfile
 import time
 from dataclasses import dataclass
-from multiprocessing.connection import Client, Connection, Listener
+from multiprocessing.connection import Client, Connection
 from pathlib import Path
 from typing import Any
 
@@ -78,92 +78,6 @@ class WorkerCrash:
         return (
             f"ORB-SLAM3 worker for {self.camera} died ({how}) during {self.during}; log tail: {self.log_tail[-300:]!r}"
         )
-
-
-def _redirect_output(log_path: str) -> None:
-    """Point C/C++ stdout and stderr (fds 1, 2) at ``log_path``; ORB-SLAM3 prints there."""
-    fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
-    os.dup2(fd, 1)
-    os.dup2(fd, 2)
-    os.close(fd)
-
-
-def _worker_main(conn: Connection, vocabulary: str, settings: str, log_path: str, pace_ms: float) -> None:
-    """Child process: build the system, then serve track / save / stop until told to stop."""
-    _redirect_output(log_path)
-    sys.stdout = open(1, "w", buffering=1, closefd=False)  # noqa: SIM115 - lives as long as the process
-    sys.stderr = open(2, "w", buffering=1, closefd=False)  # noqa: SIM115
-    try:
-        import pyorbslam3 as pos
-
-        system = pos.Slam(vocabulary, settings, pos.Sensor.MONOCULAR)
-    except Exception as err:  # the binding's own errors: report them, the parent decides
-        conn.send(("error", f"cannot start ORB-SLAM3: {type(err).__name__}: {err}"))
-        return
-    conn.send(("ready", {"pid": os.getpid()}))
-    ever_tracked = False
-    while True:
-        try:
-            msg = conn.recv()
-        except EOFError:
-            break
-        try:
-            reply, ever_tracked = _serve(system, msg, ever_tracked, pace_ms)
-        except Exception as err:  # a binding error ends this worker; the parent records it as a crash
-            conn.send(("error", f"{msg[0]}: {type(err).__name__}: {err}"))
-            break
-        conn.send(reply)
-        if reply[0] == "stopped":
-            break
-
-
-def _serve(system: Any, msg: tuple[Any, ...], ever_tracked: bool, pace_ms: float) -> tuple[tuple[Any, ...], bool]:
-    """Answer one request inside the child; returns the reply and whether anything was ever tracked."""
-    kind = msg[0]
-    if kind == "track":
-        _, index, t_s, image = msg
-        start = time.perf_counter()
-        result = system.track_monocular(image, t_s)
-        wall = (time.perf_counter() - start) * 1000.0
-        pose = result.pose_wc
-        state = result.state.name
-        reply = (
-            "result",
-            {
-                "index": index,
-                "state": state,
-                "n_tracked": int(result.num_tracked_points),
-                "pose_wc": tuple(float(v) for v in np.asarray(pose).ravel()) if pose is not None else None,
-                "wall_ms": wall,
-                "map_changed": bool(system.map_changed()),
-            },
-        )
-        # local mapping runs in its own thread: frames faster than it keeps up starve it
-        rest = pace_ms / 1000.0 - (time.perf_counter() - start)
-        if rest > 0:
-            time.sleep(rest)
-        # after a map reset ORB-SLAM3's writers abort (futex error) or segfault: only save a live map
-        if state in TRACKING_STATES:
-            return reply, True
-        return reply, ever_tracked and state not in ("NOT_INITIALIZED", "NO_IMAGES_YET")
-    if kind == "save":
-        folder = Path(msg[1])
-        folder.mkdir(parents=True, exist_ok=True)
-        system.shutdown()
-        files = []
-        if ever_tracked or msg[2]:  # an empty or just reset map crashes the writers
-            path = folder / "keyframes_euroc.txt"
-            system.save_keyframe_trajectory_euroc(str(path))
-            files.append(str(path))
-        return ("saved", files), ever_tracked
-    if kind == "reset":
-        system.reset_active_map()
-        return ("reset_done",), False
-    if kind == "stop":
-        if not system.is_shutdown():
-            system.shutdown()
-        return ("stopped",), ever_tracked
-    raise ValueError(f"unknown request {kind!r}")
 
 
 class SlamWorker:
@@ -222,7 +136,7 @@ class SlamWorker:
         command = [
             sys.executable,
             "-m",
-            "mucaslam.slam.worker",
+            "mucaslam.slam.worker_child",
             address,
             str(self.vocabulary),
             str(self.settings_path),
@@ -411,16 +325,3 @@ def _wait(proc: subprocess.Popen[bytes], timeout_s: float) -> bool:
         return True
     except subprocess.TimeoutExpired:
         return False
-
-
-def _child(argv: list[str]) -> int:
-    """Entry point of the worker process: ``python -m mucaslam.slam.worker SOCKET VOCAB SETTINGS LOG PACE_MS``."""
-    address, vocabulary, settings, log_path, pace = argv
-    key = os.environ.pop("MUCASLAM_WORKER_KEY", "").encode()
-    with Listener(address, family="AF_UNIX", authkey=key) as listener, listener.accept() as conn:
-        _worker_main(conn, vocabulary, settings, log_path, float(pace))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(_child(sys.argv[1:]))

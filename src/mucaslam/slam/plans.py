@@ -1,0 +1,125 @@
+"""Stream plans: which camera(s) feed the SLAM at each frame set (see :mod:`mucaslam.slam.runs`).
+
+Scores are ``(T, C)`` arrays over the frame sets and the rig's cameras (NaN: missing); a policy of
+:mod:`mucaslam.policy` turns them into the chosen cameras, best first.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence as Seq
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mucaslam.errors import SlamError
+from mucaslam.policy import PolicyConfig, apply_policy, make_policy
+from mucaslam.types import Dataset, FrameSet, Sequence
+
+if TYPE_CHECKING:
+    from mucaslam.slam.runs import SlamConfig
+
+SPECIAL_STREAMS = ("selected", "oracle", "all")
+
+
+def _scores_to_plan(scores: NDArray[np.float64], cameras: Seq[str], policy: PolicyConfig) -> list[tuple[str, ...]]:
+    chosen = apply_policy(make_policy(policy), scores, cameras)
+    plan = []
+    for t in range(len(scores)):
+        picked = [cameras[int(j)] for j in np.flatnonzero(chosen[t])]
+        picked.sort(key=lambda c: -scores[t, cameras.index(c)])
+        plan.append(tuple(picked))
+    return plan
+
+
+def oracle_scores(labels: Path, sequence: str, framesets: Seq[FrameSet], cameras: Seq[str]) -> NDArray[np.float64]:
+    """``(T, C)`` true ``n_good`` of each frame set's frames (NaN: missing or unlabelled)."""
+    from mucaslam.labels_io import read_labels
+
+    if not Path(labels).exists():
+        raise SlamError(f"oracle stream needs labels: {labels} does not exist (run 'mucaslam label' first)")
+    df = read_labels(Path(labels))
+    df = df[(df["sequence"] == sequence) & (df["n_good"] >= 0)]
+    if df.empty:
+        raise SlamError(f"{labels} has no labelled frames of sequence {sequence!r}")
+    good = {(str(c), int(f)): float(g) for c, f, g in zip(df["camera"], df["frame"], df["n_good"], strict=True)}
+    out = np.full((len(framesets), len(cameras)), np.nan)
+    for t, fs in enumerate(framesets):
+        for j, cam in enumerate(cameras):
+            ref = fs.frames.get(cam)
+            if ref is not None:
+                out[t, j] = good.get((cam, ref.index), np.nan)
+    return out
+
+
+def choice_scores(
+    path: Path, sequence: str, framesets: Seq[FrameSet], cameras: Seq[str]
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """``(T, C)`` scores and chosen mask of a choices file, matched to frame sets by timestamp."""
+    import pyarrow.parquet as pq
+
+    try:
+        table = pq.read_table(Path(path)).to_pandas()
+    except (OSError, ValueError) as err:
+        raise SlamError(f"cannot read choices file {path}: {err}") from err
+    missing = {"timestamp_ns", "camera", "score", "chosen"} - set(table.columns)
+    if missing:
+        raise SlamError(f"choices file {path} lacks columns {sorted(missing)} (expected 'mucaslam select' output)")
+    if "sequence" in table.columns:
+        table = table[table["sequence"] == sequence]
+    stamp_index = {fs.timestamp_ns: t for t, fs in enumerate(framesets)}
+    col = {c: j for j, c in enumerate(cameras)}
+    scores = np.full((len(framesets), len(cameras)), np.nan)
+    chosen = np.zeros(scores.shape, dtype=bool)
+    for ts, cam, score, ch in zip(table["timestamp_ns"], table["camera"], table["score"], table["chosen"], strict=True):
+        t = stamp_index.get(int(ts))
+        if t is not None and cam in col:
+            scores[t, col[cam]] = float(score)
+            chosen[t, col[cam]] = bool(ch)
+    if not chosen.any():
+        raise SlamError(f"choices file {path} matches no frame set of {sequence!r} by timestamp_ns")
+    return scores, chosen
+
+
+def model_scores(model: Path, framesets: Seq[FrameSet], cameras: Seq[str]) -> NDArray[np.float64]:
+    """``(T, C)`` selector scores computed here, one batch per frame set."""
+    from tqdm import tqdm
+
+    from mucaslam.selector import Selector
+
+    selector = Selector.load(model)
+    out = np.full((len(framesets), len(cameras)), np.nan)
+    for t, fs in enumerate(tqdm(framesets, desc="scoring", unit="set")):
+        by_cam = {s.camera: s.score for s in selector.score(fs)}
+        out[t] = [by_cam.get(c, np.nan) for c in cameras]
+    return out
+
+
+def stream_plan(
+    config: SlamConfig, policy: PolicyConfig, dataset: Dataset, sequence: Sequence, framesets: Seq[FrameSet]
+) -> list[tuple[str, ...]]:
+    """Cameras to feed at each frame set, best first."""
+    cameras = list(sequence.rig.names)
+    if config.stream == "all":
+        return [tuple(cameras)] * len(framesets)
+    if config.stream in cameras:
+        return [(config.stream,)] * len(framesets)
+    if config.stream == "oracle":
+        labels = config.labels or (Path(dataset.root) / "labels.parquet" if dataset.root else None)
+        if labels is None:
+            raise SlamError("oracle stream needs --labels (the dataset has no root folder)")
+        return _scores_to_plan(oracle_scores(labels, sequence.name, framesets, cameras), cameras, policy)
+    if config.stream == "selected":
+        if config.choices is not None:
+            scores, chosen = choice_scores(config.choices, sequence.name, framesets, cameras)
+            if config.rescore:
+                return _scores_to_plan(scores, cameras, policy)
+            return [
+                tuple(sorted((cameras[j] for j in np.flatnonzero(row)), key=lambda c: -scores[t, cameras.index(c)]))
+                for t, row in enumerate(chosen)
+            ]
+        if config.model is not None:
+            return _scores_to_plan(model_scores(config.model, framesets, cameras), cameras, policy)
+        raise SlamError("selected stream needs --choices choices.parquet (from 'mucaslam select') or --model MODEL")
+    raise SlamError(f"unknown stream {config.stream!r}; use one of {cameras} or {list(SPECIAL_STREAMS)}")
