@@ -41,11 +41,11 @@ class _Responses(nn.Module):
 
 
 class _Counter(nn.Module):
-    def __init__(self, channels: int) -> None:
+    def __init__(self, channels: int, kernel: int = 3) -> None:
         super().__init__()
         self.body = nn.Sequential(
             nn.Conv2d(2, channels, 1), nn.ReLU(inplace=True),
-            nn.Conv2d(channels, channels, 3, padding=1), nn.ReLU(inplace=True),
+            nn.Conv2d(channels, channels, kernel, padding=kernel // 2), nn.ReLU(inplace=True),
             nn.Conv2d(channels, channels, 1), nn.ReLU(inplace=True),
             nn.AdaptiveAvgPool2d(1), nn.Flatten(),
         )
@@ -56,12 +56,16 @@ class _Counter(nn.Module):
 
 
 class CornerNet(nn.Module):
-    """Full and half resolution corner responses, counted by small learned layers."""
+    """Full and half resolution corner responses, counted by small learned layers.
 
-    def __init__(self, channels: int = 16) -> None:
+    ``fine_kernel=1`` makes the full-resolution counter per-pixel only (a learned histogram of corner and
+    edge strengths), which is most of the speed: ONNX Runtime is slow on few-channel 3x3 convolutions.
+    """
+
+    def __init__(self, channels: int = 16, fine_kernel: int = 3) -> None:
         super().__init__()
         self.responses = _Responses()
-        self.fine = _Counter(channels)
+        self.fine = _Counter(channels, fine_kernel)
         self.coarse = _Counter(channels)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

@@ -125,6 +125,12 @@ register_preset(
         mean=GREY_MEAN, std=GREY_STD, hidden=(32,), conv_channels=(8,), pretrained=False,
     )
 )
+register_preset(
+    ModelConfig(
+        preset="corner-cnn-fast", backbone=Backbone.CORNER, width=128, height=96, color=ColorMode.GREY,
+        mean=GREY_MEAN, std=GREY_STD, hidden=(32,), conv_channels=(8, 1), pretrained=False,
+    )
+)
 
 
 def model_config(preset: str, **overrides: Any) -> ModelConfig:
@@ -250,7 +256,8 @@ def _corner(cfg: ModelConfig, init: bool) -> tuple[nn.Module, int]:
     if cfg.color is not ColorMode.GREY:
         raise ModelError("the corner backbone needs grey input (color=grey)")
     width = cfg.conv_channels[0] if cfg.conv_channels else 16
-    return CornerNet(width), 2 * width
+    fine_kernel = cfg.conv_channels[1] if len(cfg.conv_channels) > 1 else 3  # (channels, full-res kernel)
+    return CornerNet(width, fine_kernel), 2 * width
 
 
 _BACKBONES: dict[Backbone, Callable[[ModelConfig, bool], tuple[nn.Module, int]]] = {
