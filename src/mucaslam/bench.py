@@ -11,7 +11,8 @@ In one process and one run, on the same frames (6 cameras, 640x480, two consecut
   included. Presets are timed with random weights (the cost does not depend on them); the shipped
   default model is timed as ``default``.
 
-Each method runs ``warmup`` iterations, then ``repeats`` timed ones; the table reports the median and
+Each method runs ``warmup`` iterations, then ``repeats`` timed rounds in which every method runs once in
+turn (round-robin, so a change of machine load hits all methods alike); the table reports the median and
 p90 in ms and the ratio of ORB's median to the method's (how many times faster than ORB). All threads
 are pinned to the cores this process may use. ``--json PATH`` writes the machine and the numbers.
 """
@@ -178,6 +179,22 @@ def time_it(fn: Callable[[], object], repeats: int, warmup: int) -> tuple[float,
     return float(np.median(times)), float(np.percentile(times, 90))
 
 
+def time_interleaved(fns: Sequence[Callable[[], object]], repeats: int, warmup: int) -> list[tuple[float, float]]:
+    """Median and p90 ms of each function, timed round-robin so that load changes hit every method alike."""
+    from tqdm import tqdm
+
+    for fn in fns:
+        for _ in range(warmup):
+            fn()
+    times: list[list[float]] = [[] for _ in fns]
+    for _ in tqdm(range(max(1, repeats)), desc="bench", unit="round"):
+        for k, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            fn()
+            times[k].append((time.perf_counter() - t0) * 1e3)
+    return [(float(np.median(t)), float(np.percentile(t, 90))) for t in times]
+
+
 def machine_info(threads: int) -> dict[str, Any]:
     info: dict[str, Any] = {"platform": platform.platform(), "python": platform.python_version(), "threads": threads}
     cpu = platform.processor()
@@ -273,19 +290,18 @@ def run(config: BenchConfig) -> list[Timing]:
     log.info("benchmark frames: %d x %s from %s; %d threads", len(cur), FRAME_SIZE, source, threads)
 
     orb = OrbIteration(prev)
-    results: list[tuple[str, float, float, str]] = []
-    med, p90 = time_it(lambda: orb(cur), config.repeats, config.warmup)
-    results.append(("ORB extract+match+F-RANSAC", med, p90, f"good features {orb.last_good}"))
-    for name, fn in (("gradient energy", gradient_energy), ("FAST count", fast_count)):
-        med, p90 = time_it(partial(fn, cur), config.repeats, config.warmup)
-        results.append((name, med, p90, "hand-made score"))
+    methods: list[tuple[str, Callable[[], object], str]] = [
+        ("ORB extract+match+F-RANSAC", partial(orb, cur), ""),
+        ("gradient energy", partial(gradient_energy, cur), "hand-made score"),
+        ("FAST count", partial(fast_count, cur), "hand-made score"),
+    ]
     with tempfile.TemporaryDirectory(prefix="mucaslam-bench-") as tmp:
-        from tqdm import tqdm
-
-        for name, sel in tqdm(_selectors(config, Path(tmp), threads), desc="selectors", unit="method"):
-            med, p90 = time_it(partial(sel.score_images, cur), config.repeats, config.warmup)
+        for name, sel in _selectors(config, Path(tmp), threads):
             size = sel.meta.input
-            results.append((name, med, p90, f"{size.width}x{size.height} {size.color.value}"))
+            methods.append((name, partial(sel.score_images, cur), f"{size.width}x{size.height} {size.color.value}"))
+        timed = time_interleaved([fn for _, fn, _ in methods], config.repeats, config.warmup)
+    results = [(name, med, p90, note) for (name, _, note), (med, p90) in zip(methods, timed, strict=True)]
+    results[0] = (*results[0][:3], f"good features {orb.last_good}")
     orb_ms = results[0][1]
     rows = [Timing(n, m, p, orb_ms / m if m > 0 else float("inf"), note) for n, m, p, note in results]
     if config.json_path is not None:
