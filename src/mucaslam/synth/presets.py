@@ -30,7 +30,7 @@ class SynthConfig:
     seed: int = opt(0, "seed of worlds, routes and sensor noise (same seed, same images)")
     rig: Path | None = opt(None, "rig.yaml or Kalibr camchain to render (default: the paper's 6-camera rig)")
     frames: int | None = opt(None, "frames per sequence (default: the preset's)")
-    workers: int = opt(0, "render processes, each with its own EGL context (0: one per CPU core)")
+    workers: int = opt(0, "render processes, each with its own EGL context (0: one per available core)")
     motion_blur: bool | None = opt(None, "render sub-frames over the exposure time when the image moves")
     max_subframes: int = opt(4, "most sub-frames per image for motion blur")
     rolling_shutter_ms: float | None = opt(None, "row readout time (0: global shutter)")

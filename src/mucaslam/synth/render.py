@@ -209,7 +209,8 @@ class Renderer:
             ctx.copy_framebuffer(self.resolved, self.fbo)
             sub = np.frombuffer(self.resolved.read(components=1, dtype="f4"), np.float32)
             total = sub.copy() if total is None else np.add(total, sub, out=total)
-        assert total is not None  # n_sub >= 1
+        if total is None:
+            raise SynthError(f"render() needs at least one sub-frame, got n_sub={n_sub} and {len(views)} view(s)")
         if n_sub > 1:
             total *= 1.0 / n_sub
         return total.reshape(self.height, self.width)

@@ -171,6 +171,14 @@ def write_groundtruth(out: Path, scene: Scene, rig: Rig) -> None:
         write_tum(seq_dir / f"groundtruth_{cam.name}.txt", stamps, body @ cam.pose)
 
 
+def _available_cores() -> int:
+    """CPU cores this process may run on (its affinity mask, not the machine's count)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
 def _check_renderer() -> None:
     """Fail in the main process, with one clear line, before any worker starts."""
     require("moderngl", "synth", "the synthetic renderer")
@@ -207,7 +215,8 @@ def run(config: SynthConfig) -> Path:
     tasks = [t for t in _tasks(job) if config.depth or _missing(job, t, scenes[t.seq_index]) > 0]
     total = sum(t.stop - t.start for t in _tasks(job))
     todo = sum(_missing(job, t, scenes[t.seq_index]) for t in tasks)
-    workers = min(config.workers or (os.cpu_count() or 1), max(1, len(tasks)))
+    cores = _available_cores()
+    workers = min(config.workers or cores, max(1, len(tasks)))
     log.info("synth %s: %d sequences x %d cameras, %d images, %d to render with %d worker(s)",
              config.preset.value, len(scenes), len(rig.cameras), total, todo, workers)
     if todo and "renderer" not in _STATE:
@@ -221,7 +230,7 @@ def run(config: SynthConfig) -> Path:
                 written += n
                 bar.update(n)
         else:
-            threads = max(1, (os.cpu_count() or 1) // workers)
+            threads = max(1, cores // workers)
             ctx = mp.get_context("spawn")  # EGL contexts and forked GL state do not mix
             with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(threads,)) as pool:
                 futures = [pool.submit(render_task, job, t) for t in tasks]
