@@ -37,6 +37,21 @@ def _stage(name: str, t0: float) -> None:
     log.info("== %s (%.0f s so far)", name, time.perf_counter() - t0)
 
 
+def _render(data: Path, config: DemoConfig) -> None:
+    """Render in a child process: Mesa's LLVM (EGL renderer) and triton's LLVM (torch.compile, imported by
+    the optimiser) segfault when both are loaded into one process."""
+    import subprocess
+    import sys
+
+    from mucaslam.errors import SynthError
+
+    cmd = [sys.executable, "-m", "mucaslam.cli", "synth", str(data), "--preset", config.synth_preset,
+           "--workers", str(config.workers or 0)]
+    code = subprocess.run(cmd, check=False).returncode
+    if code != 0:
+        raise SynthError(f"rendering the demo data failed (exit code {code}): {' '.join(cmd)}")
+
+
 def run(config: DemoConfig) -> Path:
     """Run every stage; returns the HTML report's path."""
     from mucaslam import labels
@@ -49,11 +64,8 @@ def run(config: DemoConfig) -> Path:
     out = Path(config.out)
     data = Path(config.data) if config.data else out / "data"
     if config.data is None:
-        from mucaslam.synth import Preset, SynthConfig
-        from mucaslam.synth import run as synth
-
         _stage(f"1/4 render the '{config.synth_preset}' synthetic dataset into {data}", t0)
-        synth(SynthConfig(out=data, preset=Preset(config.synth_preset), workers=config.workers or 0))
+        _render(data, config)
     _stage("2/4 label: good ORB features per frame (matched with the next frame, F-RANSAC inliers)", t0)
     labels_path = labels.run(labels.LabelConfig(workers=config.workers), data)
     _stage(f"3/4 train {config.preset} for {config.epochs} epochs (train seq2+seq3, validate seq1)", t0)
