@@ -17,6 +17,7 @@ from mucaslam.config import build, opt
 from mucaslam.errors import ConfigError, RosError
 from mucaslam.policy import PolicyConfig, PolicyKind
 from mucaslam.ros.core import LiveSyncConfig
+from mucaslam.sources.bagtopics import info_topic_for
 
 
 @dataclass(frozen=True)
@@ -69,12 +70,6 @@ def _namespace(topic: str) -> str:
     if is_compressed(topic):
         parts = parts[:-1]
     return "/".join(parts[:-1])
-
-
-def info_topic_for(image_topic: str) -> str:
-    """``/cam0/image_raw`` and ``/cam0/image_raw/compressed`` -> ``/cam0/camera_info`` (image_transport rule)."""
-    ns = _namespace(image_topic)
-    return f"{ns}/camera_info" if ns else "camera_info"
 
 
 def camera_names(topics: tuple[str, ...]) -> tuple[str, ...]:

@@ -23,10 +23,13 @@ def _base(topic: str) -> str:
 
 
 def info_topic_for(image_topic: str) -> str:
-    """``/cam0/image_raw`` and ``/cam0/image_raw/compressed`` -> ``/cam0/camera_info``."""
-    base = _base(image_topic)
-    parent = base.rsplit("/", 1)[0]
-    return f"{parent}/camera_info"
+    """``/cam0/image_raw`` and ``/cam0/image_raw/compressed`` -> ``/cam0/camera_info`` (image_transport rule).
+
+    A topic without a namespace (``image_raw``, ``/image_raw``) pairs with the relative ``camera_info``.
+    """
+    parts = _base(image_topic).rstrip("/").split("/")
+    ns = "/".join(parts[:-1])
+    return f"{ns}/camera_info" if ns else "camera_info"
 
 
 def _namespace_name(topic: str) -> str:
