@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+from mucaslam._plot import pyplot
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -15,18 +17,9 @@ if TYPE_CHECKING:
 _COLORS = ("C0", "C1", "C2", "C3", "C4", "C6", "C9", "C8", "C7", "C5")
 
 
-def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def plot_histogram(df: pd.DataFrame, threshold: int, path: Path) -> Path:
     """Histogram of ``n_good`` over every labelled frame, per camera stacked, with the class threshold."""
-    plt = _pyplot()
+    plt = pyplot()
     lab = df[df["n_good"] >= 0]
     fig, ax = plt.subplots(figsize=(7, 4), dpi=100)
     top = max(int(lab["n_good"].max()) if len(lab) else 1, threshold + 1)
@@ -48,7 +41,7 @@ def plot_histogram(df: pd.DataFrame, threshold: int, path: Path) -> Path:
 
 def plot_curves(df: pd.DataFrame, threshold: int, out_dir: Path) -> list[Path]:
     """One PNG per sequence: ``n_good`` over time for every camera (gaps and unlabelled frames left out)."""
-    plt = _pyplot()
+    plt = pyplot()
     paths = []
     for seq, part in df.groupby("sequence", sort=True):
         fig, ax = plt.subplots(figsize=(9, 4), dpi=100)

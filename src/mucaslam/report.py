@@ -11,18 +11,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from mucaslam._plot import pyplot
+
 Block = tuple[Any, ...]  # ("h", level, text) | ("p", text) | ("table", headers, rows) | ("img", path, alt)
 
 PAPER = {"accuracy": 0.926, "f1": 0.924, "chosen": 691.0, "mean_camera": 386.0}
-
-
-def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def plot_switch(
@@ -30,7 +23,7 @@ def plot_switch(
     present: NDArray[np.bool_], chosen: NDArray[np.int64], title: str = "",
 ) -> Path:
     """Per-camera good features over time (thin), their mean (black) and the chosen stream (red)."""
-    plt = _pyplot()
+    plt = pyplot()
     t = (timestamps_ns - timestamps_ns[0]) / 1e9 if len(timestamps_ns) else np.zeros(0)
     fig, ax = plt.subplots(figsize=(10, 4), dpi=90)
     for k, cam in enumerate(cameras):
@@ -54,7 +47,7 @@ def plot_switch(
 def plot_roc(path: Path, labels: NDArray[np.bool_], scores: Mapping[str, NDArray[np.float64]]) -> Path:
     from mucaslam.metrics import roc_auc, roc_curve
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(4.5, 4.5), dpi=90)
     for name, s in scores.items():
         fpr, tpr = roc_curve(labels, s)

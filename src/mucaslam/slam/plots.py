@@ -5,11 +5,11 @@ from __future__ import annotations
 import csv
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from mucaslam._plot import pyplot
 from mucaslam.slam.evaluation import StreamRow
 
 STATE_CODES = {
@@ -25,15 +25,6 @@ STATE_CODES = {
 }
 STATE_NAMES = {3: "tracking", 2: "recently lost", 1: "lost", 0: "not initialised", -1: "not fed", -2: "crashed"}
 STATE_COLOURS = {3: "#2ca02c", 2: "#ffbf00", 1: "#d62728", 0: "#7f7f7f", -1: "#ffffff", -2: "#000000"}
-
-
-def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def read_frames_csv(path: Path) -> list[dict[str, str]]:
@@ -71,7 +62,7 @@ def plot_stream(
     label: str,
 ) -> None:
     """``tracking.png`` (state over time) and, with ground truth, ``trajectory.png`` in ``folder``."""
-    plt = _pyplot()
+    plt = pyplot()
     first = next(iter(streams.values()))
     t0 = first[0].result.timestamp_ns if first else 0
     seconds = np.array([(r.result.timestamp_ns - t0) / 1e9 for r in first])
@@ -104,7 +95,7 @@ def plot_stream(
 
 def plot_comparison(summary: Mapping[str, dict], out: Path, runs_dir: Path) -> Path:  # type: ignore[type-arg]
     """One strip per run (tracking state over time), read back from each run's ``frames_*.csv``."""
-    plt = _pyplot()
+    plt = pyplot()
     states: dict[str, list[str]] = {}
     seconds = np.zeros(1)
     for label in summary:
