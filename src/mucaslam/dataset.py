@@ -25,6 +25,8 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from mucaslam._io import atomic_path
+from mucaslam._threads import opencv_threads
 from mucaslam.config import opt, to_jsonable
 from mucaslam.errors import DatasetError
 from mucaslam.preprocess import PreprocessConfig, normalise, resize_frame
@@ -204,8 +206,7 @@ def build_cache(
         images[i] = resize_frame(load(int(i)), pre)
         return int(i)
 
-    cv2.setNumThreads(1)  # the pool is the parallelism; OpenCV's own threads would fight it
-    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool, tqdm(
+    with opencv_threads(1), ThreadPoolExecutor(max_workers=max(1, workers)) as pool, tqdm(
         total=len(table), initial=len(table) - len(todo), desc=desc, unit="frame"
     ) as bar:
         for n, i in enumerate(pool.map(work, todo), 1):
@@ -213,7 +214,8 @@ def build_cache(
             bar.update()
             if n % 500 == 0:
                 images.flush()
-                np.save(filled_path, filled)
+                with atomic_path(filled_path) as tmp, open(tmp, "wb") as fh:
+                    np.save(fh, filled)
     images.flush()
     write_text_atomic(meta_path, json.dumps(key))
     filled_path.unlink(missing_ok=True)

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from mucaslam._threads import opencv_threads
 from mucaslam.config import add_arguments, from_namespace, opt, to_jsonable
 from mucaslam.dataset import FrameTable, frame_loader, read_labels
 from mucaslam.errors import EvaluateError
@@ -99,8 +100,7 @@ def score_frames(
                 net.append(scores(model(x)).float().cpu().numpy())
             pending.clear()
 
-    cv2.setNumThreads(1)
-    with ThreadPoolExecutor(max(1, cfg.workers)) as pool:
+    with opencv_threads(1), ThreadPoolExecutor(max(1, cfg.workers)) as pool:
         for small, f, g in tqdm(pool.map(work, range(len(table))), total=len(table), desc="evaluate", unit="frame"):
             pending.append(small)
             fast.append(f)
@@ -182,7 +182,11 @@ def run(config: EvaluateConfig) -> Path:
     if not sequences:
         raise EvaluateError("no sequences to evaluate; pass --sequences")
     stamp = weights.stat().st_mtime_ns if weights.exists() else 0
-    key = {"config": to_jsonable(config), "weights": str(weights), "weights_mtime": stamp, "sequences": list(sequences)}
+    labels_path = Path(config.labels or Path(data) / "labels.parquet")
+    # relabelling must invalidate an old evaluation, so the labels file's identity is part of the key
+    labels_stamp = [labels_path.stat().st_size, labels_path.stat().st_mtime_ns] if labels_path.exists() else None
+    key = {"config": to_jsonable(config), "weights": str(weights), "weights_mtime": stamp, "sequences": list(sequences),
+           "labels": str(labels_path), "labels_stamp": labels_stamp}
     result_path = out / "evaluation.json"
     if result_path.exists() and not config.overwrite and json.loads(result_path.read_text()).get("key") == key:
         log.info("evaluation already done in %s: skipping", out)
@@ -191,14 +195,14 @@ def run(config: EvaluateConfig) -> Path:
     model = load_model(weights if weights.exists() else model_path, device).to(device)
     mcfg = model.config
     threshold = float(training.get("threshold", mcfg.threshold))
-    table = read_labels(config.labels or Path(data) / "labels.parquet").only(sequences)
+    table = read_labels(labels_path).only(sequences)
     if config.frame_stride > 1:
         table = table.take(table.frame % config.frame_stride == 0)
     if len(table) == 0:
         raise EvaluateError(f"no labelled frames in sequences {list(sequences)}")
     dataset = open_dataset(Path(data))
     values = score_frames(model, dataset, table, config, device)
-    _write_frame_scores(out / "frame_scores.parquet", table, values)
+    _write_frame_scores(out / "frame_scores.parquet", table, values, key)
     labels = table.n_good >= threshold
     result: dict[str, Any] = {
         "key": key, "model": str(weights), "preset": mcfg.preset,
@@ -251,7 +255,9 @@ def verdict(result: dict[str, Any]) -> list[str]:
     return lines
 
 
-def _write_frame_scores(path: Path, table: FrameTable, values: dict[str, NDArray[np.float64]]) -> None:
+def _write_frame_scores(
+    path: Path, table: FrameTable, values: dict[str, NDArray[np.float64]], key: dict[str, Any]
+) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -259,8 +265,10 @@ def _write_frame_scores(path: Path, table: FrameTable, values: dict[str, NDArray
 
     cols = {"sequence": table.sequence, "camera": table.camera, "frame": table.frame,
             "timestamp_ns": table.timestamp_ns, "n_good": table.n_good, **values}
+    frame = pa.table({k: np.asarray(v) for k, v in cols.items()})
+    frame = frame.replace_schema_metadata({"mucaslam.evaluate.config": json.dumps(key, sort_keys=True)})
     with atomic_path(path) as tmp:
-        pq.write_table(pa.table({k: np.asarray(v) for k, v in cols.items()}), tmp)
+        pq.write_table(frame, tmp)
 
 
 def add_cli(parser: argparse.ArgumentParser) -> None:

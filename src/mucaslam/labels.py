@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import enum
 import logging
-import os
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +31,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from mucaslam._threads import available_cores
 from mucaslam.config import build, opt, to_jsonable
 from mucaslam.errors import ConfigError
 from mucaslam.labels_io import NO_LABEL, SCHEMA, label_rows, read_config_json, read_labels, read_labels_table
@@ -111,10 +111,7 @@ class LabelConfig:
     def resolved_workers(self) -> int:
         if self.workers is not None:
             return self.workers
-        try:
-            return max(1, len(os.sched_getaffinity(0)))
-        except AttributeError:  # not Linux
-            return max(1, os.cpu_count() or 1)
+        return available_cores()
 
     def result_json(self) -> dict[str, Any]:
         """The fields that determine the counts (what must match to resume)."""

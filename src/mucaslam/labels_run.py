@@ -34,6 +34,7 @@ import numpy as np
 import pyarrow as pa
 from tqdm import tqdm
 
+from mucaslam._threads import opencv_threads
 from mucaslam.config import to_json, to_jsonable
 from mucaslam.errors import ImageDecodeError, LabelError
 from mucaslam.labels import Features, LabelConfig, count_pair, extract
@@ -221,13 +222,9 @@ def map_local(
     """Results in completion order, from ``config.workers`` processes (or this process for 1)."""
     workers = min(config.resolved_workers(), len(jobs))
     if workers <= 1:
-        previous = cv2.getNumThreads()
-        cv2.setNumThreads(1)
-        try:
+        with opencv_threads(1):
             for job in jobs:
                 yield label_chunk(job, dataset_path, source, config)
-        finally:
-            cv2.setNumThreads(previous)
         return
     # forkserver: workers start from a clean process, never a fork of a parent holding torch threads
     ctx: BaseContext
