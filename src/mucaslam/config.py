@@ -65,6 +65,7 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type, *, skip: tuple[str
         if origin is tuple:
             item = typing.get_args(tp)[0] if typing.get_args(tp) else str
             kwargs["nargs"] = "*"
+            kwargs["action"] = "extend"  # --opt a --opt b and --opt a b both give (a, b)
             kwargs["type"] = item if item in (int, float, str) else str
         elif isinstance(tp, type) and issubclass(tp, enum.Enum):
             kwargs["choices"] = [m.value for m in tp]

@@ -76,9 +76,13 @@ def read_tum(path: Path) -> tuple[NDArray[np.int64], FloatArray]:
         parts = line.replace(",", " ").split()
         if len(parts) != 8:
             raise SourceError(f"{path}:{lineno}: expected 8 TUM columns 't x y z qx qy qz qw', got {len(parts)}")
-        vals = [float(p) for p in parts]
+        try:
+            vals = [float(p) for p in parts]
+            pose = pose_matrix(np.array(vals[1:4]), np.array(vals[4:8]))
+        except ValueError as err:
+            raise SourceError(f"{path}:{lineno}: bad TUM line {line!r} ({err}); fix or delete it") from err
         stamps.append(round(vals[0] * 1e9))
-        poses.append(pose_matrix(np.array(vals[1:4]), np.array(vals[4:8])))
+        poses.append(pose)
     return np.asarray(stamps, dtype=np.int64), np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
 
 
