@@ -193,6 +193,18 @@ def _grey_conv(conv: nn.Conv2d) -> nn.Conv2d:
     return grey
 
 
+def _load_backbone(net: nn.Module, state: Mapping[str, torch.Tensor], cfg: ModelConfig) -> None:
+    """ImageNet backbone weights, strictly: a file for another architecture is an error, not a partial load."""
+    try:
+        net.load_state_dict(dict(state), strict=True)
+    except RuntimeError as err:
+        where = cfg.weights or "the torch hub cache"
+        raise ModelError(
+            f"ImageNet weights from {where} do not fit the {cfg.backbone.value} backbone of preset {cfg.preset!r}: "
+            f"{str(err).splitlines()[0]}; pass the torchvision file for this backbone"
+        ) from err
+
+
 def _resnet18(cfg: ModelConfig, init: bool) -> tuple[nn.Module, int]:
     import torchvision
 
@@ -200,7 +212,7 @@ def _resnet18(cfg: ModelConfig, init: bool) -> tuple[nn.Module, int]:
     net.fc = nn.Identity()
     state = _pretrained_state(cfg, "resnet18-f37072fd.pth") if init else None
     if state is not None:
-        net.load_state_dict(state, strict=True)
+        _load_backbone(net, state, cfg)
     if cfg.color is ColorMode.GREY:
         net.conv1 = _grey_conv(net.conv1)
     return net, 512
@@ -213,7 +225,7 @@ def _mobilenet_v3_small(cfg: ModelConfig, init: bool) -> tuple[nn.Module, int]:
     net.classifier = nn.Identity()
     state = _pretrained_state(cfg, "mobilenet_v3_small-047dcff4.pth") if init else None
     if state is not None:
-        net.load_state_dict(state, strict=True)
+        _load_backbone(net, state, cfg)
     if cfg.color is ColorMode.GREY:
         first = net.features[0][0]
         if not isinstance(first, nn.Conv2d):

@@ -252,9 +252,13 @@ def run(config: TrainConfig, progress: bool = True) -> Path:
         ckpt = load_checkpoint(last_path, device)
         if {k: v for k, v in ckpt.train_config.items() if k not in RUNTIME_FIELDS} != result_key(config):
             raise TrainError(f"{last_path} was written by another config; choose another --out or pass --overwrite")
-        model.load_state_dict(dict(ckpt.model_state), strict=True)
-        if ckpt.optimizer_state:
-            optimizer.load_state_dict(dict(ckpt.optimizer_state))
+        try:
+            model.load_state_dict(dict(ckpt.model_state), strict=True)
+            if ckpt.optimizer_state:
+                optimizer.load_state_dict(dict(ckpt.optimizer_state))
+        except (RuntimeError, ValueError) as err:
+            msg = f"{last_path} does not fit this model ({err}); choose another --out or pass --overwrite"
+            raise TrainError(msg) from err
         start_epoch, step = ckpt.epoch, ckpt.step
         rows = list(ckpt.metrics.get("history", []))
         log.info("resuming %s from epoch %d (step %d)", out, start_epoch, step)
@@ -312,7 +316,7 @@ def run(config: TrainConfig, progress: bool = True) -> Path:
         training = {
             "data": str(config.data), "labels": str(labels_path), "train_sequences": list(config.train_sequences),
             "val_sequences": list(config.val_sequences), "epochs": config.epochs, "threshold": threshold,
-            "final": rows[-1] if rows else {},
+            "final": rows[-1] if rows else {}, "config": to_jsonable(config),
         }
         save_safetensors(model, out / "model.safetensors", training)
         summary = {"key": result_key(config), "epochs": config.epochs, "config": to_jsonable(config),

@@ -244,8 +244,9 @@ def write_selection_bag(
         meta = json.loads((pq.read_schema(choices).metadata or {}).get(b"mucaslam.select.config", b"{}"))
         named = meta.get("policy", "")
         policy = str(named.get("name", "")) if isinstance(named, dict) else str(named)
-    except (OSError, ValueError):
-        pass
+    except (OSError, ValueError) as err:
+        log.warning("%s: policy name not readable from the file metadata (%s); bag selection messages leave it empty",
+                    choices, err)
     rows_by_set = [r for r in _choice_rows(Path(choices)) if sequence is None or r[0] == sequence]
     seqs = sorted({r[0] for r in rows_by_set})
     if not seqs:

@@ -14,6 +14,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from mucaslam._io import write_text_atomic
 from mucaslam.config import add_arguments, from_namespace
 from mucaslam.policy import PolicyConfig
 from mucaslam.slam.runs import SlamConfig, run
@@ -87,7 +88,7 @@ def cli(args: argparse.Namespace) -> int:
         return 0
     runs = json.loads(summary_path.read_text())["runs"]
     table = markdown_table(comparison_rows(runs))
-    (Path(args.out) / "comparison.md").write_text(table)
+    write_text_atomic(Path(args.out) / "comparison.md", table)
     try:
         from mucaslam.slam.plots import plot_comparison
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mucaslam._io import write_text_atomic
 from mucaslam.config import add_arguments, from_namespace, opt, to_jsonable
 from mucaslam.errors import SlamError
 from mucaslam.slam.vocab import Descriptors, build_vocabulary, load_vocabulary
@@ -108,7 +109,7 @@ def run(config: VocabConfig, dataset: Dataset, out: Path, force: bool = False) -
         "seconds": round(time.perf_counter() - start, 2),
         "dataset": str(dataset.root) if dataset.root else None,
     }
-    sidecar.write_text(json.dumps(meta, indent=2))
+    write_text_atomic(sidecar, json.dumps(meta, indent=2))
     log.info(
         "vocabulary: %d words, %d nodes from %d descriptors of %d frames in %.1f s",
         vocab.n_words,
