@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from learning_toy import make_toy_dataset
+from mucaslam.cheap_scores import fast_count, gradient_energy
 from mucaslam.dataset import read_labels
-from mucaslam.evaluate import EvaluateConfig, fast_count, gradient_energy, run, table_one
+from mucaslam.evaluate import EvaluateConfig, run, table_one
 from mucaslam.metrics import binary_metrics
 from mucaslam.train import TrainConfig
 from mucaslam.train import run as train

@@ -34,8 +34,9 @@ from typing import Any
 import cv2
 import numpy as np
 
+from mucaslam import cheap_scores
 from mucaslam.config import add_arguments, from_namespace, opt, to_jsonable
-from mucaslam.errors import MucaslamError
+from mucaslam.errors import ConfigError, DatasetError, MucaslamError
 from mucaslam.types import Image
 
 log = logging.getLogger(__name__)
@@ -73,19 +74,22 @@ class Timing:
 def builtin_frames(n: int = 6) -> tuple[list[Image], list[Image]]:
     """``n`` textured 640x480 BGR frames and their "next" frames (a small camera motion, warped)."""
     try:
-        from skimage import data as skdata
+        from mucaslam.photos import load_photo
 
-        names = ["astronaut", "coffee", "chelsea", "rocket", "camera", "brick", "grass", "gravel"]
-        photos = [np.asarray(getattr(skdata, name)()) for name in names]
-    except ImportError:
+        # read the files bundled in scikit-image's wheel directly: its loader functions may fetch from the net
+        names = ["astronaut.png", "coffee.png", "chelsea.png", "rocket.jpg", "camera.png", "brick.png", "grass.png",
+                 "gravel.png"]
+        photos = [load_photo(name) for name in names]
+    except MucaslamError:
         rng = np.random.default_rng(0)
-        photos = [cv2.GaussianBlur(rng.integers(0, 256, (480, 640), dtype=np.uint8), (0, 0), 2) for _ in range(n)]
+        photos = [np.asarray(cv2.GaussianBlur(rng.integers(0, 256, (480, 640), dtype=np.uint8), (0, 0), 2), np.uint8)
+                  for _ in range(n)]
     prev: list[Image] = []
     cur: list[Image] = []
     for i in range(n):
-        img = photos[i % len(photos)]
-        img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR) if img.ndim == 3 else cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
-        img = cv2.resize(img, FRAME_SIZE, interpolation=cv2.INTER_AREA)
+        photo = photos[i % len(photos)]
+        colour = photo if photo.ndim == 3 else cv2.cvtColor(photo, cv2.COLOR_GRAY2BGR)
+        img = np.asarray(cv2.resize(colour, FRAME_SIZE, interpolation=cv2.INTER_AREA), np.uint8)
         motion = cv2.getRotationMatrix2D((320.0, 240.0), 0.8 + 0.1 * i, 1.01)
         motion[:, 2] += np.array([4.0, 2.0])
         prev.append(np.ascontiguousarray(img))
@@ -115,7 +119,7 @@ def dataset_frames(path: Path, n: int = 6) -> tuple[list[Image], list[Image]]:
                     return np.ascontiguousarray(cv2.resize(img, FRAME_SIZE, interpolation=cv2.INTER_AREA))
 
                 return [load(sets[0], c) for c in cams], [load(sets[1], c) for c in cams]
-    raise MucaslamError(f"{path}: no sequence with two consecutive frame sets of {n} cameras to benchmark on")
+    raise DatasetError(f"{path}: no sequence with two consecutive frame sets of {n} cameras to benchmark on")
 
 
 class OrbIteration:
@@ -143,28 +147,14 @@ class OrbIteration:
         self.last_good = good
 
 
-def _grey(img: Image) -> Image:
-    return img if img.ndim == 2 else np.asarray(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
-
-
 def gradient_energy(frames: Sequence[Image]) -> list[float]:
-    """Mean squared Sobel gradient on a 160x120 grey copy: a cheap texture score."""
-    out = []
-    for img in frames:
-        small = cv2.resize(_grey(img), (160, 120), interpolation=cv2.INTER_AREA).astype(np.float32)
-        gx = cv2.Sobel(small, cv2.CV_32F, 1, 0)
-        gy = cv2.Sobel(small, cv2.CV_32F, 0, 1)
-        out.append(float(np.mean(gx * gx + gy * gy)))
-    return out
+    """:func:`mucaslam.cheap_scores.gradient_energy` of every frame."""
+    return [cheap_scores.gradient_energy(img) for img in frames]
 
 
 def fast_count(frames: Sequence[Image]) -> list[float]:
-    """Number of FAST corners (threshold 20) on a 160x120 grey copy."""
-    fast = cv2.FastFeatureDetector_create(threshold=20)  # type: ignore[attr-defined]
-    return [
-        float(len(fast.detect(cv2.resize(_grey(img), (160, 120), interpolation=cv2.INTER_AREA))))
-        for img in frames
-    ]
+    """:func:`mucaslam.cheap_scores.fast_count` of every frame."""
+    return [cheap_scores.fast_count(img) for img in frames]
 
 
 def time_it(fn: Callable[[], object], repeats: int, warmup: int) -> tuple[float, float]:
@@ -259,13 +249,13 @@ def _selectors(config: BenchConfig, tmp: Path, threads: int) -> list[tuple[str, 
                     sel = Selector.load(st, backend="torch", config=SelectorConfig(device=dev), threads=threads)
                     out.append((f"{preset} {sel.backend.name}", sel))
             else:
-                raise MucaslamError(f"unknown backend {backend!r}; choose onnx or torch")
+                raise ConfigError(f"unknown backend {backend!r}; choose onnx or torch")
     return out
 
 
 def run(config: BenchConfig) -> list[Timing]:
     """Time every method on the same frames; returns the rows and writes ``--json`` when asked."""
-    from mucaslam.selector import available_cores
+    from mucaslam._threads import available_cores
 
     threads = config.threads or available_cores()
     cv2.setNumThreads(threads)

@@ -18,21 +18,20 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
 from numpy.typing import NDArray
 
 from mucaslam._threads import opencv_threads
+from mucaslam.cheap_scores import fast_count, gradient_energy
 from mucaslam.config import add_arguments, from_namespace, opt, to_jsonable
 from mucaslam.dataset import FrameTable, frame_loader, read_labels
 from mucaslam.errors import EvaluateError
 from mucaslam.metrics import binary_metrics, roc_auc, spearman
 from mucaslam.model import FrameQualityNet, load_model, score_threshold, scores
 from mucaslam.preprocess import PreprocessConfig, normalise, resize_frame
-from mucaslam.sources.images import to_gray
 from mucaslam.switching import SwitchStats, switch_stats, switch_to_best
-from mucaslam.types import Dataset, Image
+from mucaslam.types import Dataset
 
 log = logging.getLogger(__name__)
 
@@ -54,26 +53,6 @@ class EvaluateConfig:
     seed: int = opt(0, "seed of the random baseline")
     workers: int = opt(2, "threads decoding frames")
     overwrite: bool = opt(False, "recompute even if results with the same inputs exist")
-
-
-def fast_count(image: Image, width: int = 160, threshold: int = 20) -> float:
-    """Number of FAST corners on the grey image downscaled to ``width`` (a cheap texture score)."""
-    small = _small_grey(image, width)
-    detector = cv2.FastFeatureDetector_create(threshold=threshold)  # type: ignore[attr-defined]
-    return float(len(detector.detect(small)))
-
-
-def gradient_energy(image: Image, width: int = 160) -> float:
-    """Mean squared Sobel gradient magnitude of the downscaled grey image."""
-    small = _small_grey(image, width).astype(np.float32)
-    gx, gy = cv2.Sobel(small, cv2.CV_32F, 1, 0), cv2.Sobel(small, cv2.CV_32F, 0, 1)
-    return float(np.mean(gx * gx + gy * gy))
-
-
-def _small_grey(image: Image, width: int) -> Image:
-    grey = to_gray(image)
-    h, w = grey.shape
-    return np.asarray(cv2.resize(grey, (width, max(1, round(h * width / w))), interpolation=cv2.INTER_AREA))
 
 
 def score_frames(

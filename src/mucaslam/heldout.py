@@ -131,7 +131,7 @@ def evaluate_groups(groups: list[list[Pair]], scorers: dict[str, Scorer]) -> dic
 
 
 def scorers(model: Path | None, seed: int) -> dict[str, Scorer]:
-    from mucaslam.evaluate import fast_count, gradient_energy
+    from mucaslam.cheap_scores import fast_count, gradient_energy
     from mucaslam.selector import Selector
 
     sel = Selector.load(model)
@@ -176,7 +176,9 @@ def table(result: dict[str, Any]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    from mucaslam.cli import configure_logging
+
+    configure_logging(debug=False, quiet=False)
     parser = argparse.ArgumentParser(prog="python -m mucaslam.heldout", description=__doc__.splitlines()[0])
     add_arguments(parser, HeldoutConfig)
     config = from_namespace(HeldoutConfig, parser.parse_args(argv))

@@ -1,0 +1,32 @@
+"""Hand-made frame scores, the baselines every network is measured against (torch-free).
+
+Both work on a grey copy downscaled to ``width`` pixels (160 by default, as a selector would see it).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from mucaslam.sources.images import to_gray
+from mucaslam.types import Image
+
+
+def small_grey(image: Image, width: int = 160) -> Image:
+    """``(h, width)`` grey copy, aspect ratio kept."""
+    grey = to_gray(image)
+    h, w = grey.shape
+    return np.asarray(cv2.resize(grey, (width, max(1, round(h * width / w))), interpolation=cv2.INTER_AREA))
+
+
+def fast_count(image: Image, width: int = 160, threshold: int = 20) -> float:
+    """Number of FAST corners on the grey image downscaled to ``width`` (a cheap texture score)."""
+    detector = cv2.FastFeatureDetector_create(threshold=threshold)  # type: ignore[attr-defined]
+    return float(len(detector.detect(small_grey(image, width))))
+
+
+def gradient_energy(image: Image, width: int = 160) -> float:
+    """Mean squared Sobel gradient magnitude of the downscaled grey image."""
+    small = small_grey(image, width).astype(np.float32)
+    gx, gy = cv2.Sobel(small, cv2.CV_32F, 1, 0), cv2.Sobel(small, cv2.CV_32F, 0, 1)
+    return float(np.mean(gx * gx + gy * gy))
