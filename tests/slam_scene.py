@@ -12,19 +12,13 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-PHOTOS = ("astronaut", "coffee", "chelsea", "rocket", "camera", "brick")
+PHOTOS = ("astronaut.png", "coffee.png", "chelsea.png", "rocket.jpg", "camera.png", "brick.png")
 
 
 def textures(size: int = 512) -> list[NDArray[np.uint8]]:
-    import skimage.data
+    from mucaslam.photos import load_photo  # the files bundled in scikit-image's wheel, never a download
 
-    out = []
-    for name in PHOTOS:
-        im = np.asarray(getattr(skimage.data, name)())
-        if im.ndim == 3:
-            im = cv2.cvtColor(im[..., :3], cv2.COLOR_RGB2GRAY)
-        out.append(cv2.resize(im, (size, size)))
-    return out
+    return [cv2.resize(cv2.cvtColor(load_photo(name), cv2.COLOR_BGR2GRAY), (size, size)) for name in PHOTOS]
 
 
 def render(

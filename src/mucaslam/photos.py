@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from mucaslam.errors import SynthError
 from mucaslam.types import Image
 
 W, H = 640, 480
@@ -31,9 +32,10 @@ Pair = tuple[Image, Image]
 def load_photo(name: str) -> Image:
     from mucaslam.synth.textures import skimage_data_dir
 
-    img = cv2.imread(str(skimage_data_dir() / name), cv2.IMREAD_COLOR)
+    path = skimage_data_dir() / name
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if img is None:
-        raise FileNotFoundError(name)
+        raise SynthError(f"bundled photo {path} is missing or unreadable; reinstall scikit-image (mucaslam[synth])")
     return np.asarray(img, dtype=np.uint8)
 
 
