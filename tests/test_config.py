@@ -67,5 +67,5 @@ def test_json_round_trip_and_errors() -> None:
         build(Example, {"cout": 1})
     with pytest.raises(ConfigError, match="choose one of"):
         build(Example, {"colour": "purple"})
-    with pytest.raises(ConfigError, match="Example.count"):
+    with pytest.raises(ConfigError, match=r"Example\.count"):
         build(Example, {"count": "many"})

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import tempfile
 from collections.abc import Iterator
@@ -42,3 +43,12 @@ def open_atomic(path: Path, mode: str = "w") -> Iterator[IO[str]]:
     """Open a text file for writing that appears under ``path`` only when the block succeeds."""
     with atomic_path(path) as tmp, open(tmp, mode, encoding="utf-8") as fh:
         yield fh
+
+
+def sha256_file(path: Path) -> str:
+    """Hex SHA-256 of a file, read in 1 MiB chunks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()

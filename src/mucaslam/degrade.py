@@ -235,7 +235,9 @@ def add_cli(parser: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    from mucaslam.cli import configure_logging
+
+    configure_logging(debug=False, quiet=False)
     parser = argparse.ArgumentParser(prog="python -m mucaslam.degrade", description=__doc__.splitlines()[0])
     add_cli(parser)
     args = parser.parse_args(argv)

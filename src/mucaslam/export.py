@@ -11,7 +11,6 @@ already valid and raises :class:`~mucaslam.errors.ExportError`.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import logging
 import warnings
@@ -21,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from mucaslam._io import sha256_file
 from mucaslam.config import add_arguments, from_namespace, opt, to_jsonable
 from mucaslam.errors import ExportError, MucaslamError
 
@@ -38,14 +38,6 @@ class ExportConfig:
     check_batches: tuple[int, ...] = opt((1, 6), "batch sizes of the parity check (the batch axis is dynamic)")
     seed: int = opt(0, "seed of the random parity inputs")
     force: bool = opt(False, "export again even if the output is up to date")
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _source_file(path: Path) -> Path:
@@ -127,7 +119,7 @@ def run(config: ExportConfig) -> Path:
     source = _source_file(Path(config.checkpoint))
     if not source.exists():
         raise ExportError(f"checkpoint {source} does not exist; train a model first (mucaslam train)")
-    sha = _sha256(source)
+    sha = sha256_file(source)
     if _up_to_date(config, sha):
         log.info("%s is up to date with %s (use --force to export again)", config.output, source)
         return config.output

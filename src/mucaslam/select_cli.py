@@ -17,7 +17,6 @@ Outputs (both atomic; a rerun with the same config and model is skipped):
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import logging
 import math
@@ -27,6 +26,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from mucaslam._io import sha256_file
 from mucaslam.config import add_arguments, from_namespace, opt, to_jsonable
 from mucaslam.errors import MucaslamError, SelectorError
 from mucaslam.policy import PolicyConfig, PolicyKind, ranks
@@ -72,21 +72,13 @@ class SelectConfig:
         return self.stream_dir or self.output.with_name(self.output.stem + "_stream")
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def _metadata(config: SelectConfig, selector: Selector, model: Path) -> dict[str, Any]:
     return {
         "config": to_jsonable(config),
         "policy": {"name": config.policy_config.describe(), **to_jsonable(config.policy_config)},
         "model": {
             "path": str(model),
-            "sha256": _sha256(model) if model.is_file() else None,
+            "sha256": sha256_file(model) if model.is_file() else None,
             "preset": selector.meta.preset,
             "head": selector.meta.head,
             "backend": selector.backend.name,

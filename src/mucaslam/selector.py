@@ -17,7 +17,6 @@ from __future__ import annotations
 import enum
 import logging
 import math
-import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +25,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from mucaslam._threads import available_cores
 from mucaslam.config import opt
 from mucaslam.errors import MucaslamError, SelectorError
 from mucaslam.policy import Policy, PolicyConfig, make_policy
@@ -123,13 +123,6 @@ class SelectorConfig:
     threads: int | None = opt(None, "intra-op threads; default all cores this process may use")
     device: str = opt("auto", "torch backend device (auto, cpu, cuda); ONNX uses CUDA/TensorRT when present")
     stale_ms: float | None = opt(None, "treat a frame older than its frame set's stamp by more than this as missing")
-
-
-def available_cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
 
 
 def _open_backend(path: Path, meta: ModelMeta, config: SelectorConfig) -> ScoringBackend:
