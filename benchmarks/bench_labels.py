@@ -13,12 +13,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
 
+from mucaslam._threads import cpu_model
 from mucaslam.labels import Extractor, LabelConfig, Matcher
 from mucaslam.labels_run import ChunkJob, map_local, open_source, plan_chunks
 
@@ -52,16 +52,6 @@ def measure(dataset: Path, config: LabelConfig, frames_per_stream: int) -> dict[
         "mean_good": float(good[lab].mean()),
         "median_good": float(np.median(good[lab])),
     }
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def spread(dataset: Path, n_frames: int = 30, cell_px: int = 40) -> dict[str, dict[str, float]]:

@@ -53,16 +53,6 @@ def _cpu_s(pid: int) -> float | None:
         return None
 
 
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
 def _dataset(args: argparse.Namespace, work: Path) -> Path:
     if args.data is not None:
         return Path(args.data)
@@ -147,6 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--plot", type=Path, default=None, help="PNG of latency and memory over time")
     args = p.parse_args(argv)
 
+    from mucaslam._threads import cpu_model
     from mucaslam.ros.master import private_master, start_process, stop_process
 
     work = Path(tempfile.mkdtemp(prefix="soak_ros1_"))
@@ -269,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
         "node_cpu_percent": round(100 * (cpu[-1] - cpu[0]) / span_s, 1) if len(cpu) > 1 and span_s else None,
         "node_exit_code": node_rc,
         "machine": {
-            "cpu": _cpu_model(),
+            "cpu": cpu_model(),
             "cores": os.cpu_count(),
             "python": platform.python_version(),
             "load_before": [round(v, 2) for v in load_before],

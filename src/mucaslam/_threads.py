@@ -1,10 +1,12 @@
-"""CPU budget helpers: how many cores this process may use, and OpenCV's thread count for a block."""
+"""CPU helpers: the CPU model, how many cores this process may use, OpenCV's thread count for a block."""
 
 from __future__ import annotations
 
 import contextlib
 import os
+import platform
 from collections.abc import Iterator
+from pathlib import Path
 
 
 def available_cores() -> int:
@@ -29,3 +31,14 @@ def opencv_threads(n: int) -> Iterator[None]:
         yield
     finally:
         cv2.setNumThreads(previous)
+
+
+def cpu_model() -> str:
+    """The CPU's model name (benchmarks record it beside their numbers)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"

@@ -187,17 +187,11 @@ def time_interleaved(fns: Sequence[Callable[[], object]], repeats: int, warmup: 
 
 def machine_info(threads: int) -> dict[str, Any]:
     info: dict[str, Any] = {"platform": platform.platform(), "python": platform.python_version(), "threads": threads}
-    cpu = platform.processor()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
     import os
 
-    info.update(cpu_model=cpu, cores=os.cpu_count(), opencv=cv2.__version__, numpy=np.__version__)
+    from mucaslam._threads import cpu_model
+
+    info.update(cpu_model=cpu_model(), cores=os.cpu_count(), opencv=cv2.__version__, numpy=np.__version__)
     try:
         import torch
 
