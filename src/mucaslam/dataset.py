@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from mucaslam._io import atomic_path
 from mucaslam._threads import opencv_threads
 from mucaslam.config import opt, to_jsonable
-from mucaslam.errors import DatasetError
+from mucaslam.errors import DatasetError, LabelError
 from mucaslam.preprocess import PreprocessConfig, normalise, resize_frame
 from mucaslam.types import Dataset, Image
 
@@ -75,18 +75,13 @@ class FrameTable:
 
 def read_labels(path: Path) -> FrameTable:
     """Read ``labels.parquet``; unlabelled rows (``n_good`` null or < 0) are dropped and counted."""
-    import pyarrow.parquet as pq
+    from mucaslam.labels_io import read_labels_table
 
     path = Path(path)
-    if not path.exists():
-        raise DatasetError(f"labels file {path} does not exist; run `mucaslam label DATASET` first")
     try:
-        table = pq.read_table(path)
-    except Exception as err:
-        raise DatasetError(f"cannot read labels {path}: {err}") from err
-    missing = [c for c in ("sequence", "camera", "frame", "timestamp_ns", "n_good") if c not in table.column_names]
-    if missing:
-        raise DatasetError(f"{path} lacks label column(s) {missing}; columns are {table.column_names}")
+        table = read_labels_table(path, columns=("sequence", "camera", "frame", "timestamp_ns", "n_good"))
+    except LabelError as err:
+        raise DatasetError(str(err)) from err
     good_col = table.column("n_good")
     valid = np.asarray(good_col.is_valid().to_numpy(zero_copy_only=False), dtype=bool)
     n_good = np.asarray(good_col.fill_null(-1).to_numpy(zero_copy_only=False), dtype=np.int64)

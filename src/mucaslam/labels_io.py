@@ -128,14 +128,17 @@ def read_config_json(path: Path) -> dict[str, Any]:
     return data
 
 
-def read_labels_table(path: Path) -> pa.Table:
-    """The labels file as a pyarrow table (:data:`SCHEMA`, config in ``schema.metadata``)."""
+def read_labels_table(path: Path, columns: Seq[str] = COLUMNS) -> pa.Table:
+    """The labels file as a pyarrow table (:data:`SCHEMA`, config in ``schema.metadata``).
+
+    ``columns`` narrows what is required and read (training needs only the frame's identity and ``n_good``).
+    """
     pf = _open(path)
-    missing = [c for c in COLUMNS if c not in pf.schema_arrow.names]
+    missing = [c for c in columns if c not in pf.schema_arrow.names]
     if missing:
         raise LabelError(f"{path} lacks label column(s) {missing}; it was not written by 'mucaslam label'")
     try:
-        return pf.read(columns=list(COLUMNS))
+        return pf.read(columns=list(columns))
     except (OSError, pa.ArrowInvalid) as err:
         raise LabelError(f"{path} is corrupt ({err}); delete it and rerun 'mucaslam label'") from err
 
