@@ -13,6 +13,7 @@ from pathlib import Path
 
 from mucaslam.config import opt
 from mucaslam.errors import SynthError
+from mucaslam.synth.world import CLASSIC, WorldStyle
 
 
 class Preset(enum.Enum):
@@ -54,6 +55,7 @@ class SequenceSpec:
     start_s: float
     frames: int
     rooms_per_side: int
+    style: WorldStyle = CLASSIC
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,15 @@ _DEFAULTS = {
 }
 
 
+# The paper preset's texture, calibrated against the paper's label statistics (good features 0..~1000,
+# mean camera ~386, best camera ~691, threshold 350 mid-distribution; docs/synth.md "Calibration"): walls
+# are blank or rich one by one, the corridor sides alternate in anti-correlated runs, no room is dark but
+# some walls are in shadow, and rich panels carry an extra poster.
+PAPER_STYLE = WorldStyle(per_room=False, dark_rooms=0.0, blank_share=0.5, blank_richness=-0.0625, rich_richness=1.0,
+                         run_m=(6.0, 14.0), dim_share=0.12, dim_light=0.15, extra_posters=0)
+_STYLES = {Preset.PAPER: PAPER_STYLE, Preset.DEMO: CLASSIC, Preset.TEST: CLASSIC}
+
+
 def resolve(config: SynthConfig) -> Resolved:
     """Sequence specs and effect switches for ``config`` (deterministic in ``config.seed``)."""
     frames, rooms, starts, blur, rs = _DEFAULTS[config.preset]
@@ -84,10 +95,11 @@ def resolve(config: SynthConfig) -> Resolved:
     # the paper preset's seq3 leaves from the same corridor end as seq2 (another route through other
     # rooms), so even short renders overlap; demo's seq3 drives the building the other way round
     reverse3 = config.preset is not Preset.PAPER
+    style = _STYLES[config.preset]
     seqs = (
-        SequenceSpec("seq1", building_a, (0.0, 300.0), s + 1, False, starts[0], n, rooms),
-        SequenceSpec("seq2", building_b, (0.0, 0.0), s + 2, False, starts[1], n, rooms),
-        SequenceSpec("seq3", building_b, (0.0, 0.0), s + 3, reverse3, starts[2], n, rooms),
+        SequenceSpec("seq1", building_a, (0.0, 300.0), s + 1, False, starts[0], n, rooms, style),
+        SequenceSpec("seq2", building_b, (0.0, 0.0), s + 2, False, starts[1], n, rooms, style),
+        SequenceSpec("seq3", building_b, (0.0, 0.0), s + 3, reverse3, starts[2], n, rooms, style),
     )
     return Resolved(
         seqs,

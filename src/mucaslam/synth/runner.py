@@ -96,7 +96,7 @@ def render_task(job: Job, task: Task) -> int:
     if not todo:
         return 0
     renderer = _renderer(job, camera.width, camera.height)
-    renderer.set_world((spec.world_seed, spec.rooms_per_side, spec.origin), scene.world.triangles)
+    renderer.set_world((spec.world_seed, spec.rooms_per_side, spec.origin, spec.style), scene.world.triangles)
     noise = noise_bank(camera.width, camera.height, job.config.seed)
     T_bc = camera.pose
     todo_set = set(todo)

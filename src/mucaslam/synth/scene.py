@@ -67,7 +67,7 @@ def rig_rate(rig: Rig) -> float:
 @functools.cache
 def build_scene(spec: SequenceSpec, rate_hz: float) -> Scene:
     """World and drive for ``spec`` (cached: every worker builds the same one from the seeds)."""
-    world = build_world(spec.world_seed, spec.rooms_per_side, spec.origin)
+    world = build_world(spec.world_seed, spec.rooms_per_side, spec.origin, spec.style)
     duration = spec.start_s + spec.frames / rate_hz + 2.0
     rng = np.random.default_rng(spec.route_seed)
     route = plan_route(world, rng, min_length_m=duration * 1.0 + 30.0, reverse=spec.reverse)

@@ -9,6 +9,7 @@ robot's waypoints keep 1.2 m inside, so straight segments between waypoints neve
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -53,6 +54,32 @@ class Mover:
         s = (self.phase + self.speed * t) % (2 * length)
         f = (s if s < length else 2 * length - s) / length
         return (self.a[0] + f * (self.b[0] - self.a[0]), self.a[1] + f * (self.b[1] - self.a[1]))
+
+
+@dataclass(frozen=True)
+class WorldStyle:
+    """How texture and light are spread over a building (a preset-level setting).
+
+    ``per_room`` (the classic style of ``demo``/``test``): one richness per room, drawn from a Beta, and
+    ``dark_rooms`` of the rooms with the lights off. Otherwise every wall (and every ``run_m`` stretch of a
+    corridor side) is either blank (richness ``blank_richness``) or rich (``rich_richness``), blank with
+    probability ``blank_share``; the two corridor sides are anti-correlated, so a robot driving along a
+    blank stretch on one side usually has texture on the other. ``dim_share`` of the walls are in shadow
+    (radiance x ``dim_light``): dark corners for the cameras facing them, not for the whole rig.
+    """
+
+    per_room: bool = True
+    dark_rooms: float = 0.25
+    blank_share: float = 0.4
+    blank_richness: float = 0.0
+    rich_richness: float = 1.0
+    run_m: tuple[float, float] = (4.0, 9.0)
+    dim_share: float = 0.0
+    dim_light: float = 0.15
+    extra_posters: int = 0  # posters added to each rich panel (more corners on textured walls)
+
+
+CLASSIC = WorldStyle()
 
 
 @dataclass
@@ -119,17 +146,25 @@ class Mesh:
 
 
 def _panel_material(rng: np.random.Generator, richness: float) -> str:
-    """Draw a wall panel's material; ``richness`` in [0, 1] shifts weight from plain to textured."""
+    """Draw a wall panel's material; ``richness`` in [0, 1] shifts weight from plain to textured.
+
+    ``richness`` -1/16 leaves the textured materials no weight at all (a blank wall).
+    """
     poor = {"paint": 0.55, "dust": 0.15, "glass": 0.08, "window": 0.04}
     rich = {"brick": 0.10, "books": 0.10, "poster": 0.14, "tiles": 0.05, "door": 0.07}
     names = list(poor) + list(rich)
     w = np.array([p * (1.2 - richness) for p in poor.values()] + [p * (0.1 + 1.6 * richness) for p in rich.values()])
+    w = np.maximum(w, 0.0)
     return str(names[int(rng.choice(len(names), p=w / w.sum()))])
 
 
 def _wall_run(mesh: Mesh, rng: np.random.Generator, a: tuple[float, float], b: tuple[float, float], light: float,
-              richness: float, gaps: list[tuple[float, float]], frames: bool = True) -> None:
-    """Split the wall ``a -> b`` into panels of 1.5-4 m (skipping doorway ``gaps`` in metres along it)."""
+              richness: float | Callable[[float], float], gaps: list[tuple[float, float]], frames: bool = True,
+              extra_posters: int = 0) -> None:
+    """Split the wall ``a -> b`` into panels of 1.5-4 m (skipping doorway ``gaps`` in metres along it).
+
+    ``richness`` is one value for the whole wall or a function of the distance along it (corridor runs).
+    """
     length = math.dist(a, b)
     if length < 1e-6:
         return
@@ -161,21 +196,26 @@ def _wall_run(mesh: Mesh, rng: np.random.Generator, a: tuple[float, float], b: t
             if s1 - s - w < 1.0:
                 w = s1 - s
             p0, p1 = pts(s), pts(s + w)
-            kind = _panel_material(rng, richness)
+            r = richness(s + w / 2) if callable(richness) else richness
+            kind = _panel_material(rng, r)
             _panel(mesh, rng, kind, p0, p1, normal, light)
+            if extra_posters and r > 0.5 and w >= 1.0 and kind not in ("window", "books", "door"):
+                _panel(mesh, rng, "poster", p0, p1, normal, light, layer_gap=0.03, count=extra_posters)
             if rng.random() < 0.5:  # skirting board: a strong edge, few corners
                 mesh.wall(p0, p1, 0.0, 0.08, Tex.FRAME, light * 0.8, scale=0.5, offset=-0.01)
             s += w
 
 
 def _panel(mesh: Mesh, rng: np.random.Generator, kind: str, p0: tuple[float, float], p1: tuple[float, float],
-           normal: tuple[float, float], light: float) -> None:
+           normal: tuple[float, float], light: float, layer_gap: float = 0.0, count: int = 0) -> None:
+    """One panel; ``count > 0`` hangs only ``count`` posters on it (``layer_gap`` in front of earlier ones)."""
     def off(p: tuple[float, float], k: float) -> tuple[float, float]:
         return (p[0] + normal[0] * k, p[1] + normal[1] * k)
 
     base = {"dust": Tex.PAINT_DUST, "glass": Tex.GLASS, "brick": Tex.BRICK, "tiles": Tex.TILES}.get(kind, Tex.PAINT)
     scale = {"brick": 1.3, "tiles": 1.2}.get(kind, 2.0)
-    mesh.wall(p0, p1, 0.0, WALL_H, base, light, scale=scale)
+    if count == 0:
+        mesh.wall(p0, p1, 0.0, WALL_H, base, light, scale=scale)
     length = math.dist(p0, p1)
     mid = ((p0[0] + p1[0]) / 2, (p0[1] + p1[1]) / 2)
     d = ((p1[0] - p0[0]) / length, (p1[1] - p0[1]) / length)
@@ -188,12 +228,12 @@ def _panel(mesh: Mesh, rng: np.random.Generator, kind: str, p0: tuple[float, flo
         mesh.wall(off(along(mid, -w / 2), 0.01), off(along(mid, w / 2), 0.01), 0.6, 2.2, Tex.WINDOW,
                   float(rng.uniform(4.0, 8.0)), whole=True)
     elif kind == "poster":
-        for k in range(int(rng.integers(1, 3))):  # a second poster may overlap the first: hang it in front
+        for k in range(count or int(rng.integers(1, 3))):  # a second poster may overlap the first: in front
             w = float(rng.uniform(0.6, min(1.2, length - 0.2)))
             c = along(mid, float(rng.uniform(-(length - w) / 2, (length - w) / 2)))
             z0 = float(rng.uniform(0.25, 0.6))
             layer = Tex.POSTER0 + int(rng.integers(0, N_POSTERS))
-            gap = 0.01 + 0.008 * k
+            gap = 0.01 + 0.008 * k + layer_gap
             mesh.wall(off(along(c, -w / 2), gap), off(along(c, w / 2), gap), z0, z0 + w, layer, light, whole=True)
     elif kind == "books":
         depth = 0.35
@@ -231,8 +271,25 @@ def _clutter(mesh: Mesh, rng: np.random.Generator, room: Room, n: int) -> None:
             mesh.box(cx, cy, sx * 0.7, sy * 0.7, h * 0.8, Tex.BOX, room.light, z0=h)
 
 
-def _room_shell(mesh: Mesh, rng: np.random.Generator, room: Room, door_w: float) -> None:
+def _wall_look(style: WorldStyle, srng: np.random.Generator, richness: float, light: float) -> tuple[float, float]:
+    """Richness and radiance of one wall: the room's in the classic style, else blank/rich and maybe dim."""
+    if style.per_room:
+        return richness, light
+    blank = srng.random() < style.blank_share
+    dim = srng.random() < style.dim_share
+    return (style.blank_richness if blank else style.rich_richness), light * (style.dim_light if dim else 1.0)
+
+
+def _panel_rng(style: WorldStyle, rng: np.random.Generator, srng: np.random.Generator) -> np.random.Generator:
+    """The generator a wall's panels draw from: the world's own in the classic style, else one per wall, so
+    that the materials of one wall do not move the rooms and clutter drawn after it."""
+    return rng if style.per_room else np.random.default_rng(int(srng.integers(2**62)))
+
+
+def _room_shell(mesh: Mesh, rng: np.random.Generator, room: Room, door_w: float,
+                style: WorldStyle = CLASSIC, srng: np.random.Generator | None = None) -> None:
     richness = float(rng.beta(1.2, 1.5))
+    srng = srng if srng is not None else rng
     x0, y0, x1, y1 = room.x0, room.y0, room.x1, room.y1
     # walls are listed so that the room lies to their left (seen from inside)
     door_wall_y = room.door[1]
@@ -241,7 +298,9 @@ def _room_shell(mesh: Mesh, rng: np.random.Generator, room: Room, door_w: float)
         if abs(a[1] - b[1]) < 1e-9 and abs(a[1] - door_wall_y) < 1e-9:
             s = abs(room.door[0] - a[0])
             gaps = [(s - door_w / 2, s + door_w / 2)]
-        _wall_run(mesh, rng, a, b, room.light, richness, gaps)
+        wall_richness, wall_light = _wall_look(style, srng, richness, room.light)
+        _wall_run(mesh, _panel_rng(style, rng, srng), a, b, wall_light, wall_richness, gaps,
+                  extra_posters=style.extra_posters)
     floor_layer = Tex.FLOOR if rng.random() < 0.8 else Tex.TILES
     mesh.floor(x0, y0, x1, y1, 0.0, floor_layer, room.light * 0.9, scale=2.0 if floor_layer == Tex.FLOOR else 1.5)
     mesh.floor(x0, y0, x1, y1, WALL_H, Tex.CEILING, room.light * 0.7)
@@ -252,9 +311,29 @@ def _room_shell(mesh: Mesh, rng: np.random.Generator, room: Room, door_w: float)
     _clutter(mesh, rng, room, int(rng.integers(2, 9)))
 
 
-def build_world(seed: int, n_rooms_per_side: int = 4, origin: tuple[float, float] = (0.0, 0.0)) -> World:
-    """A corridor along +x with ``n_rooms_per_side`` rooms on each side and a hall at its far end."""
+def _corridor_runs(style: WorldStyle, srng: np.random.Generator, length: float) -> Callable[[float], float]:
+    """Richness along the corridor's -y side as a function of x - x_start: blank and rich runs alternate."""
+    edges, blank = [0.0], [bool(srng.random() < 0.5)]
+    while edges[-1] < length:
+        edges.append(edges[-1] + float(srng.uniform(*style.run_m)))
+        blank.append(not blank[-1] if srng.random() < 0.85 else blank[-1])
+    table = np.asarray(edges)
+
+    def richness(x: float) -> float:
+        k = int(np.searchsorted(table, x, side="right")) - 1
+        return style.blank_richness if blank[max(0, min(k, len(blank) - 1))] else style.rich_richness
+    return richness
+
+
+def build_world(seed: int, n_rooms_per_side: int = 4, origin: tuple[float, float] = (0.0, 0.0),
+                style: WorldStyle = CLASSIC) -> World:
+    """A corridor along +x with ``n_rooms_per_side`` rooms on each side and a hall at its far end.
+
+    ``style`` spreads texture and light (:class:`WorldStyle`); its own draws come from a second generator,
+    so the classic style's worlds do not depend on the other styles' knobs.
+    """
     rng = np.random.default_rng(seed)
+    srng = np.random.default_rng([seed, 7919])
     ox, oy = origin
     half = float(rng.uniform(1.0, 1.5))
     door_w = 1.2
@@ -266,32 +345,42 @@ def build_world(seed: int, n_rooms_per_side: int = 4, origin: tuple[float, float
         x = ox
         for _ in range(n_rooms_per_side):
             w, depth = float(rng.uniform(4.5, 7.0)), float(rng.uniform(4.5, 6.5))
-            lit = rng.random() > 0.25
+            lit = rng.random() > style.dark_rooms
             light = float(rng.uniform(0.8, 1.2)) if lit else float(rng.uniform(0.05, 0.15))
             door_x = float(rng.uniform(x + 1.4, x + w - 1.4))
             wall_y = oy + side * (half + 0.1)
             y_far = wall_y + side * depth
             room = Room(x, min(wall_y, y_far), x + w, max(wall_y, y_far), light, (door_x, wall_y), float(side))
             rooms.append(room)
-            _room_shell(mesh, rng, room, door_w)
+            _room_shell(mesh, rng, room, door_w, style, srng)
             gaps[side].append((door_x - ox - door_w / 2, door_x - ox + door_w / 2))
             x += w + WALL_GAP  # neighbouring rooms' walls must not be coplanar (z-fighting)
         corridor_end = max(corridor_end, x)
     length = corridor_end - ox
     corridor_light = float(rng.uniform(0.8, 1.1))
     # corridor walls: the +y wall seen from -y runs -x, so run it from the far end
-    _wall_run(mesh, rng, (ox, oy - half), (corridor_end, oy - half), corridor_light, float(rng.uniform(0.1, 0.5)),
-              gaps[-1], frames=False)
+    # the classic style draws the +y side's richness after the -y side's panels (keeps its worlds as they were)
+    runs = None if style.per_room else _corridor_runs(style, srng, length)
+    top = style.blank_richness + style.rich_richness
+    rich_minus: float | Callable[[float], float] = float(rng.uniform(0.1, 0.5))
+    if runs is not None:  # anti-correlated runs: where one side is blank, the other is (mostly) rich
+        rich_minus = runs
+    _wall_run(mesh, _panel_rng(style, rng, srng), (ox, oy - half), (corridor_end, oy - half), corridor_light,
+              rich_minus, gaps[-1], frames=False, extra_posters=style.extra_posters)
     rev = [(length - g1, length - g0) for g0, g1 in gaps[1]]
-    _wall_run(mesh, rng, (corridor_end, oy + half), (ox, oy + half), corridor_light, float(rng.uniform(0.1, 0.5)), rev,
-              frames=False)
+    rich_plus: float | Callable[[float], float] = float(rng.uniform(0.1, 0.5))
+    if runs is not None:
+        def rich_plus(s: float) -> float:  # this wall runs from the far end back
+            return top - runs(length - s)
+    _wall_run(mesh, _panel_rng(style, rng, srng), (corridor_end, oy + half), (ox, oy + half), corridor_light,
+              rich_plus, rev, frames=False, extra_posters=style.extra_posters)
     mesh.wall((ox, oy + half), (ox, oy - half), 0.0, WALL_H, Tex.PAINT_DUST, corridor_light)
     mesh.floor(ox, oy - half, corridor_end, oy + half, 0.0, Tex.FLOOR, corridor_light * 0.9)
     mesh.floor(ox, oy - half, corridor_end, oy + half, WALL_H, Tex.CEILING, corridor_light * 0.7)
     hw, hd = float(rng.uniform(9.0, 12.0)), float(rng.uniform(9.0, 12.0))
     hall = Room(corridor_end, oy - hd / 2, corridor_end + hw, oy + hd / 2, float(rng.uniform(0.9, 1.3)),
                 (corridor_end, oy), 0.0)
-    _hall_shell(mesh, rng, hall, half)
+    _hall_shell(mesh, rng, hall, half, style, srng)
     movers = [
         Mover((ox + 1.0, oy + s * (half - 0.35)), (corridor_end - 1.0, oy + s * (half - 0.35)),
               float(rng.uniform(0.7, 1.3)), float(rng.uniform(0, 50)), corridor_light)
@@ -303,16 +392,19 @@ def build_world(seed: int, n_rooms_per_side: int = 4, origin: tuple[float, float
     return World(mesh.array(), rooms, (ox, corridor_end, half), hall, movers)
 
 
-def _hall_shell(mesh: Mesh, rng: np.random.Generator, hall: Room, corridor_half: float) -> None:
+def _hall_shell(mesh: Mesh, rng: np.random.Generator, hall: Room, corridor_half: float,
+                style: WorldStyle = CLASSIC, srng: np.random.Generator | None = None) -> None:
     x0, y0, x1, y1 = hall.x0, hall.y0, hall.x1, hall.y1
     richness = float(rng.uniform(0.3, 0.9))
+    srng = srng if srng is not None else rng
     oy = hall.door[1]
-    # the wall at x0 has the corridor opening
-    _wall_run(mesh, rng, (x0, y0), (x1, y0), hall.light, richness, [])
-    _wall_run(mesh, rng, (x1, y0), (x1, y1), hall.light, richness, [])
-    _wall_run(mesh, rng, (x1, y1), (x0, y1), hall.light, richness, [])
     opening = (y1 - (oy + corridor_half), y1 - (oy - corridor_half))
-    _wall_run(mesh, rng, (x0, y1), (x0, y0), hall.light, richness, [opening])
+    # the wall at x0 has the corridor opening
+    for a, b, gaps in (((x0, y0), (x1, y0), []), ((x1, y0), (x1, y1), []), ((x1, y1), (x0, y1), []),
+                       ((x0, y1), (x0, y0), [opening])):
+        wall_richness, wall_light = _wall_look(style, srng, richness, hall.light)
+        _wall_run(mesh, _panel_rng(style, rng, srng), a, b, wall_light, wall_richness, gaps,
+                  extra_posters=style.extra_posters)
     mesh.floor(x0, y0, x1, y1, 0.0, Tex.FLOOR, hall.light * 0.9)
     mesh.floor(x0, y0, x1, y1, WALL_H, Tex.CEILING, hall.light * 0.7)
     for _ in range(int(rng.integers(3, 7))):  # pillars and crates inside the route's loop
