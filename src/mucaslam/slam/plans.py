@@ -33,6 +33,33 @@ def _scores_to_plan(scores: NDArray[np.float64], cameras: Seq[str], policy: Poli
     return plan
 
 
+def with_standby(
+    plan: Seq[tuple[str, ...]], scores: NDArray[np.float64], cameras: Seq[str], standby: int, hold: int
+) -> list[tuple[str, ...]]:
+    """Append ``standby`` warm-standby cameras to each plan entry: the best-scored cameras not chosen.
+
+    A standby camera's SLAM instance is fed (it keeps a live map) but its result is used only when the
+    chosen camera does not track. Standby picks are kept for at least ``hold`` frame sets unless they
+    become the chosen camera, so the standby instances are not fed in flickering bursts.
+    """
+    if standby <= 0:
+        return list(plan)
+    out: list[tuple[str, ...]] = []
+    current: list[str] = []
+    since = 0
+    for t, chosen in enumerate(plan):
+        ranked = [cameras[j] for j in np.argsort(-np.nan_to_num(scores[t], nan=-np.inf), kind="stable")
+                  if not np.isnan(scores[t, j]) and cameras[j] not in chosen]
+        kept = [c for c in current if c not in chosen]
+        if since >= hold or len(kept) < min(standby, len(ranked)):
+            current, since = ranked[:standby], 0
+        else:
+            current = kept
+        since += 1
+        out.append(tuple(chosen) + tuple(current))
+    return out
+
+
 def oracle_scores(labels: Path, sequence: str, framesets: Seq[FrameSet], cameras: Seq[str]) -> NDArray[np.float64]:
     """``(T, C)`` true ``n_good`` of each frame set's frames (NaN: missing or unlabelled)."""
     from mucaslam.labels_io import read_labels
@@ -99,27 +126,38 @@ def model_scores(model: Path, framesets: Seq[FrameSet], cameras: Seq[str]) -> ND
 def stream_plan(
     config: SlamConfig, policy: PolicyConfig, dataset: Dataset, sequence: Sequence, framesets: Seq[FrameSet]
 ) -> list[tuple[str, ...]]:
-    """Cameras to feed at each frame set, best first."""
+    """Cameras to feed at each frame set, best first, then ``config.standby`` warm-standby cameras."""
+    plan, scores = _policy_plan(config, policy, dataset, sequence, framesets)
+    if config.standby > 0 and scores is not None:
+        return with_standby(plan, scores, list(sequence.rig.names), config.standby, config.standby_hold)
+    return plan
+
+
+def _policy_plan(
+    config: SlamConfig, policy: PolicyConfig, dataset: Dataset, sequence: Sequence, framesets: Seq[FrameSet]
+) -> tuple[list[tuple[str, ...]], NDArray[np.float64] | None]:
     cameras = list(sequence.rig.names)
     if config.stream == "all":
-        return [tuple(cameras)] * len(framesets)
+        return [tuple(cameras)] * len(framesets), None
     if config.stream in cameras:
-        return [(config.stream,)] * len(framesets)
+        return [(config.stream,)] * len(framesets), None
     if config.stream == "oracle":
         labels = config.labels or (Path(dataset.root) / "labels.parquet" if dataset.root else None)
         if labels is None:
             raise SlamError("oracle stream needs --labels (the dataset has no root folder)")
-        return _scores_to_plan(oracle_scores(labels, sequence.name, framesets, cameras), cameras, policy)
+        scores = oracle_scores(labels, sequence.name, framesets, cameras)
+        return _scores_to_plan(scores, cameras, policy), scores
     if config.stream == "selected":
         if config.choices is not None:
             scores, chosen = choice_scores(config.choices, sequence.name, framesets, cameras)
             if config.rescore:
-                return _scores_to_plan(scores, cameras, policy)
+                return _scores_to_plan(scores, cameras, policy), scores
             return [
                 tuple(sorted((cameras[j] for j in np.flatnonzero(row)), key=lambda c: -scores[t, cameras.index(c)]))
                 for t, row in enumerate(chosen)
-            ]
+            ], scores
         if config.model is not None:
-            return _scores_to_plan(model_scores(config.model, framesets, cameras), cameras, policy)
+            scores = model_scores(config.model, framesets, cameras)
+            return _scores_to_plan(scores, cameras, policy), scores
         raise SlamError("selected stream needs --choices choices.parquet (from 'mucaslam select') or --model MODEL")
     raise SlamError(f"unknown stream {config.stream!r}; use one of {cameras} or {list(SPECIAL_STREAMS)}")

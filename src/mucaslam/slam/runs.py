@@ -75,6 +75,8 @@ class SlamConfig:
     lost_reset_frames: int | None = opt(
         10, "reset an instance's map after this many RECENTLY_LOST frames in a row (none: ORB-SLAM3's 5 s)"
     )
+    standby: int = opt(0, "selected/oracle: also feed this many next-best cameras (warm standby SLAM instances)")
+    standby_hold: int = opt(20, "keep a standby camera at least this many frame sets")
 
 
 @dataclass(frozen=True)
@@ -97,14 +99,17 @@ def stream_label(config: SlamConfig, policy: PolicyConfig) -> str:
             label = "selected" if not config.rescore else f"selected-{policy.policy.value}"
     elif config.stream == "oracle" and policy.policy.value != "argmax":
         label = f"oracle-{policy.policy.value}"
-    switching = config.stream in ("selected", "oracle") and config.switching is Switching.SINGLE
-    return f"{label}-single" if switching else label
+    switched = config.stream in ("selected", "oracle")
+    if switched and config.standby > 0:
+        label = f"{label}-standby{config.standby}"
+    return f"{label}-single" if switched and config.switching is Switching.SINGLE else label
 
 
 def relevant(config: SlamConfig, policy: PolicyConfig) -> tuple[SlamConfig, PolicyConfig | None]:
     """The config with options that cannot change this stream's result cleared (so reruns are skipped)."""
     if config.stream not in ("selected", "oracle"):
-        return dataclasses.replace(config, choices=None, rescore=False, model=None, labels=None), None
+        return dataclasses.replace(config, choices=None, rescore=False, model=None, labels=None, standby=0,
+                                   standby_hold=20), None
     if config.stream == "oracle":
         return dataclasses.replace(config, choices=None, rescore=False, model=None), policy
     uses_policy = config.choices is None or config.rescore
