@@ -1,6 +1,7 @@
 """Quick label statistics of a synth preset without rendering whole sequences (docs/synth.md "Calibration").
 
     .venv/bin/python scripts/synth_calibrate.py --preset paper --frames 800 --every 40 [--sequences seq1]
+    .venv/bin/python scripts/synth_calibrate.py --labels data/paper2/labels.parquet   # same numbers from labels
 
 Renders frame pairs ``(i, i+1)`` every ``--every`` frames for every camera into a scratch folder (with the
 auto-exposure history the full render has, so the pixels are the full render's), counts good features with
@@ -24,6 +25,29 @@ from mucaslam.synth.runner import Job, Task, _frame_path, render_task
 from mucaslam.synth.scene import build_scene, rig_rate
 
 
+def stats(name: str, table: np.ndarray, threshold: int) -> str:
+    """One line of statistics of a ``(T, C)`` table of good-feature counts (NaN: unlabelled)."""
+    best = np.nanmax(table, axis=1)
+    return (f"{name}: median {np.nanmedian(table):.0f}, >= {threshold}: {np.nanmean(table >= threshold):.0%}, "
+            f"mean camera {np.nanmean(table):.0f}, best camera median {np.nanmedian(best):.0f} "
+            f"(>= {threshold} at {np.mean(best >= threshold):.0%} of frame sets), "
+            f"< 100: {np.nanmean(table < 100):.0%}")
+
+
+def from_labels(path: Path, threshold: int) -> None:
+    from mucaslam.labels_io import read_labels
+
+    df = read_labels(path)
+    df = df[df["n_good"] >= 0]
+    for seq, part in df.groupby("sequence"):
+        table = part.pivot_table(index="frame", columns="camera", values="n_good").to_numpy(dtype=float)
+        print(stats(str(seq), table, threshold))
+        print("  per camera mean:", np.nanmean(table, axis=0).round().astype(int).tolist())
+    table = df["n_good"].to_numpy(dtype=float)
+    print(f"all: median {np.median(table):.0f}, >= {threshold}: {np.mean(table >= threshold):.0%}, mean "
+          f"{table.mean():.0f}, p5/p25/p75/p95 {np.percentile(table, [5, 25, 75, 95]).round().astype(int).tolist()}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--preset", default="paper")
@@ -31,7 +55,11 @@ def main() -> None:
     ap.add_argument("--every", type=int, default=40)
     ap.add_argument("--sequences", nargs="*", default=None)
     ap.add_argument("--threshold", type=int, default=350)
+    ap.add_argument("--labels", type=Path, default=None, help="summarise this labels.parquet instead of rendering")
     args = ap.parse_args()
+    if args.labels is not None:
+        from_labels(args.labels, args.threshold)
+        return
     os.environ.setdefault("LP_NUM_THREADS", "1")
     with tempfile.TemporaryDirectory() as tmp:
         config = SynthConfig(out=Path(tmp), preset=Preset(args.preset), frames=args.frames, progress=False)
@@ -48,12 +76,9 @@ def main() -> None:
                     render_task(job, Task(si, ci, i, i + 2))
                     imgs = [cv2.imread(str(_frame_path(Path(tmp), spec.name, cam.name, scene.timestamp(j))), 0)
                             for j in (i, i + 1)]
-                    table[k, ci] = count_good(imgs[0], imgs[1])[0]
-            best = table.max(1)
+                    table[k, ci] = count_good(imgs[0], imgs[1])[2]  # (keypoints, matches, good)
             allc += table.ravel().tolist()
-            print(f"{spec.name}: median {np.median(table):.0f}, >= {args.threshold}: "
-                  f"{np.mean(table >= args.threshold):.0%}, mean camera {table.mean():.0f}, best camera median "
-                  f"{np.median(best):.0f} (>= {args.threshold} at {np.mean(best >= args.threshold):.0%} of frame sets)")
+            print(stats(spec.name, table.astype(float), args.threshold))
             print("  per camera mean:", table.mean(0).round().astype(int).tolist())
             print("  rows (frame: cams):", "; ".join(f"{i}:{'/'.join(map(str, r))}" for i, r in
                                                     zip(range(0, spec.frames - 1, args.every), table, strict=True)))
