@@ -281,8 +281,7 @@ def run(config: BenchConfig) -> list[Timing]:
     ]
     with tempfile.TemporaryDirectory(prefix="mucaslam-bench-") as tmp:
         for name, sel in _selectors(config, Path(tmp), threads):
-            size = sel.meta.input
-            methods.append((name, partial(sel.score_images, cur), f"{size.width}x{size.height} {size.color.value}"))
+            methods.append((name, partial(sel.score_images, cur), sel.meta.input_note))
         timed = time_interleaved([fn for _, fn, _ in methods], config.repeats, config.warmup)
     results = [(name, med, p90, note) for (name, _, note), (med, p90) in zip(methods, timed, strict=True)]
     results[0] = (*results[0][:3], f"good features {orb.last_good}")

@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("mucaslam.synth.cli", "render a synthetic multi-camera dataset with ground truth"),
     "label": ("mucaslam.labels_cli", "count good ORB features per frame (the training labels)"),
     "train": ("mucaslam.train", "train a frame-quality network"),
+    "train-features": ("mucaslam.train_features", "fit the fast features-mlp selector (the shipped default)"),
     "evaluate": ("mucaslam.evaluate", "Table I metrics and switch-to-best on a validation sequence"),
     "export": ("mucaslam.export", "export a model to ONNX and check it against PyTorch"),
     "select": ("mucaslam.select_cli", "score every camera and choose the best per frame set"),

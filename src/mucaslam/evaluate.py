@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -31,7 +32,7 @@ from mucaslam.metrics import binary_metrics, roc_auc, spearman
 from mucaslam.model import FrameQualityNet, load_model, score_threshold, scores
 from mucaslam.preprocess import PreprocessConfig, normalise, resize_frame
 from mucaslam.switching import SwitchStats, switch_stats, switch_to_best
-from mucaslam.types import Dataset
+from mucaslam.types import Dataset, Image
 
 log = logging.getLogger(__name__)
 
@@ -55,28 +56,70 @@ class EvaluateConfig:
     overwrite: bool = opt(False, "recompute even if results with the same inputs exist")
 
 
+@dataclass(frozen=True)
+class NetworkScorer:
+    """How ``evaluate`` scores frames with one model: per-frame preparation (run in the decoding threads),
+    then one call per batch of prepared frames -> ``(B,)`` scores; plus what the report says about it."""
+
+    preset: str
+    input_note: str
+    threshold: float
+    score_threshold: float
+    prepare: Callable[[Image], NDArray[Any]]
+    run_batch: Callable[[NDArray[Any]], NDArray[np.float64]]
+
+
+def image_net_scorer(model: FrameQualityNet, device: torch.device) -> NetworkScorer:
+    """An image network (``mucaslam train``): resize in the threads, normalise + forward per batch."""
+    pre: PreprocessConfig = model.config.preprocess
+
+    def run_batch(batch: NDArray[Any]) -> NDArray[np.float64]:
+        with torch.no_grad():
+            x = torch.from_numpy(normalise(batch, pre)).to(device)
+            return np.asarray(scores(model(x)).float().cpu().numpy(), dtype=np.float64)
+
+    cfg = model.config
+    return NetworkScorer(cfg.preset, f"{cfg.width}x{cfg.height} {cfg.color.value}", cfg.threshold,
+                         score_threshold(cfg), lambda img: resize_frame(img, pre), run_batch)
+
+
+def feature_net_scorer(weights: Path) -> NetworkScorer:
+    """A ``features-mlp`` model (``mucaslam train-features``): measure in the threads, MLP per batch."""
+    from mucaslam.feature_model import load
+    from mucaslam.frame_features import frame_features
+    from mucaslam.selector import read_meta
+
+    net, features = load(weights)
+    meta = read_meta(weights)
+
+    def run_batch(batch: NDArray[Any]) -> NDArray[np.float64]:
+        with torch.inference_mode():
+            return np.asarray(net(torch.from_numpy(batch)).numpy(), dtype=np.float64)
+
+    return NetworkScorer(meta.preset, meta.input_note, meta.threshold, meta.score_threshold,
+                         lambda img: frame_features(img, features), run_batch)
+
+
 def score_frames(
-    model: FrameQualityNet, dataset: Dataset, table: FrameTable, cfg: EvaluateConfig, device: torch.device
+    scorer: NetworkScorer, dataset: Dataset, table: FrameTable, cfg: EvaluateConfig
 ) -> dict[str, NDArray[np.float64]]:
     """``(N,)`` scores of every table row for each of :data:`METHODS`; each frame is decoded once."""
     from tqdm import tqdm
 
-    pre: PreprocessConfig = model.config.preprocess
     load = frame_loader(dataset, table)
 
-    def work(i: int) -> tuple[NDArray[np.uint8], float, float]:
+    def work(i: int) -> tuple[NDArray[Any], float, float]:
         img = load(i)
         fast_score = fast_count(img, cfg.cheap_width, cfg.fast_threshold)
-        return resize_frame(img, pre), fast_score, gradient_energy(img, cfg.cheap_width)
+        return scorer.prepare(img), fast_score, gradient_energy(img, cfg.cheap_width)
 
-    net, fast, grad = [], [], []
-    pending: list[NDArray[np.uint8]] = []
+    net: list[NDArray[np.float64]] = []
+    fast, grad = [], []
+    pending: list[NDArray[Any]] = []
 
     def flush() -> None:
         if pending:
-            with torch.no_grad():
-                x = torch.from_numpy(normalise(np.stack(pending), pre)).to(device)
-                net.append(scores(model(x)).float().cpu().numpy())
+            net.append(scorer.run_batch(np.stack(pending)))
             pending.clear()
 
     with opencv_threads(1), ThreadPoolExecutor(max(1, cfg.workers)) as pool:
@@ -170,25 +213,29 @@ def run(config: EvaluateConfig) -> Path:
     if result_path.exists() and not config.overwrite and json.loads(result_path.read_text()).get("key") == key:
         log.info("evaluation already done in %s: skipping", out)
         return out
-    device = resolve_device(config.device)
-    model = load_model(weights if weights.exists() else model_path, device).to(device)
-    mcfg = model.config
-    threshold = float(training.get("threshold", mcfg.threshold))
+    from mucaslam.feature_model import is_feature_model
+
+    if weights.suffix == ".safetensors" and weights.with_suffix(".json").exists() and is_feature_model(
+            read_sidecar(weights)):
+        scorer = feature_net_scorer(weights)
+    else:
+        device = resolve_device(config.device)
+        scorer = image_net_scorer(load_model(weights if weights.exists() else model_path, device).to(device), device)
+    threshold = float(training.get("threshold", scorer.threshold))
     table = read_labels(labels_path).only(sequences)
     if config.frame_stride > 1:
         table = table.take(table.frame % config.frame_stride == 0)
     if len(table) == 0:
         raise EvaluateError(f"no labelled frames in sequences {list(sequences)}")
     dataset = open_dataset(Path(data))
-    values = score_frames(model, dataset, table, config, device)
+    values = score_frames(scorer, dataset, table, config)
     _write_frame_scores(out / "frame_scores.parquet", table, values, key)
     labels = table.n_good >= threshold
     result: dict[str, Any] = {
-        "key": key, "model": str(weights), "preset": mcfg.preset,
-        "input": f"{mcfg.width}x{mcfg.height} {mcfg.color.value}",
+        "key": key, "model": str(weights), "preset": scorer.preset, "input": scorer.input_note,
         "threshold": threshold, "sequences": list(sequences), "frames": len(table), "training": training,
         "frame_stride": config.frame_stride,
-        "table1": table_one(table, values["network"], threshold, score_threshold(mcfg)),
+        "table1": table_one(table, values["network"], threshold, scorer.score_threshold),
         "ranking": {m: {"spearman": spearman(values[m], table.n_good), "roc_auc": roc_auc(labels, values[m])}
                     for m in METHODS},
         "switch": {},
@@ -203,7 +250,7 @@ def run(config: EvaluateConfig) -> Path:
         for m in METHODS:
             per_method[m] = switch_stats(switch_to_best(grid[m], present), grid["n_good"], present, ts, cams)
         result["switch"][seq_name] = {m: asdict(s) for m, s in per_method.items()}
-        title = f"{seq_name}: good features per camera, mean and switch-to-best ({mcfg.preset})"
+        title = f"{seq_name}: good features per camera, mean and switch-to-best ({scorer.preset})"
         plots.append(plot_switch(out / f"switch_{seq_name}.png", ts, cams, grid["n_good"], present, chosen_net, title))
     plots.append(plot_roc(out / "roc.png", labels, {m: values[m] for m in METHODS}))
     result["verdict"] = verdict(result)

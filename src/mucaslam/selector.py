@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from mucaslam._threads import available_cores
 from mucaslam.config import opt
 from mucaslam.errors import MucaslamError, SelectorError
+from mucaslam.frame_features import FeatureConfig, batch_features, features_from_jsonable, is_features_input
 from mucaslam.policy import Policy, PolicyConfig, make_policy
 from mucaslam.preprocess import PreprocessConfig, input_from_jsonable, preprocess, read_sidecar
 from mucaslam.types import Choice, FrameRef, FrameSet, Image, Score
@@ -52,7 +53,7 @@ class ModelMeta:
     """What the selector needs from a model's JSON sidecar (written by ``mucaslam.model.sidecar``)."""
 
     preset: str
-    input: PreprocessConfig
+    input: PreprocessConfig | FeatureConfig  # an image network's input, or the measurements of features-mlp
     head: str = "classify"  # "classify": score = P(good); "regress": score = predicted log1p(n_good)
     threshold: float = 350.0  # good-feature count splitting good from bad frames
     score_threshold: float = 0.5  # the score at which a frame counts as good
@@ -60,8 +61,17 @@ class ModelMeta:
 
     @property
     def input_size(self) -> tuple[int, int]:
-        """``(W, H)`` the frames are resized to."""
+        """``(W, H)`` the frames are resized to (for features-mlp: its finest measurement level)."""
+        if isinstance(self.input, FeatureConfig):
+            return (self.input.width, self.input.width * 3 // 4)
         return (self.input.width, self.input.height)
+
+    @property
+    def input_note(self) -> str:
+        """What the model looks at, for tables: ``128x96 grey`` or ``features of a 320 px grey pyramid``."""
+        if isinstance(self.input, FeatureConfig):
+            return f"features of a {self.input.width} px grey pyramid"
+        return f"{self.input.width}x{self.input.height} {self.input.color.value}"
 
     def probability(self, score: float) -> float | None:
         """``P(good)`` where the head gives one; a count head has none."""
@@ -78,7 +88,8 @@ class ModelMeta:
             default_cut = 0.5 if head == "classify" else math.log1p(threshold)
             return cls(
                 preset=str(data["preset"]),
-                input=input_from_jsonable(data["input"]),
+                input=(features_from_jsonable(data["input"]) if is_features_input(data["input"])
+                       else input_from_jsonable(data["input"])),
                 head=head,
                 threshold=threshold,
                 score_threshold=float(data.get("score_threshold", default_cut)),
@@ -108,7 +119,7 @@ def read_meta(model_path: Path) -> ModelMeta:
 
 
 class ScoringBackend(Protocol):
-    """Runs the network: ``(B, C, H, W)`` float32 -> ``(B,)`` scores."""
+    """Runs the network: ``(B, C, H, W)`` images (or ``(B, F)`` measurements) float32 -> ``(B,)`` scores."""
 
     name: str
 
@@ -208,7 +219,8 @@ class Selector:
         """``N`` images -> ``(N,)`` scores, in one network batch (empty input -> empty output)."""
         if not images:
             return np.zeros(0, dtype=np.float32)
-        batch = preprocess(images, self.meta.input)
+        cfg = self.meta.input
+        batch = batch_features(images, cfg) if isinstance(cfg, FeatureConfig) else preprocess(images, cfg)
         try:
             out = np.asarray(self.backend.run(batch), dtype=np.float32).reshape(-1)
         except MucaslamError:

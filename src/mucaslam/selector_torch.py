@@ -45,6 +45,15 @@ class TorchBackend:
 
     @classmethod
     def from_file(cls, path: Path, meta: ModelMeta, *, threads: int = 1, device: str = "auto") -> TorchBackend:
+        from mucaslam.frame_features import FeatureConfig
+
+        if isinstance(meta.input, FeatureConfig):
+            from mucaslam.feature_model import load
+
+            feature_net, features = load(Path(path))
+            if features != meta.input:
+                raise SelectorError(f"{path}: the sidecar's features {meta.input} differ from the weights' {features}")
+            return cls(feature_net, threads=threads, device=device)
         net = load_model(Path(path))
         if net.config.preprocess != meta.input:
             raise SelectorError(

@@ -1,0 +1,136 @@
+"""``features-mlp``: a small MLP from :mod:`mucaslam.frame_features` measurements to ``log1p(n_good)``.
+
+The standardisation of the inputs is part of the network (buffers ``mean`` / ``std``), so the ONNX graph
+takes the raw ``(B, F)`` measurements and gives ``(B,)`` scores; nothing about the training data has to
+travel beside it. Weights: safetensors + JSON sidecar (``preset``, ``head = regress``, ``threshold``,
+``input = {"kind": "features", ...}``, ``architecture``, ``training``), loaded with ``strict=True``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from mucaslam.config import to_jsonable
+from mucaslam.errors import ModelError
+from mucaslam.frame_features import FeatureConfig, feature_names, features_from_jsonable, features_to_jsonable
+
+PRESET = "features-mlp"
+SIDECAR_FORMAT = "mucaslam-model/1"
+
+
+class FeatureNet(nn.Module):
+    """``(B, F)`` float32 measurements -> ``(B,)`` predicted ``log1p(n_good)``."""
+
+    mean: torch.Tensor
+    std: torch.Tensor
+
+    def __init__(self, n_features: int, hidden: Sequence[int] = (32, 32)) -> None:
+        super().__init__()
+        if n_features < 1 or not hidden or min(hidden) < 1:
+            raise ModelError(f"FeatureNet needs >= 1 feature and hidden sizes >= 1, got {n_features}, {hidden}")
+        self.register_buffer("mean", torch.zeros(n_features))
+        self.register_buffer("std", torch.ones(n_features))
+        layers: list[nn.Module] = []
+        width = n_features
+        for h in hidden:
+            layers += [nn.Linear(width, h), nn.ReLU()]
+            width = h
+        layers.append(nn.Linear(width, 1))
+        self.body = nn.Sequential(*layers)
+        self.n_features = n_features
+        self.hidden = tuple(int(h) for h in hidden)
+
+    def set_standardisation(self, mean: torch.Tensor, std: torch.Tensor) -> None:
+        """Input statistics of the training set; constant features get std 1 (they carry nothing)."""
+        self.mean.copy_(mean)
+        self.std.copy_(torch.where(std > 1e-6, std, torch.ones_like(std)))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out: torch.Tensor = self.body((x - self.mean) / self.std)
+        return out[:, 0]
+
+
+def sidecar(
+    net: FeatureNet, features: FeatureConfig, threshold: float, training: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
+    """The JSON beside ``model.safetensors`` / ``model.onnx``; what :class:`mucaslam.selector.ModelMeta` reads."""
+    return {
+        "format": SIDECAR_FORMAT,
+        "preset": PRESET,
+        "head": "regress",
+        "score": "predicted log1p(n_good)",
+        "score_threshold": math.log1p(threshold),
+        "threshold": threshold,
+        "input": features_to_jsonable(features),
+        "architecture": {"n_features": net.n_features, "hidden": list(net.hidden)},
+        "training": to_jsonable(dict(training or {})),
+    }
+
+
+def save(net: FeatureNet, path: Path, features: FeatureConfig, threshold: float,
+         training: Mapping[str, Any] | None = None) -> Path:
+    """Write ``path`` (.safetensors) and its sidecar atomically; returns the weights path."""
+    from safetensors.torch import save_file
+
+    from mucaslam._io import atomic_path, write_text_atomic
+
+    path = Path(path).with_suffix(".safetensors")
+    state = {k: v.detach().cpu().contiguous() for k, v in net.state_dict().items()}
+    with atomic_path(path) as tmp:
+        save_file(state, str(tmp), metadata={"format": SIDECAR_FORMAT, "preset": PRESET})
+    write_text_atomic(path.with_suffix(".json"),
+                      json.dumps(sidecar(net, features, threshold, training), indent=2, sort_keys=True))
+    return path
+
+
+def is_feature_model(sidecar_data: Mapping[str, Any]) -> bool:
+    return sidecar_data.get("preset") == PRESET
+
+
+def load(path: Path) -> tuple[FeatureNet, FeatureConfig]:
+    """A saved :class:`FeatureNet` in eval mode and the measurements it expects."""
+    from safetensors.torch import load_file
+
+    from mucaslam.preprocess import read_sidecar
+
+    path = Path(path)
+    if path.is_dir():
+        path = path / "model.safetensors"
+    if path.suffix != ".safetensors" or not path.exists():
+        raise ModelError(f"{path}: a features-mlp model is a .safetensors file with its .json sidecar")
+    meta = read_sidecar(path)
+    if not is_feature_model(meta):
+        raise ModelError(f"{path} is a {meta.get('preset')!r} model, not {PRESET}")
+    features = features_from_jsonable(meta["input"])
+    arch = meta.get("architecture", {})
+    net = FeatureNet(int(arch.get("n_features", len(feature_names(features)))), tuple(arch.get("hidden", (32, 32))))
+    if net.n_features != len(feature_names(features)):
+        raise ModelError(f"{path}: architecture takes {net.n_features} features, the input names "
+                         f"{len(feature_names(features))}; the sidecar is inconsistent, retrain")
+    try:
+        net.load_state_dict(load_file(str(path)), strict=True)
+    except RuntimeError as err:
+        raise ModelError(f"{path}: weights do not fit the sidecar's architecture {arch}: {err}") from err
+    return net.eval(), features
+
+
+def export_onnx(net: FeatureNet, path: Path, opset: int = 17) -> Path:
+    """ONNX graph ``features (B, F) -> score (B,)`` with a dynamic batch axis, written atomically."""
+    import warnings
+
+    from mucaslam._io import atomic_path
+
+    dummy = torch.zeros((2, net.n_features), dtype=torch.float32)
+    with atomic_path(path) as tmp, warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        torch.onnx.export(net.eval(), (dummy,), str(tmp), dynamo=False, opset_version=opset,
+                          input_names=["features"], output_names=["score"],
+                          dynamic_axes={"features": {0: "batch"}, "score": {0: "batch"}})
+    return path

@@ -1,0 +1,379 @@
+"""``mucaslam train-features DATA``: fit the ``features-mlp`` selector (measurements -> log1p(n_good)).
+
+Two steps, both resumable:
+
+1. Measure every labelled frame with :func:`mucaslam.frame_features.frame_features` (decode once, ~3 ms a
+   frame), cached per sequence in ``<out>/features/<sequence>.npz`` under a key of the feature config and
+   the sequence's labels; an interrupted run keeps the sequences already measured.
+2. Train :class:`mucaslam.feature_model.FeatureNet` with a visible loop: mini-batches of whole frame sets,
+   loss = Huber on ``log1p(n_good)`` + ``rank_weight`` x a pairwise logistic loss between the cameras of
+   one frame set (the selector ranks cameras; a count error that keeps the order costs nothing there).
+   Adam, cosine learning rate (:func:`learning_rate`, pure), fixed seed; ``checkpoints/last.pt`` holds
+   model, optimizer, epoch, step and config. The final epoch is kept (no selection on the validation set).
+
+Writes ``model.safetensors`` + ``model.json`` (sidecar with the resolved config and per-epoch validation
+metrics), ``model.onnx`` (parity-checked against PyTorch on the validation features) and ``metrics.csv``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import logging
+import math
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from mucaslam._io import atomic_path, write_text_atomic
+from mucaslam._threads import opencv_threads
+from mucaslam.config import add_arguments, from_namespace, opt, to_jsonable
+from mucaslam.dataset import FrameTable, frame_loader, read_labels, split_by_sequence
+from mucaslam.errors import TrainError
+from mucaslam.feature_model import FeatureNet, export_onnx, save
+from mucaslam.frame_features import FeatureConfig, frame_features
+from mucaslam.metrics import binary_metrics, spearman
+from mucaslam.types import Dataset
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class FeatureTrainConfig:
+    """What to fit and how; ``model.json`` stores it resolved."""
+
+    data: Path = opt(Path("data/paper"), "dataset folder with labels.parquet", cli=False)
+    labels: Path | None = opt(None, "labels Parquet (default <data>/labels.parquet)")
+    train_sequences: tuple[str, ...] = opt((), "training sequences (default: every labelled one not in validation)")
+    val_sequences: tuple[str, ...] = opt(("seq1",), "validation sequences (reported, never used to fit or select)")
+    out: Path = opt(Path("runs/features"), "run folder")
+    threshold: float | None = opt(None, "good/bad split in good features (default: the labels file's, else 350)")
+    feature_width: int = opt(320, "finest level of the measurement pyramid (see mucaslam.frame_features)")
+    hidden: tuple[int, ...] = opt((32, 32), "hidden layer widths of the MLP")
+    epochs: int = opt(40, "passes over the training frame sets")
+    batch_sets: int = opt(64, "frame sets per mini-batch")
+    lr: float = opt(3e-3, "peak Adam learning rate (cosine decay to 0)")
+    weight_decay: float = opt(1e-4, "Adam weight decay")
+    rank_weight: float = opt(1.0, "weight of the within-frame-set pairwise ranking loss")
+    rank_margin: float = opt(0.2, "pairs closer than this in log1p(n_good) carry no ranking loss")
+    photo_sets: int = opt(0, "extra training frame sets of 6 views cut from photos (mucaslam.photos, seen set), "
+                             "degraded per camera and labelled with the labelling code")
+    photo_strength: float = opt(1.0, "scale of the photo views' degradations (mucaslam.degrade)")
+    photo_share: float = opt(0.5, "share of each mini-batch's frame sets drawn from the photo sets (they are "
+                                  "the only real-image texture in training; 0 = in proportion to their count)")
+    seed: int = opt(0, "seed of initialisation and batch order")
+    workers: int = opt(2, "threads decoding and measuring frames")
+    overwrite: bool = opt(False, "refit even if a run with the same config exists")
+
+
+def learning_rate(step: int, total_steps: int, peak: float) -> float:
+    """Cosine decay from ``peak`` at step 0 to 0 at ``total_steps`` (pure)."""
+    progress = min(1.0, step / max(1, total_steps))
+    return peak * 0.5 * (1.0 + math.cos(math.pi * progress))
+
+
+def _sequence_key(table: FrameTable, fcfg: FeatureConfig) -> str:
+    return json.dumps({"features": to_jsonable(fcfg), "rows": table.digest()}, sort_keys=True)
+
+
+def measure(
+    dataset: Dataset, table: FrameTable, fcfg: FeatureConfig, cache_dir: Path, workers: int
+) -> NDArray[np.float32]:
+    """``(N, F)`` measurements of the table's rows, per sequence from the cache when its key matches."""
+    from tqdm import tqdm
+
+    out: list[NDArray[np.float32]] = []
+    order: list[NDArray[np.int64]] = []
+    for seq in table.sequences():
+        rows = np.flatnonzero(table.sequence == seq)
+        part = table.take(rows)
+        path = cache_dir / f"{seq}.npz"
+        key = _sequence_key(part, fcfg)
+        if path.exists():
+            with np.load(path) as cached:
+                if str(cached["key"]) == key:
+                    out.append(cached["features"])
+                    order.append(rows)
+                    continue
+        load = frame_loader(dataset, part)
+
+        def work(i: int, load: Any = load) -> NDArray[np.float32]:
+            return frame_features(load(i), fcfg)
+
+        with opencv_threads(1), ThreadPoolExecutor(max(1, workers)) as pool:
+            feats = list(tqdm(pool.map(work, range(len(part))), total=len(part), desc=f"measure {seq}", unit="frame"))
+        arr = np.stack(feats).astype(np.float32)
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, features=arr, key=np.asarray(key))
+        out.append(arr)
+        order.append(rows)
+    result = np.zeros((len(table), out[0].shape[1]), dtype=np.float32)
+    for rows, arr in zip(order, out, strict=True):
+        result[rows] = arr
+    return result
+
+
+def photo_sets(n_sets: int, seed: int, strength: float, fcfg: FeatureConfig, cache_dir: Path, workers: int
+               ) -> tuple[NDArray[np.float32], NDArray[np.int64], NDArray[np.int64]]:
+    """``n_sets`` x 6 labelled photo views: ``(N, F)`` measurements, ``(N,)`` n_good, ``(N,)`` set ids.
+
+    Only :data:`mucaslam.photos.PHOTOS_SEEN` (the renderer's posters), so the unseen photos stay held out
+    for :mod:`mucaslam.heldout`. Each view gets its own camera degradation (20 % stay clean), applied to
+    both frames of its pair like a camera's settings; cached in ``cache_dir`` by the arguments.
+    """
+    from tqdm import tqdm
+
+    from mucaslam.degrade import degrade, random_params
+    from mucaslam.labels import LabelConfig, count_good
+    from mucaslam.photos import PHOTOS_SEEN, photo_pairs
+    from mucaslam.sources.images import to_gray
+
+    key = json.dumps({"sets": n_sets, "seed": seed, "strength": strength, "features": to_jsonable(fcfg),
+                      "photos": list(PHOTOS_SEEN)}, sort_keys=True)
+    path = cache_dir / f"photos_{n_sets}_{seed}.npz"
+    if path.exists():
+        with np.load(path) as cached:
+            if str(cached["key"]) == key:
+                return cached["features"], cached["n_good"], cached["groups"]
+    rng = np.random.default_rng([seed, 11])
+    label_cfg = LabelConfig(workers=1, progress=False)
+    jobs = []
+    for _ in range(6 * n_sets):
+        (a, b), = photo_pairs(PHOTOS_SEEN, 1, rng)
+        params = random_params(rng, 0.0 if rng.random() < 0.2 else strength)
+        jobs.append((a, b, params, int(rng.integers(1 << 30))))
+
+    def work(job: tuple[Any, Any, dict[str, float], int]) -> tuple[NDArray[np.float32], int]:
+        a, b, params, s = job
+        a, b = degrade(to_gray(a), params, s), degrade(to_gray(b), params, s + 1)
+        return frame_features(a, fcfg), int(count_good(a, b, label_cfg)[2])
+
+    with opencv_threads(1), ThreadPoolExecutor(max(1, workers)) as pool:
+        done = list(tqdm(pool.map(work, jobs), total=len(jobs), desc="photo sets", unit="view"))
+    feats = np.stack([f for f, _ in done]).astype(np.float32)
+    n_good = np.asarray([n for _, n in done], dtype=np.int64)
+    groups = np.repeat(np.arange(n_sets, dtype=np.int64), 6)
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, features=feats, n_good=n_good, groups=groups, key=np.asarray(key))
+    return feats, n_good, groups
+
+
+def group_ids(table: FrameTable) -> NDArray[np.int64]:
+    """``(N,)`` frame-set id per row: rows of one sequence with the same frame index."""
+    keys = np.char.add(np.char.add(table.sequence.astype(str), "/"), table.frame.astype(str))
+    _, ids = np.unique(keys, return_inverse=True)
+    return np.asarray(ids, dtype=np.int64)
+
+
+def loss_terms(
+    pred: torch.Tensor, target: torch.Tensor, groups: torch.Tensor, margin: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Huber on the log-count, and the mean logistic loss over same-set pairs whose targets differ by >= margin."""
+    fit = torch.nn.functional.smooth_l1_loss(pred, target)
+    same = groups[:, None] == groups[None, :]
+    diff_t = target[:, None] - target[None, :]
+    pairs = same & (diff_t >= margin)
+    if not bool(pairs.any()):
+        return fit, pred.sum() * 0.0
+    diff_p = pred[:, None] - pred[None, :]
+    rank = torch.nn.functional.softplus(-diff_p[pairs]).mean()
+    return fit, rank
+
+
+def switch_pct_of_oracle(scores: NDArray[np.float64], n_good: NDArray[np.int64], groups: NDArray[np.int64]) -> float:
+    """Switch-to-best over frame sets as % of the oracle's mean good features."""
+    order = np.lexsort((-scores, groups))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = groups[order][1:] != groups[order][:-1]
+    chosen = n_good[order][first].astype(np.float64)
+    best = np.zeros(groups.max() + 1)
+    np.maximum.at(best, groups, n_good.astype(np.float64))
+    return 100.0 * float(chosen.mean()) / float(best.mean()) if best.mean() > 0 else float("nan")
+
+
+def validation_metrics(pred: NDArray[np.float64], table: FrameTable, threshold: float) -> dict[str, float]:
+    m = binary_metrics(table.n_good >= threshold, pred, math.log1p(threshold))
+    return {"spearman": spearman(pred, table.n_good), "accuracy": m.accuracy, "f1": m.f1,
+            "pct_of_oracle": switch_pct_of_oracle(pred, table.n_good, group_ids(table))}
+
+
+def _labels_threshold(path: Path) -> float:
+    """The threshold the labels were made with; 350 (the paper's) for a file without mucaslam metadata."""
+    from mucaslam.errors import LabelError
+    from mucaslam.labels_io import read_config_json
+
+    try:
+        return float(read_config_json(path).get("threshold", 350.0))
+    except LabelError:
+        log.info("%s carries no labelling config: using the paper's threshold 350", path)
+        return 350.0
+
+
+def _done(out: Path, key: dict[str, Any]) -> bool:
+    path = out / "model.json"
+    if not (path.exists() and (out / "model.onnx").exists()):
+        return False
+    return bool(json.loads(path.read_text()).get("training", {}).get("key") == key)
+
+
+def run(config: FeatureTrainConfig) -> Path:
+    """Measure, fit, save and export; returns the run folder (skipped when the same fit exists)."""
+    from mucaslam.sources import open_dataset
+
+    out = Path(config.out)
+    labels_path = Path(config.labels or Path(config.data) / "labels.parquet")
+    if not labels_path.exists():
+        raise TrainError(f"labels {labels_path} do not exist; run `mucaslam label {config.data}` first")
+    table = read_labels(labels_path)
+    train_seqs = config.train_sequences or tuple(s for s in table.sequences() if s not in config.val_sequences)
+    train_t, val_t = split_by_sequence(table, train_seqs, config.val_sequences)
+    threshold = config.threshold if config.threshold is not None else _labels_threshold(labels_path)
+    fcfg = FeatureConfig(width=config.feature_width)
+    key = {"config": to_jsonable(config), "train_rows": train_t.digest(), "val_rows": val_t.digest(),
+           "threshold": threshold}
+    if not config.overwrite and _done(out, key):
+        log.info("%s already holds this fit: skipping", out)
+        return out
+    dataset = open_dataset(Path(config.data))
+    x_train = measure(dataset, train_t, fcfg, out / "features", config.workers)
+    y_train, g_train = train_t.n_good, group_ids(train_t)
+    photo = np.zeros(len(y_train), dtype=bool)
+    if config.photo_sets > 0:
+        xp, yp, gp = photo_sets(config.photo_sets, config.seed, config.photo_strength, fcfg, out / "features",
+                                config.workers)
+        x_train = np.concatenate([x_train, xp])
+        y_train = np.concatenate([y_train, yp])
+        g_train = np.concatenate([g_train, gp + g_train.max() + 1])
+        photo = np.concatenate([photo, np.ones(len(yp), dtype=bool)])
+    x_val = measure(dataset, val_t, fcfg, out / "features", config.workers)
+    net, history = fit(config, (x_train, y_train, g_train, photo), x_val, val_t, threshold, out)
+    training = {"key": key, "data": str(config.data), "labels": str(labels_path), "train_sequences": list(train_seqs),
+                "val_sequences": list(config.val_sequences), "threshold": threshold, "history": history,
+                "frames": {"train": len(train_t), "photo_views": 6 * config.photo_sets, "val": len(val_t)}}
+    weights = save(net, out / "model.safetensors", fcfg, threshold, training)
+    onnx_path = export_onnx(net, out / "model.onnx")
+    parity = _parity(net, onnx_path, x_val)
+    if parity > 1e-4:
+        raise TrainError(f"ONNX Runtime and PyTorch scores differ by {parity:.2e} (> 1e-4) on {onnx_path}")
+    sidecar = json.loads(weights.with_suffix(".json").read_text())
+    sidecar["export"] = {"opset": 17, "parity_max_abs_diff": parity, "tolerance": 1e-4, "passed": True,
+                         "checked_on": "validation features"}
+    write_text_atomic(onnx_path.with_suffix(".json"), json.dumps(sidecar, indent=2, sort_keys=True))
+    last = history[-1] if history else {}
+    log.info("features-mlp: val Spearman %.3f, accuracy %.3f, F1 %.3f, switch-to-best %.1f%% of oracle",
+             last.get("spearman", float("nan")), last.get("accuracy", float("nan")), last.get("f1", float("nan")),
+             last.get("pct_of_oracle", float("nan")))
+    return out
+
+
+def _parity(net: FeatureNet, onnx_path: Path, x: NDArray[np.float32]) -> float:
+    from mucaslam.selector_onnx import OnnxBackend
+
+    session = OnnxBackend(onnx_path, threads=1, device="cpu")
+    with torch.inference_mode():
+        ref = net(torch.from_numpy(x)).numpy()
+    return float(np.max(np.abs(session.run(x) - ref))) if len(x) else 0.0
+
+
+TrainArrays = tuple[NDArray[np.float32], NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]
+
+
+def set_probabilities(photo_sets: NDArray[np.bool_], share: float) -> NDArray[np.float64] | None:
+    """Sampling probability per frame set so that photo sets make ``share`` of the draws (None: uniform)."""
+    n_photo = int(photo_sets.sum())
+    if share <= 0 or n_photo == 0 or n_photo == len(photo_sets):
+        return None
+    return np.where(photo_sets, share / n_photo, (1.0 - share) / (len(photo_sets) - n_photo))
+
+
+def fit(config: FeatureTrainConfig, train: TrainArrays, x_val: NDArray[np.float32], val_t: FrameTable,
+        threshold: float, out: Path) -> tuple[FeatureNet, list[dict[str, float]]]:
+    """The training loop over ``train`` = ``(N, F)`` measurements, ``(N,)`` n_good, ``(N,)`` frame-set ids,
+    ``(N,)`` photo-view flags. Resumes from ``out/checkpoints/last.pt`` when its config matches.
+    """
+    x_train, y_train, groups, photo_rows = train
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    net = FeatureNet(x_train.shape[1], config.hidden)
+    xt = torch.from_numpy(x_train)
+    net.set_standardisation(xt.mean(0), xt.std(0))
+    optimizer = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    target = torch.from_numpy(np.log1p(y_train).astype(np.float32))
+    members = np.split(np.argsort(groups, kind="stable"), np.cumsum(np.bincount(groups))[:-1])
+    probs = set_probabilities(np.asarray([bool(photo_rows[m[0]]) for m in members]), config.photo_share)
+    n_batches = max(1, math.ceil(len(members) / config.batch_sets))
+    total = n_batches * config.epochs
+    ckpt_path = out / "checkpoints" / "last.pt"
+    cfg_json = json.dumps(to_jsonable(config), sort_keys=True)
+    step, start, history = 0, 0, []
+    if ckpt_path.exists() and not config.overwrite:
+        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+        if ckpt.get("config") == cfg_json:
+            net.load_state_dict(ckpt["model"], strict=True)
+            optimizer.load_state_dict(ckpt["optimizer"])
+            step, start, history = int(ckpt["step"]), int(ckpt["epoch"]), json.loads(ckpt["history"])
+            rng = np.random.default_rng([config.seed, start])
+            log.info("resuming %s at epoch %d", out, start)
+    xv = torch.from_numpy(x_val)
+    for epoch in range(start, config.epochs):
+        net.train()
+        sums = np.zeros(2)
+        perm = rng.permutation(len(members))
+        for b in range(n_batches):
+            if probs is None:
+                pick = perm[b * config.batch_sets:(b + 1) * config.batch_sets]
+            else:  # weighted draws: an "epoch" is as many sets as the training data has
+                pick = rng.choice(len(members), size=min(config.batch_sets, len(members)), replace=False, p=probs)
+            rows = torch.from_numpy(np.concatenate([members[g] for g in pick]))
+            for group in optimizer.param_groups:
+                group["lr"] = learning_rate(step, total, config.lr)
+            pred = net(xt[rows])
+            fit_loss, rank_loss = loss_terms(pred, target[rows], torch.from_numpy(groups[rows.numpy()]),
+                                             config.rank_margin)
+            loss = fit_loss + config.rank_weight * rank_loss
+            optimizer.zero_grad()
+            loss.backward()  # type: ignore[no-untyped-call]
+            optimizer.step()
+            step += 1
+            sums += (float(fit_loss.detach()), float(rank_loss.detach()))
+        net.eval()
+        with torch.inference_mode():
+            val_pred = net(xv).numpy().astype(np.float64)
+        row = {"epoch": epoch + 1, "step": step, "fit_loss": sums[0] / n_batches, "rank_loss": sums[1] / n_batches,
+               **validation_metrics(val_pred, val_t, threshold)}
+        history.append(row)
+        log.info("epoch %d: fit %.3f rank %.3f | val Spearman %.3f acc %.3f F1 %.3f oracle %.1f%%", row["epoch"],
+                 row["fit_loss"], row["rank_loss"], row["spearman"], row["accuracy"], row["f1"], row["pct_of_oracle"])
+        ckpt_path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(ckpt_path) as tmp:
+            torch.save({"format": "mucaslam-features-checkpoint/1", "model": net.state_dict(),
+                        "optimizer": optimizer.state_dict(), "step": step, "epoch": epoch + 1,
+                        "config": cfg_json, "history": json.dumps(history)}, tmp)
+        _write_csv(out / "metrics.csv", history)
+    return net.eval(), history
+
+
+def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def add_cli(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("data", type=Path, help="dataset folder with labels.parquet")
+    add_arguments(parser, FeatureTrainConfig)
+
+
+def cli(args: argparse.Namespace) -> int:
+    out = run(from_namespace(FeatureTrainConfig, args, data=args.data))
+    print(out / "model.onnx")
+    return 0

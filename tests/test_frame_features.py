@@ -1,0 +1,69 @@
+import cv2
+import numpy as np
+import pytest
+
+from mucaslam.errors import ModelError
+from mucaslam.frame_features import (
+    FeatureConfig,
+    batch_features,
+    feature_names,
+    features_from_jsonable,
+    features_to_jsonable,
+    frame_features,
+)
+
+
+def _textured(seed: int = 0, size: tuple[int, int] = (640, 480)) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    w, h = size
+    return cv2.resize(rng.integers(0, 256, (h // 6, w // 6), dtype=np.uint8), (w, h), interpolation=cv2.INTER_LINEAR)
+
+
+def test_blank_frame_has_no_corners_and_textured_frame_has_many():
+    names = feature_names(FeatureConfig())
+    blank = dict(zip(names, frame_features(np.full((480, 640), 120, np.uint8)), strict=True))
+    rich = dict(zip(names, frame_features(_textured()), strict=True))
+    for key in ("log_fast_fine", "log_fast_mid", "log_fast_coarse", "cells_occupied", "log_lap_fine", "contrast"):
+        assert blank[key] == 0.0, key
+        assert rich[key] > 0.0, key
+    assert rich["cells_occupied"] == pytest.approx(1.0)
+    assert rich["log_fast_fine"] > np.log1p(500)
+
+
+def test_features_shape_colour_and_size_independence():
+    grey = _textured(1)
+    feats = frame_features(grey)
+    assert feats.shape == (len(feature_names(FeatureConfig())),) and feats.dtype == np.float32
+    np.testing.assert_allclose(frame_features(cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)), feats, atol=1e-6)
+    # a 1280x960 camera is halved to the same 320 px pyramid; a small frame is resized up, not refused
+    big = cv2.resize(grey, (1280, 960), interpolation=cv2.INTER_NEAREST)
+    assert np.isfinite(frame_features(big)).all()
+    assert np.isfinite(frame_features(_textured(2, (100, 75)))).all()
+
+
+def test_batch_features_empty_and_stacked():
+    cfg = FeatureConfig(width=160)
+    assert batch_features([], cfg).shape == (0, len(feature_names(cfg)))
+    out = batch_features([_textured(0), _textured(1)], cfg)
+    assert out.shape == (2, len(feature_names(cfg)))
+    np.testing.assert_array_equal(out[1], frame_features(_textured(1), cfg))
+
+
+def test_bad_input_and_config_are_named():
+    with pytest.raises(ModelError, match="uint8"):
+        frame_features(np.zeros((48, 64), np.float32))
+    with pytest.raises(ModelError, match="too small"):
+        FeatureConfig(width=8)
+    with pytest.raises(ModelError, match="fast_threshold"):
+        FeatureConfig(fast_threshold=0)
+
+
+def test_sidecar_round_trip_refuses_other_versions_and_names():
+    cfg = FeatureConfig(width=256, fast_threshold=25)
+    data = features_to_jsonable(cfg)
+    assert data["kind"] == "features" and data["names"] == list(feature_names(cfg))
+    assert features_from_jsonable(data) == cfg
+    with pytest.raises(ModelError, match="version"):
+        features_from_jsonable({**data, "version": 0})
+    with pytest.raises(ModelError, match="names"):
+        features_from_jsonable({**data, "names": ["something_else"]})

@@ -1,0 +1,119 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from learning_toy import make_toy_dataset
+from mucaslam.errors import TrainError
+from mucaslam.evaluate import EvaluateConfig
+from mucaslam.evaluate import run as evaluate
+from mucaslam.feature_model import FeatureNet, load
+from mucaslam.selector import Selector
+from mucaslam.train_features import (
+    FeatureTrainConfig,
+    learning_rate,
+    loss_terms,
+    photo_sets,
+    run,
+    set_probabilities,
+    switch_pct_of_oracle,
+)
+
+
+@pytest.fixture(scope="module")
+def fitted(tmp_path_factory):
+    root = tmp_path_factory.mktemp("feat")
+    data = make_toy_dataset(root / "data", frames=14, seed=3)
+    cfg = FeatureTrainConfig(data=data, out=root / "run", feature_width=64, epochs=6, batch_sets=4, workers=1)
+    return data, cfg, run(cfg)
+
+
+def test_fit_writes_model_onnx_and_learns_the_toy_set(fitted):
+    _data, _cfg, out = fitted
+    side = json.loads((out / "model.onnx").with_suffix(".json").read_text())
+    assert side["preset"] == "features-mlp" and side["head"] == "regress" and side["input"]["kind"] == "features"
+    assert side["export"]["passed"] and side["export"]["parity_max_abs_diff"] <= 1e-4
+    history = side["training"]["history"]
+    assert [h["epoch"] for h in history] == list(range(1, 7))
+    assert history[-1]["spearman"] > 0.6  # sharp noise vs blurred dim frames is easy
+    assert (out / "metrics.csv").read_text().count("\n") == 7
+    assert side["training"]["key"]["config"]["epochs"] == 6  # the resolved config travels with the model
+
+
+def test_onnx_and_torch_selectors_agree_on_frames(fitted):
+    import cv2
+
+    data, _cfg, out = fitted
+    imgs = [cv2.imread(str(p), cv2.IMREAD_UNCHANGED) for p in sorted((data / "seq1" / "cam0").glob("*.png"))[:6]]
+    onnx = Selector.load(out / "model.onnx").score_images(imgs)
+    torch_scores = Selector.load(out / "model.safetensors", backend="torch").score_images(imgs)
+    np.testing.assert_allclose(onnx, torch_scores, atol=1e-5)
+    assert Selector.load(out).meta.preset == "features-mlp"  # a run folder works too
+
+
+def test_rerun_is_skipped_and_interrupted_fit_resumes(fitted):
+    _data, cfg, out = fitted
+    stamp = (out / "model.onnx").stat().st_mtime_ns
+    run(cfg)
+    assert (out / "model.onnx").stat().st_mtime_ns == stamp
+    before, _ = load(out / "model.safetensors")
+    (out / "model.json").unlink()  # as if killed after the last checkpoint, before the model was written
+    run(cfg)
+    after, _ = load(out / "model.safetensors")
+    for a, b in zip(before.state_dict().values(), after.state_dict().values(), strict=True):
+        torch.testing.assert_close(a, b)
+
+
+def test_evaluate_scores_a_features_run(fitted):
+    _data, _cfg, out = fitted
+    res = json.loads((evaluate(EvaluateConfig(model=out, workers=1)) / "evaluation.json").read_text())
+    assert res["preset"] == "features-mlp" and res["input"].startswith("features")
+    assert res["ranking"]["network"]["spearman"] > 0.5
+
+
+def test_missing_labels_are_a_clear_error(tmp_path):
+    with pytest.raises(TrainError, match="mucaslam label"):
+        run(FeatureTrainConfig(data=tmp_path, out=tmp_path / "run"))
+
+
+def test_ranking_loss_counts_only_same_set_pairs_beyond_the_margin():
+    target = torch.tensor([1.0, 3.0, 1.0, 3.0])
+    groups = torch.tensor([0, 0, 1, 1])
+    right = torch.tensor([0.0, 5.0, 0.0, 5.0])
+    wrong = torch.tensor([5.0, 0.0, 5.0, 0.0])
+    assert loss_terms(right, target, groups, 0.2)[1] < 0.01 < loss_terms(wrong, target, groups, 0.2)[1]
+    _, none = loss_terms(wrong, target, torch.tensor([0, 1, 2, 3]), 0.2)  # no two frames share a set
+    assert float(none) == 0.0
+
+
+def test_pure_helpers():
+    assert learning_rate(0, 100, 1e-3) == pytest.approx(1e-3)
+    assert learning_rate(100, 100, 1e-3) == pytest.approx(0.0)
+    p = set_probabilities(np.array([True, False, False, False]), 0.5)
+    assert p is not None and p[0] == pytest.approx(0.5) and p.sum() == pytest.approx(1.0)
+    assert set_probabilities(np.array([False, False]), 0.5) is None
+    n_good = np.array([10, 50, 30, 0])
+    groups = np.array([0, 0, 1, 1])
+    assert switch_pct_of_oracle(np.array([0.0, 1.0, 1.0, 0.0]), n_good, groups) == pytest.approx(100.0)
+    assert switch_pct_of_oracle(np.array([1.0, 0.0, 0.0, 1.0]), n_good, groups) == pytest.approx(12.5)
+
+
+def test_photo_sets_are_labelled_grouped_and_cached(tmp_path):
+    from mucaslam.frame_features import FeatureConfig
+
+    pytest.importorskip("skimage")
+    cfg = FeatureConfig(width=160)
+    x, y, g = photo_sets(2, 0, 1.0, cfg, tmp_path, workers=1)
+    assert x.shape[0] == y.shape[0] == g.shape[0] == 12 and list(g) == [0] * 6 + [1] * 6
+    assert (y >= 0).all() and y.max() > 0
+    x2, y2, _ = photo_sets(2, 0, 1.0, cfg, tmp_path, workers=1)
+    np.testing.assert_array_equal(x, x2)
+    np.testing.assert_array_equal(y, y2)
+
+
+def test_feature_net_standardises_inside_the_graph():
+    net = FeatureNet(3, (4,))
+    net.set_standardisation(torch.tensor([1.0, 2.0, 3.0]), torch.tensor([2.0, 0.0, 1.0]))
+    assert net.std.tolist() == [2.0, 1.0, 1.0]  # a constant feature is not divided by zero
+    assert net(torch.zeros(5, 3)).shape == (5,)
