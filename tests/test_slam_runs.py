@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -242,3 +243,52 @@ def test_standby_adds_the_best_other_cameras_and_holds_them() -> None:
     assert with_standby(plan, scores, cams, standby=0, hold=3) == plan
     # a standby camera that becomes the chosen one is replaced at once (no camera is fed twice)
     assert all(len(set(entry)) == len(entry) for entry in with_standby(plan, scores, cams, standby=2, hold=10))
+
+
+class _ScriptedWorker:
+    """Tracks on the frame indices of ``good`` (a stand-in for an ORB-SLAM3 worker)."""
+
+    def __init__(self, camera: str, good: set[int], fed: list[tuple[int, str]]) -> None:
+        self.camera, self.good, self.fed, self.crash = camera, good, fed, None
+        self._last: FrameResult | None = None
+
+    def submit(self, image: object, timestamp_ns: int, index: int) -> None:
+        self.fed.append((index, self.camera))
+        state = "OK" if index in self.good else "NOT_INITIALIZED"
+        self._last = FrameResult(index, timestamp_ns, self.camera, state, 100, tuple(np.eye(4).ravel()), 1.0)
+
+    def collect(self) -> FrameResult:
+        assert self._last is not None
+        return self._last
+
+    def reset_map(self) -> None:
+        pass
+
+
+def test_sticky_stream_stays_on_a_tracking_camera_and_falls_back_to_a_tracking_standby() -> None:
+    from mucaslam.slam.runs import Switching, feed
+    from mucaslam.types import FrameRef, FrameSet
+
+    good = {"cam0": set(range(0, 6)), "cam1": set(range(2, 10))}
+    fed: list[tuple[int, str]] = []
+    workers = {c: _ScriptedWorker(c, g, fed) for c, g in good.items()}
+
+    class Instances:
+        resets = 0
+
+        def get(self, instance: str, camera: str) -> _ScriptedWorker:
+            return workers[camera]
+
+    def fs(i: int) -> FrameSet:
+        refs = {c: FrameRef(c, i, i, "x", lambda: np.zeros((2, 2), np.uint8)) for c in good}
+        return FrameSet(i, 1_000_000_000 + i * 50_000_000, refs)
+
+    # the plan flickers between the cameras, the standby is the other one
+    plan = [("cam1", "cam0") if i % 2 else ("cam0", "cam1") for i in range(10)]
+    rows = feed(plan, [fs(i) for i in range(10)], Instances(), False, Switching.PER_CAMERA,  # type: ignore[arg-type]
+                sticky=True)["stream"]
+    cams = [r.result.camera for r in rows]
+    assert cams == ["cam0"] * 6 + ["cam1"] * 4  # no flicker: cam0 until it stops, then the tracking standby
+    assert all(r.result.tracked for r in rows)
+    plain = feed(plan, [fs(i) for i in range(10)], Instances(), False, Switching.PER_CAMERA)["stream"]  # type: ignore[arg-type]
+    assert sum(a.result.camera != b.result.camera for a, b in itertools.pairwise(plain)) >= 3  # the plan's flicker

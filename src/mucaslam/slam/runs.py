@@ -77,6 +77,10 @@ class SlamConfig:
     )
     standby: int = opt(0, "selected/oracle: also feed this many next-best cameras (warm standby SLAM instances)")
     standby_hold: int = opt(20, "keep a standby camera at least this many frame sets")
+    sticky: bool = opt(
+        False, "selected/oracle: stay on the camera whose SLAM tracks (the plan's cameras become its standby); "
+        "switch when it stops tracking, to a tracking standby if there is one"
+    )
 
 
 @dataclass(frozen=True)
@@ -102,6 +106,8 @@ def stream_label(config: SlamConfig, policy: PolicyConfig) -> str:
     switched = config.stream in ("selected", "oracle")
     if switched and config.standby > 0:
         label = f"{label}-standby{config.standby}"
+    if switched and config.sticky:
+        label = f"{label}-sticky"
     return f"{label}-single" if switched and config.switching is Switching.SINGLE else label
 
 
@@ -109,7 +115,7 @@ def relevant(config: SlamConfig, policy: PolicyConfig) -> tuple[SlamConfig, Poli
     """The config with options that cannot change this stream's result cleared (so reruns are skipped)."""
     if config.stream not in ("selected", "oracle"):
         return dataclasses.replace(config, choices=None, rescore=False, model=None, labels=None, standby=0,
-                                   standby_hold=20), None
+                                   standby_hold=20, sticky=False), None
     if config.stream == "oracle":
         return dataclasses.replace(config, choices=None, rescore=False, model=None), policy
     uses_policy = config.choices is None or config.rescore
@@ -179,21 +185,28 @@ def feed(
     all_cameras: bool,
     switching: Switching,
     lost_reset_frames: int | None = None,
+    sticky: bool = False,
 ) -> dict[str, list[StreamRow]]:
     """Run the SLAM instances over the frame sets; one list of rows per stream (per camera for ``all``).
 
     Every camera of a plan entry is fed (top-k policies feed k instances in parallel); the stream's row
     is the first of them that tracks, else the first. ``lost_reset_frames``: an instance that stays
     ``RECENTLY_LOST`` that many fed frames in a row gets its active map reset, so that it initialises
-    again at once instead of after ORB-SLAM3's fixed 5 s.
+    again at once instead of after ORB-SLAM3's fixed 5 s. ``sticky``: the camera that gave the last
+    tracked row leads the next frame set (the plan's cameras fill the remaining slots as standby), so
+    the stream leaves a camera only when its SLAM stops tracking, and then for a standby that tracks.
     """
     from tqdm import tqdm
 
     streams: dict[str, list[StreamRow]] = {}
     lost_run: dict[str, int] = {}
     single = switching is Switching.SINGLE and not all_cameras
+    sticky = sticky and not single and not all_cameras
+    current: str | None = None
     for fs, cams in tqdm(list(zip(framesets, plan, strict=True)), desc="SLAM", unit="set"):
         wanted = cams[:1] if single else cams
+        if sticky and current is not None and fs.frames.get(current) is not None:
+            wanted = (current, *(c for c in cams if c != current))[: max(1, len(cams))]
         fed = []
         for cam in wanted:
             ref = fs.frames.get(cam)
@@ -220,6 +233,7 @@ def feed(
         tracking = [results[c] for c in wanted if c in results and results[c].result.tracked]
         first = wanted[0] if wanted else ""
         row = tracking[0] if tracking else (results.get(first) or _not_fed(fs, first))
+        current = row.result.camera if tracking else None
         streams.setdefault("stream", []).append(row)
     return streams
 
@@ -288,7 +302,8 @@ def run(config: SlamConfig, dataset: Dataset, out: Path, policy: PolicyConfig | 
     instances = _Instances(dataset, Path(vocab), stream_dir / "work", config)
     start = time.perf_counter()
     try:
-        streams = feed(plan, framesets, instances, config.stream == "all", config.switching, config.lost_reset_frames)
+        streams = feed(plan, framesets, instances, config.stream == "all", config.switching, config.lost_reset_frames,
+                       config.sticky)
     finally:
         instances.close(save_to=stream_dir / "trajectories")
     elapsed = time.perf_counter() - start
