@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from mucaslam.labels import count_good
+from mucaslam.labels import Extractor, LabelConfig, count_good
 from mucaslam.rig import default_rig
 from mucaslam.synth.presets import Preset, SynthConfig, resolve
 from mucaslam.synth.runner import Job, Task, _frame_path, render_task
@@ -55,6 +55,7 @@ def main() -> None:
     ap.add_argument("--every", type=int, default=40)
     ap.add_argument("--sequences", nargs="*", default=None)
     ap.add_argument("--threshold", type=int, default=350)
+    ap.add_argument("--extractor", default="opencv", help="opencv (label default) or orbslam (grid FAST)")
     ap.add_argument("--labels", type=Path, default=None, help="summarise this labels.parquet instead of rendering")
     args = ap.parse_args()
     if args.labels is not None:
@@ -63,6 +64,7 @@ def main() -> None:
     os.environ.setdefault("LP_NUM_THREADS", "1")
     with tempfile.TemporaryDirectory() as tmp:
         config = SynthConfig(out=Path(tmp), preset=Preset(args.preset), frames=args.frames, progress=False)
+        label_config = LabelConfig(extractor=Extractor(args.extractor))
         rig = default_rig()
         job = Job(config, resolve(config), rig)
         allc: list[int] = []
@@ -76,7 +78,7 @@ def main() -> None:
                     render_task(job, Task(si, ci, i, i + 2))
                     imgs = [cv2.imread(str(_frame_path(Path(tmp), spec.name, cam.name, scene.timestamp(j))), 0)
                             for j in (i, i + 1)]
-                    table[k, ci] = count_good(imgs[0], imgs[1])[2]  # (keypoints, matches, good)
+                    table[k, ci] = count_good(imgs[0], imgs[1], label_config)[2]  # (keypoints, matches, good)
             allc += table.ravel().tolist()
             print(stats(spec.name, table.astype(float), args.threshold))
             print("  per camera mean:", table.mean(0).round().astype(int).tolist())

@@ -75,3 +75,32 @@ def test_corridor_sides_alternate_blank_and_textured_runs(seed: int) -> None:
     for side in (1, -1):
         assert textured[side].any() and np.mean(~textured[side]) > 0.3  # texture, and long blank stretches
     assert np.sum(textured[1] & textured[-1]) <= 1  # the two sides' textured runs (almost) never face each other
+
+
+def test_clean_style_paints_blank_walls_without_corners() -> None:
+    import cv2
+
+    from mucaslam.synth.presets import PAPER_CLEAN_STYLE
+    from mucaslam.synth.textures import CLEAN_PAINT, texture_array
+
+    layers = texture_array(0)
+    assert layers.shape[0] == CLEAN_PAINT + 1  # appended after the posters: the other layers keep their indices
+    fast = cv2.FastFeatureDetector_create(7)  # ORB-SLAM3's fallback FAST threshold
+    assert len(fast.detect(layers[CLEAN_PAINT])) == 0
+    assert np.std(layers[CLEAN_PAINT]) < np.std(layers[Tex.PAINT])  # no scuffs
+    clean = {int(v) for v in build_world(11, 3, style=PAPER_CLEAN_STYLE).triangles[:, 5]}
+    plain = {int(v) for v in build_world(11, 3, style=PAPER_STYLE).triangles[:, 5]}
+    assert CLEAN_PAINT in clean and CLEAN_PAINT not in plain
+    assert Tex.CEILING in plain and Tex.CEILING not in clean and Tex.FLOOR not in clean
+
+
+def test_sequences_option_renders_a_subset_with_the_same_seeds() -> None:
+    from mucaslam.errors import SynthError
+    from mucaslam.rig import default_rig
+    from mucaslam.synth.runner import Job, _tasks
+
+    config = SynthConfig(preset=Preset.PAPER_CLEAN, frames=40, sequences=("seq1",))
+    tasks = _tasks(Job(config, resolve(config), default_rig()))
+    assert {t.seq_index for t in tasks} == {0} and len(resolve(config).sequences) == 3
+    with pytest.raises(SynthError, match="seq9"):
+        resolve(SynthConfig(preset=Preset.PAPER, sequences=("seq9",)))

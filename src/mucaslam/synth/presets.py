@@ -7,6 +7,7 @@ Every preset writes ``seq1``, ``seq2``, ``seq3``. ``seq2`` and ``seq3`` drive th
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +19,7 @@ from mucaslam.synth.world import CLASSIC, WorldStyle
 
 class Preset(enum.Enum):
     PAPER = "paper"
+    PAPER_CLEAN = "paper-clean"
     DEMO = "demo"
     TEST = "test"
 
@@ -27,7 +29,9 @@ class SynthConfig:
     """What to render; ``None`` fields take the preset's value."""
 
     out: Path = opt(Path("data/demo"), "output dataset folder", cli=False)
-    preset: Preset = opt(Preset.DEMO, "paper: 3 long sequences; demo: ~2 min to render; test: seconds")
+    preset: Preset = opt(Preset.DEMO, "paper: 3 long sequences; paper-clean: paper with freshly painted blank walls; "
+                         "demo: ~2 min to render; test: seconds")
+    sequences: tuple[str, ...] = opt((), "render only these sequences (default: all three)")
     seed: int = opt(0, "seed of worlds, routes and sensor noise (same seed, same images)")
     rig: Path | None = opt(None, "rig.yaml or Kalibr camchain to render (default: the paper's 6-camera rig)")
     frames: int | None = opt(None, "frames per sequence (default: the preset's)")
@@ -70,6 +74,7 @@ class Resolved:
 _DEFAULTS = {
     # frames, rooms per side, start offsets per sequence (s), motion blur, rolling shutter (ms)
     Preset.PAPER: (3000, 5, (3.0, 3.0, 6.0), True, 0.0),
+    Preset.PAPER_CLEAN: (3000, 5, (3.0, 3.0, 6.0), True, 0.0),
     Preset.DEMO: (200, 4, (30.0, 12.0, 40.0), True, 0.0),
     Preset.TEST: (10, 2, (5.0, 5.0, 9.0), False, 0.0),
 }
@@ -81,7 +86,11 @@ _DEFAULTS = {
 # some walls are in shadow, and rich panels carry an extra poster.
 PAPER_STYLE = WorldStyle(per_room=False, dark_rooms=0.0, blank_share=0.5, blank_richness=-0.0625, rich_richness=1.0,
                          run_m=(6.0, 14.0), dim_share=0.12, dim_light=0.15, extra_posters=0)
-_STYLES = {Preset.PAPER: PAPER_STYLE, Preset.DEMO: CLASSIC, Preset.TEST: CLASSIC}
+# The same worlds with the blank walls freshly painted (no scuffs, no windows or glass): ORB-SLAM3's grid
+# FAST (threshold down to 7) keeps tracking on the scuffed paint of PAPER_STYLE's blank walls, here it cannot.
+PAPER_CLEAN_STYLE = dataclasses.replace(PAPER_STYLE, clean_blank=True)
+_STYLES = {Preset.PAPER: PAPER_STYLE, Preset.PAPER_CLEAN: PAPER_CLEAN_STYLE, Preset.DEMO: CLASSIC,
+           Preset.TEST: CLASSIC}
 
 
 def resolve(config: SynthConfig) -> Resolved:
@@ -94,13 +103,16 @@ def resolve(config: SynthConfig) -> Resolved:
     building_a, building_b = s + 11, s + 23
     # the paper preset's seq3 leaves from the same corridor end as seq2 (another route through other
     # rooms), so even short renders overlap; demo's seq3 drives the building the other way round
-    reverse3 = config.preset is not Preset.PAPER
+    reverse3 = config.preset not in (Preset.PAPER, Preset.PAPER_CLEAN)
     style = _STYLES[config.preset]
     seqs = (
         SequenceSpec("seq1", building_a, (0.0, 300.0), s + 1, False, starts[0], n, rooms, style),
         SequenceSpec("seq2", building_b, (0.0, 0.0), s + 2, False, starts[1], n, rooms, style),
         SequenceSpec("seq3", building_b, (0.0, 0.0), s + 3, reverse3, starts[2], n, rooms, style),
     )
+    unknown = set(config.sequences) - {q.name for q in seqs}
+    if unknown:
+        raise SynthError(f"--sequences {sorted(unknown)}: the presets write seq1, seq2, seq3")
     return Resolved(
         seqs,
         blur if config.motion_blur is None else config.motion_blur,

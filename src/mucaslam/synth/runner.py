@@ -148,6 +148,8 @@ def _tasks(job: Job) -> list[Task]:
     tasks = []
     chunk = max(1, job.config.chunk)
     for si, spec in enumerate(job.resolved.sequences):
+        if job.config.sequences and spec.name not in job.config.sequences:
+            continue  # the other sequences keep their indices (noise seeds), so their images do not change
         for ci in range(len(job.rig.cameras)):
             tasks += [Task(si, ci, s, min(spec.frames, s + chunk)) for s in range(0, spec.frames, chunk)]
     return tasks
@@ -211,7 +213,8 @@ def run(config: SynthConfig) -> Path:
     rate = rig_rate(rig)
     scenes = [build_scene(spec, rate) for spec in resolved.sequences]
     for scene in scenes:
-        write_groundtruth(out, scene, rig)
+        if not config.sequences or scene.spec.name in config.sequences:
+            write_groundtruth(out, scene, rig)
     tasks = [t for t in _tasks(job) if config.depth or _missing(job, t, scenes[t.seq_index]) > 0]
     total = sum(t.stop - t.start for t in _tasks(job))
     todo = sum(_missing(job, t, scenes[t.seq_index]) for t in tasks)

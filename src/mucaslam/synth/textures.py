@@ -232,7 +232,11 @@ def texture_array(seed: int = 0) -> U8:
         Tex.WINDOW: _window(),
     }
     stack = [layers[i] for i in range(len(layers))] + [_poster(p) for p in PHOTOS]
+    # appended last, from its own generator: the layers above stay as they were
+    stack.append(_plain(np.random.default_rng(seed + 104729), 185, 0, 0.0))
     return np.ascontiguousarray(np.stack(stack))
 
 
 N_POSTERS = len(PHOTOS)
+CLEAN_PAINT = Tex.POSTER0 + N_POSTERS
+"""Layer of freshly painted walls: no scuffs or dust, so even ORB-SLAM3's FAST threshold 7 finds no corners."""

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from mucaslam.synth.textures import N_POSTERS, Tex
+from mucaslam.synth.textures import CLEAN_PAINT, N_POSTERS, Tex
 
 F32 = NDArray[np.float32]
 WALL_H = 2.6
@@ -77,6 +77,7 @@ class WorldStyle:
     dim_share: float = 0.0
     dim_light: float = 0.15
     extra_posters: int = 0  # posters added to each rich panel (more corners on textured walls)
+    clean_blank: bool = False  # blank walls, floors, ceilings freshly painted: no scuffs, tiles, windows, skirting
 
 
 CLASSIC = WorldStyle()
@@ -160,7 +161,7 @@ def _panel_material(rng: np.random.Generator, richness: float) -> str:
 
 def _wall_run(mesh: Mesh, rng: np.random.Generator, a: tuple[float, float], b: tuple[float, float], light: float,
               richness: float | Callable[[float], float], gaps: list[tuple[float, float]], frames: bool = True,
-              extra_posters: int = 0) -> None:
+              extra_posters: int = 0, clean: bool = False) -> None:
     """Split the wall ``a -> b`` into panels of 1.5-4 m (skipping doorway ``gaps`` in metres along it).
 
     ``richness`` is one value for the whole wall or a function of the distance along it (corridor runs).
@@ -198,10 +199,12 @@ def _wall_run(mesh: Mesh, rng: np.random.Generator, a: tuple[float, float], b: t
             p0, p1 = pts(s), pts(s + w)
             r = richness(s + w / 2) if callable(richness) else richness
             kind = _panel_material(rng, r)
+            if clean and r < 0.0:  # a blank wall of the clean style: fresh paint only
+                kind = "clean"
             _panel(mesh, rng, kind, p0, p1, normal, light)
             if extra_posters and r > 0.5 and w >= 1.0 and kind not in ("window", "books", "door"):
                 _panel(mesh, rng, "poster", p0, p1, normal, light, layer_gap=0.03, count=extra_posters)
-            if rng.random() < 0.5:  # skirting board: a strong edge, few corners
+            if rng.random() < 0.5 and not (clean and r < 0.0):  # skirting board: a strong edge, few corners
                 mesh.wall(p0, p1, 0.0, 0.08, Tex.FRAME, light * 0.8, scale=0.5, offset=-0.01)
             s += w
 
@@ -212,7 +215,8 @@ def _panel(mesh: Mesh, rng: np.random.Generator, kind: str, p0: tuple[float, flo
     def off(p: tuple[float, float], k: float) -> tuple[float, float]:
         return (p[0] + normal[0] * k, p[1] + normal[1] * k)
 
-    base = {"dust": Tex.PAINT_DUST, "glass": Tex.GLASS, "brick": Tex.BRICK, "tiles": Tex.TILES}.get(kind, Tex.PAINT)
+    base = {"dust": Tex.PAINT_DUST, "glass": Tex.GLASS, "brick": Tex.BRICK, "tiles": Tex.TILES,
+            "clean": CLEAN_PAINT}.get(kind, Tex.PAINT)
     scale = {"brick": 1.3, "tiles": 1.2}.get(kind, 2.0)
     if count == 0:
         mesh.wall(p0, p1, 0.0, WALL_H, base, light, scale=scale)
@@ -280,6 +284,10 @@ def _wall_look(style: WorldStyle, srng: np.random.Generator, richness: float, li
     return (style.blank_richness if blank else style.rich_richness), light * (style.dim_light if dim else 1.0)
 
 
+def _ceiling(style: WorldStyle) -> int:
+    return CLEAN_PAINT if style.clean_blank else int(Tex.CEILING)
+
+
 def _panel_rng(style: WorldStyle, rng: np.random.Generator, srng: np.random.Generator) -> np.random.Generator:
     """The generator a wall's panels draw from: the world's own in the classic style, else one per wall, so
     that the materials of one wall do not move the rooms and clutter drawn after it."""
@@ -300,10 +308,13 @@ def _room_shell(mesh: Mesh, rng: np.random.Generator, room: Room, door_w: float,
             gaps = [(s - door_w / 2, s + door_w / 2)]
         wall_richness, wall_light = _wall_look(style, srng, richness, room.light)
         _wall_run(mesh, _panel_rng(style, rng, srng), a, b, wall_light, wall_richness, gaps,
-                  extra_posters=style.extra_posters)
-    floor_layer = Tex.FLOOR if rng.random() < 0.8 else Tex.TILES
-    mesh.floor(x0, y0, x1, y1, 0.0, floor_layer, room.light * 0.9, scale=2.0 if floor_layer == Tex.FLOOR else 1.5)
-    mesh.floor(x0, y0, x1, y1, WALL_H, Tex.CEILING, room.light * 0.7)
+                  extra_posters=style.extra_posters, clean=style.clean_blank)
+    floor_layer: int = Tex.FLOOR if rng.random() < 0.8 else Tex.TILES
+    floor_light = room.light * 0.9
+    if style.clean_blank:  # scuffed and tiled floors give ORB-SLAM3's grid FAST corners wherever a camera looks
+        floor_layer, floor_light = CLEAN_PAINT, room.light * 0.6
+    mesh.floor(x0, y0, x1, y1, 0.0, floor_layer, floor_light, scale=2.0 if floor_layer != Tex.TILES else 1.5)
+    mesh.floor(x0, y0, x1, y1, WALL_H, _ceiling(style), room.light * 0.7)
     if rng.random() < 0.3:  # a rug: a textured patch on a plain floor
         w, h = float(rng.uniform(1.0, 2.0)), float(rng.uniform(1.0, 2.0))
         cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
@@ -366,17 +377,18 @@ def build_world(seed: int, n_rooms_per_side: int = 4, origin: tuple[float, float
     if runs is not None:  # anti-correlated runs: where one side is blank, the other is (mostly) rich
         rich_minus = runs
     _wall_run(mesh, _panel_rng(style, rng, srng), (ox, oy - half), (corridor_end, oy - half), corridor_light,
-              rich_minus, gaps[-1], frames=False, extra_posters=style.extra_posters)
+              rich_minus, gaps[-1], frames=False, extra_posters=style.extra_posters, clean=style.clean_blank)
     rev = [(length - g1, length - g0) for g0, g1 in gaps[1]]
     rich_plus: float | Callable[[float], float] = float(rng.uniform(0.1, 0.5))
     if runs is not None:
         def rich_plus(s: float) -> float:  # this wall runs from the far end back
             return top - runs(length - s)
     _wall_run(mesh, _panel_rng(style, rng, srng), (corridor_end, oy + half), (ox, oy + half), corridor_light,
-              rich_plus, rev, frames=False, extra_posters=style.extra_posters)
+              rich_plus, rev, frames=False, extra_posters=style.extra_posters, clean=style.clean_blank)
     mesh.wall((ox, oy + half), (ox, oy - half), 0.0, WALL_H, Tex.PAINT_DUST, corridor_light)
-    mesh.floor(ox, oy - half, corridor_end, oy + half, 0.0, Tex.FLOOR, corridor_light * 0.9)
-    mesh.floor(ox, oy - half, corridor_end, oy + half, WALL_H, Tex.CEILING, corridor_light * 0.7)
+    floor_layer, floor_light = (CLEAN_PAINT, 0.6) if style.clean_blank else (Tex.FLOOR, 0.9)
+    mesh.floor(ox, oy - half, corridor_end, oy + half, 0.0, floor_layer, corridor_light * floor_light)
+    mesh.floor(ox, oy - half, corridor_end, oy + half, WALL_H, _ceiling(style), corridor_light * 0.7)
     hw, hd = float(rng.uniform(9.0, 12.0)), float(rng.uniform(9.0, 12.0))
     hall = Room(corridor_end, oy - hd / 2, corridor_end + hw, oy + hd / 2, float(rng.uniform(0.9, 1.3)),
                 (corridor_end, oy), 0.0)
@@ -404,9 +416,10 @@ def _hall_shell(mesh: Mesh, rng: np.random.Generator, hall: Room, corridor_half:
                        ((x0, y1), (x0, y0), [opening])):
         wall_richness, wall_light = _wall_look(style, srng, richness, hall.light)
         _wall_run(mesh, _panel_rng(style, rng, srng), a, b, wall_light, wall_richness, gaps,
-                  extra_posters=style.extra_posters)
-    mesh.floor(x0, y0, x1, y1, 0.0, Tex.FLOOR, hall.light * 0.9)
-    mesh.floor(x0, y0, x1, y1, WALL_H, Tex.CEILING, hall.light * 0.7)
+                  extra_posters=style.extra_posters, clean=style.clean_blank)
+    floor_layer, floor_light = (CLEAN_PAINT, 0.6) if style.clean_blank else (Tex.FLOOR, 0.9)
+    mesh.floor(x0, y0, x1, y1, 0.0, floor_layer, hall.light * floor_light)
+    mesh.floor(x0, y0, x1, y1, WALL_H, _ceiling(style), hall.light * 0.7)
     for _ in range(int(rng.integers(3, 7))):  # pillars and crates inside the route's loop
         cx = float(rng.uniform(x0 + HALL_CORE + 0.4, x1 - HALL_CORE - 0.4))
         cy = float(rng.uniform(y0 + HALL_CORE + 0.4, y1 - HALL_CORE - 0.4))
