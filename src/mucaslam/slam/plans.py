@@ -146,6 +146,8 @@ def _policy_plan(
         if labels is None:
             raise SlamError("oracle stream needs --labels (the dataset has no root folder)")
         scores = oracle_scores(labels, sequence.name, framesets, cameras)
+        if config.oracle_log:  # relative margins: 0.5 = 65 % more good features, at 40 as at 400
+            scores = np.log1p(scores)
         return _scores_to_plan(scores, cameras, policy), scores
     if config.stream == "selected":
         if config.choices is not None:

@@ -66,6 +66,7 @@ class SlamConfig:
     rescore: bool = opt(False, "selected stream: apply --policy to the choices file's scores instead of its 'chosen'")
     model: Path | None = opt(None, "selected stream: score frames with this model (ONNX / checkpoint) here")
     labels: Path | None = opt(None, "oracle stream: labels.parquet (default DATASET/labels.parquet)")
+    oracle_log: bool = opt(False, "oracle stream: score log1p(n_good), so hysteresis margins are relative")
     pace_ms: float = opt(40.0, "least time per frame and instance, so ORB-SLAM3's local mapping keeps up")
     max_frames: int | None = opt(None, "only the first N frame sets")
     n_features: int = opt(1000, "ORB-SLAM3 ORBextractor.nFeatures")
@@ -102,7 +103,7 @@ def stream_label(config: SlamConfig, policy: PolicyConfig) -> str:
         else:
             label = "selected" if not config.rescore else f"selected-{policy.policy.value}"
     elif config.stream == "oracle" and policy.policy.value != "argmax":
-        label = f"oracle-{policy.policy.value}"
+        label = f"oracle-{policy.policy.value}" + ("-log" if config.oracle_log else "")
     switched = config.stream in ("selected", "oracle")
     if switched and config.standby > 0:
         label = f"{label}-standby{config.standby}"
@@ -115,11 +116,11 @@ def relevant(config: SlamConfig, policy: PolicyConfig) -> tuple[SlamConfig, Poli
     """The config with options that cannot change this stream's result cleared (so reruns are skipped)."""
     if config.stream not in ("selected", "oracle"):
         return dataclasses.replace(config, choices=None, rescore=False, model=None, labels=None, standby=0,
-                                   standby_hold=20, sticky=False), None
+                                   standby_hold=20, sticky=False, oracle_log=False), None
     if config.stream == "oracle":
         return dataclasses.replace(config, choices=None, rescore=False, model=None), policy
     uses_policy = config.choices is None or config.rescore
-    return dataclasses.replace(config, labels=None), (policy if uses_policy else None)
+    return dataclasses.replace(config, labels=None, oracle_log=False), (policy if uses_policy else None)
 
 
 def pick_sequence(dataset: Dataset, name: str | None) -> Sequence:
