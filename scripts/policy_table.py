@@ -31,10 +31,10 @@ def main() -> int:
     cams = tuple(sorted(df.camera.unique()))
     ts = np.sort(df.timestamp_ns.unique())
     grid = {m: df.pivot(index="timestamp_ns", columns="camera", values=m).reindex(index=ts, columns=list(cams))
-            for m in ("network", "fast", "gradient", "n_good")}
+            for m in ("network", "fast", "fast-fine", "gradient", "n_good") if m in df.columns}
     present = grid["n_good"].notna().to_numpy()
     n_good = grid["n_good"].to_numpy(dtype=np.float64)
-    rows = [("network", PolicyConfig()), ("fast", PolicyConfig()), ("gradient", PolicyConfig())]
+    rows = [(m, PolicyConfig()) for m in ("network", "fast", "fast-fine", "gradient") if m in grid]
     for margin, confirm, dwell in ((0.05, 3, 5), (0.1, 3, 10), (0.2, 5, 20)):
         cfg = PolicyConfig(policy=PolicyKind.HYSTERESIS, margin=margin, confirm_frames=confirm, min_dwell=dwell)
         rows.append(("network", cfg))

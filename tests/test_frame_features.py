@@ -23,11 +23,11 @@ def test_blank_frame_has_no_corners_and_textured_frame_has_many():
     names = feature_names(FeatureConfig())
     blank = dict(zip(names, frame_features(np.full((480, 640), 120, np.uint8)), strict=True))
     rich = dict(zip(names, frame_features(_textured()), strict=True))
-    for key in ("log_fast_fine", "log_fast_mid", "log_fast_coarse", "cells_occupied", "log_lap_fine", "contrast"):
+    for key in ("log_fast_fine_ge20", "log_grad_mid", "log_lap_fine", "contrast"):
         assert blank[key] == 0.0, key
         assert rich[key] > 0.0, key
-    assert rich["cells_occupied"] == pytest.approx(1.0)
-    assert rich["log_fast_fine"] > np.log1p(500)
+    assert rich["log_fast_fine_ge20"] > np.log1p(500)
+    assert rich["log_fast_fine_ge20"] >= rich["log_fast_fine_ge25"] >= rich["log_fast_fine_ge40"]
 
 
 def test_features_shape_colour_and_size_independence():
@@ -56,10 +56,12 @@ def test_bad_input_and_config_are_named():
         FeatureConfig(width=8)
     with pytest.raises(ModelError, match="fast_threshold"):
         FeatureConfig(fast_threshold=0)
+    with pytest.raises(ModelError, match="strengths"):
+        FeatureConfig(fast_threshold=30, strengths=(20,))
 
 
 def test_sidecar_round_trip_refuses_other_versions_and_names():
-    cfg = FeatureConfig(width=256, fast_threshold=25)
+    cfg = FeatureConfig(width=256, fast_threshold=25, strengths=(25, 35))
     data = features_to_jsonable(cfg)
     assert data["kind"] == "features" and data["names"] == list(feature_names(cfg))
     assert features_from_jsonable(data) == cfg

@@ -12,6 +12,7 @@ from mucaslam.feature_model import FeatureNet, load
 from mucaslam.selector import Selector
 from mucaslam.train_features import (
     FeatureTrainConfig,
+    RankLoss,
     learning_rate,
     loss_terms,
     photo_sets,
@@ -82,9 +83,15 @@ def test_ranking_loss_counts_only_same_set_pairs_beyond_the_margin():
     groups = torch.tensor([0, 0, 1, 1])
     right = torch.tensor([0.0, 5.0, 0.0, 5.0])
     wrong = torch.tensor([5.0, 0.0, 5.0, 0.0])
-    assert loss_terms(right, target, groups, 0.2)[1] < 0.01 < loss_terms(wrong, target, groups, 0.2)[1]
-    _, none = loss_terms(wrong, target, torch.tensor([0, 1, 2, 3]), 0.2)  # no two frames share a set
+    pair = RankLoss.PAIRWISE
+    assert loss_terms(right, target, groups, pair)[1] < 0.01 < loss_terms(wrong, target, groups, pair)[1]
+    _, none = loss_terms(wrong, target, torch.tensor([0, 1, 2, 3]), pair)  # no two frames share a set
     assert float(none) == 0.0
+    lw = RankLoss.LISTWISE
+    assert loss_terms(right, target, groups, lw)[1] < loss_terms(wrong, target, groups, lw)[1]
+    # listwise: a set's loss does not depend on where its scores sit, only on their differences
+    shifted = loss_terms(right + torch.tensor([0.0, 0.0, 7.0, 7.0]), target, groups, lw)[1]
+    torch.testing.assert_close(shifted, loss_terms(right, target, groups, lw)[1])
 
 
 def test_pure_helpers():
@@ -117,3 +124,17 @@ def test_feature_net_standardises_inside_the_graph():
     net.set_standardisation(torch.tensor([1.0, 2.0, 3.0]), torch.tensor([2.0, 0.0, 1.0]))
     assert net.std.tolist() == [2.0, 1.0, 1.0]  # a constant feature is not divided by zero
     assert net(torch.zeros(5, 3)).shape == (5,)
+
+
+def test_export_redoes_a_features_model(fitted, tmp_path):
+    from mucaslam.export import ExportConfig
+    from mucaslam.export import run as export
+
+    _data, _cfg, out = fitted
+    onnx = export(ExportConfig(checkpoint=out / "model.safetensors", output=tmp_path / "again.onnx"))
+    side = json.loads(onnx.with_suffix(".json").read_text())
+    assert side["export"]["passed"] and side["preset"] == "features-mlp"
+    x = np.random.default_rng(0).normal(size=(4, side["architecture"]["n_features"])).astype(np.float32)
+    from mucaslam.selector_onnx import OnnxBackend
+
+    np.testing.assert_allclose(OnnxBackend(onnx).run(x), OnnxBackend(out / "model.onnx").run(x), atol=1e-6)

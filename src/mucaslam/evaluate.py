@@ -36,7 +36,8 @@ from mucaslam.types import Dataset, Image
 
 log = logging.getLogger(__name__)
 
-METHODS = ("network", "fast", "gradient", "random")
+METHODS = ("network", "fast", "fast-fine", "gradient", "random")
+CHEAP = ("fast", "fast-fine", "gradient")  # the hand-made scores a network must beat
 
 
 @dataclass(frozen=True)
@@ -50,6 +51,7 @@ class EvaluateConfig:
     batch_size: int = opt(64, "frames per network batch")
     device: str = opt("auto", "auto, cpu or cuda")
     cheap_width: int = opt(160, "width of the downscaled grey image the cheap scores use")
+    fine_width: int = opt(320, "width of the second FAST count (fast-fine: the finest level features-mlp sees)")
     fast_threshold: int = opt(20, "FAST threshold of the corner-count baseline")
     seed: int = opt(0, "seed of the random baseline")
     workers: int = opt(2, "threads decoding frames")
@@ -108,13 +110,14 @@ def score_frames(
 
     load = frame_loader(dataset, table)
 
-    def work(i: int) -> tuple[NDArray[Any], float, float]:
+    def work(i: int) -> tuple[NDArray[Any], float, float, float]:
         img = load(i)
         fast_score = fast_count(img, cfg.cheap_width, cfg.fast_threshold)
-        return scorer.prepare(img), fast_score, gradient_energy(img, cfg.cheap_width)
+        fine = fast_count(img, cfg.fine_width, cfg.fast_threshold)
+        return scorer.prepare(img), fast_score, fine, gradient_energy(img, cfg.cheap_width)
 
     net: list[NDArray[np.float64]] = []
-    fast, grad = [], []
+    fast, fast_fine, grad = [], [], []
     pending: list[NDArray[Any]] = []
 
     def flush() -> None:
@@ -123,9 +126,11 @@ def score_frames(
             pending.clear()
 
     with opencv_threads(1), ThreadPoolExecutor(max(1, cfg.workers)) as pool:
-        for small, f, g in tqdm(pool.map(work, range(len(table))), total=len(table), desc="evaluate", unit="frame"):
+        for small, f, ff, g in tqdm(pool.map(work, range(len(table))), total=len(table), desc="evaluate",
+                                    unit="frame"):
             pending.append(small)
             fast.append(f)
+            fast_fine.append(ff)
             grad.append(g)
             if len(pending) >= cfg.batch_size:
                 flush()
@@ -134,6 +139,7 @@ def score_frames(
     return {
         "network": np.concatenate(net).astype(np.float64) if net else np.zeros(0),
         "fast": np.asarray(fast, np.float64),
+        "fast-fine": np.asarray(fast_fine, np.float64),
         "gradient": np.asarray(grad, np.float64),
         "random": rng.random(len(table)),
     }
@@ -264,7 +270,7 @@ def verdict(result: dict[str, Any]) -> list[str]:
     """Plain sentences: does the network beat the cheap scores on ranking and on switch-to-best?"""
     rank = result["ranking"]
     lines = []
-    cheap = max(("fast", "gradient"), key=lambda m: np.nan_to_num(rank[m]["spearman"], nan=-1))
+    cheap = max(CHEAP, key=lambda m: np.nan_to_num(rank[m]["spearman"], nan=-1))
     net_rho, cheap_rho = rank["network"]["spearman"], rank[cheap]["spearman"]
     if not net_rho > cheap_rho:
         lines.append(f"The network does NOT beat the cheap {cheap} score on ranking frames by good features "
@@ -274,7 +280,7 @@ def verdict(result: dict[str, Any]) -> list[str]:
                      f"{cheap_rho:.3f}.")
     for seq, stats in result["switch"].items():
         net = stats["network"]["pct_of_oracle"]
-        best_cheap = max(stats["fast"]["pct_of_oracle"], stats["gradient"]["pct_of_oracle"])
+        best_cheap = max(stats[m]["pct_of_oracle"] for m in CHEAP)
         word = "beats" if net > best_cheap else "does NOT beat"
         lines.append(f"{seq}: switch-to-best with the network reaches {net:.1f}% of the oracle and {word} the cheap "
                      f"scores ({best_cheap:.1f}%); random choice reaches {stats['random']['pct_of_oracle']:.1f}%.")

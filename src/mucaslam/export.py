@@ -60,7 +60,7 @@ def _up_to_date(config: ExportConfig, source_sha: str) -> bool:
 
 
 def parity_check(
-    net: Any, onnx_path: Path, shape: tuple[int, int, int], batches: tuple[int, ...], seed: int = 0
+    net: Any, onnx_path: Path, shape: tuple[int, ...], batches: tuple[int, ...], seed: int = 0
 ) -> float:
     """Max abs difference of ``(B,)`` scores, PyTorch vs ONNX Runtime CPU, over random ``(B, *shape)`` inputs."""
     import torch
@@ -123,6 +123,8 @@ def run(config: ExportConfig) -> Path:
     if _up_to_date(config, sha):
         log.info("%s is up to date with %s (use --force to export again)", config.output, source)
         return config.output
+    if source.suffix == ".safetensors" and _is_features(source):
+        return _run_features(config, source, sha)
     net = load_model(source).cpu().eval()
     scoring = ScoringNet(net).eval()
     shape = net.config.preprocess.shape
@@ -161,6 +163,35 @@ def run(config: ExportConfig) -> Path:
         )
     log.info("wrote %s (+ .json); parity ONNX Runtime vs PyTorch: max abs diff %.2e <= %g",
              config.output, diff, config.tolerance)
+    return config.output
+
+
+def _is_features(source: Path) -> bool:
+    from mucaslam.feature_model import is_feature_model
+
+    side = source.with_suffix(".json")
+    return side.exists() and is_feature_model(json.loads(side.read_text()))
+
+
+def _run_features(config: ExportConfig, source: Path, sha: str) -> Path:
+    """Export a ``features-mlp`` model (``mucaslam train-features`` writes one itself; this redoes it)."""
+    from mucaslam._io import write_text_atomic
+    from mucaslam.feature_model import export_onnx as export_features
+    from mucaslam.feature_model import load
+
+    net, _features = load(source)
+    config.output.parent.mkdir(parents=True, exist_ok=True)
+    export_features(net, config.output, config.opset)
+    diff = parity_check(net, config.output, (net.n_features,), config.check_batches, config.seed)
+    meta = json.loads(source.with_suffix(".json").read_text())
+    meta["export"] = {"source": str(source), "source_sha256": sha, "opset": config.opset,
+                      "graph": "input features float32 (B, F), output score (B,); batch axis dynamic",
+                      "parity_max_abs_diff": diff, "tolerance": config.tolerance, "passed": diff <= config.tolerance,
+                      "check_batches": list(config.check_batches), "config": to_jsonable(config)}
+    write_text_atomic(config.output.with_suffix(".json"), json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    if diff > config.tolerance:
+        raise ExportError(f"ONNX Runtime and PyTorch disagree on {config.output}: max abs diff {diff:.3g} > "
+                          f"tolerance {config.tolerance:g}")
     return config.output
 
 

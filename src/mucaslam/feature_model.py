@@ -26,15 +26,23 @@ SIDECAR_FORMAT = "mucaslam-model/1"
 
 
 class FeatureNet(nn.Module):
-    """``(B, F)`` float32 measurements -> ``(B,)`` predicted ``log1p(n_good)``."""
+    """``(B, F)`` float32 measurements -> ``(B,)`` predicted ``log1p(n_good)``.
+
+    With ``prior`` (a feature index, e.g. the log FAST count at 320 px) the output is
+    ``a * x[prior] + b + mlp(x)``: the MLP learns a correction to a count that already ranks frames
+    well, so on frames unlike the training data the model falls back towards that count instead of
+    extrapolating freely.
+    """
 
     mean: torch.Tensor
     std: torch.Tensor
 
-    def __init__(self, n_features: int, hidden: Sequence[int] = (32, 32)) -> None:
+    def __init__(self, n_features: int, hidden: Sequence[int] = (32, 32), prior: int | None = None) -> None:
         super().__init__()
         if n_features < 1 or not hidden or min(hidden) < 1:
             raise ModelError(f"FeatureNet needs >= 1 feature and hidden sizes >= 1, got {n_features}, {hidden}")
+        if prior is not None and not 0 <= prior < n_features:
+            raise ModelError(f"prior feature index {prior} is outside 0..{n_features - 1}")
         self.register_buffer("mean", torch.zeros(n_features))
         self.register_buffer("std", torch.ones(n_features))
         layers: list[nn.Module] = []
@@ -46,6 +54,9 @@ class FeatureNet(nn.Module):
         self.body = nn.Sequential(*layers)
         self.n_features = n_features
         self.hidden = tuple(int(h) for h in hidden)
+        self.prior = prior
+        self.prior_scale = nn.Parameter(torch.ones(1))
+        self.prior_shift = nn.Parameter(torch.zeros(1))
 
     def set_standardisation(self, mean: torch.Tensor, std: torch.Tensor) -> None:
         """Input statistics of the training set; constant features get std 1 (they carry nothing)."""
@@ -53,8 +64,10 @@ class FeatureNet(nn.Module):
         self.std.copy_(torch.where(std > 1e-6, std, torch.ones_like(std)))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        out: torch.Tensor = self.body((x - self.mean) / self.std)
-        return out[:, 0]
+        out: torch.Tensor = self.body((x - self.mean) / self.std)[:, 0]
+        if self.prior is not None:
+            out = out + self.prior_scale * x[:, self.prior] + self.prior_shift
+        return out
 
 
 def sidecar(
@@ -69,7 +82,7 @@ def sidecar(
         "score_threshold": math.log1p(threshold),
         "threshold": threshold,
         "input": features_to_jsonable(features),
-        "architecture": {"n_features": net.n_features, "hidden": list(net.hidden)},
+        "architecture": {"n_features": net.n_features, "hidden": list(net.hidden), "prior": net.prior},
         "training": to_jsonable(dict(training or {})),
     }
 
@@ -110,7 +123,9 @@ def load(path: Path) -> tuple[FeatureNet, FeatureConfig]:
         raise ModelError(f"{path} is a {meta.get('preset')!r} model, not {PRESET}")
     features = features_from_jsonable(meta["input"])
     arch = meta.get("architecture", {})
-    net = FeatureNet(int(arch.get("n_features", len(feature_names(features)))), tuple(arch.get("hidden", (32, 32))))
+    prior = arch.get("prior")
+    net = FeatureNet(int(arch.get("n_features", len(feature_names(features)))), tuple(arch.get("hidden", (32, 32))),
+                     None if prior is None else int(prior))
     if net.n_features != len(feature_names(features)):
         raise ModelError(f"{path}: architecture takes {net.n_features} features, the input names "
                          f"{len(feature_names(features))}; the sidecar is inconsistent, retrain")

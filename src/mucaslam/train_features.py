@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import enum
 import json
 import logging
 import math
@@ -37,11 +38,18 @@ from mucaslam.config import add_arguments, from_namespace, opt, to_jsonable
 from mucaslam.dataset import FrameTable, frame_loader, read_labels, split_by_sequence
 from mucaslam.errors import TrainError
 from mucaslam.feature_model import FeatureNet, export_onnx, save
-from mucaslam.frame_features import FeatureConfig, frame_features
+from mucaslam.frame_features import FeatureConfig, feature_names, frame_features
 from mucaslam.metrics import binary_metrics, spearman
 from mucaslam.types import Dataset
 
 log = logging.getLogger(__name__)
+
+
+class RankLoss(enum.Enum):
+    """How the cameras of one frame set are compared during training."""
+
+    LISTWISE = "listwise"  # softmax over the set vs softmax of the true log-counts: weighs the best cameras most
+    PAIRWISE = "pairwise"  # logistic loss on every ordered pair beyond the margin: all pairs alike
 
 
 @dataclass(frozen=True)
@@ -56,12 +64,15 @@ class FeatureTrainConfig:
     threshold: float | None = opt(None, "good/bad split in good features (default: the labels file's, else 350)")
     feature_width: int = opt(320, "finest level of the measurement pyramid (see mucaslam.frame_features)")
     hidden: tuple[int, ...] = opt((32, 32), "hidden layer widths of the MLP")
+    prior_feature: str = opt("log_fast_fine_ge25", "measurement the MLP corrects (a linear skip; '' for none)")
     epochs: int = opt(40, "passes over the training frame sets")
     batch_sets: int = opt(64, "frame sets per mini-batch")
     lr: float = opt(3e-3, "peak Adam learning rate (cosine decay to 0)")
     weight_decay: float = opt(1e-4, "Adam weight decay")
-    rank_weight: float = opt(1.0, "weight of the within-frame-set pairwise ranking loss")
-    rank_margin: float = opt(0.2, "pairs closer than this in log1p(n_good) carry no ranking loss")
+    rank_loss: RankLoss = opt(RankLoss.LISTWISE, "listwise (the best cameras weigh most) or pairwise ranking loss")
+    rank_weight: float = opt(1.0, "weight of the within-frame-set ranking loss")
+    rank_margin: float = opt(0.2, "pairwise: pairs closer than this in log1p(n_good) carry no loss")
+    rank_temperature: float = opt(0.6, "listwise: softmax temperature in log1p(n_good) units")
     photo_sets: int = opt(0, "extra training frame sets of 6 views cut from photos (mucaslam.photos, seen set), "
                              "degraded per camera and labelled with the labelling code")
     photo_strength: float = opt(1.0, "scale of the photo views' degradations (mucaslam.degrade)")
@@ -173,19 +184,38 @@ def group_ids(table: FrameTable) -> NDArray[np.int64]:
     return np.asarray(ids, dtype=np.int64)
 
 
+def _set_log_softmax(x: torch.Tensor, sets: torch.Tensor, n_sets: int) -> torch.Tensor:
+    """``(N,)`` log-softmax of ``x`` within each frame set (``sets`` = 0..n_sets-1 per row)."""
+    top = torch.zeros(n_sets, dtype=x.dtype).scatter_reduce(0, sets, x.detach(), "amax", include_self=False)
+    shifted = x - top[sets]
+    total = torch.zeros(n_sets, dtype=x.dtype).index_add(0, sets, torch.exp(shifted))
+    return shifted - torch.log(total[sets])
+
+
 def loss_terms(
-    pred: torch.Tensor, target: torch.Tensor, groups: torch.Tensor, margin: float
+    pred: torch.Tensor, target: torch.Tensor, groups: torch.Tensor, kind: RankLoss = RankLoss.LISTWISE,
+    margin: float = 0.2, temperature: float = 0.6,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Huber on the log-count, and the mean logistic loss over same-set pairs whose targets differ by >= margin."""
+    """Huber on the log-count, and the ranking term within frame sets.
+
+    ``listwise``: cross-entropy between ``softmax(target / T)`` and ``softmax(pred / T)`` per set (ListNet),
+    so getting the best camera right matters most — that is what switch-to-best uses. ``pairwise``: mean
+    logistic loss over same-set pairs whose targets differ by at least ``margin``.
+    """
     fit = torch.nn.functional.smooth_l1_loss(pred, target)
+    if kind is RankLoss.LISTWISE:
+        sets = torch.unique(groups, return_inverse=True)[1]
+        n_sets = int(sets.max()) + 1 if len(sets) else 0
+        if n_sets == 0:
+            return fit, pred.sum() * 0.0
+        q = torch.exp(_set_log_softmax(target / temperature, sets, n_sets))
+        return fit, -(q * _set_log_softmax(pred / temperature, sets, n_sets)).sum() / n_sets
     same = groups[:, None] == groups[None, :]
-    diff_t = target[:, None] - target[None, :]
-    pairs = same & (diff_t >= margin)
+    pairs = same & (target[:, None] - target[None, :] >= margin)
     if not bool(pairs.any()):
         return fit, pred.sum() * 0.0
     diff_p = pred[:, None] - pred[None, :]
-    rank = torch.nn.functional.softplus(-diff_p[pairs]).mean()
-    return fit, rank
+    return fit, torch.nn.functional.softplus(-diff_p[pairs]).mean()
 
 
 def switch_pct_of_oracle(scores: NDArray[np.float64], n_good: NDArray[np.int64], groups: NDArray[np.int64]) -> float:
@@ -302,7 +332,11 @@ def fit(config: FeatureTrainConfig, train: TrainArrays, x_val: NDArray[np.float3
     x_train, y_train, groups, photo_rows = train
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
-    net = FeatureNet(x_train.shape[1], config.hidden)
+    names = feature_names(FeatureConfig(width=config.feature_width))
+    if config.prior_feature and config.prior_feature not in names:
+        raise TrainError(f"--prior-feature {config.prior_feature!r} is not a measurement; choose one of {list(names)}")
+    prior = names.index(config.prior_feature) if config.prior_feature else None
+    net = FeatureNet(x_train.shape[1], config.hidden, prior)
     xt = torch.from_numpy(x_train)
     net.set_standardisation(xt.mean(0), xt.std(0))
     optimizer = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
@@ -337,7 +371,7 @@ def fit(config: FeatureTrainConfig, train: TrainArrays, x_val: NDArray[np.float3
                 group["lr"] = learning_rate(step, total, config.lr)
             pred = net(xt[rows])
             fit_loss, rank_loss = loss_terms(pred, target[rows], torch.from_numpy(groups[rows.numpy()]),
-                                             config.rank_margin)
+                                             config.rank_loss, config.rank_margin, config.rank_temperature)
             loss = fit_loss + config.rank_weight * rank_loss
             optimizer.zero_grad()
             loss.backward()  # type: ignore[no-untyped-call]
