@@ -76,3 +76,16 @@ def test_inspect_prints_what_the_reader_repaired(tmp_path: Path, capsys: pytest.
     assert main(["inspect", str(bag), "--sheet", "none"]) == 0
     out = capsys.readouterr().out
     assert "warning: /cam1/image_raw: 1 message(s) repeat an earlier header stamp and were dropped" in out
+
+
+def test_os_errors_are_one_line_with_exit_code_1(monkeypatch, capsys):
+    import mucaslam.train_features as train_features
+    from mucaslam.cli import main
+
+    def denied(config):
+        raise PermissionError(13, "Permission denied", str(config.out))
+
+    monkeypatch.setattr(train_features, "run", denied)
+    assert main(["train-features", "data/x", "--out", "/root/locked"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Permission denied" in err[0] and "/root/locked" in err[0]

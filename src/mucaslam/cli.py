@@ -95,6 +95,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"mucaslam: error: {err}", file=sys.stderr)
         return 1
+    except OSError as err:  # a path that cannot be read or written, a full disk: no traceback for those either
+        if debug:
+            raise
+        print(f"mucaslam: error: {err} (check the path, its permissions and the free disk space)", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("mucaslam: interrupted (finished work is kept; rerun to resume)", file=sys.stderr)
         return 130
