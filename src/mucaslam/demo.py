@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mucaslam.config import add_arguments, from_namespace, opt
+from mucaslam.synth.presets import Preset
 
 log = logging.getLogger(__name__)
 
@@ -22,7 +23,7 @@ log = logging.getLogger(__name__)
 class DemoConfig:
     out: Path = opt(Path("runs/demo"), "demo folder (data, labels, run, report)")
     data: Path | None = opt(None, "use this dataset instead of rendering one (default <out>/data)")
-    synth_preset: str = opt("demo", "synthetic preset to render: demo (~2 min) or test (seconds)")
+    synth_preset: Preset = opt(Preset.DEMO, "synthetic preset to render: demo (~2 min) or test (seconds)")
     preset: str = opt("tiny-cnn", "model preset")
     epochs: int = opt(4, "training epochs")
     frame_stride: int = opt(2, "train on every k-th frame of each camera (20 FPS neighbours are near copies)")
@@ -45,7 +46,7 @@ def _render(data: Path, config: DemoConfig) -> None:
 
     from mucaslam.errors import SynthError
 
-    cmd = [sys.executable, "-m", "mucaslam.cli", "synth", str(data), "--preset", config.synth_preset,
+    cmd = [sys.executable, "-m", "mucaslam.cli", "synth", str(data), "--preset", config.synth_preset.value,
            "--workers", str(config.workers or 0)]
     code = subprocess.run(cmd, check=False).returncode
     if code != 0:
@@ -64,7 +65,7 @@ def run(config: DemoConfig) -> Path:
     out = Path(config.out)
     data = Path(config.data) if config.data else out / "data"
     if config.data is None:
-        _stage(f"1/4 render the '{config.synth_preset}' synthetic dataset into {data}", t0)
+        _stage(f"1/4 render the '{config.synth_preset.value}' synthetic dataset into {data}", t0)
         _render(data, config)
     _stage("2/4 label: good ORB features per frame (matched with the next frame, F-RANSAC inliers)", t0)
     labels_path = labels.run(labels.LabelConfig(workers=config.workers), data)
