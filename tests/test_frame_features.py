@@ -69,3 +69,17 @@ def test_sidecar_round_trip_refuses_other_versions_and_names():
         features_from_jsonable({**data, "version": 0})
     with pytest.raises(ModelError, match="names"):
         features_from_jsonable({**data, "names": ["something_else"]})
+
+
+def test_shipped_default_model_matches_these_measurements():
+    """The shipped default must load with this code (a measurement change needs a retrained default)."""
+    pytest.importorskip("onnxruntime")
+    from mucaslam.selector import Selector
+
+    sel = Selector.load(None)
+    assert sel.meta.preset == "features-mlp" and sel.meta.head == "regress"
+    blank, rich = np.full((480, 640), 120, np.uint8), _textured(3)
+    scores = sel.score_images([blank, rich, cv2.cvtColor(rich, cv2.COLOR_GRAY2BGR)])
+    assert scores.shape == (3,) and np.isfinite(scores).all()
+    assert scores[1] > scores[0] + 2.0  # a textured frame is predicted many times the good features of a wall
+    assert scores[2] == pytest.approx(scores[1], abs=1e-5)
