@@ -8,6 +8,7 @@ from learning_toy import make_toy_dataset
 from mucaslam.errors import TrainError
 from mucaslam.evaluate import EvaluateConfig
 from mucaslam.evaluate import run as evaluate
+from mucaslam.feature_data import photo_sets
 from mucaslam.feature_model import FeatureNet, load
 from mucaslam.selector import Selector
 from mucaslam.train_features import (
@@ -15,7 +16,6 @@ from mucaslam.train_features import (
     RankLoss,
     learning_rate,
     loss_terms,
-    photo_sets,
     run,
     set_probabilities,
     switch_pct_of_oracle,

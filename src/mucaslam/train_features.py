@@ -2,12 +2,12 @@
 
 Two steps, both resumable:
 
-1. Measure every labelled frame with :func:`mucaslam.frame_features.frame_features` (decode once, ~3 ms a
-   frame), cached per sequence in ``<out>/features/<sequence>.npz`` under a key of the feature config and
-   the sequence's labels; an interrupted run keeps the sequences already measured.
+1. Measure every labelled frame (and optional photo sets) with :mod:`mucaslam.feature_data`, cached per
+   sequence in ``<out>/features/``; an interrupted run keeps the sequences already measured.
 2. Train :class:`mucaslam.feature_model.FeatureNet` with a visible loop: mini-batches of whole frame sets,
-   loss = Huber on ``log1p(n_good)`` + ``rank_weight`` x a pairwise logistic loss between the cameras of
-   one frame set (the selector ranks cameras; a count error that keeps the order costs nothing there).
+   loss = Huber on ``log1p(n_good)`` + ``rank_weight`` x a ranking loss between the cameras of one frame
+   set (listwise by default: the selector picks the best camera; a count error that keeps the order costs
+   nothing there).
    Adam, cosine learning rate (:func:`learning_rate`, pure), fixed seed; ``checkpoints/last.pt`` holds
    model, optimizer, epoch, step and config. The final epoch is kept (no selection on the validation set).
 
@@ -23,7 +23,6 @@ import enum
 import json
 import logging
 import math
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,14 +32,13 @@ import torch
 from numpy.typing import NDArray
 
 from mucaslam._io import atomic_path, write_text_atomic
-from mucaslam._threads import opencv_threads
 from mucaslam.config import add_arguments, from_namespace, opt, to_jsonable
-from mucaslam.dataset import FrameTable, frame_loader, read_labels, split_by_sequence
+from mucaslam.dataset import FrameTable, read_labels, split_by_sequence
 from mucaslam.errors import TrainError
+from mucaslam.feature_data import group_ids, measure, photo_sets
 from mucaslam.feature_model import FeatureNet, export_onnx, save
-from mucaslam.frame_features import FeatureConfig, feature_names, frame_features
+from mucaslam.frame_features import FeatureConfig, feature_names
 from mucaslam.metrics import binary_metrics, spearman
-from mucaslam.types import Dataset
 
 log = logging.getLogger(__name__)
 
@@ -87,101 +85,6 @@ def learning_rate(step: int, total_steps: int, peak: float) -> float:
     """Cosine decay from ``peak`` at step 0 to 0 at ``total_steps`` (pure)."""
     progress = min(1.0, step / max(1, total_steps))
     return peak * 0.5 * (1.0 + math.cos(math.pi * progress))
-
-
-def _sequence_key(table: FrameTable, fcfg: FeatureConfig) -> str:
-    return json.dumps({"features": to_jsonable(fcfg), "rows": table.digest()}, sort_keys=True)
-
-
-def measure(
-    dataset: Dataset, table: FrameTable, fcfg: FeatureConfig, cache_dir: Path, workers: int
-) -> NDArray[np.float32]:
-    """``(N, F)`` measurements of the table's rows, per sequence from the cache when its key matches."""
-    from tqdm import tqdm
-
-    out: list[NDArray[np.float32]] = []
-    order: list[NDArray[np.int64]] = []
-    for seq in table.sequences():
-        rows = np.flatnonzero(table.sequence == seq)
-        part = table.take(rows)
-        path = cache_dir / f"{seq}.npz"
-        key = _sequence_key(part, fcfg)
-        if path.exists():
-            with np.load(path) as cached:
-                if str(cached["key"]) == key:
-                    out.append(cached["features"])
-                    order.append(rows)
-                    continue
-        load = frame_loader(dataset, part)
-
-        def work(i: int, load: Any = load) -> NDArray[np.float32]:
-            return frame_features(load(i), fcfg)
-
-        with opencv_threads(1), ThreadPoolExecutor(max(1, workers)) as pool:
-            feats = list(tqdm(pool.map(work, range(len(part))), total=len(part), desc=f"measure {seq}", unit="frame"))
-        arr = np.stack(feats).astype(np.float32)
-        cache_dir.mkdir(parents=True, exist_ok=True)
-        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-            np.savez(fh, features=arr, key=np.asarray(key))
-        out.append(arr)
-        order.append(rows)
-    result = np.zeros((len(table), out[0].shape[1]), dtype=np.float32)
-    for rows, arr in zip(order, out, strict=True):
-        result[rows] = arr
-    return result
-
-
-def photo_sets(n_sets: int, seed: int, strength: float, fcfg: FeatureConfig, cache_dir: Path, workers: int
-               ) -> tuple[NDArray[np.float32], NDArray[np.int64], NDArray[np.int64]]:
-    """``n_sets`` x 6 labelled photo views: ``(N, F)`` measurements, ``(N,)`` n_good, ``(N,)`` set ids.
-
-    Only :data:`mucaslam.photos.PHOTOS_SEEN` (the renderer's posters), so the unseen photos stay held out
-    for :mod:`mucaslam.heldout`. Each view gets its own camera degradation (20 % stay clean), applied to
-    both frames of its pair like a camera's settings; cached in ``cache_dir`` by the arguments.
-    """
-    from tqdm import tqdm
-
-    from mucaslam.degrade import degrade, random_params
-    from mucaslam.labels import LabelConfig, count_good
-    from mucaslam.photos import PHOTOS_SEEN, photo_pairs
-    from mucaslam.sources.images import to_gray
-
-    key = json.dumps({"sets": n_sets, "seed": seed, "strength": strength, "features": to_jsonable(fcfg),
-                      "photos": list(PHOTOS_SEEN)}, sort_keys=True)
-    path = cache_dir / f"photos_{n_sets}_{seed}.npz"
-    if path.exists():
-        with np.load(path) as cached:
-            if str(cached["key"]) == key:
-                return cached["features"], cached["n_good"], cached["groups"]
-    rng = np.random.default_rng([seed, 11])
-    label_cfg = LabelConfig(workers=1, progress=False)
-    jobs = []
-    for _ in range(6 * n_sets):
-        (a, b), = photo_pairs(PHOTOS_SEEN, 1, rng)
-        params = random_params(rng, 0.0 if rng.random() < 0.2 else strength)
-        jobs.append((a, b, params, int(rng.integers(1 << 30))))
-
-    def work(job: tuple[Any, Any, dict[str, float], int]) -> tuple[NDArray[np.float32], int]:
-        a, b, params, s = job
-        a, b = degrade(to_gray(a), params, s), degrade(to_gray(b), params, s + 1)
-        return frame_features(a, fcfg), int(count_good(a, b, label_cfg)[2])
-
-    with opencv_threads(1), ThreadPoolExecutor(max(1, workers)) as pool:
-        done = list(tqdm(pool.map(work, jobs), total=len(jobs), desc="photo sets", unit="view"))
-    feats = np.stack([f for f, _ in done]).astype(np.float32)
-    n_good = np.asarray([n for _, n in done], dtype=np.int64)
-    groups = np.repeat(np.arange(n_sets, dtype=np.int64), 6)
-    cache_dir.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.savez(fh, features=feats, n_good=n_good, groups=groups, key=np.asarray(key))
-    return feats, n_good, groups
-
-
-def group_ids(table: FrameTable) -> NDArray[np.int64]:
-    """``(N,)`` frame-set id per row: rows of one sequence with the same frame index."""
-    keys = np.char.add(np.char.add(table.sequence.astype(str), "/"), table.frame.astype(str))
-    _, ids = np.unique(keys, return_inverse=True)
-    return np.asarray(ids, dtype=np.int64)
 
 
 def _set_log_softmax(x: torch.Tensor, sets: torch.Tensor, n_sets: int) -> torch.Tensor:
