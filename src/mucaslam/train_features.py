@@ -63,7 +63,7 @@ class FeatureTrainConfig:
     feature_width: int = opt(320, "finest level of the measurement pyramid (see mucaslam.frame_features)")
     hidden: tuple[int, ...] = opt((32, 32), "hidden layer widths of the MLP")
     prior_feature: str = opt("log_fast_fine_ge25", "measurement the MLP corrects (a linear skip; '' for none)")
-    epochs: int = opt(40, "passes over the training frame sets")
+    epochs: int = opt(30, "passes over the training frame sets (the shipped default: 30)")
     batch_sets: int = opt(64, "frame sets per mini-batch")
     lr: float = opt(3e-3, "peak Adam learning rate (cosine decay to 0)")
     weight_decay: float = opt(1e-4, "Adam weight decay")
@@ -71,7 +71,8 @@ class FeatureTrainConfig:
     rank_weight: float = opt(1.0, "weight of the within-frame-set ranking loss")
     rank_margin: float = opt(0.2, "pairwise: pairs closer than this in log1p(n_good) carry no loss")
     rank_temperature: float = opt(0.6, "listwise: softmax temperature in log1p(n_good) units")
-    photo_sets: int = opt(0, "extra training frame sets of 6 views cut from photos (mucaslam.photos, seen set), "
+    photo_sets: int = opt(0, "extra training frame sets of 6 views cut from photos (mucaslam.photos, seen set; the "
+                             "shipped default used 1000), "
                              "degraded per camera and labelled with the labelling code")
     photo_strength: float = opt(1.0, "scale of the photo views' degradations (mucaslam.degrade)")
     photo_share: float = opt(0.5, "share of each mini-batch's frame sets drawn from the photo sets (they are "
