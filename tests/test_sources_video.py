@@ -66,6 +66,33 @@ def test_truncated_video_is_an_error(tmp_path: Path) -> None:
     seq = open_video(path).sequence("v")
     assert seq.frame_count("cam0") == 30
     seq.counts["cam0"] = 40  # as if the index promised more frames than the file holds
+    seq.pts_ns.pop("cam0", None)  # (stamped i / fps then, like a file without PTS)
     seq.timestamps.cache_clear()
     with pytest.raises(SourceError, match=r"cam0.mp4: decoding stopped at frame 30 of 40"):
         list(seq.frames("cam0"))
+
+
+def test_variable_frame_rate_keeps_the_container_clock(tmp_path: Path) -> None:
+    av = pytest.importorskip("av")
+    from fractions import Fraction
+
+    path = tmp_path / "vfr" / "cam0.mp4"
+    path.parent.mkdir()
+    times_ms = (0, 50, 100, 200, 250)  # 20 FPS with one frame dropped
+    with av.open(str(path), "w") as out:
+        stream = out.add_stream("mpeg4", rate=20)
+        stream.width, stream.height, stream.pix_fmt = 64, 48, "yuv420p"
+        stream.time_base = stream.codec_context.time_base = Fraction(1, 1000)
+        rng = np.random.default_rng(0)
+        for t in times_ms:
+            frame = av.VideoFrame.from_ndarray(rng.integers(0, 255, (48, 64, 3), dtype=np.uint8), format="bgr24")
+            frame.pts, frame.time_base = t, Fraction(1, 1000)
+            for packet in stream.encode(frame):
+                out.mux(packet)
+        for packet in stream.encode():
+            out.mux(packet)
+    seq = open_video(path.parent).sequence("vfr")
+    assert seq.timestamps("cam0").tolist() == [t * 1_000_000 for t in times_ms]
+    assert [f.timestamp_ns for f in seq.frames("cam0")] == [t * 1_000_000 for t in times_ms]
+    forced = open_video(path.parent, fps=20.0).sequence("vfr")  # --fps overrides the container's clock
+    assert forced.timestamps("cam0").tolist() == [i * 50_000_000 for i in range(5)]

@@ -1,8 +1,10 @@
 """One video file per camera: ``<root>/<cam>.mp4`` (one sequence) or ``<root>/<seq>/<cam>.mp4``.
 
-Videos carry no per-frame clock we can trust across cameras, so frame ``i`` is stamped ``i / fps``
-(``fps`` given, else the container's); all cameras of a sequence are assumed to start together.
-Frames are decoded one at a time while streaming (OpenCV; PyAV when OpenCV cannot open the file).
+A frame is stamped with its presentation time in the container (packet PTS read with PyAV, relative to
+the stream's first frame), so variable-frame-rate videos and dropped frames keep their timing; without
+PyAV, without PTS in the file, or when ``fps`` is given (it overrides the container), frame ``i`` is
+stamped ``i / fps``. All cameras of a sequence are assumed to start together: videos carry no clock shared
+across cameras. Frames are decoded one at a time while streaming (OpenCV; PyAV when OpenCV cannot open it).
 """
 
 from __future__ import annotations
@@ -40,8 +42,22 @@ def _identity(image: Image) -> Image:
     return image
 
 
-def _probe(path: Path) -> tuple[int, float, int, int]:
-    """``(frame count, fps, width, height)``; the count comes from the packets when PyAV is there."""
+Probe = tuple[int, float, int, int, NDArray[np.int64] | None]
+
+
+def _pts_ns(pts: list[int | None], time_base: Any) -> NDArray[np.int64] | None:
+    """Presentation times in ns from the first frame, in presentation (= decoded) order; None if any is missing."""
+    if not pts or any(p is None for p in pts) or time_base is None:
+        return None
+    ordered = np.sort(np.asarray(pts, dtype=np.int64))
+    if len(np.unique(ordered)) != len(ordered):
+        return None  # repeated stamps: the file's clock cannot order its frames
+    stamps: NDArray[np.int64] = np.round((ordered - ordered[0]) * float(time_base) * 1e9).astype(np.int64)
+    return stamps
+
+
+def _probe(path: Path) -> Probe:
+    """``(frame count, fps, width, height, PTS in ns or None)``; count and PTS from the packets with PyAV."""
     cap = cv2.VideoCapture(str(path))
     if cap.isOpened():
         fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
@@ -57,17 +73,19 @@ def _probe(path: Path) -> tuple[int, float, int, int]:
             raise SourceError(
                 f"{path}: OpenCV cannot open this video; install PyAV: pip install 'mucaslam[video]'"
             ) from None
-        return count, fps, width, height
+        return count, fps, width, height, None
     try:
         with av.open(str(path)) as container:
             stream = container.streams.video[0]
             width, height = width or int(stream.width), height or int(stream.height)
             fps = fps or float(stream.average_rate or 0.0)
             # container frame counts are estimates; the packets are exact and cheap (no decoding)
-            count = sum(1 for p in container.demux(stream) if p.size)
+            pts = [p.pts for p in container.demux(stream) if p.size]
+            count = len(pts)
+            stamps = _pts_ns(pts, stream.time_base)
     except (av.FFmpegError, IndexError) as err:
         raise SourceError(f"{path}: cannot read video ({err})") from err
-    return count, fps, width, height
+    return count, fps, width, height, stamps
 
 
 def _decode_cv2(path: Path) -> Iterator[Image] | None:
@@ -99,17 +117,20 @@ class VideoSequence(Sequence):
     """One sequence of per-camera video files."""
 
     def __init__(self, name: str, files: Mapping[str, Path], rig: Rig, fps: Mapping[str, float],
-                 counts: Mapping[str, int]) -> None:
+                 counts: Mapping[str, int], pts_ns: Mapping[str, NDArray[np.int64]] | None = None) -> None:
         self.name = name
         self.rig = rig
         self.files = dict(files)
         self.fps = dict(fps)
         self.counts = dict(counts)
+        self.pts_ns = dict(pts_ns or {})  # cameras whose frames are stamped by the container's clock
 
     @functools.cache  # noqa: B019 - one array per camera and sequence
     def timestamps(self, camera: str) -> NDArray[np.int64]:
         if camera not in self.files:
             return np.zeros(0, dtype=np.int64)
+        if camera in self.pts_ns:
+            return self.pts_ns[camera]
         n, fps = self.counts[camera], self.fps[camera]
         return np.round(np.arange(n) * (1e9 / fps)).astype(np.int64)
 
@@ -156,7 +177,7 @@ def _layout(path: Path) -> dict[str, dict[str, Path]]:
 
 
 def open_video(path: Path, rig: Rig | None = None, fps: float | None = None) -> Dataset:
-    """Open per-camera videos as a dataset; ``fps`` overrides the containers' frame rates."""
+    """Open per-camera videos as a dataset; ``fps`` overrides the containers' frame rates and clocks."""
     path = Path(path)
     if fps is not None and fps <= 0:
         raise SourceError(f"fps must be positive, got {fps}")
@@ -176,11 +197,14 @@ def open_video(path: Path, rig: Rig | None = None, fps: float | None = None) -> 
     for seq_name, vids in layout.items():
         rates: dict[str, float] = {}
         counts: dict[str, int] = {}
+        clocks: dict[str, NDArray[np.int64]] = {}
         for cam in names:
             if cam not in vids:
                 log.warning("sequence %s has no video for camera %s: every frame set has a gap there", seq_name, cam)
                 continue
-            count, container_fps, width, height = probes[(seq_name, cam)]
+            count, container_fps, width, height, stamps = probes[(seq_name, cam)]
+            if fps is None and stamps is not None and len(stamps) == count:
+                clocks[cam] = stamps
             rate = fps or container_fps
             if not rate or rate <= 0:
                 raise SourceError(f"{vids[cam]}: the container has no frame rate; give one with --fps")
@@ -189,7 +213,7 @@ def open_video(path: Path, rig: Rig | None = None, fps: float | None = None) -> 
             rates[cam], counts[cam] = rate, count
             sizes.setdefault(cam, (width, height, rate))
         files = {c: vids[c] for c in names if c in vids}
-        seqs[seq_name] = VideoSequence(seq_name, files, rig or Rig(cameras=()), rates, counts)
+        seqs[seq_name] = VideoSequence(seq_name, files, rig or Rig(cameras=()), rates, counts, clocks)
     if rig is None:
         log.warning("%s: videos carry no calibration; intrinsics are guessed (fx = fy = 0.8 * width) and "
                     "extrinsics are identity; pass --rig for SLAM work", path)
