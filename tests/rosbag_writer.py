@@ -97,12 +97,14 @@ def write_bag(
     extra_topics: bool = True,
     shuffle: tuple[str, int] | None = None,
     duplicate: tuple[str, int] | None = None,
+    first_frame: int = 0,
 ) -> Path:
     """Write a bag; ``storage`` is ``ros1``, ``sqlite3`` or ``mcap``. Messages are written in receive-time order.
 
     ``corrupt=(cam, frame)`` garbles that compressed frame; ``shuffle=(cam, frame)`` swaps that frame's
     receive time with the next one (a backwards stamp in bag order); ``duplicate=(cam, frame)`` writes that
-    frame a second time, later, with the same header stamp and different pixels.
+    frame a second time, later, with the same header stamp and different pixels. ``first_frame`` numbers the
+    frames from there (stamps and pixels continue), as the later parts of a split recording.
     """
     from rosbags.typesys import Stores, get_typestore
 
@@ -121,8 +123,8 @@ def write_bag(
     period = round(1e9 / rate_hz)
     events: list[tuple[int, int, str, str, object]] = []  # (receive time, order, topic, msgtype, msg)
     for c, spec in enumerate(cams):
-        limit = spec.stop_after if spec.stop_after is not None else n_frames
-        for i in range(min(n_frames, limit)):
+        limit = spec.stop_after if spec.stop_after is not None else first_frame + n_frames
+        for i in range(first_frame, min(first_frame + n_frames, limit)):
             if i in spec.drop:
                 continue
             stamp = T0_NS + i * period + spec.skew_ns
@@ -150,7 +152,7 @@ def write_bag(
                             is_bigendian=int(spec.bigendian), step=step,
                             data=np.zeros(len(data), np.uint8))
                 events.append((receive + 3 * period, len(events), spec.image_topic, mtype, dup))
-            if spec.info and i < 2:
+            if spec.info and i < first_frame + 2:
                 f = 0.8 * width + c
                 K = np.array([f, 0, width / 2, 0, f + 1, height / 2, 0, 0, 1], np.float64)
                 D = np.array([0.1, -0.05, 0.001, 0.002, 0.0], np.float64)
@@ -164,7 +166,7 @@ def write_bag(
                 topic = spec.image_topic.removesuffix("/compressed").rsplit("/", 1)[0] + "/camera_info"
                 events.append((receive, len(events), topic, "sensor_msgs/msg/CameraInfo", info))
         if extra_topics and c == 0:
-            for i in range(3):
+            for i in range(first_frame, first_frame + 3):
                 events.append((T0_NS + i * period, len(events), "/rosout_text", "std_msgs/msg/String",
                                String(data=f"hello {i}")))
     events.sort(key=lambda e: (e[0], e[1]))

@@ -227,6 +227,41 @@ def test_folder_of_bags_is_one_dataset(tmp_path: Path) -> None:
     assert all(len(s) == 4 for s in ds.sequences.values())
 
 
+def test_split_ros1_bags_are_one_sequence(tmp_path: Path) -> None:
+    cams = six_cameras()[:3]
+    for part, first in enumerate((0, 4, 8)):
+        write_bag(tmp_path / f"run_{part}.bag", "ros1", cams, n_frames=4, first_frame=first)
+    write_bag(tmp_path / "other.bag", "ros1", cams, n_frames=3)
+    ds = open_dataset(tmp_path)
+    assert sorted(ds.sequences) == ["other", "run"]
+    run = ds.sequence("run")
+    assert run.frame_count("cam0") == 12 and len(run) == 12
+    stamps = run.timestamps("cam0")
+    assert stamps.tolist() == [T0_NS + i * PERIOD for i in range(12)]
+    streamed = [f for f in run.frames("cam0")]
+    assert [f.index for f in streamed] == list(range(12))
+    assert [f.timestamp_ns for f in streamed] == stamps.tolist()
+    got = streamed[5].load()  # frame 5 lives in run_1.bag, where it is local frame 1
+    np.testing.assert_array_equal(got, expected_image(cams[0], 0, 5, 64, 48))
+    direct = run.frame("cam0", 9)  # random access crosses into run_2.bag
+    assert direct.index == 9 and direct.timestamp_ns == stamps[9]
+    np.testing.assert_array_equal(direct.load(), expected_image(cams[0], 0, 9, 64, 48))
+    every = list(run.iter_all_frames())  # cam2 of six_cameras() drops its frame 3
+    assert len(every) == sum(run.frame_count(c.name) for c in cams) == 35
+    for cam in ("cam0", "cam1", "cam2"):
+        assert [f.index for f in every if f.camera == cam] == list(range(run.frame_count(cam)))
+
+
+def test_overlapping_split_names_stay_separate(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    cams = six_cameras()[:2]
+    for part in (0, 1):  # same stamps twice: not one recording cut in two
+        write_bag(tmp_path / f"cam_test_{part}.bag", "ros1", cams, n_frames=3)
+    with caplog.at_level(logging.WARNING):
+        ds = open_dataset(tmp_path)
+    assert sorted(ds.sequences) == ["cam_test_0", "cam_test_1"]
+    assert "overlap" in caplog.text
+
+
 def test_zero_header_stamps_fall_back_to_receive_time(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     path = write_bag(tmp_path / "zero.bag", "ros1", [CamSpec("cam0"), CamSpec("cam1", zero_stamps=True)], n_frames=4)
     with caplog.at_level(logging.WARNING, logger="mucaslam"):

@@ -387,17 +387,25 @@ def _camera_from_first_frame(
 
 
 def open_bag(path: Path, rig: Rig | None = None, topics: Mapping[str, str] | None = None) -> Dataset:
-    """Open one bag (one sequence) or a folder of bags (one sequence each, sharing the first bag's rig)."""
+    """Open one bag (one sequence) or a folder of bags (one sequence each, sharing the first bag's rig).
+
+    ROS 1 split parts in a folder (``run_0.bag``, ``run_1.bag``, ...) become one sequence ``run``
+    (:mod:`mucaslam.sources.bagsplit`).
+    """
+    from mucaslam.sources.bagsplit import join_parts, split_groups
+
     path = Path(path)
     bags = bag_paths(path)
     if not bags:
         raise SourceError(f"{path}: no bag found (a .bag, .mcap or .db3 file, or a folder with metadata.yaml)")
-    first = index_bag(bags[0], rig, topics)
-    seqs: dict[str, Sequence] = {first.name: first}
-    if len(bags) > 1:
-        mapping = {c: first.index[c].topic for c in first.rig.names}
-        for bag in bags[1:]:
-            seq = index_bag(bag, first.rig, mapping)
+    groups = split_groups(bags)
+    first = index_bag(groups[0][1][0], rig, topics)
+    mapping = {c: first.index[c].topic for c in first.rig.names}
+    seqs: dict[str, Sequence] = {}
+    for name, files in groups:
+        parts = [first if f == first.path else index_bag(f, first.rig, mapping) for f in files]
+        joined = join_parts(name, parts) if len(parts) > 1 else None
+        for seq in [joined] if joined is not None else parts:
             if seq.name in seqs:
                 raise SourceError(f"{path}: two bags are both named {seq.name!r}; rename one")
             seqs[seq.name] = seq
