@@ -100,6 +100,36 @@ class DegradeConfig:
 PHOTO_SEQUENCE = "photos"
 
 
+@dataclass(frozen=True)
+class PhotoPairJob:
+    """One clean photo pair (a view and its small-motion next view) and the camera setting to degrade it with."""
+
+    first: Image
+    second: Image
+    params: dict[str, float]
+    noise_seed: int
+
+    def degraded(self) -> tuple[Image, Image]:
+        """Both frames, grey, through the same camera setting (the noise differs frame to frame)."""
+        from mucaslam.sources.images import to_gray
+
+        return (degrade(to_gray(self.first), self.params, self.noise_seed),
+                degrade(to_gray(self.second), self.params, self.noise_seed + 1))
+
+
+def photo_pair_jobs(n: int, rng: np.random.Generator, strength: float, clean_fraction: float) -> list[PhotoPairJob]:
+    """``n`` pairs from the photos the renderer also uses (:data:`mucaslam.photos.PHOTOS_SEEN`; the unseen
+    ones stay held out), each with a random camera setting; ``clean_fraction`` of them undegraded."""
+    from mucaslam.photos import PHOTOS_SEEN, photo_pairs
+
+    jobs = []
+    for _ in range(n):
+        (a, b), = photo_pairs(PHOTOS_SEEN, 1, rng)
+        params = random_params(rng, 0.0 if rng.random() < clean_fraction else strength)
+        jobs.append(PhotoPairJob(a, b, params, int(rng.integers(1 << 30))))
+    return jobs
+
+
 def write_photo_pairs(config: DegradeConfig, root: Path, cameras: tuple[str, ...]) -> list[Any]:
     """Degraded photo pairs as sequence ``photos`` (camera ``k`` gets pairs ``k, k+C, ...``), labelled here.
 
@@ -110,17 +140,14 @@ def write_photo_pairs(config: DegradeConfig, root: Path, cameras: tuple[str, ...
 
     from mucaslam.labels import NO_LABEL, LabelConfig, count_good
     from mucaslam.labels_io import rows_table
-    from mucaslam.photos import PHOTOS_SEEN, photo_pairs
-    from mucaslam.sources.images import to_gray, write_png
+    from mucaslam.sources.images import write_png
 
     rng = np.random.default_rng([config.seed, 7])
     cfg = LabelConfig(workers=1, progress=False)
     rows: dict[str, list[list[int]]] = {c: [[], [], [], [], []] for c in cameras}
-    for i in tqdm(range(config.photo_pairs), desc="photo pairs", unit="pair"):
-        (a, b), = photo_pairs(PHOTOS_SEEN, 1, rng)
-        params = random_params(rng, 0.0 if rng.random() < config.clean_fraction else config.strength)
-        s = int(rng.integers(1 << 30))
-        a, b = degrade(to_gray(a), params, s), degrade(to_gray(b), params, s + 1)
+    jobs = photo_pair_jobs(config.photo_pairs, rng, config.strength, config.clean_fraction)
+    for i, job in enumerate(tqdm(jobs, desc="photo pairs", unit="pair")):
+        a, b = job.degraded()
         cam = cameras[i % len(cameras)]
         j = i // len(cameras)
         t0 = 1_000_000_000_000 + j * 1_000_000_000

@@ -77,10 +77,9 @@ def photo_sets(n_sets: int, seed: int, strength: float, fcfg: FeatureConfig, cac
     """
     from tqdm import tqdm
 
-    from mucaslam.degrade import degrade, random_params
+    from mucaslam.degrade import PhotoPairJob, photo_pair_jobs
     from mucaslam.labels import LabelConfig, count_good
-    from mucaslam.photos import PHOTOS_SEEN, photo_pairs
-    from mucaslam.sources.images import to_gray
+    from mucaslam.photos import PHOTOS_SEEN
 
     key = json.dumps({"sets": n_sets, "seed": seed, "strength": strength, "features": to_jsonable(fcfg),
                       "photos": list(PHOTOS_SEEN)}, sort_keys=True)
@@ -89,17 +88,11 @@ def photo_sets(n_sets: int, seed: int, strength: float, fcfg: FeatureConfig, cac
         with np.load(path) as cached:
             if str(cached["key"]) == key:
                 return cached["features"], cached["n_good"], cached["groups"]
-    rng = np.random.default_rng([seed, 11])
     label_cfg = LabelConfig(workers=1, progress=False)
-    jobs = []
-    for _ in range(6 * n_sets):
-        (a, b), = photo_pairs(PHOTOS_SEEN, 1, rng)
-        params = random_params(rng, 0.0 if rng.random() < 0.2 else strength)
-        jobs.append((a, b, params, int(rng.integers(1 << 30))))
+    jobs = photo_pair_jobs(6 * n_sets, np.random.default_rng([seed, 11]), strength, clean_fraction=0.2)
 
-    def work(job: tuple[Any, Any, dict[str, float], int]) -> tuple[NDArray[np.float32], int]:
-        a, b, params, s = job
-        a, b = degrade(to_gray(a), params, s), degrade(to_gray(b), params, s + 1)
+    def work(job: PhotoPairJob) -> tuple[NDArray[np.float32], int]:
+        a, b = job.degraded()
         return frame_features(a, fcfg), int(count_good(a, b, label_cfg)[2])
 
     with opencv_threads(1), ThreadPoolExecutor(max(1, workers)) as pool:
