@@ -60,9 +60,11 @@ def _up_to_date(config: ExportConfig, source_sha: str) -> bool:
 
 
 def parity_check(
-    net: Any, onnx_path: Path, shape: tuple[int, ...], batches: tuple[int, ...], seed: int = 0
+    net: Any, onnx_path: Path, shape: tuple[int, ...], batches: tuple[int, ...], seed: int = 0,
+    inputs: np.ndarray | None = None,
 ) -> float:
-    """Max abs difference of ``(B,)`` scores, PyTorch vs ONNX Runtime CPU, over random ``(B, *shape)`` inputs."""
+    """Max abs difference of ``(B,)`` scores, PyTorch vs ONNX Runtime CPU, over random ``(B, *shape)`` inputs
+    (or over ``inputs``, real ``(N, *shape)`` network inputs, when given)."""
     import torch
 
     from mucaslam.selector_onnx import OnnxBackend
@@ -70,9 +72,9 @@ def parity_check(
     session = OnnxBackend(onnx_path, threads=1, device="cpu")
     rng = np.random.default_rng(seed)
     worst = 0.0
-    for b in batches:
+    for b in batches if inputs is None else (len(inputs),):
         # Normalised images live in about [-2.2, 2.7]; cover that range.
-        x = rng.uniform(-2.2, 2.7, size=(b, *shape)).astype(np.float32)
+        x = rng.uniform(-2.2, 2.7, size=(b, *shape)).astype(np.float32) if inputs is None else inputs
         with torch.inference_mode():
             ref = net(torch.from_numpy(x)).numpy().reshape(-1)
         got = session.run(x)

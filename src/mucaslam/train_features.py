@@ -35,6 +35,7 @@ from mucaslam._io import atomic_path, write_text_atomic
 from mucaslam.config import add_arguments, from_namespace, opt, to_jsonable
 from mucaslam.dataset import FrameTable, read_labels, split_by_sequence
 from mucaslam.errors import TrainError
+from mucaslam.export import parity_check
 from mucaslam.feature_data import group_ids, measure, photo_sets
 from mucaslam.feature_model import FeatureNet, export_onnx, save
 from mucaslam.frame_features import FeatureConfig, feature_names
@@ -194,7 +195,7 @@ def run(config: FeatureTrainConfig) -> Path:
                 "frames": {"train": len(train_t), "photo_views": 6 * config.photo_sets, "val": len(val_t)}}
     weights = save(net, out / "model.safetensors", fcfg, threshold, training)
     onnx_path = export_onnx(net, out / "model.onnx")
-    parity = _parity(net, onnx_path, x_val)
+    parity = parity_check(net, onnx_path, (net.n_features,), (1, 6), inputs=x_val) if len(x_val) else 0.0
     if parity > 1e-4:
         raise TrainError(f"ONNX Runtime and PyTorch scores differ by {parity:.2e} (> 1e-4) on {onnx_path}")
     sidecar = json.loads(weights.with_suffix(".json").read_text())
@@ -206,15 +207,6 @@ def run(config: FeatureTrainConfig) -> Path:
              last.get("spearman", float("nan")), last.get("accuracy", float("nan")), last.get("f1", float("nan")),
              last.get("pct_of_oracle", float("nan")))
     return out
-
-
-def _parity(net: FeatureNet, onnx_path: Path, x: NDArray[np.float32]) -> float:
-    from mucaslam.selector_onnx import OnnxBackend
-
-    session = OnnxBackend(onnx_path, threads=1, device="cpu")
-    with torch.inference_mode():
-        ref = net(torch.from_numpy(x)).numpy()
-    return float(np.max(np.abs(session.run(x) - ref))) if len(x) else 0.0
 
 
 TrainArrays = tuple[NDArray[np.float32], NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]
