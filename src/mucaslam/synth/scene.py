@@ -14,12 +14,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from mucaslam.synth.mesh import Mesh
 from mucaslam.synth.presets import SequenceSpec
 from mucaslam.synth.render import FAR, NEAR, Renderer
 from mucaslam.synth.sensor import Exposure
 from mucaslam.synth.textures import Tex
 from mucaslam.synth.trajectory import Trajectory, drive, plan_route
-from mucaslam.synth.world import Mesh, World, build_world
+from mucaslam.synth.world import World, build_world
 from mucaslam.types import Camera, Rig
 
 F32 = NDArray[np.float32]
