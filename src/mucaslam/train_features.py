@@ -221,14 +221,15 @@ def set_probabilities(photo_sets: NDArray[np.bool_], share: float) -> NDArray[np
 
 
 def fit(config: FeatureTrainConfig, train: TrainArrays, x_val: NDArray[np.float32], val_t: FrameTable,
-        threshold: float, out: Path) -> tuple[FeatureNet, list[dict[str, float]]]:
+        threshold: float, out: Path, names: tuple[str, ...] | None = None) -> tuple[FeatureNet, list[dict[str, float]]]:
     """The training loop over ``train`` = ``(N, F)`` measurements, ``(N,)`` n_good, ``(N,)`` frame-set ids,
-    ``(N,)`` photo-view flags. Resumes from ``out/checkpoints/last.pt`` when its config matches.
+    ``(N,)`` photo-view flags. ``names`` name the ``F`` columns (default: every measurement of the feature
+    config; an ablation passes a subset). Resumes from ``out/checkpoints/last.pt`` when its config matches.
     """
     x_train, y_train, groups, photo_rows = train
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
-    names = feature_names(FeatureConfig(width=config.feature_width))
+    names = names or feature_names(FeatureConfig(width=config.feature_width))
     if config.prior_feature and config.prior_feature not in names:
         raise TrainError(f"--prior-feature {config.prior_feature!r} is not a measurement; choose one of {list(names)}")
     prior = names.index(config.prior_feature) if config.prior_feature else None

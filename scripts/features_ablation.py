@@ -1,0 +1,126 @@
+#!/usr/bin/env python
+"""Ablations of the features-mlp selector over a train-features run's cached measurements.
+
+    python scripts/features_ablation.py runs/feat7 [--sets 80] [--epochs 30]
+
+Refits the MLP (``mucaslam.train_features.fit``, same loop) for each variant below on the run's cached
+training measurements (its ``features/*.npz``: labelled sequences and photo sets) and scores it on
+
+* the run's validation sequence (Spearman, switch-to-best % of oracle),
+* "dev" photo sets: fresh draws from the photos training also uses (another seed),
+* "unseen" photo sets: fresh draws from the photos neither training nor the renderer uses,
+
+both labelled with the labelling code (Spearman / pairwise accuracy / % of oracle, as ``mucaslam.heldout``).
+Variants: the shipped config; pairwise instead of listwise loss; no residual prior; no photo share; and
+each measurement left out in turn. Prints a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mucaslam.config import build
+from mucaslam.dataset import read_labels, split_by_sequence
+from mucaslam.degrade import photo_pair_jobs
+from mucaslam.feature_data import group_ids
+from mucaslam.frame_features import FeatureConfig, feature_names, frame_features
+from mucaslam.heldout import rank_stats
+from mucaslam.labels import LabelConfig, count_good
+from mucaslam.metrics import spearman
+from mucaslam.photos import PHOTOS_UNSEEN, photo_pairs
+from mucaslam.train_features import FeatureTrainConfig, RankLoss, fit, switch_pct_of_oracle
+
+
+def photo_check_sets(n_sets: int, unseen: bool, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(6 n, F)`` measurements and ``(6 n,)`` labels of degraded photo views (strength 0.7, as heldout)."""
+    from mucaslam.degrade import PhotoPairJob, random_params
+
+    rng = np.random.default_rng(seed)
+    if unseen:
+        jobs = []
+        for a, b in photo_pairs(PHOTOS_UNSEEN, 6 * n_sets, rng):
+            jobs.append(PhotoPairJob(a, b, random_params(rng, 0.7), int(rng.integers(1 << 30))))
+    else:
+        jobs = photo_pair_jobs(6 * n_sets, rng, 0.7, clean_fraction=0.0)
+    cfg = LabelConfig(workers=1, progress=False)
+    x, y = [], []
+    for job in jobs:
+        a, b = job.degraded()
+        x.append(frame_features(a, FeatureConfig()))
+        y.append(count_good(a, b, cfg)[2])
+    return np.stack(x), np.asarray(y, dtype=np.float64)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run", type=Path, help="a mucaslam train-features run folder")
+    parser.add_argument("--sets", type=int, default=80, help="photo sets of 6 per check")
+    parser.add_argument("--epochs", type=int, default=None, help="override the run's epochs")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    side = json.loads((args.run / "model.json").read_text())
+    base = build(FeatureTrainConfig, side["training"]["key"]["config"])
+    if args.epochs:
+        base = dataclasses.replace(base, epochs=args.epochs)
+    table = read_labels(Path(side["training"]["labels"]))
+    train_t, val_t = split_by_sequence(table, tuple(side["training"]["train_sequences"]), base.val_sequences)
+    cache = args.run / "features"
+    x_parts, y_parts, g_parts, p_parts, offset = [], [], [], [], 0
+    for seq in train_t.sequences():
+        part = train_t.only([seq])
+        x_parts.append(np.load(cache / f"{seq}.npz")["features"])
+        y_parts.append(part.n_good)
+        g_parts.append(group_ids(part) + offset)
+        p_parts.append(np.zeros(len(part), bool))
+        offset = int(g_parts[-1].max()) + 1
+    for photo in sorted(cache.glob("photos_*.npz")):
+        with np.load(photo) as ph:
+            x_parts.append(ph["features"])
+            y_parts.append(ph["n_good"])
+            g_parts.append(ph["groups"] + offset)
+            p_parts.append(np.ones(len(ph["n_good"]), bool))
+            offset = int(g_parts[-1].max()) + 1
+    x_all, y_all, g_all, p_all = (np.concatenate(v) for v in (x_parts, y_parts, g_parts, p_parts))
+    x_val = np.zeros((len(val_t), len(feature_names(FeatureConfig()))), np.float32)
+    for seq in val_t.sequences():  # the cache holds each sequence's rows in table order
+        x_val[np.flatnonzero(val_t.sequence == seq)] = np.load(cache / f"{seq}.npz")["features"]
+    checks = {"dev": photo_check_sets(args.sets, False, 101), "unseen": photo_check_sets(args.sets, True, 202)}
+    names = feature_names(FeatureConfig())
+    variants: list[tuple[str, FeatureTrainConfig, list[int]]] = [
+        ("shipped config", base, list(range(len(names)))),
+        ("pairwise loss", dataclasses.replace(base, rank_loss=RankLoss.PAIRWISE), list(range(len(names)))),
+        ("no residual prior", dataclasses.replace(base, prior_feature=""), list(range(len(names)))),
+        ("no photo share", dataclasses.replace(base, photo_share=0.0), list(range(len(names)))),
+    ]
+    for i, n in enumerate(names):
+        if n != base.prior_feature:
+            variants.append((f"without {n}", base, [j for j in range(len(names)) if j != i]))
+    print("| variant | val Spearman / % oracle | dev photos Spearman / pairwise / % oracle | unseen photos |")
+    print("|---|---|---|---|")
+    for label, cfg, cols in variants:
+        kept = tuple(names[j] for j in cols)
+        cfg = dataclasses.replace(cfg, prior_feature=cfg.prior_feature if cfg.prior_feature in kept else "")
+        with tempfile.TemporaryDirectory() as tmp:
+            net, _ = fit(cfg, (x_all[:, cols], y_all, g_all, p_all), x_val[:, cols], val_t,
+                         float(side["threshold"]), Path(tmp), names=kept)
+        with torch.inference_mode():
+            val_pred = net(torch.from_numpy(x_val[:, cols])).numpy().astype(np.float64)
+            row = [f"{spearman(val_pred, val_t.n_good):.3f} / "
+                   f"{switch_pct_of_oracle(val_pred, val_t.n_good, group_ids(val_t)):.1f}"]
+            for x, y in checks.values():
+                st = rank_stats(net(torch.from_numpy(x[:, cols])).numpy().reshape(-1, 6).astype(np.float64),
+                                y.reshape(-1, 6))
+                row.append(f"{st.spearman:.3f} / {st.pairwise_accuracy:.3f} / {st.pct_of_oracle:.1f}")
+        print(f"| {label} | " + " | ".join(row) + " |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
