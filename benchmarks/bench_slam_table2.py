@@ -59,7 +59,8 @@ def selector_for(model: Path | None, tmp: Path) -> Any:
         return Selector.load(model)
     from mucaslam._io import write_text_atomic
     from mucaslam.export import export_onnx
-    from mucaslam.model import ScoringNet, build_model, sidecar
+    from mucaslam.model import ScoringNet, build_model
+    from mucaslam.model_io import sidecar
 
     net = build_model("resnet18-paper", pretrained=False).eval()
     path = export_onnx(ScoringNet(net).eval(), tmp / "resnet18-paper.onnx", net.config.preprocess.shape)

@@ -75,7 +75,8 @@ def _model(args: argparse.Namespace, work: Path) -> tuple[str, str]:
         return str(DEFAULT_MODEL), f"shipped default ({DEFAULT_MODEL.name})"
     import torch
 
-    from mucaslam.model import build_model, save_safetensors
+    from mucaslam.model import build_model
+    from mucaslam.model_io import save_safetensors
 
     torch.manual_seed(0)
     weights = save_safetensors(build_model("tiny-cnn").eval(), work / "tiny.safetensors")

@@ -143,7 +143,8 @@ def tiny_model(path: Path) -> Path:
     """A real (randomly initialised, seeded) tiny-cnn model file the real Selector loads."""
     import torch
 
-    from mucaslam.model import build_model, save_safetensors
+    from mucaslam.model import build_model
+    from mucaslam.model_io import save_safetensors
 
     torch.manual_seed(0)
     net = build_model("tiny-cnn").eval()

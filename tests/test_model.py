@@ -10,16 +10,12 @@ from mucaslam.model import (
     Head,
     ScoringNet,
     build_model,
-    load_checkpoint,
-    load_model,
-    model_from_state,
     parameter_count,
-    save_checkpoint,
-    save_safetensors,
     score,
     score_threshold,
     scores,
 )
+from mucaslam.model_io import load_checkpoint, load_model, model_from_state, save_checkpoint, save_safetensors
 from mucaslam.preprocess import read_sidecar, read_sidecar_input
 
 

@@ -35,7 +35,8 @@ def small_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def tiny_onnx(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from mucaslam.export import ExportConfig
     from mucaslam.export import run as export
-    from mucaslam.model import build_model, save_safetensors
+    from mucaslam.model import build_model
+    from mucaslam.model_io import save_safetensors
 
     torch.manual_seed(1)
     net = build_model("tiny-cnn", width=32, height=24, conv_channels=(4, 8), hidden=(8,)).eval()

@@ -21,7 +21,8 @@ CAMS = ("cam0", "cam1", "cam2", "cam3")
 def tiny_model(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """A tiny random network as safetensors + sidecar, and its ONNX export."""
     from mucaslam.export import ExportConfig, run
-    from mucaslam.model import build_model, save_safetensors
+    from mucaslam.model import build_model
+    from mucaslam.model_io import save_safetensors
 
     torch.manual_seed(0)
     net = build_model("tiny-cnn", width=32, height=24, conv_channels=(4, 8), hidden=(8,)).eval()

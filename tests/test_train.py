@@ -6,7 +6,7 @@ import torch
 
 from learning_toy import make_toy_dataset
 from mucaslam.errors import TrainError
-from mucaslam.model import load_checkpoint, load_model
+from mucaslam.model_io import load_checkpoint, load_model
 from mucaslam.train import Schedule, TrainConfig, learning_rate, run
 
 

@@ -224,7 +224,8 @@ def _selectors(config: BenchConfig, tmp: Path, threads: int) -> list[tuple[str, 
 
     from mucaslam._io import write_text_atomic
     from mucaslam.export import export_onnx
-    from mucaslam.model import PRESETS, ScoringNet, build_model, save_safetensors, sidecar
+    from mucaslam.model import PRESETS, ScoringNet, build_model
+    from mucaslam.model_io import save_safetensors, sidecar
 
     devices = ["cpu", "cuda"] if torch.cuda.is_available() else ["cpu"]
     for preset in config.presets or tuple(PRESETS):

@@ -29,7 +29,8 @@ from mucaslam.config import add_arguments, from_namespace, opt, to_jsonable
 from mucaslam.dataset import FrameTable, frame_loader, read_labels
 from mucaslam.errors import EvaluateError
 from mucaslam.metrics import binary_metrics, roc_auc, spearman
-from mucaslam.model import FrameQualityNet, load_model, score_threshold, scores
+from mucaslam.model import FrameQualityNet, score_threshold, scores
+from mucaslam.model_io import load_model
 from mucaslam.preprocess import PreprocessConfig, normalise, resize_frame
 from mucaslam.switching import SwitchStats, switch_stats, switch_to_best
 from mucaslam.types import Dataset, Image

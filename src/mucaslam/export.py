@@ -2,7 +2,7 @@
 
 The graph is :class:`mucaslam.model.ScoringNet` (softmax included): input ``image`` float32
 ``(B, C, H, W)`` with a dynamic batch, output ``score`` ``(B,)`` (P(good), or predicted log1p(n_good) for a
-regress head). The sidecar is :func:`mucaslam.model.sidecar` plus an ``export`` section with the parity
+regress head). The sidecar is :func:`mucaslam.model_io.sidecar` plus an ``export`` section with the parity
 result: ONNX Runtime (CPU) and PyTorch (CPU) scores on the same batches must agree within
 ``tolerance`` (max absolute difference; default 1e-4, on probabilities). A failed check removes nothing
 already valid and raises :class:`~mucaslam.errors.ExportError`.
@@ -114,7 +114,8 @@ def run(config: ExportConfig) -> Path:
     from mucaslam import __version__
     from mucaslam._extras import require
     from mucaslam._io import write_text_atomic
-    from mucaslam.model import ScoringNet, load_model, sidecar
+    from mucaslam.model import ScoringNet
+    from mucaslam.model_io import load_model, sidecar
 
     ort = require("onnxruntime", "onnx", "mucaslam export (parity check)")
     require("onnx", "onnx", "mucaslam export")
@@ -138,7 +139,7 @@ def run(config: ExportConfig) -> Path:
     if source.suffix == ".safetensors" and source.with_suffix(".json").exists():
         training = json.loads(source.with_suffix(".json").read_text()).get("training", {})
     elif source.suffix != ".safetensors":
-        from mucaslam.model import load_checkpoint
+        from mucaslam.model_io import load_checkpoint
 
         ckpt = load_checkpoint(source)
         training = {"train_config": ckpt.train_config, "metrics": ckpt.metrics, "epoch": ckpt.epoch}

@@ -1,4 +1,4 @@
-"""Frame-quality networks: presets, building, scoring, checkpoints and safetensors files.
+"""Frame-quality networks: presets, building and scoring (checkpoints and files: :mod:`mucaslam.model_io`).
 
 A model is a backbone (features ``(B, F)``) plus an MLP head, built from a frozen :class:`ModelConfig`
 that travels inside every checkpoint and sidecar. ``forward`` returns raw outputs: logits ``(B, 2)``
@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import json
 import logging
 import math
 from collections.abc import Callable, Mapping
@@ -26,19 +25,15 @@ from typing import Any
 import torch
 from torch import nn
 
-from mucaslam.config import build, opt, to_jsonable
+from mucaslam.config import build, opt
 from mucaslam.errors import ModelError
 from mucaslam.preprocess import (
     GREY_MEAN,
     GREY_STD,
     IMAGENET_MEAN,
     IMAGENET_STD,
-    SIDECAR_FORMAT,
     ColorMode,
     PreprocessConfig,
-    input_from_jsonable,
-    input_to_jsonable,
-    read_sidecar,
 )
 
 log = logging.getLogger(__name__)
@@ -340,134 +335,6 @@ def score(model_output: torch.Tensor) -> float:
 def score_threshold(config: ModelConfig) -> float:
     """The score at which a frame counts as good: 0.5 for P(good), ``log1p(threshold)`` for a log-count."""
     return 0.5 if config.head is Head.CLASSIFY else math.log1p(config.threshold)
-
-
-# --- checkpoints and files -----------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Checkpoint:
-    """What :func:`load_checkpoint` returns; ``finished`` marks the last epoch of a completed run."""
-
-    model_config: ModelConfig
-    model_state: Mapping[str, torch.Tensor]
-    optimizer_state: Mapping[str, Any] | None
-    epoch: int
-    step: int
-    train_config: Mapping[str, Any]
-    metrics: Mapping[str, Any]
-    finished: bool
-
-
-def model_config_from_jsonable(data: Mapping[str, Any]) -> ModelConfig:
-    return build(ModelConfig, data)
-
-
-def save_checkpoint(
-    path: Path, model: FrameQualityNet, optimizer: torch.optim.Optimizer | None, *, epoch: int, step: int,
-    train_config: Mapping[str, Any] | None = None, metrics: Mapping[str, Any] | None = None, finished: bool = False,
-) -> Path:
-    """Atomically write a ``torch.save`` dict of tensors and JSON strings (loadable with ``weights_only``)."""
-    from mucaslam._io import atomic_path
-
-    payload = {
-        "format": CHECKPOINT_FORMAT,
-        "model": model.state_dict(),
-        "optimizer": optimizer.state_dict() if optimizer is not None else {},
-        "epoch": int(epoch),
-        "step": int(step),
-        "finished": bool(finished),
-        "model_config": json.dumps(to_jsonable(model.config), sort_keys=True),
-        "train_config": json.dumps(to_jsonable(train_config or {}), sort_keys=True),
-        "metrics": json.dumps(to_jsonable(metrics or {}), sort_keys=True),
-    }
-    with atomic_path(Path(path)) as tmp:
-        torch.save(payload, tmp)
-    return Path(path)
-
-
-def load_checkpoint(path: Path, map_location: str | torch.device = "cpu") -> Checkpoint:
-    path = Path(path)
-    try:
-        data = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as err:
-        raise ModelError(f"cannot load checkpoint {path}: {err}") from err
-    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
-        raise ModelError(f"{path} is not a mucaslam checkpoint (want format {CHECKPOINT_FORMAT})")
-    return Checkpoint(
-        model_config=model_config_from_jsonable(json.loads(data["model_config"])),
-        model_state=data["model"],
-        optimizer_state=data["optimizer"] or None,
-        epoch=int(data["epoch"]),
-        step=int(data["step"]),
-        train_config=json.loads(data["train_config"]),
-        metrics=json.loads(data["metrics"]),
-        finished=bool(data["finished"]),
-    )
-
-
-def model_from_state(config: ModelConfig, state: Mapping[str, torch.Tensor]) -> FrameQualityNet:
-    """Rebuild a network and load its weights with ``strict=True`` (no ImageNet init, no warning)."""
-    net = FrameQualityNet(config, init_pretrained=False)
-    try:
-        net.load_state_dict(dict(state), strict=True)
-    except RuntimeError as err:
-        raise ModelError(f"weights do not fit preset {config.preset!r} ({config.backbone.value}): {err}") from err
-    net.eval()
-    return net
-
-
-def sidecar(config: ModelConfig, training: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """The JSON sidecar of a weights file (safetensors or ONNX); ``input`` is torch-free to read."""
-    return {
-        "format": SIDECAR_FORMAT,
-        "preset": config.preset,
-        "head": config.head.value,
-        "score": "P(good)" if config.head is Head.CLASSIFY else "predicted log1p(n_good)",
-        "score_threshold": score_threshold(config),
-        "threshold": config.threshold,
-        "input": input_to_jsonable(config.preprocess),
-        "model_config": to_jsonable(config),
-        "training": to_jsonable(dict(training or {})),
-    }
-
-
-def save_safetensors(model: FrameQualityNet, path: Path, training: Mapping[str, Any] | None = None) -> Path:
-    """Write ``path`` (``.safetensors``) plus its sidecar ``path.with_suffix('.json')``; returns the weights path."""
-    from safetensors.torch import save_file
-
-    from mucaslam._io import atomic_path, write_text_atomic
-
-    path = Path(path).with_suffix(".safetensors")
-    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    with atomic_path(path) as tmp:
-        save_file(state, str(tmp), metadata={"format": SIDECAR_FORMAT, "preset": model.config.preset})
-    write_text_atomic(path.with_suffix(".json"), json.dumps(sidecar(model.config, training), indent=2, sort_keys=True))
-    return path
-
-
-def load_model(path: Path, map_location: str | torch.device = "cpu") -> FrameQualityNet:
-    """A trained network in eval mode from a checkpoint (``.pt``), ``.safetensors`` (+ sidecar) or run folder."""
-    path = Path(path)
-    if path.is_dir():
-        for name in ("model.safetensors", "checkpoints/last.pt"):
-            if (path / name).exists():
-                return load_model(path / name, map_location)
-        raise ModelError(f"{path} holds no model.safetensors or checkpoints/last.pt; train first or name the file")
-    if not path.exists():
-        raise ModelError(f"model file {path} does not exist")
-    if path.suffix == ".safetensors":
-        from safetensors.torch import load_file
-
-        config = model_config_from_jsonable(read_sidecar(path)["model_config"])
-        return model_from_state(config, load_file(str(path), device=str(map_location)))
-    ckpt = load_checkpoint(path, map_location)
-    return model_from_state(ckpt.model_config, ckpt.model_state)
-
-
-def input_config_of(path: Path) -> PreprocessConfig:
-    """Torch-free helper re-exported for symmetry: the input a saved model expects."""
-    return input_from_jsonable(read_sidecar(path)["input"])
 
 
 def parameter_count(model: nn.Module) -> int:

@@ -50,7 +50,7 @@ class Backend(enum.Enum):
 
 @dataclass(frozen=True)
 class ModelMeta:
-    """What the selector needs from a model's JSON sidecar (written by ``mucaslam.model.sidecar``)."""
+    """What the selector needs from a model's JSON sidecar (written by ``mucaslam.model_io.sidecar``)."""
 
     preset: str
     input: PreprocessConfig | FeatureConfig  # an image network's input, or the measurements of features-mlp

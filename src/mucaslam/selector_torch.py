@@ -13,7 +13,8 @@ import torch
 from numpy.typing import NDArray
 
 from mucaslam.errors import SelectorError
-from mucaslam.model import ScoringNet, load_checkpoint, load_model, sidecar
+from mucaslam.model import ScoringNet
+from mucaslam.model_io import load_checkpoint, load_model, sidecar
 from mucaslam.selector import ModelMeta
 
 log = logging.getLogger(__name__)

@@ -40,17 +40,8 @@ from mucaslam.dataset import (
 )
 from mucaslam.errors import TrainError
 from mucaslam.metrics import binary_metrics, spearman
-from mucaslam.model import (
-    FrameQualityNet,
-    Head,
-    ModelConfig,
-    load_checkpoint,
-    model_config,
-    save_checkpoint,
-    save_safetensors,
-    score_threshold,
-    scores,
-)
+from mucaslam.model import FrameQualityNet, Head, ModelConfig, model_config, score_threshold, scores
+from mucaslam.model_io import load_checkpoint, save_checkpoint, save_safetensors
 from mucaslam.preprocess import ColorMode
 
 log = logging.getLogger(__name__)
