@@ -15,7 +15,6 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from mucaslam.errors import SynthError
 from mucaslam.types import Image
 
 W, H = 640, 480
@@ -30,13 +29,10 @@ Pair = tuple[Image, Image]
 
 @functools.cache
 def load_photo(name: str) -> Image:
-    from mucaslam.synth.textures import skimage_data_dir
+    """A bundled photo in colour (BGR), read once per process."""
+    from mucaslam.synth.textures import bundled_photo
 
-    path = skimage_data_dir() / name
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise SynthError(f"bundled photo {path} is missing or unreadable; reinstall scikit-image (mucaslam[synth])")
-    return np.asarray(img, dtype=np.uint8)
+    return bundled_photo(name, colour=True)
 
 
 def _view(photo: Image, rng: np.random.Generator) -> tuple[Image, NDArray[np.float64]]:

@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mucaslam.errors import SlamError
+from mucaslam.policy import switches as camera_switches
 from mucaslam.slam.worker import FrameResult
 
 log = logging.getLogger(__name__)
@@ -97,18 +98,6 @@ def map_ids(rows: Sequence[StreamRow]) -> tuple[list[int | None], dict[str, int]
 def lost_events(tracked: Sequence[bool]) -> int:
     """Transitions from tracked to not tracked."""
     return sum(1 for a, b in itertools.pairwise(tracked) if a and not b)
-
-
-def camera_switches(cameras: Sequence[str | None]) -> int:
-    last = None
-    n = 0
-    for cam in cameras:
-        if cam is None:
-            continue
-        if last is not None and cam != last:
-            n += 1
-        last = cam
-    return n
 
 
 def ground_truth_at(

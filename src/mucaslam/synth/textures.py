@@ -58,9 +58,10 @@ def skimage_data_dir() -> Path:
     return Path(os.path.dirname(str(data.__file__)))
 
 
-def _photo(name: str) -> U8:
+def bundled_photo(name: str, colour: bool = False) -> U8:
+    """One photo of scikit-image's wheel, grey ``(H, W)`` or BGR ``(H, W, 3)`` uint8."""
     path = skimage_data_dir() / name
-    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR if colour else cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise SynthError(f"cannot read the bundled photo {path}; reinstall scikit-image: pip install 'mucaslam[synth]'")
     return np.asarray(img, dtype=np.uint8)
@@ -105,7 +106,7 @@ def _plain(rng: np.random.Generator, base: float, scuffs: int, strength: float) 
 
 
 def _brick_pattern(rng: np.random.Generator) -> U8:
-    return _photo("brick.png")
+    return bundled_photo("brick.png")
 
 
 def _books(rng: np.random.Generator) -> U8:
@@ -163,7 +164,7 @@ def _door(rng: np.random.Generator) -> U8:
 def _box(rng: np.random.Generator) -> U8:
     img = np.full((SIZE, SIZE), 150, np.float32) + _smooth_noise(rng, SIZE, 32, 8.0)
     cv2.rectangle(img, (0, 230), (SIZE, 282), 200, -1)
-    text = cv2.resize(_photo("text.png"), (300, 120)).astype(np.float32)
+    text = cv2.resize(bundled_photo("text.png"), (300, 120)).astype(np.float32)
     img[330:450, 100:400] = img[330:450, 100:400] * 0.5 + text * 0.5
     out = _u8(img)
     cv2.putText(out, "FRAGILE", (60, 140), cv2.FONT_HERSHEY_SIMPLEX, 2.5, 40, 8)
@@ -174,7 +175,7 @@ def _clutter(rng: np.random.Generator) -> U8:
     """Table top seen from the side: a collage of objects (coins, page, text)."""
     img = _wood(rng, 100)
     for name in ("coins.png", "page.png", "text.png", "clock_motion.png"):
-        src = _photo(name)
+        src = bundled_photo(name)
         s = int(rng.integers(140, 260))
         patch = cv2.resize(src, (s, max(40, int(s * src.shape[0] / src.shape[1]))))
         y, x = int(rng.integers(0, SIZE - patch.shape[0])), int(rng.integers(0, SIZE - s))
@@ -203,7 +204,7 @@ def _window() -> U8:
 
 
 def _poster(name: str) -> U8:
-    img = _fit(_photo(name)).copy()
+    img = _fit(bundled_photo(name)).copy()
     img[:12] = img[-12:] = 245
     img[:, :12] = img[:, -12:] = 245
     return img
@@ -226,7 +227,7 @@ def texture_array(seed: int = 0) -> U8:
         Tex.FRAME: _u8(_wood(rng, 70)),
         Tex.BOX: _box(rng),
         Tex.CLUTTER: _clutter(rng),
-        Tex.GRAVEL: _photo("gravel.png"),
+        Tex.GRAVEL: bundled_photo("gravel.png"),
         Tex.CLOTHES: _clothes(rng),
         Tex.WOOD: _u8(_wood(rng, 140)),
         Tex.WINDOW: _window(),
