@@ -2,11 +2,24 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Load torch's compiler stack (triton's LLVM) before any test renders with Mesa (llvmpipe's LLVM).
+
+    With both LLVMs in one process, the one loaded second crashes it: rendering first and then creating an
+    Adam optimiser (which imports ``torch._dynamo``) segfaults. The whole suite happened to import torch's
+    first; ``pytest tests/test_synth.py tests/test_train_features.py`` did not. ``mucaslam demo`` avoids the
+    same clash by rendering in a child process.
+    """
+    with contextlib.suppress(ImportError):  # no torch: nothing to order
+        import torch._dynamo  # noqa: F401
 
 
 @pytest.fixture(autouse=True)
