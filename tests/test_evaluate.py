@@ -55,10 +55,17 @@ def test_evaluate_writes_report_and_consistent_numbers(trained):
     assert sw["network"]["mean_camera"] == sw["random"]["mean_camera"]  # same frames for every method
     assert sw["network"]["chosen"] > sw["network"]["mean_camera"]  # the toy set is learnable
     assert any("cheap" in line for line in res["verdict"])
+    refs = res["references"]
+    assert set(refs) == {"orb-keypoints", "previous-frame"}
+    assert -1 <= refs["previous-frame"]["spearman"] <= 1 and 0 < refs["previous-frame"]["best_f1"] <= 1
+    assert np.isnan(refs["orb-keypoints"]["spearman"])  # the toy labels give every frame 1000 keypoints
+    assert 0 < res["ranking"]["network"]["best_f1"] <= 1
+    assert set(sw) >= {"orb-keypoints", "previous-frame"}
+    assert sw["previous-frame"]["chosen"] <= sw["previous-frame"]["oracle"] + 1e-9
     for name in ("report.md", "report.html", "switch_seq1.png", "roc.png", "frame_scores.parquet"):
         assert (out / name).exists(), name
     md = (out / "report.md").read_text()
-    assert "Table I" in md and "0.926" in md and "691 / 386" in md
+    assert "Table I" in md and "0.926" in md and "691 / 386" in md and "previous-frame (reference, costs ORB)" in md
     assert "<img src=\"switch_seq1.png\"" in (out / "report.html").read_text()
     stamp = (out / "evaluation.json").stat().st_mtime_ns
     run(EvaluateConfig(model=run_dir))

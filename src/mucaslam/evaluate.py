@@ -32,6 +32,7 @@ from mucaslam.metrics import binary_metrics, roc_auc, spearman
 from mucaslam.model import FrameQualityNet, score_threshold, scores
 from mucaslam.model_io import load_model
 from mucaslam.preprocess import PreprocessConfig, normalise, resize_frame
+from mucaslam.references import best_f1, reference_scores
 from mucaslam.switching import SwitchStats, switch_stats, switch_to_best
 from mucaslam.types import Dataset, Image
 
@@ -243,18 +244,20 @@ def run(config: EvaluateConfig) -> Path:
         "threshold": threshold, "sequences": list(sequences), "frames": len(table), "training": training,
         "frame_stride": config.frame_stride,
         "table1": table_one(table, values["network"], threshold, scorer.score_threshold),
-        "ranking": {m: {"spearman": spearman(values[m], table.n_good), "roc_auc": roc_auc(labels, values[m])}
-                    for m in METHODS},
+        "ranking": {m: ranking_entry(values[m], table.n_good, labels) for m in METHODS},
         "switch": {},
     }
+    refs = reference_scores(labels_path, table)
+    result["references"] = {m: ranking_entry(v, table.n_good, labels) for m, v in refs.items()}
     plots: list[Path] = []
     from mucaslam.report import plot_roc, plot_switch
 
     for seq_name in sequences:
-        ts, cams, present, grid = grids(dataset, table, {**values, "n_good": table.n_good.astype(np.float64)}, seq_name)
+        ts, cams, present, grid = grids(dataset, table, {**values, **refs, "n_good": table.n_good.astype(np.float64)},
+                                        seq_name)
         per_method: dict[str, SwitchStats] = {}
         chosen_net = switch_to_best(grid["network"], present)
-        for m in METHODS:
+        for m in (*METHODS, *refs):
             per_method[m] = switch_stats(switch_to_best(grid[m], present), grid["n_good"], present, ts, cams)
         result["switch"][seq_name] = {m: asdict(s) for m, s in per_method.items()}
         title = f"{seq_name}: good features per camera, mean and switch-to-best ({scorer.preset})"
@@ -265,6 +268,14 @@ def run(config: EvaluateConfig) -> Path:
     report = write_report(out, result, plots)
     log.info("report: %s", report)
     return out
+
+
+def ranking_entry(score: NDArray[np.float64], n_good: NDArray[np.int64], labels: NDArray[np.bool_]) -> dict[str, float]:
+    """Spearman, ROC-AUC and the best-cut F1 (:func:`mucaslam.references.best_f1`) over the finite scores."""
+    ok = np.isfinite(score)
+    f1, cut = best_f1(labels[ok], score[ok])
+    return {"spearman": spearman(score[ok], n_good[ok]), "roc_auc": roc_auc(labels[ok], score[ok]),
+            "best_f1": f1, "best_f1_cut": cut}
 
 
 def verdict(result: dict[str, Any]) -> list[str]:

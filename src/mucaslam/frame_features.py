@@ -19,6 +19,7 @@ a model is never fed features computed another way.
 
 from __future__ import annotations
 
+import enum
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -37,6 +38,13 @@ FEATURES_KIND = "features"
 FEATURES_VERSION = 4
 
 
+class Level(enum.Enum):
+    """A level of the measurement pyramid."""
+
+    FINE = "fine"  # FeatureConfig.width (320 px)
+    MID = "mid"  # half of it (160 px)
+
+
 @dataclass(frozen=True)
 class FeatureConfig:
     """How the per-frame measurements are taken (stored in the model sidecar under ``input``)."""
@@ -44,6 +52,7 @@ class FeatureConfig:
     width: int = opt(320, "width of the finest pyramid level (half of 640: the cheapest exact resize)")
     fast_threshold: int = opt(20, "FAST threshold, as ORB's (ORB-SLAM's iniThFAST is 20 too)")
     strengths: tuple[int, ...] = opt((20, 25, 30, 40), "corner strengths (FAST scores) counted on the finest level")
+    laplacian: Level = opt(Level.FINE, "level of the Laplacian energy (fine: width, mid: width / 2, ~4x cheaper)")
 
     def __post_init__(self) -> None:
         if self.width < 32:
@@ -61,7 +70,7 @@ def feature_names(cfg: FeatureConfig) -> tuple[str, ...]:
     return (
         *(f"log_fast_fine_ge{s}" for s in cfg.strengths),
         "log_grad_mid",
-        "log_lap_fine",
+        f"log_lap_{cfg.laplacian.value}",
         "contrast",
     )
 
@@ -70,15 +79,16 @@ def _levels(image: Image, width: int) -> tuple[NDArray[np.uint8], NDArray[np.uin
     """Fine (``width``) and middle (``width / 2``) grey levels."""
     h0, w0 = image.shape[:2]
     h = max(4, round(h0 * width / w0))
+    # Grey first, at full size: OpenCV's BGR->grey and single-channel halving are vectorised, colour
+    # INTER_AREA is not (grey first: 0.55 against 0.89 ms for 6 colour frames warm, 1.0 against 2.1 ms
+    # after an ORB pass has flushed the caches; the two orders differ by at most 1 grey level).
     # Halving with INTER_AREA is fast; an arbitrary INTER_AREA factor costs ~20x more, so only the last
-    # step (if the frame is not width x 2^k) is an arbitrary one, done bilinearly. Colour frames are
-    # converted to grey after the first halving: a quarter of the pixels (both steps are linear).
-    fine: NDArray[np.uint8] = np.asarray(image)
+    # step (if the frame is not width x 2^k) is an arbitrary one, done bilinearly.
+    fine: NDArray[np.uint8] = to_gray(np.asarray(image))
     while fine.shape[1] >= 2 * width:
         fine = np.asarray(cv2.resize(fine, (fine.shape[1] // 2, fine.shape[0] // 2), interpolation=cv2.INTER_AREA))
     if fine.shape[1] != width:
         fine = np.asarray(cv2.resize(fine, (width, h), interpolation=cv2.INTER_LINEAR))
-    fine = to_gray(fine)
     mid: NDArray[np.uint8] = np.asarray(cv2.resize(fine, (width // 2, h // 2), interpolation=cv2.INTER_AREA))
     return fine, mid
 
@@ -105,11 +115,12 @@ def frame_features(image: Image, cfg: FeatureConfig | None = None) -> NDArray[np
     # One detection at the lowest threshold; after non-maximum suppression a corner's response is its
     # FAST score, so counting responses gives the counts at the higher thresholds (~30 ns a corner).
     score = np.fromiter((k.response for k in corners), dtype=np.float32, count=len(corners))
+    counts = np.count_nonzero(score[:, None] >= np.asarray(cfg.strengths, dtype=np.float32), axis=0)
     _, std = cv2.meanStdDev(mid)
     values = (
-        *(math.log1p(int(np.count_nonzero(score >= s))) for s in cfg.strengths),
+        *np.log1p(counts).tolist(),
         math.log1p(_grad_energy(mid)),
-        math.log1p(_laplacian(fine)),
+        math.log1p(_laplacian(fine if cfg.laplacian is Level.FINE else mid)),
         float(std[0, 0]) / 255.0,
     )
     return np.asarray(values, dtype=np.float32)
@@ -140,7 +151,7 @@ def features_from_jsonable(data: Mapping[str, Any]) -> FeatureConfig:
         raise ModelError(
             f"model features version {data.get('version')} is not {FEATURES_VERSION}; retrain it with this mucaslam"
         )
-    known = {"width", "fast_threshold", "strengths"}
+    known = {"width", "fast_threshold", "strengths", "laplacian"}  # a v4 sidecar without "laplacian" means fine
     cfg = build(FeatureConfig, {k: v for k, v in data.items() if k in known})
     if "names" in data and tuple(data["names"]) != feature_names(cfg):
         raise ModelError(f"model feature names {data['names']} differ from {list(feature_names(cfg))}; retrain it")

@@ -98,12 +98,21 @@ def blocks(result: Mapping[str, Any], plots: Sequence[Path]) -> list[Block]:
     out += [("p", "Confusion matrix, all cameras pooled (rows: true class):"),
             ("table", ["", "predicted bad", "predicted good"], [["true bad", tn, fp], ["true good", fn, tp]])]
     out.append(("h", 2, "Ranking frames by good features (all evaluated frames)"))
-    out.append(("table", ["score", "Spearman rho", "ROC-AUC (good/bad)"],
-                [[m, _f(r["spearman"]), _f(r["roc_auc"])] for m, r in result["ranking"].items()]))
+    refs = result.get("references", {})
+    rank_rows = [[m, _f(r["spearman"]), _f(r["roc_auc"]), _f(r.get("best_f1", math.nan))]
+                 for m, r in result["ranking"].items()]
+    rank_rows += [[f"{m} (reference, costs ORB)", _f(r["spearman"]), _f(r["roc_auc"]), _f(r["best_f1"])]
+                  for m, r in refs.items()]
+    out.append(("table", ["score", "Spearman rho", "ROC-AUC (good/bad)", "best-cut F1"], rank_rows))
+    out.append(("p", "Best-cut F1: the F1 at the threshold of the cut of each score that is best on these very "
+                     "frames, an optimistic ceiling for comparing scores (Table I uses the model's own cut). "
+                     "References: orb-keypoints is ORB's keypoint count on the frame (ORB extraction on every "
+                     "camera); previous-frame is the camera's true good-feature count one frame earlier. Where even "
+                     "they fall short of a target, the shortfall is the data's, not the model's."))
     for seq, stats in result["switch"].items():
         net = stats["network"]
         out.append(("h", 2, f"Switch-to-best on {seq} ({net['n_timestamps']} frame sets)"))
-        srows = [[f"chosen by {m}", _f(s["chosen"], 1), _f(s["pct_of_oracle"], 1), _f(s["oracle_agreement"], 3),
+        srows = [[f"chosen by {m}" + (" (reference, costs ORB)" if m in refs else ""), _f(s["chosen"], 1), _f(s["pct_of_oracle"], 1), _f(s["oracle_agreement"], 3),
                   _f(s["switches_per_minute"], 1)] for m, s in stats.items()]
         srows.append(["mean camera", _f(net["mean_camera"], 1), _pct(net["mean_camera"], net["oracle"]), "", ""])
         for cam, v in net["per_camera"].items():

@@ -131,13 +131,17 @@ class SelectorConfig:
     """How the selector runs its model."""
 
     backend: Backend = opt(Backend.AUTO, "auto (ONNX Runtime for .onnx, PyTorch for checkpoints), onnx or torch")
-    threads: int | None = opt(None, "intra-op threads; default all cores this process may use")
+    threads: int | None = opt(None, "intra-op threads of an image network (features-mlp: 1); default all cores")
     device: str = opt("auto", "torch backend device (auto, cpu, cuda); ONNX uses CUDA/TensorRT when present")
     stale_ms: float | None = opt(None, "treat a frame older than its frame set's stamp by more than this as missing")
 
 
 def _open_backend(path: Path, meta: ModelMeta, config: SelectorConfig) -> ScoringBackend:
     threads = config.threads or available_cores()
+    if isinstance(meta.input, FeatureConfig):
+        # A ~2k-multiply MLP: one thread. A second ONNX Runtime thread spin-waits after each run and
+        # takes a core from the OpenCV measurements of the next frame set (6 demo frames: 1.59 -> 1.22 ms).
+        threads = 1
     backend = config.backend
     is_onnx = path.suffix.lower() == ".onnx"
     if backend is Backend.AUTO:
