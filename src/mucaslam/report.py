@@ -112,8 +112,9 @@ def blocks(result: Mapping[str, Any], plots: Sequence[Path]) -> list[Block]:
     for seq, stats in result["switch"].items():
         net = stats["network"]
         out.append(("h", 2, f"Switch-to-best on {seq} ({net['n_timestamps']} frame sets)"))
-        srows = [[f"chosen by {m}" + (" (reference, costs ORB)" if m in refs else ""), _f(s["chosen"], 1), _f(s["pct_of_oracle"], 1), _f(s["oracle_agreement"], 3),
-                  _f(s["switches_per_minute"], 1)] for m, s in stats.items()]
+        tag = {m: " (reference, costs ORB)" for m in refs}
+        srows = [[f"chosen by {m}{tag.get(m, '')}", _f(s["chosen"], 1), _f(s["pct_of_oracle"], 1),
+                  _f(s["oracle_agreement"], 3), _f(s["switches_per_minute"], 1)] for m, s in stats.items()]
         srows.append(["mean camera", _f(net["mean_camera"], 1), _pct(net["mean_camera"], net["oracle"]), "", ""])
         for cam, v in net["per_camera"].items():
             srows.append([f"fixed {cam}", _f(v, 1), _pct(v, net["oracle"]), "", ""])
