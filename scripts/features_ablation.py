@@ -12,7 +12,8 @@ training measurements (its ``features/*.npz``: labelled sequences and photo sets
 
 both labelled with the labelling code (Spearman / pairwise accuracy / % of oracle, as ``mucaslam.heldout``).
 Variants: the shipped config; pairwise instead of listwise loss; no residual prior; no photo share; and
-each measurement left out in turn. Prints a Markdown table.
+each measurement left out in turn. ``--capacity``: wider and deeper MLPs and twice the epochs instead.
+Prints a Markdown table.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from mucaslam.config import build
 from mucaslam.dataset import read_labels, split_by_sequence
 from mucaslam.degrade import photo_pair_jobs
 from mucaslam.feature_data import group_ids
-from mucaslam.frame_features import FeatureConfig, feature_names, frame_features
+from mucaslam.frame_features import FeatureConfig, feature_names, features_from_jsonable, frame_features
 from mucaslam.heldout import rank_stats
 from mucaslam.labels import LabelConfig, count_good
 from mucaslam.metrics import spearman
@@ -38,7 +39,7 @@ from mucaslam.photos import PHOTOS_UNSEEN, photo_pairs
 from mucaslam.train_features import FeatureTrainConfig, RankLoss, fit, switch_pct_of_oracle
 
 
-def photo_check_sets(n_sets: int, unseen: bool, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def photo_check_sets(n_sets: int, unseen: bool, seed: int, features: FeatureConfig) -> tuple[np.ndarray, np.ndarray]:
     """``(6 n, F)`` measurements and ``(6 n,)`` labels of degraded photo views (strength 0.7, as heldout)."""
     from mucaslam.degrade import PhotoPairJob, random_params
 
@@ -53,7 +54,7 @@ def photo_check_sets(n_sets: int, unseen: bool, seed: int) -> tuple[np.ndarray, 
     x, y = [], []
     for job in jobs:
         a, b = job.degraded()
-        x.append(frame_features(a, FeatureConfig()))
+        x.append(frame_features(a, features))
         y.append(count_good(a, b, cfg)[2])
     return np.stack(x), np.asarray(y, dtype=np.float64)
 
@@ -63,6 +64,8 @@ def main() -> int:
     parser.add_argument("run", type=Path, help="a mucaslam train-features run folder")
     parser.add_argument("--sets", type=int, default=80, help="photo sets of 6 per check")
     parser.add_argument("--epochs", type=int, default=None, help="override the run's epochs")
+    parser.add_argument("--capacity", action="store_true",
+                        help="vary the MLP's size and training length instead of the loss and the measurements")
     args = parser.parse_args()
     torch.set_num_threads(1)
     side = json.loads((args.run / "model.json").read_text())
@@ -88,19 +91,30 @@ def main() -> int:
             p_parts.append(np.ones(len(ph["n_good"]), bool))
             offset = int(g_parts[-1].max()) + 1
     x_all, y_all, g_all, p_all = (np.concatenate(v) for v in (x_parts, y_parts, g_parts, p_parts))
-    x_val = np.zeros((len(val_t), len(feature_names(FeatureConfig()))), np.float32)
+    features = features_from_jsonable(side["input"])  # the run's measurements, not today's defaults
+    x_val = np.zeros((len(val_t), len(feature_names(features))), np.float32)
     for seq in val_t.sequences():  # the cache holds each sequence's rows in table order
         x_val[np.flatnonzero(val_t.sequence == seq)] = np.load(cache / f"{seq}.npz")["features"]
-    checks = {"dev": photo_check_sets(args.sets, False, 101), "unseen": photo_check_sets(args.sets, True, 202)}
-    names = feature_names(FeatureConfig())
+    checks = {"dev": photo_check_sets(args.sets, False, 101, features),
+              "unseen": photo_check_sets(args.sets, True, 202, features)}
+    names = feature_names(features)
     variants: list[tuple[str, FeatureTrainConfig, list[int]]] = [
         ("shipped config", base, list(range(len(names)))),
         ("pairwise loss", dataclasses.replace(base, rank_loss=RankLoss.PAIRWISE), list(range(len(names)))),
         ("no residual prior", dataclasses.replace(base, prior_feature=""), list(range(len(names)))),
         ("no photo share", dataclasses.replace(base, photo_share=0.0), list(range(len(names)))),
     ]
+    every = list(range(len(names)))
+    if args.capacity:
+        variants = [
+            ("shipped config", base, every),
+            ("hidden 64x64", dataclasses.replace(base, hidden=(64, 64)), every),
+            ("hidden 128x128", dataclasses.replace(base, hidden=(128, 128)), every),
+            ("hidden 32x32x32", dataclasses.replace(base, hidden=(32, 32, 32)), every),
+            (f"{2 * base.epochs} epochs", dataclasses.replace(base, epochs=2 * base.epochs), every),
+        ]
     for i, n in enumerate(names):
-        if n != base.prior_feature:
+        if n != base.prior_feature and not args.capacity:
             variants.append((f"without {n}", base, [j for j in range(len(names)) if j != i]))
     print("| variant | val Spearman / % oracle | dev photos Spearman / pairwise / % oracle | unseen photos |")
     print("|---|---|---|---|")

@@ -5,6 +5,7 @@ import pytest
 from mucaslam.errors import ModelError
 from mucaslam.frame_features import (
     FeatureConfig,
+    Level,
     batch_features,
     feature_names,
     features_from_jsonable,
@@ -83,3 +84,28 @@ def test_shipped_default_model_matches_these_measurements():
     assert scores.shape == (3,) and np.isfinite(scores).all()
     assert scores[1] > scores[0] + 2.0  # a textured frame is predicted many times the good features of a wall
     assert scores[2] == pytest.approx(scores[1], abs=1e-5)
+
+
+def test_border_corners_are_not_counted():
+    """Corners within fast_border of the fine level's edge are left out, as ORB leaves them out."""
+    frame = np.full((480, 640), 120, np.uint8)
+    frame[:, :20] = _textured(4)[:, :20]  # texture only in a 20 px strip = 10 px at the 320 px level
+    names = feature_names(FeatureConfig())
+    with_border = dict(zip(names, frame_features(frame, FeatureConfig(fast_border=16)), strict=True))
+    without = dict(zip(names, frame_features(frame, FeatureConfig(fast_border=0)), strict=True))
+    assert with_border["log_fast_fine_ge20"] == 0.0 < without["log_fast_fine_ge20"]
+    assert with_border["log_lap_fine"] == without["log_lap_fine"] > 0  # only the corner counts skip the border
+    sliver = _textured(5, (640, 40))  # 20 rows at 320 px: the border shrinks so that 8 rows stay
+    assert frame_features(sliver, FeatureConfig(fast_border=16))[0] > 0
+    with pytest.raises(ModelError, match="fast_border"):
+        FeatureConfig(width=64, fast_border=17)
+
+
+def test_laplacian_level_and_old_sidecars():
+    mid = FeatureConfig(laplacian=Level.MID)
+    assert "log_lap_mid" in feature_names(mid) and "log_lap_fine" not in feature_names(mid)
+    assert features_from_jsonable(features_to_jsonable(mid)) == mid
+    old = features_to_jsonable(FeatureConfig())
+    for key in ("fast_border", "laplacian"):  # a sidecar written before these options existed
+        del old[key]
+    assert features_from_jsonable(old) == FeatureConfig(fast_border=0, laplacian=Level.FINE)

@@ -53,12 +53,16 @@ class FeatureConfig:
     fast_threshold: int = opt(20, "FAST threshold, as ORB's (ORB-SLAM's iniThFAST is 20 too)")
     strengths: tuple[int, ...] = opt((20, 25, 30, 40), "corner strengths (FAST scores) counted on the finest level")
     laplacian: Level = opt(Level.FINE, "level of the Laplacian energy (fine: width, mid: width / 2, ~4x cheaper)")
+    fast_border: int = opt(16, "pixels at each edge of the fine level where corners are not counted (ORB's edge "
+                               "threshold, 31 px at 640, scaled; 0 in models before it)")
 
     def __post_init__(self) -> None:
         if self.width < 32:
             raise ModelError(f"feature width {self.width} is too small; use at least 32 pixels")
         if not 1 <= self.fast_threshold <= 254:
             raise ModelError(f"fast_threshold {self.fast_threshold} must be in 1..254")
+        if not 0 <= self.fast_border <= self.width // 4:
+            raise ModelError(f"fast_border {self.fast_border} must be in 0..{self.width // 4} (a quarter of the width)")
         if not self.strengths or min(self.strengths) < self.fast_threshold:
             raise ModelError(
                 f"strengths {self.strengths} must be non-empty and >= fast_threshold {self.fast_threshold}"
@@ -111,7 +115,10 @@ def frame_features(image: Image, cfg: FeatureConfig | None = None) -> NDArray[np
         raise ModelError(f"expected a non-empty uint8 grey or BGR image, got {image.dtype} {image.shape}")
     fine, mid = _levels(image, cfg.width)
     fast = cv2.FastFeatureDetector_create(threshold=cfg.fast_threshold)  # type: ignore[attr-defined]
-    corners = fast.detect(fine)  # an empty tuple on a blank wall: every count below is then 0
+    b = min(cfg.fast_border, max(0, (min(fine.shape) - 8) // 2))  # a sliver of a frame keeps 8 px
+    # ORB never keeps a corner within its edge threshold of a level's border (its descriptor patch would
+    # leave the image); leaving the border out also ranks frames better (seq1 Spearman 0.937 vs 0.912).
+    corners = fast.detect(fine[b:fine.shape[0] - b, b:fine.shape[1] - b])  # () on a blank wall: the counts are 0
     # One detection at the lowest threshold; after non-maximum suppression a corner's response is its
     # FAST score, so counting responses gives the counts at the higher thresholds (~30 ns a corner).
     score = np.fromiter((k.response for k in corners), dtype=np.float32, count=len(corners))
@@ -151,8 +158,10 @@ def features_from_jsonable(data: Mapping[str, Any]) -> FeatureConfig:
         raise ModelError(
             f"model features version {data.get('version')} is not {FEATURES_VERSION}; retrain it with this mucaslam"
         )
-    known = {"width", "fast_threshold", "strengths", "laplacian"}  # a v4 sidecar without "laplacian" means fine
-    cfg = build(FeatureConfig, {k: v for k, v in data.items() if k in known})
+    known = {"width", "fast_threshold", "strengths", "laplacian", "fast_border"}
+    values = {k: v for k, v in data.items() if k in known}
+    values.setdefault("fast_border", 0)  # written before the border was left out: count the whole level
+    cfg = build(FeatureConfig, values)
     if "names" in data and tuple(data["names"]) != feature_names(cfg):
         raise ModelError(f"model feature names {data['names']} differ from {list(feature_names(cfg))}; retrain it")
     return cfg

@@ -63,6 +63,7 @@ class FeatureTrainConfig:
     threshold: float | None = opt(None, "good/bad split in good features (default: the labels file's, else 350)")
     feature_width: int = opt(320, "finest level of the measurement pyramid (see mucaslam.frame_features)")
     feature_laplacian: Level = opt(Level.FINE, "pyramid level of the Laplacian energy (fine or mid)")
+    feature_border: int = opt(16, "border of the fine level where FAST corners are not counted (0: none)")
     hidden: tuple[int, ...] = opt((32, 32), "hidden layer widths of the MLP")
     prior_feature: str = opt("log_fast_fine_ge25", "measurement the MLP corrects (a linear skip; '' for none)")
     epochs: int = opt(30, "passes over the training frame sets (the shipped default: 30)")
@@ -153,6 +154,11 @@ def _labels_threshold(path: Path) -> float:
         return 350.0
 
 
+def feature_config(config: FeatureTrainConfig) -> FeatureConfig:
+    return FeatureConfig(width=config.feature_width, laplacian=config.feature_laplacian,
+                         fast_border=config.feature_border)
+
+
 def _done(out: Path, key: dict[str, Any]) -> bool:
     path = out / "model.json"
     if not (path.exists() and (out / "model.onnx").exists()):
@@ -172,7 +178,7 @@ def run(config: FeatureTrainConfig) -> Path:
     train_seqs = config.train_sequences or tuple(s for s in table.sequences() if s not in config.val_sequences)
     train_t, val_t = split_by_sequence(table, train_seqs, config.val_sequences)
     threshold = config.threshold if config.threshold is not None else _labels_threshold(labels_path)
-    fcfg = FeatureConfig(width=config.feature_width, laplacian=config.feature_laplacian)
+    fcfg = feature_config(config)
     key = {"config": to_jsonable(config), "train_rows": train_t.digest(), "val_rows": val_t.digest(),
            "threshold": threshold}
     if not config.overwrite and _done(out, key):
@@ -230,7 +236,7 @@ def fit(config: FeatureTrainConfig, train: TrainArrays, x_val: NDArray[np.float3
     x_train, y_train, groups, photo_rows = train
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
-    names = names or feature_names(FeatureConfig(width=config.feature_width, laplacian=config.feature_laplacian))
+    names = names or feature_names(feature_config(config))
     if config.prior_feature and config.prior_feature not in names:
         raise TrainError(f"--prior-feature {config.prior_feature!r} is not a measurement; choose one of {list(names)}")
     prior = names.index(config.prior_feature) if config.prior_feature else None

@@ -221,7 +221,7 @@ def run(config: SynthConfig) -> Path:
     cores = _available_cores()
     workers = min(config.workers or cores, max(1, len(tasks)))
     log.info("synth %s: %d sequences x %d cameras, %d images, %d to render with %d worker(s)",
-             config.preset.value, len(scenes), len(rig.cameras), total, todo, workers)
+             config.preset.value, len({t.seq_index for t in _tasks(job)}), len(rig.cameras), total, todo, workers)
     if todo and "renderer" not in _STATE:
         _check_renderer()
     start = time.perf_counter()
