@@ -12,7 +12,8 @@ training measurements (its ``features/*.npz``: labelled sequences and photo sets
 
 both labelled with the labelling code (Spearman / pairwise accuracy / % of oracle, as ``mucaslam.heldout``).
 Variants: the shipped config; pairwise instead of listwise loss; no residual prior; no photo share; and
-each measurement left out in turn. ``--capacity``: wider and deeper MLPs and twice the epochs instead.
+each measurement left out in turn. ``--capacity``: wider and deeper MLPs and twice the epochs instead;
+``--seeds N``: the run's own config with seeds 0..N-1.
 Prints a Markdown table.
 """
 
@@ -64,6 +65,7 @@ def main() -> int:
     parser.add_argument("run", type=Path, help="a mucaslam train-features run folder")
     parser.add_argument("--sets", type=int, default=80, help="photo sets of 6 per check")
     parser.add_argument("--epochs", type=int, default=None, help="override the run's epochs")
+    parser.add_argument("--seeds", type=int, default=0, help="refit the run's own config with seeds 0..N-1 instead")
     parser.add_argument("--capacity", action="store_true",
                         help="vary the MLP's size and training length instead of the loss and the measurements")
     args = parser.parse_args()
@@ -113,11 +115,23 @@ def main() -> int:
             ("hidden 32x32x32", dataclasses.replace(base, hidden=(32, 32, 32)), every),
             (f"{2 * base.epochs} epochs", dataclasses.replace(base, epochs=2 * base.epochs), every),
         ]
+    if args.seeds:
+        variants = [(f"seed {k}", dataclasses.replace(base, seed=k), every) for k in range(args.seeds)]
     for i, n in enumerate(names):
-        if n != base.prior_feature and not args.capacity:
+        if n != base.prior_feature and not (args.capacity or args.seeds):
             variants.append((f"without {n}", base, [j for j in range(len(names)) if j != i]))
     print("| variant | val Spearman / % oracle | dev photos Spearman / pairwise / % oracle | unseen photos |")
     print("|---|---|---|---|")
+    preds: list[list[np.ndarray]] = []  # per variant: validation, then each check's predictions
+
+    def row_of(label: str, val_pred: np.ndarray, check_preds: list[np.ndarray]) -> str:
+        row = [f"{spearman(val_pred, val_t.n_good):.3f} / "
+               f"{switch_pct_of_oracle(val_pred, val_t.n_good, group_ids(val_t)):.1f}"]
+        for pred, (_, y) in zip(check_preds, checks.values(), strict=True):
+            st = rank_stats(pred.reshape(-1, 6), y.reshape(-1, 6))
+            row.append(f"{st.spearman:.3f} / {st.pairwise_accuracy:.3f} / {st.pct_of_oracle:.1f}")
+        return f"| {label} | " + " | ".join(row) + " |"
+
     for label, cfg, cols in variants:
         kept = tuple(names[j] for j in cols)
         cfg = dataclasses.replace(cfg, prior_feature=cfg.prior_feature if cfg.prior_feature in kept else "")
@@ -125,14 +139,13 @@ def main() -> int:
             net, _ = fit(cfg, (x_all[:, cols], y_all, g_all, p_all), x_val[:, cols], val_t,
                          float(side["threshold"]), Path(tmp), names=kept)
         with torch.inference_mode():
-            val_pred = net(torch.from_numpy(x_val[:, cols])).numpy().astype(np.float64)
-            row = [f"{spearman(val_pred, val_t.n_good):.3f} / "
-                   f"{switch_pct_of_oracle(val_pred, val_t.n_good, group_ids(val_t)):.1f}"]
-            for x, y in checks.values():
-                st = rank_stats(net(torch.from_numpy(x[:, cols])).numpy().reshape(-1, 6).astype(np.float64),
-                                y.reshape(-1, 6))
-                row.append(f"{st.spearman:.3f} / {st.pairwise_accuracy:.3f} / {st.pct_of_oracle:.1f}")
-        print(f"| {label} | " + " | ".join(row) + " |", flush=True)
+            got = [net(torch.from_numpy(x[:, cols])).numpy().astype(np.float64)
+                   for x in (x_val, *(c[0] for c in checks.values()))]
+        preds.append(got)
+        print(row_of(label, got[0], got[1:]), flush=True)
+    if args.seeds > 1:  # the mean prediction of the seeds: an ensemble, chosen without looking at any score
+        mean = [np.mean([p[k] for p in preds], axis=0) for k in range(len(preds[0]))]
+        print(row_of(f"ensemble of the {args.seeds} seeds (mean log count)", mean[0], mean[1:]), flush=True)
     return 0
 
 

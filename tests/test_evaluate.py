@@ -27,6 +27,10 @@ def test_cheap_scores_prefer_texture():
     noisy = rng.integers(0, 256, (120, 160), dtype=np.uint8)
     assert fast_count(flat) == 0 and gradient_energy(flat) == 0
     assert fast_count(noisy) > 50 and gradient_energy(noisy) > 1000
+    edge = flat.copy()
+    edge[:, :10] = noisy[:, :10]  # texture only within the border ORB leaves out
+    assert fast_count(edge) > 0 and fast_count(edge, border=12) == 0
+    assert fast_count(noisy, border=12) < fast_count(noisy)
 
 
 def test_table_one_per_camera_by_hand(tmp_path):

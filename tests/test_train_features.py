@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import numpy as np
@@ -9,7 +10,7 @@ from mucaslam.errors import TrainError
 from mucaslam.evaluate import EvaluateConfig
 from mucaslam.evaluate import run as evaluate
 from mucaslam.feature_data import photo_sets
-from mucaslam.feature_model import FeatureNet, load
+from mucaslam.feature_model import FeatureEnsemble, FeatureNet, load
 from mucaslam.selector import Selector
 from mucaslam.train_features import (
     FeatureTrainConfig,
@@ -71,6 +72,28 @@ def test_evaluate_scores_a_features_run(fitted):
     res = json.loads((evaluate(EvaluateConfig(model=out, workers=1)) / "evaluation.json").read_text())
     assert res["preset"] == "features-mlp" and res["input"].startswith("features")
     assert res["ranking"]["network"]["spearman"] > 0.5
+
+
+def test_members_make_an_ensemble_of_seeds(fitted, tmp_path):
+    import cv2
+
+    data, cfg, single = fitted
+    out = run(dataclasses.replace(cfg, out=tmp_path / "ens", members=2))
+    net, _ = load(out / "model.safetensors")
+    assert isinstance(net, FeatureEnsemble) and len(net.members) == 2
+    side = json.loads((out / "model.json").read_text())
+    assert side["architecture"]["members"] == 2 and side["export"]["passed"]
+    assert [m["seed"] for m in side["training"]["members"]] == [0, 1]
+    member0, _ = load(single / "model.safetensors")  # seed 0 alone is the single-model run
+    x = torch.rand(5, net.n_features) * 4
+    with torch.inference_mode():
+        torch.testing.assert_close(net.members[0](x), member0(x))
+        torch.testing.assert_close(net(x), (net.members[0](x) + net.members[1](x)) / 2)
+    imgs = [cv2.imread(str(p), cv2.IMREAD_UNCHANGED) for p in sorted((data / "seq1" / "cam1").glob("*.png"))[:4]]
+    np.testing.assert_allclose(Selector.load(out / "model.onnx").score_images(imgs),
+                               Selector.load(out / "model.safetensors", backend="torch").score_images(imgs), atol=1e-5)
+    with pytest.raises(TrainError, match="members"):
+        run(dataclasses.replace(cfg, out=tmp_path / "none", members=0))
 
 
 def test_missing_labels_are_a_clear_error(tmp_path):

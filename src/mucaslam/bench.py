@@ -152,9 +152,9 @@ def gradient_energy(frames: Sequence[Image]) -> list[float]:
     return [cheap_scores.gradient_energy(img) for img in frames]
 
 
-def fast_count(frames: Sequence[Image], width: int = 160) -> list[float]:
+def fast_count(frames: Sequence[Image], width: int = 160, border: int = 0) -> list[float]:
     """:func:`mucaslam.cheap_scores.fast_count` of every frame."""
-    return [cheap_scores.fast_count(img, width) for img in frames]
+    return [cheap_scores.fast_count(img, width, border=border) for img in frames]
 
 
 def time_it(fn: Callable[[], object], repeats: int, warmup: int) -> tuple[float, float]:
@@ -279,7 +279,7 @@ def run(config: BenchConfig) -> list[Timing]:
         ("ORB extract+match+F-RANSAC", partial(orb, cur), ""),
         ("gradient energy", partial(gradient_energy, cur), "hand-made score"),
         ("FAST count", partial(fast_count, cur), "hand-made score"),
-        ("FAST count 320 px", partial(fast_count, cur, 320), "hand-made score"),
+        ("FAST count 320 px", partial(fast_count, cur, 320, 16), "hand-made score"),
     ]
     with tempfile.TemporaryDirectory(prefix="mucaslam-bench-") as tmp:
         for name, sel in _selectors(config, Path(tmp), threads):

@@ -19,10 +19,16 @@ def small_grey(image: Image, width: int = 160) -> Image:
     return np.asarray(cv2.resize(grey, (width, max(1, round(h * width / w))), interpolation=cv2.INTER_AREA))
 
 
-def fast_count(image: Image, width: int = 160, threshold: int = 20) -> float:
-    """Number of FAST corners on the grey image downscaled to ``width`` (a cheap texture score)."""
+def fast_count(image: Image, width: int = 160, threshold: int = 20, border: int = 0) -> float:
+    """Number of FAST corners on the grey image downscaled to ``width`` (a cheap texture score).
+
+    ``border`` pixels at each edge are left out, as ORB leaves out corners within its edge threshold
+    (31 px at 640, so 16 at 320); the count then ranks frames better (paper2 seq1 Spearman 0.937 vs 0.912).
+    """
     detector = cv2.FastFeatureDetector_create(threshold=threshold)  # type: ignore[attr-defined]
-    return float(len(detector.detect(small_grey(image, width))))
+    small = small_grey(image, width)
+    b = min(max(0, border), max(0, (min(small.shape) - 8) // 2))
+    return float(len(detector.detect(small[b:small.shape[0] - b, b:small.shape[1] - b])))
 
 
 def gradient_energy(image: Image, width: int = 160) -> float:

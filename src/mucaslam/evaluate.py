@@ -54,6 +54,7 @@ class EvaluateConfig:
     device: str = opt("auto", "auto, cpu or cuda")
     cheap_width: int = opt(160, "width of the downscaled grey image the cheap scores use")
     fine_width: int = opt(320, "width of the second FAST count (fast-fine: the finest level features-mlp sees)")
+    fine_border: int = opt(16, "border of fast-fine left out, as ORB and features-mlp leave it out (0: none)")
     fast_threshold: int = opt(20, "FAST threshold of the corner-count baseline")
     seed: int = opt(0, "seed of the random baseline")
     workers: int = opt(2, "threads decoding frames")
@@ -115,7 +116,7 @@ def score_frames(
     def work(i: int) -> tuple[NDArray[Any], float, float, float]:
         img = load(i)
         fast_score = fast_count(img, cfg.cheap_width, cfg.fast_threshold)
-        fine = fast_count(img, cfg.fine_width, cfg.fast_threshold)
+        fine = fast_count(img, cfg.fine_width, cfg.fast_threshold, cfg.fine_border)
         return scorer.prepare(img), fast_score, fine, gradient_energy(img, cfg.cheap_width)
 
     net: list[NDArray[np.float64]] = []

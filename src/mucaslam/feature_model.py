@@ -70,8 +70,36 @@ class FeatureNet(nn.Module):
         return out
 
 
+class FeatureEnsemble(nn.Module):
+    """``K`` :class:`FeatureNet` of one architecture, fitted with ``K`` seeds: ``(B, F) -> (B,)`` mean output.
+
+    Averaging the seeds instead of shipping the one that scored best on validation keeps the validation
+    sequence out of the choice (and was better than the median seed on every check, docs/selector.md).
+    """
+
+    def __init__(self, nets: Sequence[FeatureNet]) -> None:
+        super().__init__()
+        if not nets:
+            raise ModelError("an ensemble needs at least one FeatureNet")
+        first = nets[0]
+        if any((n.n_features, n.hidden, n.prior) != (first.n_features, first.hidden, first.prior) for n in nets):
+            raise ModelError("the members of an ensemble must share one architecture")
+        self.members = nn.ModuleList(nets)
+        self.n_features, self.hidden, self.prior = first.n_features, first.hidden, first.prior
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.stack([m(x) for m in self.members]).mean(0)
+
+
+FeatureModel = FeatureNet | FeatureEnsemble
+
+
+def members_of(net: FeatureModel) -> int:
+    return len(net.members) if isinstance(net, FeatureEnsemble) else 1
+
+
 def sidecar(
-    net: FeatureNet, features: FeatureConfig, threshold: float, training: Mapping[str, Any] | None = None
+    net: FeatureModel, features: FeatureConfig, threshold: float, training: Mapping[str, Any] | None = None
 ) -> dict[str, Any]:
     """The JSON beside ``model.safetensors`` / ``model.onnx``; what :class:`mucaslam.selector.ModelMeta` reads."""
     return {
@@ -82,12 +110,13 @@ def sidecar(
         "score_threshold": math.log1p(threshold),
         "threshold": threshold,
         "input": features_to_jsonable(features),
-        "architecture": {"n_features": net.n_features, "hidden": list(net.hidden), "prior": net.prior},
+        "architecture": {"n_features": net.n_features, "hidden": list(net.hidden), "prior": net.prior,
+                         "members": members_of(net)},
         "training": to_jsonable(dict(training or {})),
     }
 
 
-def save(net: FeatureNet, path: Path, features: FeatureConfig, threshold: float,
+def save(net: FeatureModel, path: Path, features: FeatureConfig, threshold: float,
          training: Mapping[str, Any] | None = None) -> Path:
     """Write ``path`` (.safetensors) and its sidecar atomically; returns the weights path."""
     from safetensors.torch import save_file
@@ -107,8 +136,8 @@ def is_feature_model(sidecar_data: Mapping[str, Any]) -> bool:
     return sidecar_data.get("preset") == PRESET
 
 
-def load(path: Path) -> tuple[FeatureNet, FeatureConfig]:
-    """A saved :class:`FeatureNet` in eval mode and the measurements it expects."""
+def load(path: Path) -> tuple[FeatureModel, FeatureConfig]:
+    """A saved :class:`FeatureNet` (or :class:`FeatureEnsemble`) in eval mode and the measurements it expects."""
     from safetensors.torch import load_file
 
     from mucaslam.preprocess import read_sidecar
@@ -124,8 +153,14 @@ def load(path: Path) -> tuple[FeatureNet, FeatureConfig]:
     features = features_from_jsonable(meta["input"])
     arch = meta.get("architecture", {})
     prior = arch.get("prior")
-    net = FeatureNet(int(arch.get("n_features", len(feature_names(features)))), tuple(arch.get("hidden", (32, 32))),
-                     None if prior is None else int(prior))
+    def member() -> FeatureNet:
+        return FeatureNet(int(arch.get("n_features", len(feature_names(features)))),
+                          tuple(arch.get("hidden", (32, 32))), None if prior is None else int(prior))
+
+    k = int(arch.get("members", 1))
+    if k < 1:
+        raise ModelError(f"{path}: architecture names {k} members; retrain")
+    net: FeatureModel = member() if k == 1 else FeatureEnsemble([member() for _ in range(k)])
     if net.n_features != len(feature_names(features)):
         raise ModelError(f"{path}: architecture takes {net.n_features} features, the input names "
                          f"{len(feature_names(features))}; the sidecar is inconsistent, retrain")
@@ -136,7 +171,7 @@ def load(path: Path) -> tuple[FeatureNet, FeatureConfig]:
     return net.eval(), features
 
 
-def export_onnx(net: FeatureNet, path: Path, opset: int = 17) -> Path:
+def export_onnx(net: FeatureModel, path: Path, opset: int = 17) -> Path:
     """ONNX graph ``features (B, F) -> score (B,)`` with a dynamic batch axis, written atomically."""
     import warnings
 

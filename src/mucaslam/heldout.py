@@ -140,8 +140,8 @@ def scorers(model: Path | None, seed: int) -> dict[str, Scorer]:
         f"model ({sel.meta.preset}, {sel.meta.head})": lambda imgs: sel.score_images(list(imgs)).astype(np.float64),
         "gradient energy": lambda imgs: np.asarray([gradient_energy(i) for i in imgs]),
         "FAST count": lambda imgs: np.asarray([fast_count(i) for i in imgs]),
-        # the finest level features-mlp measures: a model must also beat the count it is given
-        "FAST count 320 px": lambda imgs: np.asarray([fast_count(i, width=320) for i in imgs]),
+        # the finest level features-mlp measures, without ORB's border: a model must also beat its own input
+        "FAST count 320 px": lambda imgs: np.asarray([fast_count(i, width=320, border=16) for i in imgs]),
         "random": lambda imgs: rng.random(len(imgs)),
     }
 

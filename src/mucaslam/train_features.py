@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import enum
 import json
 import logging
@@ -37,7 +38,7 @@ from mucaslam.dataset import FrameTable, read_labels, split_by_sequence
 from mucaslam.errors import TrainError
 from mucaslam.export import parity_check
 from mucaslam.feature_data import group_ids, measure, photo_sets
-from mucaslam.feature_model import FeatureNet, export_onnx, save
+from mucaslam.feature_model import FeatureEnsemble, FeatureModel, FeatureNet, export_onnx, save
 from mucaslam.frame_features import FeatureConfig, Level, feature_names
 from mucaslam.metrics import binary_metrics, spearman
 
@@ -81,6 +82,8 @@ class FeatureTrainConfig:
     photo_share: float = opt(0.5, "share of each mini-batch's frame sets drawn from the photo sets (they are "
                                   "the only real-image texture in training; 0 = in proportion to their count)")
     seed: int = opt(0, "seed of initialisation and batch order")
+    members: int = opt(1, "models fitted with seeds seed, seed+1, ...; the score is their mean log count (an "
+                          "ensemble: no seed is picked by a validation score)")
     workers: int = opt(2, "threads decoding and measuring frames")
     overwrite: bool = opt(False, "refit even if a run with the same config exists")
 
@@ -170,6 +173,8 @@ def run(config: FeatureTrainConfig) -> Path:
     """Measure, fit, save and export; returns the run folder (skipped when the same fit exists)."""
     from mucaslam.sources import open_dataset
 
+    if config.members < 1:
+        raise TrainError(f"--members {config.members}: fit at least one model")
     out = Path(config.out)
     labels_path = Path(config.labels or Path(config.data) / "labels.parquet")
     if not labels_path.exists():
@@ -196,9 +201,23 @@ def run(config: FeatureTrainConfig) -> Path:
         g_train = np.concatenate([g_train, gp + g_train.max() + 1])
         photo = np.concatenate([photo, np.ones(len(yp), dtype=bool)])
     x_val = measure(dataset, val_t, fcfg, out / "features", config.workers)
-    net, history = fit(config, (x_train, y_train, g_train, photo), x_val, val_t, threshold, out)
+    nets, histories = [], []
+    for k in range(config.members):  # each member resumes from its own checkpoint folder
+        member_cfg = dataclasses.replace(config, seed=config.seed + k)
+        folder = out if config.members == 1 else out / f"member{k}"
+        member, member_history = fit(member_cfg, (x_train, y_train, g_train, photo), x_val, val_t, threshold, folder)
+        nets.append(member)
+        histories.append(member_history)
+    net: FeatureModel = nets[0] if len(nets) == 1 else FeatureEnsemble(nets).eval()
+    history = histories[0]
+    with torch.inference_mode():
+        final = validation_metrics(net(torch.from_numpy(x_val)).numpy().astype(np.float64), val_t, threshold) \
+            if len(x_val) else {}
     training = {"key": key, "data": str(config.data), "labels": str(labels_path), "train_sequences": list(train_seqs),
                 "val_sequences": list(config.val_sequences), "threshold": threshold, "history": history,
+                "validation": final,
+                "members": [{"seed": config.seed + k, "validation": h[-1] if h else {}}
+                            for k, h in enumerate(histories)],
                 "frames": {"train": len(train_t), "photo_views": 6 * config.photo_sets, "val": len(val_t)}}
     weights = save(net, out / "model.safetensors", fcfg, threshold, training)
     onnx_path = export_onnx(net, out / "model.onnx")
@@ -209,10 +228,10 @@ def run(config: FeatureTrainConfig) -> Path:
     sidecar["export"] = {"opset": 17, "parity_max_abs_diff": parity, "tolerance": 1e-4, "passed": True,
                          "checked_on": "validation features"}
     write_text_atomic(onnx_path.with_suffix(".json"), json.dumps(sidecar, indent=2, sort_keys=True))
-    last = history[-1] if history else {}
-    log.info("features-mlp: val Spearman %.3f, accuracy %.3f, F1 %.3f, switch-to-best %.1f%% of oracle",
-             last.get("spearman", float("nan")), last.get("accuracy", float("nan")), last.get("f1", float("nan")),
-             last.get("pct_of_oracle", float("nan")))
+    nan = float("nan")
+    log.info("features-mlp (%d member(s)): val Spearman %.3f, accuracy %.3f, F1 %.3f, switch-to-best %.1f%% of oracle",
+             config.members, final.get("spearman", nan), final.get("accuracy", nan), final.get("f1", nan),
+             final.get("pct_of_oracle", nan))
     return out
 
 
