@@ -6,8 +6,8 @@
 Cross-session ratios to ORB are not comparable on a shared host (ORB on the same frames took 71 ms one
 evening and 53 ms the next), so a speed change is measured here in one process: ORB, the old
 ``frame_features`` (read from ``git show OLD:src/mucaslam/frame_features.py``) with the old ONNX Runtime
-thread count, and the current one, interleaved round-robin (``mucaslam.bench.time_interleaved``) on the
-built-in photo frames and on data/demo. Both score with the shipped default model.
+thread count and that commit's default model, and the current code and default, interleaved round-robin
+(``mucaslam.bench.time_interleaved``) on the built-in photo frames and on data/demo.
 """
 
 from __future__ import annotations
@@ -29,15 +29,18 @@ from mucaslam.selector import DEFAULT_MODEL, read_meta
 from mucaslam.selector_onnx import OnnxBackend
 
 
-def old_module(commit: str) -> object:
-    source = subprocess.run(["git", "show", f"{commit}:src/mucaslam/frame_features.py"], check=True,
-                            capture_output=True, text=True).stdout
-    path = Path(tempfile.mkdtemp()) / "frame_features_old.py"
-    path.write_text(source)
+def git_file(commit: str, path: str, out: Path) -> Path:
+    out.write_bytes(subprocess.run(["git", "show", f"{commit}:{path}"], check=True, capture_output=True).stdout)
+    return out
+
+
+def old_module(commit: str, folder: Path) -> object:
+    path = git_file(commit, "src/mucaslam/frame_features.py", folder / "frame_features_old.py")
     spec = importlib.util.spec_from_file_location("frame_features_old", path)
     if spec is None or spec.loader is None:
         raise SystemExit(f"cannot load {path}")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up while the class is built
     spec.loader.exec_module(module)
     return module
 
@@ -49,8 +52,10 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=200)
     args = parser.parse_args()
     cv2.setNumThreads(2)
-    old = old_module(args.old)
-    old_backend = OnnxBackend(DEFAULT_MODEL, threads=args.old_threads)
+    folder = Path(tempfile.mkdtemp(prefix="mucaslam-ab-"))
+    old = old_module(args.old, folder)
+    old_model = git_file(args.old, "src/mucaslam/models/default.onnx", folder / "default_old.onnx")
+    old_backend = OnnxBackend(old_model, threads=args.old_threads)
     new_backend = OnnxBackend(DEFAULT_MODEL, threads=1)
     features = read_meta(DEFAULT_MODEL).input
     if not isinstance(features, FeatureConfig):

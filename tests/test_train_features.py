@@ -10,7 +10,7 @@ from mucaslam.errors import TrainError
 from mucaslam.evaluate import EvaluateConfig
 from mucaslam.evaluate import run as evaluate
 from mucaslam.feature_data import photo_sets
-from mucaslam.feature_model import FeatureEnsemble, FeatureNet, load
+from mucaslam.feature_model import FeatureEnsemble, FeatureNet, fuse, load
 from mucaslam.selector import Selector
 from mucaslam.train_features import (
     FeatureTrainConfig,
@@ -92,6 +92,13 @@ def test_members_make_an_ensemble_of_seeds(fitted, tmp_path):
     imgs = [cv2.imread(str(p), cv2.IMREAD_UNCHANGED) for p in sorted((data / "seq1" / "cam1").glob("*.png"))[:4]]
     np.testing.assert_allclose(Selector.load(out / "model.onnx").score_images(imgs),
                                Selector.load(out / "model.safetensors", backend="torch").score_images(imgs), atol=1e-5)
+    fused = fuse(net)  # what model.onnx holds: one MLP with the members side by side
+    assert fused is not None and fused.hidden == (64, 64)
+    with torch.inference_mode():
+        torch.testing.assert_close(fused(x), net(x), atol=1e-5, rtol=1e-5)
+    with torch.no_grad():
+        net.members[1].mean.add_(1.0)  # members standardised differently cannot share an input layer
+    assert fuse(net) is None
     with pytest.raises(TrainError, match="members"):
         run(dataclasses.replace(cfg, out=tmp_path / "none", members=0))
 

@@ -94,6 +94,39 @@ class FeatureEnsemble(nn.Module):
 FeatureModel = FeatureNet | FeatureEnsemble
 
 
+def fuse(ensemble: FeatureEnsemble) -> FeatureNet | None:
+    """One :class:`FeatureNet` that computes exactly the ensemble's mean: the members side by side in wider,
+    block-diagonal layers and an output layer that averages them (ONNX Runtime then runs 3 matrix products,
+    not 3 K: its per-operator cost is most of a tiny MLP's time). None when the members were standardised
+    differently (fitted on different data), which one shared input layer cannot express.
+    """
+    nets = [m for m in ensemble.members if isinstance(m, FeatureNet)]
+    first = nets[0]
+    if any(not (torch.equal(n.mean, first.mean) and torch.equal(n.std, first.std)) for n in nets):
+        return None
+    k = len(nets)
+    fused = FeatureNet(first.n_features, tuple(h * k for h in first.hidden), first.prior)
+    fused.set_standardisation(first.mean.clone(), first.std.clone())
+    layers = [[m for m in n.body if isinstance(m, nn.Linear)] for n in nets]
+    target = [m for m in fused.body if isinstance(m, nn.Linear)]
+    with torch.no_grad():
+        for i, lin in enumerate(target):
+            weights: list[torch.Tensor] = [ls[i].weight for ls in layers]
+            biases: list[torch.Tensor] = [ls[i].bias for ls in layers]
+            if i == 0:
+                lin.weight.copy_(torch.cat(weights, 0))
+                lin.bias.copy_(torch.cat(biases))
+            elif i < len(target) - 1:
+                lin.weight.copy_(torch.block_diag(*weights))  # type: ignore[no-untyped-call]
+                lin.bias.copy_(torch.cat(biases))
+            else:
+                lin.weight.copy_(torch.cat(weights, 1) / k)
+                lin.bias.copy_(torch.stack(biases).mean(0))
+        fused.prior_scale.copy_(torch.stack([n.prior_scale for n in nets]).mean(0))
+        fused.prior_shift.copy_(torch.stack([n.prior_shift for n in nets]).mean(0))
+    return fused.eval()
+
+
 def members_of(net: FeatureModel) -> int:
     return len(net.members) if isinstance(net, FeatureEnsemble) else 1
 
@@ -172,15 +205,21 @@ def load(path: Path) -> tuple[FeatureModel, FeatureConfig]:
 
 
 def export_onnx(net: FeatureModel, path: Path, opset: int = 17) -> Path:
-    """ONNX graph ``features (B, F) -> score (B,)`` with a dynamic batch axis, written atomically."""
+    """ONNX graph ``features (B, F) -> score (B,)`` with a dynamic batch axis, written atomically.
+
+    An ensemble is exported fused (:func:`fuse`): the same scores from one MLP.
+    """
     import warnings
 
     from mucaslam._io import atomic_path
 
+    graph: nn.Module = net
+    if isinstance(net, FeatureEnsemble):
+        graph = fuse(net) or net
     dummy = torch.zeros((2, net.n_features), dtype=torch.float32)
     with atomic_path(path) as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
-        torch.onnx.export(net.eval(), (dummy,), str(tmp), dynamo=False, opset_version=opset,
+        torch.onnx.export(graph.eval(), (dummy,), str(tmp), dynamo=False, opset_version=opset,
                           input_names=["features"], output_names=["score"],
                           dynamic_axes={"features": {0: "batch"}, "score": {0: "batch"}})
     return path
