@@ -3,10 +3,11 @@
 ORB's good features are FAST corners, found on an image pyramid, that survive matching with the next
 frame. A FAST count on a small grey copy already ranks frames well; what it misses is *which* corners
 ORB keeps and matches: how strong they are (counts at FAST scores 20/25/30/40 on a 320 px copy, the
-finest level a selector can afford; ORB keeps its 1000 strongest), and whether the image is sharp or
-noisy (Laplacian energy at 320 px against gradient energy at 160 px) and well exposed (contrast).
-:func:`frame_features` takes ~0.3-0.5 ms a frame on a 2-core Xeon; :class:`mucaslam.feature_model.FeatureNet`
-(a small MLP, exported to ONNX) maps the 7 numbers to ``log1p(n_good)``.
+finest level a selector can afford, without the border where ORB keeps no corner; ORB keeps its 1000
+strongest), and whether the image is sharp or noisy (Laplacian energy at 320 px against gradient
+energy at 160 px) and well exposed (contrast). :func:`frame_features` takes ~0.2-0.5 ms a frame on a
+2-core Xeon; :class:`mucaslam.feature_model.FeatureNet` (a small MLP, exported to ONNX; the shipped
+default averages five) maps the 7 numbers to ``log1p(n_good)``.
 
 Kept small on purpose: an ablation on held-out data (docs/selector.md) showed that extra measurements
 (coarser FAST counts, corner spread over a grid, exposure clipping) made the model fit the synthetic

@@ -131,17 +131,13 @@ class SelectorConfig:
     """How the selector runs its model."""
 
     backend: Backend = opt(Backend.AUTO, "auto (ONNX Runtime for .onnx, PyTorch for checkpoints), onnx or torch")
-    threads: int | None = opt(None, "intra-op threads of an image network (features-mlp: 1); default all cores")
+    threads: int | None = opt(None, "intra-op threads (ONNX Runtime runs features-mlp on 1); default all cores")
     device: str = opt("auto", "torch backend device (auto, cpu, cuda); ONNX uses CUDA/TensorRT when present")
     stale_ms: float | None = opt(None, "treat a frame older than its frame set's stamp by more than this as missing")
 
 
 def _open_backend(path: Path, meta: ModelMeta, config: SelectorConfig) -> ScoringBackend:
     threads = config.threads or available_cores()
-    if isinstance(meta.input, FeatureConfig):
-        # A ~2k-multiply MLP: one thread. A second ONNX Runtime thread spin-waits after each run and
-        # takes a core from the OpenCV measurements of the next frame set (6 demo frames: 1.59 -> 1.22 ms).
-        threads = 1
     backend = config.backend
     is_onnx = path.suffix.lower() == ".onnx"
     if backend is Backend.AUTO:
@@ -151,6 +147,10 @@ def _open_backend(path: Path, meta: ModelMeta, config: SelectorConfig) -> Scorin
             raise SelectorError(f"the onnx backend needs an .onnx file, got {path}; run `mucaslam export {path}`")
         from mucaslam.selector_onnx import OnnxBackend
 
+        if isinstance(meta.input, FeatureConfig):
+            # ~30k multiply-adds: one thread. A second ONNX Runtime thread spin-waits after each run and
+            # takes a core from the next frame set's OpenCV measurements (6 demo frames: 1.59 -> 1.22 ms).
+            threads = 1
         return OnnxBackend(path, threads=threads, device=config.device)
     if is_onnx:
         raise SelectorError(f"the torch backend needs a checkpoint or .safetensors file, got {path}; use onnx")
