@@ -20,7 +20,8 @@ HERE = Path(__file__).resolve().parent
 
 
 def _step(name: str, bag: str) -> dict[str, float]:
-    from mucaslam.sources.bag import _reader, open_bag
+    from mucaslam.sources.bag import open_bag
+    from mucaslam.sources.bagreader import reading
     from mucaslam.sources.sync import all_frames
 
     t = time.perf_counter()
@@ -30,7 +31,7 @@ def _step(name: str, bag: str) -> dict[str, float]:
         out["frames"] = sum(s.frame_count(c) for s in ds.sequences.values() for c in ds.rig.names)
     elif name == "deserialise_all":  # the baseline: what a naive reader does to learn the stamps
         n = 0
-        with _reader(Path(bag)) as reader:
+        with reading(Path(bag)) as reader:
             for conn, _, raw in reader.messages():
                 if conn.msgtype.startswith("sensor_msgs/msg/") and "Image" in conn.msgtype:
                     reader.deserialize(raw, conn.msgtype)

@@ -32,7 +32,7 @@ def detect_kind(path: Path) -> str:
         )
     if (path / "metadata.yaml").exists():
         return "bag"
-    from mucaslam.sources.bag import bag_paths
+    from mucaslam.sources.bagreader import bag_paths
     from mucaslam.sources.euroc import is_euroc
 
     subdirs = [d for d in path.iterdir() if d.is_dir()]

@@ -11,13 +11,11 @@ else every image topic, named after its namespace (``/cam0/image_raw`` -> ``cam0
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import logging
 import threading
 import weakref
 from collections.abc import Iterator, Mapping
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,91 +24,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mucaslam.errors import ImageDecodeError, SourceError
+from mucaslam.sources.bagreader import bag_paths, close_quietly, decode_message, is_bag, open_reader, reading
 from mucaslam.sources.bagtopics import camera_from_info, guessed_camera, info_topic_for, resolve_topics
-from mucaslam.sources.rosimage import CAMERA_INFO_TYPE, header_stamp_ns, message_to_image
-from mucaslam.types import Camera, Dataset, FrameRef, Image, Rig, Sequence
+from mucaslam.sources.rosimage import CAMERA_INFO_TYPE, header_stamp_ns
+from mucaslam.types import Camera, Dataset, FrameRef, Rig, Sequence
 
 log = logging.getLogger(__name__)
-
-BAG_FILE_SUFFIXES = (".bag", ".mcap", ".db3")
-
-
-def is_bag(path: Path) -> bool:
-    """A ROS 1 bag file, a bare ``.mcap``/``.db3`` file or a ROS 2 bag folder (with ``metadata.yaml``)."""
-    path = Path(path)
-    return (path.is_file() and path.suffix.lower() in BAG_FILE_SUFFIXES) or (path / "metadata.yaml").is_file()
-
-
-def bag_paths(path: Path) -> list[Path]:
-    """The bags a path holds: itself, or the bags directly inside a folder (sorted)."""
-    path = Path(path)
-    if is_bag(path):
-        return [path]
-    if path.is_dir():
-        return sorted(p for p in path.iterdir() if is_bag(p) and not p.name.startswith("."))
-    return []
-
-
-def _open_reader(path: Path) -> Any:
-    """An open ``AnyReader``; opening errors become :class:`SourceError`."""
-    from rosbags.highlevel import AnyReader, AnyReaderError
-    from rosbags.rosbag1 import ReaderError as Reader1Error
-    from rosbags.rosbag2 import ReaderError as Reader2Error
-    from rosbags.typesys import Stores, get_typestore
-
-    ros2 = path.suffix != ".bag"
-    # ROS 2 bags without embedded definitions (old sqlite3) fall back to the standard message types
-    default = get_typestore(Stores.LATEST) if ros2 else None
-    try:
-        reader = AnyReader([path], default_typestore=default)
-        reader.open()
-    except (AnyReaderError, Reader1Error, Reader2Error, FileNotFoundError, OSError, KeyError, ValueError) as err:
-        raise SourceError(f"cannot open bag {path}: {err}; {_repair_hint(path)}") from err
-    return reader
-
-
-def _repair_hint(path: Path) -> str:
-    if path.suffix == ".bag":
-        return f"if the recording was interrupted, repair a copy with 'rosbag reindex {path.name}' (ROS 1)"
-    if path.suffix == ".mcap":
-        return f"if the file is truncated, recover it with 'mcap recover {path.name} -o fixed.mcap'"
-    if path.is_dir():
-        return f"check its metadata.yaml and storage files ('ros2 bag reindex {path}' rebuilds metadata.yaml)"
-    return "expected a ROS 1 .bag, a ROS 2 bag folder with metadata.yaml, or an .mcap/.db3 file"
-
-
-def _close_quietly(reader: Any) -> None:
-    with contextlib.suppress(Exception):  # at interpreter exit the reader may be half torn down
-        reader.close()
-
-
-@contextmanager
-def _reader(path: Path) -> Iterator[Any]:
-    reader = _open_reader(path)
-    try:
-        yield reader
-    finally:
-        reader.close()
-
-
-@functools.cache
-def _standard_typestore(ros2: bool) -> Any:
-    from rosbags.typesys import Stores, get_typestore
-
-    return get_typestore(Stores.LATEST if ros2 else Stores.ROS1_NOETIC)
-
-
-def decode_message(raw: bytes, msgtype: str, ros2: bool, origin: str) -> Image:
-    """Deserialise one raw Image/CompressedImage message and decode its pixels (the FrameRef loader)."""
-    store = _standard_typestore(ros2)
-    try:
-        msg = store.deserialize_cdr(raw, msgtype) if ros2 else store.deserialize_ros1(raw, msgtype)
-    except Exception as err:  # rosbags raises several unrelated types on malformed bytes
-        raise ImageDecodeError(
-            f"{origin}: cannot deserialise the {msgtype} message ({err}); the bag is damaged here"
-        ) from err
-    return message_to_image(msg, msgtype, origin)
-
 
 @dataclass(frozen=True)
 class CameraIndex:
@@ -182,8 +101,8 @@ class BagSequence(Sequence):
         stamp, log_time = int(entry.stamps[index]), int(entry.log_times[index])
         with self._lock:
             if self._random_access is None:
-                self._random_access = _open_reader(self.path)
-                self._finalizer = weakref.finalize(self, _close_quietly, self._random_access)
+                self._random_access = open_reader(self.path)
+                self._finalizer = weakref.finalize(self, close_quietly, self._random_access)
             reader = self._random_access
             conns = [c for c in reader.connections if c.topic == entry.topic]
             for _, t, raw in reader.messages(connections=conns, start=log_time, stop=log_time + 1):
@@ -203,7 +122,7 @@ class BagSequence(Sequence):
         """Frames of ``cameras`` in bag order, each with its index in its camera's sorted stream."""
         by_topic = {self.index[c].topic: self.index[c] for c in cameras if c in self.index}
         seen = {e.camera: np.zeros(len(e.stamps), dtype=bool) for e in by_topic.values()}
-        with _reader(self.path) as reader:
+        with reading(self.path) as reader:
             conns = [c for c in reader.connections if c.topic in by_topic]
             if not conns:
                 return
@@ -322,7 +241,7 @@ def _check_streams(seq: BagSequence) -> None:
 def index_bag(path: Path, rig: Rig | None = None, topics: Mapping[str, str] | None = None) -> BagSequence:
     """Read ``path`` once: resolve the cameras, index their header stamps, build or check the rig."""
     path = Path(path)
-    with _reader(path) as reader:
+    with reading(path) as reader:
         ros2 = bool(reader.is2)
         kinds = {name: info.msgtype for name, info in reader.topics.items()}
         if not kinds:
