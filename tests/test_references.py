@@ -36,15 +36,24 @@ def test_previous_frame_stays_within_a_camera_and_marks_gaps():
                     ("t", "a", 1, 99)])
     prev = previous_frame(table)
     np.testing.assert_array_equal(prev, [np.nan, 10, np.nan, np.nan, 7, np.nan])
+    every_other = table.take(np.asarray([1, 2, 4]))  # frames 1 and 3 of a, 1 of b: their previous frames are in full
+    np.testing.assert_array_equal(previous_frame(every_other), [np.nan, np.nan, np.nan])
+    np.testing.assert_array_equal(previous_frame(every_other, table), [10, np.nan, 7])
 
 
 def test_orb_keypoints_aligned_to_the_table(tmp_path):
     path = tmp_path / "labels.parquet"
     pd.DataFrame({"sequence": ["s", "s", "s"], "camera": ["b", "a", "a"], "frame": [0, 1, 0],
-                  "n_keypoints": [300, 200, 100], "n_good": [30, 20, 10]}).to_parquet(path)
+                  "timestamp_ns": [0, 50, 0], "n_keypoints": [300, 200, 100], "n_good": [30, 20, 10]}).to_parquet(path)
     table = _table([("s", "a", 0, 10), ("s", "a", 1, 20), ("s", "b", 0, 30)])
     np.testing.assert_array_equal(orb_keypoints(path, table), [100, 200, 300])
-    assert set(reference_scores(path, table)) == {"orb-keypoints", "previous-frame"}
-    pd.DataFrame({"sequence": ["s"], "camera": ["a"], "frame": [0], "n_good": [10]}).to_parquet(path)
+    refs = reference_scores(path, table)
+    assert set(refs) == {"orb-keypoints", "previous-frame"}
+    np.testing.assert_array_equal(refs["previous-frame"], [np.nan, 10, np.nan])
+    np.testing.assert_array_equal(reference_scores(path, table.take(np.asarray([1])))["previous-frame"], [10])
+    first_frames = table.take(np.asarray([0, 2]))
+    assert set(reference_scores(path, first_frames)) == {"orb-keypoints"}  # no previous frame anywhere
+    pd.DataFrame({"sequence": ["s", "s"], "camera": ["a", "a"], "frame": [0, 1], "timestamp_ns": [0, 50],
+                  "n_good": [10, 20]}).to_parquet(path)
     assert orb_keypoints(path, table) is None
     assert set(reference_scores(path, table)) == {"previous-frame"}

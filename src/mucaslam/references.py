@@ -49,10 +49,14 @@ def best_f1(labels: ArrayLike, scores: ArrayLike) -> tuple[float, float]:
     return float(f1[k]), float(s[last_of_tie[k]])
 
 
-def previous_frame(table: FrameTable) -> NDArray[np.float64]:
-    """``(N,)`` the same camera's ``n_good`` at the previous frame index; NaN where that frame is unlabelled."""
+def previous_frame(table: FrameTable, full: FrameTable | None = None) -> NDArray[np.float64]:
+    """``(N,)`` the same camera's ``n_good`` at the previous frame index; NaN where that frame is unlabelled.
+
+    ``full``: the labels to look the previous frames up in (all of them, when ``table`` is every k-th frame).
+    """
+    source = full if full is not None else table
     lookup = {(str(q), str(c), int(f)): int(n)
-              for q, c, f, n in zip(table.sequence, table.camera, table.frame, table.n_good, strict=True)}
+              for q, c, f, n in zip(source.sequence, source.camera, source.frame, source.n_good, strict=True)}
     out = np.full(len(table), np.nan)
     for i, (q, c, f) in enumerate(zip(table.sequence, table.camera, table.frame, strict=True)):
         prev = lookup.get((str(q), str(c), int(f) - 1))
@@ -79,9 +83,13 @@ def orb_keypoints(labels_path: Path, table: FrameTable) -> NDArray[np.float64] |
 
 def reference_scores(labels_path: Path, table: FrameTable) -> dict[str, NDArray[np.float64]]:
     """``{name: (N,)}`` for the references the labels allow (see the module docstring)."""
+    from mucaslam.dataset import read_labels
+
     out: dict[str, NDArray[np.float64]] = {}
     keypoints = orb_keypoints(labels_path, table)
     if keypoints is not None:
         out["orb-keypoints"] = keypoints
-    out["previous-frame"] = previous_frame(table)
+    previous = previous_frame(table, read_labels(labels_path).only(table.sequences()))
+    if np.isfinite(previous).any():  # a table of first frames only has no previous frames
+        out["previous-frame"] = previous
     return out
