@@ -28,9 +28,12 @@ from mucaslam.frame_features import FeatureConfig, batch_features
 from mucaslam.selector import DEFAULT_MODEL, read_meta
 from mucaslam.selector_onnx import OnnxBackend
 
+REPO = Path(__file__).resolve().parents[1]
+
 
 def git_file(commit: str, path: str, out: Path) -> Path:
-    out.write_bytes(subprocess.run(["git", "show", f"{commit}:{path}"], check=True, capture_output=True).stdout)
+    shown = subprocess.run(["git", "-C", str(REPO), "show", f"{commit}:{path}"], check=True, capture_output=True)
+    out.write_bytes(shown.stdout)
     return out
 
 
@@ -52,10 +55,14 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=200)
     args = parser.parse_args()
     cv2.setNumThreads(2)
-    folder = Path(tempfile.mkdtemp(prefix="mucaslam-ab-"))
-    old = old_module(args.old, folder)
-    old_model = git_file(args.old, "src/mucaslam/models/default.onnx", folder / "default_old.onnx")
-    old_backend = OnnxBackend(old_model, threads=args.old_threads)
+    with tempfile.TemporaryDirectory(prefix="mucaslam-ab-") as tmp:
+        return compare(args.old, Path(tmp), args.old_threads, args.repeats)
+
+
+def compare(commit: str, folder: Path, old_threads: int, repeats: int) -> int:
+    old = old_module(commit, folder)
+    old_model = git_file(commit, "src/mucaslam/models/default.onnx", folder / "default_old.onnx")
+    old_backend = OnnxBackend(old_model, threads=old_threads)
     new_backend = OnnxBackend(DEFAULT_MODEL, threads=1)
     features = read_meta(DEFAULT_MODEL).input
     if not isinstance(features, FeatureConfig):
@@ -75,7 +82,7 @@ def main() -> int:
         def run_new(cur: list[np.ndarray] = cur) -> object:
             return new_backend.run(batch_features(cur, features))
 
-        (o, _), (a, _), (b, _) = bench.time_interleaved([partial(orb, cur), run_old, run_new], args.repeats, 5)
+        (o, _), (a, _), (b, _) = bench.time_interleaved([partial(orb, cur), run_old, run_new], repeats, 5)
         print(f"| {name} | {o:.2f} | {a:.2f} ({o / a:.1f}x) | {b:.2f} ({o / b:.1f}x) |", flush=True)
     return 0
 

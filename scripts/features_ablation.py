@@ -28,10 +28,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mucaslam.config import build
-from mucaslam.dataset import read_labels, split_by_sequence
+from mucaslam.config import build, to_jsonable
+from mucaslam.dataset import FrameTable, read_labels, split_by_sequence
 from mucaslam.degrade import photo_pair_jobs
-from mucaslam.feature_data import group_ids
+from mucaslam.feature_data import group_ids, sequence_key
 from mucaslam.frame_features import FeatureConfig, feature_names, features_from_jsonable, frame_features
 from mucaslam.heldout import rank_stats
 from mucaslam.labels import LabelConfig, count_good
@@ -69,6 +69,8 @@ def main() -> int:
     parser.add_argument("--capacity", action="store_true",
                         help="vary the MLP's size and training length instead of the loss and the measurements")
     args = parser.parse_args()
+    if args.seeds and args.capacity:
+        parser.error("--seeds and --capacity are separate tables; give one")
     torch.set_num_threads(1)
     side = json.loads((args.run / "model.json").read_text())
     base = build(FeatureTrainConfig, side["training"]["key"]["config"])
@@ -77,31 +79,42 @@ def main() -> int:
     table = read_labels(Path(side["training"]["labels"]))
     train_t, val_t = split_by_sequence(table, tuple(side["training"]["train_sequences"]), base.val_sequences)
     cache = args.run / "features"
+    features = features_from_jsonable(side["input"])  # the run's measurements, not today's defaults
+
+    def cached(seq: str, part: FrameTable) -> np.ndarray:
+        with np.load(cache / f"{seq}.npz") as data:
+            if str(data["key"]) != sequence_key(part, features):
+                raise SystemExit(f"{cache / seq}.npz was measured another way than {args.run}/model.json says; "
+                                 "rerun mucaslam train-features on this run first")
+            return np.asarray(data["features"])
+
     x_parts, y_parts, g_parts, p_parts, offset = [], [], [], [], 0
     for seq in train_t.sequences():
         part = train_t.only([seq])
-        x_parts.append(np.load(cache / f"{seq}.npz")["features"])
+        x_parts.append(cached(seq, part))
         y_parts.append(part.n_good)
         g_parts.append(group_ids(part) + offset)
         p_parts.append(np.zeros(len(part), bool))
         offset = int(g_parts[-1].max()) + 1
     for photo in sorted(cache.glob("photos_*.npz")):
         with np.load(photo) as ph:
+            if json.loads(str(ph["key"])).get("features") != to_jsonable(features):
+                raise SystemExit(f"{photo} was measured another way than {args.run}/model.json says")
             x_parts.append(ph["features"])
             y_parts.append(ph["n_good"])
             g_parts.append(ph["groups"] + offset)
             p_parts.append(np.ones(len(ph["n_good"]), bool))
             offset = int(g_parts[-1].max()) + 1
     x_all, y_all, g_all, p_all = (np.concatenate(v) for v in (x_parts, y_parts, g_parts, p_parts))
-    features = features_from_jsonable(side["input"])  # the run's measurements, not today's defaults
     x_val = np.zeros((len(val_t), len(feature_names(features))), np.float32)
     for seq in val_t.sequences():  # the cache holds each sequence's rows in table order
-        x_val[np.flatnonzero(val_t.sequence == seq)] = np.load(cache / f"{seq}.npz")["features"]
+        x_val[np.flatnonzero(val_t.sequence == seq)] = cached(seq, val_t.only([seq]))
     checks = {"dev": photo_check_sets(args.sets, False, 101, features),
               "unseen": photo_check_sets(args.sets, True, 202, features)}
     names = feature_names(features)
+    one = " (one seed)" if base.members > 1 else ""
     variants: list[tuple[str, FeatureTrainConfig, list[int]]] = [
-        ("shipped config", base, list(range(len(names)))),
+        (f"run config{one}", base, list(range(len(names)))),
         ("pairwise loss", dataclasses.replace(base, rank_loss=RankLoss.PAIRWISE), list(range(len(names)))),
         ("no residual prior", dataclasses.replace(base, prior_feature=""), list(range(len(names)))),
         ("no photo share", dataclasses.replace(base, photo_share=0.0), list(range(len(names)))),
@@ -109,7 +122,7 @@ def main() -> int:
     every = list(range(len(names)))
     if args.capacity:
         variants = [
-            ("shipped config", base, every),
+            (f"run config{one}", base, every),
             ("hidden 64x64", dataclasses.replace(base, hidden=(64, 64)), every),
             ("hidden 128x128", dataclasses.replace(base, hidden=(128, 128)), every),
             ("hidden 32x32x32", dataclasses.replace(base, hidden=(32, 32, 32)), every),

@@ -65,7 +65,7 @@ def test_evaluate_writes_report_and_consistent_numbers(trained):
     assert np.isnan(refs["orb-keypoints"]["spearman"])  # the toy labels give every frame 1000 keypoints
     assert 0 < res["ranking"]["network"]["best_f1"] <= 1
     assert set(sw) >= {"orb-keypoints", "previous-frame"}
-    assert sw["previous-frame"]["chosen"] <= sw["previous-frame"]["oracle"] + 1e-9
+    assert sw["previous-frame"]["n_timestamps"] == sw["network"]["n_timestamps"]  # the same frame sets
     for name in ("report.md", "report.html", "switch_seq1.png", "roc.png", "frame_scores.parquet"):
         assert (out / name).exists(), name
     md = (out / "report.md").read_text()

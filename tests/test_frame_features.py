@@ -106,6 +106,13 @@ def test_laplacian_level_and_old_sidecars():
     assert "log_lap_mid" in feature_names(mid) and "log_lap_fine" not in feature_names(mid)
     assert features_from_jsonable(features_to_jsonable(mid)) == mid
     old = features_to_jsonable(FeatureConfig())
-    for key in ("fast_border", "laplacian"):  # a sidecar written before these options existed
+    for key in ("fast_border", "laplacian"):  # a version-4 sidecar: colour halved before grey, no border
         del old[key]
-    assert features_from_jsonable(old) == FeatureConfig(fast_border=0, laplacian=Level.FINE)
+    with pytest.raises(ModelError, match="version 4 is not 5; retrain"):
+        features_from_jsonable({**old, "version": 4})
+
+
+def test_colour_frames_go_grey_before_halving():
+    bgr = np.stack([_textured(6), _textured(7), _textured(8)], axis=-1)
+    grey_first = cv2.resize(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), (320, 240), interpolation=cv2.INTER_AREA)
+    np.testing.assert_array_equal(frame_features(bgr), frame_features(grey_first))

@@ -25,9 +25,11 @@ def fast_count(image: Image, width: int = 160, threshold: int = 20, border: int 
     ``border`` pixels at each edge are left out, as ORB leaves out corners within its edge threshold
     (31 px at 640, so 16 at 320); the count then ranks frames better (paper2 seq1 Spearman 0.937 vs 0.912).
     """
+    if border < 0:
+        raise ValueError(f"fast_count border {border} must be >= 0 pixels")
     detector = cv2.FastFeatureDetector_create(threshold=threshold)  # type: ignore[attr-defined]
     small = small_grey(image, width)
-    b = min(max(0, border), max(0, (min(small.shape) - 8) // 2))
+    b = min(border, max(0, (min(small.shape) - 8) // 2))  # a sliver of a frame keeps 8 px
     return float(len(detector.detect(small[b:small.shape[0] - b, b:small.shape[1] - b])))
 
 

@@ -199,6 +199,9 @@ def run(config: EvaluateConfig) -> Path:
     from mucaslam.sources import open_dataset
     from mucaslam.train import resolve_device
 
+    if config.fine_border < 0 or config.cheap_width < 8 or config.fine_width < 8:
+        raise EvaluateError(f"--fine-border {config.fine_border} must be >= 0 and --cheap-width {config.cheap_width} / "
+                            f"--fine-width {config.fine_width} >= 8 pixels")
     model_path = Path(config.model)
     run_dir = model_path if model_path.is_dir() else model_path.parent
     out = Path(config.out) if config.out else run_dir / "eval"

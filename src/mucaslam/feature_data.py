@@ -21,12 +21,14 @@ from mucaslam._io import atomic_path
 from mucaslam._threads import opencv_threads
 from mucaslam.config import to_jsonable
 from mucaslam.dataset import FrameTable, frame_loader
-from mucaslam.frame_features import FeatureConfig, frame_features
+from mucaslam.frame_features import FEATURES_VERSION, FeatureConfig, frame_features
 from mucaslam.types import Dataset
 
 
-def _sequence_key(table: FrameTable, fcfg: FeatureConfig) -> str:
-    return json.dumps({"features": to_jsonable(fcfg), "rows": table.digest()}, sort_keys=True)
+def sequence_key(table: FrameTable, fcfg: FeatureConfig) -> str:
+    """The cache key of a sequence's measurements: the measurement config and version, and its rows."""
+    return json.dumps({"features": to_jsonable(fcfg), "version": FEATURES_VERSION, "rows": table.digest()},
+                      sort_keys=True)
 
 
 def measure(
@@ -41,7 +43,7 @@ def measure(
         rows = np.flatnonzero(table.sequence == seq)
         part = table.take(rows)
         path = cache_dir / f"{seq}.npz"
-        key = _sequence_key(part, fcfg)
+        key = sequence_key(part, fcfg)
         if path.exists():
             with np.load(path) as cached:
                 if str(cached["key"]) == key:
@@ -82,7 +84,7 @@ def photo_sets(n_sets: int, seed: int, strength: float, fcfg: FeatureConfig, cac
     from mucaslam.photos import PHOTOS_SEEN
 
     key = json.dumps({"sets": n_sets, "seed": seed, "strength": strength, "features": to_jsonable(fcfg),
-                      "photos": list(PHOTOS_SEEN)}, sort_keys=True)
+                      "version": FEATURES_VERSION, "photos": list(PHOTOS_SEEN)}, sort_keys=True)
     path = cache_dir / f"photos_{n_sets}_{seed}.npz"
     if path.exists():
         with np.load(path) as cached:

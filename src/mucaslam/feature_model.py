@@ -79,8 +79,9 @@ class FeatureEnsemble(nn.Module):
 
     def __init__(self, nets: Sequence[FeatureNet]) -> None:
         super().__init__()
-        if not nets:
-            raise ModelError("an ensemble needs at least one FeatureNet")
+        if not nets or not all(isinstance(n, FeatureNet) for n in nets):
+            kinds = [type(n).__name__ for n in nets]
+            raise ModelError(f"an ensemble needs one or more FeatureNet members, got {kinds}")
         first = nets[0]
         if any((n.n_features, n.hidden, n.prior) != (first.n_features, first.hidden, first.prior) for n in nets):
             raise ModelError("the members of an ensemble must share one architecture")
@@ -100,7 +101,7 @@ def fuse(ensemble: FeatureEnsemble) -> FeatureNet | None:
     not 3 K: its per-operator cost is most of a tiny MLP's time). None when the members were standardised
     differently (fitted on different data), which one shared input layer cannot express.
     """
-    nets = [m for m in ensemble.members if isinstance(m, FeatureNet)]
+    nets = [m for m in ensemble.members if isinstance(m, FeatureNet)]  # all of them (checked on construction)
     first = nets[0]
     if any(not (torch.equal(n.mean, first.mean) and torch.equal(n.std, first.std)) for n in nets):
         return None

@@ -36,7 +36,9 @@ from mucaslam.sources.images import to_gray
 from mucaslam.types import Image
 
 FEATURES_KIND = "features"
-FEATURES_VERSION = 4
+# 5: colour frames go grey before halving (a grey level apart from 4's order), corners are not counted
+# within fast_border of the edge. A model of another version is refused, never fed these measurements.
+FEATURES_VERSION = 5
 
 
 class Level(enum.Enum):
@@ -119,6 +121,7 @@ def frame_features(image: Image, cfg: FeatureConfig | None = None) -> NDArray[np
     b = min(cfg.fast_border, max(0, (min(fine.shape) - 8) // 2))  # a sliver of a frame keeps 8 px
     # ORB never keeps a corner within its edge threshold of a level's border (its descriptor patch would
     # leave the image); leaving the border out also ranks frames better (seq1 Spearman 0.937 vs 0.912).
+    # FAST needs 3 px of context, so corners within b + 3 px of the edge go uncounted.
     corners = fast.detect(fine[b:fine.shape[0] - b, b:fine.shape[1] - b])  # () on a blank wall: the counts are 0
     # One detection at the lowest threshold; after non-maximum suppression a corner's response is its
     # FAST score, so counting responses gives the counts at the higher thresholds (~30 ns a corner).
@@ -160,9 +163,7 @@ def features_from_jsonable(data: Mapping[str, Any]) -> FeatureConfig:
             f"model features version {data.get('version')} is not {FEATURES_VERSION}; retrain it with this mucaslam"
         )
     known = {"width", "fast_threshold", "strengths", "laplacian", "fast_border"}
-    values = {k: v for k, v in data.items() if k in known}
-    values.setdefault("fast_border", 0)  # written before the border was left out: count the whole level
-    cfg = build(FeatureConfig, values)
+    cfg = build(FeatureConfig, {k: v for k, v in data.items() if k in known})
     if "names" in data and tuple(data["names"]) != feature_names(cfg):
         raise ModelError(f"model feature names {data['names']} differ from {list(feature_names(cfg))}; retrain it")
     return cfg

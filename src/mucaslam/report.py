@@ -107,8 +107,10 @@ def blocks(result: Mapping[str, Any], plots: Sequence[Path]) -> list[Block]:
     out.append(("p", "Best-cut F1: the F1 at the threshold of the cut of each score that is best on these very "
                      "frames, an optimistic ceiling for comparing scores (Table I uses the model's own cut). "
                      "References: orb-keypoints is ORB's keypoint count on the frame (ORB extraction on every "
-                     "camera); previous-frame is the camera's true good-feature count one frame earlier. Where even "
-                     "they fall short of a target, the shortfall is the data's, not the model's."))
+                     "camera); previous-frame is the camera's true good-feature count one frame earlier "
+                     "(undefined on a camera's first frame: those rows are left out of its columns, and its "
+                     "switch-to-best picks nothing there). Where even they fall short of a target, the "
+                     "shortfall is the data's, not the model's."))
     for seq, stats in result["switch"].items():
         net = stats["network"]
         out.append(("h", 2, f"Switch-to-best on {seq} ({net['n_timestamps']} frame sets)"))

@@ -150,6 +150,8 @@ def _open_backend(path: Path, meta: ModelMeta, config: SelectorConfig) -> Scorin
         if isinstance(meta.input, FeatureConfig):
             # ~30k multiply-adds: one thread. A second ONNX Runtime thread spin-waits after each run and
             # takes a core from the next frame set's OpenCV measurements (6 demo frames: 1.59 -> 1.22 ms).
+            if threads != 1:
+                log.debug("%s: features model, ONNX Runtime on 1 thread instead of %d", path, threads)
             threads = 1
         return OnnxBackend(path, threads=threads, device=config.device)
     if is_onnx:
