@@ -1,5 +1,6 @@
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -101,6 +102,21 @@ def test_members_make_an_ensemble_of_seeds(fitted, tmp_path):
     assert fuse(net) is None
     with pytest.raises(TrainError, match="members"):
         run(dataclasses.replace(cfg, out=tmp_path / "none", members=0))
+
+
+def test_evaluate_takes_the_onnx_export_and_the_shipped_default(fitted, tmp_path):
+    import pandas as pd
+
+    data, _cfg, out = fitted
+    onnx_dir = evaluate(EvaluateConfig(model=out / "model.onnx", workers=1, out=tmp_path / "onnx"))
+    torch_dir = evaluate(EvaluateConfig(model=out, workers=1, out=tmp_path / "torch"))
+    a = pd.read_parquet(onnx_dir / "frame_scores.parquet")
+    b = pd.read_parquet(torch_dir / "frame_scores.parquet")
+    np.testing.assert_allclose(a["network"], b["network"], atol=1e-5)  # same model, two runtimes
+    shipped = evaluate(EvaluateConfig(model=Path("default"), data=data, sequences=("seq1",), workers=1,
+                                      out=tmp_path / "default"))
+    res = json.loads((shipped / "evaluation.json").read_text())
+    assert res["preset"] == "features-mlp" and res["model"].endswith("default.onnx")
 
 
 def test_missing_labels_are_a_clear_error(tmp_path):

@@ -105,6 +105,34 @@ def feature_net_scorer(weights: Path) -> NetworkScorer:
                          lambda img: frame_features(img, features), run_batch)
 
 
+def onnx_scorer(path: Path) -> NetworkScorer:
+    """Any exported model (``.onnx`` + sidecar, the shipped default included) through ONNX Runtime."""
+    from mucaslam.frame_features import FeatureConfig, frame_features
+    from mucaslam.selector import Selector
+
+    sel = Selector.load(path, backend="onnx")
+    meta = sel.meta
+    cfg = meta.input
+    if isinstance(cfg, FeatureConfig):
+        features = cfg
+
+        def prepare(img: Image) -> NDArray[Any]:
+            return frame_features(img, features)
+
+        def run_batch(batch: NDArray[Any]) -> NDArray[np.float64]:
+            return np.asarray(sel.backend.run(batch), dtype=np.float64)
+    else:
+        pre = cfg
+
+        def prepare(img: Image) -> NDArray[Any]:
+            return resize_frame(img, pre)
+
+        def run_batch(batch: NDArray[Any]) -> NDArray[np.float64]:
+            return np.asarray(sel.backend.run(normalise(batch, pre)), dtype=np.float64)
+
+    return NetworkScorer(meta.preset, meta.input_note, meta.threshold, meta.score_threshold, prepare, run_batch)
+
+
 def score_frames(
     scorer: NetworkScorer, dataset: Dataset, table: FrameTable, cfg: EvaluateConfig
 ) -> dict[str, NDArray[np.float64]]:
@@ -202,12 +230,18 @@ def run(config: EvaluateConfig) -> Path:
     if config.fine_border < 0 or config.cheap_width < 8 or config.fine_width < 8:
         raise EvaluateError(f"--fine-border {config.fine_border} must be >= 0 and --cheap-width {config.cheap_width} / "
                             f"--fine-width {config.fine_width} >= 8 pixels")
+    from mucaslam.selector import DEFAULT_MODEL
+
     model_path = Path(config.model)
+    shipped = str(config.model) == "default" and not model_path.exists()
+    if shipped:
+        model_path = DEFAULT_MODEL
     run_dir = model_path if model_path.is_dir() else model_path.parent
-    out = Path(config.out) if config.out else run_dir / "eval"
+    # the shipped model lives inside the installed package: its report goes to the working directory
+    out = Path(config.out) if config.out else (Path("runs/eval_default") if shipped else run_dir / "eval")
     weights = run_dir / "model.safetensors" if model_path.is_dir() else model_path
     training: dict[str, Any] = {}
-    if weights.suffix == ".safetensors" and weights.with_suffix(".json").exists():
+    if weights.suffix in (".safetensors", ".onnx") and weights.with_suffix(".json").exists():
         training = read_sidecar(weights).get("training", {})
     data = config.data or (Path(training["data"]) if "data" in training else None)
     if data is None:
@@ -227,7 +261,9 @@ def run(config: EvaluateConfig) -> Path:
         return out
     from mucaslam.feature_model import is_feature_model
 
-    if weights.suffix == ".safetensors" and weights.with_suffix(".json").exists() and is_feature_model(
+    if weights.suffix == ".onnx":
+        scorer = onnx_scorer(weights)
+    elif weights.suffix == ".safetensors" and weights.with_suffix(".json").exists() and is_feature_model(
             read_sidecar(weights)):
         scorer = feature_net_scorer(weights)
     else:
@@ -320,7 +356,8 @@ def _write_frame_scores(
 
 
 def add_cli(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("model", type=Path, help="run folder of `mucaslam train`, or a .safetensors / .pt file")
+    parser.add_argument("model", type=Path, help="run folder of `mucaslam train[-features]`, a .safetensors / .pt / "
+                                                 ".onnx file, or 'default' (the shipped model)")
     add_arguments(parser, EvaluateConfig)
 
 
