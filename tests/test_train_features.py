@@ -119,6 +119,31 @@ def test_evaluate_takes_the_onnx_export_and_the_shipped_default(fitted, tmp_path
     assert res["preset"] == "features-mlp" and res["model"].endswith("default.onnx")
 
 
+def test_checkpoint_resumes_only_on_the_same_data(tmp_path):
+    from mucaslam.dataset import FrameTable
+    from mucaslam.train_features import fit
+
+    rng = np.random.default_rng(0)
+    n = 60  # 10 frame sets of 6 cameras
+    x = rng.normal(size=(n, 7)).astype(np.float32)
+    y = rng.integers(0, 800, n)
+    groups = np.repeat(np.arange(10), 6)
+    photo = np.zeros(n, bool)
+    cams = np.asarray([f"cam{i % 6}" for i in range(n)])
+    val = FrameTable(np.full(n, "s"), cams, groups.astype(np.int64), groups.astype(np.int64) * 50, y.astype(np.int64))
+    cfg = FeatureTrainConfig(epochs=2, batch_sets=4, prior_feature="")
+    names = tuple(f"f{i}" for i in range(7))
+    ckpt = tmp_path / "checkpoints" / "last.pt"
+    _, first = fit(cfg, (x, y, groups, photo), x, val, 350.0, tmp_path, names=names)
+    stamp = ckpt.stat().st_mtime_ns
+    _, resumed = fit(cfg, (x, y, groups, photo), x, val, 350.0, tmp_path, names=names)
+    assert resumed == first and ckpt.stat().st_mtime_ns == stamp  # resumed after the last epoch: nothing refitted
+    y2 = (y + 100) % 800  # relabelled: the same config must not resume from the old fit
+    _, refit = fit(cfg, (x, y2, groups, photo), x, val, 350.0, tmp_path, names=names)
+    assert ckpt.stat().st_mtime_ns != stamp
+    assert [h["epoch"] for h in refit] == [1, 2] and refit[0]["fit_loss"] != first[0]["fit_loss"]
+
+
 def test_missing_labels_are_a_clear_error(tmp_path):
     with pytest.raises(TrainError, match="mucaslam label"):
         run(FeatureTrainConfig(data=tmp_path, out=tmp_path / "run"))

@@ -21,6 +21,7 @@ import argparse
 import csv
 import dataclasses
 import enum
+import hashlib
 import json
 import logging
 import math
@@ -270,10 +271,11 @@ def fit(config: FeatureTrainConfig, train: TrainArrays, x_val: NDArray[np.float3
     total = n_batches * config.epochs
     ckpt_path = out / "checkpoints" / "last.pt"
     cfg_json = json.dumps(to_jsonable(config), sort_keys=True)
+    data_key = _digest(x_train, y_train, groups, photo_rows, x_val)  # relabelled data must not resume a fit
     step, start, history = 0, 0, []
     if ckpt_path.exists() and not config.overwrite:
         ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
-        if ckpt.get("config") == cfg_json:
+        if ckpt.get("config") == cfg_json and ckpt.get("data") == data_key:
             net.load_state_dict(ckpt["model"], strict=True)
             optimizer.load_state_dict(ckpt["optimizer"])
             step, start, history = int(ckpt["step"]), int(ckpt["epoch"]), json.loads(ckpt["history"])
@@ -313,9 +315,18 @@ def fit(config: FeatureTrainConfig, train: TrainArrays, x_val: NDArray[np.float3
         with atomic_path(ckpt_path) as tmp:
             torch.save({"format": "mucaslam-features-checkpoint/1", "model": net.state_dict(),
                         "optimizer": optimizer.state_dict(), "step": step, "epoch": epoch + 1,
-                        "config": cfg_json, "history": json.dumps(history)}, tmp)
+                        "config": cfg_json, "data": data_key, "history": json.dumps(history)}, tmp)
         _write_csv(out / "metrics.csv", history)
     return net.eval(), history
+
+
+def _digest(*arrays: NDArray[Any]) -> str:
+    """A short hash of the arrays' shapes and bytes."""
+    h = hashlib.sha256()
+    for a in arrays:
+        h.update(str(a.shape).encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:16]
 
 
 def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
