@@ -66,3 +66,15 @@ def test_resume_continues_from_the_last_checkpoint(toy, tmp_path):
     a, b = load_model(full), load_model(resumed)
     for (ka, va), (kb, vb) in zip(a.state_dict().items(), b.state_dict().items(), strict=True):
         assert ka == kb and torch.allclose(va.float(), vb.float(), atol=1e-5)
+
+
+def test_relabelled_data_does_not_resume_an_old_checkpoint(tmp_path):
+    import pandas as pd
+
+    data = make_toy_dataset(tmp_path / "data", frames=8)
+    part = run(_config(data, tmp_path / "run", epochs=1), progress=False)
+    labels = pd.read_parquet(data / "labels.parquet")
+    labels.loc[labels.n_good >= 0, "n_good"] = (labels.n_good[labels.n_good >= 0] + 7) % 900  # relabelled
+    labels.to_parquet(data / "labels.parquet")
+    with pytest.raises(TrainError, match="other frames or labels"):
+        run(_config(data, part, epochs=2), progress=False)

@@ -239,10 +239,14 @@ def run(config: TrainConfig, progress: bool = True) -> Path:
         model.parameters(), lr=config.lr, betas=(config.beta1, config.beta2), weight_decay=config.weight_decay
     )
     start_epoch, step, rows = 0, 0, []
+    data_key = f"{train_t.digest()}-{val_t.digest()}"  # which frames, with which labels (relabelling changes it)
     if last_path.exists() and not config.overwrite:
         ckpt = load_checkpoint(last_path, device)
         if {k: v for k, v in ckpt.train_config.items() if k not in RUNTIME_FIELDS} != result_key(config):
             raise TrainError(f"{last_path} was written by another config; choose another --out or pass --overwrite")
+        if ckpt.metrics.get("data", data_key) != data_key:  # checkpoints before the key had none: trusted
+            raise TrainError(f"{last_path} was trained on other frames or labels ({ckpt.metrics['data']} vs "
+                             f"{data_key}); choose another --out or pass --overwrite")
         try:
             model.load_state_dict(dict(ckpt.model_state), strict=True)
             if ckpt.optimizer_state:
@@ -300,7 +304,7 @@ def run(config: TrainConfig, progress: bool = True) -> Path:
             _write_metrics_csv(out / "metrics.csv", rows)
             _tensorboard(out, row)
             save_checkpoint(last_path, model, optimizer, epoch=epoch + 1, step=step, train_config=to_jsonable(config),
-                            metrics={"history": rows}, finished=epoch + 1 == config.epochs)
+                            metrics={"history": rows, "data": data_key}, finished=epoch + 1 == config.epochs)
         if world > 1:
             dist.barrier()
     if rank == 0:
