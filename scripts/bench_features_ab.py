@@ -7,7 +7,8 @@ Cross-session ratios to ORB are not comparable on a shared host (ORB on the same
 evening and 53 ms the next), so a speed change is measured here in one process: ORB, the old
 ``frame_features`` (read from ``git show OLD:src/mucaslam/frame_features.py``) with the old ONNX Runtime
 thread count and that commit's default model, and the current code and default, interleaved round-robin
-(``mucaslam.bench.time_interleaved``) on the built-in photo frames and on data/demo.
+(``mucaslam.bench.time_interleaved``: each one right after an ORB pass) on the built-in photo frames and
+on data/demo.
 """
 
 from __future__ import annotations

@@ -31,3 +31,15 @@ def test_bench_json_has_machine_and_ratios(tmp_path: Path) -> None:
         assert m["median_ms"] > 0 and m["p90_ms"] >= m["median_ms"] * 0.999
         assert m["ratio_to_orb"] == pytest.approx(rows[0].median_ms / m["median_ms"])
     assert "x faster than ORB" in table(rows)
+
+
+def test_every_method_is_timed_right_after_the_reference():
+    from mucaslam.bench import time_interleaved
+
+    calls: list[str] = []
+    stats = time_interleaved([lambda: calls.append("ref"), lambda: calls.append("a"), lambda: calls.append("b")],
+                             repeats=3, warmup=1)
+    assert len(stats) == 3 and all(med >= 0 and p90 >= med for med, p90 in stats)
+    timed = calls[5:]  # after the warm-up (ref, a, ref, b, ref)
+    assert timed == ["ref", "a", "ref", "b"] * 3  # each method follows a reference pass
+    assert time_interleaved([], 3, 1) == []

@@ -170,18 +170,36 @@ def time_it(fn: Callable[[], object], repeats: int, warmup: int) -> tuple[float,
 
 
 def time_interleaved(fns: Sequence[Callable[[], object]], repeats: int, warmup: int) -> list[tuple[float, float]]:
-    """Median and p90 ms of each function, timed round-robin so that load changes hit every method alike."""
+    """Median and p90 ms of each function, timed round-robin so that load changes hit every method alike.
+
+    The first function is the reference (ORB) and runs, timed, before *every* other one: a selector call
+    right after ORB-sized OpenCV work finds cold caches, as on a robot whose SLAM runs between frame sets,
+    and is 20-40 % slower than one right after another cheap call (6 demo frames: 1.5 vs 1.1 ms). Timing
+    each method in the same place keeps that from favouring whichever method happens to run later.
+    """
     from tqdm import tqdm
 
-    for fn in fns:
-        for _ in range(warmup):
+    if not fns:
+        return []
+    reference, others = fns[0], list(fns[1:])
+    for _ in range(warmup):
+        reference()
+        for fn in others:
             fn()
+            reference()
     times: list[list[float]] = [[] for _ in fns]
+
+    def timed(k: int, fn: Callable[[], object]) -> None:
+        t0 = time.perf_counter()
+        fn()
+        times[k].append((time.perf_counter() - t0) * 1e3)
+
     for _ in tqdm(range(max(1, repeats)), desc="bench", unit="round"):
-        for k, fn in enumerate(fns):
-            t0 = time.perf_counter()
-            fn()
-            times[k].append((time.perf_counter() - t0) * 1e3)
+        if not others:
+            timed(0, reference)
+        for k, fn in enumerate(others, start=1):
+            timed(0, reference)
+            timed(k, fn)
     return [(float(np.median(t)), float(np.percentile(t, 90))) for t in times]
 
 
