@@ -26,7 +26,7 @@ import numpy as np
 
 from mucaslam import bench
 from mucaslam.frame_features import FeatureConfig, batch_features
-from mucaslam.selector import DEFAULT_MODEL, read_meta
+from mucaslam.selector import DEFAULT_MODEL, Selector, read_meta
 from mucaslam.selector_onnx import OnnxBackend
 
 REPO = Path(__file__).resolve().parents[1]
@@ -64,11 +64,12 @@ def compare(commit: str, folder: Path, old_threads: int, repeats: int) -> int:
     old = old_module(commit, folder)
     old_model = git_file(commit, "src/mucaslam/models/default.onnx", folder / "default_old.onnx")
     old_backend = OnnxBackend(old_model, threads=old_threads)
-    new_backend = OnnxBackend(DEFAULT_MODEL, threads=1)
+    current = Selector.load(None)  # the shipped default as `Selector.load(None)` runs it (numpy backend)
+    new_backend = current.backend
     features = read_meta(DEFAULT_MODEL).input
     if not isinstance(features, FeatureConfig):
         raise SystemExit(f"{DEFAULT_MODEL} is not a features model")
-    print("| frames | ORB ms | old default ms (x ORB) | current default ms (x ORB) |")
+    print(f"| frames | ORB ms | old default ms (x ORB) | current default ({new_backend.name}) ms (x ORB) |")
     print("|---|---:|---:|---:|")
     sources = {"built-in photos": bench.builtin_frames}
     if Path("data/demo").exists():

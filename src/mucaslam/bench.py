@@ -233,8 +233,11 @@ def _selectors(config: BenchConfig, tmp: Path, threads: int) -> list[tuple[str, 
 
     out: list[tuple[str, Any]] = []
     if config.default_model and DEFAULT_MODEL.exists():
-        preset = Selector.load(DEFAULT_MODEL, threads=threads).meta.preset
-        out.append((f"default ({preset}) onnx", Selector.load(DEFAULT_MODEL, threads=threads)))
+        default = Selector.load(DEFAULT_MODEL, threads=threads)  # what `Selector.load(None)` runs
+        out.append((f"default ({default.meta.preset}) {default.backend.name}", default))
+        if default.backend.name != "onnx-cpu":
+            on_ort = Selector.load(DEFAULT_MODEL, backend="onnx", threads=threads)
+            out.append((f"default ({on_ort.meta.preset}) {on_ort.backend.name}", on_ort))
     for path in config.models:
         sel = Selector.load(Path(path), threads=threads)
         out.append((f"{Path(path).parent.name}/{Path(path).name} ({sel.meta.preset}) {sel.backend.name}", sel))

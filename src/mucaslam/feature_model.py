@@ -99,32 +99,18 @@ def fuse(ensemble: FeatureEnsemble) -> FeatureNet | None:
     """One :class:`FeatureNet` that computes exactly the ensemble's mean: the members side by side in wider,
     block-diagonal layers and an output layer that averages them (ONNX Runtime then runs 3 matrix products,
     not 3 K: its per-operator cost is most of a tiny MLP's time). None when the members were standardised
-    differently (fitted on different data), which one shared input layer cannot express.
+    differently (fitted on different data), which one shared input layer cannot express. The arithmetic is
+    :func:`mucaslam.selector_numpy.fused_state`, which the numpy backend runs too.
     """
-    nets = [m for m in ensemble.members if isinstance(m, FeatureNet)]  # all of them (checked on construction)
-    first = nets[0]
-    if any(not (torch.equal(n.mean, first.mean) and torch.equal(n.std, first.std)) for n in nets):
+    from mucaslam.selector_numpy import fused_state
+
+    states = [{k: v.detach().cpu().numpy() for k, v in m.state_dict().items()} for m in ensemble.members]
+    fused_arrays = fused_state(states)
+    if fused_arrays is None:
         return None
-    k = len(nets)
-    fused = FeatureNet(first.n_features, tuple(h * k for h in first.hidden), first.prior)
-    fused.set_standardisation(first.mean.clone(), first.std.clone())
-    layers = [[m for m in n.body if isinstance(m, nn.Linear)] for n in nets]
-    target = [m for m in fused.body if isinstance(m, nn.Linear)]
-    with torch.no_grad():
-        for i, lin in enumerate(target):
-            weights: list[torch.Tensor] = [ls[i].weight for ls in layers]
-            biases: list[torch.Tensor] = [ls[i].bias for ls in layers]
-            if i == 0:
-                lin.weight.copy_(torch.cat(weights, 0))
-                lin.bias.copy_(torch.cat(biases))
-            elif i < len(target) - 1:
-                lin.weight.copy_(torch.block_diag(*weights))  # type: ignore[no-untyped-call]
-                lin.bias.copy_(torch.cat(biases))
-            else:
-                lin.weight.copy_(torch.cat(weights, 1) / k)
-                lin.bias.copy_(torch.stack(biases).mean(0))
-        fused.prior_scale.copy_(torch.stack([n.prior_scale for n in nets]).mean(0))
-        fused.prior_shift.copy_(torch.stack([n.prior_shift for n in nets]).mean(0))
+    k = len(states)
+    fused = FeatureNet(ensemble.n_features, tuple(h * k for h in ensemble.hidden), ensemble.prior)
+    fused.load_state_dict({name: torch.from_numpy(v) for name, v in fused_arrays.items()}, strict=True)
     return fused.eval()
 
 

@@ -43,9 +43,10 @@ Frames = FrameSet | Mapping[str, Image | FrameRef | None]
 
 
 class Backend(enum.Enum):
-    AUTO = "auto"  # ONNX Runtime for .onnx files, PyTorch for checkpoints
+    AUTO = "auto"  # numpy for a features model with its .safetensors, ONNX Runtime for .onnx, else PyTorch
     ONNX = "onnx"
     TORCH = "torch"
+    NUMPY = "numpy"  # features-mlp only, from its .safetensors: no ONNX Runtime or torch needed
 
 
 @dataclass(frozen=True)
@@ -130,7 +131,8 @@ class ScoringBackend(Protocol):
 class SelectorConfig:
     """How the selector runs its model."""
 
-    backend: Backend = opt(Backend.AUTO, "auto (ONNX Runtime for .onnx, PyTorch for checkpoints), onnx or torch")
+    backend: Backend = opt(Backend.AUTO, "auto (numpy for features models with .safetensors weights, ONNX Runtime "
+                                         "for .onnx, PyTorch for checkpoints), onnx, torch or numpy")
     threads: int | None = opt(None, "intra-op threads (ONNX Runtime runs features-mlp on 1); default all cores")
     device: str = opt("auto", "torch backend device (auto, cpu, cuda); ONNX uses CUDA/TensorRT when present")
     stale_ms: float | None = opt(None, "treat a frame older than its frame set's stamp by more than this as missing")
@@ -140,14 +142,24 @@ def _open_backend(path: Path, meta: ModelMeta, config: SelectorConfig) -> Scorin
     threads = config.threads or available_cores()
     backend = config.backend
     is_onnx = path.suffix.lower() == ".onnx"
+    features = isinstance(meta.input, FeatureConfig)
+    weights = path if path.suffix.lower() == ".safetensors" else path.with_suffix(".safetensors")
     if backend is Backend.AUTO:
-        backend = Backend.ONNX if is_onnx else Backend.TORCH
+        backend = Backend.NUMPY if features and weights.exists() else Backend.ONNX if is_onnx else Backend.TORCH
+    if backend is Backend.NUMPY:
+        if not features:
+            raise SelectorError(f"the numpy backend runs features-mlp models only; {path} is {meta.preset!r}")
+        if not weights.exists():
+            raise SelectorError(f"the numpy backend reads {weights}, which does not exist; use --backend onnx")
+        from mucaslam.selector_numpy import NumpyMlpBackend
+
+        return NumpyMlpBackend.from_file(weights, meta.sidecar.get("architecture", {}))
     if backend is Backend.ONNX:
         if not is_onnx:
             raise SelectorError(f"the onnx backend needs an .onnx file, got {path}; run `mucaslam export {path}`")
         from mucaslam.selector_onnx import OnnxBackend
 
-        if isinstance(meta.input, FeatureConfig):
+        if features:
             # ~30k multiply-adds: one thread. A second ONNX Runtime thread spin-waits after each run and
             # takes a core from the next frame set's OpenCV measurements (6 demo frames: 1.59 -> 1.22 ms).
             if threads != 1:
