@@ -160,8 +160,8 @@ def _open_backend(path: Path, meta: ModelMeta, config: SelectorConfig) -> Scorin
         from mucaslam.selector_onnx import OnnxBackend
 
         if features:
-            # ~30k multiply-adds: one thread. A second ONNX Runtime thread spin-waits after each run and
-            # takes a core from the next frame set's OpenCV measurements (6 demo frames: 1.59 -> 1.22 ms).
+            # ~30k multiply-adds: a second thread buys nothing (0.01-0.04 ms slower for 6 frames, timed
+            # right after ORB) and would spin on a core that the SLAM or the camera drivers need.
             if threads != 1:
                 log.debug("%s: features model, ONNX Runtime on 1 thread instead of %d", path, threads)
             threads = 1
