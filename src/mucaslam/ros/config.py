@@ -29,7 +29,7 @@ class NodeConfig:
     cameras: tuple[str, ...] = opt((), "camera names, one per topic (default: derived from the topics)")
     info_topics: tuple[str, ...] = opt((), "CameraInfo topics, one per camera (default: <namespace>/camera_info)")
     model: str | None = opt(None, "selector model (.onnx, .pt, .safetensors); default: the shipped model")
-    backend: Backend = opt(Backend.AUTO, "selector backend: auto, onnx or torch")
+    backend: Backend = opt(Backend.AUTO, "selector backend: auto, onnx, torch or numpy (features models)")
     threads: int | None = opt(None, "intra-op threads of the selector backend (default: its own choice)")
     selector_factory: str | None = opt(
         None, "MODULE:FUNCTION(policy_config, cameras) returning a Selector-like object (overrides --model)"
