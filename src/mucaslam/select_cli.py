@@ -46,7 +46,7 @@ class SelectConfig:
     dataset: Path = opt(Path("."), "dataset (any source open_dataset reads)", cli=False)
     output: Path = opt(Path("choices.parquet"), "Parquet file of scores and choices", cli=False)
     model: Path | None = opt(None, "model: .onnx (+ .json), checkpoint or .safetensors; default the shipped one")
-    backend: Backend = opt(Backend.AUTO, "auto, onnx or torch")
+    backend: Backend = opt(Backend.AUTO, "auto (numpy for features models with .safetensors), onnx, torch or numpy")
     threads: int | None = opt(None, "inference threads; default all available cores")
     stale_ms: float | None = opt(None, "treat frames older than their set's stamp by more than this as missing")
     sequences: tuple[str, ...] = opt((), "sequences to process; default all")
