@@ -62,14 +62,21 @@ def roc_auc(labels: ArrayLike, scores: ArrayLike) -> float:
     return float((r[y].sum() - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg))
 
 
-def roc_curve(labels: ArrayLike, scores: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """False- and true-positive rates ``(K,)`` over every distinct threshold, from (0, 0) to (1, 1)."""
+def ranked_counts(labels: ArrayLike, scores: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray]:
+    """For every distinct score as a cut (``score >= cut`` predicted positive), highest first: true positives
+    ``(K,)``, false positives ``(K,)`` and the cuts ``(K,)``; ties fall on one side of a cut together."""
     y = np.asarray(labels, dtype=bool)
     s = np.asarray(scores, dtype=np.float64)
     order = np.argsort(-s, kind="mergesort")
     y, s = y[order], s[order]
-    cut = np.r_[np.nonzero(np.diff(s))[0], len(s) - 1]
-    tp, fp = np.cumsum(y)[cut], np.cumsum(~y)[cut]
+    cut = np.r_[np.nonzero(np.diff(s))[0], len(s) - 1] if len(s) else np.zeros(0, np.int64)
+    return np.cumsum(y)[cut], np.cumsum(~y)[cut], s[cut]
+
+
+def roc_curve(labels: ArrayLike, scores: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """False- and true-positive rates ``(K,)`` over every distinct threshold, from (0, 0) to (1, 1)."""
+    y = np.asarray(labels, dtype=bool)
+    tp, fp, _ = ranked_counts(y, scores)
     tpr = np.r_[0.0, tp / max(1, int(y.sum()))]
     fpr = np.r_[0.0, fp / max(1, int((~y).sum()))]
     return fpr, tpr

@@ -21,11 +21,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mucaslam.dataset import FrameTable
+from mucaslam.metrics import ranked_counts
 
 log = logging.getLogger(__name__)
-
-REFERENCES = ("orb-keypoints", "previous-frame")
-
 
 def best_f1(labels: ArrayLike, scores: ArrayLike) -> tuple[float, float]:
     """``(F1, cut)``: the best F1 of ``score >= cut`` over every cut; NaN scores are left out.
@@ -39,14 +37,10 @@ def best_f1(labels: ArrayLike, scores: ArrayLike) -> tuple[float, float]:
     n_pos = int(y.sum())
     if n_pos == 0 or len(s) == 0:
         return float("nan"), float("nan")
-    order = np.argsort(-s, kind="mergesort")
-    y, s = y[order], s[order]
-    last_of_tie = np.r_[np.nonzero(np.diff(s))[0], len(s) - 1]  # a cut takes whole ties
-    tp = np.cumsum(y)[last_of_tie]
-    predicted = last_of_tie + 1
-    f1 = 2.0 * tp / (predicted + n_pos)
+    tp, fp, cuts = ranked_counts(y, s)
+    f1 = 2.0 * tp / (tp + fp + n_pos)
     k = int(np.argmax(f1))
-    return float(f1[k]), float(s[last_of_tie[k]])
+    return float(f1[k]), float(cuts[k])
 
 
 def previous_frame(table: FrameTable, full: FrameTable | None = None) -> NDArray[np.float64]:
