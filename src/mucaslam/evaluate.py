@@ -270,7 +270,8 @@ def run(config: EvaluateConfig) -> Path:
         device = resolve_device(config.device)
         scorer = image_net_scorer(load_model(weights if weights.exists() else model_path, device).to(device), device)
     threshold = float(training.get("threshold", scorer.threshold))
-    table = read_labels(labels_path).only(sequences)
+    every_frame = read_labels(labels_path).only(sequences)
+    table = every_frame
     if config.frame_stride > 1:
         table = table.take(table.frame % config.frame_stride == 0)
     if len(table) == 0:
@@ -287,7 +288,7 @@ def run(config: EvaluateConfig) -> Path:
         "ranking": {m: ranking_entry(values[m], table.n_good, labels) for m in METHODS},
         "switch": {},
     }
-    refs = reference_scores(labels_path, table)
+    refs = reference_scores(labels_path, table, every_frame)
     result["references"] = {m: ranking_entry(v, table.n_good, labels) for m, v in refs.items()}
     plots: list[Path] = []
     from mucaslam.report import plot_roc, plot_switch

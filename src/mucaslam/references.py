@@ -75,15 +75,22 @@ def orb_keypoints(labels_path: Path, table: FrameTable) -> NDArray[np.float64] |
     return np.asarray([lookup.get((str(q), str(c), int(f)), np.nan) for q, c, f in keys], dtype=np.float64)
 
 
-def reference_scores(labels_path: Path, table: FrameTable) -> dict[str, NDArray[np.float64]]:
-    """``{name: (N,)}`` for the references the labels allow (see the module docstring)."""
+def reference_scores(labels_path: Path, table: FrameTable, full: FrameTable | None = None
+                     ) -> dict[str, NDArray[np.float64]]:
+    """``{name: (N,)}`` for the references the labels allow (see the module docstring).
+
+    ``full``: the labels of ``table``'s sequences before any frame stride (read from ``labels_path`` when
+    not given; a caller that has read them passes them).
+    """
     from mucaslam.dataset import read_labels
 
     out: dict[str, NDArray[np.float64]] = {}
     keypoints = orb_keypoints(labels_path, table)
     if keypoints is not None:
         out["orb-keypoints"] = keypoints
-    previous = previous_frame(table, read_labels(labels_path).only(table.sequences()))
+    if full is None:
+        full = read_labels(labels_path).only(table.sequences())
+    previous = previous_frame(table, full)
     if np.isfinite(previous).any():  # a table of first frames only has no previous frames
         out["previous-frame"] = previous
     return out
