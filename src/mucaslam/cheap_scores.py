@@ -28,9 +28,13 @@ def fast_count(image: Image, width: int = 160, threshold: int = 20, border: int 
     if border < 0:
         raise ValueError(f"fast_count border {border} must be >= 0 pixels")
     detector = cv2.FastFeatureDetector_create(threshold=threshold)  # type: ignore[attr-defined]
-    small = small_grey(image, width)
-    b = min(border, max(0, (min(small.shape) - 8) // 2))  # a sliver of a frame keeps 8 px
-    return float(len(detector.detect(small[b:small.shape[0] - b, b:small.shape[1] - b])))
+    return float(len(detector.detect(inner(small_grey(image, width), border))))
+
+
+def inner(image: Image, border: int) -> Image:
+    """A view of ``image`` without ``border`` pixels at each edge; a sliver of a frame keeps 8 px."""
+    b = min(border, max(0, (min(image.shape[:2]) - 8) // 2))
+    return image[b:image.shape[0] - b, b:image.shape[1] - b]
 
 
 def gradient_energy(image: Image, width: int = 160) -> float:

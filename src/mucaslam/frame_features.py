@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from mucaslam.cheap_scores import inner
 from mucaslam.config import build, opt, to_jsonable
 from mucaslam.errors import ModelError
 from mucaslam.sources.images import to_gray
@@ -118,11 +119,10 @@ def frame_features(image: Image, cfg: FeatureConfig | None = None) -> NDArray[np
         raise ModelError(f"expected a non-empty uint8 grey or BGR image, got {image.dtype} {image.shape}")
     fine, mid = _levels(image, cfg.width)
     fast = cv2.FastFeatureDetector_create(threshold=cfg.fast_threshold)  # type: ignore[attr-defined]
-    b = min(cfg.fast_border, max(0, (min(fine.shape) - 8) // 2))  # a sliver of a frame keeps 8 px
     # ORB never keeps a corner within its edge threshold of a level's border (its descriptor patch would
     # leave the image); leaving the border out also ranks frames better (seq1 Spearman 0.937 vs 0.912).
-    # FAST needs 3 px of context, so corners within b + 3 px of the edge go uncounted.
-    corners = fast.detect(fine[b:fine.shape[0] - b, b:fine.shape[1] - b])  # () on a blank wall: the counts are 0
+    # FAST needs 3 px of context, so corners within fast_border + 3 px of the edge go uncounted.
+    corners = fast.detect(inner(fine, cfg.fast_border))  # () on a blank wall: the counts are 0
     # One detection at the lowest threshold; after non-maximum suppression a corner's response is its
     # FAST score, so counting responses gives the counts at the higher thresholds (~30 ns a corner).
     score = np.fromiter((k.response for k in corners), dtype=np.float32, count=len(corners))

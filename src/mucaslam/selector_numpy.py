@@ -81,9 +81,8 @@ class NumpyMlpBackend:
     def __init__(self, state: Arrays, prior: int | None) -> None:
         members = split_members(state)
         fused = fused_state(members)
-        self._members = [fused] if fused is not None else members
         self._prior = prior
-        self._plans = [self._plan(m) for m in self._members]
+        self._plans = [self._plan(m) for m in ([fused] if fused is not None else members)]
 
     @classmethod
     def from_file(cls, path: Path, architecture: Mapping[str, Any]) -> NumpyMlpBackend:
