@@ -24,7 +24,7 @@ def pytest_sessionstart(session: pytest.Session) -> None:
 
 @pytest.fixture(autouse=True)
 def _restore_logging() -> Iterator[None]:
-    """``mucaslam.cli.main`` points the root logger at the (captured) stderr of the test that called it;
+    """``mucaslam.cli.main.main`` points the root logger at the (captured) stderr of the test that called it;
     put the handlers and levels back, or later tests log into a closed stream ("--- Logging error ---")."""
     root, ours = logging.getLogger(), logging.getLogger("mucaslam")
     handlers, level, our_level = root.handlers[:], root.level, ours.level

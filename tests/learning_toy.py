@@ -13,8 +13,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from mucaslam.core.types import Camera, Rig
 from mucaslam.sources.folder import FolderWriter
-from mucaslam.types import Camera, Rig
 
 PERIOD_NS = 50_000_000
 

@@ -56,7 +56,7 @@ def stop(proc: subprocess.Popen[bytes], timeout: float = 10) -> int:
 
 def node_cmd(*params: str) -> list[str]:
     """``mucaslam ros1`` with ``_name:=value`` private parameters (rospy puts them on the server)."""
-    return [sys.executable, "-m", "mucaslam.cli", "ros1", *params]
+    return [sys.executable, "-m", "mucaslam.cli.main", "ros1", *params]
 
 
 def textured_frame(rng: np.random.Generator, contrast: float, h: int = 480, w: int = 640) -> np.ndarray:
@@ -70,7 +70,7 @@ def textured_frame(rng: np.random.Generator, contrast: float, h: int = 480, w: i
 
 def make_dataset(root: Path, n_sets: int = 60, n_cams: int = 6, seed: int = 0, skew_ms: int = 2) -> Path:
     """A 6-camera folder dataset (``seq1``) at 20 Hz whose best camera changes every few sets."""
-    from mucaslam.rig import default_rig
+    from mucaslam.core.rig import default_rig
     from mucaslam.sources.folder import FolderWriter
 
     rng = np.random.default_rng(seed)
@@ -109,7 +109,7 @@ class StandinSelector:
     """Selector-like (``choose``/``reset``): gradient energy on a 4x downscale + a real mucaslam policy."""
 
     def __init__(self, policy_config: object, cameras: tuple[str, ...]) -> None:
-        from mucaslam.policy import PolicyConfig, make_policy
+        from mucaslam.select.policy import PolicyConfig, make_policy
 
         cfg = policy_config if isinstance(policy_config, PolicyConfig) else PolicyConfig()
         self.policy = make_policy(cfg)
@@ -122,7 +122,7 @@ class StandinSelector:
     def choose(self, frames, *, timestamp_ns=None, index=None):
         import math
 
-        from mucaslam.types import Choice, Score
+        from mucaslam.core.types import Choice, Score
 
         scores = []
         for cam, ref in frames.frames.items():
@@ -143,8 +143,8 @@ def tiny_model(path: Path) -> Path:
     """A real (randomly initialised, seeded) tiny-cnn model file the real Selector loads."""
     import torch
 
-    from mucaslam.model import build_model
-    from mucaslam.model_io import save_safetensors
+    from mucaslam.nets.checkpoint import save_safetensors
+    from mucaslam.nets.cnn import build_model
 
     torch.manual_seed(0)
     net = build_model("tiny-cnn").eval()

@@ -16,7 +16,7 @@ PHOTOS = ("astronaut.png", "coffee.png", "chelsea.png", "rocket.jpg", "camera.pn
 
 
 def textures(size: int = 512) -> list[NDArray[np.uint8]]:
-    from mucaslam.photos import load_photo  # the files bundled in scikit-image's wheel, never a download
+    from mucaslam.synth.photos import load_photo  # the files bundled in scikit-image's wheel, never a download
 
     return [cv2.resize(cv2.cvtColor(load_photo(name), cv2.COLOR_BGR2GRAY), (size, size)) for name in PHOTOS]
 
@@ -79,10 +79,10 @@ def write_room_dataset(
 
     ``blank`` maps a camera to a frame range ``[a, b)`` rendered as a flat grey wall (no features).
     """
-    from mucaslam.poses import write_tum
-    from mucaslam.rig import default_rig
+    from mucaslam.core.poses import write_tum
+    from mucaslam.core.rig import default_rig
+    from mucaslam.core.types import Rig
     from mucaslam.sources.folder import FolderWriter
-    from mucaslam.types import Rig
 
     full = default_rig()
     rig = Rig(cameras=tuple(full.camera(c) for c in cameras), name="room")

@@ -7,13 +7,12 @@ a few epochs. The paper's network is ``--preset resnet18-paper`` (much slower on
 
 from __future__ import annotations
 
-import argparse
 import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from mucaslam.config import add_arguments, from_namespace, opt
+from mucaslam.core.config import opt
 from mucaslam.synth.presets import Preset
 
 log = logging.getLogger(__name__)
@@ -44,9 +43,9 @@ def _render(data: Path, config: DemoConfig) -> None:
     import subprocess
     import sys
 
-    from mucaslam.errors import SynthError
+    from mucaslam.core.errors import SynthError
 
-    cmd = [sys.executable, "-m", "mucaslam.cli", "synth", str(data), "--preset", config.synth_preset.value,
+    cmd = [sys.executable, "-m", "mucaslam.cli.main", "synth", str(data), "--preset", config.synth_preset.value,
            "--workers", str(config.workers or 0)]
     code = subprocess.run(cmd, check=False).returncode
     if code != 0:
@@ -56,10 +55,10 @@ def _render(data: Path, config: DemoConfig) -> None:
 def run(config: DemoConfig) -> Path:
     """Run every stage; returns the HTML report's path."""
     from mucaslam import labels
-    from mucaslam.evaluate import EvaluateConfig
-    from mucaslam.evaluate import run as evaluate
-    from mucaslam.train import TrainConfig
-    from mucaslam.train import run as train
+    from mucaslam.evaluation.evaluate import EvaluateConfig
+    from mucaslam.evaluation.evaluate import run as evaluate
+    from mucaslam.train.cnn import TrainConfig
+    from mucaslam.train.cnn import run as train
 
     t0 = time.perf_counter()
     out = Path(config.out)
@@ -77,14 +76,3 @@ def run(config: DemoConfig) -> Path:
     eval_dir = evaluate(EvaluateConfig(model=run_dir, data=data, labels=labels_path, out=out / "eval"))
     log.info("demo finished in %.0f s", time.perf_counter() - t0)
     return eval_dir / "report.html"
-
-
-def add_cli(parser: argparse.ArgumentParser) -> None:
-    add_arguments(parser, DemoConfig)
-
-
-def cli(args: argparse.Namespace) -> int:
-    report = run(from_namespace(DemoConfig, args))
-    print(f"report: {report}")
-    print(f"        {report.with_suffix('.md')}")
-    return 0

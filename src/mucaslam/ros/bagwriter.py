@@ -28,9 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from mucaslam.errors import RosError
+from mucaslam.core.errors import RosError
+from mucaslam.core.sequence import Dataset
+from mucaslam.core.types import Camera, Image
 from mucaslam.ros.config import output_topic
-from mucaslam.types import Camera, Dataset, Image
 
 log = logging.getLogger(__name__)
 

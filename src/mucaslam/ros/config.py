@@ -1,7 +1,7 @@
 """Configuration of the live node (ROS-free): topics, model, outputs, and how parameters are merged.
 
 Every field of :class:`NodeConfig`, :class:`~mucaslam.ros.core.LiveSyncConfig` and
-:class:`~mucaslam.policy.PolicyConfig` is also a private ROS parameter of the same name (``~image_topics``,
+:class:`~mucaslam.select.policy.PolicyConfig` is also a private ROS parameter of the same name (``~image_topics``,
 ``~tolerance_ms``, ``~policy``, ``~k``, ``~margin``, ...). Precedence: command-line option > parameter
 server > default. Lists may be given as YAML lists or comma-separated strings.
 """
@@ -13,11 +13,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from mucaslam.config import build, opt
-from mucaslam.errors import ConfigError, RosError
-from mucaslam.policy import PolicyConfig, PolicyKind
+from mucaslam.core.config import build, opt
+from mucaslam.core.errors import ConfigError, RosError
 from mucaslam.ros.core import LiveSyncConfig
-from mucaslam.selector import Backend
+from mucaslam.select.policy import PolicyConfig, PolicyKind
+from mucaslam.select.selector import Backend
 from mucaslam.sources.bagtopics import info_topic_for
 
 
@@ -103,7 +103,7 @@ class ResolvedConfig:
         return self.policy.k if self.policy.policy is PolicyKind.TOP_K else 1
 
     def to_jsonable(self) -> dict[str, Any]:
-        from mucaslam.config import to_jsonable
+        from mucaslam.core.config import to_jsonable
 
         return {"node": to_jsonable(self.node), "sync": to_jsonable(self.sync), "policy": to_jsonable(self.policy)}
 

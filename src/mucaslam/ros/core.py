@@ -3,7 +3,7 @@
 The ROS 1 node (:mod:`mucaslam.ros.node`) and the ROS 2 node only move messages in and out; everything
 that decides something lives here, driven by explicit clocks so tests can script it.
 
-Online synchronisation follows the offline rule of :mod:`mucaslam.sources.sync` (``auto`` mode): a frame
+Online synchronisation follows the offline rule of :mod:`mucaslam.core.sequence` (``auto`` mode): a frame
 joins the pending set whose first stamp is nearest and within the tolerance and that has no frame of its
 camera yet; otherwise it opens a new set. A pending set is released, in stamp order, as soon as
 
@@ -30,10 +30,10 @@ from typing import Any, Generic, Protocol, TypeVar
 
 import numpy as np
 
-from mucaslam.config import opt
-from mucaslam.errors import RosError
+from mucaslam.core.config import opt
+from mucaslam.core.errors import RosError
+from mucaslam.core.types import Choice, FrameRef, FrameSet, Image
 from mucaslam.ros.stats import NodeStats
-from mucaslam.types import Choice, FrameRef, FrameSet, Image
 
 P = TypeVar("P")
 T = TypeVar("T")
@@ -275,7 +275,7 @@ class DropOldestQueue(Generic[T]):
 
 
 class SetSelector(Protocol):
-    """What the node needs of a selector (``mucaslam.selector.Selector`` has it)."""
+    """What the node needs of a selector (``mucaslam.select.selector.Selector`` has it)."""
 
     def choose(self, frames: FrameSet, *, timestamp_ns: int | None = None, index: int | None = None) -> Choice: ...
 

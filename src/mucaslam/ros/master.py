@@ -19,7 +19,7 @@ import time
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 
-from mucaslam.errors import RosError
+from mucaslam.core.errors import RosError
 
 
 def free_port() -> int:

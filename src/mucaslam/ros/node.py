@@ -18,22 +18,19 @@ that reads it (and a registered type in every bag reader), which a pip-installed
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import json
 import logging
-import sys
 import threading
 import time
 from collections.abc import Sequence
 from typing import Any
 
-from mucaslam._extras import require
-from mucaslam.config import add_arguments, to_jsonable
-from mucaslam.errors import MucaslamError, RosError
-from mucaslam.policy import PolicyConfig
+from mucaslam.core.config import to_jsonable
+from mucaslam.core.errors import MucaslamError, RosError
+from mucaslam.core.extras import require
+from mucaslam.core.types import Image
 from mucaslam.ros.config import (
-    NodeConfig,
     ResolvedConfig,
     is_compressed,
     output_topic,
@@ -42,7 +39,6 @@ from mucaslam.ros.config import (
 )
 from mucaslam.ros.core import (
     DropOldestQueue,
-    LiveSyncConfig,
     LiveSynchronizer,
     Received,
     Selection,
@@ -51,7 +47,6 @@ from mucaslam.ros.core import (
     select_set,
 )
 from mucaslam.ros.stats import NodeStats
-from mucaslam.types import Image
 
 log = logging.getLogger(__name__)
 
@@ -73,7 +68,7 @@ def make_selector(cfg: ResolvedConfig, cameras: tuple[str, ...]) -> SetSelector:
             raise RosError(f"cannot import selector_factory {factory!r}: {err}") from err
         selector: SetSelector = fn(cfg.policy, cameras)
         return selector
-    from mucaslam.selector import Selector
+    from mucaslam.select.selector import Selector
 
     loaded: SetSelector = Selector.load(
         cfg.node.model, backend=cfg.node.backend, policy=cfg.policy, threads=cfg.node.threads
@@ -257,7 +252,7 @@ class Ros1Node:
             return
         from pathlib import Path
 
-        from mucaslam._io import write_text_atomic
+        from mucaslam.core.atomic import write_text_atomic
 
         snap = self.stats.snapshot(now_ns or time.monotonic_ns())
         snap["config"] = self.cfg.to_jsonable()
@@ -274,7 +269,7 @@ def warm_up(selector: SetSelector, cameras: tuple[str, ...], size: tuple[int, in
     slower (allocation, kernel selection) and would otherwise overflow the queue on the first real sets."""
     import numpy as np
 
-    from mucaslam.types import FrameRef, FrameSet
+    from mucaslam.core.types import FrameRef, FrameSet
 
     blank = np.zeros(size, np.uint8)
     frames = {c: FrameRef(c, 0, 0, "warm-up", lambda: blank) for c in cameras}
@@ -317,38 +312,3 @@ def run_node(overrides: dict[str, Any], argv: Sequence[str] | None = None, node_
     rospy.spin()
     node.stop()
     return 0
-
-
-def add_cli(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--name", default="mucaslam", help="ROS node name (default: mucaslam)")
-    parser.add_argument(
-        "ros_args", nargs="*", metavar="NAME:=VALUE", help="ROS remappings and private parameters (_k:=2)"
-    )
-    add_arguments(parser, NodeConfig)
-    add_arguments(parser, LiveSyncConfig)
-    add_arguments(parser, PolicyConfig)
-
-
-def cli(args: argparse.Namespace) -> int:
-    overrides = {k: v for k, v in vars(args).items() if k in parameter_names()}
-    return run_node(overrides, argv=None, node_name=args.name)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry for ``rosrun``/``roslaunch``: strips ROS remapping args (``__name:=``, ``a:=b``), logs to stderr."""
-    rospy = _ros()
-    raw = list(sys.argv if argv is None else argv)
-    mine = rospy.myargv(raw)[1:]
-    parser = argparse.ArgumentParser(prog="mucaslam_node", description=__doc__.splitlines()[0])
-    parser.add_argument("--debug", action="store_true")
-    add_cli(parser)
-    args = parser.parse_args(mine)
-    from mucaslam.cli import configure_logging
-
-    configure_logging(args.debug, False)
-    try:
-        overrides = {k: v for k, v in vars(args).items() if k in parameter_names()}
-        return run_node(overrides, argv=raw, node_name=args.name)
-    except MucaslamError as err:
-        print(f"mucaslam_node: error: {err}", file=sys.stderr)
-        return 1

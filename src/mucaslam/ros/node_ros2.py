@@ -20,12 +20,12 @@ import threading
 import time
 from typing import Any
 
-from mucaslam._extras import require
-from mucaslam.errors import MucaslamError
+from mucaslam.core.errors import MucaslamError
+from mucaslam.core.extras import require
+from mucaslam.core.types import Image
 from mucaslam.ros.config import CONFIG_CLASSES, ResolvedConfig, is_compressed, output_topic, resolve
 from mucaslam.ros.core import DropOldestQueue, LiveSynchronizer, Received, SyncedSet, select_set
 from mucaslam.ros.stats import NodeStats
-from mucaslam.types import Image
 
 
 def _rclpy() -> Any:

@@ -25,8 +25,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from mucaslam._extras import require
-from mucaslam.types import Camera, FrameRef, FrameSet
+from mucaslam.core.extras import require
+from mucaslam.core.types import Camera, FrameRef, FrameSet
 
 
 def _image_msg(rospy: Any, img: np.ndarray, stamp_ns: int, frame_id: str) -> Any:

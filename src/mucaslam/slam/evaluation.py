@@ -26,8 +26,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from mucaslam.errors import SlamError
-from mucaslam.policy import switches as camera_switches
+from mucaslam.core.errors import SlamError
+from mucaslam.select.policy import switches as camera_switches
 from mucaslam.slam.worker import FrameResult
 
 log = logging.getLogger(__name__)
@@ -127,7 +127,7 @@ def align_segment(
     Returns the aligned poses ``(N, 4, 4)``, ATE errors ``(N,)`` (m), RPE errors ``(M,)`` (m, over
     ``rpe_delta`` frames) and the scale.
     """
-    from mucaslam._extras import require
+    from mucaslam.core.extras import require
 
     require("evo", "slam", "ATE/RPE evaluation")
     from evo.core import metrics

@@ -1,7 +1,7 @@
 """Stream plans: which camera(s) feed the SLAM at each frame set (see :mod:`mucaslam.slam.runs`).
 
 Scores are ``(T, C)`` arrays over the frame sets and the rig's cameras (NaN: missing); a policy of
-:mod:`mucaslam.policy` turns them into the chosen cameras, best first.
+:mod:`mucaslam.select.policy` turns them into the chosen cameras, best first.
 """
 
 from __future__ import annotations
@@ -13,9 +13,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from mucaslam.errors import SlamError
-from mucaslam.policy import PolicyConfig, apply_policy, make_policy
-from mucaslam.types import Dataset, FrameSet, Sequence
+from mucaslam.core.errors import SlamError
+from mucaslam.core.sequence import Dataset, Sequence
+from mucaslam.core.types import FrameSet
+from mucaslam.select.policy import PolicyConfig, apply_policy, make_policy
 
 if TYPE_CHECKING:
     from mucaslam.slam.runs import SlamConfig
@@ -62,7 +63,7 @@ def with_standby(
 
 def oracle_scores(labels: Path, sequence: str, framesets: Seq[FrameSet], cameras: Seq[str]) -> NDArray[np.float64]:
     """``(T, C)`` true ``n_good`` of each frame set's frames (NaN: missing or unlabelled)."""
-    from mucaslam.labels_io import read_labels
+    from mucaslam.labels.table import read_labels
 
     if not Path(labels).exists():
         raise SlamError(f"oracle stream needs labels: {labels} does not exist (run 'mucaslam label' first)")
@@ -113,7 +114,7 @@ def model_scores(model: Path, framesets: Seq[FrameSet], cameras: Seq[str]) -> ND
     """``(T, C)`` selector scores computed here, one batch per frame set."""
     from tqdm import tqdm
 
-    from mucaslam.selector import Selector
+    from mucaslam.select.selector import Selector
 
     selector = Selector.load(model)
     out = np.full((len(framesets), len(cameras)), np.nan)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from mucaslam._plot import pyplot
+from mucaslam.core.plotting import pyplot
 from mucaslam.slam.evaluation import StreamRow
 
 STATE_CODES = {

@@ -34,13 +34,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from mucaslam.config import opt, to_jsonable
-from mucaslam.errors import SlamError
-from mucaslam.policy import PolicyConfig
+from mucaslam.core.config import opt, to_jsonable
+from mucaslam.core.errors import SlamError
+from mucaslam.core.sequence import Dataset, Sequence
+from mucaslam.core.types import FrameSet
+from mucaslam.select.policy import PolicyConfig
 from mucaslam.slam.evaluation import StreamMetrics, StreamRow, evaluate_stream
 from mucaslam.slam.plans import stream_plan
 from mucaslam.slam.worker import NOT_FED, FrameResult, SlamWorker
-from mucaslam.types import Dataset, FrameSet, Sequence
 
 log = logging.getLogger(__name__)
 
@@ -150,7 +151,7 @@ class _Instances:
             worker.close()
             worker = None
         if worker is None:
-            from mucaslam.rig import orbslam3_settings
+            from mucaslam.core.rig import orbslam3_settings
 
             cam = self.rig.camera(camera)
             worker = SlamWorker(
@@ -244,7 +245,7 @@ def _not_fed(fs: FrameSet, camera: str) -> StreamRow:
 
 
 def _frames_table(rows: Seq[StreamRow], aligned: dict[int, NDArray[np.float64]]) -> str:
-    from mucaslam.poses import matrix_to_quat
+    from mucaslam.core.poses import matrix_to_quat
 
     head = "index,timestamp_ns,camera,instance,state,n_tracked,wall_ms,map_changed,x,y,z,qx,qy,qz,qw"
     lines = [head]
@@ -266,7 +267,7 @@ def _frames_table(rows: Seq[StreamRow], aligned: dict[int, NDArray[np.float64]])
 
 def run(config: SlamConfig, dataset: Dataset, out: Path, policy: PolicyConfig | None = None) -> Path:
     """Run one stream into ``out/<label>/`` and merge its metrics into ``out/summary.json``; returns that file."""
-    from mucaslam._io import write_text_atomic
+    from mucaslam.core.atomic import write_text_atomic
 
     policy = policy or PolicyConfig()
     out = Path(out)
@@ -345,13 +346,13 @@ def _ground_truth(dataset: Dataset, sequence: Sequence) -> tuple[NDArray[np.int6
     if not path.exists():
         log.warning("no ground truth at %s: ATE/RPE are left out", path)
         return None
-    from mucaslam.poses import read_tum
+    from mucaslam.core.poses import read_tum
 
     return read_tum(path)
 
 
 def _merge_summary(out: Path, label: str, result: dict[str, Any]) -> Path:
-    from mucaslam._io import write_text_atomic
+    from mucaslam.core.atomic import write_text_atomic
 
     path = out / "summary.json"
     merged: dict[str, Any] = {}

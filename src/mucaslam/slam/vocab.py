@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from mucaslam._io import write_text_atomic
-from mucaslam.errors import SlamError
+from mucaslam.core.atomic import write_text_atomic
+from mucaslam.core.errors import SlamError
 
 log = logging.getLogger(__name__)
 

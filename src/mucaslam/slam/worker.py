@@ -33,8 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from mucaslam.errors import SlamError
-from mucaslam.types import Camera, Image
+from mucaslam.core.errors import SlamError
+from mucaslam.core.types import Camera, Image
 
 log = logging.getLogger(__name__)
 
@@ -83,7 +83,7 @@ class WorkerCrash:
 class SlamWorker:
     """A monocular ORB-SLAM3 for one camera, living in a child process.
 
-    ``settings`` is the ORB-SLAM3 YAML text (default: :func:`mucaslam.rig.orbslam3_settings`);
+    ``settings`` is the ORB-SLAM3 YAML text (default: :func:`mucaslam.core.rig.orbslam3_settings`);
     ``pace_ms`` is the least time one frame takes, so local mapping keeps up.
     """
 
@@ -106,7 +106,7 @@ class SlamWorker:
         self.work_dir.mkdir(parents=True, exist_ok=True)
         self.settings_path = self.work_dir / f"orbslam3_{camera.name}.yaml"
         if settings is None:
-            from mucaslam.rig import orbslam3_settings
+            from mucaslam.core.rig import orbslam3_settings
 
             settings = orbslam3_settings(camera)
         self.settings_path.write_text(settings)
@@ -125,7 +125,7 @@ class SlamWorker:
 
     def start(self) -> bool:
         """Start the child and load the vocabulary; False (and :attr:`crash`) when it does not come up."""
-        from mucaslam._extras import require
+        from mucaslam.core.extras import require
 
         require("pyorbslam3", "slam", "running ORB-SLAM3")
         # Unix socket paths are limited to ~107 bytes: keep it in a short private folder, not work_dir

@@ -1,4 +1,4 @@
-"""Data sources: every reader yields a :class:`~mucaslam.types.Dataset` of lazily loaded sequences.
+"""Data sources: every reader yields a :class:`~mucaslam.core.types.Dataset` of lazily loaded sequences.
 
 :func:`open_dataset` picks the reader from what ``path`` is: a ROS 1 bag, a ROS 2 bag folder
 (sqlite3 or mcap), an ``.mcap`` file, a folder of videos, an EuRoC folder, or the folder layout.
@@ -9,8 +9,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from mucaslam.errors import SourceError
-from mucaslam.types import Dataset, Rig
+from mucaslam.core.errors import SourceError
+from mucaslam.core.sequence import Dataset
+from mucaslam.core.types import Rig
 
 BAG_SUFFIXES = (".bag", ".mcap", ".db3")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".webm", ".m4v")
@@ -55,7 +56,7 @@ def open_dataset(path: Path, rig: Rig | None = None, **options: Any) -> Dataset:
     """Open any supported source. ``options`` go to the reader (topics, fps, ...)."""
     kind = detect_kind(Path(path))
     if kind == "bag":
-        from mucaslam.sources.bag import open_bag
+        from mucaslam.sources.bagsplit import open_bag
 
         return open_bag(Path(path), rig=rig, **options)
     if kind == "video":

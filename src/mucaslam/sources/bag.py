@@ -3,7 +3,7 @@
 One bag is one sequence (named after the bag). Opening a bag reads it once, parsing only the header
 stamp of each image message (bytes 4..12, no pixel data) to build per-camera indexes sorted by
 header stamp; the first ``CameraInfo`` of each camera fills the rig when no rig is given. Frames are
-streamed afterwards: a :class:`~mucaslam.types.FrameRef` holds the raw bytes of its own message only.
+streamed afterwards: a :class:`~mucaslam.core.types.FrameRef` holds the raw bytes of its own message only.
 
 Topic -> camera mapping: ``topics={"cam0": "/cam0/image_raw", ...}``, else the rig's ``topic`` fields,
 else every image topic, named after its namespace (``/cam0/image_raw`` -> ``cam0``).
@@ -23,11 +23,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from mucaslam.errors import ImageDecodeError, SourceError
-from mucaslam.sources.bagreader import bag_paths, close_quietly, decode_message, is_bag, open_reader, reading
+from mucaslam.core.errors import ImageDecodeError, SourceError
+from mucaslam.core.sequence import Sequence
+from mucaslam.core.types import Camera, FrameRef, Rig
+from mucaslam.sources.bagreader import close_quietly, decode_message, open_reader, reading
 from mucaslam.sources.bagtopics import camera_from_info, guessed_camera, info_topic_for, resolve_topics
 from mucaslam.sources.rosimage import CAMERA_INFO_TYPE, header_stamp_ns
-from mucaslam.types import Camera, Dataset, FrameRef, Rig, Sequence
 
 log = logging.getLogger(__name__)
 
@@ -305,30 +306,4 @@ def _camera_from_first_frame(
     return guessed_camera(cam, img.shape[1], img.shape[0], topic, rate)
 
 
-def open_bag(path: Path, rig: Rig | None = None, topics: Mapping[str, str] | None = None) -> Dataset:
-    """Open one bag (one sequence) or a folder of bags (one sequence each, sharing the first bag's rig).
-
-    ROS 1 split parts in a folder (``run_0.bag``, ``run_1.bag``, ...) become one sequence ``run``
-    (:mod:`mucaslam.sources.bagsplit`).
-    """
-    from mucaslam.sources.bagsplit import join_parts, split_groups
-
-    path = Path(path)
-    bags = bag_paths(path)
-    if not bags:
-        raise SourceError(f"{path}: no bag found (a .bag, .mcap or .db3 file, or a folder with metadata.yaml)")
-    groups = split_groups(bags)
-    first = index_bag(groups[0][1][0], rig, topics)
-    mapping = {c: first.index[c].topic for c in first.rig.names}
-    seqs: dict[str, Sequence] = {}
-    for name, files in groups:
-        parts = [first if f == first.path else index_bag(f, first.rig, mapping) for f in files]
-        joined = join_parts(name, parts) if len(parts) > 1 else None
-        for seq in [joined] if joined is not None else parts:
-            if seq.name in seqs:
-                raise SourceError(f"{path}: two bags are both named {seq.name!r}; rename one")
-            seqs[seq.name] = seq
-    return Dataset(rig=first.rig, sequences=seqs, root=path)
-
-
-__all__ = ["BagSequence", "CameraIndex", "bag_paths", "decode_message", "index_bag", "is_bag", "open_bag"]
+__all__ = ["BagSequence", "CameraIndex", "index_bag"]

@@ -13,9 +13,9 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from mucaslam.errors import ImageDecodeError, SourceError
+from mucaslam.core.errors import ImageDecodeError, SourceError
+from mucaslam.core.types import Image
 from mucaslam.sources.rosimage import message_to_image
-from mucaslam.types import Image
 
 BAG_FILE_SUFFIXES = (".bag", ".mcap", ".db3")
 

@@ -13,16 +13,18 @@ from __future__ import annotations
 import dataclasses
 import logging
 import re
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from collections.abc import Sequence as Seq
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from mucaslam.errors import SourceError
-from mucaslam.sources.bag import BagSequence
-from mucaslam.types import FrameRef, Sequence
+from mucaslam.core.errors import SourceError
+from mucaslam.core.sequence import Dataset, Sequence
+from mucaslam.core.types import FrameRef, Rig
+from mucaslam.sources.bag import BagSequence, index_bag
+from mucaslam.sources.bagreader import bag_paths
 
 log = logging.getLogger(__name__)
 
@@ -121,3 +123,30 @@ def join_parts(name: str, parts: Seq[BagSequence]) -> JoinedBagSequence | None:
     log.warning("bags %s are named like split parts but their stamps overlap; they stay separate sequences",
                 [p.path.name for p in parts])
     return None
+
+
+def open_bag(path: Path, rig: Rig | None = None, topics: Mapping[str, str] | None = None) -> Dataset:
+    """Open one bag (one sequence) or a folder of bags (one sequence each, sharing the first bag's rig).
+
+    ROS 1 split parts in a folder (``run_0.bag``, ``run_1.bag``, ...) become one sequence ``run``
+    (:func:`split_groups`, :class:`JoinedBagSequence`).
+    """
+    path = Path(path)
+    bags = bag_paths(path)
+    if not bags:
+        raise SourceError(f"{path}: no bag found (a .bag, .mcap or .db3 file, or a folder with metadata.yaml)")
+    groups = split_groups(bags)
+    first = index_bag(groups[0][1][0], rig, topics)
+    mapping = {c: first.index[c].topic for c in first.rig.names}
+    seqs: dict[str, Sequence] = {}
+    for name, files in groups:
+        parts = [first if f == first.path else index_bag(f, first.rig, mapping) for f in files]
+        joined = join_parts(name, parts) if len(parts) > 1 else None
+        for seq in [joined] if joined is not None else parts:
+            if seq.name in seqs:
+                raise SourceError(f"{path}: two bags are both named {seq.name!r}; rename one")
+            seqs[seq.name] = seq
+    return Dataset(rig=first.rig, sequences=seqs, root=path)
+
+
+__all__ = ["JoinedBagSequence", "join_parts", "open_bag", "split_groups"]

@@ -10,10 +10,10 @@ from typing import Any
 
 import numpy as np
 
-from mucaslam.errors import RigError, SourceError
-from mucaslam.rig import rig_from_dict
+from mucaslam.core.errors import RigError, SourceError
+from mucaslam.core.rig import rig_from_dict
+from mucaslam.core.types import Camera, Rig
 from mucaslam.sources.rosimage import IMAGE_TYPES
-from mucaslam.types import Camera, Rig
 
 log = logging.getLogger(__name__)
 

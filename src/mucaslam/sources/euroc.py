@@ -17,11 +17,11 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from mucaslam.errors import RigError, SourceError
-from mucaslam.rig import rig_from_dict
+from mucaslam.core.errors import RigError, SourceError
+from mucaslam.core.rig import rig_from_dict
+from mucaslam.core.sequence import Dataset, Sequence, check_increasing
+from mucaslam.core.types import FrameRef, Rig
 from mucaslam.sources.images import read_image
-from mucaslam.sources.sync import check_increasing
-from mucaslam.types import Dataset, FrameRef, Rig, Sequence
 
 log = logging.getLogger(__name__)
 

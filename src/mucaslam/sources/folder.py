@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from mucaslam.errors import SourceError
-from mucaslam.rig import load_rig, save_rig
+from mucaslam.core.errors import SourceError
+from mucaslam.core.rig import load_rig, save_rig
+from mucaslam.core.sequence import Dataset, Sequence, check_increasing
+from mucaslam.core.types import Camera, FrameRef, Image, Rig
 from mucaslam.sources.images import IMAGE_SUFFIXES, read_image, write_png
-from mucaslam.sources.sync import check_increasing
-from mucaslam.types import Camera, Dataset, FrameRef, Image, Rig, Sequence
 
 log = logging.getLogger(__name__)
 

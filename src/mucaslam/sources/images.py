@@ -13,8 +13,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from mucaslam.errors import ImageDecodeError
-from mucaslam.types import Image
+from mucaslam.core.errors import ImageDecodeError
+from mucaslam.core.types import Image
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".pgm", ".ppm", ".bmp", ".tif", ".tiff")
 
@@ -71,7 +71,7 @@ def to_gray(img: Image) -> Image:
 
 def write_png(path: Path, img: Image, compression: int = 1) -> None:
     """Write a PNG atomically (fast compression: these are working files, not archives)."""
-    from mucaslam._io import write_bytes_atomic
+    from mucaslam.core.atomic import write_bytes_atomic
 
     ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, compression])
     if not ok:

@@ -7,10 +7,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mucaslam.config import add_arguments, from_namespace, opt
-from mucaslam.errors import SourceError
-from mucaslam.sources.sync import SyncConfig
-from mucaslam.types import Dataset
+from mucaslam.core.config import add_arguments, from_namespace, opt
+from mucaslam.core.errors import SourceError
+from mucaslam.core.sequence import Dataset, SyncConfig
 
 
 @dataclass(frozen=True)
@@ -31,7 +30,7 @@ class SourceConfig:
         return out
 
     def open(self, path: Path) -> Dataset:
-        from mucaslam.rig import load_rig
+        from mucaslam.core.rig import load_rig
         from mucaslam.sources import detect_kind, open_dataset
 
         rig = load_rig(self.rig) if self.rig else None

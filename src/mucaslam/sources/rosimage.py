@@ -12,9 +12,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from mucaslam.errors import ImageDecodeError
+from mucaslam.core.errors import ImageDecodeError
+from mucaslam.core.types import Image
 from mucaslam.sources.images import decode_buffer, to_uint8
-from mucaslam.types import Image
 
 # encoding -> (dtype, channels, cv2 conversion to BGR / grey or None)
 _RAW: dict[str, tuple[str, int, int | None]] = {

@@ -19,9 +19,10 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from mucaslam.errors import SourceError
+from mucaslam.core.errors import SourceError
+from mucaslam.core.sequence import Dataset, Sequence
+from mucaslam.core.types import FrameRef, Image, Rig
 from mucaslam.sources.bagtopics import guessed_camera
-from mucaslam.types import Dataset, FrameRef, Image, Rig, Sequence
 
 log = logging.getLogger(__name__)
 

@@ -12,8 +12,8 @@ import enum
 from dataclasses import dataclass
 from pathlib import Path
 
-from mucaslam.config import opt
-from mucaslam.errors import SynthError
+from mucaslam.core.config import opt
+from mucaslam.core.errors import SynthError
 from mucaslam.synth.world import CLASSIC, WorldStyle
 
 

@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from mucaslam._extras import require
-from mucaslam.errors import SynthError
-from mucaslam.types import Camera
+from mucaslam.core.errors import SynthError
+from mucaslam.core.extras import require
+from mucaslam.core.types import Camera
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]

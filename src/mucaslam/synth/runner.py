@@ -29,19 +29,19 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from mucaslam._extras import require
-from mucaslam._io import write_text_atomic
-from mucaslam.config import to_jsonable
-from mucaslam.errors import MucaslamError, SynthError
-from mucaslam.poses import write_tum
-from mucaslam.rig import default_rig, load_rig
+from mucaslam.core.atomic import write_text_atomic
+from mucaslam.core.config import to_jsonable
+from mucaslam.core.errors import MucaslamError, SynthError
+from mucaslam.core.extras import require
+from mucaslam.core.poses import write_tum
+from mucaslam.core.rig import default_rig, load_rig
+from mucaslam.core.types import Rig
 from mucaslam.sources.folder import FolderWriter
 from mucaslam.synth.presets import Resolved, SynthConfig, resolve
 from mucaslam.synth.render import Renderer, egl_available
 from mucaslam.synth.scene import Scene, build_scene, frame_views, invert, render_depth_mm, rig_rate
 from mucaslam.synth.sensor import AE_WINDOW, auto_exposure, develop, meter_value, noise_bank
 from mucaslam.synth.textures import texture_array
-from mucaslam.types import Rig
 
 F32 = NDArray[np.float32]
 
@@ -80,7 +80,7 @@ def _renderer(job: Job, width: int, height: int) -> Renderer:
     return renderer
 
 
-def _frame_path(out: Path, seq: str, cam: str, stamp: int, depth: bool = False) -> Path:
+def frame_path(out: Path, seq: str, cam: str, stamp: int, depth: bool = False) -> Path:
     return out / seq / "depth" / cam / f"{stamp}.png" if depth else out / seq / cam / f"{stamp}.png"
 
 
@@ -91,8 +91,8 @@ def render_task(job: Job, task: Task) -> int:
     scene = build_scene(spec, rig_rate(job.rig))
     out = job.config.out
     todo = [i for i in range(task.start, task.stop)
-            if not _frame_path(out, spec.name, camera.name, scene.timestamp(i)).exists()
-            or (job.config.depth and not _frame_path(out, spec.name, camera.name, scene.timestamp(i), True).exists())]
+            if not frame_path(out, spec.name, camera.name, scene.timestamp(i)).exists()
+            or (job.config.depth and not frame_path(out, spec.name, camera.name, scene.timestamp(i), True).exists())]
     if not todo:
         return 0
     renderer = _renderer(job, camera.width, camera.height)
@@ -117,10 +117,10 @@ def render_task(job: Job, task: Task) -> int:
         rng = np.random.default_rng([job.config.seed, task.seq_index, task.cam_index, i])
         image = develop(radiance, exposure, rng, noise, job.config.lens_blur)
         stamp = scene.timestamp(i)
-        _write_png(_frame_path(out, spec.name, camera.name, stamp), image)
+        _write_png(frame_path(out, spec.name, camera.name, stamp), image)
         if job.config.depth:
             depth = render_depth_mm(renderer, camera, view, movers)
-            _write_png(_frame_path(out, spec.name, camera.name, stamp, True), depth)
+            _write_png(frame_path(out, spec.name, camera.name, stamp, True), depth)
         written += 1
     return written
 
@@ -144,7 +144,7 @@ def _init_worker(threads: int) -> None:
     os.environ["LP_NUM_THREADS"] = str(threads)
 
 
-def _tasks(job: Job) -> list[Task]:
+def plan_tasks(job: Job) -> list[Task]:
     tasks = []
     chunk = max(1, job.config.chunk)
     for si, spec in enumerate(job.resolved.sequences):
@@ -158,7 +158,7 @@ def _tasks(job: Job) -> list[Task]:
 def _missing(job: Job, task: Task, scene: Scene) -> int:
     spec = job.resolved.sequences[task.seq_index]
     cam = job.rig.cameras[task.cam_index].name
-    return sum(not _frame_path(job.config.out, spec.name, cam, scene.timestamp(i)).exists()
+    return sum(not frame_path(job.config.out, spec.name, cam, scene.timestamp(i)).exists()
                for i in range(task.start, task.stop))
 
 
@@ -215,13 +215,13 @@ def run(config: SynthConfig) -> Path:
     for scene in scenes:
         if not config.sequences or scene.spec.name in config.sequences:
             write_groundtruth(out, scene, rig)
-    tasks = [t for t in _tasks(job) if config.depth or _missing(job, t, scenes[t.seq_index]) > 0]
-    total = sum(t.stop - t.start for t in _tasks(job))
+    tasks = [t for t in plan_tasks(job) if config.depth or _missing(job, t, scenes[t.seq_index]) > 0]
+    total = sum(t.stop - t.start for t in plan_tasks(job))
     todo = sum(_missing(job, t, scenes[t.seq_index]) for t in tasks)
     cores = _available_cores()
     workers = min(config.workers or cores, max(1, len(tasks)))
     log.info("synth %s: %d sequences x %d cameras, %d images, %d to render with %d worker(s)",
-             config.preset.value, len({t.seq_index for t in _tasks(job)}), len(rig.cameras), total, todo, workers)
+             config.preset.value, len({t.seq_index for t in plan_tasks(job)}), len(rig.cameras), total, todo, workers)
     if todo and "renderer" not in _STATE:
         _check_renderer()
     start = time.perf_counter()

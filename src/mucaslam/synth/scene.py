@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from mucaslam.core.types import Camera, Rig
 from mucaslam.synth.mesh import Mesh
 from mucaslam.synth.presets import SequenceSpec
 from mucaslam.synth.render import FAR, NEAR, Renderer
@@ -21,7 +22,6 @@ from mucaslam.synth.sensor import Exposure
 from mucaslam.synth.textures import Tex
 from mucaslam.synth.trajectory import Trajectory, drive, plan_route
 from mucaslam.synth.world import World, build_world
-from mucaslam.types import Camera, Rig
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]

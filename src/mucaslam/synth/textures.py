@@ -17,8 +17,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from mucaslam._extras import require
-from mucaslam.errors import SynthError
+from mucaslam.core.errors import SynthError
+from mucaslam.core.extras import require
 
 SIZE = 512
 U8 = NDArray[np.uint8]

@@ -93,7 +93,7 @@ class World:
     movers: list[Mover] = field(default_factory=list)
 
 
-def _panel_material(rng: np.random.Generator, richness: float) -> str:
+def panel_material(rng: np.random.Generator, richness: float) -> str:
     """Draw a wall panel's material; ``richness`` in [0, 1] shifts weight from plain to textured.
 
     ``richness`` -1/16 leaves the textured materials no weight at all (a blank wall).
@@ -145,7 +145,7 @@ def _wall_run(mesh: Mesh, rng: np.random.Generator, a: tuple[float, float], b: t
                 w = s1 - s
             p0, p1 = pts(s), pts(s + w)
             r = richness(s + w / 2) if callable(richness) else richness
-            kind = _panel_material(rng, r)
+            kind = panel_material(rng, r)
             if clean and r < 0.0:  # a blank wall of the clean style: fresh paint only
                 kind = "clean"
             _panel(mesh, rng, kind, p0, p1, normal, light)

@@ -1,0 +1,19 @@
+"""``mucaslam augment``: parses its options and calls :func:`mucaslam.train.degrade.run`."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from mucaslam.core.config import add_arguments, from_namespace
+from mucaslam.train.degrade import DegradeConfig, run
+
+
+def add_cli(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("data", type=Path, help="labelled source dataset")
+    add_arguments(parser, DegradeConfig, skip=("data",))
+
+
+def cli(args: argparse.Namespace) -> int:
+    print(run(from_namespace(DegradeConfig, args, data=args.data)))
+    return 0

@@ -1,0 +1,51 @@
+"""``mucaslam slam DATASET --stream {camN,selected,oracle,all} ... --out DIR``: ORB-SLAM3 on camera streams.
+
+Several ``--stream`` values run one after another into ``DIR/<label>/``; ``DIR/summary.json`` collects
+every run made into ``DIR`` and ``DIR/comparison.md`` / ``DIR/tracking.png`` compare them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+
+from mucaslam.core.config import add_arguments, from_namespace
+from mucaslam.select.policy import PolicyConfig
+from mucaslam.slam.compare import write_comparison
+from mucaslam.slam.runs import SlamConfig, run
+from mucaslam.sources.options import add_source_arguments, source_from_args
+
+
+def add_cli(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("dataset", type=Path, help="dataset (folder with rig.yaml, EuRoC, bag)")
+    parser.add_argument(
+        "--stream",
+        nargs="+",
+        default=["cam0"],
+        help="camN, selected, oracle and/or all (several run one after another)",
+    )
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    add_arguments(parser, SlamConfig, skip=("stream",))
+    add_arguments(parser, PolicyConfig)
+    add_source_arguments(parser, sync=False)
+
+
+def cli(args: argparse.Namespace) -> int:
+    source, _ = source_from_args(args)
+    dataset = source.open(args.dataset)
+    base = from_namespace(SlamConfig, args)
+    policy = from_namespace(PolicyConfig, args)
+    summary_path = None
+    for stream in args.stream:
+        config = dataclasses.replace(base, stream=stream)
+        summary_path = run(config, dataset, args.out, policy)
+    if summary_path is None:
+        return 0
+    table, runs = write_comparison(summary_path, Path(args.out))
+    print(table, end="")
+    for label, r in runs.items():
+        for crash in r.get("crashes", []):
+            print(f"{label}: {crash}")
+    print(f"summary written to {summary_path}")
+    return 0

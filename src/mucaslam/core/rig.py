@@ -1,0 +1,337 @@
+"""Rig files: mucaslam's ``rig.yaml``, Kalibr ``camchain.yaml``, and ORB-SLAM3 monocular settings.
+
+``rig.yaml`` (ours)::
+
+    name: mucaslam-6cam
+    cameras:
+      - name: cam0
+        resolution: [640, 480]          # width, height
+        intrinsics: [fx, fy, cx, cy]
+        distortion_model: radtan        # none | radtan | equidistant
+        distortion: [k1, k2, p1, p2]
+        T_body_cam: [[...], [...], [...], [...]]   # row-major 4x4, camera pose in the body frame
+        rate_hz: 20.0
+        topic: /cam0/image_raw          # optional
+
+Kalibr's camchain has no body frame: cam0 is the body unless every camera has ``T_cam_imu``, in
+which case the IMU frame is the body.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from numpy.typing import NDArray
+
+from mucaslam.core.atomic import write_text_atomic
+from mucaslam.core.errors import RigError
+from mucaslam.core.types import IDENTITY_4X4, Camera, DistortionModel, Rig
+
+_KALIBR_DISTORTION = {
+    "radtan": DistortionModel.RADTAN,
+    "plumb_bob": DistortionModel.RADTAN,
+    "equidistant": DistortionModel.EQUIDISTANT,
+    "equi": DistortionModel.EQUIDISTANT,
+    "fisheye": DistortionModel.EQUIDISTANT,
+    "none": DistortionModel.NONE,
+}
+
+
+def _matrix(value: Any, where: str) -> tuple[float, ...]:
+    try:
+        arr = np.asarray(value, dtype=np.float64).reshape(4, 4)
+    except (TypeError, ValueError) as err:
+        raise RigError(f"{where}: expected a 4x4 matrix, got {value!r}") from err
+    if not np.allclose(arr[3], [0, 0, 0, 1]) or not np.allclose(arr[:3, :3] @ arr[:3, :3].T, np.eye(3), atol=1e-4):
+        raise RigError(f"{where}: not a rigid transform (rotation not orthonormal or last row not 0 0 0 1)")
+    return tuple(float(v) for v in arr.ravel())
+
+
+def _distortion(model: Any, coeffs: Any, where: str) -> tuple[DistortionModel, tuple[float, ...]]:
+    name = str(model or "none").lower()
+    if name not in _KALIBR_DISTORTION:
+        raise RigError(f"{where}: unknown distortion model {model!r}; use one of radtan, equidistant, none")
+    dist = _KALIBR_DISTORTION[name]
+    values = tuple(float(v) for v in (coeffs or ()))
+    expected = {DistortionModel.RADTAN: (4, 5), DistortionModel.EQUIDISTANT: (4,), DistortionModel.NONE: (0,)}
+    if dist is DistortionModel.NONE and values and not any(values):
+        values = ()
+    if len(values) not in expected[dist]:
+        raise RigError(f"{where}: {dist.value} distortion needs {expected[dist]} coefficients, got {len(values)}")
+    return dist, values
+
+
+def _camera_from_dict(entry: Mapping[str, Any], where: str) -> Camera:
+    try:
+        width, height = (int(v) for v in entry["resolution"])
+        fx, fy, cx, cy = (float(v) for v in entry["intrinsics"])
+        name = str(entry["name"])
+    except (KeyError, TypeError, ValueError) as err:
+        raise RigError(f"{where}: needs name, resolution [w, h] and intrinsics [fx, fy, cx, cy] ({err})") from err
+    dist, coeffs = _distortion(entry.get("distortion_model"), entry.get("distortion"), where)
+    rate = entry.get("rate_hz")
+    return Camera(
+        name=name,
+        width=width,
+        height=height,
+        fx=fx,
+        fy=fy,
+        cx=cx,
+        cy=cy,
+        distortion_model=dist,
+        distortion=coeffs,
+        T_body_cam=_matrix(entry.get("T_body_cam", np.eye(4)), f"{where}.T_body_cam"),
+        rate_hz=float(rate) if rate is not None else None,
+        topic=entry.get("topic"),
+    )
+
+
+def rig_from_dict(data: Mapping[str, Any], where: str = "rig") -> Rig:
+    cams = data.get("cameras") if isinstance(data, Mapping) else None
+    if not isinstance(cams, list) or not cams:
+        raise RigError(f"{where}: expected a 'cameras' list with at least one camera")
+    return Rig(
+        cameras=tuple(_camera_from_dict(c, f"{where}: cameras[{i}]") for i, c in enumerate(cams)),
+        name=str(data.get("name", "rig")),
+    )
+
+
+def rig_to_dict(rig: Rig) -> dict[str, Any]:
+    cams = []
+    for c in rig.cameras:
+        entry: dict[str, Any] = {
+            "name": c.name,
+            "resolution": [c.width, c.height],
+            "intrinsics": [c.fx, c.fy, c.cx, c.cy],
+            "distortion_model": c.distortion_model.value,
+            "distortion": list(c.distortion),
+            "T_body_cam": [[round(float(v), 12) for v in row] for row in c.pose],
+        }
+        if c.rate_hz is not None:
+            entry["rate_hz"] = float(c.rate_hz)
+        if c.topic is not None:
+            entry["topic"] = c.topic
+        cams.append(entry)
+    return {"name": rig.name, "cameras": cams}
+
+
+def _load_yaml(path: Path) -> Any:
+    try:
+        return yaml.safe_load(Path(path).read_text())
+    except OSError as err:
+        raise RigError(f"cannot read rig file {path}: {err}") from err
+    except yaml.YAMLError as err:
+        raise RigError(f"rig file {path} is not valid YAML: {err}") from err
+
+
+def load_rig(path: Path) -> Rig:
+    """Read ``rig.yaml`` or a Kalibr ``camchain.yaml`` (detected by its ``camN`` keys)."""
+    data = _load_yaml(path)
+    if isinstance(data, Mapping) and "cameras" not in data and any(str(k).startswith("cam") for k in data):
+        return rig_from_kalibr(data, where=str(path))
+    return rig_from_dict(data, where=str(path))
+
+
+def save_rig(rig: Rig, path: Path) -> Path:
+    write_text_atomic(Path(path), yaml.safe_dump(rig_to_dict(rig), sort_keys=False))
+    return Path(path)
+
+
+def rig_from_kalibr(data: Mapping[str, Any], where: str = "camchain") -> Rig:
+    keys = sorted((k for k in data if str(k).startswith("cam")), key=lambda k: int(str(k)[3:] or 0))
+    if not keys:
+        raise RigError(f"{where}: no cam0, cam1, ... entries")
+    use_imu = all("T_cam_imu" in data[k] for k in keys)
+    cameras = []
+    T_c0_prev = np.eye(4)
+    for i, key in enumerate(keys):
+        entry = data[key]
+        loc = f"{where}: {key}"
+        model = str(entry.get("camera_model", "pinhole")).lower()
+        if model != "pinhole":
+            raise RigError(f"{loc}: camera_model {model!r} is not supported; mucaslam handles pinhole cameras")
+        if use_imu:
+            T_body_cam = np.linalg.inv(np.asarray(_matrix(entry["T_cam_imu"], loc)).reshape(4, 4))
+        elif i == 0:
+            T_body_cam = np.eye(4)
+        else:
+            if "T_cn_cnm1" not in entry:
+                raise RigError(f"{loc}: needs T_cn_cnm1 (or T_cam_imu on every camera)")
+            T_cn_cnm1 = np.asarray(_matrix(entry["T_cn_cnm1"], loc)).reshape(4, 4)
+            T_body_cam = T_c0_prev @ np.linalg.inv(T_cn_cnm1)
+        T_c0_prev = T_body_cam
+        cameras.append(
+            _camera_from_dict(
+                {
+                    "name": str(key),
+                    "resolution": entry.get("resolution"),
+                    "intrinsics": entry.get("intrinsics"),
+                    "distortion_model": entry.get("distortion_model"),
+                    "distortion": entry.get("distortion_coeffs"),
+                    "T_body_cam": T_body_cam,
+                    "topic": entry.get("rostopic"),
+                },
+                loc,
+            )
+        )
+    return Rig(cameras=tuple(cameras), name="kalibr")
+
+
+def save_kalibr(rig: Rig, path: Path) -> Path:
+    """Write a Kalibr camchain; the body frame is written as Kalibr's IMU frame (``T_cam_imu``)."""
+    out: dict[str, Any] = {}
+    prev: NDArray[np.float64] | None = None
+    for i, c in enumerate(rig.cameras):
+        entry: dict[str, Any] = {
+            "camera_model": "pinhole",
+            "intrinsics": [c.fx, c.fy, c.cx, c.cy],
+            # Kalibr has no "none": zero radtan coefficients are the same lens
+            "distortion_model": "radtan" if c.distortion_model is DistortionModel.NONE else c.distortion_model.value,
+            "distortion_coeffs": list(c.distortion) or [0.0, 0.0, 0.0, 0.0],
+            "resolution": [c.width, c.height],
+            "T_cam_imu": np.linalg.inv(c.pose).round(12).tolist(),
+        }
+        if prev is not None:
+            entry["T_cn_cnm1"] = (np.linalg.inv(c.pose) @ prev).round(12).tolist()
+        if c.topic:
+            entry["rostopic"] = c.topic
+        out[f"cam{i}"] = entry
+        prev = c.pose
+    write_text_atomic(Path(path), yaml.safe_dump(out, sort_keys=False))
+    return Path(path)
+
+
+def _real(v: float) -> str:
+    """A float that OpenCV's FileStorage reads as real (ORB-SLAM3 rejects ``500`` where it wants a float)."""
+    if not math.isfinite(v):
+        raise RigError(f"non-finite value {v} in ORB-SLAM3 settings")
+    text = repr(float(v))
+    return text if ("." in text or "e" in text) else text + ".0"
+
+
+def orbslam3_settings(
+    camera: Camera,
+    *,
+    new_format: bool = True,
+    fps: float | None = None,
+    n_features: int = 1000,
+    scale_factor: float = 1.2,
+    n_levels: int = 8,
+    ini_th_fast: int = 20,
+    min_th_fast: int = 7,
+    rgb: bool = False,
+) -> str:
+    """ORB-SLAM3 monocular settings YAML for one camera.
+
+    ``new_format`` writes the ``File.version: "1.0"`` layout (``Camera1.fx`` ...); otherwise the old
+    one (``Camera.fx`` ...). ``Camera.fps`` is always an integer: ORB-SLAM3 aborts on a real there.
+    """
+    rate = fps if fps is not None else (camera.rate_hz or 20.0)
+    fps_int = max(1, round(rate))
+    prefix = "Camera1" if new_format else "Camera"
+    if camera.distortion_model is DistortionModel.EQUIDISTANT:
+        cam_type = "KannalaBrandt8"
+        names = ["k1", "k2", "k3", "k4"]
+    else:
+        cam_type = "PinHole"
+        names = ["k1", "k2", "p1", "p2", "k3"]
+    coeffs = list(camera.distortion) or [0.0] * 4
+    lines = ["%YAML:1.0", ""]
+    if new_format:
+        lines.append('File.version: "1.0"')
+    lines.append(f'Camera.type: "{cam_type}"')
+    for key, val in (("fx", camera.fx), ("fy", camera.fy), ("cx", camera.cx), ("cy", camera.cy)):
+        lines.append(f"{prefix}.{key}: {_real(val)}")
+    for key, val in zip(names, coeffs, strict=False):
+        lines.append(f"{prefix}.{key}: {_real(val)}")
+    lines += [
+        f"Camera.width: {int(camera.width)}",
+        f"Camera.height: {int(camera.height)}",
+        f"Camera.fps: {fps_int}",
+        f"Camera.RGB: {1 if rgb else 0}",
+        "",
+        f"ORBextractor.nFeatures: {int(n_features)}",
+        f"ORBextractor.scaleFactor: {_real(scale_factor)}",
+        f"ORBextractor.nLevels: {int(n_levels)}",
+        f"ORBextractor.iniThFAST: {int(ini_th_fast)}",
+        f"ORBextractor.minThFAST: {int(min_th_fast)}",
+        "",
+        "Viewer.KeyFrameSize: 0.05",
+        "Viewer.KeyFrameLineWidth: 1.0",
+        "Viewer.GraphLineWidth: 0.9",
+        "Viewer.PointSize: 2.0",
+        "Viewer.CameraSize: 0.08",
+        "Viewer.CameraLineWidth: 3.0",
+        "Viewer.ViewpointX: 0.0",
+        "Viewer.ViewpointY: -0.7",
+        "Viewer.ViewpointZ: -1.8",
+        "Viewer.ViewpointF: 500.0",
+    ]
+    if new_format:
+        lines.append("Viewer.imageViewScale: 1.0")
+    return "\n".join(lines) + "\n"
+
+
+def save_orbslam3_settings(camera: Camera, path: Path, **options: Any) -> Path:
+    write_text_atomic(Path(path), orbslam3_settings(camera, **options))
+    return Path(path)
+
+
+def default_rig(
+    n_cameras: int = 6,
+    width: int = 640,
+    height: int = 480,
+    hfov_deg: float = 80.0,
+    height_m: float = 0.5,
+    rate_hz: float = 20.0,
+    yaws_deg: tuple[float, ...] = (45.0, 90.0, 135.0, -135.0, -90.0, -45.0),
+) -> Rig:
+    """The paper's rig: cameras facing sideways and at 45 degrees to the sides, ~0.5 m up.
+
+    Body frame: x forward, y left, z up (ROS REP 103); yaw is measured from forward, positive left.
+    """
+    if n_cameras != len(yaws_deg):
+        yaws_deg = tuple(float(v) for v in np.linspace(0, 360, n_cameras, endpoint=False))
+    fx = (width / 2) / math.tan(math.radians(hfov_deg) / 2)
+    # camera (x right, y down, z forward) expressed in body axes when looking along +x_body
+    R_body_cam0 = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    cams = []
+    for i, yaw in enumerate(yaws_deg):
+        a = math.radians(yaw)
+        Rz = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]])
+        T = np.eye(4)
+        T[:3, :3] = Rz @ R_body_cam0
+        T[:3, 3] = [0.1 * math.cos(a), 0.1 * math.sin(a), height_m]
+        cams.append(
+            Camera(
+                name=f"cam{i}",
+                width=width,
+                height=height,
+                fx=fx,
+                fy=fx,
+                cx=(width - 1) / 2,
+                cy=(height - 1) / 2,
+                T_body_cam=tuple(float(v) for v in T.ravel()),
+                rate_hz=rate_hz,
+            )
+        )
+    return Rig(cameras=tuple(cams), name=f"mucaslam-{n_cameras}cam")
+
+
+__all__ = [
+    "IDENTITY_4X4",
+    "default_rig",
+    "load_rig",
+    "orbslam3_settings",
+    "rig_from_dict",
+    "rig_from_kalibr",
+    "rig_to_dict",
+    "save_kalibr",
+    "save_orbslam3_settings",
+    "save_rig",
+]

@@ -1,0 +1,356 @@
+"""``mucaslam evaluate``: the paper's Table I and switch-to-best, beside cheap hand-made baselines.
+
+One pass over the labelled frames of the evaluated sequences (default: the model's validation
+sequences) decodes each frame once and scores it three ways: the network, a FAST corner count on a
+downscaled grey image, and the gradient energy of that image; a seeded random score is the floor.
+Results: ``frame_scores.parquet`` (one row per frame), ``evaluation.json``, PNG plots and
+``report.md`` / ``report.html`` in the output folder. The switch logic lives in
+:mod:`mucaslam.select.switching` (torch-free) so other policies can be scored the same way.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from mucaslam.core.config import opt, to_jsonable
+from mucaslam.core.errors import EvaluateError
+from mucaslam.core.sequence import Dataset
+from mucaslam.core.threads import opencv_threads
+from mucaslam.core.types import Image
+from mucaslam.evaluation.metrics import binary_metrics, roc_auc, spearman
+from mucaslam.evaluation.references import best_f1, reference_scores
+from mucaslam.nets.cheap_scores import fast_count, gradient_energy
+from mucaslam.nets.checkpoint import load_model
+from mucaslam.nets.cnn import FrameQualityNet, score_threshold, scores
+from mucaslam.nets.preprocess import PreprocessConfig, normalise, resize_frame
+from mucaslam.select.switching import SwitchStats, switch_stats, switch_to_best
+from mucaslam.train.dataset import FrameTable, frame_loader, read_labels
+
+log = logging.getLogger(__name__)
+
+METHODS = ("network", "fast", "fast-fine", "gradient", "random")
+CHEAP = ("fast", "fast-fine", "gradient")  # the hand-made scores a network must beat
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    model: Path = opt(Path("runs/train"), "run folder or model file (.safetensors / .pt)", cli=False)
+    data: Path | None = opt(None, "dataset folder (default: the one the model was trained on)")
+    labels: Path | None = opt(None, "labels Parquet (default <data>/labels.parquet)")
+    sequences: tuple[str, ...] = opt((), "sequences to evaluate (default: the model's validation sequences)")
+    out: Path | None = opt(None, "output folder (default <run folder>/eval)")
+    frame_stride: int = opt(1, "evaluate every k-th frame of each camera (frame index % k == 0); 1 = all")
+    batch_size: int = opt(64, "frames per network batch")
+    device: str = opt("auto", "auto, cpu or cuda")
+    cheap_width: int = opt(160, "width of the downscaled grey image the cheap scores use")
+    fine_width: int = opt(320, "width of the second FAST count (fast-fine: the finest level features-mlp sees)")
+    fine_border: int = opt(16, "border of fast-fine left out, as ORB and features-mlp leave it out (0: none)")
+    fast_threshold: int = opt(20, "FAST threshold of the corner-count baseline")
+    seed: int = opt(0, "seed of the random baseline")
+    workers: int = opt(2, "threads decoding frames")
+    overwrite: bool = opt(False, "recompute even if results with the same inputs exist")
+
+
+@dataclass(frozen=True)
+class NetworkScorer:
+    """How ``evaluate`` scores frames with one model: per-frame preparation (run in the decoding threads),
+    then one call per batch of prepared frames -> ``(B,)`` scores; plus what the report says about it."""
+
+    preset: str
+    input_note: str
+    threshold: float
+    score_threshold: float
+    prepare: Callable[[Image], NDArray[Any]]
+    run_batch: Callable[[NDArray[Any]], NDArray[np.float64]]
+
+
+def image_net_scorer(model: FrameQualityNet, device: torch.device) -> NetworkScorer:
+    """An image network (``mucaslam train``): resize in the threads, normalise + forward per batch."""
+    pre: PreprocessConfig = model.config.preprocess
+
+    def run_batch(batch: NDArray[Any]) -> NDArray[np.float64]:
+        with torch.no_grad():
+            x = torch.from_numpy(normalise(batch, pre)).to(device)
+            return np.asarray(scores(model(x)).float().cpu().numpy(), dtype=np.float64)
+
+    cfg = model.config
+    return NetworkScorer(cfg.preset, f"{cfg.width}x{cfg.height} {cfg.color.value}", cfg.threshold,
+                         score_threshold(cfg), lambda img: resize_frame(img, pre), run_batch)
+
+
+def feature_net_scorer(weights: Path) -> NetworkScorer:
+    """A ``features-mlp`` model (``mucaslam train-features``): measure in the threads, MLP per batch."""
+    from mucaslam.nets.features_mlp import load
+    from mucaslam.nets.measurements import frame_features
+    from mucaslam.select.selector import read_meta
+
+    net, features = load(weights)
+    meta = read_meta(weights)
+
+    def run_batch(batch: NDArray[Any]) -> NDArray[np.float64]:
+        with torch.inference_mode():
+            return np.asarray(net(torch.from_numpy(batch)).numpy(), dtype=np.float64)
+
+    return NetworkScorer(meta.preset, meta.input_note, meta.threshold, meta.score_threshold,
+                         lambda img: frame_features(img, features), run_batch)
+
+
+def onnx_scorer(path: Path) -> NetworkScorer:
+    """Any exported model (``.onnx`` + sidecar, the shipped default included) through ONNX Runtime."""
+    from mucaslam.nets.measurements import FeatureConfig, frame_features
+    from mucaslam.select.selector import Selector
+
+    sel = Selector.load(path, backend="onnx")
+    meta = sel.meta
+    cfg = meta.input
+    if isinstance(cfg, FeatureConfig):
+        features = cfg
+
+        def prepare(img: Image) -> NDArray[Any]:
+            return frame_features(img, features)
+
+        def run_batch(batch: NDArray[Any]) -> NDArray[np.float64]:
+            return np.asarray(sel.backend.run(batch), dtype=np.float64)
+    else:
+        pre = cfg
+
+        def prepare(img: Image) -> NDArray[Any]:
+            return resize_frame(img, pre)
+
+        def run_batch(batch: NDArray[Any]) -> NDArray[np.float64]:
+            return np.asarray(sel.backend.run(normalise(batch, pre)), dtype=np.float64)
+
+    return NetworkScorer(meta.preset, meta.input_note, meta.threshold, meta.score_threshold, prepare, run_batch)
+
+
+def score_frames(
+    scorer: NetworkScorer, dataset: Dataset, table: FrameTable, cfg: EvaluateConfig
+) -> dict[str, NDArray[np.float64]]:
+    """``(N,)`` scores of every table row for each of :data:`METHODS`; each frame is decoded once."""
+    from tqdm import tqdm
+
+    load = frame_loader(dataset, table)
+
+    def work(i: int) -> tuple[NDArray[Any], float, float, float]:
+        img = load(i)
+        fast_score = fast_count(img, cfg.cheap_width, cfg.fast_threshold)
+        fine = fast_count(img, cfg.fine_width, cfg.fast_threshold, cfg.fine_border)
+        return scorer.prepare(img), fast_score, fine, gradient_energy(img, cfg.cheap_width)
+
+    net: list[NDArray[np.float64]] = []
+    fast, fast_fine, grad = [], [], []
+    pending: list[NDArray[Any]] = []
+
+    def flush() -> None:
+        if pending:
+            net.append(scorer.run_batch(np.stack(pending)))
+            pending.clear()
+
+    with opencv_threads(1), ThreadPoolExecutor(max(1, cfg.workers)) as pool:
+        for small, f, ff, g in tqdm(pool.map(work, range(len(table))), total=len(table), desc="evaluate",
+                                    unit="frame"):
+            pending.append(small)
+            fast.append(f)
+            fast_fine.append(ff)
+            grad.append(g)
+            if len(pending) >= cfg.batch_size:
+                flush()
+        flush()
+    rng = np.random.default_rng(cfg.seed)
+    return {
+        "network": np.concatenate(net).astype(np.float64) if net else np.zeros(0),
+        "fast": np.asarray(fast, np.float64),
+        "fast-fine": np.asarray(fast_fine, np.float64),
+        "gradient": np.asarray(grad, np.float64),
+        "random": rng.random(len(table)),
+    }
+
+
+def grids(
+    dataset: Dataset, table: FrameTable, values: dict[str, NDArray[np.float64]], sequence: str
+) -> tuple[NDArray[np.int64], tuple[str, ...], NDArray[np.bool_], dict[str, NDArray[np.float64]]]:
+    """Synchronise one sequence: timestamps ``(T,)``, cameras, present ``(T, C)`` and ``(T, C)`` grids.
+
+    Only frame sets with at least one labelled frame are kept.
+    """
+    seq = dataset.sequence(sequence)
+    plan = seq.sync()
+    cols = zip(table.sequence, table.camera, table.frame, strict=True)
+    rows = {(str(c), int(f)): i for i, (s, c, f) in enumerate(cols) if s == sequence}
+    idx = np.full(plan.indices.shape, -1, dtype=np.int64)
+    for k, cam in enumerate(plan.cameras):
+        for t, frame in enumerate(plan.indices[:, k]):
+            if frame >= 0:
+                idx[t, k] = rows.get((cam, int(frame)), -1)
+    keep = (idx >= 0).any(axis=1)  # frame sets with no labelled frame (e.g. skipped by a stride) are left out
+    idx = idx[keep]
+    present = idx >= 0
+    out = {name: np.where(present, v[np.clip(idx, 0, None)], np.nan) for name, v in values.items()}
+    return plan.timestamps[keep], plan.cameras, present, out
+
+
+def table_one(
+    table: FrameTable, net_scores: NDArray[np.float64], threshold: float, s_threshold: float
+) -> dict[str, Any]:
+    """Accuracy, F1, ROC-AUC per camera, their mean, and the pooled confusion matrix."""
+    labels = table.n_good >= threshold
+    per_camera = {}
+    for cam in table.cameras():
+        sel = table.camera == cam
+        per_camera[cam] = asdict(binary_metrics(labels[sel], net_scores[sel], s_threshold))
+    pooled = asdict(binary_metrics(labels, net_scores, s_threshold))
+    mean = {k: _nanmean([m[k] for m in per_camera.values()]) for k in ("accuracy", "f1", "roc_auc")}
+    return {"per_camera": per_camera, "mean": mean, "pooled": pooled}
+
+
+def _nanmean(values: list[float]) -> float:
+    """Mean over the cameras where a metric is defined (ROC-AUC is not for a one-class camera)."""
+    finite = [v for v in values if not np.isnan(v)]
+    return float(np.mean(finite)) if finite else float("nan")
+
+
+def run(config: EvaluateConfig) -> Path:
+    """Evaluate and write the report; returns the output folder (skips when already done)."""
+    from mucaslam.core.atomic import write_text_atomic
+    from mucaslam.evaluation.report import write_report
+    from mucaslam.nets.sidecar import read_sidecar
+    from mucaslam.sources import open_dataset
+    from mucaslam.train.cnn import resolve_device
+
+    if config.fine_border < 0 or config.cheap_width < 8 or config.fine_width < 8:
+        raise EvaluateError(f"--fine-border {config.fine_border} must be >= 0 and --cheap-width {config.cheap_width} / "
+                            f"--fine-width {config.fine_width} >= 8 pixels")
+    from mucaslam.select.selector import DEFAULT_MODEL
+
+    model_path = Path(config.model)
+    shipped = str(config.model) == "default" and not model_path.exists()
+    if shipped:
+        model_path = DEFAULT_MODEL
+    run_dir = model_path if model_path.is_dir() else model_path.parent
+    # the shipped model lives inside the installed package: its report goes to the working directory
+    out = Path(config.out) if config.out else (Path("runs/eval_default") if shipped else run_dir / "eval")
+    weights = run_dir / "model.safetensors" if model_path.is_dir() else model_path
+    training: dict[str, Any] = {}
+    if weights.suffix in (".safetensors", ".onnx") and weights.with_suffix(".json").exists():
+        training = read_sidecar(weights).get("training", {})
+    data = config.data or (Path(training["data"]) if "data" in training else None)
+    if data is None:
+        raise EvaluateError(f"no dataset given and {weights} does not name one; pass --data")
+    sequences = config.sequences or tuple(training.get("val_sequences", ()))
+    if not sequences:
+        raise EvaluateError("no sequences to evaluate; pass --sequences")
+    stamp = weights.stat().st_mtime_ns if weights.exists() else 0
+    labels_path = Path(config.labels or Path(data) / "labels.parquet")
+    # relabelling must invalidate an old evaluation, so the labels file's identity is part of the key
+    labels_stamp = [labels_path.stat().st_size, labels_path.stat().st_mtime_ns] if labels_path.exists() else None
+    key = {"config": to_jsonable(config), "weights": str(weights), "weights_mtime": stamp, "sequences": list(sequences),
+           "labels": str(labels_path), "labels_stamp": labels_stamp}
+    result_path = out / "evaluation.json"
+    if result_path.exists() and not config.overwrite and json.loads(result_path.read_text()).get("key") == key:
+        log.info("evaluation already done in %s: skipping", out)
+        return out
+    from mucaslam.nets.sidecar import is_feature_model
+
+    if weights.suffix == ".onnx":
+        scorer = onnx_scorer(weights)
+    elif weights.suffix == ".safetensors" and weights.with_suffix(".json").exists() and is_feature_model(
+            read_sidecar(weights)):
+        scorer = feature_net_scorer(weights)
+    else:
+        device = resolve_device(config.device)
+        scorer = image_net_scorer(load_model(weights if weights.exists() else model_path, device).to(device), device)
+    threshold = float(training.get("threshold", scorer.threshold))
+    every_frame = read_labels(labels_path).only(sequences)
+    table = every_frame
+    if config.frame_stride > 1:
+        table = table.take(table.frame % config.frame_stride == 0)
+    if len(table) == 0:
+        raise EvaluateError(f"no labelled frames in sequences {list(sequences)}")
+    dataset = open_dataset(Path(data))
+    values = score_frames(scorer, dataset, table, config)
+    _write_frame_scores(out / "frame_scores.parquet", table, values, key)
+    labels = table.n_good >= threshold
+    result: dict[str, Any] = {
+        "key": key, "model": str(weights), "preset": scorer.preset, "input": scorer.input_note,
+        "threshold": threshold, "sequences": list(sequences), "frames": len(table), "training": training,
+        "frame_stride": config.frame_stride,
+        "table1": table_one(table, values["network"], threshold, scorer.score_threshold),
+        "ranking": {m: ranking_entry(values[m], table.n_good, labels) for m in METHODS},
+        "switch": {},
+    }
+    refs = reference_scores(labels_path, table, every_frame)
+    result["references"] = {m: ranking_entry(v, table.n_good, labels) for m, v in refs.items()}
+    plots: list[Path] = []
+    from mucaslam.evaluation.report import plot_roc, plot_switch
+
+    for seq_name in sequences:
+        ts, cams, present, grid = grids(dataset, table, {**values, **refs, "n_good": table.n_good.astype(np.float64)},
+                                        seq_name)
+        per_method: dict[str, SwitchStats] = {}
+        chosen_net = switch_to_best(grid["network"], present)
+        for m in (*METHODS, *refs):
+            per_method[m] = switch_stats(switch_to_best(grid[m], present), grid["n_good"], present, ts, cams)
+        result["switch"][seq_name] = {m: asdict(s) for m, s in per_method.items()}
+        title = f"{seq_name}: good features per camera, mean and switch-to-best ({scorer.preset})"
+        plots.append(plot_switch(out / f"switch_{seq_name}.png", ts, cams, grid["n_good"], present, chosen_net, title))
+    plots.append(plot_roc(out / "roc.png", labels, {m: values[m] for m in METHODS}))
+    result["verdict"] = verdict(result)
+    write_text_atomic(result_path, json.dumps(to_jsonable(result), indent=2, sort_keys=True, default=float))
+    report = write_report(out, result, plots)
+    log.info("report: %s", report)
+    return out
+
+
+def ranking_entry(score: NDArray[np.float64], n_good: NDArray[np.int64], labels: NDArray[np.bool_]) -> dict[str, float]:
+    """Spearman, ROC-AUC and the best-cut F1 (:func:`mucaslam.evaluation.references.best_f1`) over the finite scores."""
+    ok = np.isfinite(score)
+    f1, cut = best_f1(labels[ok], score[ok])
+    return {"spearman": spearman(score[ok], n_good[ok]), "roc_auc": roc_auc(labels[ok], score[ok]),
+            "best_f1": f1, "best_f1_cut": cut}
+
+
+def verdict(result: dict[str, Any]) -> list[str]:
+    """Plain sentences: does the network beat the cheap scores on ranking and on switch-to-best?"""
+    rank = result["ranking"]
+    lines = []
+    cheap = max(CHEAP, key=lambda m: np.nan_to_num(rank[m]["spearman"], nan=-1))
+    net_rho, cheap_rho = rank["network"]["spearman"], rank[cheap]["spearman"]
+    if not net_rho > cheap_rho:
+        lines.append(f"The network does NOT beat the cheap {cheap} score on ranking frames by good features "
+                     f"(Spearman {net_rho:.3f} vs {cheap_rho:.3f}).")
+    else:
+        lines.append(f"The network ranks frames better than the best cheap score ({cheap}): Spearman {net_rho:.3f} vs "
+                     f"{cheap_rho:.3f}.")
+    for seq, stats in result["switch"].items():
+        net = stats["network"]["pct_of_oracle"]
+        best_cheap = max(stats[m]["pct_of_oracle"] for m in CHEAP)
+        word = "beats" if net > best_cheap else "does NOT beat"
+        lines.append(f"{seq}: switch-to-best with the network reaches {net:.1f}% of the oracle and {word} the cheap "
+                     f"scores ({best_cheap:.1f}%); random choice reaches {stats['random']['pct_of_oracle']:.1f}%.")
+    return lines
+
+
+def _write_frame_scores(
+    path: Path, table: FrameTable, values: dict[str, NDArray[np.float64]], key: dict[str, Any]
+) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from mucaslam.core.atomic import atomic_path
+
+    cols = {"sequence": table.sequence, "camera": table.camera, "frame": table.frame,
+            "timestamp_ns": table.timestamp_ns, "n_good": table.n_good, **values}
+    frame = pa.table({k: np.asarray(v) for k, v in cols.items()})
+    frame = frame.replace_schema_metadata({"mucaslam.evaluation.evaluate.config": json.dumps(key, sort_keys=True)})
+    with atomic_path(path) as tmp:
+        pq.write_table(frame, tmp)

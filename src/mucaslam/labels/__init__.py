@@ -1,0 +1,38 @@
+"""Training labels: ORB features of a frame that survive matching to the camera's next frame and an F-RANSAC.
+
+``run(config, dataset)`` labels a dataset into ``labels.parquet`` (resumable, chunked, local pool or Dask).
+"""
+
+from __future__ import annotations
+
+from mucaslam.labels.orb import (
+    Extractor,
+    Features,
+    LabelConfig,
+    Matcher,
+    count_good,
+    count_pair,
+    extract,
+    labels_config,
+)
+from mucaslam.labels.runner import run
+from mucaslam.labels.summary import percentile_lines, suggest_threshold
+from mucaslam.labels.table import NO_LABEL, SCHEMA, read_labels, read_labels_table
+
+__all__ = [
+    "NO_LABEL",
+    "SCHEMA",
+    "Extractor",
+    "Features",
+    "LabelConfig",
+    "Matcher",
+    "count_good",
+    "count_pair",
+    "extract",
+    "labels_config",
+    "percentile_lines",
+    "read_labels",
+    "read_labels_table",
+    "run",
+    "suggest_threshold",
+]

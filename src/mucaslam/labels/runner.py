@@ -1,0 +1,128 @@
+"""Labelling a whole dataset: a chunk plan, workers that count, atomic part files, resume, one merge.
+
+Work is cut per camera stream into contiguous frame ranges (``chunk_frames``), so every image is
+decoded once (plus one successor frame per chunk). Each finished chunk is written atomically to
+``<out>.parts/<chunk>.parquet``; a killed run (even ``kill -9``) leaves only complete part files,
+and the next run with the same config skips them. When every chunk is done the parts are merged into
+``out`` in one atomic rename and the part folder is removed.
+
+Workers open the dataset themselves (once per process), so any source works and nothing but the
+small :class:`ChunkJob` records crosses process (or Dask) boundaries.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import logging
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from tqdm import tqdm
+
+from mucaslam.core.config import to_jsonable
+from mucaslam.core.errors import LabelError
+from mucaslam.labels.chunks import ChunkJob, Mapper, map_local, open_source, plan_chunks
+from mucaslam.labels.orb import LabelConfig
+from mucaslam.labels.resume import LOCK_FILE, finished, load_parts, reuse_previous
+from mucaslam.labels.table import (
+    merge_tables,
+    with_config,
+    write_table_atomic,
+)
+
+if TYPE_CHECKING:
+    from mucaslam.sources.options import SourceConfig
+
+log = logging.getLogger(__name__)
+
+
+def default_out(dataset_path: Path) -> Path:
+    if dataset_path.is_dir():
+        return dataset_path / "labels.parquet"
+    return dataset_path.with_name(dataset_path.name + ".labels.parquet")
+
+
+def run(
+    config: LabelConfig,
+    dataset_path: Path,
+    out: Path | None = None,
+    *,
+    source: SourceConfig | None = None,
+    overwrite: bool = False,
+) -> Path:
+    """Label every frame of a dataset into ``out`` (default ``<dataset>/labels.parquet``) and return it.
+
+    Work already done is skipped: a finished file with the same config is returned as is, and an
+    interrupted run resumes from its part files in ``<out>.parts/``. A different config raises
+    :class:`~mucaslam.core.errors.LabelError` unless ``overwrite``.
+    """
+    dataset_path = Path(dataset_path).resolve()
+    out = Path(out) if out is not None else default_out(dataset_path)
+    dataset = open_source(str(dataset_path), source, fresh=True)
+    jobs = plan_chunks(dataset, config)
+    if not jobs:
+        raise LabelError(f"{dataset_path} holds no frames of cameras {list(dataset.rig.names)}: nothing to label")
+    parts = out.with_name(out.name + ".parts")
+    with _exclusive(parts, out):
+        if finished(out, config, jobs, overwrite):
+            shutil.rmtree(parts, ignore_errors=True)
+            log.info("labels already complete: %s", out)
+            return out
+        return _label_pending(config, dataset_path, out, parts, jobs, source, overwrite)
+
+
+@contextlib.contextmanager
+def _exclusive(parts: Path, out: Path) -> Iterator[None]:
+    """Hold an advisory lock on ``<out>.parts/.lock`` (released by the OS even on ``kill -9``)."""
+    parts.mkdir(parents=True, exist_ok=True)
+    with open(parts / LOCK_FILE, "a") as fh:
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError as err:
+            raise LabelError(
+                f"another 'mucaslam label' run is writing {out} (it holds {parts / LOCK_FILE}); wait for it "
+                "to finish, or stop it and rerun to resume"
+            ) from err
+        yield
+
+
+def _label_pending(
+    config: LabelConfig, dataset_path: Path, out: Path, parts: Path, jobs: list[ChunkJob],
+    source: SourceConfig | None, overwrite: bool,
+) -> Path:
+    done = load_parts(parts, config, jobs, overwrite)
+    total = sum(len(j.timestamps) for j in jobs)
+    resumed = sum(len(j.timestamps) for j in jobs if j.name in done)
+    if resumed:
+        log.info("resuming: %d of %d frames already labelled in %s", resumed, total, parts)
+    if out.exists() and not overwrite:
+        kept = reuse_previous(out, jobs, done, config)
+        resumed += kept
+        log.info("%d of %d frames unchanged since %s was written: reused", kept, total, out)
+    pending = [j for j in jobs if j.name not in done]
+    mapper: Mapper = map_local
+    if config.scheduler:
+        from mucaslam.labels.dask_map import map_dask
+
+        mapper = map_dask
+    with tqdm(total=total, initial=resumed, unit="frame", desc="labels", disable=not config.progress) as bar:
+        for result in mapper(pending, str(dataset_path), source, config):
+            table = with_config(result.table(), config.result_json())
+            write_table_atomic(table, parts / result.job.name)
+            done[result.job.name] = table
+            bar.update(len(result.job.timestamps))
+    merged = merge_tables([done[j.name] for j in jobs], to_jsonable(config))
+    write_table_atomic(merged, out)
+    shutil.rmtree(parts, ignore_errors=True)
+    good = np.asarray(merged.column("n_good").to_numpy())
+    labelled = good[good >= 0]
+    log.info(
+        "%d frames, %d labelled: median n_good %s, %.0f%% >= threshold %d -> %s",
+        len(good), len(labelled), int(np.median(labelled)) if len(labelled) else "-",
+        100.0 * float(np.mean(labelled >= config.threshold)) if len(labelled) else 0.0, config.threshold, out,
+    )
+    return out

@@ -1,0 +1,158 @@
+"""The labels Parquet file: schema, metadata, atomic part files and their merge.
+
+One row per (sequence, camera, frame) with ``timestamp_ns, n_keypoints, n_matches, n_good``. A row whose
+frame has no label (last frame of a camera, a frame before a gap, an unreadable image) carries
+``NO_LABEL`` (-1) in ``n_matches`` and ``n_good``: keep labelled rows with ``n_good >= 0``. The resolved
+labelling config is stored as JSON under the key ``mucaslam.labels.orb.config`` of the file's key-value
+metadata. This module knows nothing about ORB; :mod:`mucaslam.labels.orb` computes the rows.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Sequence as Seq
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from mucaslam.core.atomic import atomic_path
+from mucaslam.core.errors import LabelError
+from mucaslam.core.types import LabelRow
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+log = logging.getLogger(__name__)
+
+NO_LABEL = -1
+"""``n_matches``/``n_good`` (and ``n_keypoints`` for an unreadable image) of a frame without a label."""
+
+CONFIG_KEY = b"mucaslam.labels.orb.config"
+FORMAT_KEY = b"mucaslam.labels.orb.format"
+FORMAT_VERSION = b"1"
+
+SCHEMA = pa.schema(
+    [
+        pa.field("sequence", pa.string(), nullable=False),
+        pa.field("camera", pa.string(), nullable=False),
+        pa.field("frame", pa.int64(), nullable=False),  # index in the camera's own stream, 0-based
+        pa.field("timestamp_ns", pa.int64(), nullable=False),
+        pa.field("n_keypoints", pa.int32(), nullable=False),
+        pa.field("n_matches", pa.int32(), nullable=False),
+        pa.field("n_good", pa.int32(), nullable=False),
+    ]
+)
+COLUMNS = tuple(SCHEMA.names)
+KEY_COLUMNS = ("sequence", "camera", "frame", "timestamp_ns")
+
+
+def rows_table(
+    sequence: str,
+    camera: str,
+    frames: Seq[int],
+    timestamps: Seq[int],
+    n_keypoints: Seq[int],
+    n_matches: Seq[int],
+    n_good: Seq[int],
+) -> pa.Table:
+    """Rows of one camera stream as a table with :data:`SCHEMA`."""
+    n = len(frames)
+    if not (len(timestamps) == len(n_keypoints) == len(n_matches) == len(n_good) == n):
+        raise LabelError(f"label columns of {sequence}/{camera} differ in length; this is a bug")
+    return pa.Table.from_arrays(
+        [
+            pa.array([sequence] * n, pa.string()),
+            pa.array([camera] * n, pa.string()),
+            pa.array(frames, pa.int64()),
+            pa.array(timestamps, pa.int64()),
+            pa.array(n_keypoints, pa.int32()),
+            pa.array(n_matches, pa.int32()),
+            pa.array(n_good, pa.int32()),
+        ],
+        schema=SCHEMA,
+    )
+
+
+def with_config(table: pa.Table, config_json: dict[str, Any]) -> pa.Table:
+    meta = dict(table.schema.metadata or {})
+    meta[CONFIG_KEY] = json.dumps(config_json, sort_keys=True).encode()
+    meta[FORMAT_KEY] = FORMAT_VERSION
+    return table.replace_schema_metadata(meta)
+
+
+def write_table_atomic(table: pa.Table, path: Path) -> None:
+    """Write a Parquet file that appears under ``path`` only once complete (survives ``kill -9``)."""
+    with atomic_path(Path(path)) as tmp:
+        pq.write_table(table, tmp)
+
+
+def sort_rows(table: pa.Table) -> pa.Table:
+    return table.sort_by([("sequence", "ascending"), ("camera", "ascending"), ("frame", "ascending")])
+
+
+def merge_tables(tables: Seq[pa.Table], config_json: dict[str, Any]) -> pa.Table:
+    """Concatenate part tables, sorted by (sequence, camera, frame), with the config in the metadata."""
+    if tables:
+        merged = pa.concat_tables([t.select(list(COLUMNS)).cast(SCHEMA) for t in tables])
+    else:
+        merged = SCHEMA.empty_table()
+    return with_config(sort_rows(merged.replace_schema_metadata(None)), config_json)
+
+
+def _open(path: Path) -> pq.ParquetFile:
+    path = Path(path)
+    if not path.exists():
+        raise LabelError(f"no labels file at {path}; create one with 'mucaslam label DATASET -o {path}'")
+    try:
+        return pq.ParquetFile(path)
+    except (OSError, pa.ArrowInvalid) as err:
+        raise LabelError(
+            f"{path} is not a readable Parquet file ({err}); delete it and rerun 'mucaslam label'"
+        ) from err
+
+
+def read_config_json(path: Path) -> dict[str, Any]:
+    """The labelling config stored in a labels file, as plain JSON values."""
+    meta = _open(path).schema_arrow.metadata or {}
+    if CONFIG_KEY not in meta:
+        raise LabelError(f"{path} has no '{CONFIG_KEY.decode()}' metadata: not a mucaslam labels file")
+    try:
+        data = json.loads(meta[CONFIG_KEY])
+    except json.JSONDecodeError as err:
+        raise LabelError(f"{path}: the stored labels config is not valid JSON ({err})") from err
+    if not isinstance(data, dict):
+        raise LabelError(f"{path}: the stored labels config is not a JSON object")
+    return data
+
+
+def read_labels_table(path: Path, columns: Seq[str] = COLUMNS) -> pa.Table:
+    """The labels file as a pyarrow table (:data:`SCHEMA`, config in ``schema.metadata``).
+
+    ``columns`` narrows what is required and read (training needs only the frame's identity and ``n_good``).
+    """
+    pf = _open(path)
+    missing = [c for c in columns if c not in pf.schema_arrow.names]
+    if missing:
+        raise LabelError(f"{path} lacks label column(s) {missing}; it was not written by 'mucaslam label'")
+    try:
+        return pf.read(columns=list(columns))
+    except (OSError, pa.ArrowInvalid) as err:
+        raise LabelError(f"{path} is corrupt ({err}); delete it and rerun 'mucaslam label'") from err
+
+
+def read_labels(path: Path, labelled_only: bool = False) -> pd.DataFrame:
+    """The labels file as a pandas DataFrame; ``labelled_only`` drops rows with ``n_good == NO_LABEL``."""
+    df = read_labels_table(path).to_pandas()
+    if labelled_only:
+        df = df[df["n_good"] >= 0].reset_index(drop=True)
+    return df
+
+
+def label_rows(path: Path) -> list[LabelRow]:
+    """Every row of a labels file as :class:`~mucaslam.core.types.LabelRow` records."""
+    table = read_labels_table(path)
+    cols = [table.column(c).to_pylist() for c in COLUMNS]
+    return [LabelRow(*values) for values in zip(*cols, strict=True)]

@@ -1,0 +1,197 @@
+"""``mucaslam export CHECKPOINT -o model.onnx``: ONNX export, JSON sidecar, and a parity check.
+
+The graph is :class:`mucaslam.nets.cnn.ScoringNet` (softmax included): input ``image`` float32
+``(B, C, H, W)`` with a dynamic batch, output ``score`` ``(B,)`` (P(good), or predicted log1p(n_good) for a
+regress head). The sidecar is :func:`mucaslam.nets.checkpoint.sidecar` plus an ``export`` section with the parity
+result: ONNX Runtime (CPU) and PyTorch (CPU) scores on the same batches must agree within
+``tolerance`` (max absolute difference; default 1e-4, on probabilities). A failed check removes nothing
+already valid and raises :class:`~mucaslam.core.errors.ExportError`.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mucaslam.core.atomic import sha256_file
+from mucaslam.core.config import opt, to_jsonable
+from mucaslam.core.errors import ExportError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ExportConfig:
+    """Which model to export and how strictly to check it."""
+
+    checkpoint: Path = opt(Path("model.pt"), "checkpoint (.pt), .safetensors (+ .json) or run folder", cli=False)
+    output: Path = opt(Path("model.onnx"), "ONNX file to write; the sidecar goes beside it (.json)", cli=False)
+    opset: int = opt(17, "ONNX opset version")
+    tolerance: float = opt(1e-4, "max abs difference allowed between ONNX Runtime and PyTorch scores")
+    check_batches: tuple[int, ...] = opt((1, 6), "batch sizes of the parity check (the batch axis is dynamic)")
+    seed: int = opt(0, "seed of the random parity inputs")
+    force: bool = opt(False, "export again even if the output is up to date")
+
+
+def _source_file(path: Path) -> Path:
+    if path.is_dir():
+        for name in ("model.safetensors", "checkpoints/last.pt"):
+            if (path / name).exists():
+                return path / name
+    return path
+
+
+def _up_to_date(config: ExportConfig, source_sha: str) -> bool:
+    sidecar = config.output.with_suffix(".json")
+    if config.force or not (config.output.exists() and sidecar.exists()):
+        return False
+    try:
+        done = json.loads(sidecar.read_text())["export"]
+    except (OSError, KeyError, json.JSONDecodeError):
+        return False
+    return bool(done.get("source_sha256") == source_sha and done.get("passed"))
+
+
+def parity_check(
+    net: Any, onnx_path: Path, shape: tuple[int, ...], batches: tuple[int, ...], seed: int = 0,
+    inputs: np.ndarray | None = None,
+) -> float:
+    """Max abs difference of ``(B,)`` scores, PyTorch vs ONNX Runtime CPU, over random ``(B, *shape)`` inputs
+    (or over ``inputs``, real ``(N, *shape)`` network inputs, when given)."""
+    import torch
+
+    from mucaslam.select.backend_onnx import OnnxBackend
+
+    session = OnnxBackend(onnx_path, threads=1, device="cpu")
+    rng = np.random.default_rng(seed)
+    worst = 0.0
+    for b in batches if inputs is None else (len(inputs),):
+        # Normalised images live in about [-2.2, 2.7]; cover that range.
+        x = rng.uniform(-2.2, 2.7, size=(b, *shape)).astype(np.float32) if inputs is None else inputs
+        with torch.inference_mode():
+            ref = net(torch.from_numpy(x)).numpy().reshape(-1)
+        got = session.run(x)
+        if got.shape != ref.shape:
+            raise ExportError(f"ONNX model returned shape {got.shape} for batch {b}, PyTorch {ref.shape}")
+        worst = max(worst, float(np.max(np.abs(got - ref))))
+    return worst
+
+
+def export_onnx(net: Any, path: Path, shape: tuple[int, int, int], opset: int = 17) -> Path:
+    """Trace ``net`` (``(B, *shape)`` -> ``(B,)``) to ONNX at ``path`` (atomic) with a dynamic batch axis."""
+    import torch
+
+    from mucaslam.core.atomic import atomic_path
+
+    dummy = torch.zeros((2, *shape), dtype=torch.float32)
+    with atomic_path(path) as tmp, warnings.catch_warnings():
+        # The TorchScript exporter needs no onnxscript; torch flags it as legacy.
+        warnings.simplefilter("ignore", DeprecationWarning)
+        # The shape checks in model.scores() are constants for a traced graph.
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)  # type: ignore[attr-defined]
+        try:
+            torch.onnx.export(
+                net, (dummy,), str(tmp), dynamo=False, opset_version=opset,
+                input_names=["image"], output_names=["score"],
+                dynamic_axes={"image": {0: "batch"}, "score": {0: "batch"}},
+            )
+        except Exception as err:
+            raise ExportError(f"ONNX export of {type(net).__name__} failed: {err}") from err
+    return path
+
+
+def run(config: ExportConfig) -> Path:
+    """Export ``config.checkpoint`` to ``config.output`` (+ sidecar); skipped when already done."""
+    import torch
+
+    from mucaslam import __version__
+    from mucaslam.core.atomic import write_text_atomic
+    from mucaslam.core.extras import require
+    from mucaslam.nets.checkpoint import load_model, sidecar
+    from mucaslam.nets.cnn import ScoringNet
+
+    ort = require("onnxruntime", "onnx", "mucaslam export (parity check)")
+    require("onnx", "onnx", "mucaslam export")
+    source = _source_file(Path(config.checkpoint))
+    if not source.exists():
+        raise ExportError(f"checkpoint {source} does not exist; train a model first (mucaslam train)")
+    sha = sha256_file(source)
+    if _up_to_date(config, sha):
+        log.info("%s is up to date with %s (use --force to export again)", config.output, source)
+        return config.output
+    if source.suffix == ".safetensors" and _is_features(source):
+        return _run_features(config, source, sha)
+    net = load_model(source).cpu().eval()
+    scoring = ScoringNet(net).eval()
+    shape = net.config.preprocess.shape
+    config.output.parent.mkdir(parents=True, exist_ok=True)
+    export_onnx(scoring, config.output, shape, config.opset)
+    diff = parity_check(scoring, config.output, shape, config.check_batches, config.seed)
+    passed = diff <= config.tolerance
+    training = {}
+    if source.suffix == ".safetensors" and source.with_suffix(".json").exists():
+        training = json.loads(source.with_suffix(".json").read_text()).get("training", {})
+    elif source.suffix != ".safetensors":
+        from mucaslam.nets.checkpoint import load_checkpoint
+
+        ckpt = load_checkpoint(source)
+        training = {"train_config": ckpt.train_config, "metrics": ckpt.metrics, "epoch": ckpt.epoch}
+    meta = sidecar(net.config, training)
+    meta["export"] = {
+        "source": str(source),
+        "source_sha256": sha,
+        "opset": config.opset,
+        "graph": "input image float32 (B, C, H, W), output score (B,); batch axis dynamic",
+        "parity_max_abs_diff": diff,
+        "tolerance": config.tolerance,
+        "passed": passed,
+        "check_batches": list(config.check_batches),
+        "torch": torch.__version__,
+        "onnxruntime": ort.__version__,
+        "mucaslam": __version__,
+        "config": to_jsonable(config),
+    }
+    write_text_atomic(config.output.with_suffix(".json"), json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    if not passed:
+        raise ExportError(
+            f"ONNX Runtime and PyTorch disagree on {config.output}: max abs diff {diff:.3g} > tolerance "
+            f"{config.tolerance:g}; try another --opset or report the model preset {net.config.preset!r}"
+        )
+    log.info("wrote %s (+ .json); parity ONNX Runtime vs PyTorch: max abs diff %.2e <= %g",
+             config.output, diff, config.tolerance)
+    return config.output
+
+
+def _is_features(source: Path) -> bool:
+    from mucaslam.nets.sidecar import is_feature_model
+
+    side = source.with_suffix(".json")
+    return side.exists() and is_feature_model(json.loads(side.read_text()))
+
+
+def _run_features(config: ExportConfig, source: Path, sha: str) -> Path:
+    """Export a ``features-mlp`` model (``mucaslam train-features`` writes one itself; this redoes it)."""
+    from mucaslam.core.atomic import write_text_atomic
+    from mucaslam.nets.features_mlp import export_onnx as export_features
+    from mucaslam.nets.features_mlp import load
+
+    net, _features = load(source)
+    config.output.parent.mkdir(parents=True, exist_ok=True)
+    export_features(net, config.output, config.opset)
+    diff = parity_check(net, config.output, (net.n_features,), config.check_batches, config.seed)
+    meta = json.loads(source.with_suffix(".json").read_text())
+    meta["export"] = {"source": str(source), "source_sha256": sha, "opset": config.opset,
+                      "graph": "input features float32 (B, F), output score (B,); batch axis dynamic",
+                      "parity_max_abs_diff": diff, "tolerance": config.tolerance, "passed": diff <= config.tolerance,
+                      "check_batches": list(config.check_batches), "config": to_jsonable(config)}
+    write_text_atomic(config.output.with_suffix(".json"), json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    if diff > config.tolerance:
+        raise ExportError(f"ONNX Runtime and PyTorch disagree on {config.output}: max abs diff {diff:.3g} > "
+                          f"tolerance {config.tolerance:g}")
+    return config.output

@@ -1,0 +1,146 @@
+"""The one metadata format of every model kind: a JSON sidecar beside the weights.
+
+``model.json`` sits beside ``model.onnx`` / ``model.safetensors`` (``format: mucaslam-model/1``). Every
+model kind (the CNN presets and features-mlp) writes it with :func:`build_sidecar` and every reader goes
+through :func:`read_sidecar` and :class:`ModelMeta`. Fields: ``preset``, ``head`` (``classify`` or
+``regress``), ``score`` (what the score means), ``score_threshold``, ``threshold`` (good-feature count),
+``input`` (an image network's :class:`~mucaslam.nets.preprocess.PreprocessConfig`, or the features-mlp
+measurements ``{"kind": "features", ...}``), ``training`` (the resolved training config and data), plus
+one kind-specific section: ``model_config`` for a CNN, ``architecture`` for features-mlp.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mucaslam.core.atomic import atomic_path, write_text_atomic
+from mucaslam.core.config import to_jsonable
+from mucaslam.core.errors import ModelError, MucaslamError
+from mucaslam.nets.measurements import FeatureConfig, features_from_jsonable, is_features_input
+from mucaslam.nets.preprocess import PreprocessConfig, input_from_jsonable
+
+SIDECAR_FORMAT = "mucaslam-model/1"
+FEATURES_PRESET = "features-mlp"
+HEADS = ("classify", "regress")
+
+
+def build_sidecar(
+    *,
+    preset: str,
+    head: str,
+    threshold: float,
+    input_json: Mapping[str, Any],
+    section: tuple[str, Mapping[str, Any]],
+    training: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The sidecar of any model kind; ``section`` is its kind-specific ``(name, content)``."""
+    if head not in HEADS:
+        raise ModelError(f"head {head!r} is not one of {HEADS}")
+    classify = head == "classify"
+    return {
+        "format": SIDECAR_FORMAT,
+        "preset": preset,
+        "head": head,
+        "score": "P(good)" if classify else "predicted log1p(n_good)",
+        "score_threshold": 0.5 if classify else math.log1p(threshold),
+        "threshold": threshold,
+        "input": dict(input_json),
+        section[0]: to_jsonable(dict(section[1])),
+        "training": to_jsonable(dict(training or {})),
+    }
+
+
+def save_weights(state: Mapping[str, Any], path: Path, sidecar_data: Mapping[str, Any]) -> Path:
+    """Write ``path`` (.safetensors, torch tensors) and its sidecar atomically; returns the weights path."""
+    from safetensors.torch import save_file
+
+    path = Path(path).with_suffix(".safetensors")
+    tensors = {k: v.detach().cpu().contiguous() for k, v in state.items()}
+    with atomic_path(path) as tmp:
+        save_file(tensors, str(tmp), metadata={"format": SIDECAR_FORMAT, "preset": str(sidecar_data["preset"])})
+    write_text_atomic(path.with_suffix(".json"), json.dumps(dict(sidecar_data), indent=2, sort_keys=True))
+    return path
+
+
+def is_feature_model(sidecar_data: Mapping[str, Any]) -> bool:
+    """Whether a sidecar describes a features-mlp model (measurements in, not pixels)."""
+    return sidecar_data.get("preset") == FEATURES_PRESET
+
+
+def read_sidecar(path: Path) -> dict[str, Any]:
+    """The model's JSON sidecar (``model.json`` beside ``model.safetensors`` / ``model.onnx``)."""
+    path = Path(path)
+    if path.suffix != ".json":
+        path = path.with_suffix(".json")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ModelError(f"cannot read model sidecar {path}: {err}; it is written beside the weights") from err
+    if not isinstance(data, dict):
+        raise ModelError(f"{path}: a model sidecar is a JSON object, not {type(data).__name__}; re-export the model")
+    if data.get("format") != SIDECAR_FORMAT:
+        raise ModelError(f"{path}: not a mucaslam model sidecar (format {data.get('format')!r}, want {SIDECAR_FORMAT})")
+    return data
+
+
+def sidecar_path(model_path: Path) -> Path:
+    """``model.onnx`` / ``model.safetensors`` / ``model.pt`` -> ``model.json``."""
+    return Path(model_path).with_suffix(".json")
+
+
+@dataclass(frozen=True)
+class ModelMeta:
+    """What the selector needs from a model's JSON sidecar (written by :func:`build_sidecar`)."""
+
+    preset: str
+    input: PreprocessConfig | FeatureConfig  # an image network's input, or the measurements of features-mlp
+    head: str = "classify"  # "classify": score = P(good); "regress": score = predicted log1p(n_good)
+    threshold: float = 350.0  # good-feature count splitting good from bad frames
+    score_threshold: float = 0.5  # the score at which a frame counts as good
+    sidecar: Mapping[str, Any] = field(default_factory=dict, repr=False)  # the whole JSON, for reports
+
+    @property
+    def input_size(self) -> tuple[int, int]:
+        """``(W, H)`` the frames are resized to (for features-mlp: its finest measurement level)."""
+        if isinstance(self.input, FeatureConfig):
+            return (self.input.width, self.input.width * 3 // 4)
+        return (self.input.width, self.input.height)
+
+    @property
+    def input_note(self) -> str:
+        """What the model looks at, for tables: ``128x96 grey`` or ``features of a 320 px grey pyramid``."""
+        if isinstance(self.input, FeatureConfig):
+            return f"features of a {self.input.width} px grey pyramid"
+        return f"{self.input.width}x{self.input.height} {self.input.color.value}"
+
+    def probability(self, score: float) -> float | None:
+        """``P(good)`` where the head gives one; a count head has none."""
+        return score if self.head == "classify" else None
+
+    def predicts_good(self, score: float) -> bool:
+        return score >= self.score_threshold
+
+    @classmethod
+    def from_sidecar(cls, data: Mapping[str, Any], origin: str = "sidecar") -> ModelMeta:
+        try:
+            head = str(data.get("head", "classify"))
+            threshold = float(data.get("threshold", 350.0))
+            default_cut = 0.5 if head == "classify" else math.log1p(threshold)
+            return cls(
+                preset=str(data["preset"]),
+                input=(features_from_jsonable(data["input"]) if is_features_input(data["input"])
+                       else input_from_jsonable(data["input"])),
+                head=head,
+                threshold=threshold,
+                score_threshold=float(data.get("score_threshold", default_cut)),
+                sidecar=dict(data),
+            )
+        except (KeyError, TypeError, ValueError, MucaslamError) as err:
+            raise ModelError(f"{origin}: malformed model sidecar ({err}); re-run `mucaslam export`") from err
+
+

@@ -1,0 +1,242 @@
+"""The runtime selector: score every camera of a frame set in one batch, then let a policy choose.
+
+``Selector.load(path | None, backend=...)`` opens a model (ONNX + JSON sidecar, or a checkpoint /
+safetensors + sidecar; ``None`` = the default shipped in ``mucaslam/models/``). ``score`` returns one
+:class:`~mucaslam.core.types.Score` per camera (rig order; a missing, stale or undecodable frame gets NaN);
+``choose`` also runs the switching policy (:mod:`mucaslam.select.policy`) and returns a
+:class:`~mucaslam.core.types.Choice`. Backends live in ``selector_onnx`` / ``selector_torch`` and are
+imported only when used; this module stays free of torch.
+
+Every model outputs one ``score`` per image, higher is better: ``P(good)`` for the paper's two-class
+head (``head="classify"``), ``log1p(predicted good features)`` for a count head (``head="regress"``).
+Preprocessing is :func:`mucaslam.nets.preprocess.preprocess`, the same function training uses.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mucaslam.core.config import opt
+from mucaslam.core.errors import MucaslamError, SelectorError
+from mucaslam.core.threads import available_cores
+from mucaslam.core.types import Choice, FrameRef, FrameSet, Image, Score
+from mucaslam.nets.measurements import FeatureConfig, batch_features
+from mucaslam.nets.preprocess import preprocess
+from mucaslam.nets.sidecar import ModelMeta, read_sidecar, sidecar_path
+from mucaslam.select.policy import Policy, PolicyConfig, make_policy
+
+log = logging.getLogger(__name__)
+
+MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+DEFAULT_MODEL = MODELS_DIR / "default.onnx"
+
+FloatArray = NDArray[np.float32]
+Frames = FrameSet | Mapping[str, Image | FrameRef | None]
+
+
+class Backend(enum.Enum):
+    AUTO = "auto"  # numpy for a features model with its .safetensors, ONNX Runtime for .onnx, else PyTorch
+    ONNX = "onnx"
+    TORCH = "torch"
+    NUMPY = "numpy"  # features-mlp only, from its .safetensors: no ONNX Runtime or torch needed
+
+
+def read_meta(model_path: Path) -> ModelMeta:
+    """The sidecar of ``model_path``; a checkpoint without one is read through torch (slower)."""
+    path = sidecar_path(model_path)
+    if not path.exists() and Path(model_path).suffix.lower() in (".pt", ".pth", ".ckpt"):
+        from mucaslam.nets.checkpoint import meta_from_checkpoint
+
+        return meta_from_checkpoint(Path(model_path))
+    if not path.exists():
+        raise SelectorError(
+            f"model {model_path} has no sidecar {path}; export it with `mucaslam export CHECKPOINT -o {model_path}`"
+        )
+    return ModelMeta.from_sidecar(read_sidecar(path), str(path))
+
+
+class ScoringBackend(Protocol):
+    """Runs the network: ``(B, C, H, W)`` images (or ``(B, F)`` measurements) float32 -> ``(B,)`` scores."""
+
+    name: str
+
+    def run(self, batch: FloatArray) -> FloatArray: ...
+
+
+@dataclass(frozen=True)
+class SelectorConfig:
+    """How the selector runs its model."""
+
+    backend: Backend = opt(Backend.AUTO, "auto (numpy for features models with .safetensors weights, ONNX Runtime "
+                                         "for .onnx, PyTorch for checkpoints), onnx, torch or numpy")
+    threads: int | None = opt(None, "intra-op threads (ONNX Runtime runs features-mlp on 1); default all cores")
+    device: str = opt("auto", "torch backend device (auto, cpu, cuda); ONNX uses CUDA/TensorRT when present")
+    stale_ms: float | None = opt(None, "treat a frame older than its frame set's stamp by more than this as missing")
+
+
+def _open_backend(path: Path, meta: ModelMeta, config: SelectorConfig) -> ScoringBackend:
+    threads = config.threads or available_cores()
+    backend = config.backend
+    is_onnx = path.suffix.lower() == ".onnx"
+    features = isinstance(meta.input, FeatureConfig)
+    weights = path if path.suffix.lower() == ".safetensors" else path.with_suffix(".safetensors")
+    if backend is Backend.AUTO:
+        backend = Backend.NUMPY if features and weights.exists() else Backend.ONNX if is_onnx else Backend.TORCH
+    if backend is Backend.NUMPY:
+        if not features:
+            raise SelectorError(f"the numpy backend runs features-mlp models only; {path} is {meta.preset!r}")
+        if not weights.exists():
+            raise SelectorError(f"the numpy backend reads {weights}, which does not exist; use --backend onnx")
+        from mucaslam.select.backend_numpy import NumpyMlpBackend
+
+        return NumpyMlpBackend.from_file(weights, meta.sidecar.get("architecture", {}))
+    if backend is Backend.ONNX:
+        if not is_onnx:
+            raise SelectorError(f"the onnx backend needs an .onnx file, got {path}; run `mucaslam export {path}`")
+        from mucaslam.select.backend_onnx import OnnxBackend
+
+        if features:
+            # ~30k multiply-adds: a second thread buys nothing (0.01-0.04 ms slower for 6 frames, timed
+            # right after ORB) and would spin on a core that the SLAM or the camera drivers need.
+            if threads != 1:
+                log.debug("%s: features model, ONNX Runtime on 1 thread instead of %d", path, threads)
+            threads = 1
+        return OnnxBackend(path, threads=threads, device=config.device)
+    if is_onnx:
+        raise SelectorError(f"the torch backend needs a checkpoint or .safetensors file, got {path}; use onnx")
+    from mucaslam.select.backend_torch import TorchBackend
+
+    return TorchBackend.from_file(path, meta, threads=threads, device=config.device)
+
+
+class Selector:
+    """Scores frame sets with one model and chooses cameras with one policy (one per stream)."""
+
+    def __init__(
+        self,
+        backend: ScoringBackend,
+        meta: ModelMeta,
+        policy: Policy | PolicyConfig | None = None,
+        config: SelectorConfig | None = None,
+        model_path: Path | None = None,
+    ) -> None:
+        self.backend = backend
+        self.meta = meta
+        self.policy = policy if isinstance(policy, Policy) else make_policy(policy)
+        self.config = config or SelectorConfig()
+        self.model_path = model_path
+
+    @classmethod
+    def load(
+        cls,
+        path: str | Path | None = None,
+        *,
+        backend: Backend | str = Backend.AUTO,
+        policy: Policy | PolicyConfig | None = None,
+        config: SelectorConfig | None = None,
+        threads: int | None = None,
+    ) -> Selector:
+        """Open a model file (``None``: the shipped default) with its sidecar."""
+        model = Path(path) if path is not None else DEFAULT_MODEL
+        if model.is_dir():  # a training run folder: its export, else its weights
+            names = ("model.onnx", "model.safetensors", "checkpoints/last.pt")
+            found = [model / n for n in names if (model / n).exists()]
+            if not found:
+                raise SelectorError(f"{model} holds no model.onnx, model.safetensors or checkpoints/last.pt")
+            want_torch = backend in (Backend.TORCH, "torch")
+            model = next((f for f in found if f.suffix != ".onnx"), found[0]) if want_torch else found[0]
+        if not model.exists():
+            hint = "this build ships no default model; pass --model" if path is None else "check the path"
+            raise SelectorError(f"model file {model} does not exist ({hint})")
+        try:
+            chosen = backend if isinstance(backend, Backend) else Backend(backend)
+        except ValueError as err:
+            raise SelectorError(f"unknown backend {backend!r}; choose one of {[b.value for b in Backend]}") from err
+        base = config or SelectorConfig()
+        config = SelectorConfig(
+            backend=chosen if chosen is not Backend.AUTO else base.backend,
+            threads=threads if threads is not None else base.threads,
+            device=base.device,
+            stale_ms=base.stale_ms,
+        )
+        meta = read_meta(model)
+        return cls(_open_backend(model, meta, config), meta, policy, config, model)
+
+    @property
+    def name(self) -> str:
+        return f"{self.meta.preset}/{self.backend.name}"
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def score_images(self, images: Sequence[Image]) -> FloatArray:
+        """``N`` images -> ``(N,)`` scores, in one network batch (empty input -> empty output)."""
+        if not images:
+            return np.zeros(0, dtype=np.float32)
+        cfg = self.meta.input
+        batch = batch_features(images, cfg) if isinstance(cfg, FeatureConfig) else preprocess(images, cfg)
+        try:
+            out = np.asarray(self.backend.run(batch), dtype=np.float32).reshape(-1)
+        except MucaslamError:
+            raise
+        except Exception as err:  # backends raise their own runtime errors; name the model
+            raise SelectorError(f"{self.name}: scoring a batch {batch.shape} failed: {err}") from err
+        if out.shape[0] != len(images):
+            raise SelectorError(f"{self.name}: model returned {out.shape[0]} scores for {len(images)} images")
+        return out
+
+    def _images(self, frames: Frames) -> tuple[tuple[str, ...], dict[str, Image]]:
+        """Camera order and the decodable, fresh images; gaps, stale and corrupt frames are left out."""
+        from mucaslam.core.errors import ImageDecodeError
+
+        mapping = frames.frames if isinstance(frames, FrameSet) else frames
+        stamp = frames.timestamp_ns if isinstance(frames, FrameSet) else None
+        stale_ns = None if self.config.stale_ms is None else int(self.config.stale_ms * 1e6)
+        images: dict[str, Image] = {}
+        for cam, item in mapping.items():
+            if item is None:
+                continue
+            if isinstance(item, FrameRef):
+                if stale_ns is not None and stamp is not None and stamp - item.timestamp_ns > stale_ns:
+                    log.debug("%s: frame %s is stale at %d", cam, item.origin, stamp)
+                    continue
+                try:
+                    images[cam] = item.load()
+                except ImageDecodeError as err:
+                    log.warning("%s: treating an undecodable frame as missing: %s", cam, err)
+                continue
+            images[cam] = np.asarray(item)
+        return tuple(mapping), images
+
+    def score(self, frames: Frames) -> tuple[Score, ...]:
+        """One Score per camera of ``frames`` in its order; missing ones get ``score=nan``."""
+        cams, images = self._images(frames)
+        present = list(images)
+        values = self.score_images([images[c] for c in present])
+        got = dict(zip(present, values.tolist(), strict=True))
+        out = []
+        for cam in cams:
+            if cam in got:
+                out.append(Score(cam, float(got[cam]), self.meta.probability(float(got[cam]))))
+            else:
+                out.append(Score(cam, math.nan, None))
+        return tuple(out)
+
+    def choose(self, frames: Frames, *, timestamp_ns: int | None = None, index: int | None = None) -> Choice:
+        """Score ``frames`` and advance the policy; returns the scores and the chosen cameras."""
+        scores = self.score(frames)
+        present = [s.camera for s in scores if math.isfinite(s.score)]
+        chosen = self.policy.update({s.camera: s.score for s in scores}, present)
+        if isinstance(frames, FrameSet):
+            timestamp_ns = frames.timestamp_ns if timestamp_ns is None else timestamp_ns
+            index = frames.index if index is None else index
+        return Choice(index=index or 0, timestamp_ns=timestamp_ns or 0, chosen=chosen, scores=scores)

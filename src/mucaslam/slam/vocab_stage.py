@@ -1,0 +1,120 @@
+"""``mucaslam vocab build DATASET -o voc.txt``: an ORB vocabulary for ORB-SLAM3 from a dataset's frames."""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mucaslam.core.atomic import write_text_atomic
+from mucaslam.core.config import opt, to_jsonable
+from mucaslam.core.errors import SlamError
+from mucaslam.core.sequence import Dataset
+from mucaslam.core.types import FrameRef, Image
+from mucaslam.slam.vocab import Descriptors, build_vocabulary
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class VocabConfig:
+    """How to sample frames and shape the DBoW2 tree."""
+
+    k: int = opt(10, "branching factor of the tree (ORBvoc.txt: 10)")
+    levels: int = opt(5, "depth L of the tree: k**L words at most (ORBvoc.txt: 6; keep L <= 5 for small data)")
+    max_descriptors: int = opt(150_000, "cap on training descriptors; frames are subsampled evenly to fit")
+    n_features: int = opt(1000, "ORB features per frame (as ORB-SLAM3's ORBextractor.nFeatures)")
+    sequences: tuple[str, ...] = opt((), "sequences to use (default: all)")
+    cameras: tuple[str, ...] = opt((), "cameras to use (default: all)")
+    seed: int = opt(0, "random seed of the k-means++ seeding")
+    max_iter: int = opt(10, "k-majority iterations per node")
+
+
+def orb_descriptors(image: Image, n_features: int = 1000) -> Descriptors:
+    """``(n, 32)`` ORB descriptors of one frame (``(0, 32)`` when it has no features)."""
+    import cv2
+
+    grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    orb = cv2.ORB_create(  # type: ignore[attr-defined]
+        nfeatures=n_features, scaleFactor=1.2, nlevels=8, fastThreshold=20
+    )
+    _, desc = orb.detectAndCompute(grey, None)
+    if desc is None:
+        return np.zeros((0, 32), dtype=np.uint8)
+    return np.asarray(desc, dtype=np.uint8)
+
+
+def dataset_descriptors(dataset: Dataset, config: VocabConfig, progress: bool = True) -> list[Descriptors]:
+    """Descriptors of evenly spaced frames of every chosen sequence and camera, ``max_descriptors`` in all."""
+    refs: list[FrameRef] = []
+    for name, seq in dataset.sequences.items():
+        if config.sequences and name not in config.sequences:
+            continue
+        for cam in seq.rig.names:
+            if config.cameras and cam not in config.cameras:
+                continue
+            refs.extend(seq.frames(cam))
+    if not refs:
+        raise SlamError(
+            f"no frames to build a vocabulary from (sequences={config.sequences}, cameras={config.cameras})"
+        )
+    # random order, so that stopping at the cap still samples the whole dataset evenly
+    order = np.random.default_rng(config.seed).permutation(len(refs))
+    from tqdm import tqdm
+
+    out: list[Descriptors] = []
+    total = 0
+    with tqdm(
+        total=config.max_descriptors, desc="ORB descriptors", unit="desc", unit_scale=True, disable=not progress
+    ) as bar:
+        for i in order:
+            d = orb_descriptors(refs[int(i)].load(), config.n_features)
+            d = d[: config.max_descriptors - total]
+            if len(d):
+                out.append(d)
+                total += len(d)
+                bar.update(len(d))
+            if total >= config.max_descriptors:
+                break
+    return out
+
+
+def run(config: VocabConfig, dataset: Dataset, out: Path, force: bool = False) -> Path:
+    """Build the vocabulary into ``out`` (skipped when ``out`` exists and its sidecar matches the config)."""
+    out = Path(out)
+    sidecar = out.with_name(out.name + ".json")
+    wanted = to_jsonable(config)
+    if out.exists() and sidecar.exists() and not force:
+        try:
+            if json.loads(sidecar.read_text()).get("config") == wanted:
+                log.info("vocabulary %s is up to date", out)
+                return out
+        except (OSError, json.JSONDecodeError):
+            pass
+    start = time.perf_counter()
+    images = dataset_descriptors(dataset, config)
+    vocab = build_vocabulary(images, config.k, config.levels, config.seed, config.max_iter, progress=True)
+    vocab.save(out)
+    meta = {
+        "config": wanted,
+        "n_images": len(images),
+        "n_descriptors": int(sum(len(d) for d in images)),
+        "n_nodes": vocab.n_nodes,
+        "n_words": vocab.n_words,
+        "seconds": round(time.perf_counter() - start, 2),
+        "dataset": str(dataset.root) if dataset.root else None,
+    }
+    write_text_atomic(sidecar, json.dumps(meta, indent=2))
+    log.info(
+        "vocabulary: %d words, %d nodes from %d descriptors of %d frames in %.1f s",
+        vocab.n_words,
+        vocab.n_nodes,
+        meta["n_descriptors"],
+        len(images),
+        meta["seconds"],
+    )
+    return out

@@ -1,0 +1,114 @@
+"""``mucaslam inspect``: what a source holds, how well it synchronises, and a contact sheet to look at."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from mucaslam.core.errors import ImageDecodeError
+from mucaslam.core.sequence import Dataset, Sequence, SyncConfig
+from mucaslam.core.types import FrameRef, Image
+
+log = logging.getLogger(__name__)
+
+
+def _pick_frames(sequence: Sequence, columns: int) -> dict[str, dict[int, FrameRef]]:
+    """Evenly spaced frames of every camera, gathered in ONE pass over the source (bags are read once)."""
+    from mucaslam.core.sequence import all_frames
+
+    wanted = {}
+    for cam in sequence.rig.names:
+        n = sequence.frame_count(cam)
+        wanted[cam] = {int(v) for v in np.linspace(0, n - 1, columns).round()} if n else set()
+    picked: dict[str, dict[int, FrameRef]] = {cam: {} for cam in sequence.rig.names}
+    remaining = sum(len(w) for w in wanted.values())
+    if remaining == 0:
+        return picked
+    for frame in all_frames(sequence):
+        if frame.index in wanted.get(frame.camera, ()) and frame.index not in picked[frame.camera]:
+            picked[frame.camera][frame.index] = frame
+            remaining -= 1
+            if remaining == 0:
+                break
+    return picked
+
+
+def contact_sheet(sequence: Sequence, columns: int = 8, thumb_width: int = 200) -> Image:
+    """``(rows*h, columns*w, 3)`` mosaic: one row per camera, evenly spaced frames.
+
+    A camera without frames is a dark grey row; a frame that cannot be decoded is a red tile (and a
+    counted warning), so one bad message does not hide the rest of the recording.
+    """
+    picked = _pick_frames(sequence, columns)
+    rows = []
+    bad = 0
+    for cam in sequence.rig.names:
+        cam_info = sequence.rig.camera(cam)
+        th = max(1, round(thumb_width * cam_info.height / cam_info.width))
+        tiles = []
+        frames = [picked[cam][i] for i in sorted(picked[cam])]
+        for k in range(columns):
+            tile = np.full((th, thumb_width, 3), 40, np.uint8)
+            if frames:
+                frame = frames[min(len(frames) - 1, round(k * (len(frames) - 1) / max(1, columns - 1)))]
+                try:
+                    img = frame.load()
+                except ImageDecodeError as err:
+                    bad += 1
+                    log.warning("contact sheet: %s", err)
+                    img = np.zeros((th, thumb_width, 3), np.uint8)
+                    img[:, :, 2] = 200
+                if img.ndim == 2:
+                    img = np.asarray(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR), np.uint8)
+                tile = np.asarray(cv2.resize(img, (thumb_width, th), interpolation=cv2.INTER_AREA), np.uint8)
+            tiles.append(tile)
+        row = np.concatenate(tiles, axis=1)
+        cv2.putText(row, cam, (6, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(row, cam, (6, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (0, 255, 255), 1, cv2.LINE_AA)
+        rows.append(row)
+    if bad:
+        log.warning("contact sheet of %s: %d frame(s) could not be decoded (red tiles)", sequence.name, bad)
+    return np.concatenate(rows, axis=0)
+
+
+def describe(dataset: Dataset, sync: SyncConfig | None = None) -> list[str]:
+    """Human-readable summary lines of a dataset (first line: ``N cameras``)."""
+    rig = dataset.rig
+    lines = [f"{len(rig)} cameras: {', '.join(rig.names)}", f"{len(dataset.sequences)} sequence(s)"]
+    for name, seq in dataset.sequences.items():
+        plan = seq.sync(sync)
+        starts = [seq.timestamps(c)[0] for c in rig.names if seq.frame_count(c)]
+        ends = [seq.timestamps(c)[-1] for c in rig.names if seq.frame_count(c)]
+        span = (max(ends) - min(starts)) / 1e9 if starts else 0.0
+        lines.append(f"sequence {name}: {len(plan.timestamps)} synchronised frame sets, {span:.2f} s")
+        for cam in rig.names:
+            lines.append(f"  {cam}: {seq.frame_count(cam)} frames, {seq.rate_hz(cam):.2f} Hz")
+        lines += ["  " + line for line in plan.report.lines()]
+        lines += [f"  warning: {w}" for w in getattr(seq, "warnings", ())]  # what a reader repaired or found
+    return lines
+
+
+def run(
+    source: Path, out: Path | None = None, sync: SyncConfig | None = None, dataset: Dataset | None = None
+) -> Path | None:
+    """Print the summary; write one contact sheet per sequence beside ``out`` (a PNG path or folder)."""
+    if dataset is None:
+        from mucaslam.sources import open_dataset
+
+        dataset = open_dataset(source)
+    for line in describe(dataset, sync):
+        print(line)
+    if out is None:
+        return None
+    from mucaslam.sources.images import write_png
+
+    written = None
+    for name, seq in dataset.sequences.items():
+        path = out if (out.suffix == ".png" and len(dataset.sequences) == 1) else Path(out) / f"contact_{name}.png"
+        write_png(path, contact_sheet(seq))
+        print(f"contact sheet: {path}")
+        written = path
+    return written

@@ -1,0 +1,319 @@
+"""Training data: labelled frames, split by sequence, decoded and resized once into a uint8 cache.
+
+Labels come from ``labels.parquet`` (one row per sequence/camera/frame, see ``docs/formats.md``); a row
+whose ``n_good`` is null or negative (e.g. a camera's last frame, which has no next frame to match) is
+not a training example. Splits are by sequence, never by frame: neighbouring frames are near copies.
+The cache is one ``(N, H, W, C)`` uint8 ``.npy`` memmap per split (output of
+:func:`mucaslam.nets.preprocess.resize_frame`), filled by a thread pool with a progress bar and resumable.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+import threading
+from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from mucaslam.core.atomic import atomic_path
+from mucaslam.core.config import opt, to_jsonable
+from mucaslam.core.errors import DatasetError, LabelError
+from mucaslam.core.sequence import Dataset
+from mucaslam.core.threads import opencv_threads
+from mucaslam.core.types import Image
+from mucaslam.nets.preprocess import PreprocessConfig, normalise, resize_frame
+
+log = logging.getLogger(__name__)
+
+LABEL_COLUMNS = ("sequence", "camera", "frame", "timestamp_ns", "n_keypoints", "n_matches", "n_good")
+
+
+@dataclass(frozen=True)
+class FrameTable:
+    """Labelled frames as columns, each ``(N,)``; ``path`` is the first thing to look at when one is wrong."""
+
+    sequence: NDArray[np.str_]
+    camera: NDArray[np.str_]
+    frame: NDArray[np.int64]
+    timestamp_ns: NDArray[np.int64]
+    n_good: NDArray[np.int64]
+
+    def __len__(self) -> int:
+        return len(self.frame)
+
+    def take(self, mask_or_index: NDArray[Any]) -> FrameTable:
+        names = ("sequence", "camera", "frame", "timestamp_ns", "n_good")
+        return FrameTable(*(getattr(self, n)[mask_or_index] for n in names))
+
+    def sequences(self) -> tuple[str, ...]:
+        return tuple(sorted(set(self.sequence.tolist())))
+
+    def cameras(self) -> tuple[str, ...]:
+        return tuple(sorted(set(self.camera.tolist())))
+
+    def only(self, sequences: Iterable[str]) -> FrameTable:
+        return self.take(np.isin(self.sequence, list(sequences)))
+
+    def digest(self) -> str:
+        """Hash of which frames (and labels) the table holds: the cache key."""
+        h = hashlib.sha256()
+        for col in (self.sequence, self.camera):
+            h.update("\n".join(col.tolist()).encode())
+        for arr in (self.frame, self.n_good):
+            h.update(np.ascontiguousarray(arr, dtype=np.int64).tobytes())
+        return h.hexdigest()[:16]
+
+
+def read_labels(path: Path) -> FrameTable:
+    """Read ``labels.parquet``; unlabelled rows (``n_good`` null or < 0) are dropped and counted."""
+    from mucaslam.labels.table import read_labels_table
+
+    path = Path(path)
+    try:
+        table = read_labels_table(path, columns=("sequence", "camera", "frame", "timestamp_ns", "n_good"))
+    except LabelError as err:
+        raise DatasetError(str(err)) from err
+    good_col = table.column("n_good")
+    valid = np.asarray(good_col.is_valid().to_numpy(zero_copy_only=False), dtype=bool)
+    n_good = np.asarray(good_col.fill_null(-1).to_numpy(zero_copy_only=False), dtype=np.int64)
+    keep = valid & (n_good >= 0)
+    if (~keep).any():
+        log.info("%s: %d of %d rows have no label (a camera's last frame, or unreadable) and are skipped",
+                 path.name, int((~keep).sum()), len(keep))
+    cols = {c: table.column(c).to_numpy(zero_copy_only=False) for c in ("sequence", "camera", "frame", "timestamp_ns")}
+    out = FrameTable(
+        sequence=np.asarray(cols["sequence"], dtype=str)[keep],
+        camera=np.asarray(cols["camera"], dtype=str)[keep],
+        frame=np.asarray(cols["frame"], dtype=np.int64)[keep],
+        timestamp_ns=np.asarray(cols["timestamp_ns"], dtype=np.int64)[keep],
+        n_good=n_good[keep],
+    )
+    if len(out) == 0:
+        raise DatasetError(f"{path} holds no labelled frames")
+    return out
+
+
+def split_by_sequence(
+    table: FrameTable, train: tuple[str, ...], val: tuple[str, ...]
+) -> tuple[FrameTable, FrameTable]:
+    """Train and validation frames; a sequence in both, or one the labels lack, is an error."""
+    overlap = set(train) & set(val)
+    if overlap:
+        raise DatasetError(f"sequences {sorted(overlap)} are in both train and validation; a split is by sequence")
+    have = set(table.sequences())
+    for role, names in (("train", train), ("validation", val)):
+        absent = [s for s in names if s not in have]
+        if absent or not names:
+            raise DatasetError(f"{role} sequence(s) {absent or list(names)} have no labels; labelled: {sorted(have)}")
+    return table.only(train), table.only(val)
+
+
+def class_balance(table: FrameTable, threshold: float) -> dict[str, dict[str, float]]:
+    """Per camera and ``all``: frames, good (``n_good >= threshold``), bad, fraction good."""
+    out: dict[str, dict[str, float]] = {}
+    for cam in (*table.cameras(), "all"):
+        sel = table.n_good if cam == "all" else table.n_good[table.camera == cam]
+        good = int((sel >= threshold).sum())
+        out[cam] = {"frames": len(sel), "good": good, "bad": len(sel) - good, "frac_good": good / max(1, len(sel))}
+    return out
+
+
+def balance_lines(name: str, balance: dict[str, dict[str, float]]) -> list[str]:
+    a = balance["all"]
+    lines = [f"{name}: {a['frames']:.0f} frames, {a['good']:.0f} good / {a['bad']:.0f} bad ({a['frac_good']:.0%} good)"]
+    for cam, b in balance.items():
+        if cam != "all":
+            lines.append(f"  {cam}: {b['frames']:.0f} frames, {b['frac_good']:.0%} good")
+    if a["frac_good"] < 0.1 or a["frac_good"] > 0.9:
+        lines.append(f"  WARNING: {name} is strongly unbalanced; accuracy alone will flatter the model")
+    return lines
+
+
+# --- decode + resize cache -----------------------------------------------------------------------
+
+
+def frame_loader(dataset: Dataset, table: FrameTable) -> Callable[[int], Image]:
+    """``load(i)`` decodes row ``i`` of the table, by random access when the source offers it."""
+    refs: dict[tuple[str, str], dict[int, Any]] = {}
+    lock = threading.Lock()
+
+    def load(i: int) -> Image:
+        seq_name, cam, idx = str(table.sequence[i]), str(table.camera[i]), int(table.frame[i])
+        seq = dataset.sequence(seq_name)
+        direct = getattr(seq, "frame", None)
+        if callable(direct):
+            return direct(cam, idx).load()  # type: ignore[no-any-return]
+        with lock:
+            if (seq_name, cam) not in refs:
+                refs[(seq_name, cam)] = {f.index: f for f in seq.frames(cam)}
+        ref = refs[(seq_name, cam)].get(idx)
+        if ref is None:
+            raise DatasetError(f"labels name frame {idx} of {seq_name}/{cam}, which the source does not have")
+        return ref.load()  # type: ignore[no-any-return]
+
+    return load
+
+
+def build_cache(
+    dataset: Dataset, table: FrameTable, pre: PreprocessConfig, path: Path, workers: int = 2, desc: str = "cache"
+) -> NDArray[np.uint8]:
+    """``(N, H, W, C)`` uint8 memmap of the table's frames at network size; reused if the key matches.
+
+    A killed build resumes: filled rows are recorded in ``<path>.filled.npy`` every few hundred frames.
+    """
+    from tqdm import tqdm
+
+    from mucaslam.core.atomic import write_text_atomic
+
+    path = Path(path)
+    key = {"frames": table.digest(), "n": len(table), "input": to_jsonable(pre), "source": str(dataset.root)}
+    meta_path, filled_path = path.with_suffix(".json"), path.with_suffix(".filled.npy")
+    shape = (len(table), pre.height, pre.width, pre.channels)
+    if meta_path.exists() and path.exists() and json.loads(meta_path.read_text()) == key:
+        return np.load(path, mmap_mode="r")  # type: ignore[no-any-return]
+    meta_path.unlink(missing_ok=True)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial_key = path.with_suffix(".partial.json")
+    resume = (
+        path.exists() and filled_path.exists() and partial_key.exists()
+        and json.loads(partial_key.read_text()) == key
+    )
+    if resume:
+        images = np.load(path, mmap_mode="r+")
+        filled = np.load(filled_path)
+    else:
+        images = np.lib.format.open_memmap(path, mode="w+", dtype=np.uint8, shape=shape)
+        filled = np.zeros(len(table), dtype=bool)
+        write_text_atomic(partial_key, json.dumps(key))
+    todo = np.nonzero(~filled)[0]
+    load = frame_loader(dataset, table)
+
+    def work(i: int) -> int:
+        images[i] = resize_frame(load(int(i)), pre)
+        return int(i)
+
+    with opencv_threads(1), ThreadPoolExecutor(max_workers=max(1, workers)) as pool, tqdm(
+        total=len(table), initial=len(table) - len(todo), desc=desc, unit="frame"
+    ) as bar:
+        for n, i in enumerate(pool.map(work, todo), 1):
+            filled[i] = True
+            bar.update()
+            if n % 500 == 0:
+                images.flush()
+                with atomic_path(filled_path) as tmp, open(tmp, "wb") as fh:
+                    np.save(fh, filled)
+    images.flush()
+    write_text_atomic(meta_path, json.dumps(key))
+    filled_path.unlink(missing_ok=True)
+    partial_key.unlink(missing_ok=True)
+    return np.load(path, mmap_mode="r")  # type: ignore[no-any-return]
+
+
+# --- augmentation hooks --------------------------------------------------------------------------
+
+Augment = Callable[[NDArray[np.uint8], np.random.Generator], NDArray[np.uint8]]
+"""``(H, W, C)`` uint8 in, same shape out; randomness only from the generator (reproducible)."""
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """Strengths of the built-in augmentations (off unless ``photometric`` / ``geometric``)."""
+
+    photometric: bool = opt(False, "random brightness, contrast, gamma, noise and blur")
+    geometric: bool = opt(False, "random horizontal flip, shift, rotation and scale")
+    brightness: float = opt(0.25, "max brightness change, fraction of 255")
+    contrast: float = opt(0.3, "max contrast change (factor 1 +- this)")
+    gamma: float = opt(0.3, "max gamma change (exponent 1 +- this)")
+    noise_std: float = opt(4.0, "max Gaussian noise std in grey levels")
+    blur_prob: float = opt(0.2, "probability of a small Gaussian blur")
+    max_shift: float = opt(0.06, "max translation, fraction of the size")
+    max_rotate_deg: float = opt(6.0, "max rotation in degrees")
+    max_scale: float = opt(0.1, "max zoom (factor 1 +- this)")
+
+
+def photometric(cfg: AugmentConfig) -> Augment:
+    def apply(img: NDArray[np.uint8], rng: np.random.Generator) -> NDArray[np.uint8]:
+        x = img.astype(np.float32) / 255.0
+        x = np.clip(x, 0, 1) ** float(np.exp(rng.uniform(-cfg.gamma, cfg.gamma)))
+        gain = rng.uniform(1 - cfg.contrast, 1 + cfg.contrast)
+        x = (x - 0.5) * gain + 0.5 + rng.uniform(-cfg.brightness, cfg.brightness)
+        x = x * 255.0 + rng.normal(0, rng.uniform(0, cfg.noise_std), x.shape)
+        out: NDArray[np.uint8] = np.clip(x, 0, 255).astype(np.uint8)
+        if rng.random() < cfg.blur_prob:
+            out = np.asarray(cv2.GaussianBlur(out, (0, 0), rng.uniform(0.5, 1.5)), dtype=np.uint8).reshape(img.shape)
+        return out
+
+    return apply
+
+
+def geometric(cfg: AugmentConfig) -> Augment:
+    def apply(img: NDArray[np.uint8], rng: np.random.Generator) -> NDArray[np.uint8]:
+        h, w = img.shape[:2]
+        if rng.random() < 0.5:
+            img = img[:, ::-1]
+        m = cv2.getRotationMatrix2D((w / 2, h / 2), rng.uniform(-cfg.max_rotate_deg, cfg.max_rotate_deg),
+                                    rng.uniform(1 - cfg.max_scale, 1 + cfg.max_scale))
+        m[:, 2] = m[:, 2] + rng.uniform(-cfg.max_shift, cfg.max_shift, 2) * np.array([w, h])
+        out = cv2.warpAffine(np.ascontiguousarray(img), m, (w, h), borderMode=cv2.BORDER_REFLECT_101)
+        return np.asarray(out, dtype=np.uint8).reshape(img.shape)
+
+    return apply
+
+
+def make_augment(cfg: AugmentConfig, extra: Iterable[Augment] = ()) -> Augment | None:
+    """Chain geometric, then photometric, then any ``extra`` hooks; ``None`` when nothing is on."""
+    steps = [*([geometric(cfg)] if cfg.geometric else []), *([photometric(cfg)] if cfg.photometric else []), *extra]
+    if not steps:
+        return None
+
+    def apply(img: NDArray[np.uint8], rng: np.random.Generator) -> NDArray[np.uint8]:
+        for step in steps:
+            img = step(img, rng)
+        return img
+
+    return apply
+
+
+# --- torch dataset -------------------------------------------------------------------------------
+
+
+class FrameDataset(torch.utils.data.Dataset[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]):
+    """Item ``i``: ``x`` float32 ``(C, H, W)``, ``label`` int64 (``n_good >= threshold``), ``log_count`` float32.
+
+    ``images`` is ``(N, H, W, C)`` uint8 (the cache). Augmentation draws from a generator seeded by
+    ``(seed, epoch, i)``, so a run is reproducible whatever the worker count; call :meth:`set_epoch`.
+    """
+
+    def __init__(
+        self, images: NDArray[np.uint8], n_good: NDArray[np.int64], pre: PreprocessConfig, threshold: float,
+        augment: Augment | None = None, seed: int = 0,
+    ) -> None:
+        if len(images) != len(n_good):
+            raise DatasetError(f"{len(images)} images but {len(n_good)} labels")
+        self.images, self.n_good, self.pre = images, np.asarray(n_good), pre
+        self.threshold, self.augment, self.seed, self.epoch = threshold, augment, seed, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return len(self.n_good)
+
+    def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        img = np.asarray(self.images[i])
+        if self.augment is not None:
+            img = self.augment(img, np.random.default_rng((self.seed, self.epoch, int(i))))
+        x = normalise(img[None], self.pre)[0]
+        n = int(self.n_good[i])
+        label = torch.tensor(int(n >= self.threshold))
+        return torch.from_numpy(x), label, torch.tensor(math.log1p(n), dtype=torch.float32)

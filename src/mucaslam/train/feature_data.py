@@ -1,0 +1,115 @@
+"""Training data of the ``features-mlp`` selector: measured labelled frames and labelled photo sets.
+
+:func:`measure` decodes each labelled frame once and caches its :mod:`mucaslam.nets.measurements` row per
+sequence (``<cache>/<sequence>.npz``, keyed by the measurement config and the sequence's labels, written
+atomically: an interrupted run keeps the sequences it finished). :func:`photo_sets` makes groups of six
+degraded photo views labelled with the labelling code. Torch-free; :mod:`mucaslam.train.features` fits on
+what these return.
+"""
+
+from __future__ import annotations
+
+import json
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mucaslam.core.atomic import atomic_path
+from mucaslam.core.config import to_jsonable
+from mucaslam.core.sequence import Dataset
+from mucaslam.core.threads import opencv_threads
+from mucaslam.nets.measurements import FEATURES_VERSION, FeatureConfig, frame_features
+from mucaslam.train.dataset import FrameTable, frame_loader
+
+
+def sequence_key(table: FrameTable, fcfg: FeatureConfig) -> str:
+    """The cache key of a sequence's measurements: the measurement config and version, and its rows."""
+    return json.dumps({"features": to_jsonable(fcfg), "version": FEATURES_VERSION, "rows": table.digest()},
+                      sort_keys=True)
+
+
+def measure(
+    dataset: Dataset, table: FrameTable, fcfg: FeatureConfig, cache_dir: Path, workers: int
+) -> NDArray[np.float32]:
+    """``(N, F)`` measurements of the table's rows, per sequence from the cache when its key matches."""
+    from tqdm import tqdm
+
+    out: list[NDArray[np.float32]] = []
+    order: list[NDArray[np.int64]] = []
+    for seq in table.sequences():
+        rows = np.flatnonzero(table.sequence == seq)
+        part = table.take(rows)
+        path = cache_dir / f"{seq}.npz"
+        key = sequence_key(part, fcfg)
+        if path.exists():
+            with np.load(path) as cached:
+                if str(cached["key"]) == key:
+                    out.append(cached["features"])
+                    order.append(rows)
+                    continue
+        load = frame_loader(dataset, part)
+
+        def work(i: int, load: Any = load) -> NDArray[np.float32]:
+            return frame_features(load(i), fcfg)
+
+        with opencv_threads(1), ThreadPoolExecutor(max(1, workers)) as pool:
+            feats = list(tqdm(pool.map(work, range(len(part))), total=len(part), desc=f"measure {seq}", unit="frame"))
+        arr = np.stack(feats).astype(np.float32)
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, features=arr, key=np.asarray(key))
+        out.append(arr)
+        order.append(rows)
+    result = np.zeros((len(table), out[0].shape[1]), dtype=np.float32)
+    for rows, arr in zip(order, out, strict=True):
+        result[rows] = arr
+    return result
+
+
+def photo_sets(n_sets: int, seed: int, strength: float, fcfg: FeatureConfig, cache_dir: Path, workers: int
+               ) -> tuple[NDArray[np.float32], NDArray[np.int64], NDArray[np.int64]]:
+    """``n_sets`` x 6 labelled photo views: ``(N, F)`` measurements, ``(N,)`` n_good, ``(N,)`` set ids.
+
+    Only :data:`mucaslam.synth.photos.PHOTOS_SEEN` (the renderer's posters), so the unseen photos stay held out
+    for :mod:`mucaslam.heldout`. Each view gets its own camera degradation (20 % stay clean), applied to
+    both frames of its pair like a camera's settings; cached in ``cache_dir`` by the arguments.
+    """
+    from tqdm import tqdm
+
+    from mucaslam.labels.orb import LabelConfig, count_good
+    from mucaslam.synth.photos import PHOTOS_SEEN
+    from mucaslam.train.degrade import PhotoPairJob, photo_pair_jobs
+
+    key = json.dumps({"sets": n_sets, "seed": seed, "strength": strength, "features": to_jsonable(fcfg),
+                      "version": FEATURES_VERSION, "photos": list(PHOTOS_SEEN)}, sort_keys=True)
+    path = cache_dir / f"photos_{n_sets}_{seed}.npz"
+    if path.exists():
+        with np.load(path) as cached:
+            if str(cached["key"]) == key:
+                return cached["features"], cached["n_good"], cached["groups"]
+    label_cfg = LabelConfig(workers=1, progress=False)
+    jobs = photo_pair_jobs(6 * n_sets, np.random.default_rng([seed, 11]), strength, clean_fraction=0.2)
+
+    def work(job: PhotoPairJob) -> tuple[NDArray[np.float32], int]:
+        a, b = job.degraded()
+        return frame_features(a, fcfg), int(count_good(a, b, label_cfg)[2])
+
+    with opencv_threads(1), ThreadPoolExecutor(max(1, workers)) as pool:
+        done = list(tqdm(pool.map(work, jobs), total=len(jobs), desc="photo sets", unit="view"))
+    feats = np.stack([f for f, _ in done]).astype(np.float32)
+    n_good = np.asarray([n for _, n in done], dtype=np.int64)
+    groups = np.repeat(np.arange(n_sets, dtype=np.int64), 6)
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, features=feats, n_good=n_good, groups=groups, key=np.asarray(key))
+    return feats, n_good, groups
+
+
+def group_ids(table: FrameTable) -> NDArray[np.int64]:
+    """``(N,)`` frame-set id per row: rows of one sequence with the same frame index."""
+    keys = np.char.add(np.char.add(table.sequence.astype(str), "/"), table.frame.astype(str))
+    _, ids = np.unique(keys, return_inverse=True)
+    return np.asarray(ids, dtype=np.int64)

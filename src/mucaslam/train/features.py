@@ -1,0 +1,335 @@
+"""``mucaslam train-features DATA``: fit the ``features-mlp`` selector (measurements -> log1p(n_good)).
+
+Two steps, both resumable:
+
+1. Measure every labelled frame (and optional photo sets) with :mod:`mucaslam.train.feature_data`, cached per
+   sequence in ``<out>/features/``; an interrupted run keeps the sequences already measured.
+2. Train :class:`mucaslam.nets.features_mlp.FeatureNet` with a visible loop: mini-batches of whole frame sets,
+   loss = Huber on ``log1p(n_good)`` + ``rank_weight`` x a ranking loss between the cameras of one frame
+   set (listwise by default: the selector picks the best camera; a count error that keeps the order costs
+   nothing there).
+   Adam, cosine learning rate (:func:`learning_rate`, pure), fixed seed; ``checkpoints/last.pt`` holds
+   model, optimizer, epoch, step and config. The final epoch is kept (no selection on the validation set).
+
+Writes ``model.safetensors`` + ``model.json`` (sidecar with the resolved config and per-epoch validation
+metrics), ``model.onnx`` (parity-checked against PyTorch on the validation features) and ``metrics.csv``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import enum
+import hashlib
+import json
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from mucaslam.core.atomic import atomic_path, write_text_atomic
+from mucaslam.core.config import opt, to_jsonable
+from mucaslam.core.errors import TrainError
+from mucaslam.evaluation.metrics import binary_metrics, spearman
+from mucaslam.nets.export import parity_check
+from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureModel, FeatureNet, export_onnx, save
+from mucaslam.nets.measurements import FeatureConfig, Level, feature_names
+from mucaslam.train.dataset import FrameTable, read_labels, split_by_sequence
+from mucaslam.train.feature_data import group_ids, measure, photo_sets
+
+log = logging.getLogger(__name__)
+
+
+class RankLoss(enum.Enum):
+    """How the cameras of one frame set are compared during training."""
+
+    LISTWISE = "listwise"  # softmax over the set vs softmax of the true log-counts: weighs the best cameras most
+    PAIRWISE = "pairwise"  # logistic loss on every ordered pair beyond the margin: all pairs alike
+
+
+@dataclass(frozen=True)
+class FeatureTrainConfig:
+    """What to fit and how; ``model.json`` stores it resolved."""
+
+    data: Path = opt(Path("data/paper"), "dataset folder with labels.parquet", cli=False)
+    labels: Path | None = opt(None, "labels Parquet (default <data>/labels.parquet)")
+    train_sequences: tuple[str, ...] = opt((), "training sequences (default: every labelled one not in validation)")
+    val_sequences: tuple[str, ...] = opt(("seq1",), "validation sequences (reported, never used to fit or select)")
+    out: Path = opt(Path("runs/features"), "run folder")
+    threshold: float | None = opt(None, "good/bad split in good features (default: the labels file's, else 350)")
+    feature_width: int = opt(320, "finest level of the measurement pyramid (see mucaslam.nets.measurements)")
+    feature_laplacian: Level = opt(Level.FINE, "pyramid level of the Laplacian energy (fine or mid)")
+    feature_border: int = opt(16, "border of the fine level where FAST corners are not counted (0: none)")
+    hidden: tuple[int, ...] = opt((32, 32), "hidden layer widths of the MLP")
+    prior_feature: str = opt("log_fast_fine_ge25", "measurement the MLP corrects (a linear skip; '' for none)")
+    epochs: int = opt(30, "passes over the training frame sets (the shipped default: 30)")
+    batch_sets: int = opt(64, "frame sets per mini-batch")
+    lr: float = opt(3e-3, "peak Adam learning rate (cosine decay to 0)")
+    weight_decay: float = opt(1e-4, "Adam weight decay")
+    rank_loss: RankLoss = opt(RankLoss.LISTWISE, "listwise (the best cameras weigh most) or pairwise ranking loss")
+    rank_weight: float = opt(1.0, "weight of the within-frame-set ranking loss")
+    rank_margin: float = opt(0.2, "pairwise: pairs closer than this in log1p(n_good) carry no loss")
+    rank_temperature: float = opt(0.6, "listwise: softmax temperature in log1p(n_good) units")
+    photo_sets: int = opt(0, "extra training frame sets of 6 views cut from photos (mucaslam.synth.photos, seen set; "
+                             "the shipped default used 1000), "
+                             "degraded per camera and labelled with the labelling code")
+    photo_strength: float = opt(1.0, "scale of the photo views' degradations (mucaslam.train.degrade)")
+    photo_share: float = opt(0.5, "share of each mini-batch's frame sets drawn from the photo sets (they are "
+                                  "the only real-image texture in training; 0 = in proportion to their count)")
+    seed: int = opt(0, "seed of initialisation and batch order")
+    members: int = opt(1, "models fitted with seeds seed, seed+1, ...; the score is their mean log count (an "
+                          "ensemble: no seed is picked by a validation score)")
+    workers: int = opt(2, "threads decoding and measuring frames")
+    overwrite: bool = opt(False, "refit even if a run with the same config exists")
+
+
+def learning_rate(step: int, total_steps: int, peak: float) -> float:
+    """Cosine decay from ``peak`` at step 0 to 0 at ``total_steps`` (pure)."""
+    progress = min(1.0, step / max(1, total_steps))
+    return peak * 0.5 * (1.0 + math.cos(math.pi * progress))
+
+
+def _set_log_softmax(x: torch.Tensor, sets: torch.Tensor, n_sets: int) -> torch.Tensor:
+    """``(N,)`` log-softmax of ``x`` within each frame set (``sets`` = 0..n_sets-1 per row)."""
+    top = torch.zeros(n_sets, dtype=x.dtype).scatter_reduce(0, sets, x.detach(), "amax", include_self=False)
+    shifted = x - top[sets]
+    total = torch.zeros(n_sets, dtype=x.dtype).index_add(0, sets, torch.exp(shifted))
+    return shifted - torch.log(total[sets])
+
+
+def loss_terms(
+    pred: torch.Tensor, target: torch.Tensor, groups: torch.Tensor, kind: RankLoss = RankLoss.LISTWISE,
+    margin: float = 0.2, temperature: float = 0.6,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Huber on the log-count, and the ranking term within frame sets.
+
+    ``listwise``: cross-entropy between ``softmax(target / T)`` and ``softmax(pred / T)`` per set (ListNet),
+    so getting the best camera right matters most — that is what switch-to-best uses. ``pairwise``: mean
+    logistic loss over same-set pairs whose targets differ by at least ``margin``.
+    """
+    fit = torch.nn.functional.smooth_l1_loss(pred, target)
+    if kind is RankLoss.LISTWISE:
+        sets = torch.unique(groups, return_inverse=True)[1]
+        n_sets = int(sets.max()) + 1 if len(sets) else 0
+        if n_sets == 0:
+            return fit, pred.sum() * 0.0
+        q = torch.exp(_set_log_softmax(target / temperature, sets, n_sets))
+        return fit, -(q * _set_log_softmax(pred / temperature, sets, n_sets)).sum() / n_sets
+    same = groups[:, None] == groups[None, :]
+    pairs = same & (target[:, None] - target[None, :] >= margin)
+    if not bool(pairs.any()):
+        return fit, pred.sum() * 0.0
+    diff_p = pred[:, None] - pred[None, :]
+    return fit, torch.nn.functional.softplus(-diff_p[pairs]).mean()
+
+
+def switch_pct_of_oracle(scores: NDArray[np.float64], n_good: NDArray[np.int64], groups: NDArray[np.int64]) -> float:
+    """Switch-to-best over frame sets as % of the oracle's mean good features."""
+    order = np.lexsort((-scores, groups))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = groups[order][1:] != groups[order][:-1]
+    chosen = n_good[order][first].astype(np.float64)
+    best = np.zeros(groups.max() + 1)
+    np.maximum.at(best, groups, n_good.astype(np.float64))
+    return 100.0 * float(chosen.mean()) / float(best.mean()) if best.mean() > 0 else float("nan")
+
+
+def validation_metrics(pred: NDArray[np.float64], table: FrameTable, threshold: float) -> dict[str, float]:
+    m = binary_metrics(table.n_good >= threshold, pred, math.log1p(threshold))
+    return {"spearman": spearman(pred, table.n_good), "accuracy": m.accuracy, "f1": m.f1,
+            "pct_of_oracle": switch_pct_of_oracle(pred, table.n_good, group_ids(table))}
+
+
+def _labels_threshold(path: Path) -> float:
+    """The threshold the labels were made with; 350 (the paper's) for a file without mucaslam metadata."""
+    from mucaslam.core.errors import LabelError
+    from mucaslam.labels.table import read_config_json
+
+    try:
+        return float(read_config_json(path).get("threshold", 350.0))
+    except LabelError:
+        log.info("%s carries no labelling config: using the paper's threshold 350", path)
+        return 350.0
+
+
+def feature_config(config: FeatureTrainConfig) -> FeatureConfig:
+    return FeatureConfig(width=config.feature_width, laplacian=config.feature_laplacian,
+                         fast_border=config.feature_border)
+
+
+def _done(out: Path, key: dict[str, Any]) -> bool:
+    path = out / "model.json"
+    if not (path.exists() and (out / "model.onnx").exists()):
+        return False
+    return bool(json.loads(path.read_text()).get("training", {}).get("key") == key)
+
+
+def run(config: FeatureTrainConfig) -> Path:
+    """Measure, fit, save and export; returns the run folder (skipped when the same fit exists)."""
+    from mucaslam.sources import open_dataset
+
+    if config.members < 1:
+        raise TrainError(f"--members {config.members}: fit at least one model")
+    out = Path(config.out)
+    labels_path = Path(config.labels or Path(config.data) / "labels.parquet")
+    if not labels_path.exists():
+        raise TrainError(f"labels {labels_path} do not exist; run `mucaslam label {config.data}` first")
+    table = read_labels(labels_path)
+    train_seqs = config.train_sequences or tuple(s for s in table.sequences() if s not in config.val_sequences)
+    train_t, val_t = split_by_sequence(table, train_seqs, config.val_sequences)
+    threshold = config.threshold if config.threshold is not None else _labels_threshold(labels_path)
+    fcfg = feature_config(config)
+    key = {"config": to_jsonable(config), "train_rows": train_t.digest(), "val_rows": val_t.digest(),
+           "threshold": threshold}
+    if not config.overwrite and _done(out, key):
+        log.info("%s already holds this fit: skipping", out)
+        return out
+    dataset = open_dataset(Path(config.data))
+    x_train = measure(dataset, train_t, fcfg, out / "features", config.workers)
+    y_train, g_train = train_t.n_good, group_ids(train_t)
+    photo = np.zeros(len(y_train), dtype=bool)
+    if config.photo_sets > 0:
+        xp, yp, gp = photo_sets(config.photo_sets, config.seed, config.photo_strength, fcfg, out / "features",
+                                config.workers)
+        x_train = np.concatenate([x_train, xp])
+        y_train = np.concatenate([y_train, yp])
+        g_train = np.concatenate([g_train, gp + g_train.max() + 1])
+        photo = np.concatenate([photo, np.ones(len(yp), dtype=bool)])
+    x_val = measure(dataset, val_t, fcfg, out / "features", config.workers)
+    nets, histories = [], []
+    for k in range(config.members):  # each member resumes from its own checkpoint folder
+        member_cfg = dataclasses.replace(config, seed=config.seed + k)
+        folder = out if config.members == 1 else out / f"member{k}"
+        member, member_history = fit(member_cfg, (x_train, y_train, g_train, photo), x_val, val_t, threshold, folder)
+        nets.append(member)
+        histories.append(member_history)
+    net: FeatureModel = nets[0] if len(nets) == 1 else FeatureEnsemble(nets).eval()
+    history = histories[0]
+    with torch.inference_mode():
+        final = validation_metrics(net(torch.from_numpy(x_val)).numpy().astype(np.float64), val_t, threshold) \
+            if len(x_val) else {}
+    training = {"key": key, "data": str(config.data), "labels": str(labels_path), "train_sequences": list(train_seqs),
+                "val_sequences": list(config.val_sequences), "threshold": threshold, "history": history,
+                "validation": final,
+                "members": [{"seed": config.seed + k, "validation": h[-1] if h else {}}
+                            for k, h in enumerate(histories)],
+                "frames": {"train": len(train_t), "photo_views": 6 * config.photo_sets, "val": len(val_t)}}
+    weights = save(net, out / "model.safetensors", fcfg, threshold, training)
+    onnx_path = export_onnx(net, out / "model.onnx")
+    parity = parity_check(net, onnx_path, (net.n_features,), (1, 6), inputs=x_val) if len(x_val) else 0.0
+    if parity > 1e-4:
+        raise TrainError(f"ONNX Runtime and PyTorch scores differ by {parity:.2e} (> 1e-4) on {onnx_path}")
+    sidecar = json.loads(weights.with_suffix(".json").read_text())
+    sidecar["export"] = {"opset": 17, "parity_max_abs_diff": parity, "tolerance": 1e-4, "passed": True,
+                         "checked_on": "validation features"}
+    write_text_atomic(onnx_path.with_suffix(".json"), json.dumps(sidecar, indent=2, sort_keys=True))
+    nan = float("nan")
+    log.info("features-mlp (%d member(s)): val Spearman %.3f, accuracy %.3f, F1 %.3f, switch-to-best %.1f%% of oracle",
+             config.members, final.get("spearman", nan), final.get("accuracy", nan), final.get("f1", nan),
+             final.get("pct_of_oracle", nan))
+    return out
+
+
+TrainArrays = tuple[NDArray[np.float32], NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]
+
+
+def set_probabilities(photo_sets: NDArray[np.bool_], share: float) -> NDArray[np.float64] | None:
+    """Sampling probability per frame set so that photo sets make ``share`` of the draws (None: uniform)."""
+    n_photo = int(photo_sets.sum())
+    if share <= 0 or n_photo == 0 or n_photo == len(photo_sets):
+        return None
+    return np.where(photo_sets, share / n_photo, (1.0 - share) / (len(photo_sets) - n_photo))
+
+
+def fit(config: FeatureTrainConfig, train: TrainArrays, x_val: NDArray[np.float32], val_t: FrameTable,
+        threshold: float, out: Path, names: tuple[str, ...] | None = None) -> tuple[FeatureNet, list[dict[str, float]]]:
+    """The training loop over ``train`` = ``(N, F)`` measurements, ``(N,)`` n_good, ``(N,)`` frame-set ids,
+    ``(N,)`` photo-view flags. ``names`` name the ``F`` columns (default: every measurement of the feature
+    config; an ablation passes a subset). Resumes from ``out/checkpoints/last.pt`` when its config matches.
+    """
+    x_train, y_train, groups, photo_rows = train
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    names = names or feature_names(feature_config(config))
+    if config.prior_feature and config.prior_feature not in names:
+        raise TrainError(f"--prior-feature {config.prior_feature!r} is not a measurement; choose one of {list(names)}")
+    prior = names.index(config.prior_feature) if config.prior_feature else None
+    net = FeatureNet(x_train.shape[1], config.hidden, prior)
+    xt = torch.from_numpy(x_train)
+    net.set_standardisation(xt.mean(0), xt.std(0))
+    optimizer = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    target = torch.from_numpy(np.log1p(y_train).astype(np.float32))
+    members = np.split(np.argsort(groups, kind="stable"), np.cumsum(np.bincount(groups))[:-1])
+    probs = set_probabilities(np.asarray([bool(photo_rows[m[0]]) for m in members]), config.photo_share)
+    n_batches = max(1, math.ceil(len(members) / config.batch_sets))
+    total = n_batches * config.epochs
+    ckpt_path = out / "checkpoints" / "last.pt"
+    cfg_json = json.dumps(to_jsonable(config), sort_keys=True)
+    data_key = _digest(x_train, y_train, groups, photo_rows, x_val)  # relabelled data must not resume a fit
+    step, start, history = 0, 0, []
+    if ckpt_path.exists() and not config.overwrite:
+        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+        if ckpt.get("config") == cfg_json and ckpt.get("data") == data_key:
+            net.load_state_dict(ckpt["model"], strict=True)
+            optimizer.load_state_dict(ckpt["optimizer"])
+            step, start, history = int(ckpt["step"]), int(ckpt["epoch"]), json.loads(ckpt["history"])
+            rng = np.random.default_rng([config.seed, start])
+            log.info("resuming %s at epoch %d", out, start)
+    xv = torch.from_numpy(x_val)
+    for epoch in range(start, config.epochs):
+        net.train()
+        sums = np.zeros(2)
+        perm = rng.permutation(len(members))
+        for b in range(n_batches):
+            if probs is None:
+                pick = perm[b * config.batch_sets:(b + 1) * config.batch_sets]
+            else:  # weighted draws: an "epoch" is as many sets as the training data has
+                pick = rng.choice(len(members), size=min(config.batch_sets, len(members)), replace=False, p=probs)
+            rows = torch.from_numpy(np.concatenate([members[g] for g in pick]))
+            for group in optimizer.param_groups:
+                group["lr"] = learning_rate(step, total, config.lr)
+            pred = net(xt[rows])
+            fit_loss, rank_loss = loss_terms(pred, target[rows], torch.from_numpy(groups[rows.numpy()]),
+                                             config.rank_loss, config.rank_margin, config.rank_temperature)
+            loss = fit_loss + config.rank_weight * rank_loss
+            optimizer.zero_grad()
+            loss.backward()  # type: ignore[no-untyped-call]
+            optimizer.step()
+            step += 1
+            sums += (float(fit_loss.detach()), float(rank_loss.detach()))
+        net.eval()
+        with torch.inference_mode():
+            val_pred = net(xv).numpy().astype(np.float64)
+        row = {"epoch": epoch + 1, "step": step, "fit_loss": sums[0] / n_batches, "rank_loss": sums[1] / n_batches,
+               **validation_metrics(val_pred, val_t, threshold)}
+        history.append(row)
+        log.info("epoch %d: fit %.3f rank %.3f | val Spearman %.3f acc %.3f F1 %.3f oracle %.1f%%", row["epoch"],
+                 row["fit_loss"], row["rank_loss"], row["spearman"], row["accuracy"], row["f1"], row["pct_of_oracle"])
+        ckpt_path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(ckpt_path) as tmp:
+            torch.save({"format": "mucaslam-features-checkpoint/1", "model": net.state_dict(),
+                        "optimizer": optimizer.state_dict(), "step": step, "epoch": epoch + 1,
+                        "config": cfg_json, "data": data_key, "history": json.dumps(history)}, tmp)
+        _write_csv(out / "metrics.csv", history)
+    return net.eval(), history
+
+
+def _digest(*arrays: NDArray[Any]) -> str:
+    """A short hash of the arrays' shapes and bytes."""
+    h = hashlib.sha256()
+    for a in arrays:
+        h.update(str(a.shape).encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:16]
+
+
+def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)

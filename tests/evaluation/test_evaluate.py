@@ -1,0 +1,76 @@
+import json
+
+import numpy as np
+import pytest
+
+from learning_toy import make_toy_dataset
+from mucaslam.evaluation.evaluate import EvaluateConfig, run, table_one
+from mucaslam.evaluation.metrics import binary_metrics
+from mucaslam.nets.cheap_scores import fast_count, gradient_energy
+from mucaslam.train.cnn import TrainConfig
+from mucaslam.train.cnn import run as train
+from mucaslam.train.dataset import read_labels
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    root = tmp_path_factory.mktemp("eval")
+    data = make_toy_dataset(root / "data", frames=14, seed=4)
+    out = train(TrainConfig(data=data, out=root / "run", preset="tiny-cnn", width=48, height=36, batch_size=16,
+                            epochs=3, threads=1), progress=False)
+    return data, out
+
+
+def test_cheap_scores_prefer_texture():
+    rng = np.random.default_rng(0)
+    flat = np.full((120, 160), 128, np.uint8)
+    noisy = rng.integers(0, 256, (120, 160), dtype=np.uint8)
+    assert fast_count(flat) == 0 and gradient_energy(flat) == 0
+    assert fast_count(noisy) > 50 and gradient_energy(noisy) > 1000
+    edge = flat.copy()
+    edge[:, :10] = noisy[:, :10]  # texture only within the border ORB leaves out
+    assert fast_count(edge) > 0 and fast_count(edge, border=12) == 0
+    assert fast_count(noisy, border=12) < fast_count(noisy)
+
+
+def test_table_one_per_camera_by_hand(tmp_path):
+    data = make_toy_dataset(tmp_path / "d", cameras=("a", "b"), sequences=("seq1",), frames=5)
+    table = read_labels(data / "labels.parquet")
+    s = (table.n_good / 1000.0).astype(float)
+    t1 = table_one(table, s, 350, 0.35)  # a perfect score: n_good / 1000 against 350 / 1000
+    assert t1["mean"]["accuracy"] == 1.0 and t1["pooled"]["accuracy"] == 1.0
+    flipped = np.where(table.camera == "a", 1 - s, s)
+    t1 = table_one(table, flipped, 350, 0.5)
+    a = table.camera == "a"
+    expected = binary_metrics(table.n_good[a] >= 350, flipped[a], 0.5)
+    assert t1["per_camera"]["a"]["f1"] == expected.f1
+    assert t1["mean"]["accuracy"] == pytest.approx((expected.accuracy + t1["per_camera"]["b"]["accuracy"]) / 2)
+
+
+def test_evaluate_writes_report_and_consistent_numbers(trained):
+    _data, run_dir = trained
+    out = run(EvaluateConfig(model=run_dir))
+    res = json.loads((out / "evaluation.json").read_text())
+    assert res["sequences"] == ["seq1"] and res["frames"] == 3 * 13
+    sw = res["switch"]["seq1"]
+    for method in ("network", "fast", "gradient", "random"):
+        assert sw[method]["chosen"] <= sw[method]["oracle"] + 1e-9
+        assert 0 < sw[method]["pct_of_oracle"] <= 100
+    assert sw["network"]["mean_camera"] == sw["random"]["mean_camera"]  # same frames for every method
+    assert sw["network"]["chosen"] > sw["network"]["mean_camera"]  # the toy set is learnable
+    assert any("cheap" in line for line in res["verdict"])
+    refs = res["references"]
+    assert set(refs) == {"orb-keypoints", "previous-frame"}
+    assert -1 <= refs["previous-frame"]["spearman"] <= 1 and 0 < refs["previous-frame"]["best_f1"] <= 1
+    assert np.isnan(refs["orb-keypoints"]["spearman"])  # the toy labels give every frame 1000 keypoints
+    assert 0 < res["ranking"]["network"]["best_f1"] <= 1
+    assert set(sw) >= {"orb-keypoints", "previous-frame"}
+    assert sw["previous-frame"]["n_timestamps"] == sw["network"]["n_timestamps"]  # the same frame sets
+    for name in ("report.md", "report.html", "switch_seq1.png", "roc.png", "frame_scores.parquet"):
+        assert (out / name).exists(), name
+    md = (out / "report.md").read_text()
+    assert "Table I" in md and "0.926" in md and "691 / 386" in md and "previous-frame (reference, costs ORB)" in md
+    assert "<img src=\"switch_seq1.png\"" in (out / "report.html").read_text()
+    stamp = (out / "evaluation.json").stat().st_mtime_ns
+    run(EvaluateConfig(model=run_dir))
+    assert (out / "evaluation.json").stat().st_mtime_ns == stamp  # skipped: same inputs

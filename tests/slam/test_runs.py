@@ -1,0 +1,294 @@
+"""SLAM streams: map segmentation, Sim(3) alignment per segment, and ``mucaslam slam`` end to end."""
+
+from __future__ import annotations
+
+import itertools
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mucaslam.slam.evaluation import StreamRow, align_body, evaluate_stream, lost_events, map_ids
+from mucaslam.slam.worker import FrameResult
+
+
+def row(i: int, state: str, instance: str = "cam0", pose: np.ndarray | None = None) -> StreamRow:
+    tracked = state in ("OK", "OK_KLT")
+    p = tuple((np.eye(4) if pose is None else pose).ravel()) if tracked else None
+    return StreamRow(instance, FrameResult(i, 1_000_000_000 + i * 50_000_000, instance, state, 100 * tracked, p, 20.0))
+
+
+def test_map_ids_count_new_maps_and_relocalisations() -> None:
+    states = ["NOT_INITIALIZED", "OK", "OK", "RECENTLY_LOST", "OK", "LOST", "NOT_INITIALIZED", "OK"]
+    rows = [row(i, s) for i, s in enumerate(states)]
+    ids, started, relocalised = map_ids(rows)
+    assert ids == [None, 0, 0, None, 0, None, None, 1]
+    assert started == {"cam0": 2}
+    assert relocalised == 1
+    assert lost_events([r.result.tracked for r in rows]) == 2
+
+
+def test_instances_keep_their_own_maps() -> None:
+    rows = [row(0, "OK", "cam0"), row(1, "OK", "cam1"), row(2, "OK", "cam0"), row(3, "OK", "cam1")]
+    ids, started, _ = map_ids(rows)
+    assert ids == [0, 1, 0, 1]
+    assert started == {"cam0": 1, "cam1": 1}
+
+
+def curve(n: int) -> np.ndarray:
+    poses = []
+    for i in range(n):
+        a = 0.05 * i
+        T = np.eye(4)
+        T[:3, :3] = [[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]]
+        T[:3, 3] = [2 * np.sin(a), 2 * (1 - np.cos(a)), 0.0]
+        poses.append(T)
+    return np.array(poses)
+
+
+def test_align_body_undoes_a_similarity_and_the_lever_arm() -> None:
+    pytest.importorskip("evo", reason="slam extra (evo) not installed")
+    from mucaslam.core.rig import default_rig
+
+    cam = default_rig().camera("cam1")
+    gt_body = curve(40)
+    # the SLAM map: an arbitrary rotation, offset and scale 0.3 of the true camera poses
+    S = np.eye(4)
+    ang = 0.7
+    S[:3, :3] = [[1, 0, 0], [0, np.cos(ang), -np.sin(ang)], [0, np.sin(ang), np.cos(ang)]]
+    S[:3, 3] = [5.0, -1.0, 2.0]
+    est = []
+    for T in gt_body:
+        Tc = S @ (T @ cam.pose)
+        Tc[:3, 3] = 0.3 * Tc[:3, 3]
+        est.append(Tc)
+    stamps = np.arange(40, dtype=np.int64) * 50_000_000
+    poses, ate, rpe, scale = align_body(np.array(est), gt_body, ["cam1"] * 40, {"cam1": cam.pose}, stamps)
+    assert ate.max() < 1e-6
+    assert rpe.max() < 1e-6
+    assert scale == pytest.approx(1 / 0.3, rel=1e-6)
+    assert np.allclose(poses[:, :3, 3], gt_body[:, :3, 3], atol=1e-6)
+
+
+def test_evaluate_stream_pools_segments() -> None:
+    pytest.importorskip("evo", reason="slam extra (evo) not installed")
+    gt = curve(30)
+    rows = [row(i, "OK", pose=gt[i]) for i in range(12)] + [row(12, "LOST"), row(13, "NOT_INITIALIZED")]
+    rows += [row(i, "OK", pose=gt[i] @ np.diag([1, 1, 1, 1.0])) for i in range(14, 30)]
+    stamps = np.array([r.result.timestamp_ns for r in rows], dtype=np.int64)
+    metrics, aligned = evaluate_stream(rows, {"cam0": np.eye(4)}, (stamps, gt), min_segment=10)
+    assert metrics.frames == 30 and metrics.tracked == 28
+    assert metrics.coverage == pytest.approx(28 / 30)
+    assert metrics.new_maps == 2 and metrics.reinitialisations == 1 and metrics.lost_events == 1
+    assert metrics.aligned_segments == 2 and metrics.ate_frames == 28
+    assert metrics.ate_rmse_m is not None and metrics.ate_rmse_m < 1e-6
+    assert len(aligned) == 28
+
+
+@pytest.fixture(scope="module")
+def room_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    pytest.importorskip("pyorbslam3", reason="slam extra (pyorbslam3) not installed")
+    pytest.importorskip("skimage", reason="scikit-image (synth extra) renders the test room")
+    from slam_scene import write_room_dataset
+
+    # cam1 sees a blank wall from frame 16 on: a fixed cam1 loses tracking, a switch to cam4 keeps it
+    return write_room_dataset(tmp_path_factory.mktemp("room") / "room", 30, ("cam1", "cam4"), {"cam1": (16, 30)})
+
+
+def write_choices(root: Path) -> Path:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    rows = []
+    stamps = sorted(int(p.stem) for p in (root / "seq1" / "cam1").glob("*.png"))
+    for i, t in enumerate(stamps):
+        best = "cam1" if i < 16 else "cam4"
+        for cam in ("cam1", "cam4"):
+            rows.append(
+                {
+                    "sequence": "seq1",
+                    "timestamp_ns": t,
+                    "camera": cam,
+                    "score": 0.9 if cam == best else 0.1,
+                    "chosen": cam == best,
+                    "rank": 1 if cam == best else 2,
+                }
+            )
+    path = root / "choices.parquet"
+    pq.write_table(pa.Table.from_pylist(rows), path)
+    return path
+
+
+def test_slam_cli_fixed_and_selected_streams(
+    room_dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from mucaslam.cli.main import main
+
+    assert (
+        main(
+            [
+                "vocab",
+                "build",
+                str(room_dataset),
+                "-o",
+                str(room_dataset / "voc.txt"),
+                "--levels",
+                "3",
+                "--max-descriptors",
+                "8000",
+            ]
+        )
+        == 0
+    )
+    choices = write_choices(room_dataset)
+    out = tmp_path / "runs"
+    code = main(
+        [
+            "slam",
+            str(room_dataset),
+            "--stream",
+            "cam1",
+            "selected",
+            "--choices",
+            str(choices),
+            "--out",
+            str(out),
+            "--pace-ms",
+            "30",
+        ]
+    )
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "| cam1 |" in printed and "| selected |" in printed
+    runs = json.loads((out / "summary.json").read_text())["runs"]
+    fixed, selected = runs["cam1"]["streams"]["stream"], runs["selected"]["streams"]["stream"]
+    assert fixed["frames"] == selected["frames"] == 30
+    assert selected["switches"] == 1
+    assert fixed["coverage"] <= 16 / 30 + 1e-9, "cam1 cannot track a blank wall"
+    assert selected["coverage"] > fixed["coverage"] - 0.15
+    assert selected["tracked"] > 0 and fixed["tracked"] > 0
+    assert runs["cam1"]["crashes"] == []
+    for label in ("cam1", "selected"):
+        assert (out / label / "tracking.png").stat().st_size > 1000
+        assert (out / label / "frames_stream.csv").read_text().count("\n") == 31
+    assert (out / "comparison.md").exists() and (out / "tracking.png").exists()
+    # a second run with the same config is skipped (the stream's summary is reused)
+    before = (out / "cam1" / "summary.json").stat().st_mtime_ns
+    assert main(["slam", str(room_dataset), "--stream", "cam1", "--out", str(out), "--pace-ms", "30"]) == 0
+    assert (out / "cam1" / "summary.json").stat().st_mtime_ns == before
+
+
+class FakeWorker:
+    """Answers OK for cameras in ``good``, NOT_INITIALIZED otherwise (no ORB-SLAM3 needed)."""
+
+    def __init__(self, name: str, good: set[str]) -> None:
+        self.name, self.good, self.fed, self.resets = name, good, [], 0
+
+    def submit(self, image: np.ndarray, timestamp_ns: int, index: int) -> None:
+        self.fed.append((index, int(image[0, 0])))
+        self._last = (index, timestamp_ns)
+
+    def collect(self) -> FrameResult:
+        index, ts = self._last
+        cam = f"cam{self.fed[-1][1]}"
+        state = "OK" if cam in self.good else "NOT_INITIALIZED"
+        return FrameResult(index, ts, self.name, state, 10, tuple(np.eye(4).ravel()) if state == "OK" else None, 1.0)
+
+    def reset_map(self) -> bool:
+        self.resets += 1
+        return True
+
+
+class FakeInstances:
+    def __init__(self, good: set[str]) -> None:
+        self.good, self.workers, self.resets = good, {}, 0
+
+    def get(self, instance: str, camera: str) -> FakeWorker:
+        return self.workers.setdefault(instance, FakeWorker(instance, self.good))
+
+
+def framesets(n: int, cams: tuple[str, ...]) -> list:
+    from mucaslam.core.types import FrameRef, FrameSet
+
+    def image(c: str):  # the image's first pixel names its camera
+        return lambda: np.full((4, 4), int(c[3:]), np.uint8)
+
+    return [FrameSet(i, 1_000 + i, {c: FrameRef(c, 1_000 + i, i, "fake", image(c)) for c in cams}) for i in range(n)]
+
+
+def test_feed_records_the_fed_camera_and_prefers_a_tracking_instance() -> None:
+    from mucaslam.slam.runs import Switching, feed
+
+    sets = framesets(4, ("cam0", "cam1"))
+    single = FakeInstances({"cam1"})
+    rows = feed([("cam0",), ("cam1",), ("cam1",), ("cam0",)], sets, single, False, Switching.SINGLE)["stream"]
+    assert [r.result.camera for r in rows] == ["cam0", "cam1", "cam1", "cam0"]
+    assert list(single.workers) == ["slam"]
+    per_camera = FakeInstances({"cam1"})
+    rows = feed([("cam0", "cam1")] * 4, sets, per_camera, False, Switching.PER_CAMERA)["stream"]
+    assert sorted(per_camera.workers) == ["cam0", "cam1"]
+    assert all(r.instance == "cam1" and r.result.tracked for r in rows), "top-2: the tracking instance wins"
+
+
+def test_standby_adds_the_best_other_cameras_and_holds_them() -> None:
+    from mucaslam.slam.plans import with_standby
+
+    cams = ["cam0", "cam1", "cam2"]
+    scores = np.array([[9, 5, 1], [9, 1, 5], [9, 1, 5], [1, 9, 5], [9, np.nan, 5]], dtype=float)
+    plan = [("cam0",), ("cam0",), ("cam0",), ("cam1",), ("cam0",)]
+    out = with_standby(plan, scores, cams, standby=1, hold=3)
+    # cam1 is held as standby for 3 frame sets although cam2 scores higher at 1-2; then cam2; chosen first
+    assert out == [("cam0", "cam1"), ("cam0", "cam1"), ("cam0", "cam1"), ("cam1", "cam2"), ("cam0", "cam2")]
+    assert with_standby(plan, scores, cams, standby=0, hold=3) == plan
+    # a standby camera that becomes the chosen one is replaced at once (no camera is fed twice)
+    assert all(len(set(entry)) == len(entry) for entry in with_standby(plan, scores, cams, standby=2, hold=10))
+
+
+class _ScriptedWorker:
+    """Tracks on the frame indices of ``good`` (a stand-in for an ORB-SLAM3 worker)."""
+
+    def __init__(self, camera: str, good: set[int], fed: list[tuple[int, str]]) -> None:
+        self.camera, self.good, self.fed, self.crash = camera, good, fed, None
+        self._last: FrameResult | None = None
+
+    def submit(self, image: object, timestamp_ns: int, index: int) -> None:
+        self.fed.append((index, self.camera))
+        state = "OK" if index in self.good else "NOT_INITIALIZED"
+        self._last = FrameResult(index, timestamp_ns, self.camera, state, 100, tuple(np.eye(4).ravel()), 1.0)
+
+    def collect(self) -> FrameResult:
+        assert self._last is not None
+        return self._last
+
+    def reset_map(self) -> None:
+        pass
+
+
+def test_sticky_stream_stays_on_a_tracking_camera_and_falls_back_to_a_tracking_standby() -> None:
+    from mucaslam.core.types import FrameRef, FrameSet
+    from mucaslam.slam.runs import Switching, feed
+
+    good = {"cam0": set(range(0, 6)), "cam1": set(range(2, 10))}
+    fed: list[tuple[int, str]] = []
+    workers = {c: _ScriptedWorker(c, g, fed) for c, g in good.items()}
+
+    class Instances:
+        resets = 0
+
+        def get(self, instance: str, camera: str) -> _ScriptedWorker:
+            return workers[camera]
+
+    def fs(i: int) -> FrameSet:
+        refs = {c: FrameRef(c, i, i, "x", lambda: np.zeros((2, 2), np.uint8)) for c in good}
+        return FrameSet(i, 1_000_000_000 + i * 50_000_000, refs)
+
+    # the plan flickers between the cameras, the standby is the other one
+    plan = [("cam1", "cam0") if i % 2 else ("cam0", "cam1") for i in range(10)]
+    rows = feed(plan, [fs(i) for i in range(10)], Instances(), False, Switching.PER_CAMERA,  # type: ignore[arg-type]
+                sticky=True)["stream"]
+    cams = [r.result.camera for r in rows]
+    assert cams == ["cam0"] * 6 + ["cam1"] * 4  # no flicker: cam0 until it stops, then the tracking standby
+    assert all(r.result.tracked for r in rows)
+    plain = feed(plan, [fs(i) for i in range(10)], Instances(), False, Switching.PER_CAMERA)["stream"]  # type: ignore[arg-type]
+    assert sum(a.result.camera != b.result.camera for a, b in itertools.pairwise(plain)) >= 3  # the plan's flicker
