@@ -17,15 +17,16 @@ from __future__ import annotations
 import enum
 import heapq
 from abc import ABC, abstractmethod
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from mucaslam.core.config import opt
+from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import SourceError, SyncError
+from mucaslam.core.stamps import digest_files, digest_json, regular_file
 from mucaslam.core.types import FrameRef, FrameSet, Rig
 
 IntArray = NDArray[np.int64]
@@ -67,6 +68,13 @@ class Sequence(ABC):
         """The synchronisation plan (timestamps and per-camera frame indices) and its report."""
         return sync_sequence(self, config)
 
+    def source_files(self) -> tuple[Path, ...]:
+        """The files this sequence's frames are read from, for content fingerprints (readers of containers
+        such as bags and videos override it). A frame that is not a regular file is left out here and
+        refused when it is loaded."""
+        files = {Path(f.origin) for cam in self.rig.names for f in self.frames(cam)}
+        return tuple(sorted(f for f in files if regular_file(f)))
+
     def __iter__(self) -> Iterator[FrameSet]:
         return self.framesets()
 
@@ -82,6 +90,14 @@ class Dataset:
     rig: Rig
     sequences: Mapping[str, Sequence]
     root: Path | None = None
+
+    def digest(self, sequences: Iterable[str] | None = None) -> str:
+        """Content digest of the rig and every source file of ``sequences`` (default all): what a stage
+        that reads this dataset was computed from. Reads every file; timestamps are not trusted."""
+        names = sorted(self.sequences) if sequences is None else sorted(sequences)
+        files = [f for name in names for f in self.sequence(name).source_files()]
+        rig = digest_json(to_jsonable(self.rig))
+        return digest_json({"rig": rig, "sequences": names, "files": digest_files(files, self.root)})
 
     def sequence(self, name: str) -> Sequence:
         if name not in self.sequences:

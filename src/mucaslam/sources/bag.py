@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from mucaslam.core.errors import ImageDecodeError, SourceError
 from mucaslam.core.sequence import Sequence
+from mucaslam.core.stamps import regular_file
 from mucaslam.core.types import Camera, FrameRef, Rig
 from mucaslam.sources.bagreader import close_quietly, decode_message, open_reader, reading
 from mucaslam.sources.bagtopics import camera_from_info, guessed_camera, info_topic_for, resolve_topics
@@ -74,6 +75,12 @@ class BagSequence(Sequence):
         self._lock = threading.Lock()
         self._random_access: Any = None  # an open reader for frame(), opened on first use
         self._finalizer: weakref.finalize[Any, Any] | None = None
+
+    def source_files(self) -> tuple[Path, ...]:
+        """The bag file, or every file of a ROS 2 bag folder (metadata.yaml and its storage files)."""
+        if self.path.is_file():
+            return (self.path,)
+        return tuple(sorted(f for f in self.path.rglob("*") if regular_file(f)))
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)

@@ -75,6 +75,9 @@ class JoinedBagSequence(Sequence):
             self._stamps[cam] = np.concatenate(per_part).astype(np.int64)
             self._offsets[cam] = np.cumsum([0, *(len(s) for s in per_part)]).astype(np.int64)
 
+
+    def source_files(self) -> tuple[Path, ...]:
+        return tuple(f for part in self.parts for f in part.source_files())
     def in_time_order(self) -> bool:
         """True when every camera's stamps increase across the part boundaries (a real split recording)."""
         return all(bool(np.all(np.diff(s) > 0)) for s in self._stamps.values())

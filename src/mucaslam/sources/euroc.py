@@ -73,6 +73,11 @@ class EurocSequence(Sequence):
         self.name = self.root.name
         self.rig = rig
 
+    def source_files(self) -> tuple[Path, ...]:
+        """Frame images plus each camera's ``data.csv`` and ``sensor.yaml`` (stamps and calibration)."""
+        extra = [self.root / "mav0" / c / n for c in self.rig.names for n in ("data.csv", "sensor.yaml")]
+        return tuple(sorted({*super().source_files(), *(p for p in extra if p.is_file())}))
+
     @functools.cache  # noqa: B019
     def _index(self, camera: str) -> tuple[NDArray[np.int64], tuple[Path, ...]]:
         cam_dir = self.root / "mav0" / camera

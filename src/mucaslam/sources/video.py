@@ -126,6 +126,9 @@ class VideoSequence(Sequence):
         self.counts = dict(counts)
         self.pts_ns = dict(pts_ns or {})  # cameras whose frames are stamped by the container's clock
 
+    def source_files(self) -> tuple[Path, ...]:
+        return tuple(sorted(self.files.values()))
+
     @functools.cache  # noqa: B019 - one array per camera and sequence
     def timestamps(self, camera: str) -> NDArray[np.int64]:
         if camera not in self.files:
