@@ -156,18 +156,6 @@ def fast_count(frames: Sequence[Image], width: int = 160, border: int = 0) -> li
     return [cheap_scores.fast_count(img, width, border=border) for img in frames]
 
 
-def time_it(fn: Callable[[], object], repeats: int, warmup: int) -> tuple[float, float]:
-    """Median and p90 wall time of ``fn`` in ms."""
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - t0) * 1e3)
-    return float(np.median(times)), float(np.percentile(times, 90))
-
-
 def time_interleaved(fns: Sequence[Callable[[], object]], repeats: int, warmup: int) -> list[tuple[float, float]]:
     """Median and p90 ms of each function, timed round-robin so that load changes hit every method alike.
 

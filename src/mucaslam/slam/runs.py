@@ -39,7 +39,7 @@ from mucaslam.core.errors import SlamError
 from mucaslam.core.sequence import Dataset, Sequence
 from mucaslam.core.types import FrameSet
 from mucaslam.select.policy import PolicyConfig
-from mucaslam.slam.evaluation import StreamMetrics, StreamRow, evaluate_stream
+from mucaslam.slam.evaluation import StreamRow, evaluate_stream
 from mucaslam.slam.plans import stream_plan
 from mucaslam.slam.worker import NOT_FED, FrameResult, SlamWorker
 
@@ -83,16 +83,6 @@ class SlamConfig:
         False, "selected/oracle: stay on the camera whose SLAM tracks (the plan's cameras become its standby); "
         "switch when it stops tracking, to a tracking standby if there is one"
     )
-
-
-@dataclass(frozen=True)
-class StreamRun:
-    """One finished stream: its label, rows and metrics."""
-
-    label: str
-    rows: tuple[StreamRow, ...]
-    metrics: StreamMetrics
-    aligned_body: dict[int, NDArray[np.float64]]
 
 
 def stream_label(config: SlamConfig, policy: PolicyConfig) -> str:

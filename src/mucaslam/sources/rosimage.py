@@ -61,10 +61,6 @@ def header_stamp_ns(raw: bytes | memoryview, ros2: bool) -> int:
     return sec * 1_000_000_000 + nsec
 
 
-def is_supported_encoding(encoding: str) -> bool:
-    return encoding in _RAW
-
-
 def raw_to_image(
     data: Any, width: int, height: int, encoding: str, step: int, is_bigendian: int, origin: str
 ) -> Image:

@@ -10,7 +10,6 @@ slow on llvmpipe.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from typing import Any
 
@@ -244,6 +243,3 @@ class Renderer:
         self.ctx.release()
 
 
-def configure_llvmpipe_threads(n: int) -> None:
-    """llvmpipe reads its thread count when the context is created: set it before :class:`Renderer`."""
-    os.environ.setdefault("LP_NUM_THREADS", str(max(1, n)))
