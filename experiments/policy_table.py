@@ -16,8 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from mucaslam.select.policy import PolicyConfig, PolicyKind, apply_policy, make_policy
-from mucaslam.select.switching import from_mask, switch_stats
+from mucaslam.select.policy import PolicyConfig, PolicyKind, apply_policy, from_mask, make_policy, switch_stats
 
 
 def main() -> int:

@@ -33,7 +33,7 @@ from mucaslam.nets.cheap_scores import fast_count, gradient_energy
 from mucaslam.nets.checkpoint import load_model
 from mucaslam.nets.cnn import FrameQualityNet, score_threshold, scores
 from mucaslam.nets.preprocess import PreprocessConfig, normalise, resize_frame
-from mucaslam.select.switching import SwitchStats, switch_stats, switch_to_best
+from mucaslam.select.policy import SwitchStats, switch_stats, switch_to_best
 from mucaslam.train.dataset import FrameTable, frame_loader, read_labels
 
 log = logging.getLogger(__name__)

@@ -12,7 +12,8 @@ score is never chosen. With no camera present a policy returns ``()``.
   sets; if the current camera goes missing, switch at once to the best present one.
 
 Ties are broken by camera order (the order of the ``scores`` mapping, i.e. rig order), so runs are
-reproducible. :func:`apply_policy` runs a policy over a ``(T, C)`` score array.
+reproducible. :func:`apply_policy` runs a policy over a ``(T, C)`` score array; :func:`switch_to_best`,
+:func:`oracle` and :func:`switch_stats` judge a whole stream against the true good-feature counts.
 """
 
 from __future__ import annotations
@@ -214,3 +215,89 @@ def switches(chosen_first: Iterable[str | None]) -> int:
             count += 1
         last = cam
     return count
+
+
+# Grids of a whole stream: ``(T, C)`` scores, one row per frame set, one column per camera in rig order;
+# ``present`` is False where a camera has no (labelled) frame. Used by evaluation and the policy table.
+
+
+def switch_to_best(scores: NDArray[np.float64], present: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """``(T,)`` the paper's switch-to-best over a ``(T, C)`` score grid: :class:`ArgmaxPolicy` run by
+    :func:`apply_policy` (NaN scores count as absent); -1 where no camera is present."""
+    s = np.asarray(scores, dtype=np.float64)
+    p = np.asarray(present, dtype=bool)
+    if s.shape != p.shape or s.ndim != 2:
+        raise SelectorError(f"scores {s.shape} and present {p.shape} must both be (T, C)")
+    cameras = [str(j) for j in range(s.shape[1])]
+    return from_mask(apply_policy(ArgmaxPolicy(), s, cameras, p), s)
+
+
+def oracle(n_good: NDArray[np.float64], present: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """The camera with the most true good features at each timestamp."""
+    return switch_to_best(np.asarray(n_good, dtype=np.float64), present)
+
+
+def from_mask(chosen_mask: NDArray[np.bool_], scores: NDArray[np.float64]) -> NDArray[np.int64]:
+    """``(T, C)`` bool mask of a policy (e.g. :func:`apply_policy`) -> ``(T,)`` columns.
+
+    With several cameras chosen (top-k), the best-scored chosen one is the stream's frame.
+    """
+    mask = np.asarray(chosen_mask, dtype=bool)
+    masked = np.where(mask, np.asarray(scores, dtype=np.float64), -np.inf)
+    chosen = np.argmax(masked, axis=1).astype(np.int64) if mask.shape[1] else np.zeros(len(mask), np.int64)
+    chosen[~mask.any(axis=1)] = -1
+    return chosen
+
+
+@dataclass(frozen=True)
+class SwitchStats:
+    """Average true good features per frame set of a stream; ``pct_of_oracle`` = chosen / oracle."""
+
+    chosen: float
+    mean_camera: float
+    oracle: float
+    per_camera: dict[str, float]
+    pct_of_oracle: float
+    oracle_agreement: float  # fraction of timestamps where the chosen camera is the oracle's
+    switches: int
+    switches_per_minute: float
+    n_timestamps: int
+
+
+def switch_stats(
+    chosen: NDArray[np.int64], n_good: NDArray[np.float64], present: NDArray[np.bool_],
+    timestamps_ns: NDArray[np.int64], cameras: Sequence[str],
+) -> SwitchStats:
+    """Score a choice sequence against the true counts; rows with nothing present are left out."""
+    n = np.asarray(n_good, dtype=np.float64)
+    p = np.asarray(present, dtype=bool)
+    c = np.asarray(chosen, dtype=np.int64)
+    if n.shape != p.shape or c.shape != (len(n),) or len(cameras) != n.shape[1]:
+        raise SelectorError(
+            f"shapes disagree: n_good {n.shape}, present {p.shape}, chosen {c.shape}, {len(cameras)} cameras"
+        )
+    if ((c >= 0) & ~p[np.arange(len(c)), np.clip(c, 0, None)]).any():
+        raise SelectorError("a policy chose a camera that has no frame at that timestamp")
+    rows = p.any(axis=1)
+    if not rows.any():
+        raise SelectorError("no timestamp has any labelled camera; nothing to evaluate")
+    n, p, c, ts = n[rows], p[rows], c[rows], np.asarray(timestamps_ns)[rows]
+    got = np.where(c >= 0, n[np.arange(len(c)), np.clip(c, 0, None)], 0.0)
+    best = np.where(p, n, -np.inf).max(axis=1)
+    mean_cam = np.where(p, n, 0).sum(axis=1) / p.sum(axis=1)
+    switched = switches(cameras[k] if k >= 0 else None for k in c)
+    minutes = (int(ts[-1]) - int(ts[0])) / 60e9 if len(ts) > 1 else 0.0
+    oracle_mean = float(best.mean())
+    return SwitchStats(
+        chosen=float(got.mean()),
+        mean_camera=float(mean_cam.mean()),
+        oracle=oracle_mean,
+        per_camera={
+            cam: float(n[p[:, k], k].mean()) if p[:, k].any() else float("nan") for k, cam in enumerate(cameras)
+        },
+        pct_of_oracle=100.0 * float(got.mean()) / oracle_mean if oracle_mean > 0 else float("nan"),
+        oracle_agreement=float(np.mean(got >= best)),
+        switches=switched,
+        switches_per_minute=switched / minutes if minutes > 0 else float("nan"),
+        n_timestamps=len(c),
+    )
