@@ -15,6 +15,7 @@ from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import SlamError
 from mucaslam.core.sequence import Dataset
 from mucaslam.core.types import FrameRef, Image
+from mucaslam.labels.orb import LabelConfig, extract
 from mucaslam.slam.vocab import Descriptors, build_vocabulary
 
 log = logging.getLogger(__name__)
@@ -35,17 +36,9 @@ class VocabConfig:
 
 
 def orb_descriptors(image: Image, n_features: int = 1000) -> Descriptors:
-    """``(n, 32)`` ORB descriptors of one frame (``(0, 32)`` when it has no features)."""
-    import cv2
-
-    grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    orb = cv2.ORB_create(  # type: ignore[attr-defined]
-        nfeatures=n_features, scaleFactor=1.2, nlevels=8, fastThreshold=20
-    )
-    _, desc = orb.detectAndCompute(grey, None)
-    if desc is None:
-        return np.zeros((0, 32), dtype=np.uint8)
-    return np.asarray(desc, dtype=np.uint8)
+    """``(n, 32)`` ORB descriptors of one frame (``(0, 32)`` when it has no features), from the labeller's
+    ORB (:func:`mucaslam.labels.extract` with ORB-SLAM's pyramid: 1.2 scale, 8 levels, FAST 20)."""
+    return extract(image, LabelConfig(n_features=n_features)).descriptors
 
 
 def dataset_descriptors(dataset: Dataset, config: VocabConfig, progress: bool = True) -> list[Descriptors]:
