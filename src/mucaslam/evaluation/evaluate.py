@@ -1,11 +1,13 @@
 """``mucaslam evaluate``: the paper's Table I and switch-to-best, beside cheap hand-made baselines.
 
 One pass over the labelled frames of the evaluated sequences (default: the model's validation
-sequences) decodes each frame once and scores it three ways: the network, a FAST corner count on a
-downscaled grey image, and the gradient energy of that image; a seeded random score is the floor.
+sequences) decodes each frame once and scores it three ways: the network (through the
+:class:`~mucaslam.select.selector.Selector`, so with the same preprocessing and backend as ``select``), a
+FAST corner count on a downscaled grey image, and the gradient energy of that image; a seeded random
+score is the floor.
 Results: ``frame_scores.parquet`` (one row per frame), ``evaluation.json``, PNG plots and
-``report.md`` / ``report.html`` in the output folder. The switch logic lives in
-:mod:`mucaslam.select.switching` (torch-free) so other policies can be scored the same way.
+``report.md`` / ``report.html`` in the output folder. The switch logic is the policy module's
+(:func:`mucaslam.select.policy.switch_to_best`), so other policies are scored the same way.
 """
 
 from __future__ import annotations
@@ -19,7 +21,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 from numpy.typing import NDArray
 
 from mucaslam.core.config import opt, to_jsonable
@@ -30,10 +31,8 @@ from mucaslam.core.types import Image
 from mucaslam.evaluation.metrics import binary_metrics, roc_auc, spearman
 from mucaslam.evaluation.references import best_f1, reference_scores
 from mucaslam.nets.cheap_scores import fast_count, gradient_energy
-from mucaslam.nets.checkpoint import load_model
-from mucaslam.nets.cnn import FrameQualityNet, score_threshold, scores
-from mucaslam.nets.preprocess import PreprocessConfig, normalise, resize_frame
 from mucaslam.select.policy import SwitchStats, switch_stats, switch_to_best
+from mucaslam.select.selector import DEFAULT_MODEL, Selector, SelectorConfig
 from mucaslam.train.dataset import FrameTable, frame_loader, read_labels
 
 log = logging.getLogger(__name__)
@@ -74,63 +73,12 @@ class NetworkScorer:
     run_batch: Callable[[NDArray[Any]], NDArray[np.float64]]
 
 
-def image_net_scorer(model: FrameQualityNet, device: torch.device) -> NetworkScorer:
-    """An image network (``mucaslam train``): resize in the threads, normalise + forward per batch."""
-    pre: PreprocessConfig = model.config.preprocess
-
-    def run_batch(batch: NDArray[Any]) -> NDArray[np.float64]:
-        with torch.no_grad():
-            x = torch.from_numpy(normalise(batch, pre)).to(device)
-            return np.asarray(scores(model(x)).float().cpu().numpy(), dtype=np.float64)
-
-    cfg = model.config
-    return NetworkScorer(cfg.preset, f"{cfg.width}x{cfg.height} {cfg.color.value}", cfg.threshold,
-                         score_threshold(cfg), lambda img: resize_frame(img, pre), run_batch)
-
-
-def feature_net_scorer(weights: Path) -> NetworkScorer:
-    """A ``features-mlp`` model (``mucaslam train-features``): measure in the threads, MLP per batch."""
-    from mucaslam.nets.features_mlp import load
-    from mucaslam.nets.measurements import frame_features
-    from mucaslam.select.selector import read_meta
-
-    net, features = load(weights)
-    meta = read_meta(weights)
-
-    def run_batch(batch: NDArray[Any]) -> NDArray[np.float64]:
-        with torch.inference_mode():
-            return np.asarray(net(torch.from_numpy(batch)).numpy(), dtype=np.float64)
-
-    return NetworkScorer(meta.preset, meta.input_note, meta.threshold, meta.score_threshold,
-                         lambda img: frame_features(img, features), run_batch)
-
-
-def onnx_scorer(path: Path) -> NetworkScorer:
-    """Any exported model (``.onnx`` + sidecar, the shipped default included) through ONNX Runtime."""
-    from mucaslam.nets.measurements import FeatureConfig, frame_features
-    from mucaslam.select.selector import Selector
-
-    sel = Selector.load(path, backend="onnx")
-    meta = sel.meta
-    cfg = meta.input
-    if isinstance(cfg, FeatureConfig):
-        features = cfg
-
-        def prepare(img: Image) -> NDArray[Any]:
-            return frame_features(img, features)
-
-        def run_batch(batch: NDArray[Any]) -> NDArray[np.float64]:
-            return np.asarray(sel.backend.run(batch), dtype=np.float64)
-    else:
-        pre = cfg
-
-        def prepare(img: Image) -> NDArray[Any]:
-            return resize_frame(img, pre)
-
-        def run_batch(batch: NDArray[Any]) -> NDArray[np.float64]:
-            return np.asarray(sel.backend.run(normalise(batch, pre)), dtype=np.float64)
-
-    return NetworkScorer(meta.preset, meta.input_note, meta.threshold, meta.score_threshold, prepare, run_batch)
+def selector_scorer(selector: Selector) -> NetworkScorer:
+    """Any model the Selector opens (features-mlp on numpy, an exported ``.onnx``, an image network on
+    PyTorch): frames are prepared in the decoding threads and scored in batches, as ``select`` scores them."""
+    meta = selector.meta
+    return NetworkScorer(meta.preset, meta.input_note, meta.threshold, meta.score_threshold, selector.prepare,
+                         lambda batch: np.asarray(selector.score_prepared(batch), dtype=np.float64))
 
 
 def score_frames(
@@ -230,8 +178,6 @@ def run(config: EvaluateConfig) -> Path:
     if config.fine_border < 0 or config.cheap_width < 8 or config.fine_width < 8:
         raise EvaluateError(f"--fine-border {config.fine_border} must be >= 0 and --cheap-width {config.cheap_width} / "
                             f"--fine-width {config.fine_width} >= 8 pixels")
-    from mucaslam.select.selector import DEFAULT_MODEL
-
     model_path = Path(config.model)
     shipped = str(config.model) == "default" and not model_path.exists()
     if shipped:
@@ -259,16 +205,9 @@ def run(config: EvaluateConfig) -> Path:
     if result_path.exists() and not config.overwrite and json.loads(result_path.read_text()).get("key") == key:
         log.info("evaluation already done in %s: skipping", out)
         return out
-    from mucaslam.nets.sidecar import is_feature_model
-
-    if weights.suffix == ".onnx":
-        scorer = onnx_scorer(weights)
-    elif weights.suffix == ".safetensors" and weights.with_suffix(".json").exists() and is_feature_model(
-            read_sidecar(weights)):
-        scorer = feature_net_scorer(weights)
-    else:
-        device = resolve_device(config.device)
-        scorer = image_net_scorer(load_model(weights if weights.exists() else model_path, device).to(device), device)
+    selector = Selector.load(weights if weights.exists() else model_path,
+                             config=SelectorConfig(device=str(resolve_device(config.device))))
+    scorer = selector_scorer(selector)
     threshold = float(training.get("threshold", scorer.threshold))
     every_frame = read_labels(labels_path).only(sequences)
     table = every_frame

@@ -20,7 +20,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,8 +29,8 @@ from mucaslam.core.config import opt
 from mucaslam.core.errors import MucaslamError, SelectorError
 from mucaslam.core.threads import available_cores
 from mucaslam.core.types import Choice, FrameRef, FrameSet, Image, Score
-from mucaslam.nets.measurements import FeatureConfig, batch_features
-from mucaslam.nets.preprocess import preprocess
+from mucaslam.nets.measurements import FeatureConfig, batch_features, frame_features
+from mucaslam.nets.preprocess import normalise, preprocess, resize_frame
 from mucaslam.nets.sidecar import ModelMeta, read_sidecar, sidecar_path
 from mucaslam.select.policy import Policy, PolicyConfig, make_policy
 
@@ -184,14 +184,31 @@ class Selector:
             return np.zeros(0, dtype=np.float32)
         cfg = self.meta.input
         batch = batch_features(images, cfg) if isinstance(cfg, FeatureConfig) else preprocess(images, cfg)
+        return self._run(batch, len(images))
+
+    def prepare(self, image: Image) -> NDArray[Any]:
+        """One frame -> what the model reads: its measurements (features-mlp) or the resized uint8 frame.
+
+        With :meth:`score_prepared` this splits :meth:`score_images` so that callers can prepare frames in
+        worker threads (``mucaslam evaluate`` does) and score them in large batches.
+        """
+        cfg = self.meta.input
+        return frame_features(image, cfg) if isinstance(cfg, FeatureConfig) else resize_frame(image, cfg)
+
+    def score_prepared(self, batch: NDArray[Any]) -> FloatArray:
+        """``(B, ...)`` stacked :meth:`prepare` outputs -> ``(B,)`` scores."""
+        cfg = self.meta.input
+        return self._run(batch if isinstance(cfg, FeatureConfig) else normalise(batch, cfg), len(batch))
+
+    def _run(self, batch: FloatArray, n: int) -> FloatArray:
         try:
             out = np.asarray(self.backend.run(batch), dtype=np.float32).reshape(-1)
         except MucaslamError:
             raise
         except Exception as err:  # backends raise their own runtime errors; name the model
             raise SelectorError(f"{self.name}: scoring a batch {batch.shape} failed: {err}") from err
-        if out.shape[0] != len(images):
-            raise SelectorError(f"{self.name}: model returned {out.shape[0]} scores for {len(images)} images")
+        if out.shape[0] != n:
+            raise SelectorError(f"{self.name}: model returned {out.shape[0]} scores for {n} images")
         return out
 
     def _images(self, frames: Frames) -> tuple[tuple[str, ...], dict[str, Image]]:
