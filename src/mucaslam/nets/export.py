@@ -169,10 +169,9 @@ def run(config: ExportConfig) -> Path:
 
 
 def _is_features(source: Path) -> bool:
-    from mucaslam.nets.sidecar import is_feature_model
+    from mucaslam.nets.sidecar import is_feature_model, read_sidecar
 
-    side = source.with_suffix(".json")
-    return side.exists() and is_feature_model(json.loads(side.read_text()))
+    return source.with_suffix(".json").exists() and is_feature_model(read_sidecar(source))
 
 
 def _run_features(config: ExportConfig, source: Path, sha: str) -> Path:

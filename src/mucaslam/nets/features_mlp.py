@@ -142,7 +142,7 @@ def load(path: Path) -> tuple[FeatureModel, FeatureConfig]:
         raise ModelError(f"{path}: a features-mlp model is a .safetensors file with its .json sidecar")
     meta = read_sidecar(path)
     if not is_feature_model(meta):
-        raise ModelError(f"{path} is a {meta.get('preset')!r} model, not {PRESET}")
+        raise ModelError(f"{path} is a {meta.get('preset')!r} model with image input, not {PRESET}")
     features = features_from_jsonable(meta["input"])
     arch = meta.get("architecture", {})
     prior = arch.get("prior")

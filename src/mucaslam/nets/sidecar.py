@@ -68,8 +68,10 @@ def save_weights(state: Mapping[str, Any], path: Path, sidecar_data: Mapping[str
 
 
 def is_feature_model(sidecar_data: Mapping[str, Any]) -> bool:
-    """Whether a sidecar describes a features-mlp model (measurements in, not pixels)."""
-    return sidecar_data.get("preset") == FEATURES_PRESET
+    """Whether a sidecar describes a features-mlp model: its input is measurements, not pixels (the one
+    check every reader uses; :class:`ModelMeta` decides the same way)."""
+    data = sidecar_data.get("input")
+    return isinstance(data, Mapping) and is_features_input(data)
 
 
 def read_sidecar(path: Path) -> dict[str, Any]:
@@ -133,7 +135,7 @@ class ModelMeta:
             default_cut = 0.5 if head == "classify" else math.log1p(threshold)
             return cls(
                 preset=str(data["preset"]),
-                input=(features_from_jsonable(data["input"]) if is_features_input(data["input"])
+                input=(features_from_jsonable(data["input"]) if is_feature_model(data)
                        else input_from_jsonable(data["input"])),
                 head=head,
                 threshold=threshold,
