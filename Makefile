@@ -26,7 +26,7 @@ demo: install
 	$(BIN)/mucaslam demo --out $(DEMO_OUT)
 
 lint: install
-	$(BIN)/ruff check src tests
+	$(BIN)/ruff check src tests experiments
 
 typecheck: install
 	$(BIN)/mypy src
