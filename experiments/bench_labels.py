@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from mucaslam.core.threads import cpu_model
+from mucaslam.labels import Extractor, LabelConfig, Matcher
 from mucaslam.labels.chunks import ChunkJob, map_local, open_source, plan_chunks
-from mucaslam.labels.orb import Extractor, LabelConfig, Matcher
 
 DEFAULT_DATA = Path(__file__).resolve().parents[1] / "data" / "demo"
 
@@ -56,7 +56,7 @@ def measure(dataset: Path, config: LabelConfig, frames_per_stream: int) -> dict[
 
 def spread(dataset: Path, n_frames: int = 30, cell_px: int = 40) -> dict[str, dict[str, float]]:
     """Per extractor: mean keypoints and the share of ``cell_px`` grid cells holding at least one."""
-    from mucaslam.labels.orb import extract
+    from mucaslam.labels import extract
 
     ds = open_source(str(dataset), None)
     refs = []

@@ -145,7 +145,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         rows.append(time_method("6xSLAM", lambda i: w6.feed(cams, frames[i + 1], stamps[i + 1], i), n))
         w6.close()
 
-        from mucaslam.labels.orb import LabelConfig, count_pair, extract
+        from mucaslam.labels import LabelConfig, count_pair, extract
 
         label_config = LabelConfig(workers=1, progress=False)
         prev = [extract(frames[0][c], label_config) for c in cams]

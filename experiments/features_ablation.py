@@ -31,7 +31,7 @@ from mucaslam.heldout import rank_stats
 
 from mucaslam.core.config import build, to_jsonable
 from mucaslam.evaluation.metrics import spearman
-from mucaslam.labels.orb import LabelConfig, count_good
+from mucaslam.labels import LabelConfig, count_good
 from mucaslam.nets.measurements import FeatureConfig, feature_names, features_from_jsonable, frame_features
 from mucaslam.synth.photos import PHOTOS_UNSEEN, photo_pairs
 from mucaslam.train.dataset import FrameTable, read_labels, split_by_sequence

@@ -116,7 +116,7 @@ def rank_stats(scores: NDArray[np.float64], n_good: NDArray[np.float64]) -> Rank
 def evaluate_groups(groups: list[list[Pair]], scorers: dict[str, Scorer]) -> dict[str, Any]:
     from tqdm import tqdm
 
-    from mucaslam.labels.orb import LabelConfig, count_good
+    from mucaslam.labels import LabelConfig, count_good
 
     cfg = LabelConfig(workers=1, progress=False)
     n_good = np.asarray([[count_good(a, b, cfg)[2] for a, b in g] for g in tqdm(groups, desc="label", unit="set")],

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from mucaslam.core.rig import default_rig
-from mucaslam.labels.orb import Extractor, LabelConfig, count_good
+from mucaslam.labels import Extractor, LabelConfig, count_good
 from mucaslam.synth.presets import Preset, SynthConfig, resolve
 from mucaslam.synth.runner import Job, Task, frame_path, render_task
 from mucaslam.synth.scene import build_scene, rig_rate

@@ -21,14 +21,14 @@ import matplotlib.pyplot as plt
 import numpy as np
 from tqdm import tqdm
 
-from mucaslam.labels.orb import count_good
+from mucaslam.labels import count_good
 from mucaslam.sources.folder import open_folder
 
 
 def counts(root: Path, step: int) -> dict[tuple[str, str, int], int]:
     labels = root / "labels.parquet"
     if labels.exists():
-        from mucaslam.labels.orb import read_labels
+        from mucaslam.labels import read_labels
 
         df = read_labels(labels, labelled_only=True)
         return {(r.sequence, r.camera, int(r.frame)): int(r.n_good) for r in df.itertuples() if r.frame % step == 0}

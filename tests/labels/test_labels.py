@@ -19,8 +19,7 @@ import pytest
 from mucaslam.cli.main import main
 from mucaslam.core.errors import ConfigError, LabelError
 from mucaslam.core.types import Camera, Rig
-from mucaslam.labels import chunks as labels_run
-from mucaslam.labels.orb import (
+from mucaslam.labels import (
     NO_LABEL,
     SCHEMA,
     Extractor,
@@ -34,6 +33,7 @@ from mucaslam.labels.orb import (
     read_labels,
     read_labels_table,
 )
+from mucaslam.labels import chunks as labels_run
 from mucaslam.labels.orbslam_extractor import OrbSlamExtractor, distribute_quadtree, features_per_level
 from mucaslam.labels.runner import run
 from mucaslam.labels.table import CONFIG_KEY

@@ -30,8 +30,8 @@ def test_degrade_keeps_shape_and_zero_strength_is_identity() -> None:
 
 def test_run_writes_relabelled_copies(tmp_path: Path) -> None:
     from mucaslam.core.rig import default_rig
+    from mucaslam.labels import LabelConfig, read_labels
     from mucaslam.labels import run as label
-    from mucaslam.labels.orb import LabelConfig, read_labels
     from mucaslam.sources.folder import FolderWriter
 
     src = tmp_path / "src"

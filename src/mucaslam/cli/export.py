@@ -6,7 +6,6 @@ import argparse
 from pathlib import Path
 
 from mucaslam.core.config import add_arguments, from_namespace
-from mucaslam.core.errors import ExportError, MucaslamError
 from mucaslam.nets.export import ExportConfig, run
 
 
@@ -17,12 +16,6 @@ def add_cli(parser: argparse.ArgumentParser) -> None:
 
 
 def cli(args: argparse.Namespace) -> int:
-    config = from_namespace(ExportConfig, args, checkpoint=args.checkpoint, output=args.output)
-    try:
-        out = run(config)
-    except MucaslamError:
-        raise
-    except OSError as err:
-        raise ExportError(f"cannot export {config.checkpoint} to {config.output}: {err}") from err
-    print(out)
+    # An OSError (unwritable output, full disk) names its path; cli.main prints it as one line.
+    print(run(from_namespace(ExportConfig, args, checkpoint=args.checkpoint, output=args.output)))
     return 0

@@ -2,28 +2,28 @@
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from mucaslam.core.lazy import lazy_names
 
 if TYPE_CHECKING:
     from mucaslam.evaluation.bench import BenchConfig
     from mucaslam.evaluation.evaluate import EvaluateConfig
     from mucaslam.evaluation.metrics import binary_metrics, roc_auc, spearman
 
-# name -> module: the heavy modules (torch, ...) load on first use, not at import.
-_WHERE = {
-    "BenchConfig": "mucaslam.evaluation.bench",
-    "EvaluateConfig": "mucaslam.evaluation.evaluate",
-    "binary_metrics": "mucaslam.evaluation.metrics",
-    "roc_auc": "mucaslam.evaluation.metrics",
-    "spearman": "mucaslam.evaluation.metrics",
-}
-
-
-def __getattr__(name: str) -> Any:
-    if name in _WHERE:
-        return getattr(importlib.import_module(_WHERE[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+# The heavy modules (torch, ...) load on first use of one of their names, not at import.
+__getattr__ = lazy_names(
+    __name__,
+    {
+        "mucaslam.evaluation.bench": ("BenchConfig",),
+        "mucaslam.evaluation.evaluate": ("EvaluateConfig",),
+        "mucaslam.evaluation.metrics": (
+            "binary_metrics",
+            "roc_auc",
+            "spearman",
+        ),
+    },
+)
 
 
 __all__ = ["BenchConfig", "EvaluateConfig", "binary_metrics", "roc_auc", "spearman"]

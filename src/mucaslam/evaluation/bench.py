@@ -130,7 +130,7 @@ class OrbIteration:
     """
 
     def __init__(self, prev: Sequence[Image]) -> None:
-        from mucaslam.labels.orb import LabelConfig, count_pair, extract
+        from mucaslam.labels import LabelConfig, count_pair, extract
 
         self.config = LabelConfig(workers=1, progress=False)
         self._extract = extract

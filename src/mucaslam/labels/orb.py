@@ -35,7 +35,7 @@ from mucaslam.core.config import build, opt, to_jsonable
 from mucaslam.core.errors import ConfigError
 from mucaslam.core.threads import available_cores
 from mucaslam.core.types import Image
-from mucaslam.labels.table import NO_LABEL, SCHEMA, label_rows, read_config_json, read_labels, read_labels_table
+from mucaslam.labels.table import read_config_json
 from mucaslam.sources.images import to_gray
 
 if TYPE_CHECKING:
@@ -236,8 +236,6 @@ def labels_config(path: Path) -> LabelConfig:
 
 
 __all__ = [
-    "NO_LABEL",
-    "SCHEMA",
     "Extractor",
     "Features",
     "LabelConfig",
@@ -245,8 +243,5 @@ __all__ = [
     "count_good",
     "count_pair",
     "extract",
-    "label_rows",
     "labels_config",
-    "read_labels",
-    "read_labels_table",
 ]

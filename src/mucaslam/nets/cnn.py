@@ -186,27 +186,28 @@ def _load_backbone(net: nn.Module, state: Mapping[str, torch.Tensor], cfg: Model
         ) from err
 
 
-def _resnet18(cfg: ModelConfig, init: bool) -> tuple[nn.Module, int]:
+def _torchvision(cfg: ModelConfig, init: bool, name: str, head: str, weights_file: str) -> Any:
+    """A torchvision backbone without weights and without its ``head`` layer, then the pretrained state
+    (of the headless backbone) from a local file when asked."""
     import torchvision
 
-    net = torchvision.models.resnet18(weights=None)
-    net.fc = nn.Identity()
-    state = _pretrained_state(cfg, "resnet18-f37072fd.pth") if init else None
+    net = getattr(torchvision.models, name)(weights=None)
+    setattr(net, head, nn.Identity())
+    state = _pretrained_state(cfg, weights_file) if init else None
     if state is not None:
         _load_backbone(net, state, cfg)
+    return net
+
+
+def _resnet18(cfg: ModelConfig, init: bool) -> tuple[nn.Module, int]:
+    net = _torchvision(cfg, init, "resnet18", "fc", "resnet18-f37072fd.pth")
     if cfg.color is ColorMode.GREY:
         net.conv1 = _grey_conv(net.conv1)
     return net, 512
 
 
 def _mobilenet_v3_small(cfg: ModelConfig, init: bool) -> tuple[nn.Module, int]:
-    import torchvision
-
-    net = torchvision.models.mobilenet_v3_small(weights=None)
-    net.classifier = nn.Identity()
-    state = _pretrained_state(cfg, "mobilenet_v3_small-047dcff4.pth") if init else None
-    if state is not None:
-        _load_backbone(net, state, cfg)
+    net = _torchvision(cfg, init, "mobilenet_v3_small", "classifier", "mobilenet_v3_small-047dcff4.pth")
     if cfg.color is ColorMode.GREY:
         first = net.features[0][0]
         if not isinstance(first, nn.Conv2d):

@@ -15,7 +15,7 @@ from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import SlamError
 from mucaslam.core.sequence import Dataset
 from mucaslam.core.types import FrameRef, Image
-from mucaslam.labels.orb import LabelConfig, extract
+from mucaslam.labels import LabelConfig, extract
 from mucaslam.slam.vocab import Descriptors, build_vocabulary
 
 log = logging.getLogger(__name__)

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from mucaslam.core.lazy import lazy_names
 
 if TYPE_CHECKING:
     from mucaslam.train.cnn import TrainConfig
@@ -11,22 +12,23 @@ if TYPE_CHECKING:
     from mucaslam.train.degrade import DegradeConfig, degrade
     from mucaslam.train.features import FeatureTrainConfig
 
-# name -> module: the heavy modules (torch, ...) load on first use, not at import.
-_WHERE = {
-    "TrainConfig": "mucaslam.train.cnn",
-    "FrameTable": "mucaslam.train.dataset",
-    "read_labels": "mucaslam.train.dataset",
-    "split_by_sequence": "mucaslam.train.dataset",
-    "DegradeConfig": "mucaslam.train.degrade",
-    "degrade": "mucaslam.train.degrade",
-    "FeatureTrainConfig": "mucaslam.train.features",
-}
-
-
-def __getattr__(name: str) -> Any:
-    if name in _WHERE:
-        return getattr(importlib.import_module(_WHERE[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+# The heavy modules (torch, ...) load on first use of one of their names, not at import.
+__getattr__ = lazy_names(
+    __name__,
+    {
+        "mucaslam.train.cnn": ("TrainConfig",),
+        "mucaslam.train.dataset": (
+            "FrameTable",
+            "read_labels",
+            "split_by_sequence",
+        ),
+        "mucaslam.train.degrade": (
+            "DegradeConfig",
+            "degrade",
+        ),
+        "mucaslam.train.features": ("FeatureTrainConfig",),
+    },
+)
 
 
 __all__ = [

@@ -137,7 +137,7 @@ def write_photo_pairs(config: DegradeConfig, root: Path, cameras: tuple[str, ...
     """
     from tqdm import tqdm
 
-    from mucaslam.labels.orb import NO_LABEL, LabelConfig, count_good
+    from mucaslam.labels import NO_LABEL, LabelConfig, count_good
     from mucaslam.labels.table import rows_table
     from mucaslam.sources.images import write_png
 

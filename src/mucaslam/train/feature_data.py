@@ -79,7 +79,7 @@ def photo_sets(n_sets: int, seed: int, strength: float, fcfg: FeatureConfig, cac
     """
     from tqdm import tqdm
 
-    from mucaslam.labels.orb import LabelConfig, count_good
+    from mucaslam.labels import LabelConfig, count_good
     from mucaslam.synth.photos import PHOTOS_SEEN
     from mucaslam.train.degrade import PhotoPairJob, photo_pair_jobs
 
