@@ -233,15 +233,3 @@ def count_good(img0: Image, img1: Image, config: LabelConfig | None = None) -> t
 def labels_config(path: Path) -> LabelConfig:
     """The :class:`LabelConfig` a labels file was made with."""
     return build(LabelConfig, read_config_json(path))
-
-
-__all__ = [
-    "Extractor",
-    "Features",
-    "LabelConfig",
-    "Matcher",
-    "count_good",
-    "count_pair",
-    "extract",
-    "labels_config",
-]
