@@ -26,7 +26,7 @@ import numpy as np
 
 from mucaslam.evaluation import bench
 from mucaslam.nets.measurements import FeatureConfig, batch_features
-from mucaslam.select.backend_onnx import OnnxBackend
+from mucaslam.nets.onnx_runtime import OnnxBackend
 from mucaslam.select.selector import DEFAULT_MODEL, Selector, read_meta
 
 REPO = Path(__file__).resolve().parents[1]

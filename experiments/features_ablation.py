@@ -30,7 +30,7 @@ import torch
 from mucaslam.heldout import rank_stats
 
 from mucaslam.core.config import build, to_jsonable
-from mucaslam.evaluation.metrics import spearman
+from mucaslam.core.metrics import spearman
 from mucaslam.labels import LabelConfig, count_good
 from mucaslam.nets.measurements import FeatureConfig, feature_names, features_from_jsonable, frame_features
 from mucaslam.synth.photos import PHOTOS_UNSEEN, photo_pairs

@@ -91,7 +91,7 @@ class RankStats:
 
 def rank_stats(scores: NDArray[np.float64], n_good: NDArray[np.float64]) -> RankStats:
     """``scores`` and ``n_good`` are ``(G, 6)``: groups x cameras."""
-    from mucaslam.evaluation.metrics import spearman
+    from mucaslam.core.metrics import spearman
 
     correct = total = 0
     for s, n in zip(scores, n_good, strict=True):

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from learning_toy import make_toy_dataset
+from mucaslam.core.metrics import binary_metrics
 from mucaslam.evaluation.evaluate import EvaluateConfig, run, table_one
-from mucaslam.evaluation.metrics import binary_metrics
 from mucaslam.nets.cheap_scores import fast_count, gradient_energy
 from mucaslam.train.cnn import TrainConfig
 from mucaslam.train.cnn import run as train

@@ -2,7 +2,7 @@ import math
 
 import numpy as np
 
-from mucaslam.evaluation.metrics import (
+from mucaslam.core.metrics import (
     binary_metrics,
     confusion_matrix,
     f1_score,

@@ -2,7 +2,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mucaslam.evaluation.metrics import f1_score
+from mucaslam.core.metrics import f1_score
 from mucaslam.evaluation.references import best_f1, orb_keypoints, previous_frame, reference_scores
 from mucaslam.train.dataset import FrameTable
 

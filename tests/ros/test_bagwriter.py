@@ -12,7 +12,7 @@ import pytest
 
 from mucaslam.core.errors import RosError
 from mucaslam.core.rig import default_rig
-from mucaslam.ros.bagwriter import BagFormat, BagSink, write_camera_bag, write_selection_bag, write_selection_bags
+from mucaslam.sources.bagwriter import BagFormat, BagSink, write_camera_bag, write_selection_bag, write_selection_bags
 from mucaslam.sources.folder import FolderWriter, open_folder
 
 T0 = 1_700_000_000_000_000_000

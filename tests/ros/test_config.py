@@ -7,8 +7,9 @@ import importlib.util
 import pytest
 
 from mucaslam.core.errors import MissingExtraError, RosError, SelectorError
-from mucaslam.ros.config import camera_names, info_topic_for, output_topic, parameter_names, resolve
+from mucaslam.ros.config import camera_names, info_topic_for, parameter_names, resolve
 from mucaslam.select.policy import PolicyKind
+from mucaslam.sources.bagtopics import output_topic
 
 
 def test_command_line_beats_parameter_server_beats_default():

@@ -155,7 +155,7 @@ def test_live_choices_equal_offline_selection(work, dataset, model, master, offl
 
 
 def test_rosbag_play_topk_compressed_and_silent_camera(work, dataset, master):
-    from mucaslam.ros.bagwriter import write_camera_bag
+    from mucaslam.sources.bagwriter import write_camera_bag
     from mucaslam.sources.folder import open_folder
 
     ds = open_folder(dataset)
@@ -256,7 +256,7 @@ def test_rosbag_play_topk_compressed_and_silent_camera(work, dataset, master):
 def test_selected_stream_bags(work, dataset, offline):
     from rosbags.highlevel import AnyReader
 
-    from mucaslam.ros.bagwriter import write_selection_bag
+    from mucaslam.sources.bagwriter import write_selection_bag
     from mucaslam.sources.folder import open_folder
 
     ds = open_folder(dataset)

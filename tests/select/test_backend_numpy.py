@@ -6,7 +6,8 @@ import torch
 
 from mucaslam.core.errors import SelectorError
 from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureNet
-from mucaslam.select.backend_numpy import NumpyMlpBackend, fused_state, split_members
+from mucaslam.nets.fused_mlp import fused_state, split_members
+from mucaslam.select.backend_numpy import NumpyMlpBackend
 from mucaslam.select.selector import DEFAULT_MODEL, Selector
 
 

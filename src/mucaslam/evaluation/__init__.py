@@ -7,9 +7,9 @@ from typing import TYPE_CHECKING
 from mucaslam.core.lazy import lazy_names
 
 if TYPE_CHECKING:
+    from mucaslam.core.metrics import binary_metrics, roc_auc, spearman
     from mucaslam.evaluation.bench import BenchConfig
     from mucaslam.evaluation.evaluate import EvaluateConfig
-    from mucaslam.evaluation.metrics import binary_metrics, roc_auc, spearman
 
 # The heavy modules (torch, ...) load on first use of one of their names, not at import.
 __getattr__ = lazy_names(
@@ -17,7 +17,7 @@ __getattr__ = lazy_names(
     {
         "mucaslam.evaluation.bench": ("BenchConfig",),
         "mucaslam.evaluation.evaluate": ("EvaluateConfig",),
-        "mucaslam.evaluation.metrics": (
+        "mucaslam.core.metrics": (
             "binary_metrics",
             "roc_auc",
             "spearman",

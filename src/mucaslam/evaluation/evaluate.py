@@ -25,10 +25,10 @@ from numpy.typing import NDArray
 
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import EvaluateError
+from mucaslam.core.metrics import binary_metrics, roc_auc, spearman
 from mucaslam.core.sequence import Dataset
 from mucaslam.core.threads import opencv_threads
 from mucaslam.core.types import Image
-from mucaslam.evaluation.metrics import binary_metrics, roc_auc, spearman
 from mucaslam.evaluation.references import best_f1, reference_scores
 from mucaslam.nets.cheap_scores import fast_count, gradient_energy
 from mucaslam.select.policy import SwitchStats, switch_stats, switch_to_best

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from mucaslam.evaluation.metrics import ranked_counts
+from mucaslam.core.metrics import ranked_counts
 from mucaslam.train.dataset import FrameTable
 
 log = logging.getLogger(__name__)

@@ -45,7 +45,7 @@ def plot_switch(
 
 
 def plot_roc(path: Path, labels: NDArray[np.bool_], scores: Mapping[str, NDArray[np.float64]]) -> Path:
-    from mucaslam.evaluation.metrics import roc_auc, roc_curve
+    from mucaslam.core.metrics import roc_auc, roc_curve
 
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(4.5, 4.5), dpi=90)

@@ -66,7 +66,7 @@ def parity_check(
     (or over ``inputs``, real ``(N, *shape)`` network inputs, when given)."""
     import torch
 
-    from mucaslam.select.backend_onnx import OnnxBackend
+    from mucaslam.nets.onnx_runtime import OnnxBackend
 
     session = OnnxBackend(onnx_path, threads=1, device="cpu")
     rng = np.random.default_rng(seed)

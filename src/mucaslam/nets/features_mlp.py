@@ -97,9 +97,9 @@ def fuse(ensemble: FeatureEnsemble) -> FeatureNet | None:
     block-diagonal layers and an output layer that averages them (ONNX Runtime then runs 3 matrix products,
     not 3 K: its per-operator cost is most of a tiny MLP's time). None when the members were standardised
     differently (fitted on different data), which one shared input layer cannot express. The arithmetic is
-    :func:`mucaslam.select.backend_numpy.fused_state`, which the numpy backend runs too.
+    :func:`mucaslam.nets.fused_mlp.fused_state`, which the numpy backend runs too.
     """
-    from mucaslam.select.backend_numpy import fused_state
+    from mucaslam.nets.fused_mlp import fused_state
 
     states = [{k: v.detach().cpu().numpy() for k, v in m.state_dict().items()} for m in ensemble.members]
     fused_arrays = fused_state(states)

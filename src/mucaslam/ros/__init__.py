@@ -1,11 +1,41 @@
-"""ROS integration: the live camera-selection node and bag writers.
+"""ROS integration: the live camera-selection node.
 
 * :mod:`mucaslam.ros.core` — ROS-free live synchronisation, drop-oldest queueing, camera timeouts,
   selection and statistics (shared by the ROS 1 node and the ROS 2 node, testable without ROS).
 * :mod:`mucaslam.ros.node` — the ROS 1 node (``mucaslam ros1``, ``rosrun``/``roslaunch``), needs Debian's
   ``python3-rospy`` linked into the venv (``scripts/link-ros.sh``).
-* :mod:`mucaslam.ros.bagwriter` — the selected stream to ROS 1 and ROS 2 bags with ``rosbags``.
 * :mod:`mucaslam.ros.node_ros2` — an rclpy node behind an import guard (not tested live here).
 
 Nothing here imports ROS at import time.
 """
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from mucaslam.core.lazy import lazy_names
+
+if TYPE_CHECKING:
+    from mucaslam.ros.config import NodeConfig, resolve
+    from mucaslam.ros.core import LiveSyncConfig, LiveSynchronizer
+    from mucaslam.ros.node import run_node
+    from mucaslam.ros.stats import NodeStats
+
+# The modules load on first use of one of their names: importing the package imports no extra.
+__getattr__ = lazy_names(
+    __name__,
+    {
+        "mucaslam.ros.config": (
+            "NodeConfig",
+            "resolve",
+        ),
+        "mucaslam.ros.core": (
+            "LiveSyncConfig",
+            "LiveSynchronizer",
+        ),
+        "mucaslam.ros.node": ("run_node",),
+        "mucaslam.ros.stats": ("NodeStats",),
+    },
+)
+
+__all__ = ["LiveSyncConfig", "LiveSynchronizer", "NodeConfig", "NodeStats", "resolve", "run_node"]

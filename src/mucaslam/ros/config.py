@@ -81,11 +81,6 @@ def camera_names(topics: tuple[str, ...]) -> tuple[str, ...]:
     return tuple(f"cam{i}" for i in range(len(topics)))
 
 
-def output_topic(base: str, rank: int) -> str:
-    """Output topic of the ``rank``-th chosen camera (0-based): rank 0 keeps the name ORB-SLAM is remapped to."""
-    return base if rank == 0 else f"{base}_{rank + 1}"
-
-
 def _as_list(value: Any) -> Any:
     if isinstance(value, str):
         return tuple(v.strip() for v in value.split(",") if v.strip())

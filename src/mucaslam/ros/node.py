@@ -33,7 +33,6 @@ from mucaslam.core.types import Image
 from mucaslam.ros.config import (
     ResolvedConfig,
     is_compressed,
-    output_topic,
     parameter_names,
     resolve,
 )
@@ -47,6 +46,7 @@ from mucaslam.ros.core import (
     select_set,
 )
 from mucaslam.ros.stats import NodeStats
+from mucaslam.sources.bagtopics import output_topic
 
 log = logging.getLogger(__name__)
 

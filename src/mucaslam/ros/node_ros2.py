@@ -23,9 +23,10 @@ from typing import Any
 from mucaslam.core.errors import MucaslamError
 from mucaslam.core.extras import require
 from mucaslam.core.types import Image
-from mucaslam.ros.config import CONFIG_CLASSES, ResolvedConfig, is_compressed, output_topic, resolve
+from mucaslam.ros.config import CONFIG_CLASSES, ResolvedConfig, is_compressed, resolve
 from mucaslam.ros.core import DropOldestQueue, LiveSynchronizer, Received, SyncedSet, select_set
 from mucaslam.ros.stats import NodeStats
+from mucaslam.sources.bagtopics import output_topic
 
 
 def _rclpy() -> Any:

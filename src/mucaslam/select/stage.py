@@ -103,7 +103,7 @@ def _done(config: SelectConfig, meta: dict[str, Any]) -> bool:
 
 def _write_bags(config: SelectConfig, dataset: Dataset) -> None:
     if config.bag_out is not None:
-        from mucaslam.ros.bagwriter import write_selection_bags
+        from mucaslam.sources.bagwriter import write_selection_bags
 
         for path in write_selection_bags(dataset, config.output, config.bag_out, config.bag_format):
             print(path)

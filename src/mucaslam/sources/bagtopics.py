@@ -162,3 +162,6 @@ def camera_from_info(name: str, info: Any, topic: str, rate: float | None) -> Ca
         return None
 
 
+def output_topic(base: str, rank: int) -> str:
+    """Output topic of the ``rank``-th chosen camera (0-based): rank 0 keeps the name ORB-SLAM is remapped to."""
+    return base if rank == 0 else f"{base}_{rank + 1}"

@@ -28,7 +28,7 @@ from torch import nn
 
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import TrainError
-from mucaslam.evaluation.metrics import binary_metrics, spearman
+from mucaslam.core.metrics import binary_metrics, spearman
 from mucaslam.nets.checkpoint import load_checkpoint, save_checkpoint, save_safetensors
 from mucaslam.nets.cnn import FrameQualityNet, Head, ModelConfig, model_config, score_threshold, scores
 from mucaslam.nets.preprocess import ColorMode

@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from mucaslam.core.atomic import atomic_path, write_text_atomic
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import TrainError
-from mucaslam.evaluation.metrics import binary_metrics, spearman
+from mucaslam.core.metrics import binary_metrics, spearman
 from mucaslam.nets.export import parity_check
 from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureModel, FeatureNet, export_onnx, save
 from mucaslam.nets.measurements import FeatureConfig, Level, feature_names

@@ -31,7 +31,7 @@ import numpy as np
 from mucaslam.core.errors import RosError
 from mucaslam.core.sequence import Dataset
 from mucaslam.core.types import Camera, Image
-from mucaslam.ros.config import output_topic
+from mucaslam.sources.bagtopics import output_topic
 
 log = logging.getLogger(__name__)
 
