@@ -1,6 +1,6 @@
 """Labelling throughput (frames/s) for 1 and 2 workers, both extractors, measured side by side in one run.
 
-    .venv/bin/python benchmarks/bench_labels.py [DATASET] [--frames 120] [--json out.json]
+    .venv/bin/python experiments/bench_labels.py [DATASET] [--frames 120] [--json out.json]
 
 Uses the same code path as ``mucaslam label`` (chunk plan -> worker pool -> per-chunk counting); only
 the Parquet writing (milliseconds) is left out. Wall time includes starting the worker processes.
@@ -14,12 +14,13 @@ import argparse
 import json
 import os
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from mucaslam.core.threads import cpu_model
-from mucaslam.labels import Extractor, LabelConfig, Matcher
+from mucaslam.labels import Extractor, LabelConfig, Matcher, extract
 from mucaslam.labels.chunks import ChunkJob, map_local, open_source, plan_chunks
 
 DEFAULT_DATA = Path(__file__).resolve().parents[1] / "data" / "demo"
@@ -54,10 +55,10 @@ def measure(dataset: Path, config: LabelConfig, frames_per_stream: int) -> dict[
     }
 
 
-def spread(dataset: Path, n_frames: int = 30, cell_px: int = 40) -> dict[str, dict[str, float]]:
+def spread(
+    dataset: Path, extractors: Sequence[str], n_frames: int = 30, cell_px: int = 40
+) -> dict[str, dict[str, float]]:
     """Per extractor: mean keypoints and the share of ``cell_px`` grid cells holding at least one."""
-    from mucaslam.labels import extract
-
     ds = open_source(str(dataset), None)
     refs = []
     for seq in ds.sequences.values():
@@ -65,7 +66,7 @@ def spread(dataset: Path, n_frames: int = 30, cell_px: int = 40) -> dict[str, di
             refs += list(seq.frames(cam))[:: max(1, seq.frame_count(cam) // 3)][:3]
     refs = refs[:n_frames]
     out: dict[str, dict[str, float]] = {}
-    for name in ("opencv", "orbslam"):
+    for name in extractors:
         cfg = LabelConfig(extractor=Extractor(name))
         counts, coverage = [], []
         for ref in refs:
@@ -82,15 +83,16 @@ def spread(dataset: Path, n_frames: int = 30, cell_px: int = 40) -> dict[str, di
     return out
 
 
-def main() -> None:
+def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("dataset", type=Path, nargs="?", default=DEFAULT_DATA)
     parser.add_argument("--frames", type=int, default=120, help="frames per camera stream (default 120)")
     parser.add_argument("--extractors", nargs="*", default=["opencv", "orbslam"])
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--spread-frames", type=int, default=30, help="frames of the keypoint-spread check")
     parser.add_argument("--compare-matchers", action="store_true",
                         help="also count with ratio 0.7 / 0.9 and cross-check (2 workers, opencv extractor)")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     load_before = os.getloadavg()
     rows = []
     for name in args.extractors:
@@ -120,7 +122,7 @@ def main() -> None:
             rows.append({"variant": label, **res})
             print(f"{label:12s}: mean matches {res['mean_matches']:6.1f}, good {res['mean_good']:6.1f} "
                   f"(median {res['median_good']:.0f})", flush=True)
-    spread_report = spread(args.dataset)
+    spread_report = spread(args.dataset, args.extractors, args.spread_frames)
     load_after = os.getloadavg()
     print(f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f} on {os.cpu_count()} cores")
     if args.json:
@@ -130,7 +132,8 @@ def main() -> None:
             "dataset": str(args.dataset), "frames_per_stream": args.frames, "results": rows, "spread": spread_report,
         }
         args.json.write_text(json.dumps(report, indent=2))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

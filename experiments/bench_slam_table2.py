@@ -1,6 +1,6 @@
 """The paper's Table II on this machine: time per iteration of SLAM with and without camera selection.
 
-    .venv/bin/python benchmarks/bench_slam_table2.py data/demo --sequence seq2 --frames 80 \
+    .venv/bin/python experiments/bench_slam_table2.py data/demo --sequence seq2 --frames 80 \
         --vocab data/demo/voc.txt [--model model.onnx] --json docs/bench_slam_table2.json
 
 Methods, each over the same frame sets, one after another (so they see the same load):
@@ -120,8 +120,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
 
+    from mucaslam.core.threads import available_cores
     from mucaslam.evaluation.bench import machine_info
-    from mucaslam.select.selector import available_cores
 
     rig, stamps, frames = load_frames(args.dataset, args.sequence, args.frames + 1, args.start)
     if len(frames) < 3:

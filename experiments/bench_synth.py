@@ -1,8 +1,8 @@
 """Render throughput of ``mucaslam synth`` (images/s and frame sets/s), variants side by side in one run.
 
-    .venv/bin/python benchmarks/bench_synth.py [--frames 20] [--workers 1 2]
+    .venv/bin/python experiments/bench_synth.py [--frames 20] [--workers 1 2] [--preset demo] [--json out.json]
 
-Each variant renders the ``demo`` preset's first ``--frames`` frames of seq1..seq3 (6 cameras) from
+Each variant renders the preset's (default ``demo``) first ``--frames`` frames of every sequence (6 cameras) from
 scratch into a temporary folder. Wall-clock rates depend on the machine's load; CPU-ms per image (this
 process and its workers, including process start and texture building) much less. Not a test.
 """
@@ -11,13 +11,15 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
 import resource
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
-from mucaslam.synth.presets import Preset, SynthConfig
+from mucaslam.synth.presets import Preset, SynthConfig, resolve
 from mucaslam.synth.runner import run
 
 
@@ -43,14 +45,18 @@ def _cpu_s() -> float:
     return total
 
 
-def main() -> None:
+def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=20, help="frames per sequence")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
-    args = parser.parse_args()
+    parser.add_argument("--preset", type=Preset, default=Preset.DEMO, choices=list(Preset))
+    parser.add_argument("--json", type=Path, default=None, help="also write the rows as JSON here")
+    args = parser.parse_args(argv)
     print(f"machine: {os.cpu_count()} CPU(s), load average {os.getloadavg()[0]:.1f}")
-    base = SynthConfig(preset=Preset.DEMO, frames=args.frames, progress=False)
+    base = SynthConfig(preset=args.preset, frames=args.frames, progress=False)
+    n_images = sum(min(args.frames, s.frames) for s in resolve(base).sequences) * 6
     ref = None
+    rows = []
     for name, overrides in _variants(args.workers):
         with tempfile.TemporaryDirectory() as tmp:
             cfg = dataclasses.replace(base, out=Path(tmp) / "bench", **overrides)  # type: ignore[arg-type]
@@ -59,12 +65,17 @@ def main() -> None:
             run(cfg)
             elapsed = time.perf_counter() - start
             cpu = _cpu_s() - cpu0
-        images = 3 * 6 * args.frames
-        rate = images / elapsed
+        rate = n_images / elapsed
         ref = ref or rate
         print(f"{name:48s} {rate:6.1f} images/s  {rate / 6:5.2f} frame sets/s  x{rate / ref:4.2f}  ({elapsed:.1f} s; "
-              f"{1000 * cpu / images:.0f} CPU-ms/image)")
+              f"{1000 * cpu / n_images:.0f} CPU-ms/image)")
+        rows.append({"variant": name, "images": n_images, "wall_s": elapsed, "images_per_s": rate,
+                     "cpu_ms_per_image": 1000 * cpu / n_images})
+    if args.json is not None:
+        report = {"preset": args.preset.value, "frames": args.frames, "cpu_count": os.cpu_count(), "rows": rows}
+        args.json.write_text(json.dumps(report, indent=2))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

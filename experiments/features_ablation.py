@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Ablations of the features-mlp selector over a train-features run's cached measurements.
 
-    python scripts/features_ablation.py runs/feat7 [--sets 80] [--epochs 30]
+    python experiments/features_ablation.py runs/feat7 [--sets 80] [--epochs 30]
 
 Refits the MLP (``mucaslam.train.features.fit``, same loop) for each variant below on the run's cached
 training measurements (its ``features/*.npz``: labelled sequences and photo sets) and scores it on
@@ -10,7 +10,7 @@ training measurements (its ``features/*.npz``: labelled sequences and photo sets
 * "dev" photo sets: fresh draws from the photos training also uses (another seed),
 * "unseen" photo sets: fresh draws from the photos neither training nor the renderer uses,
 
-both labelled with the labelling code (Spearman / pairwise accuracy / % of oracle, as ``mucaslam.heldout``).
+both labelled with the labelling code (Spearman / pairwise accuracy / % of oracle, as ``experiments/heldout.py``).
 Variants: the shipped config; pairwise instead of listwise loss; no residual prior; no photo share; and
 each measurement left out in turn. ``--capacity``: wider and deeper MLPs and twice the epochs instead;
 ``--seeds N``: the run's own config with seeds 0..N-1.
@@ -23,11 +23,12 @@ import argparse
 import dataclasses
 import json
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import torch
-from mucaslam.heldout import rank_stats
+from heldout import rank_stats  # experiments/heldout.py, next to this script
 
 from mucaslam.core.config import build, to_jsonable
 from mucaslam.evaluation.metrics import spearman
@@ -60,7 +61,7 @@ def photo_check_sets(n_sets: int, unseen: bool, seed: int, features: FeatureConf
     return np.stack(x), np.asarray(y, dtype=np.float64)
 
 
-def main() -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", type=Path, help="a mucaslam train-features run folder")
     parser.add_argument("--sets", type=int, default=80, help="photo sets of 6 per check")
@@ -68,7 +69,7 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=0, help="refit the run's own config with seeds 0..N-1 instead")
     parser.add_argument("--capacity", action="store_true",
                         help="vary the MLP's size and training length instead of the loss and the measurements")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     if args.seeds and args.capacity:
         parser.error("--seeds and --capacity are separate tables; give one")
     torch.set_num_threads(1)

@@ -13,7 +13,7 @@ labelling code (:func:`mucaslam.labels.orb.count_good` on the frame and its next
 Each group of 6 frames plays one frame set. Reported per scorer (the model, gradient energy, FAST count,
 random): Spearman correlation with the true good-feature count (pooled), pairwise ranking accuracy within
 groups (pairs whose counts differ by at least 20 and 10 %), and switch-to-best as % of the oracle.
-Run: ``python -m mucaslam.heldout [--model M] [--data DATASET --sequence seq1] [--json OUT]``.
+Run: ``python experiments/heldout.py [--model M] [--data DATASET --sequence seq1] [--json OUT]``.
 """
 
 from __future__ import annotations
@@ -119,8 +119,8 @@ def evaluate_groups(groups: list[list[Pair]], scorers: dict[str, Scorer]) -> dic
     from mucaslam.labels import LabelConfig, count_good
 
     cfg = LabelConfig(workers=1, progress=False)
-    n_good = np.asarray([[count_good(a, b, cfg)[2] for a, b in g] for g in tqdm(groups, desc="label", unit="set")],
-                        dtype=np.float64)
+    shown = tqdm(groups, desc="label", unit="set", disable=None)  # a bar only on a terminal
+    n_good = np.asarray([[count_good(a, b, cfg)[2] for a, b in g] for g in shown], dtype=np.float64)
     firsts = [[a for a, _ in g] for g in groups]
     out: dict[str, Any] = {"groups": len(groups), "cameras": len(groups[0]) if groups else 0,
                            "n_good_mean": float(n_good.mean()), "n_good_std": float(n_good.std())}
@@ -181,7 +181,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from mucaslam.core.logs import configure_logging
 
     configure_logging(debug=False, quiet=False)
-    parser = argparse.ArgumentParser(prog="python -m mucaslam.heldout", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python experiments/heldout.py", description=__doc__.splitlines()[0])
     add_arguments(parser, HeldoutConfig)
     config = from_namespace(HeldoutConfig, parser.parse_args(argv))
     print(table(run(config)))

@@ -1,6 +1,6 @@
 """Measure the bag reader on a paper-sized recording: index pass, full-deserialise baseline, streaming.
 
-    .venv/bin/python scripts/measure_sources.py /tmp/measure [--seconds 10] [--storage ros1|mcap|sqlite3]
+    .venv/bin/python experiments/measure_sources.py /tmp/measure [--seconds 10] [--storage ros1|mcap|sqlite3]
 
 Writes a 6-camera 640x480 @ 20 Hz bag (mono8, one camera JPEG), then runs each step in a fresh
 subprocess so peak memory (VmHWM) belongs to that step alone. Prints one JSON object.
@@ -14,6 +14,7 @@ import resource
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -21,8 +22,9 @@ HERE = Path(__file__).resolve().parent
 
 def _step(name: str, bag: str) -> dict[str, float]:
     from mucaslam.core.sequence import all_frames
+    from mucaslam.sources.bag import BagSequence
     from mucaslam.sources.bagreader import reading
-    from mucaslam.sources.bagsplit import open_bag
+    from mucaslam.sources.bagsplit import JoinedBagSequence, open_bag
 
     t = time.perf_counter()
     out: dict[str, float] = {}
@@ -55,10 +57,13 @@ def _step(name: str, bag: str) -> dict[str, float]:
 
         ds = open_bag(Path(bag))
         seq = next(iter(ds.sequences.values()))
-        picks = random.Random(0).sample(range(seq.frame_count("cam3")), 100)
+        if not isinstance(seq, BagSequence | JoinedBagSequence):
+            raise SystemExit(f"{bag}: opened as {type(seq).__name__}, which has no random access")
+        n_frames = seq.frame_count("cam3")
+        picks = random.Random(0).sample(range(n_frames), min(100, n_frames))
         t = time.perf_counter()
         for i in picks:
-            seq.frame("cam3", i).load()  # type: ignore[attr-defined]
+            seq.frame("cam3", i).load()
         out["frames"] = len(picks)
         out["ms_per_frame"] = (time.perf_counter() - t) * 1000 / len(picks)
     out["seconds"] = time.perf_counter() - t
@@ -74,17 +79,17 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def main() -> None:
+def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("out", type=Path)
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--storage", default="ros1", choices=["ros1", "mcap", "sqlite3"])
     parser.add_argument("--step", help=argparse.SUPPRESS)
     parser.add_argument("--bag", help=argparse.SUPPRESS)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     if args.step:
         print(json.dumps(_step(args.step, args.bag)))
-        return
+        return 0
     sys.path.insert(0, str(HERE.parent / "tests"))
     from rosbag_writer import CamSpec, write_bag
 
@@ -102,7 +107,8 @@ def main() -> None:
                               capture_output=True, text=True, check=True)
         result[step] = json.loads(proc.stdout.strip().splitlines()[-1])
     print(json.dumps(result, indent=1))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Switch-to-best under each switching policy, from an evaluation's per-frame scores.
 
-    python scripts/policy_table.py RUN_DIR/eval/frame_scores.parquet [--sequence seq1]
+    python experiments/policy_table.py RUN_DIR/eval/frame_scores.parquet [--sequence seq1]
 
 Frames are grouped into frame sets by timestamp (the synthetic rig is hardware-synchronised); a camera
 without a labelled frame at a timestamp is missing. Prints chosen-stream good features, % of oracle and
@@ -11,6 +11,7 @@ switches per minute for argmax, hysteresis (a few settings) and the cheap scores
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -19,11 +20,11 @@ import pandas as pd
 from mucaslam.select.policy import PolicyConfig, PolicyKind, apply_policy, from_mask, make_policy, switch_stats
 
 
-def main() -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("frame_scores", type=Path)
     parser.add_argument("--sequence", default=None)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     df = pd.read_parquet(args.frame_scores)
     seq = args.sequence or sorted(df.sequence.unique())[0]
     df = df[df.sequence == seq]

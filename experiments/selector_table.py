@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """The accuracy-speed table of docs/selector.md from evaluation runs and one benchmark JSON.
 
-    python scripts/selector_table.py --bench bench.json RUN_DIR [RUN_DIR ...]
+    python experiments/selector_table.py --bench bench.json RUN_DIR [RUN_DIR ...]
 
 Each RUN_DIR holds ``eval/evaluation.json`` (``mucaslam evaluate``) and ``model.onnx`` (``mucaslam export``);
 the benchmark JSON must come from ``mucaslam bench --models RUN_DIR/model.onnx ...`` so that the same
@@ -12,15 +12,16 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Sequence
 from pathlib import Path
 
 
-def main() -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path)
     parser.add_argument("--bench", type=Path, required=True)
     parser.add_argument("--sequence", default=None, help="switch-to-best sequence (default: the first evaluated)")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     bench = json.loads(args.bench.read_text())["methods"]
     orb = next(v for k, v in bench.items() if k.startswith("ORB"))
     print(f"ORB extract+match+F-RANSAC, 6 frames: {orb['median_ms']:.1f} ms median\n")

@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Coverage table (and one tracking plot) over the streams of ``mucaslam slam`` output folders.
 
-    python scripts/slam_table.py runs/slam2/seq1 [more dirs] --dataset data/paper2 --sequence seq1 \
+    python experiments/slam_table.py runs/slam2/seq1 [more dirs] --dataset data/paper2 --sequence seq1 \
         [--plot docs/img/x.png] [--streams oracle all:cam0 ...]
 
 Columns as in ``comparison.md`` plus **cov@0.3m**: the share of frame sets whose stream pose is tracked
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -58,7 +59,7 @@ def _fmt(v: object, pct: bool = False, digits: int = 3) -> str:
     return f"{float(v):.{digits}f}" if isinstance(v, float) else str(v)
 
 
-def main() -> None:
+def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("dirs", type=Path, nargs="+")
     ap.add_argument("--dataset", type=Path, required=True)
@@ -66,7 +67,7 @@ def main() -> None:
     ap.add_argument("--tol", type=float, default=0.3)
     ap.add_argument("--streams", nargs="*", default=None, help="rows to keep, in this order")
     ap.add_argument("--plot", type=Path, default=None)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     rows = _rows(args.dirs, _gt_xyz(args.dataset, args.sequence), args.tol)
     if args.streams:
         by = {n: (n, m, ok) for n, m, ok in rows}
@@ -101,7 +102,8 @@ def main() -> None:
         fig.tight_layout()
         fig.savefig(args.plot, dpi=90)
         print(f"plot -> {args.plot}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

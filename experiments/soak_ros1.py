@@ -1,6 +1,6 @@
 """Soak test of the live ROS 1 node: 6 cameras at 20 Hz for minutes; latency, drops and memory over time.
 
-    .venv/bin/python benchmarks/soak_ros1.py --duration 180 [--data data/test] [--model M.onnx]
+    .venv/bin/python experiments/soak_ros1.py --duration 180 [--data data/test] [--model M.onnx]
         [--json runs/soak_ros1.json] [--plot docs/img/soak_ros1.png]
 
 A private master on a free loopback port; the node (``mucaslam ros1``, default parameters: queue of 2 sets,
@@ -29,6 +29,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -63,7 +64,7 @@ def _dataset(args: argparse.Namespace, work: Path) -> Path:
     from ros_support import make_dataset
 
     print("soak: data/test not rendered; using generated textured frames")
-    return make_dataset(work / "data", n_sets=60)
+    return Path(make_dataset(work / "data", n_sets=60))
 
 
 def _model(args: argparse.Namespace, work: Path) -> tuple[str, str]:
@@ -90,7 +91,7 @@ def _model(args: argparse.Namespace, work: Path) -> tuple[str, str]:
         return str(weights), "tiny-cnn PyTorch (random seeded weights; no shipped model yet)"
 
 
-def _plot(result: dict, samples: list[dict], live: list[dict], path: Path) -> None:
+def _plot(result: dict[str, Any], samples: list[dict[str, Any]], live: list[dict[str, Any]], path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -149,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     ds = open_folder(data)
     topics = "[" + ",".join(f"/{c}/image_raw" for c in ds.rig.names) + "]"
     load_before = os.getloadavg()
-    samples: list[dict] = []
+    samples: list[dict[str, Any]] = []
     with private_master(work / "ros_home") as env:
         node = start_process(
             [

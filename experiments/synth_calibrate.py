@@ -1,7 +1,7 @@
 """Quick label statistics of a synth preset without rendering whole sequences (docs/synth.md "Calibration").
 
-    .venv/bin/python scripts/synth_calibrate.py --preset paper --frames 800 --every 40 [--sequences seq1]
-    .venv/bin/python scripts/synth_calibrate.py --labels data/paper2/labels.parquet   # same numbers from labels
+    .venv/bin/python experiments/synth_calibrate.py --preset paper --frames 800 --every 40 [--sequences seq1]
+    .venv/bin/python experiments/synth_calibrate.py --labels data/paper2/labels.parquet   # same numbers from labels
 
 Renders frame pairs ``(i, i+1)`` every ``--every`` frames for every camera into a scratch folder (with the
 auto-exposure history the full render has, so the pixels are the full render's), counts good features with
@@ -13,16 +13,25 @@ from __future__ import annotations
 import argparse
 import os
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
 import numpy as np
+from numpy.typing import NDArray
 
 from mucaslam.core.rig import default_rig
 from mucaslam.labels import Extractor, LabelConfig, count_good
 from mucaslam.synth.presets import Preset, SynthConfig, resolve
 from mucaslam.synth.runner import Job, Task, frame_path, render_task
 from mucaslam.synth.scene import build_scene, rig_rate
+
+
+def read_grey(path: Path) -> NDArray[np.uint8]:
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise SystemExit(f"{path}: not rendered")
+    return np.asarray(img, dtype=np.uint8)
 
 
 def stats(name: str, table: np.ndarray, threshold: int) -> str:
@@ -48,7 +57,7 @@ def from_labels(path: Path, threshold: int) -> None:
           f"{table.mean():.0f}, p5/p25/p75/p95 {np.percentile(table, [5, 25, 75, 95]).round().astype(int).tolist()}")
 
 
-def main() -> None:
+def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--frames", type=int, default=800)
@@ -57,10 +66,10 @@ def main() -> None:
     ap.add_argument("--threshold", type=int, default=350)
     ap.add_argument("--extractor", default="opencv", help="opencv (label default) or orbslam (grid FAST)")
     ap.add_argument("--labels", type=Path, default=None, help="summarise this labels.parquet instead of rendering")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if args.labels is not None:
         from_labels(args.labels, args.threshold)
-        return
+        return 0
     os.environ.setdefault("LP_NUM_THREADS", "1")
     with tempfile.TemporaryDirectory() as tmp:
         config = SynthConfig(out=Path(tmp), preset=Preset(args.preset), frames=args.frames, progress=False)
@@ -76,7 +85,7 @@ def main() -> None:
             for ci, cam in enumerate(rig.cameras):
                 for k, i in enumerate(range(0, spec.frames - 1, args.every)):
                     render_task(job, Task(si, ci, i, i + 2))
-                    imgs = [cv2.imread(str(frame_path(Path(tmp), spec.name, cam.name, scene.timestamp(j))), 0)
+                    imgs = [read_grey(frame_path(Path(tmp), spec.name, cam.name, scene.timestamp(j)))
                             for j in (i, i + 1)]
                     table[k, ci] = count_good(imgs[0], imgs[1], label_config)[2]  # (keypoints, matches, good)
             allc += table.ravel().tolist()
@@ -87,7 +96,8 @@ def main() -> None:
         a = np.asarray(allc)
         print(f"all: median {np.median(a):.0f}, >= {args.threshold}: {np.mean(a >= args.threshold):.0%}, "
               f"p5/p25/p75/p95 {np.percentile(a, [5, 25, 75, 95]).round().astype(int).tolist()}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

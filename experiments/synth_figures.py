@@ -1,6 +1,6 @@
 """Figures and numbers for docs/synth.md: good-feature histogram (like the paper's Fig. 4) and a mosaic.
 
-    .venv/bin/python scripts/synth_figures.py data/demo [--step 1] [--out docs/img]
+    .venv/bin/python experiments/synth_figures.py data/demo [--step 1] [--out docs/img]
 
 Counts come from ``<dataset>/labels.parquet`` when it exists (``mucaslam label``), otherwise they are
 computed here with :func:`mucaslam.labels.orb.count_good` (the same defaults: ORB 1000/1.2/8, BF Hamming,
@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 from collections import defaultdict
+from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
@@ -21,8 +22,16 @@ import matplotlib.pyplot as plt
 import numpy as np
 from tqdm import tqdm
 
+from mucaslam.core.sequence import Dataset
+from mucaslam.core.types import FrameRef
 from mucaslam.labels import count_good
 from mucaslam.sources.folder import open_folder
+from mucaslam.sources.images import to_gray
+
+
+def frame_refs(ds: Dataset) -> dict[tuple[str, str], list[FrameRef]]:
+    """Every camera stream's frames by ``(sequence, camera)``, in order."""
+    return {(s, c): list(seq.frames(c)) for s, seq in ds.sequences.items() for c in ds.rig.names}
 
 
 def counts(root: Path, step: int) -> dict[tuple[str, str, int], int]:
@@ -34,11 +43,11 @@ def counts(root: Path, step: int) -> dict[tuple[str, str, int], int]:
         return {(r.sequence, r.camera, int(r.frame)): int(r.n_good) for r in df.itertuples() if r.frame % step == 0}
     ds = open_folder(root)
     out: dict[tuple[str, str, int], int] = {}
+    refs = frame_refs(ds)
     jobs = [(s, c, i) for s, seq in ds.sequences.items() for c in ds.rig.names
             for i in range(0, len(seq.timestamps(c)) - 1, step)]
-    for s, c, i in tqdm(jobs, desc="count good features", unit="pair"):
-        seq = ds.sequences[s]
-        out[(s, c, i)] = count_good(seq.frame(c, i).load(), seq.frame(c, i + 1).load())[2]
+    for s, c, i in tqdm(jobs, desc="count good features", unit="pair", disable=None):
+        out[(s, c, i)] = count_good(refs[s, c][i].load(), refs[s, c][i + 1].load())[2]
     return out
 
 
@@ -68,7 +77,7 @@ def summary(res: dict[tuple[str, str, int], int]) -> str:
 def histogram(res: dict[tuple[str, str, int], int], path: Path, title: str) -> None:
     v = np.array(list(res.values()))
     fig, ax = plt.subplots(figsize=(6, 3.2), dpi=100)
-    ax.hist(v, bins=np.arange(0, 1001, 25), color="#4477aa")
+    ax.hist(v, bins=list(range(0, 1001, 25)), color="#4477aa")
     ax.axvline(350, color="#cc3311", ls="--", label="threshold 350")
     ax.set_xlabel("good features (F-RANSAC inliers to the next frame)")
     ax.set_ylabel("frames")
@@ -82,12 +91,12 @@ def histogram(res: dict[tuple[str, str, int], int], path: Path, title: str) -> N
 def mosaic(root: Path, path: Path, picks: list[tuple[str, int]], res: dict[tuple[str, str, int], int]) -> None:
     """One row of all cameras per ``(sequence, frame)`` pick, each tile labelled with its good-feature count."""
     ds = open_folder(root)
+    refs = frame_refs(ds)
     rows = []
     for seq, i in picks:
-        s = ds.sequences[seq]
         tiles = []
         for c in ds.rig.names:
-            img = cv2.resize(s.frame(c, i).load(), (240, 180), interpolation=cv2.INTER_AREA)
+            img = cv2.resize(to_gray(refs[seq, c][i].load()), (240, 180), interpolation=cv2.INTER_AREA)
             n = res.get((seq, c, i))
             label = f"{seq} {c} good={n}" if n is not None else f"{seq} {c}"
             cv2.rectangle(img, (0, 0), (240, 22), 0, -1)
@@ -97,13 +106,13 @@ def mosaic(root: Path, path: Path, picks: list[tuple[str, int]], res: dict[tuple
     cv2.imwrite(str(path), np.vstack(rows), [cv2.IMWRITE_PNG_COMPRESSION, 9])
 
 
-def main() -> None:
+def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("dataset", type=Path)
     parser.add_argument("--step", type=int, default=1, help="use every N-th frame")
     parser.add_argument("--out", type=Path, default=Path("docs/img"))
     parser.add_argument("--name", default="synth_demo")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     res = counts(args.dataset, args.step)
     print(summary(res))
@@ -114,7 +123,8 @@ def main() -> None:
         picks.append((seq, frames[len(frames) // 2]))
     mosaic(args.dataset, args.out / f"{args.name}_mosaic.png", picks, res)
     print(f"wrote {args.out / (args.name + '_hist.png')} and {args.out / (args.name + '_mosaic.png')}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
