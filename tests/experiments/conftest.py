@@ -1,0 +1,46 @@
+"""Shared fixtures of the experiments/ smoke tests: load a script as a module, and a small trained features run."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
+
+
+@pytest.fixture
+def script(monkeypatch: pytest.MonkeyPatch) -> Callable[[str], ModuleType]:
+    """``script("heldout")`` imports ``experiments/heldout.py`` as a module, as ``python experiments/heldout.py`` would
+    see it (the experiments folder first on ``sys.path``, so a script can import its neighbours)."""
+    monkeypatch.syspath_prepend(str(EXPERIMENTS))
+
+    def load(name: str) -> ModuleType:
+        spec = importlib.util.spec_from_file_location(name, EXPERIMENTS / f"{name}.py")
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        monkeypatch.setitem(sys.modules, name, module)
+        spec.loader.exec_module(module)
+        return module
+
+    return load
+
+
+@pytest.fixture(scope="session")
+def features_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A features-mlp run on the toy dataset (``model.onnx``, ``features/*.npz``), evaluated into ``eval/``."""
+    from learning_toy import make_toy_dataset
+    from mucaslam.evaluation.evaluate import EvaluateConfig
+    from mucaslam.evaluation.evaluate import run as evaluate
+    from mucaslam.train.features import FeatureTrainConfig
+    from mucaslam.train.features import run as train
+
+    root = tmp_path_factory.mktemp("features_run")
+    data = make_toy_dataset(root / "data", frames=14, seed=3)
+    out = train(FeatureTrainConfig(data=data, out=root / "feat_toy", feature_width=64, epochs=3, batch_sets=4, workers=1))
+    evaluate(EvaluateConfig(model=out, workers=1))
+    return out
