@@ -30,6 +30,7 @@ lint: install
 
 typecheck: install
 	$(BIN)/mypy src
+	$(BIN)/mypy experiments
 
 unit: install
 	$(BIN)/python -m pytest -q

@@ -50,11 +50,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=20, help="frames per sequence")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--preset", type=Preset, default=Preset.DEMO, choices=list(Preset))
+    parser.add_argument("--sequences", nargs="*", default=[], help="render only these sequences (default: all)")
     parser.add_argument("--json", type=Path, default=None, help="also write the rows as JSON here")
     args = parser.parse_args(argv)
     print(f"machine: {os.cpu_count()} CPU(s), load average {os.getloadavg()[0]:.1f}")
-    base = SynthConfig(preset=args.preset, frames=args.frames, progress=False)
-    n_images = sum(min(args.frames, s.frames) for s in resolve(base).sequences) * 6
+    base = SynthConfig(preset=args.preset, frames=args.frames, sequences=tuple(args.sequences), progress=False)
+    rendered = [s for s in resolve(base).sequences if not base.sequences or s.name in base.sequences]
+    n_images = sum(s.frames for s in rendered) * 6  # the paper's rig: 6 cameras
     ref = None
     rows = []
     for name, overrides in _variants(args.workers):

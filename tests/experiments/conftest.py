@@ -44,3 +44,17 @@ def features_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = train(FeatureTrainConfig(data=data, out=root / "feat_toy", feature_width=64, epochs=3, batch_sets=4, workers=1))
     evaluate(EvaluateConfig(model=out, workers=1))
     return out
+
+
+@pytest.fixture(scope="session")
+def room_with_vocab(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The SLAM test room (cam1 and cam4 of the default rig, 14 frames, ground truth) with a small vocabulary."""
+    pytest.importorskip("pyorbslam3", reason="slam extra (pyorbslam3) not installed")
+    pytest.importorskip("skimage", reason="scikit-image (synth extra) renders the test room")
+    from mucaslam.cli.main import main
+    from slam_scene import write_room_dataset
+
+    room = write_room_dataset(tmp_path_factory.mktemp("room") / "room", 14, ("cam1", "cam4"))
+    argv = ["vocab", "build", str(room), "-o", str(room / "voc.txt"), "--levels", "3", "--max-descriptors", "8000"]
+    assert main(argv) == 0
+    return room
