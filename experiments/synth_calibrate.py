@@ -44,7 +44,7 @@ def stats(name: str, table: np.ndarray, threshold: int) -> str:
 
 
 def from_labels(path: Path, threshold: int) -> None:
-    from mucaslam.labels.table import read_labels
+    from mucaslam.labels import read_labels
 
     df = read_labels(path)
     df = df[df["n_good"] >= 0]
