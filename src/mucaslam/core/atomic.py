@@ -1,14 +1,86 @@
-"""Atomic file writes: a reader never sees a half-written file, a killed writer leaves the old one."""
+"""Atomic file writes: a reader never sees a half-written file, a killed writer leaves the old one.
+
+A temporary file or folder is named ``.<name>.<pid>.<random>.tmp`` beside its target, so what a killed
+writer left behind is recognisable: :func:`clean_stale_temps` removes the ones of a target (or of every
+target in a folder) whose writer process is gone, and every atomic write of a path calls it first.
+Temporary files are created with mode ``0o666`` minus the umask, like any ``open(path, "w")``, so the
+renamed output has the mode the user expects (``tempfile.mkstemp`` would leave it ``0600``).
+"""
 
 from __future__ import annotations
 
 import contextlib
 import hashlib
+import logging
 import os
-import tempfile
+import re
+import secrets
+import shutil
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
+
+log = logging.getLogger(__name__)
+
+TEMP_SUFFIX = ".tmp"
+_TEMP = re.compile(r"\.(?P<name>.+)\.(?P<pid>\d+)\.[0-9a-f]{8}\.tmp")
+
+
+def temp_name(path: Path) -> Path:
+    """A fresh temporary name beside ``path``, carrying this process's id."""
+    path = Path(path)
+    return path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}{TEMP_SUFFIX}")
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
+
+
+def clean_stale_temps(folder: Path, name: str | None = None) -> int:
+    """Remove the temporary files and folders in ``folder`` (those of target ``name`` only, when given) whose
+    writer process no longer runs; returns how many were removed."""
+    folder = Path(folder)
+    removed = 0
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return 0
+    for entry in entries:
+        match = _TEMP.fullmatch(entry.name)
+        if match is None or (name is not None and match["name"] != name) or _alive(int(match["pid"])):
+            continue
+        path = Path(entry.path)
+        try:
+            if entry.is_dir(follow_symlinks=False):
+                shutil.rmtree(path)
+            else:
+                path.unlink()
+        except FileNotFoundError:
+            continue
+        except OSError as err:
+            log.warning("cannot remove %s, left by a killed writer: %s", path, err)
+            continue
+        log.info("removed %s, left by a writer that was killed", path)
+        removed += 1
+    return removed
+
+
+def make_temp_dir(path: Path) -> Path:
+    """A new temporary folder beside ``path`` (stale ones of ``path`` are removed first)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    clean_stale_temps(path.parent, path.name)
+    tmp = temp_name(path)
+    tmp.mkdir()
+    return tmp
 
 
 @contextlib.contextmanager
@@ -16,9 +88,9 @@ def atomic_path(path: Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success it replaces ``path`` in one rename."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
+    clean_stale_temps(path.parent, path.name)
+    tmp = temp_name(path)
+    os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))  # the umask applies, as for open()
     try:
         yield tmp
         os.replace(tmp, path)
@@ -27,11 +99,28 @@ def atomic_path(path: Path) -> Iterator[Path]:
             tmp.unlink()
 
 
-def write_bytes_atomic(path: Path, data: bytes) -> None:
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
+def write_bytes_atomic(path: Path, data: bytes, clean: bool = True) -> None:
+    """Write ``data`` to ``path`` atomically; ``clean=False`` skips the scan for stale temporary files (a caller
+    writing many files into one folder scans it once with :func:`clean_stale_temps`)."""
+    path = Path(path)
+    if clean:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        clean_stale_temps(path.parent, path.name)
+    tmp = temp_name(path)
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    except FileNotFoundError:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with open(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def write_text_atomic(path: Path, text: str) -> None:

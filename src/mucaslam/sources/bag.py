@@ -185,13 +185,17 @@ class _Pass:
     receive_time: dict[str, bool]
     first_raw: dict[str, bytes]
     infos: dict[str, Any]
+    samples: dict[str, list[bytes]]  # the first few messages of each image topic (a size when there is no CameraInfo)
+
+
+SIZE_SAMPLES = 16  # messages tried for a camera's size when its first ones do not decode
 
 
 def _index_pass(reader: Any, image_topics: Mapping[str, str], info_topics: Mapping[str, str], ros2: bool) -> _Pass:
     """One pass over the bag: header stamps of image topics, first message of each CameraInfo topic."""
     from tqdm import tqdm
 
-    result = _Pass({t: [] for t in image_topics}, {t: [] for t in image_topics}, {}, {}, {})
+    result = _Pass({t: [] for t in image_topics}, {t: [] for t in image_topics}, {}, {}, {}, {})
     conns = [c for c in reader.connections if c.topic in image_topics or c.topic in info_topics]
     total = sum(c.msgcount for c in conns)
     with tqdm(total=total, desc="index bag", unit="msg", disable=total < 5000, leave=False) as bar:
@@ -205,6 +209,9 @@ def _index_pass(reader: Any, image_topics: Mapping[str, str], info_topics: Mappi
                     result.first_raw[topic] = bytes(raw)
                     if stamp == 0:
                         log.warning("%s: header stamps are zero; using the bag's receive time instead", topic)
+                samples = result.samples.setdefault(topic, [])
+                if len(samples) < SIZE_SAMPLES:
+                    samples.append(bytes(raw))
                 result.stamps[topic].append(int(log_time) if result.receive_time[topic] else stamp)
                 result.log_times[topic].append(int(log_time))
             elif topic not in result.infos:
@@ -279,7 +286,7 @@ def index_bag(path: Path, rig: Rig | None = None, topics: Mapping[str, str] | No
                             topic, made.width, made.height, given.width, given.height, cam)
             continue
         if made is None:
-            made = _camera_from_first_frame(cam, topic, scan.first_raw.get(topic), kinds[topic], ros2, rate, path)
+            made = _camera_from_first_frame(cam, topic, scan.samples.get(topic, []), kinds[topic], ros2, rate, path)
         cameras.append(made)
     if rig is None:
         log.warning("%s: rig built from the bag (CameraInfo has no extrinsics: T_body_cam is identity); "
@@ -302,12 +309,27 @@ def _rate(stamps: NDArray[np.int64]) -> float | None:
 
 
 def _camera_from_first_frame(
-    cam: str, topic: str, raw: bytes | None, msgtype: str, ros2: bool, rate: float | None, path: Path
+    cam: str, topic: str, samples: list[bytes], msgtype: str, ros2: bool, rate: float | None, path: Path
 ) -> Camera:
-    if raw is None:
+    """A guessed camera sized like the first decodable of the topic's first messages (bad ones are counted)."""
+    if not samples:
         raise SourceError(f"bag {path}: topic {topic} has no messages and no CameraInfo, so camera {cam} has "
                           "no size; pass a rig (--rig) or leave the topic out (--topics)")
-    img = decode_message(raw, msgtype, ros2, f"{path}:{topic} (first message)")
+    errors: list[ImageDecodeError] = []
+    img = None
+    for i, raw in enumerate(samples):
+        try:
+            img = decode_message(raw, msgtype, ros2, f"{path}:{topic} (message {i})")
+            break
+        except ImageDecodeError as err:
+            errors.append(err)
+    if img is None:
+        raise SourceError(f"bag {path}: none of the first {len(samples)} messages of {topic} decodes and there is "
+                          f"no CameraInfo, so camera {cam} has no size ({errors[0]}); pass a rig (--rig)") from errors[0]
+    if errors:
+        log.warning("%s: %d undecodable message(s) before the first good one; camera %s takes its size %dx%d from "
+                    "message %d (the bad ones are gaps)", topic, len(errors), cam, img.shape[1], img.shape[0],
+                    len(errors))
     log.warning("%s: no CameraInfo; %s intrinsics are guessed (fx = fy = 0.8 * width); pass --rig for real ones",
                 topic, cam)
     return guessed_camera(cam, img.shape[1], img.shape[0], topic, rate)

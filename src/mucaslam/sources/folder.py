@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from mucaslam.core.errors import SourceError
 from mucaslam.core.rig import load_rig, save_rig
 from mucaslam.core.sequence import Dataset, Sequence, check_increasing
+from mucaslam.core.stamps import regular_file
 from mucaslam.core.types import Camera, FrameRef, Image, Rig
 from mucaslam.sources.images import IMAGE_SUFFIXES, read_image, write_png
 
@@ -27,10 +28,14 @@ RIG_FILE = "rig.yaml"
 
 
 def _stamp_of(path: Path) -> int | None:
+    """The timestamp a frame's name gives (``None``: not a ``<timestamp_ns>`` name); negative stamps are refused."""
     try:
-        return int(path.stem)
+        stamp = int(path.stem)
     except ValueError:
         return None
+    if stamp < 0:
+        raise SourceError(f"{path}: a frame's timestamp must be >= 0 ns, not {stamp}; rename or delete the file")
+    return stamp
 
 
 class FolderSequence(Sequence):
@@ -40,6 +45,8 @@ class FolderSequence(Sequence):
         self.root = Path(root)
         self.name = self.root.name
         self.rig = rig
+        self._sizes: dict[str, tuple[int, int, str]] = {}  # camera -> (width, height, file) of its first frame
+        self._size_warned: set[str] = set()
 
     @functools.cache  # noqa: B019 - one listing per sequence object is the point
     def _listing(self, camera: str) -> tuple[NDArray[np.int64], tuple[Path, ...]]:
@@ -49,6 +56,7 @@ class FolderSequence(Sequence):
             return np.zeros(0, dtype=np.int64), ()
         files = []
         skipped = []
+        special = []
         for p in cam_dir.iterdir():
             if p.suffix.lower() not in IMAGE_SUFFIXES or p.name.startswith("."):
                 continue
@@ -56,12 +64,18 @@ class FolderSequence(Sequence):
             if t is None:
                 skipped.append(p.name)
                 continue
+            if not regular_file(p):  # a FIFO or device would block its reader forever
+                special.append(p.name)
+                continue
             files.append((t, p))
         if skipped:
             log.warning(
                 "%s: %d image(s) not named <timestamp_ns>.<ext> were ignored, e.g. %s",
                 cam_dir, len(skipped), skipped[0],
             )
+        if special:
+            log.warning("%s: %d entr(y/ies) named like frames are not regular files (FIFO, socket, device) and were "
+                        "skipped: %s", cam_dir, len(special), ", ".join(sorted(special)[:5]))
         files.sort()
         stamps = np.array([t for t, _ in files], dtype=np.int64)
         check_increasing(camera, stamps, str(cam_dir))
@@ -76,7 +90,25 @@ class FolderSequence(Sequence):
     def frame(self, camera: str, index: int) -> FrameRef:
         stamps, paths = self._listing(camera)
         p = paths[index]
-        return FrameRef(camera, int(stamps[index]), index, str(p), functools.partial(read_image, p))
+        return FrameRef(camera, int(stamps[index]), index, str(p), functools.partial(self._load, camera, p))
+
+    def _load(self, camera: str, path: Path) -> Image:
+        """Read one frame; warn once per camera when its size differs from the rig or from its first frame."""
+        img = read_image(path)
+        h, w = img.shape[:2]
+        first = self._sizes.setdefault(camera, (w, h, str(path)))
+        if camera in self._size_warned:
+            return img
+        cam = self.rig.camera(camera) if camera in self.rig.names else None
+        if cam is not None and (cam.width, cam.height) != (w, h):
+            self._size_warned.add(camera)
+            log.warning("%s: camera %s frame %s is %dx%d but the rig says %dx%d; scores and labels of this camera "
+                        "are computed at the frame's own size", self.name, camera, path, w, h, cam.width, cam.height)
+        elif first[:2] != (w, h):
+            self._size_warned.add(camera)
+            log.warning("%s: camera %s changes frame size: %dx%d in %s, then %dx%d in %s", self.name, camera,
+                        first[0], first[1], first[2], w, h, path)
+        return img
 
     def frames(self, camera: str) -> Iterator[FrameRef]:
         for i in range(len(self._listing(camera)[1])):
@@ -101,7 +133,8 @@ def rig_from_images(root: Path, sequences: list[Path]) -> Rig:
     names = sorted({d.name for s in sequences for d in s.iterdir() if d.is_dir()})
     cams = []
     for name in names:
-        candidates = (f for s in sequences for f in sorted((s / name).glob("*")) if f.suffix.lower() in IMAGE_SUFFIXES)
+        candidates = (f for s in sequences for f in sorted((s / name).glob("*"))
+                      if f.suffix.lower() in IMAGE_SUFFIXES and regular_file(f))
         sample = next(candidates, None)
         if sample is None:
             continue
@@ -115,6 +148,20 @@ def rig_from_images(root: Path, sequences: list[Path]) -> Rig:
         "write one (mucaslam convert --rig, or a Kalibr camchain) for SLAM and ground-truth work", root, RIG_FILE,
     )
     return Rig(cameras=tuple(cams), name=root.name)
+
+
+def _warn_unlisted_cameras(rig: Rig, seq_dirs: list[Path]) -> None:
+    """Name the camera folders with images that the rig does not list (they are not read)."""
+    listed = set(rig.names)
+    unlisted = sorted({d.name for s in seq_dirs for d in s.iterdir()
+                       if d.is_dir() and d.name not in listed and _has_images(d)})
+    if unlisted:
+        log.warning("the rig lists cameras %s; the camera folder(s) %s hold images but are not in the rig and are "
+                    "ignored (add them to rig.yaml to use them)", list(rig.names), unlisted)
+
+
+def _has_images(folder: Path) -> bool:
+    return any(f.suffix.lower() in IMAGE_SUFFIXES for f in folder.iterdir())
 
 
 def open_folder(root: Path, rig: Rig | None = None) -> Dataset:
@@ -139,6 +186,8 @@ def open_folder(root: Path, rig: Rig | None = None) -> Dataset:
         )
     if rig is None:
         rig = rig_from_images(root, seq_dirs)
+    else:
+        _warn_unlisted_cameras(rig, seq_dirs)
     seqs = {d.name: FolderSequence(d, rig) for d in seq_dirs}
     return Dataset(rig=rig, sequences=seqs, root=root)
 

@@ -69,11 +69,17 @@ def to_gray(img: Image) -> Image:
     return np.asarray(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
 
 
-def write_png(path: Path, img: Image, compression: int = 1) -> None:
-    """Write a PNG atomically (fast compression: these are working files, not archives)."""
-    from mucaslam.core.atomic import write_bytes_atomic
-
+def encode_png(img: Image, origin: str = "image", compression: int = 1) -> bytes:
+    """The PNG bytes of an image (fast compression: these are working files, not archives)."""
     ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, compression])
     if not ok:
-        raise ImageDecodeError(f"cannot encode {path} as PNG (shape {img.shape}, dtype {img.dtype})")
-    write_bytes_atomic(Path(path), buf.tobytes())
+        raise ImageDecodeError(f"cannot encode {origin} as PNG (shape {img.shape}, dtype {img.dtype})")
+    return bytes(buf.tobytes())
+
+
+def write_png(path: Path, img: Image, compression: int = 1) -> None:
+    """Write a PNG atomically. A writer of a whole frame folder removes stale temporary files once
+    (:func:`mucaslam.core.atomic.clean_stale_temps`); a scan per frame would cost a listing per file."""
+    from mucaslam.core.atomic import write_bytes_atomic
+
+    write_bytes_atomic(Path(path), encode_png(img, str(path), compression), clean=False)

@@ -26,6 +26,9 @@ class SourceConfig:
             cam, sep, topic = item.partition("=")
             if not sep or not cam or not topic:
                 raise SourceError(f"--topics entry {item!r} is not CAMERA=TOPIC (e.g. cam0=/cam0/image_raw)")
+            if cam in out:
+                raise SourceError(f"--topics names camera {cam!r} twice ({out[cam]} and {topic}); give each camera "
+                                  "one topic")
             out[cam] = topic
         return out
 
