@@ -149,6 +149,16 @@ class Stamp:
         return path
 
     @staticmethod
+    def read(output: Path) -> dict[str, Any] | None:
+        """The stamp recorded for ``output`` (``stage``, ``config``, ``inputs``, ``outputs``), or None when it
+        has none or it is unreadable: for a stage that must tell *which* input an old output came from."""
+        try:
+            data = json.loads(stamp_path(Path(output)).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None
+        return data if isinstance(data, dict) and data.get("format") == STAMP_FORMAT else None
+
+    @staticmethod
     def clear(output: Path) -> None:
         """Remove the stamp of ``output`` before rewriting it, so a run killed half-way is never 'up to date'."""
         path = stamp_path(Path(output))
