@@ -17,7 +17,14 @@ from torch import nn
 
 from mucaslam.core.errors import ModelError
 from mucaslam.nets.measurements import FeatureConfig, feature_names, features_from_jsonable, features_to_jsonable
-from mucaslam.nets.sidecar import FEATURES_PRESET, build_sidecar, is_feature_model, read_sidecar, save_weights
+from mucaslam.nets.sidecar import (
+    FEATURES_PRESET,
+    ModelMeta,
+    build_sidecar,
+    is_feature_model,
+    read_sidecar,
+    save_weights,
+)
 
 PRESET = FEATURES_PRESET
 
@@ -143,7 +150,10 @@ def load(path: Path) -> tuple[FeatureModel, FeatureConfig]:
     meta = read_sidecar(path)
     if not is_feature_model(meta):
         raise ModelError(f"{path} is a {meta.get('preset')!r} model with image input, not {PRESET}")
-    features = features_from_jsonable(meta["input"])
+    checked = ModelMeta.from_sidecar(meta, str(path.with_suffix(".json")))  # head, input, n_features
+    if not isinstance(checked.input, FeatureConfig):
+        raise ModelError(f"{path}: a {PRESET} sidecar's input is the features measurements; re-export the model")
+    features = checked.input
     arch = meta.get("architecture", {})
     prior = arch.get("prior")
     def member() -> FeatureNet:

@@ -21,7 +21,7 @@ from typing import Any
 from mucaslam.core.atomic import atomic_path, write_text_atomic
 from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import ModelError, MucaslamError
-from mucaslam.nets.measurements import FeatureConfig, features_from_jsonable, is_features_input
+from mucaslam.nets.measurements import FeatureConfig, feature_names, features_from_jsonable, is_features_input
 from mucaslam.nets.preprocess import PreprocessConfig, input_from_jsonable
 
 SIDECAR_FORMAT = "mucaslam-model/1"
@@ -129,20 +129,40 @@ class ModelMeta:
 
     @classmethod
     def from_sidecar(cls, data: Mapping[str, Any], origin: str = "sidecar") -> ModelMeta:
+        if not isinstance(data, Mapping):
+            raise ModelError(f"{origin}: a model sidecar is a JSON object, not {type(data).__name__}; "
+                             "re-run `mucaslam export`")
         try:
             head = str(data.get("head", "classify"))
+            if head not in HEADS:
+                raise ModelError(f"head {head!r} is not one of {HEADS}")
             threshold = float(data.get("threshold", 350.0))
             default_cut = 0.5 if head == "classify" else math.log1p(threshold)
-            return cls(
+            if not isinstance(data["input"], Mapping):
+                raise ModelError(f"input is a {type(data['input']).__name__}, not an object")
+            meta = cls(
                 preset=str(data["preset"]),
-                input=(features_from_jsonable(data["input"]) if is_feature_model(data)
-                       else input_from_jsonable(data["input"])),
+                input=features_from_jsonable(data["input"]) if is_feature_model(data)
+                else input_from_jsonable(data["input"]),
                 head=head,
                 threshold=threshold,
                 score_threshold=float(data.get("score_threshold", default_cut)),
                 sidecar=dict(data),
             )
-        except (KeyError, TypeError, ValueError, MucaslamError) as err:
+            if isinstance(meta.input, FeatureConfig):
+                _check_n_features(meta.input, data.get("architecture", {}))
+            return meta
+        except (KeyError, TypeError, ValueError, AttributeError, MucaslamError) as err:
             raise ModelError(f"{origin}: malformed model sidecar ({err}); re-run `mucaslam export`") from err
+
+
+def _check_n_features(features: FeatureConfig, architecture: Any) -> None:
+    """A features model's ``architecture.n_features`` must be the number of measurements its input names."""
+    if not isinstance(architecture, Mapping):
+        raise ModelError(f"architecture is a {type(architecture).__name__}, not an object")
+    want = len(feature_names(features))
+    got = architecture.get("n_features", want)
+    if not isinstance(got, int) or isinstance(got, bool) or got != want:
+        raise ModelError(f"architecture.n_features is {got!r} but the input names {want} measurements")
 
 

@@ -29,7 +29,7 @@ from mucaslam.core.config import opt
 from mucaslam.core.errors import MucaslamError, SelectorError
 from mucaslam.core.threads import available_cores
 from mucaslam.core.types import Choice, FrameRef, FrameSet, Image, Score
-from mucaslam.nets.measurements import FeatureConfig, batch_features, frame_features
+from mucaslam.nets.measurements import FeatureConfig, batch_features, feature_names, frame_features
 from mucaslam.nets.preprocess import normalise, preprocess, resize_frame
 from mucaslam.nets.sidecar import ModelMeta, read_sidecar, sidecar_path
 from mucaslam.select.policy import Policy, PolicyConfig, make_policy
@@ -83,7 +83,9 @@ class SelectorConfig:
     stale_ms: float | None = opt(None, "treat a frame older than its frame set's stamp by more than this as missing")
 
 
-def _open_backend(path: Path, meta: ModelMeta, config: SelectorConfig) -> ScoringBackend:
+def _open_backend(path: Path, meta: ModelMeta, config: SelectorConfig) -> tuple[ScoringBackend, Path]:
+    """The backend for ``path`` and the file it actually runs (the ``.safetensors`` beside an ``.onnx`` for the
+    numpy backend): that file is what an up-to-date check and a report must fingerprint."""
     threads = config.threads or available_cores()
     backend = config.backend
     is_onnx = path.suffix.lower() == ".onnx"
@@ -98,7 +100,10 @@ def _open_backend(path: Path, meta: ModelMeta, config: SelectorConfig) -> Scorin
             raise SelectorError(f"the numpy backend reads {weights}, which does not exist; use --backend onnx")
         from mucaslam.select.backend_numpy import NumpyMlpBackend
 
-        return NumpyMlpBackend.from_file(weights, meta.sidecar.get("architecture", {}))
+        architecture = meta.sidecar.get("architecture", {})
+        n_features = len(feature_names(meta.input)) if isinstance(meta.input, FeatureConfig) else None
+        return NumpyMlpBackend.from_file(weights, architecture if isinstance(architecture, Mapping) else {},
+                                         n_features), weights
     if backend is Backend.ONNX:
         if not is_onnx:
             raise SelectorError(f"the onnx backend needs an .onnx file, got {path}; run `mucaslam export {path}`")
@@ -110,12 +115,12 @@ def _open_backend(path: Path, meta: ModelMeta, config: SelectorConfig) -> Scorin
             if threads != 1:
                 log.debug("%s: features model, ONNX Runtime on 1 thread instead of %d", path, threads)
             threads = 1
-        return OnnxBackend(path, threads=threads, device=config.device)
+        return OnnxBackend(path, threads=threads, device=config.device), path
     if is_onnx:
         raise SelectorError(f"the torch backend needs a checkpoint or .safetensors file, got {path}; use onnx")
     from mucaslam.select.backend_torch import TorchBackend
 
-    return TorchBackend.from_file(path, meta, threads=threads, device=config.device)
+    return TorchBackend.from_file(path, meta, threads=threads, device=config.device), path
 
 
 class Selector:
@@ -128,12 +133,24 @@ class Selector:
         policy: Policy | PolicyConfig | None = None,
         config: SelectorConfig | None = None,
         model_path: Path | None = None,
+        weights_path: Path | None = None,
     ) -> None:
         self.backend = backend
         self.meta = meta
         self.policy = policy if isinstance(policy, Policy) else make_policy(policy)
         self.config = config or SelectorConfig()
         self.model_path = model_path
+        self.weights_path = weights_path or model_path  # the file the backend runs
+        self.skipped: dict[str, int] = {"stale": 0, "undecodable": 0}  # frames left out, counted
+
+    def model_files(self) -> dict[str, Path]:
+        """The files this selector's scores depend on: the weights the backend runs and the sidecar."""
+        files: dict[str, Path] = {}
+        if self.weights_path is not None:
+            files["model"] = self.weights_path
+        if self.model_path is not None and sidecar_path(self.model_path).is_file():
+            files["sidecar"] = sidecar_path(self.model_path)
+        return files
 
     @classmethod
     def load(
@@ -162,6 +179,8 @@ class Selector:
         except ValueError as err:
             raise SelectorError(f"unknown backend {backend!r}; choose one of {[b.value for b in Backend]}") from err
         base = config or SelectorConfig()
+        if base.stale_ms is not None and not (math.isfinite(base.stale_ms) and base.stale_ms >= 0):
+            raise SelectorError(f"stale_ms must be a finite number >= 0 (milliseconds), got {base.stale_ms}")
         config = SelectorConfig(
             backend=chosen if chosen is not Backend.AUTO else base.backend,
             threads=threads if threads is not None else base.threads,
@@ -169,7 +188,8 @@ class Selector:
             stale_ms=base.stale_ms,
         )
         meta = read_meta(model)
-        return cls(_open_backend(model, meta, config), meta, policy, config, model)
+        scoring, weights = _open_backend(model, meta, config)
+        return cls(scoring, meta, policy, config, model, weights)
 
     @property
     def name(self) -> str:
@@ -178,13 +198,16 @@ class Selector:
     def reset(self) -> None:
         self.policy.reset()
 
-    def score_images(self, images: Sequence[Image]) -> FloatArray:
-        """``N`` images -> ``(N,)`` scores, in one network batch (empty input -> empty output)."""
+    def score_images(self, images: Sequence[Image], cameras: Sequence[str] | None = None) -> FloatArray:
+        """``N`` images -> ``(N,)`` scores, in one network batch (empty input -> empty output).
+
+        A NaN or infinite score is a model error (raised naming the model and the ``cameras``), never a
+        missing camera: a broken model must not look like a rig whose cameras all went dark."""
         if not images:
             return np.zeros(0, dtype=np.float32)
         cfg = self.meta.input
         batch = batch_features(images, cfg) if isinstance(cfg, FeatureConfig) else preprocess(images, cfg)
-        return self._run(batch, len(images))
+        return self._run(batch, len(images), cameras)
 
     def prepare(self, image: Image) -> NDArray[Any]:
         """One frame -> what the model reads: its measurements (features-mlp) or the resized uint8 frame.
@@ -200,7 +223,7 @@ class Selector:
         cfg = self.meta.input
         return self._run(batch if isinstance(cfg, FeatureConfig) else normalise(batch, cfg), len(batch))
 
-    def _run(self, batch: FloatArray, n: int) -> FloatArray:
+    def _run(self, batch: FloatArray, n: int, cameras: Sequence[str] | None = None) -> FloatArray:
         try:
             out = np.asarray(self.backend.run(batch), dtype=np.float32).reshape(-1)
         except MucaslamError:
@@ -209,6 +232,13 @@ class Selector:
             raise SelectorError(f"{self.name}: scoring a batch {batch.shape} failed: {err}") from err
         if out.shape[0] != n:
             raise SelectorError(f"{self.name}: model returned {out.shape[0]} scores for {n} images")
+        bad = np.nonzero(~np.isfinite(out))[0]
+        if len(bad):
+            names = [cameras[int(i)] if cameras is not None else f"image {int(i)}" for i in bad]
+            raise SelectorError(
+                f"model {self.weights_path} ({self.name}) gave a non-finite score ({out[bad[0]]}) for camera "
+                f"{', '.join(map(str, names))}; the model is broken (retrain or re-export it)"
+            )
         return out
 
     def _images(self, frames: Frames) -> tuple[tuple[str, ...], dict[str, Image]]:
@@ -225,11 +255,13 @@ class Selector:
             if isinstance(item, FrameRef):
                 if stale_ns is not None and stamp is not None and stamp - item.timestamp_ns > stale_ns:
                     log.debug("%s: frame %s is stale at %d", cam, item.origin, stamp)
+                    self.skipped["stale"] += 1
                     continue
                 try:
                     images[cam] = item.load()
                 except ImageDecodeError as err:
                     log.warning("%s: treating an undecodable frame as missing: %s", cam, err)
+                    self.skipped["undecodable"] += 1
                 continue
             images[cam] = np.asarray(item)
         return tuple(mapping), images
@@ -238,7 +270,7 @@ class Selector:
         """One Score per camera of ``frames`` in its order; missing ones get ``score=nan``."""
         cams, images = self._images(frames)
         present = list(images)
-        values = self.score_images([images[c] for c in present])
+        values = self.score_images([images[c] for c in present], present)
         got = dict(zip(present, values.tolist(), strict=True))
         out = []
         for cam in cams:

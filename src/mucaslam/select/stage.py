@@ -1,17 +1,23 @@
 """``mucaslam select DATASET [--model M] [--policy ...] -o choices.parquet``: score, choose, write.
 
-Outputs (both atomic; a rerun with the same config and model is skipped):
+Outputs (all atomic):
 
 * ``choices.parquet`` in long form, one row per (sequence, timestamp_ns, camera): ``index`` (frame set),
   ``present`` (the camera had a fresh, decodable frame), ``score`` (higher is better; NaN when not
   present), ``probability`` (P(good) for a classify head, else null), ``chosen`` (bool), ``rank``
   (1 = best among present cameras, 0 = not present). Key-value metadata ``mucaslam.select.config``
-  holds the resolved config, the policy, and the model (path, sha256, preset, sidecar).
+  holds the resolved config, the policy, and the model (the file that runs, its sha256, preset, sidecar).
 * the selected stream as a folder dataset (``--stream-dir``, default ``<output stem>_stream/``):
   ``<stream>/<sequence>/selected/<timestamp_ns>.png`` (the first choice of each frame set; frame sets with
   no camera present are skipped), ``<stream>/<sequence>/selected.csv`` (``timestamp_ns,camera`` of each
   frame) and ``<stream>/rig.yaml`` with one camera ``selected`` (intrinsics of the rig's first camera,
   so a monocular SLAM can run on it; the per-frame camera in ``selected.csv`` gives the extrinsics).
+* with ``--bag-out``, the selected stream as a bag per sequence (rewritten whenever the choices are).
+
+Up to date: ``choices.parquet.stamp.json`` (:class:`mucaslam.core.stamps.Stamp`) records the content digest
+of every source frame file and the rig, of the model file the backend runs and its sidecar, the config, and
+every output above. A rerun skips the work only when all of them are unchanged; otherwise it selects again
+and rewrites every output, so the Parquet file, the stream and the bag always agree.
 """
 
 from __future__ import annotations
@@ -25,18 +31,21 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from mucaslam.core.atomic import sha256_file
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import SelectorError
-from mucaslam.core.sequence import Dataset
+from mucaslam.core.sequence import Dataset, SyncConfig, iter_framesets
+from mucaslam.core.stamps import Stamp, digest_file
 from mucaslam.core.types import FrameRef
 from mucaslam.select.policy import PolicyConfig, PolicyKind, ranks
 from mucaslam.select.selector import DEFAULT_MODEL, Backend, Selector, SelectorConfig
+from mucaslam.sources.options import SourceConfig
 
 log = logging.getLogger(__name__)
 
 CONFIG_KEY = b"mucaslam.select.config"
 STREAM_CAMERA = "selected"
+STAMP_STAGE = "select"
+_NOT_RESULT = ("threads",)  # config fields that do not change what select writes
 
 
 @dataclass(frozen=True)
@@ -59,6 +68,8 @@ class SelectConfig:
     stream_dir: Path | None = opt(None, "folder of the selected stream; default <output stem>_stream")
     bag_out: Path | None = opt(None, "also write the selected stream as a bag (NAME.bag: ROS 1; NAME.mcap, DIR: ROS 2)")
     bag_format: str | None = opt(None, "bag format: ros1, sqlite3 or mcap (default: from --bag-out's name)")
+    source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, --fps)", cli=False)
+    sync: SyncConfig = opt(SyncConfig(), "how frame sets are formed (--mode, --tolerance-ms, ...)", cli=False)
 
     @property
     def policy_config(self) -> PolicyConfig:
@@ -72,13 +83,13 @@ class SelectConfig:
         return self.stream_dir or self.output.with_name(self.output.stem + "_stream")
 
 
-def _metadata(config: SelectConfig, selector: Selector, model: Path) -> dict[str, Any]:
+def _metadata(config: SelectConfig, selector: Selector, model_digest: str) -> dict[str, Any]:
     return {
         "config": to_jsonable(config),
         "policy": {"name": config.policy_config.describe(), **to_jsonable(config.policy_config)},
         "model": {
-            "path": str(model),
-            "sha256": sha256_file(model) if model.is_file() else None,
+            "path": str(selector.weights_path),
+            "sha256": model_digest,
             "preset": selector.meta.preset,
             "head": selector.meta.head,
             "backend": selector.backend.name,
@@ -88,24 +99,53 @@ def _metadata(config: SelectConfig, selector: Selector, model: Path) -> dict[str
     }
 
 
-def _done(config: SelectConfig, meta: dict[str, Any]) -> bool:
-    if not config.output.exists():
-        return False
-    import pyarrow.parquet as pq
+def check_outputs(config: SelectConfig) -> None:
+    """Refuse output paths that cannot be written, before any frame is scored."""
+    out = Path(config.output)
+    if out.is_dir():
+        raise SelectorError(f"output {out} is a folder; -o takes the Parquet file to write (e.g. {out}/choices.parquet)")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise SelectorError(f"output {out}: {parent} is a file, not a folder; choose another -o")
+            break
+    if config.stream and config.stream_root.exists() and not config.stream_root.is_dir():
+        raise SelectorError(f"stream folder {config.stream_root} is a file; choose another --stream-dir or --no-stream")
+    if config.bag_out is not None:
+        bag = Path(config.bag_out)
+        if bag.parent.exists() and not bag.parent.is_dir():
+            raise SelectorError(f"--bag-out {bag}: {bag.parent} is a file, not a folder")
+        if bag.resolve() == out.resolve():
+            raise SelectorError(f"--bag-out {bag} is the choices file; give the bag another name")
+    if config.stale_ms is not None and not (math.isfinite(config.stale_ms) and config.stale_ms >= 0):
+        raise SelectorError(f"--stale-ms must be a finite number >= 0 (milliseconds), got {config.stale_ms}")
 
-    try:
-        old = json.loads((pq.read_schema(config.output).metadata or {}).get(CONFIG_KEY, b"{}"))
-    except (OSError, ValueError):
-        return False
-    same = old.get("config") == meta["config"] and old.get("model", {}).get("sha256") == meta["model"]["sha256"]
-    return bool(same and (not config.stream or config.stream_root.exists()))
+
+def _bag_paths(config: SelectConfig, names: list[str]) -> list[Path]:
+    if config.bag_out is None:
+        return []
+    from mucaslam.ros.bagwriter import selection_bag_paths
+
+    return selection_bag_paths(Path(config.bag_out), names)
+
+
+def _output_files(config: SelectConfig, names: list[str]) -> list[Path]:
+    """Every output beside the Parquet file that the stamp fingerprints (a ROS 2 bag folder by its files)."""
+    files: list[Path] = []
+    if config.stream:
+        files.append(config.stream_root / "rig.yaml")
+        files += [config.stream_root / name / "selected.csv" for name in names]
+    for bag in _bag_paths(config, names):
+        files += sorted(p for p in bag.rglob("*") if p.is_file()) if bag.is_dir() else [bag]
+    return files
 
 
 def _write_bags(config: SelectConfig, dataset: Dataset) -> None:
     if config.bag_out is not None:
         from mucaslam.sources.bagwriter import write_selection_bags
 
-        for path in write_selection_bags(dataset, config.output, config.bag_out, config.bag_format):
+        for path in write_selection_bags(dataset, config.output, config.bag_out, config.bag_format,
+                                         sync=config.sync, overwrite=True):
             print(path)
 
 
@@ -136,63 +176,112 @@ def _stream_rig(dataset: Dataset, root: Path) -> None:
     save_rig(Rig(cameras=(cam,), name=f"{dataset.rig.name}-selected"), root / "rig.yaml")
 
 
-def run(config: SelectConfig, dataset: Dataset | None = None) -> Path:
-    """Score every frame set of every (chosen) sequence, apply the policy, write Parquet (+ the stream)."""
-    import pyarrow as pa
+def _stamp(config: SelectConfig, dataset: Dataset, names: list[str], selector: Selector) -> tuple[Stamp, str]:
+    """The stamp of this run (frames, model files, config) and the sha256 of the model file that runs."""
+    digests = {name: digest_file(path) for name, path in selector.model_files().items()}
+    settings = {k: v for k, v in to_jsonable(config).items() if k not in _NOT_RESULT}
+    stamp = Stamp(STAMP_STAGE, settings, {"frames": dataset.digest(names), **digests})
+    return stamp, digests.get("model", "")
+
+
+def _empty_columns() -> dict[str, list[Any]]:
+    return {k: [] for k in ("sequence", "timestamp_ns", "index", "camera", "present", "score", "probability",
+                            "chosen", "rank")}
+
+
+def _select_sequence(config: SelectConfig, dataset: Dataset, name: str, selector: Selector,
+                     cols: dict[str, list[Any]]) -> int:
+    """Score and choose one sequence into ``cols`` (and its stream); returns the frame sets with a choice."""
     from tqdm import tqdm
 
-    from mucaslam.core.atomic import write_text_atomic
+    from mucaslam.core.atomic import clean_stale_temps, write_text_atomic
+
+    seq = dataset.sequence(name)
+    plan = seq.sync(config.sync)
+    selector.reset()
+    if config.stream:  # a stale stream from another model or policy must not survive in part
+        shutil.rmtree(config.stream_root / name / STREAM_CAMERA, ignore_errors=True)
+        clean_stale_temps(config.stream_root / name)
+    picked: list[str] = []
+    n_chosen = 0
+    for fs in tqdm(iter_framesets(seq, plan=plan), desc=f"select {name}", unit="set", total=len(plan.timestamps),
+                   disable=None):
+        choice = selector.choose(fs)
+        order = ranks({s.camera: s.score for s in choice.scores})
+        for s in choice.scores:
+            cols["sequence"].append(name)
+            cols["timestamp_ns"].append(fs.timestamp_ns)
+            cols["index"].append(fs.index)
+            cols["camera"].append(s.camera)
+            cols["present"].append(math.isfinite(s.score))
+            cols["score"].append(s.score)
+            cols["probability"].append(s.probability)
+            cols["chosen"].append(s.camera in choice.chosen)
+            cols["rank"].append(order[s.camera])
+        n_chosen += bool(choice.chosen)
+        best = choice.best
+        ref = fs.frames.get(best) if best is not None else None
+        if config.stream and ref is not None:
+            _write_frame(ref, config.stream_root / name / STREAM_CAMERA / f"{fs.timestamp_ns}.png")
+            picked.append(f"{fs.timestamp_ns},{best}")
+    if config.stream:
+        write_text_atomic(config.stream_root / name / "selected.csv", "timestamp_ns,camera\n" + "".join(
+            line + "\n" for line in picked))
+    log.info("%s: %d frame sets, %d with a chosen camera, %d frames in the selected stream", name,
+             len(plan.timestamps), n_chosen, len(picked))
+    if n_chosen == 0:
+        log.warning("%s: no frame set had a camera to choose (every frame missing, stale or undecodable)", name)
+    return n_chosen
+
+
+def _nothing_chosen(config: SelectConfig, names: list[str], n_sets: int, selector: Selector) -> SelectorError:
+    if n_sets == 0:
+        return SelectorError(f"{config.dataset}: sequences {names} hold no frame sets; nothing to select from")
+    skipped = selector.skipped
+    return SelectorError(
+        f"{config.dataset}: no camera chosen in any of {n_sets} frame sets ({skipped['undecodable']} undecodable, "
+        f"{skipped['stale']} stale frames); check the frames (mucaslam inspect) and --stale-ms"
+    )
+
+
+def run(config: SelectConfig, dataset: Dataset | None = None) -> Path:
+    """Score every frame set of every (chosen) sequence, apply the policy, write Parquet (+ the stream, bags)."""
+    import pyarrow as pa
+
     from mucaslam.labels.table import write_table_atomic
 
+    check_outputs(config)
     if dataset is None:
-        from mucaslam.sources import open_dataset
-
-        dataset = open_dataset(config.dataset)
+        dataset = config.source.open(config.dataset)
     model = config.model or DEFAULT_MODEL
     selector = Selector.load(
         model, backend=config.backend, policy=config.policy_config,
         config=SelectorConfig(backend=config.backend, threads=config.threads, stale_ms=config.stale_ms),
     )
-    meta = _metadata(config, selector, Path(model))
-    if _done(config, meta):
-        log.info("%s is up to date (same config and model); delete it to select again", config.output)
-        _write_bags(config, dataset)
-        return config.output
     names = list(config.sequences) or sorted(dataset.sequences)
-    cols: dict[str, list[Any]] = {k: [] for k in
-                                  ("sequence", "timestamp_ns", "index", "camera", "present", "score",
-                                   "probability", "chosen", "rank")}
+    if not names:
+        raise SelectorError(f"{config.dataset}: the dataset holds no sequences; nothing to select from")
+    stamp, model_digest = _stamp(config, dataset, names, selector)
+    log.info("scoring with %s (%s backend, sha256 %s)%s", selector.weights_path, selector.backend.name,
+             model_digest[:12], "" if selector.weights_path == Path(model) else f"; {model} itself does not run")
+    outputs = _output_files(config, names)
+    reason = stamp.check(config.output, outputs)
+    if reason is None:
+        log.info("%s is up to date: the frames and rig of %s, the model (%s), the config and the outputs are "
+                 "unchanged; delete it to select again", config.output, ", ".join(names), selector.weights_path)
+        for bag in _bag_paths(config, names):
+            print(bag)
+        return config.output
+    if config.output.exists():
+        log.info("selecting again: %s", reason)
+    Stamp.clear(config.output)
+    meta = _metadata(config, selector, model_digest)
+    cols = _empty_columns()
     if config.stream:
         _stream_rig(dataset, config.stream_root)
-    for name in names:
-        seq = dataset.sequence(name)
-        selector.reset()
-        if config.stream:  # a stale stream from another model or policy must not survive in part
-            shutil.rmtree(config.stream_root / name / STREAM_CAMERA, ignore_errors=True)
-        picked: list[str] = []
-        for fs in tqdm(seq.framesets(), desc=f"select {name}", unit="set", total=len(seq)):
-            choice = selector.choose(fs)
-            values = {s.camera: s.score for s in choice.scores}
-            order = ranks(values)
-            for s in choice.scores:
-                cols["sequence"].append(name)
-                cols["timestamp_ns"].append(fs.timestamp_ns)
-                cols["index"].append(fs.index)
-                cols["camera"].append(s.camera)
-                cols["present"].append(math.isfinite(s.score))
-                cols["score"].append(s.score)
-                cols["probability"].append(s.probability)
-                cols["chosen"].append(s.camera in choice.chosen)
-                cols["rank"].append(order[s.camera])
-            best = choice.best
-            ref = fs.frames.get(best) if best is not None else None
-            if config.stream and ref is not None:
-                _write_frame(ref, config.stream_root / name / STREAM_CAMERA / f"{fs.timestamp_ns}.png")
-                picked.append(f"{fs.timestamp_ns},{best}")
-        if config.stream:
-            write_text_atomic(config.stream_root / name / "selected.csv", "timestamp_ns,camera\n" + "".join(
-                line + "\n" for line in picked))
-        log.info("%s: %d frame sets, %d frames in the selected stream", name, len(seq), len(picked))
+    n_chosen = sum(_select_sequence(config, dataset, name, selector, cols) for name in names)
+    if n_chosen == 0:
+        raise _nothing_chosen(config, names, len(set(zip(cols["sequence"], cols["index"], strict=True))), selector)
     schema = pa.schema([
         pa.field("sequence", pa.string(), nullable=False),
         pa.field("timestamp_ns", pa.int64(), nullable=False),
@@ -208,6 +297,7 @@ def run(config: SelectConfig, dataset: Dataset | None = None) -> Path:
     config.output.parent.mkdir(parents=True, exist_ok=True)
     write_table_atomic(table, config.output)
     _write_bags(config, dataset)
+    stamp.write(config.output, _output_files(config, names))
     return config.output
 
 

@@ -20,7 +20,6 @@ import logging
 import math
 import os
 import shutil
-import tempfile
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from types import TracebackType
@@ -28,8 +27,9 @@ from typing import Any
 
 import numpy as np
 
+from mucaslam.core.atomic import make_temp_dir
 from mucaslam.core.errors import RosError
-from mucaslam.core.sequence import Dataset
+from mucaslam.core.sequence import Dataset, SyncConfig
 from mucaslam.core.types import Camera, Image
 from mucaslam.sources.bagtopics import output_topic
 
@@ -60,7 +60,7 @@ class BagSink:
     Messages must be written in non-decreasing bag time per topic (``rosbag play`` replays in that order).
     """
 
-    def __init__(self, path: Path, fmt: BagFormat | str | None = None) -> None:
+    def __init__(self, path: Path, fmt: BagFormat | str | None = None, overwrite: bool = False) -> None:
         from rosbags.typesys import Stores, get_typestore
 
         self.path = Path(path)
@@ -68,9 +68,10 @@ class BagSink:
         self.ros1 = self.format is BagFormat.ROS1
         self.store = get_typestore(Stores.ROS1_NOETIC if self.ros1 else Stores.ROS2_HUMBLE)
         self.types = self.store.types
-        if self.path.exists():
+        if self.path.exists() and not overwrite:
             raise RosError(f"bag {self.path} already exists; delete it or choose another name")
-        self._tmpdir = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", dir=self.path.parent or Path(".")))
+        self.overwrite = overwrite
+        self._tmpdir = make_temp_dir(self.path)  # a killed writer's is removed by the next one
         self._tmp = self._tmpdir / self.path.name
         self._conns: dict[str, Any] = {}
         self._seq: dict[str, int] = {}
@@ -99,6 +100,12 @@ class BagSink:
     def close(self) -> Path:
         """Finish the bag and move it into place."""
         self._writer.close()
+        if self.overwrite and self.path.is_dir() and not self._tmp.is_dir():
+            shutil.rmtree(self.path)
+        elif self.overwrite and self._tmp.is_dir() and self.path.exists():
+            # a ROS 2 bag is a folder, which os.replace cannot put over another: move the old one aside first
+            old = self._tmpdir / (self.path.name + ".old")
+            os.replace(self.path, old)
         os.replace(self._tmp, self.path)
         shutil.rmtree(self._tmpdir, ignore_errors=True)
         return self.path
@@ -236,8 +243,11 @@ def write_selection_bag(
     info_topic: str = "/mucaslam/camera_info",
     selection_topic: str = "/mucaslam/selection",
     max_streams: int = 8,
+    sync: SyncConfig | None = None,
+    overwrite: bool = False,
 ) -> Path:
-    """The selected stream of one sequence (default: the only one) as a bag; returns its path."""
+    """The selected stream of one sequence (default: the only one) as a bag; returns its path. ``sync`` must be
+    the synchronisation the choices were made with; ``overwrite`` replaces an existing bag (atomically)."""
     policy = ""
     try:
         import pyarrow.parquet as pq
@@ -255,9 +265,9 @@ def write_selection_bag(
     if len(seqs) > 1:
         raise RosError(f"{choices} holds sequences {seqs}; a bag holds one: pass sequence=... (--bag-sequence)")
     seq = dataset.sequence(seqs[0])
-    frames = {fs.index: fs for fs in seq.framesets()}
+    frames = {fs.index: fs for fs in seq.framesets(sync)}
     n_written = 0
-    with BagSink(Path(out), fmt) as bag:
+    with BagSink(Path(out), fmt, overwrite=overwrite) as bag:
         for _, index, stamp, rows in rows_by_set:
             body = selection_body(index, stamp, rows, policy)
             fs = frames.get(index)
@@ -281,23 +291,33 @@ def write_selection_bag(
     return Path(out)
 
 
-def write_selection_bags(dataset: Dataset, choices: Path, out: Path, fmt: BagFormat | str | None = None) -> list[Path]:
-    """One bag per sequence of the choices file (``out``, or ``<stem>_<sequence><suffix>`` when several);
-    bags that already exist are kept (a rerun resumes)."""
+def selection_bag_paths(out: Path, sequences: list[str]) -> list[Path]:
+    """Where :func:`write_selection_bags` puts the bag of each sequence: ``out``, or ``<stem>_<sequence><suffix>``
+    when there are several."""
+    out = Path(out)
+    if len(sequences) == 1:
+        return [out]
+    return [out.with_name(f"{out.stem}_{name}{out.suffix}") for name in sequences]
+
+
+def write_selection_bags(
+    dataset: Dataset, choices: Path, out: Path, fmt: BagFormat | str | None = None,
+    sync: SyncConfig | None = None, overwrite: bool = False,
+) -> list[Path]:
+    """One bag per sequence of the choices file (see :func:`selection_bag_paths`). Bags that already exist are
+    kept unless ``overwrite``: the caller (``mucaslam select``) knows whether they still match the choices."""
     import pyarrow.parquet as pq
 
     try:
         names = sorted(set(pq.read_table(choices, columns=["sequence"]).column("sequence").to_pylist()))
     except (OSError, ValueError, KeyError) as err:
         raise RosError(f"cannot read the sequences of choices file {choices}: {err}") from err
-    out = Path(out)
     paths = []
-    for name in names:
-        path = out if len(names) == 1 else out.with_name(f"{out.stem}_{name}{out.suffix}")
-        if path.exists():
+    for name, path in zip(names, selection_bag_paths(Path(out), names), strict=True):
+        if path.exists() and not overwrite:
             log.info("%s exists; delete it to write it again", path)
         else:
-            write_selection_bag(dataset, choices, path, fmt, sequence=name)
+            write_selection_bag(dataset, choices, path, fmt, sequence=name, sync=sync, overwrite=overwrite)
         paths.append(path)
     return paths
 
