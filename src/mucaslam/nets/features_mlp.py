@@ -16,7 +16,7 @@ import torch
 from torch import nn
 
 from mucaslam.core.errors import ModelError
-from mucaslam.nets.measurements import FeatureConfig, feature_names, features_from_jsonable, features_to_jsonable
+from mucaslam.nets.measurements import FeatureConfig, feature_names, features_to_jsonable
 from mucaslam.nets.sidecar import (
     FEATURES_PRESET,
     ModelMeta,

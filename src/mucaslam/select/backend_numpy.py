@@ -50,7 +50,9 @@ class NumpyMlpBackend:
 
     name = "numpy"
 
-    def __init__(self, state: Arrays, prior: int | None, n_features: int | None = None, origin: str = "weights") -> None:
+    def __init__(
+        self, state: Arrays, prior: int | None, n_features: int | None = None, origin: str = "weights"
+    ) -> None:
         members = split_members(state)
         for j, member in enumerate(members):
             check_member(member, n_features, origin if len(members) == 1 else f"{origin} member {j}")

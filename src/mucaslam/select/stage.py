@@ -103,7 +103,8 @@ def check_outputs(config: SelectConfig) -> None:
     """Refuse output paths that cannot be written, before any frame is scored."""
     out = Path(config.output)
     if out.is_dir():
-        raise SelectorError(f"output {out} is a folder; -o takes the Parquet file to write (e.g. {out}/choices.parquet)")
+        raise SelectorError(f"output {out} is a folder; -o takes the Parquet file to write "
+                            f"(e.g. {out}/choices.parquet)")
     for parent in out.parents:
         if parent.exists():
             if not parent.is_dir():

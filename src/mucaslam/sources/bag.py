@@ -325,7 +325,8 @@ def _camera_from_first_frame(
             errors.append(err)
     if img is None:
         raise SourceError(f"bag {path}: none of the first {len(samples)} messages of {topic} decodes and there is "
-                          f"no CameraInfo, so camera {cam} has no size ({errors[0]}); pass a rig (--rig)") from errors[0]
+                          f"no CameraInfo, so camera {cam} has no size ({errors[0]}); pass a rig (--rig)"
+                          ) from errors[0]
     if errors:
         log.warning("%s: %d undecodable message(s) before the first good one; camera %s takes its size %dx%d from "
                     "message %d (the bad ones are gaps)", topic, len(errors), cam, img.shape[1], img.shape[0],
