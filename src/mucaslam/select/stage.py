@@ -125,7 +125,7 @@ def check_outputs(config: SelectConfig) -> None:
 def _bag_paths(config: SelectConfig, names: list[str]) -> list[Path]:
     if config.bag_out is None:
         return []
-    from mucaslam.ros.bagwriter import selection_bag_paths
+    from mucaslam.sources.bagwriter import selection_bag_paths
 
     return selection_bag_paths(Path(config.bag_out), names)
 
