@@ -27,6 +27,7 @@ from mucaslam.core.errors import (
     TrainError,
 )
 from mucaslam.core.extras import require
+from mucaslam.core.odometry import Drift, Odometry, drift, read_odometry_file
 from mucaslam.core.poses import matrix_to_quat, pose_matrix, quat_to_matrix, read_tum, write_tum
 from mucaslam.core.rig import default_rig, load_rig, save_rig
 from mucaslam.core.sequence import (
@@ -48,6 +49,7 @@ __all__ = [
     "Dataset",
     "DatasetError",
     "DistortionModel",
+    "Drift",
     "EvaluateError",
     "ExportError",
     "FrameRef",
@@ -59,6 +61,7 @@ __all__ = [
     "MissingExtraError",
     "ModelError",
     "MucaslamError",
+    "Odometry",
     "Rig",
     "RigError",
     "RosError",
@@ -78,6 +81,7 @@ __all__ = [
     "atomic_path",
     "build",
     "default_rig",
+    "drift",
     "from_namespace",
     "iter_framesets",
     "load_rig",
@@ -86,6 +90,7 @@ __all__ = [
     "opt",
     "pose_matrix",
     "quat_to_matrix",
+    "read_odometry_file",
     "read_tum",
     "require",
     "save_rig",

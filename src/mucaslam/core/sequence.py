@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import SourceError, SyncError
+from mucaslam.core.odometry import Odometry, read_odometry_file
 from mucaslam.core.stamps import digest_files, digest_json, regular_file
 from mucaslam.core.types import FrameRef, FrameSet, Rig
 
@@ -41,6 +42,7 @@ class Sequence(ABC):
 
     name: str
     rig: Rig
+    odometry_file: Path | None = None  # a TUM odometry file given for this sequence; it replaces the source's own
 
     @abstractmethod
     def timestamps(self, camera: str) -> NDArray[np.int64]:
@@ -67,6 +69,26 @@ class Sequence(ABC):
     def sync(self, config: SyncConfig | None = None) -> SyncResult:
         """The synchronisation plan (timestamps and per-camera frame indices) and its report."""
         return sync_sequence(self, config)
+
+    def use_odometry_file(self, path: Path) -> None:
+        """Read odometry from the TUM file ``path`` instead of the source's own (``--odometry FILE``)."""
+        path = Path(path)
+        if not path.is_file():
+            raise SourceError(f"odometry file {path} does not exist; give a TUM file 't x y z qx qy qz qw'")
+        self.odometry_file = path
+        self.__dict__.pop("_odometry", None)
+
+    def own_odometry(self) -> Odometry | None:
+        """The odometry the source itself holds (a file in the layout, a bag topic), or None; readers override."""
+        return None
+
+    def odometry(self) -> Odometry | None:
+        """Wheel odometry ``T_odom_body`` of this recording, read on first use (then kept), or None without any."""
+        if "_odometry" not in self.__dict__:
+            own = read_odometry_file(self.odometry_file) if self.odometry_file is not None else self.own_odometry()
+            self.__dict__["_odometry"] = own
+        odometry: Odometry | None = self.__dict__["_odometry"]
+        return odometry
 
     def source_files(self) -> tuple[Path, ...]:
         """The files this sequence's frames are read from, for content fingerprints (readers of containers

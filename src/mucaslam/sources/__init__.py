@@ -74,4 +74,11 @@ def open_dataset(path: Path, rig: Rig | None = None, **options: Any) -> Dataset:
     return open_folder(Path(path), rig=rig)
 
 
-__all__ = ["detect_kind", "open_dataset"]
+def read_odometry(source: Any, topic: str | None = None) -> Any:
+    """Wheel odometry of a TUM file, sequence folder, bag or sequence; see :func:`mucaslam.sources.odometry.read_odometry`."""
+    from mucaslam.sources.odometry import read_odometry as _read
+
+    return _read(source, topic)
+
+
+__all__ = ["detect_kind", "open_dataset", "read_odometry"]

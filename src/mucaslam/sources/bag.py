@@ -6,7 +6,8 @@ header stamp; the first ``CameraInfo`` of each camera fills the rig when no rig 
 streamed afterwards: a :class:`~mucaslam.core.types.FrameRef` holds the raw bytes of its own message only.
 
 Topic -> camera mapping: ``topics={"cam0": "/cam0/image_raw", ...}``, else the rig's ``topic`` fields,
-else every image topic, named after its namespace (``/cam0/image_raw`` -> ``cam0``).
+else every image topic, named after its namespace (``/cam0/image_raw`` -> ``cam0``). Wheel odometry is the
+bag's ``nav_msgs/Odometry`` topic (:mod:`mucaslam.sources.odometry`), read on first use.
 """
 
 from __future__ import annotations
@@ -24,11 +25,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mucaslam.core.errors import ImageDecodeError, SourceError
+from mucaslam.core.odometry import Odometry
 from mucaslam.core.sequence import Sequence
 from mucaslam.core.stamps import regular_file
 from mucaslam.core.types import Camera, FrameRef, Rig
 from mucaslam.sources.bagreader import close_quietly, decode_message, open_reader, reading
 from mucaslam.sources.bagtopics import camera_from_info, guessed_camera, info_topic_for, resolve_topics
+from mucaslam.sources.odometry import odometry_topic, read_bag_odometry
 from mucaslam.sources.rosimage import CAMERA_INFO_TYPE, header_stamp_ns
 
 log = logging.getLogger(__name__)
@@ -65,8 +68,10 @@ def _summarise(
 class BagSequence(Sequence):
     """One bag; ``index`` maps each camera to its :class:`CameraIndex` (built by :func:`index_bag`)."""
 
-    def __init__(self, path: Path, rig: Rig, index: Mapping[str, CameraIndex], ros2: bool) -> None:
+    def __init__(self, path: Path, rig: Rig, index: Mapping[str, CameraIndex], ros2: bool,
+                 odometry_topic: str | None = None) -> None:
         self.path = Path(path)
+        self.odometry_topic = odometry_topic  # None: the bag's only nav_msgs/Odometry topic, if any
         self.name = self.path.stem if self.path.is_file() else self.path.name
         self.rig = rig
         self.index = dict(index)
@@ -81,6 +86,10 @@ class BagSequence(Sequence):
         if self.path.is_file():
             return (self.path,)
         return tuple(sorted(f for f in self.path.rglob("*") if regular_file(f)))
+
+    def own_odometry(self) -> Odometry | None:
+        """The bag's ``nav_msgs/Odometry`` messages (one read of that topic), or None without such a topic."""
+        return read_bag_odometry(self.path, self.odometry_topic)
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
@@ -246,8 +255,11 @@ def _check_streams(seq: BagSequence) -> None:
         log.warning("%s: %s", seq.name, line)
 
 
-def index_bag(path: Path, rig: Rig | None = None, topics: Mapping[str, str] | None = None) -> BagSequence:
-    """Read ``path`` once: resolve the cameras, index their header stamps, build or check the rig."""
+def index_bag(path: Path, rig: Rig | None = None, topics: Mapping[str, str] | None = None,
+              odometry: str | None = None) -> BagSequence:
+    """Read ``path`` once: resolve the cameras, index their header stamps, build or check the rig.
+
+    ``odometry`` names the ``nav_msgs/Odometry`` topic (checked here; read when asked for); None finds it."""
     path = Path(path)
     with reading(path) as reader:
         ros2 = bool(reader.is2)
@@ -255,6 +267,8 @@ def index_bag(path: Path, rig: Rig | None = None, topics: Mapping[str, str] | No
         if not kinds:
             raise SourceError(f"bag {path} is empty (no topics); record the camera topics first")
         mapping = resolve_topics(path, kinds, rig, topics)
+        if odometry is not None:
+            odometry_topic(path, kinds, odometry)
         image_topics = {t: cam for cam, t in mapping.items()}
         info_topics = {info_topic_for(t): cam for t, cam in image_topics.items()}
         info_topics = {t: c for t, c in info_topics.items() if kinds.get(t) == CAMERA_INFO_TYPE}
@@ -285,7 +299,7 @@ def index_bag(path: Path, rig: Rig | None = None, topics: Mapping[str, str] | No
         log.warning("%s: rig built from the bag (CameraInfo has no extrinsics: T_body_cam is identity); "
                     "pass --rig rig.yaml or a Kalibr camchain for SLAM and ground-truth work", path.name)
         rig = Rig(cameras=tuple(cameras), name=path.stem)
-    seq = BagSequence(path, rig, index, ros2)
+    seq = BagSequence(path, rig, index, ros2, odometry)
     for cam, topic in mapping.items():  # an unknown encoding shows up at open, not only at the first load()
         raw = scan.first_raw.get(topic)
         if raw is not None:

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mucaslam.core.errors import SourceError
+from mucaslam.core.odometry import Odometry
 from mucaslam.core.sequence import Dataset, Sequence
 from mucaslam.core.types import FrameRef, Rig
 from mucaslam.sources.bag import BagSequence, index_bag
@@ -78,6 +79,15 @@ class JoinedBagSequence(Sequence):
 
     def source_files(self) -> tuple[Path, ...]:
         return tuple(f for part in self.parts for f in part.source_files())
+
+    def own_odometry(self) -> Odometry | None:
+        """The parts' odometry one after the other (None when no part has any)."""
+        found = [o for o in (p.odometry() for p in self.parts) if o is not None]
+        if not found:
+            return None
+        return Odometry(np.concatenate([o.stamps_ns for o in found]), np.concatenate([o.poses for o in found]),
+                        origin=" + ".join(o.origin for o in found))
+
     def in_time_order(self) -> bool:
         """True when every camera's stamps increase across the part boundaries (a real split recording)."""
         return all(bool(np.all(np.diff(s) > 0)) for s in self._stamps.values())
@@ -128,7 +138,8 @@ def join_parts(name: str, parts: Seq[BagSequence]) -> JoinedBagSequence | None:
     return None
 
 
-def open_bag(path: Path, rig: Rig | None = None, topics: Mapping[str, str] | None = None) -> Dataset:
+def open_bag(path: Path, rig: Rig | None = None, topics: Mapping[str, str] | None = None,
+             odometry_topic: str | None = None) -> Dataset:
     """Open one bag (one sequence) or a folder of bags (one sequence each, sharing the first bag's rig).
 
     ROS 1 split parts in a folder (``run_0.bag``, ``run_1.bag``, ...) become one sequence ``run``
@@ -139,11 +150,11 @@ def open_bag(path: Path, rig: Rig | None = None, topics: Mapping[str, str] | Non
     if not bags:
         raise SourceError(f"{path}: no bag found (a .bag, .mcap or .db3 file, or a folder with metadata.yaml)")
     groups = split_groups(bags)
-    first = index_bag(groups[0][1][0], rig, topics)
+    first = index_bag(groups[0][1][0], rig, topics, odometry_topic)
     mapping = {c: first.index[c].topic for c in first.rig.names}
     seqs: dict[str, Sequence] = {}
     for name, files in groups:
-        parts = [first if f == first.path else index_bag(f, first.rig, mapping) for f in files]
+        parts = [first if f == first.path else index_bag(f, first.rig, mapping, odometry_topic) for f in files]
         joined = join_parts(name, parts) if len(parts) > 1 else None
         for seq in [joined] if joined is not None else parts:
             if seq.name in seqs:

@@ -18,6 +18,7 @@ import yaml
 from numpy.typing import NDArray
 
 from mucaslam.core.errors import RigError, SourceError
+from mucaslam.core.odometry import Odometry, read_odometry_file
 from mucaslam.core.rig import rig_from_dict
 from mucaslam.core.sequence import Dataset, Sequence, check_increasing
 from mucaslam.core.types import FrameRef, Rig
@@ -77,6 +78,13 @@ class EurocSequence(Sequence):
         """Frame images plus each camera's ``data.csv`` and ``sensor.yaml`` (stamps and calibration)."""
         extra = [self.root / "mav0" / c / n for c in self.rig.names for n in ("data.csv", "sensor.yaml")]
         return tuple(sorted({*super().source_files(), *(p for p in extra if p.is_file())}))
+
+    def own_odometry(self) -> Odometry | None:
+        """``<sequence>/odometry.txt`` or ``<sequence>/mav0/odometry.txt`` (TUM ``T_odom_body``) when present."""
+        for path in (self.root / "odometry.txt", self.root / "mav0" / "odometry.txt"):
+            if path.is_file():
+                return read_odometry_file(path)
+        return None
 
     @functools.cache  # noqa: B019
     def _index(self, camera: str) -> tuple[NDArray[np.int64], tuple[Path, ...]]:

@@ -2,7 +2,8 @@
 
 This is what the paper converted its bags into, what ``mucaslam convert`` and ``mucaslam synth`` write,
 and what every later stage reads. Ground truth, when present, is
-``<root>/<sequence>/groundtruth_<camera|body>.txt`` in TUM format.
+``<root>/<sequence>/groundtruth_<camera|body>.txt`` in TUM format; wheel odometry, when present, is
+``<root>/<sequence>/odometry.txt`` (TUM, ``T_odom_body``).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mucaslam.core.errors import SourceError
+from mucaslam.core.odometry import Odometry, read_odometry_file
 from mucaslam.core.rig import load_rig, save_rig
 from mucaslam.core.sequence import Dataset, Sequence, check_increasing
 from mucaslam.core.types import Camera, FrameRef, Image, Rig
@@ -24,6 +26,7 @@ from mucaslam.sources.images import IMAGE_SUFFIXES, read_image, write_png
 log = logging.getLogger(__name__)
 
 RIG_FILE = "rig.yaml"
+ODOMETRY_FILE = "odometry.txt"
 
 
 def _stamp_of(path: Path) -> int | None:
@@ -81,6 +84,11 @@ class FolderSequence(Sequence):
     def frames(self, camera: str) -> Iterator[FrameRef]:
         for i in range(len(self._listing(camera)[1])):
             yield self.frame(camera, i)
+
+    def own_odometry(self) -> Odometry | None:
+        """``<sequence>/odometry.txt`` (TUM ``T_odom_body``) when present."""
+        path = self.root / ODOMETRY_FILE
+        return read_odometry_file(path) if path.is_file() else None
 
     def groundtruth_path(self, frame: str = "body") -> Path | None:
         p = self.root / f"groundtruth_{frame}.txt"

@@ -8,9 +8,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from mucaslam.core.errors import ImageDecodeError
+from mucaslam.core.errors import ImageDecodeError, SourceError
+from mucaslam.core.odometry import drift
+from mucaslam.core.poses import read_tum
 from mucaslam.core.sequence import Dataset, Sequence, SyncConfig
 from mucaslam.core.types import FrameRef, Image
+from mucaslam.sources.folder import FolderSequence
 
 log = logging.getLogger(__name__)
 
@@ -87,7 +90,33 @@ def describe(dataset: Dataset, sync: SyncConfig | None = None) -> list[str]:
         for cam in rig.names:
             lines.append(f"  {cam}: {seq.frame_count(cam)} frames, {seq.rate_hz(cam):.2f} Hz")
         lines += ["  " + line for line in plan.report.lines()]
+        lines += ["  " + line for line in odometry_lines(seq)]
         lines += [f"  warning: {w}" for w in getattr(seq, "warnings", ())]  # what a reader repaired or found
+    return lines
+
+
+def odometry_lines(seq: Sequence) -> list[str]:
+    """What the sequence's odometry holds and, with ``groundtruth_body.txt``, how far it drifts from it."""
+    try:
+        odometry = seq.odometry()
+    except SourceError as err:
+        return [f"odometry: unreadable: {err}"]
+    if odometry is None:
+        return ["odometry: none"]
+    lines = [f"odometry: {odometry.origin}, {len(odometry)} poses, {odometry.rate_hz:.1f} Hz, "
+             f"{odometry.duration_s:.2f} s, path {odometry.path_length_m:.2f} m"]
+    gt_path = seq.groundtruth_path("body") if isinstance(seq, FolderSequence) else None
+    if gt_path is None:
+        return lines
+    stamps, poses = read_tum(gt_path)
+    try:
+        d = drift(odometry, stamps, poses)
+    except SourceError as err:
+        return [*lines, f"odometry drift: not measured ({err})"]
+    lines.append(f"odometry drift vs {gt_path.name} ({d.poses} poses, path {d.path_length_m:.2f} m): final position "
+                 f"error {d.final_error_m:.3f} m = {d.final_error_pct:.2f} % of the path, heading "
+                 f"{d.heading_error_deg:+.2f} deg, ATE {d.ate_rmse_m:.3f} m after SE(3) alignment, "
+                 f"length ratio {d.length_ratio:.4f}")
     return lines
 
 

@@ -19,6 +19,9 @@ class SourceConfig:
     rig: Path | None = opt(None, "rig.yaml or Kalibr camchain.yaml; default: the source's own calibration")
     topics: tuple[str, ...] = opt((), "bag topics as CAMERA=TOPIC (repeatable); default: every image topic")
     fps: float | None = opt(None, "frame rate of video sources (default: the container's)")
+    odometry: Path | None = opt(None, "wheel odometry as a TUM file (T_odom_body), for any source; with several "
+                                "sequences the file sits in a folder named after its sequence (seq1/odometry.txt)")
+    odometry_topic: str | None = opt(None, "nav_msgs/Odometry topic of a bag (default: its only one, if any)")
 
     def topic_map(self) -> dict[str, str]:
         out: dict[str, str] = {}
@@ -38,9 +41,19 @@ class SourceConfig:
         options: dict[str, Any] = {}
         if kind == "bag" and self.topics:
             options["topics"] = self.topic_map()
+        if self.odometry_topic is not None:
+            if kind != "bag":
+                raise SourceError(f"--odometry-topic {self.odometry_topic}: {path} is a {kind} source, not a bag; "
+                                  "give its odometry as a TUM file with --odometry FILE")
+            options["odometry_topic"] = self.odometry_topic
         if kind == "video" and self.fps is not None:
             options["fps"] = self.fps
-        return open_dataset(Path(path), rig=rig, **options)
+        dataset = open_dataset(Path(path), rig=rig, **options)
+        if self.odometry is not None:
+            from mucaslam.sources.odometry import attach_odometry
+
+            attach_odometry(dataset, self.odometry)
+        return dataset
 
 
 def add_source_arguments(parser: argparse.ArgumentParser, sync: bool = True) -> None:

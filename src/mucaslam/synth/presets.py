@@ -14,6 +14,8 @@ from pathlib import Path
 
 from mucaslam.core.config import opt
 from mucaslam.core.errors import SynthError
+from mucaslam.synth.odometry import OdometryNoise
+from mucaslam.synth.trajectory import TurnStyle
 from mucaslam.synth.world import CLASSIC, WorldStyle
 
 
@@ -45,6 +47,10 @@ class SynthConfig:
     depth: bool = opt(False, "also write 16-bit depth PNGs in millimetres to <seq>/depth/<cam>/")
     chunk: int = opt(40, "frames per work unit (resume granularity)")
     progress: bool = opt(True, "show a progress bar")
+    turn_style: TurnStyle = opt(TurnStyle.SPOT, "corners: spot (stop and turn in place, the hard case for monocular "
+                                "SLAM) or arc (keep driving along arcs)")
+    arc_radius_m: float = opt(0.6, "smallest turn radius with --turn-style arc")
+    odometry: OdometryNoise = opt(OdometryNoise(), "wheel odometry model of <seq>/odometry.txt", cli=False)
 
 
 @dataclass(frozen=True)
@@ -60,6 +66,8 @@ class SequenceSpec:
     frames: int
     rooms_per_side: int
     style: WorldStyle = CLASSIC
+    turn_style: TurnStyle = TurnStyle.SPOT
+    arc_radius_m: float = 0.6
 
 
 @dataclass(frozen=True)
@@ -105,10 +113,13 @@ def resolve(config: SynthConfig) -> Resolved:
     # rooms), so even short renders overlap; demo's seq3 drives the building the other way round
     reverse3 = config.preset not in (Preset.PAPER, Preset.PAPER_CLEAN)
     style = _STYLES[config.preset]
+    if config.arc_radius_m <= 0:
+        raise SynthError(f"--arc-radius-m {config.arc_radius_m}: the turn radius must be positive")
+    turns = (config.turn_style, float(config.arc_radius_m))
     seqs = (
-        SequenceSpec("seq1", building_a, (0.0, 300.0), s + 1, False, starts[0], n, rooms, style),
-        SequenceSpec("seq2", building_b, (0.0, 0.0), s + 2, False, starts[1], n, rooms, style),
-        SequenceSpec("seq3", building_b, (0.0, 0.0), s + 3, reverse3, starts[2], n, rooms, style),
+        SequenceSpec("seq1", building_a, (0.0, 300.0), s + 1, False, starts[0], n, rooms, style, *turns),
+        SequenceSpec("seq2", building_b, (0.0, 0.0), s + 2, False, starts[1], n, rooms, style, *turns),
+        SequenceSpec("seq3", building_b, (0.0, 0.0), s + 3, reverse3, starts[2], n, rooms, style, *turns),
     )
     unknown = set(config.sequences) - {q.name for q in seqs}
     if unknown:

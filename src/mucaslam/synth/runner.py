@@ -7,7 +7,8 @@ and interrupted runs do not change the images.
 
 Output: ``<out>/rig.yaml``, ``<out>/synth.json`` (resolved config), ``<out>/seqN/camK/<timestamp_ns>.png``
 (grey uint8), ``<out>/seqN/groundtruth_body.txt`` (T_world_body) and ``groundtruth_camK.txt``
-(T_world_cam), TUM format; with ``depth``: ``<out>/seqN/depth/camK/<timestamp_ns>.png`` (uint16 mm).
+(T_world_cam), TUM format; ``<out>/seqN/odometry.txt`` (wheel odometry T_odom_body, TUM, see
+:mod:`mucaslam.synth.odometry`); with ``depth``: ``<out>/seqN/depth/camK/<timestamp_ns>.png`` (uint16 mm).
 """
 
 from __future__ import annotations
@@ -36,10 +37,11 @@ from mucaslam.core.extras import require
 from mucaslam.core.poses import write_tum
 from mucaslam.core.rig import default_rig, load_rig
 from mucaslam.core.types import Rig
-from mucaslam.sources.folder import FolderWriter
+from mucaslam.sources.folder import ODOMETRY_FILE, FolderWriter
+from mucaslam.synth.odometry import OdometryNoise, draw_errors, odometry_rng, simulate
 from mucaslam.synth.presets import Resolved, SynthConfig, resolve
 from mucaslam.synth.render import Renderer, egl_available
-from mucaslam.synth.scene import Scene, build_scene, frame_views, invert, render_depth_mm, rig_rate
+from mucaslam.synth.scene import T0_NS, Scene, build_scene, frame_views, invert, render_depth_mm, rig_rate
 from mucaslam.synth.sensor import AE_WINDOW, auto_exposure, develop, meter_value, noise_bank
 from mucaslam.synth.textures import texture_array
 
@@ -173,6 +175,26 @@ def write_groundtruth(out: Path, scene: Scene, rig: Rig) -> None:
         write_tum(seq_dir / f"groundtruth_{cam.name}.txt", stamps, body @ cam.pose)
 
 
+def write_odometry(out: Path, scene: Scene, noise: OdometryNoise) -> Path:
+    """``odometry.txt``: simulated wheel odometry from the first to the last frame at ``noise.rate_hz``."""
+    last = scene.timestamp(scene.spec.frames - 1)
+    period = round(1e9 / noise.rate_hz)
+    stamps = np.arange(T0_NS, last + 1, period, dtype=np.int64)
+    if stamps[-1] != last:
+        stamps = np.append(stamps, np.int64(last))
+    times = scene.spec.start_s + (stamps - T0_NS).astype(np.float64) / 1e9
+    poses, _ = simulate(scene.trajectory, times, noise, odometry_rng(scene.spec.route_seed))
+    path = out / scene.spec.name / ODOMETRY_FILE
+    write_tum(path, stamps, poses)
+    return path
+
+
+def _odometry_errors(config: SynthConfig, resolved: Resolved) -> dict[str, Any]:
+    """The fixed odometry errors each sequence draws (the same draws :func:`write_odometry` makes)."""
+    return {spec.name: to_jsonable(draw_errors(config.odometry, odometry_rng(spec.route_seed)))
+            for spec in resolved.sequences}
+
+
 def _available_cores() -> int:
     """CPU cores this process may run on (its affinity mask, not the machine's count)."""
     try:
@@ -208,13 +230,17 @@ def run(config: SynthConfig) -> Path:
     job = Job(config, resolved, rig)
     out = Path(config.out)
     FolderWriter(out, rig)
-    write_text_atomic(out / CONFIG_FILE, json.dumps({"config": to_jsonable(config), "resolved": to_jsonable(resolved)},
-                                                    indent=2, sort_keys=True))
+    if config.odometry.rate_hz <= 0:
+        raise SynthError(f"--odometry-rate-hz {config.odometry.rate_hz}: the odometry rate must be positive")
+    record = {"config": to_jsonable(config), "resolved": to_jsonable(resolved),
+              "odometry_errors": _odometry_errors(config, resolved)}
+    write_text_atomic(out / CONFIG_FILE, json.dumps(record, indent=2, sort_keys=True))
     rate = rig_rate(rig)
     scenes = [build_scene(spec, rate) for spec in resolved.sequences]
     for scene in scenes:
         if not config.sequences or scene.spec.name in config.sequences:
             write_groundtruth(out, scene, rig)
+            write_odometry(out, scene, config.odometry)
     tasks = [t for t in plan_tasks(job) if config.depth or _missing(job, t, scenes[t.seq_index]) > 0]
     total = sum(t.stop - t.start for t in plan_tasks(job))
     todo = sum(_missing(job, t, scenes[t.seq_index]) for t in tasks)

@@ -72,7 +72,9 @@ def build_scene(spec: SequenceSpec, rate_hz: float) -> Scene:
     duration = spec.start_s + spec.frames / rate_hz + 2.0
     rng = np.random.default_rng(spec.route_seed)
     route = plan_route(world, rng, min_length_m=duration * 1.0 + 30.0, reverse=spec.reverse)
-    return Scene(spec, world, drive(route, duration, seed=spec.route_seed), rate_hz)
+    trajectory = drive(route, duration, seed=spec.route_seed, turn_style=spec.turn_style,
+                       arc_radius_m=spec.arc_radius_m)
+    return Scene(spec, world, trajectory, rate_hz)
 
 
 def invert(T: F64) -> F64:

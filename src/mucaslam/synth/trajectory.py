@@ -1,12 +1,14 @@
 """Robot routes through a :class:`World` and a smooth unicycle drive along them.
 
 The route visits rooms through their doorways, loops around the hall and comes back; a simulated
-ground robot (speed 0.3-1.0 m/s, limited acceleration and yaw rate, turns in place at sharp corners,
-stops at some waypoints) follows it. :class:`Trajectory` gives ``T_world_body`` at any time.
+ground robot (speed 0.3-1.0 m/s, limited acceleration and yaw rate, stops at some waypoints) follows it.
+At corners it turns on the spot (:attr:`TurnStyle.SPOT`, the hard case for monocular SLAM) or along arcs
+with forward speed (:attr:`TurnStyle.ARC`). :class:`Trajectory` gives ``T_world_body`` at any time.
 """
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass
 
@@ -16,6 +18,13 @@ from numpy.typing import NDArray
 from mucaslam.synth.world import HALL_LOOP, INSET, World
 
 F64 = NDArray[np.float64]
+
+
+class TurnStyle(enum.Enum):
+    """How the robot turns at corners."""
+
+    SPOT = "spot"  # stop, turn in place (camera centres swing around the axis), drive on
+    ARC = "arc"  # keep driving: start the turn before the corner, radius at least the arc radius
 
 
 @dataclass(frozen=True)
@@ -120,9 +129,35 @@ class Trajectory:
         return float(math.hypot(self.x[i] - self.x[i - 1], self.y[i] - self.y[i - 1]) / (self.t[i] - self.t[i - 1]))
 
 
+def _switch_distance(route: list[Waypoint], i: int, radius: float) -> float:
+    """How far before waypoint ``i`` an arc turn starts: the tangent length of a fillet of ``radius``."""
+    if i + 1 >= len(route) or i < 1:
+        return 0.2
+    a, b, c = route[i - 1], route[i], route[i + 1]
+    h_in, h_out = math.atan2(b.y - a.y, b.x - a.x), math.atan2(c.y - b.y, c.x - b.x)
+    turn = abs((h_out - h_in + math.pi) % (2 * math.pi) - math.pi)
+    next_leg = math.hypot(c.x - b.x, c.y - b.y)
+    return max(0.2, min(radius * math.tan(min(turn, math.radians(150)) / 2), radius, 0.5 * next_leg))
+
+
+def _arc_command(err: float, dist: float, v: float, v_goal: float, max_yaw_rate: float,
+                 radius: float) -> tuple[float, float]:
+    """Speed and yaw-rate goals of an arc turn: radius at least ``radius`` unless the waypoint lies inside that
+    circle (the robot would orbit it), then the tighter arc through the waypoint; slower where the yaw rate
+    limit could not hold the arc."""
+    through = dist / (2 * abs(math.sin(err))) if abs(math.sin(err)) > 1e-6 else math.inf
+    tightest = min(radius, through)
+    turning = abs(err) > math.radians(10)
+    v_goal = min(v_goal, max_yaw_rate * tightest) if turning else v_goal
+    limit = max(v, 0.05) / tightest
+    return v_goal, max(-limit, min(limit, max(-max_yaw_rate, min(max_yaw_rate, 2.5 * err))))
+
+
 def drive(route: list[Waypoint], duration_s: float, dt: float = 0.01, max_yaw_rate: float = 0.9,
-          accel: float = 0.6, yaw_accel: float = 2.5, seed: int = 0) -> Trajectory:
+          accel: float = 0.6, yaw_accel: float = 2.5, seed: int = 0, turn_style: TurnStyle = TurnStyle.SPOT,
+          arc_radius_m: float = 0.6) -> Trajectory:
     """Follow ``route`` for ``duration_s`` seconds with a unicycle controller (stays put once done)."""
+    arc = turn_style is TurnStyle.ARC
     n = math.ceil(duration_s / dt) + 2
     t = np.arange(n, dtype=np.float64) * dt
     xs, ys, yaws = np.zeros(n), np.zeros(n), np.zeros(n)
@@ -130,6 +165,7 @@ def drive(route: list[Waypoint], duration_s: float, dt: float = 0.01, max_yaw_ra
     yaw = math.atan2(route[1].y - y, route[1].x - x) if len(route) > 1 else 0.0
     v = w = 0.0
     i, hold = 1, 0.0
+    switch = _switch_distance(route, i, arc_radius_m) if arc else 0.2
     for k in range(n):
         xs[k], ys[k], yaws[k] = x, y, yaw
         v_goal = w_goal = 0.0
@@ -138,15 +174,19 @@ def drive(route: list[Waypoint], duration_s: float, dt: float = 0.01, max_yaw_ra
         elif i < len(route):
             wp = route[i]
             dist = math.hypot(wp.x - x, wp.y - y)
-            if dist < 0.2:
+            if dist < switch:
                 hold = wp.stop_s
                 i += 1
+                switch = _switch_distance(route, i, arc_radius_m) if arc else 0.2
                 continue
             err = (math.atan2(wp.y - y, wp.x - x) - yaw + math.pi) % (2 * math.pi) - math.pi
-            w_goal = max(-max_yaw_rate, min(max_yaw_rate, 2.5 * err))
-            align = max(0.0, math.cos(err)) ** 6 if abs(err) < math.radians(50) else 0.0
             slow = min(1.0, 0.25 + dist / 1.2) if wp.stop_s > 0 or i == len(route) - 1 else 1.0
-            v_goal = wp.speed * align * slow
+            if arc:
+                v_goal, w_goal = _arc_command(err, dist, v, wp.speed * slow, max_yaw_rate, arc_radius_m)
+            else:
+                w_goal = max(-max_yaw_rate, min(max_yaw_rate, 2.5 * err))
+                align = max(0.0, math.cos(err)) ** 6 if abs(err) < math.radians(50) else 0.0
+                v_goal = wp.speed * align * slow
         v += max(-accel * dt, min(accel * dt, v_goal - v))
         w += max(-yaw_accel * dt, min(yaw_accel * dt, w_goal - w))
         x += v * math.cos(yaw) * dt
