@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -98,13 +100,15 @@ def write_bag(
     shuffle: tuple[str, int] | None = None,
     duplicate: tuple[str, int] | None = None,
     first_frame: int = 0,
+    odometry: Mapping[str, Sequence[tuple[int, np.ndarray]]] | None = None,
 ) -> Path:
     """Write a bag; ``storage`` is ``ros1``, ``sqlite3`` or ``mcap``. Messages are written in receive-time order.
 
     ``corrupt=(cam, frame)`` garbles that compressed frame; ``shuffle=(cam, frame)`` swaps that frame's
     receive time with the next one (a backwards stamp in bag order); ``duplicate=(cam, frame)`` writes that
     frame a second time, later, with the same header stamp and different pixels. ``first_frame`` numbers the
-    frames from there (stamps and pixels continue), as the later parts of a split recording.
+    frames from there (stamps and pixels continue), as the later parts of a split recording. ``odometry`` maps
+    a topic to ``(stamp_ns, (4, 4) T_odom_body)`` samples, written as ``nav_msgs/Odometry`` (received 1 ms later).
     """
     from rosbags.typesys import Stores, get_typestore
 
@@ -169,6 +173,10 @@ def write_bag(
             for i in range(first_frame, first_frame + 3):
                 events.append((T0_NS + i * period, len(events), "/rosout_text", "std_msgs/msg/String",
                                String(data=f"hello {i}")))
+    for topic, samples in (odometry or {}).items():
+        for k, (stamp, pose) in enumerate(samples):
+            events.append((stamp + 1_000_000, len(events), topic, "nav_msgs/msg/Odometry",
+                           _odometry_message(types, header(stamp, k), pose)))
     events.sort(key=lambda e: (e[0], e[1]))
     path = Path(path)
     if ros1:
@@ -192,6 +200,22 @@ def write_bag(
                     conns[topic] = writer.add_connection(topic, mtype, typestore=store)
                 writer.write(conns[topic], receive, store.serialize_cdr(msg, mtype))
     return path
+
+
+def _odometry_message(types: Mapping[str, Any], header: object, pose: np.ndarray) -> object:
+    from mucaslam.core.poses import matrix_to_quat
+
+    qx, qy, qz, qw = matrix_to_quat(pose[:3, :3])
+    x, y, z = (float(v) for v in pose[:3, 3])
+    geo = {n: types[f"geometry_msgs/msg/{n}"] for n in ("Point", "Quaternion", "Pose", "PoseWithCovariance",
+                                                         "Twist", "TwistWithCovariance", "Vector3")}
+    zero = geo["Vector3"](x=0.0, y=0.0, z=0.0)
+    return types["nav_msgs/msg/Odometry"](
+        header=header, child_frame_id="base_link",
+        pose=geo["PoseWithCovariance"](pose=geo["Pose"](position=geo["Point"](x=x, y=y, z=z),
+                                                         orientation=geo["Quaternion"](x=qx, y=qy, z=qz, w=qw)),
+                                        covariance=np.zeros(36)),
+        twist=geo["TwistWithCovariance"](twist=geo["Twist"](linear=zero, angular=zero), covariance=np.zeros(36)))
 
 
 def six_cameras() -> list[CamSpec]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from decimal import ROUND_HALF_EVEN, Decimal
 from pathlib import Path
 
 import numpy as np
@@ -60,6 +61,17 @@ def pose_matrix(translation: FloatArray, quat_xyzw: FloatArray) -> FloatArray:
     return T
 
 
+def _stamp_ns(seconds: str) -> int:
+    """Seconds as written to integer ns, exactly (a float64 loses ~100 ns at epoch times such as 1.7e9 s)."""
+    return int((Decimal(seconds) * 1_000_000_000).to_integral_value(ROUND_HALF_EVEN))
+
+
+def _seconds(stamp_ns: int) -> str:
+    """Integer ns as exact decimal seconds (``1700000000.010000000``)."""
+    sign, ns = ("-", -stamp_ns) if stamp_ns < 0 else ("", stamp_ns)
+    return f"{sign}{ns // 1_000_000_000}.{ns % 1_000_000_000:09d}"
+
+
 def read_tum(path: Path) -> tuple[NDArray[np.int64], FloatArray]:
     """Read a TUM trajectory: ``(N,)`` timestamps in ns and ``(N, 4, 4)`` poses."""
     path = Path(path)
@@ -81,7 +93,7 @@ def read_tum(path: Path) -> tuple[NDArray[np.int64], FloatArray]:
             pose = pose_matrix(np.array(vals[1:4]), np.array(vals[4:8]))
         except ValueError as err:
             raise SourceError(f"{path}:{lineno}: bad TUM line {line!r} ({err}); fix or delete it") from err
-        stamps.append(round(vals[0] * 1e9))
+        stamps.append(_stamp_ns(parts[0]))
         poses.append(pose)
     return np.asarray(stamps, dtype=np.int64), np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
 
@@ -93,4 +105,4 @@ def write_tum(path: Path, timestamps_ns: NDArray[np.int64], poses: FloatArray) -
         for t, T in zip(timestamps_ns, poses, strict=True):
             qx, qy, qz, qw = matrix_to_quat(T[:3, :3])
             x, y, z = T[:3, 3]
-            fh.write(f"{int(t) / 1e9:.9f} {x:.6f} {y:.6f} {z:.6f} {qx:.8f} {qy:.8f} {qz:.8f} {qw:.8f}\n")
+            fh.write(f"{_seconds(int(t))} {x:.6f} {y:.6f} {z:.6f} {qx:.8f} {qy:.8f} {qz:.8f} {qw:.8f}\n")
