@@ -10,7 +10,8 @@ from pathlib import Path
 from typing import Any
 
 from mucaslam.core.errors import SourceError
-from mucaslam.core.sequence import Dataset
+from mucaslam.core.odometry import Odometry
+from mucaslam.core.sequence import Dataset, Sequence
 from mucaslam.core.types import Rig
 
 BAG_SUFFIXES = (".bag", ".mcap", ".db3")
@@ -74,8 +75,8 @@ def open_dataset(path: Path, rig: Rig | None = None, **options: Any) -> Dataset:
     return open_folder(Path(path), rig=rig)
 
 
-def read_odometry(source: Any, topic: str | None = None) -> Any:
-    """Wheel odometry of a TUM file, sequence folder, bag or sequence; see :func:`mucaslam.sources.odometry.read_odometry`."""
+def read_odometry(source: Path | str | Sequence, topic: str | None = None) -> Odometry:
+    """Wheel odometry of a TUM file, sequence folder, bag or sequence (:func:`mucaslam.sources.odometry.read_odometry`)."""
     from mucaslam.sources.odometry import read_odometry as _read
 
     return _read(source, topic)
