@@ -76,7 +76,7 @@ def open_dataset(path: Path, rig: Rig | None = None, **options: Any) -> Dataset:
 
 
 def read_odometry(source: Path | str | Sequence, topic: str | None = None) -> Odometry:
-    """Wheel odometry of a TUM file, sequence folder, bag or sequence (:func:`mucaslam.sources.odometry.read_odometry`)."""
+    """Odometry of a TUM file, sequence folder, bag or sequence: :func:`mucaslam.sources.odometry.read_odometry`."""
     from mucaslam.sources.odometry import read_odometry as _read
 
     return _read(source, topic)
