@@ -49,6 +49,9 @@ def test_odometry_is_deterministic_for_a_seed(tmp_path: Path) -> None:
     assert a.read_bytes() == b.read_bytes()
     other = _write(tmp_path, _scene(200, seed=1), OdometryNoise(), "c")
     assert other.read_bytes() != a.read_bytes()
+    longer = read_odometry_file(_write(tmp_path, _scene(400), OdometryNoise(), "d"))  # --frames 400 resumes 200
+    short = read_odometry_file(a)
+    np.testing.assert_allclose(longer.poses[: len(short)], short.poses, atol=1e-6)
 
 
 def test_odometry_rate_span_and_start(tmp_path: Path) -> None:

@@ -96,15 +96,16 @@ def simulate(trajectory: Trajectory, times_s: F64, noise: OdometryNoise,
     forward = np.diff(x) * np.cos(mid) + np.diff(y) * np.sin(mid)
     half = noise.track_width_m / 2
     left_true, right_true = forward - d_yaw * half, forward + d_yaw * half
-    m = len(forward)
-    left = left_true * (1 + errors.scale_left) * (1 + noise.speed_noise * rng.standard_normal(m))
-    right = right_true * (1 + errors.scale_right) * (1 + noise.speed_noise * rng.standard_normal(m))
+    # one row of draws per sample, so a longer render extends the same odometry (same prefix)
+    draws = rng.standard_normal((len(forward), 4))
+    left = left_true * (1 + errors.scale_left) * (1 + noise.speed_noise * draws[:, 0])
+    right = right_true * (1 + errors.scale_right) * (1 + noise.speed_noise * draws[:, 1])
     left, right = _quantise(left, noise.encoder_resolution_m), _quantise(right, noise.encoder_resolution_m)
     odo_forward = (left + right) / 2
     odo_yaw = (right - left) / (noise.track_width_m * (1 + errors.track_width))
-    odo_yaw += noise.turn_slip * d_yaw + noise.turn_slip_noise * np.sqrt(np.abs(d_yaw)) * rng.standard_normal(m)
+    odo_yaw += noise.turn_slip * d_yaw + noise.turn_slip_noise * np.sqrt(np.abs(d_yaw)) * draws[:, 2]
     travel = (np.abs(left_true) + np.abs(right_true)) / 2
-    odo_yaw += noise.heading_drift * np.sqrt(travel) * rng.standard_normal(m)
+    odo_yaw += noise.heading_drift * np.sqrt(travel) * draws[:, 3]
     heading = np.concatenate([[0.0], np.cumsum(odo_yaw)])
     h_mid = heading[:-1] + odo_yaw / 2
     px = np.concatenate([[0.0], np.cumsum(odo_forward * np.cos(h_mid))])
