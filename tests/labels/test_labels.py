@@ -16,9 +16,9 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from label_frames import PERIOD_NS, H, W, crop, label_rows_of, texture, write_dataset
 from mucaslam.cli.main import main
 from mucaslam.core.errors import ConfigError, LabelError
-from mucaslam.core.types import Camera, Rig
 from mucaslam.labels import (
     NO_LABEL,
     SCHEMA,
@@ -37,25 +37,6 @@ from mucaslam.labels import chunks as labels_run
 from mucaslam.labels.orbslam_extractor import OrbSlamExtractor, distribute_quadtree, features_per_level
 from mucaslam.labels.runner import run
 from mucaslam.labels.table import CONFIG_KEY
-from mucaslam.sources.folder import FolderWriter
-
-W, H = 240, 180
-PERIOD_NS = 50_000_000
-
-
-def texture(seed: int = 0, h: int = 600, w: int = 1200) -> np.ndarray:
-    """Smooth random texture (corners everywhere), bigger than a frame so frames can be cut from it."""
-    rng = np.random.default_rng(seed)
-    small = (rng.random((h // 4, w // 4)) * 255).astype(np.uint8)
-    return np.asarray(cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC), np.uint8)
-
-
-TEX = texture()
-
-
-def crop(x: int, y: int = 100, w: int = W, h: int = H) -> np.ndarray:
-    return np.ascontiguousarray(TEX[y : y + h, x : x + w])
-
 
 # ---- counts on pairs with known motion ---------------------------------------------------------------
 
@@ -163,22 +144,6 @@ def test_orbslam_extractor_is_bounded_and_spreads_keypoints_wider_than_opencv() 
 # ---- whole datasets: file, resume, parallel, Dask ---------------------------------------------------------
 
 
-def write_dataset(root: Path, frames: int = 12) -> Path:
-    """2 sequences x 2 cameras, moving 3 px per frame; seq1/cam1 drops frames 6-7 and frame 3 is blank."""
-    cams = tuple(Camera(name=f"cam{i}", width=W, height=H, fx=200, fy=200, cx=W / 2, cy=H / 2) for i in range(2))
-    writer = FolderWriter(root, Rig(cams))
-    for s, seq in enumerate(("seq1", "seq2")):
-        for c, cam in enumerate(cams):
-            for k in range(frames):
-                if seq == "seq1" and cam.name == "cam1" and k in (6, 7):
-                    continue
-                img = crop(20 + 3 * k + 200 * c + 400 * s)
-                if seq == "seq1" and cam.name == "cam1" and k == 3:
-                    img = np.full_like(img, 90)
-                writer.write(seq, cam.name, 10**9 + k * PERIOD_NS, img)
-    return root
-
-
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return write_dataset(tmp_path_factory.mktemp("labels") / "ds")
@@ -191,12 +156,7 @@ def reference(dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     return run(LabelConfig(workers=1, chunk_frames=4, progress=False), dataset, out)
 
 
-def _rows(path: Path) -> list[tuple[object, ...]]:
-    df = read_labels(path)
-    return list(df.itertuples(index=False, name=None))
-
-
-def test_file_schema_metadata_and_special_rows(reference: Path) -> None:
+def test_file_schema_metadata_and_speciallabel_rows_of(reference: Path) -> None:
     table = read_labels_table(reference)
     assert table.schema.remove_metadata() == SCHEMA
     assert pq.read_schema(reference).names == list(SCHEMA.names)
@@ -257,7 +217,7 @@ def test_resume_after_a_failure_recomputes_only_missing_chunks(
     run(cfg, dataset, out)
     assert not set(calls) & set(first_run)
     assert len(first_run) + len(calls) == 12
-    assert _rows(out) == _rows(reference)
+    assert label_rows_of(out) == label_rows_of(reference)
     assert not (tmp_path / "l.parquet.parts").exists()
 
 
@@ -287,22 +247,22 @@ def test_kill_9_leaves_no_corrupt_file_and_resumes(dataset: Path, reference: Pat
     for p in done:
         pq.read_table(p)  # every part that exists is complete
     run(LabelConfig(workers=1, chunk_frames=4, progress=False), dataset, out)
-    assert _rows(out) == _rows(reference)
+    assert label_rows_of(out) == label_rows_of(reference)
 
 
-def test_two_processes_give_the_same_rows(dataset: Path, reference: Path, tmp_path: Path) -> None:
+def test_two_processes_give_the_samelabel_rows_of(dataset: Path, reference: Path, tmp_path: Path) -> None:
     out = run(LabelConfig(workers=2, chunk_frames=5, progress=False), dataset, tmp_path / "l.parquet")
-    assert _rows(out) == _rows(reference)
+    assert label_rows_of(out) == label_rows_of(reference)
 
 
-def test_dask_local_cluster_gives_the_same_rows(dataset: Path, reference: Path, tmp_path: Path) -> None:
+def test_dask_local_cluster_gives_the_samelabel_rows_of(dataset: Path, reference: Path, tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed", reason="needs the dask extra")
     with distributed.LocalCluster(
         n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None
     ) as cluster:
         cfg = LabelConfig(scheduler=cluster.scheduler_address, chunk_frames=3, progress=False)
         out = run(cfg, dataset, tmp_path / "l.parquet")
-    assert _rows(out) == _rows(reference)
+    assert label_rows_of(out) == label_rows_of(reference)
 
 
 def test_cli_label_suggest_threshold_and_plots(
@@ -317,7 +277,7 @@ def test_cli_label_suggest_threshold_and_plots(
     assert f"suggested threshold: {median}" in text
     assert "cam0" in text and "p50" in text
     assert labels_config(out).threshold == 200  # a new threshold does not relabel, but is stored
-    assert _rows(out) == _rows(reference)
+    assert label_rows_of(out) == label_rows_of(reference)
     pngs = sorted(p.name for p in (tmp_path / "plots").glob("*.png"))
     assert pngs == ["labels_histogram.png", "labels_seq1_curves.png", "labels_seq2_curves.png"]
     assert main(["label", str(dataset), "-o", str(out), "--ransac-px", "1", "--no-progress"]) == 1
@@ -355,7 +315,7 @@ def test_frames_added_after_a_run_are_labelled_on_the_next_run(tmp_path: Path, m
     cam = second[(second.sequence == "seq2") & (second.camera == "cam0")].set_index("frame")
     assert cam.loc[5, "n_good"] > 150 and cam.loc[7, "n_good"] == NO_LABEL
     fresh = run(cfg, root, tmp_path / "fresh.parquet")
-    assert list(second.itertuples(index=False, name=None)) == _rows(fresh)
+    assert list(second.itertuples(index=False, name=None)) == label_rows_of(fresh)
 
 
 def test_unreadable_image_gets_no_label_and_so_does_its_predecessor(tmp_path: Path) -> None:

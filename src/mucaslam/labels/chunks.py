@@ -15,6 +15,7 @@ import time
 import zlib
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from itertools import islice
 from multiprocessing.context import BaseContext
@@ -47,7 +48,8 @@ class ChunkJob:
     """Frames ``start .. start + len(timestamps) - 1`` of one camera stream.
 
     ``has_successor[k]`` says whether frame ``start + k`` is paired with the next frame;
-    ``successor_ts`` is the stamp of frame ``start + len(timestamps)`` when the last frame needs it.
+    ``successor_ts`` is the stamp of frame ``start + len(timestamps)`` when the last frame needs it;
+    ``content`` is the digest of the frames it reads (:func:`mucaslam.labels.content.with_content`).
     """
 
     sequence: str
@@ -56,6 +58,7 @@ class ChunkJob:
     timestamps: tuple[int, ...]
     has_successor: tuple[bool, ...]
     successor_ts: int | None
+    content: str = ""
 
     @property
     def stop(self) -> int:
@@ -151,13 +154,14 @@ def label_chunk(job: ChunkJob, dataset_path: str, source: SourceConfig | None, c
             f"{job.sequence}/{job.camera} frames {job.start}..{job.start + len(wanted) - 1} changed while "
             "labelling (timestamps differ from the plan); rerun 'mucaslam label' once the data is stable"
         )
-    cache: dict[int, Features | None] = {}
+    cache: dict[int, tuple[Features, tuple[int, ...]] | None] = {}
 
-    def features(k: int) -> Features | None:
+    def features(k: int) -> tuple[Features, tuple[int, ...]] | None:
         if k not in cache:
             cache.pop(k - 2, None)
             try:
-                cache[k] = extract(refs[k].load(), config)
+                img = refs[k].load()
+                cache[k] = (extract(img, config), img.shape[:2])
             except ImageDecodeError as err:
                 log.warning("unreadable frame, labelled %d: %s", NO_LABEL, err)
                 cache[k] = None
@@ -171,14 +175,29 @@ def label_chunk(job: ChunkJob, dataset_path: str, source: SourceConfig | None, c
         if f0 is None:
             counts = (NO_LABEL, NO_LABEL, NO_LABEL)
         elif not job.has_successor[k]:
-            counts = (len(f0), NO_LABEL, NO_LABEL)
+            counts = (len(f0[0]), NO_LABEL, NO_LABEL)
         else:
             f1 = features(k + 1)
-            counts = (len(f0), NO_LABEL, NO_LABEL) if f1 is None else (len(f0), *count_pair(f0, f1, config))
+            if f1 is None:
+                counts = (len(f0[0]), NO_LABEL, NO_LABEL)
+            elif f1[1] != f0[1]:
+                _warn_size(job, refs[k], refs[k + 1], f0[1], f1[1])
+                counts = (len(f0[0]), NO_LABEL, NO_LABEL)
+            else:
+                counts = (len(f0[0]), *count_pair(f0[0], f1[0], config))
         n_kp.append(counts[0])
         n_m.append(counts[1])
         n_g.append(counts[2])
     return ChunkResult(job, tuple(n_kp), tuple(n_m), tuple(n_g), time.thread_time() - cpu_start)
+
+
+def _warn_size(job: ChunkJob, a: FrameRef, b: FrameRef, size_a: tuple[int, ...], size_b: tuple[int, ...]) -> None:
+    # Matching across a resolution change says nothing about tracking: no label rather than a wrong one.
+    log.warning(
+        "%s/%s: frame %s is %dx%d but its successor %s is %dx%d; the pair is not labelled (n_good %d). "
+        "Frames of one camera must share one size: re-export them at the camera's resolution",
+        job.sequence, job.camera, a.origin, size_a[1], size_a[0], b.origin, size_b[1], size_b[0], NO_LABEL,
+    )
 
 
 def init_worker(parent_pid: int | None = None) -> None:
@@ -225,7 +244,14 @@ def map_local(
         futures = [pool.submit(label_chunk, job, dataset_path, source, config) for job in jobs]
         try:
             for fut in as_completed(futures):
-                yield fut.result()
+                try:
+                    result = fut.result()
+                except BrokenProcessPool as err:
+                    raise LabelError(
+                        "a labelling worker process died (killed, or out of memory); the chunks finished so "
+                        "far are kept: rerun the same command to resume (or use fewer --workers)"
+                    ) from err
+                yield result
         finally:
             for fut in futures:
                 fut.cancel()

@@ -1,9 +1,11 @@
 """What a labelling run can skip: a finished file, part files of an interrupted run, rows of an older file.
 
-A finished ``out`` with the same config and the same frames is returned as is. Part files in
-``<out>.parts/`` (one per chunk, written atomically) are reused when their config and timestamps match
-the plan. When the dataset grew since ``out`` was written (more frames or sequences), the chunks whose
-rows are unchanged are taken from ``out`` and only the rest is counted.
+A finished ``out`` is returned as is when its :class:`~mucaslam.core.stamps.Stamp` matches: the same
+config and the same dataset content (:meth:`~mucaslam.core.sequence.Dataset.digest`). Otherwise work is
+reused per chunk, keyed by the content digest of the frames the chunk read (its frames and the successor
+its last frame pairs with, :mod:`mucaslam.labels.content`): part files in ``<out>.parts/`` (one per chunk,
+written atomically) and the chunks of an older ``out`` are reused only when their digest is the current
+one, and every other chunk is counted again.
 """
 
 from __future__ import annotations
@@ -20,13 +22,15 @@ import pyarrow.parquet as pq
 from mucaslam.core.atomic import write_text_atomic
 from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import LabelError, MucaslamError
+from mucaslam.core.sequence import Dataset
+from mucaslam.core.stamps import Stamp
 from mucaslam.labels.orb import LabelConfig
 from mucaslam.labels.table import (
-    KEY_COLUMNS,
-    NO_LABEL,
+    read_chunks,
     read_config_json,
     read_labels_table,
     sort_rows,
+    with_chunks,
     with_config,
     write_table_atomic,
 )
@@ -46,15 +50,16 @@ def _differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     return [f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
 
 
-def _plan_keys(jobs: list[ChunkJob]) -> list[tuple[str, str, int, int]]:
-    keys = [(j.sequence, j.camera, j.start + k, t) for j in jobs for k, t in enumerate(j.timestamps)]
-    return sorted(keys)
+def label_stamp(config: LabelConfig, dataset: Dataset) -> Stamp:
+    """What a finished labels file was computed from: the counting config and the dataset's content."""
+    result = {k: v for k, v in config.result_json().items() if k not in _FINAL_IGNORED}
+    return Stamp("label", result, {"dataset": dataset.digest()})
 
 
-def finished(out: Path, config: LabelConfig, jobs: list[ChunkJob], overwrite: bool) -> bool:
-    """True when ``out`` already holds these labels (its metadata refreshed if only runtime fields differ)."""
+def check_config(out: Path, config: LabelConfig, overwrite: bool) -> None:
+    """Refuse to relabel into ``out`` with a different counting config (unless ``overwrite``)."""
     if not out.exists() or overwrite:
-        return False
+        return
     try:
         stored = read_config_json(out)
     except MucaslamError as err:
@@ -67,14 +72,27 @@ def finished(out: Path, config: LabelConfig, jobs: list[ChunkJob], overwrite: bo
             f"{out} was labelled with a different config ({'; '.join(diff)}); pass --overwrite to relabel, "
             "or -o another file"
         )
-    table = read_labels_table(out)
-    keys = sorted(zip(*(table.column(c).to_pylist() for c in KEY_COLUMNS), strict=True))
-    if keys != _plan_keys(jobs):
-        log.info("%s does not cover the dataset's frames any more (data changed): labelling again", out)
+
+
+def finished(out: Path, config: LabelConfig, stamp: Stamp, overwrite: bool) -> bool:
+    """True when ``out`` holds these labels for the dataset's current content (its stored runtime fields,
+    such as the threshold, refreshed)."""
+    if not out.exists() or overwrite:
         return False
-    if stored != to_jsonable(config):
-        write_table_atomic(with_config(pq.read_table(out), to_jsonable(config)), out)
+    check_config(out, config, overwrite)
+    reason = stamp.check(out)
+    if reason is not None:
+        log.info("%s is not up to date (%s): checking which chunks' frames changed", out, reason)
+        return False
+    refresh_runtime(out, config, stamp)
     return True
+
+
+def refresh_runtime(out: Path, config: LabelConfig, stamp: Stamp) -> None:
+    """Store the current runtime fields (the threshold) in ``out`` without relabelling, and restamp it."""
+    if read_config_json(out) != to_jsonable(config):
+        write_table_atomic(with_config(pq.read_table(out), to_jsonable(config)), out)
+        stamp.write(out)
 
 
 def load_parts(parts: Path, config: LabelConfig, jobs: list[ChunkJob], overwrite: bool) -> dict[str, pa.Table]:
@@ -108,7 +126,8 @@ def load_parts(parts: Path, config: LabelConfig, jobs: list[ChunkJob], overwrite
             continue
         try:
             table = pq.read_table(path)
-            ok = table.column("timestamp_ns").to_pylist() == list(job.timestamps)
+            ok = read_chunks(table.schema).get(job.name) == job.content
+            ok = ok and table.column("timestamp_ns").to_pylist() == list(job.timestamps)
         except (OSError, pa.ArrowInvalid, KeyError) as err:
             log.warning("part file %s is unreadable (%s): computing it again", path, err)
             ok = False
@@ -120,16 +139,13 @@ def load_parts(parts: Path, config: LabelConfig, jobs: list[ChunkJob], overwrite
 
 
 def reuse_previous(out: Path, jobs: list[ChunkJob], done: dict[str, pa.Table], config: LabelConfig) -> int:
-    """Fill ``done`` with chunks whose rows an older ``out`` (same config) already holds; frames reused.
-
-    A chunk is reused when its frames and timestamps are unchanged and its last row agrees with whether the
-    frame now has a successor (frames appended after a run give the old last frame a label).
-    """
+    """Fill ``done`` with chunks an older ``out`` (same config) holds for the same frame content; frames reused."""
     table = sort_rows(read_labels_table(out))
+    stored = read_chunks(pq.read_schema(out))
     by_stream: dict[tuple[str, str], pa.Table] = {}
     reused = 0
     for job in jobs:
-        if job.name in done:
+        if job.name in done or stored.get(job.name) != job.content:
             continue
         key = (job.sequence, job.camera)
         if key not in by_stream:
@@ -139,9 +155,7 @@ def reuse_previous(out: Path, jobs: list[ChunkJob], done: dict[str, pa.Table], c
         rows = stream.filter(pc.and_(pc.greater_equal(stream["frame"], job.start), pc.less(stream["frame"], job.stop)))
         if rows.num_rows != len(job.timestamps) or rows["timestamp_ns"].to_pylist() != list(job.timestamps):
             continue
-        last_kp, last_m = rows["n_keypoints"][-1].as_py(), rows["n_matches"][-1].as_py()
-        if last_kp != NO_LABEL and (last_m == NO_LABEL) != (not job.has_successor[-1]):
-            continue
-        done[job.name] = with_config(rows.replace_schema_metadata(None), config.result_json())
+        part = with_config(rows.replace_schema_metadata(None), config.result_json())
+        done[job.name] = with_chunks(part, {job.name: job.content})
         reused += len(job.timestamps)
     return reused

@@ -25,11 +25,23 @@ from tqdm import tqdm
 
 from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import LabelError
+from mucaslam.core.stamps import Stamp
 from mucaslam.labels.chunks import ChunkJob, Mapper, map_local, open_source, plan_chunks
+from mucaslam.labels.content import with_content
 from mucaslam.labels.orb import LabelConfig
-from mucaslam.labels.resume import LOCK_FILE, finished, load_parts, reuse_previous
+from mucaslam.labels.resume import (
+    LOCK_FILE,
+    check_config,
+    finished,
+    label_stamp,
+    load_parts,
+    refresh_runtime,
+    reuse_previous,
+)
 from mucaslam.labels.table import (
     merge_tables,
+    read_labels_table,
+    with_chunks,
     with_config,
     write_table_atomic,
 )
@@ -56,9 +68,10 @@ def run(
 ) -> Path:
     """Label every frame of a dataset into ``out`` (default ``<dataset>/labels.parquet``) and return it.
 
-    Work already done is skipped: a finished file with the same config is returned as is, and an
-    interrupted run resumes from its part files in ``<out>.parts/``. A different config raises
-    :class:`~mucaslam.core.errors.LabelError` unless ``overwrite``.
+    Work already done is skipped: a finished file whose stamp matches (same config, same frame content)
+    is returned as is; otherwise chunks whose frames are unchanged (content digests) are taken from an
+    interrupted run's part files in ``<out>.parts/`` or from the older ``out``, and the rest is counted.
+    A different config raises :class:`~mucaslam.core.errors.LabelError` unless ``overwrite``.
     """
     dataset_path = Path(dataset_path).resolve()
     out = Path(out) if out is not None else default_out(dataset_path)
@@ -68,11 +81,14 @@ def run(
         raise LabelError(f"{dataset_path} holds no frames of cameras {list(dataset.rig.names)}: nothing to label")
     parts = out.with_name(out.name + ".parts")
     with _exclusive(parts, out):
-        if finished(out, config, jobs, overwrite):
+        check_config(out, config, overwrite)
+        stamp = label_stamp(config, dataset)
+        if finished(out, config, stamp, overwrite):
             shutil.rmtree(parts, ignore_errors=True)
-            log.info("labels already complete: %s", out)
+            log.info("labels already complete, frames unchanged (content checked): %s", out)
             return out
-        return _label_pending(config, dataset_path, out, parts, jobs, source, overwrite)
+        jobs = with_content(dataset, jobs)
+        return _label_pending(config, dataset_path, out, parts, jobs, source, overwrite, stamp)
 
 
 @contextlib.contextmanager
@@ -92,7 +108,7 @@ def _exclusive(parts: Path, out: Path) -> Iterator[None]:
 
 def _label_pending(
     config: LabelConfig, dataset_path: Path, out: Path, parts: Path, jobs: list[ChunkJob],
-    source: SourceConfig | None, overwrite: bool,
+    source: SourceConfig | None, overwrite: bool, stamp: Stamp,
 ) -> Path:
     done = load_parts(parts, config, jobs, overwrite)
     total = sum(len(j.timestamps) for j in jobs)
@@ -103,6 +119,13 @@ def _label_pending(
         kept = reuse_previous(out, jobs, done, config)
         resumed += kept
         log.info("%d of %d frames unchanged since %s was written: reused", kept, total, out)
+        if kept == total and read_labels_table(out).num_rows == total:
+            # Every chunk's content matches (an unstamped copy of a finished file): stamp it, keep its bytes.
+            refresh_runtime(out, config, stamp)
+            stamp.write(out)
+            shutil.rmtree(parts, ignore_errors=True)
+            log.info("labels already complete, frames unchanged (content checked): %s", out)
+            return out
     pending = [j for j in jobs if j.name not in done]
     mapper: Mapper = map_local
     if config.scheduler:
@@ -112,11 +135,14 @@ def _label_pending(
     with tqdm(total=total, initial=resumed, unit="frame", desc="labels", disable=not config.progress) as bar:
         for result in mapper(pending, str(dataset_path), source, config):
             table = with_config(result.table(), config.result_json())
+            table = with_chunks(table, {result.job.name: result.job.content})
             write_table_atomic(table, parts / result.job.name)
             done[result.job.name] = table
             bar.update(len(result.job.timestamps))
     merged = merge_tables([done[j.name] for j in jobs], to_jsonable(config))
-    write_table_atomic(merged, out)
+    Stamp.clear(out)
+    write_table_atomic(with_chunks(merged, {j.name: j.content for j in jobs}), out)
+    stamp.write(out)
     shutil.rmtree(parts, ignore_errors=True)
     good = np.asarray(merged.column("n_good").to_numpy())
     labelled = good[good >= 0]

@@ -4,7 +4,14 @@ One row per (sequence, camera, frame) with ``timestamp_ns, n_keypoints, n_matche
 frame has no label (last frame of a camera, a frame before a gap, an unreadable image) carries
 ``NO_LABEL`` (-1) in ``n_matches`` and ``n_good``: keep labelled rows with ``n_good >= 0``. The resolved
 labelling config is stored as JSON under the key ``mucaslam.labels.orb.config`` of the file's key-value
-metadata. This module knows nothing about ORB; :mod:`mucaslam.labels.orb` computes the rows.
+metadata; the content digest of the frames each chunk read goes under ``mucaslam.labels.chunks`` (a JSON
+object, chunk name -> digest, see :mod:`mucaslam.labels.content`). This module knows nothing about ORB;
+:mod:`mucaslam.labels.orb` computes the rows.
+
+Readers refuse a column of the wrong type with one line naming the column and the file. Rows repeated
+with the same identity (sequence, camera, frame) and the same counts are dropped with a warning (a file
+concatenated twice); repeated rows whose counts differ are refused, since there is no way to tell which
+one is right.
 """
 
 from __future__ import annotations
@@ -33,6 +40,7 @@ NO_LABEL = -1
 CONFIG_KEY = b"mucaslam.labels.orb.config"
 FORMAT_KEY = b"mucaslam.labels.orb.format"
 FORMAT_VERSION = b"1"
+CHUNKS_KEY = b"mucaslam.labels.chunks"
 
 SCHEMA = pa.schema(
     [
@@ -81,6 +89,23 @@ def with_config(table: pa.Table, config_json: dict[str, Any]) -> pa.Table:
     meta[CONFIG_KEY] = json.dumps(config_json, sort_keys=True).encode()
     meta[FORMAT_KEY] = FORMAT_VERSION
     return table.replace_schema_metadata(meta)
+
+
+def with_chunks(table: pa.Table, chunks: dict[str, str]) -> pa.Table:
+    """``table`` with the content digests of the chunks its rows were computed from."""
+    meta = dict(table.schema.metadata or {})
+    meta[CHUNKS_KEY] = json.dumps(chunks, sort_keys=True).encode()
+    return table.replace_schema_metadata(meta)
+
+
+def read_chunks(schema: pa.Schema) -> dict[str, str]:
+    """The chunk digests stored in a labels table's schema (empty when it has none)."""
+    raw = (schema.metadata or {}).get(CHUNKS_KEY)
+    try:
+        data = json.loads(raw) if raw else {}
+    except json.JSONDecodeError:
+        return {}
+    return {str(k): str(v) for k, v in data.items()} if isinstance(data, dict) else {}
 
 
 def write_table_atomic(table: pa.Table, path: Path) -> None:
@@ -137,10 +162,50 @@ def read_labels_table(path: Path, columns: Seq[str] = COLUMNS) -> pa.Table:
     missing = [c for c in columns if c not in pf.schema_arrow.names]
     if missing:
         raise LabelError(f"{path} lacks label column(s) {missing}; it was not written by 'mucaslam label'")
+    for name in columns:
+        wanted = SCHEMA.field(name).type if name in SCHEMA.names else None
+        found = pf.schema_arrow.field(name).type
+        if wanted is not None and not _compatible(found, wanted):
+            raise LabelError(
+                f"{path}: column {name!r} holds {found} values where {wanted} is expected; it was not written "
+                "by 'mucaslam label': relabel, or convert the column"
+            )
     try:
-        return pf.read(columns=list(columns))
+        table = pf.read(columns=list(columns))
     except (OSError, pa.ArrowInvalid) as err:
         raise LabelError(f"{path} is corrupt ({err}); delete it and rerun 'mucaslam label'") from err
+    return _without_duplicates(table, path)
+
+
+def _compatible(found: pa.DataType, wanted: pa.DataType) -> bool:
+    if pa.types.is_integer(wanted):
+        return bool(pa.types.is_integer(found))
+    if pa.types.is_string(wanted):
+        return bool(pa.types.is_string(found) or pa.types.is_large_string(found) or pa.types.is_dictionary(found))
+    return bool(found == wanted)
+
+
+def _without_duplicates(table: pa.Table, path: Path) -> pa.Table:
+    identity = [c for c in ("sequence", "camera", "frame") if c in table.column_names]
+    if len(identity) < 3 or table.num_rows == 0:
+        return table
+    if table.group_by(identity).aggregate([]).num_rows == table.num_rows:  # the common case, without Python rows
+        return table
+    keys = list(zip(*(table.column(c).to_pylist() for c in identity), strict=True))
+    rows = list(zip(*(table.column(c).to_pylist() for c in table.column_names), strict=True))
+    first: dict[tuple[Any, ...], int] = {}
+    for i, key in enumerate(keys):
+        if key not in first:
+            first[key] = i
+        elif rows[i] != rows[first[key]]:
+            seq, cam, frame = key
+            raise LabelError(
+                f"{path}: {seq}/{cam} frame {frame} appears twice with different counts; keep one row per "
+                "frame (relabel with 'mucaslam label')"
+            )
+    dropped = len(keys) - len(first)
+    log.warning("%s: %d duplicated row(s) dropped (same frame and counts listed twice)", path, dropped)
+    return table.take(pa.array(sorted(first.values()), pa.int64()))
 
 
 def read_labels(path: Path, labelled_only: bool = False) -> pd.DataFrame:
