@@ -32,12 +32,14 @@ from heldout import rank_stats  # experiments/heldout.py, next to this script
 
 from mucaslam.core.config import build, to_jsonable
 from mucaslam.core.metrics import spearman
+from mucaslam.core.stamps import stamp_path
 from mucaslam.labels import LabelConfig, count_good
 from mucaslam.nets.measurements import FeatureConfig, feature_names, features_from_jsonable, frame_features
+from mucaslam.sources import open_dataset
 from mucaslam.synth.photos import PHOTOS_UNSEEN, photo_pairs
 from mucaslam.train.dataset import FrameTable, read_labels, split_by_sequence
 from mucaslam.train.degrade import photo_pair_jobs
-from mucaslam.train.feature_data import group_ids, sequence_key
+from mucaslam.train.feature_data import group_ids, sequence_stamp
 from mucaslam.train.features import FeatureTrainConfig, RankLoss, fit, switch_pct_of_oracle
 
 
@@ -82,11 +84,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     cache = args.run / "features"
     features = features_from_jsonable(side["input"])  # the run's measurements, not today's defaults
 
+    dataset = open_dataset(Path(side["training"]["data"]))
+
     def cached(seq: str, part: FrameTable) -> np.ndarray:
+        reason = sequence_stamp(part, features, dataset.digest([seq])).check(cache / f"{seq}.npz")
+        if reason is not None:
+            raise SystemExit(f"{cache / seq}.npz is not what {args.run}/model.json was fitted on ({reason}); "
+                             "rerun mucaslam train-features on this run first")
         with np.load(cache / f"{seq}.npz") as data:
-            if str(data["key"]) != sequence_key(part, features):
-                raise SystemExit(f"{cache / seq}.npz was measured another way than {args.run}/model.json says; "
-                                 "rerun mucaslam train-features on this run first")
             return np.asarray(data["features"])
 
     x_parts, y_parts, g_parts, p_parts, offset = [], [], [], [], 0
@@ -99,7 +104,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         offset = int(g_parts[-1].max()) + 1
     for photo in sorted(cache.glob("photos_*.npz")):
         with np.load(photo) as ph:
-            if json.loads(str(ph["key"])).get("features") != to_jsonable(features):
+            if json.loads(stamp_path(photo).read_text())["config"].get("features") != to_jsonable(features):
                 raise SystemExit(f"{photo} was measured another way than {args.run}/model.json says")
             x_parts.append(ph["features"])
             y_parts.append(ph["n_good"])

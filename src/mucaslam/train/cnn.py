@@ -29,6 +29,7 @@ from torch import nn
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import TrainError
 from mucaslam.core.metrics import binary_metrics, spearman
+from mucaslam.core.stamps import Stamp, digest_file, digest_json
 from mucaslam.nets.checkpoint import load_checkpoint, save_checkpoint, save_safetensors
 from mucaslam.nets.cnn import FrameQualityNet, Head, ModelConfig, model_config, score_threshold, scores
 from mucaslam.nets.preprocess import ColorMode
@@ -163,14 +164,26 @@ def run(config: TrainConfig, progress: bool = True) -> Path:
     out = Path(config.out)
     summary_path = out / "train.json"
     last_path = out / "checkpoints" / "last.pt"
+    labels_path = config.labels or Path(config.data) / "labels.parquet"
+    table = read_labels(labels_path)
+    train_t, val_t = split_by_sequence(table, config.train_sequences, config.val_sequences)
+    train_t, val_t = _stride(train_t, config.frame_stride), _stride(val_t, config.val_stride)
+    if len(train_t) == 0 or len(val_t) == 0:
+        raise TrainError(f"no frames left after --frame-stride {config.frame_stride}, --val-stride {config.val_stride}")
+    dataset = open_dataset(Path(config.data))
+    content = dataset.digest(sorted(set(train_t.sequences()) | set(val_t.sequences())))
+    stamp = Stamp("train", {**result_key(config), "epochs": config.epochs},
+                  {"labels": digest_file(Path(labels_path)), "frames": content})
+    outputs = [out / "model.safetensors", summary_path]
     if summary_path.exists() and not config.overwrite:
         done = json.loads(summary_path.read_text())
-        same = done.get("key") == result_key(config)
-        if same and done.get("epochs") == config.epochs and (out / "model.safetensors").exists():
-            log.info("training already finished in %s (same config): skipping", out)
-            return out
-        if not same:
+        if done.get("key") != result_key(config):
             raise TrainError(f"{out} holds a finished run with another config; choose another --out or --overwrite")
+        reason = stamp.check(out, outputs)
+        if reason is None:
+            log.info("training already finished in %s (same config, labels and frames): skipping", out)
+            return out
+        log.info("%s is not up to date (%s)", out, reason)
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
     device = resolve_device(config.device)
@@ -187,12 +200,6 @@ def run(config: TrainConfig, progress: bool = True) -> Path:
     torch.manual_seed(config.seed)
     np.random.seed(config.seed)
 
-    labels_path = config.labels or Path(config.data) / "labels.parquet"
-    table = read_labels(labels_path)
-    train_t, val_t = split_by_sequence(table, config.train_sequences, config.val_sequences)
-    train_t, val_t = _stride(train_t, config.frame_stride), _stride(val_t, config.val_stride)
-    if len(train_t) == 0 or len(val_t) == 0:
-        raise TrainError(f"no frames left after --frame-stride {config.frame_stride}, --val-stride {config.val_stride}")
     threshold = float(np.median(train_t.n_good)) if config.suggest_threshold else config.threshold
     mcfg: ModelConfig = model_config(
         config.preset, head=config.head, width=config.width, height=config.height, color=config.color,
@@ -204,19 +211,18 @@ def run(config: TrainConfig, progress: bool = True) -> Path:
             seqs = ", ".join(getattr(config, name + "_sequences"))
             for line in balance_lines(f"{name} ({seqs})", balance[name]):
                 log.info("%s", line)
-    dataset = open_dataset(Path(config.data))
     pre = mcfg.preprocess
     cache = out / "cache"
     tag = f"{pre.width}x{pre.height}{pre.color.value}"
     if rank == 0:
         cw = config.cache_workers
-        train_imgs = build_cache(dataset, train_t, pre, cache / f"train_{tag}.npy", cw, "cache train")
-        val_imgs = build_cache(dataset, val_t, pre, cache / f"val_{tag}.npy", cw, "cache val")
+        train_imgs = build_cache(dataset, train_t, pre, cache / f"train_{tag}.npy", cw, "cache train", content)
+        val_imgs = build_cache(dataset, val_t, pre, cache / f"val_{tag}.npy", cw, "cache val", content)
     if world > 1:
         dist.barrier()
         if rank != 0:
-            train_imgs = build_cache(dataset, train_t, pre, cache / f"train_{tag}.npy", 1, "cache train")
-            val_imgs = build_cache(dataset, val_t, pre, cache / f"val_{tag}.npy", 1, "cache val")
+            train_imgs = build_cache(dataset, train_t, pre, cache / f"train_{tag}.npy", 1, "cache train", content)
+            val_imgs = build_cache(dataset, val_t, pre, cache / f"val_{tag}.npy", 1, "cache val", content)
 
     augment = make_augment(
         AugmentConfig(photometric=config.augment_photometric, geometric=config.augment_geometric)
@@ -238,7 +244,8 @@ def run(config: TrainConfig, progress: bool = True) -> Path:
         model.parameters(), lr=config.lr, betas=(config.beta1, config.beta2), weight_decay=config.weight_decay
     )
     start_epoch, step, rows = 0, 0, []
-    data_key = f"{train_t.digest()}-{val_t.digest()}"  # which frames, with which labels (relabelling changes it)
+    # Which frames, with which labels and pixels: relabelled or replaced frames must not resume a checkpoint.
+    data_key = digest_json([train_t.digest(), val_t.digest(), content])[:32]
     if last_path.exists() and not config.overwrite:
         ckpt = load_checkpoint(last_path, device)
         if {k: v for k, v in ckpt.train_config.items() if k not in RUNTIME_FIELDS} != result_key(config):
@@ -316,7 +323,9 @@ def run(config: TrainConfig, progress: bool = True) -> Path:
         summary = {"key": result_key(config), "epochs": config.epochs, "config": to_jsonable(config),
                    "model_config": to_jsonable(mcfg), "class_balance": balance, "history": rows,
                    "device": str(device), "world_size": world}
+        Stamp.clear(out)
         write_text_atomic(summary_path, json.dumps(summary, indent=2, sort_keys=True))
+        stamp.write(out, outputs)
         log.info("model written to %s", out / "model.safetensors")
     if world > 1:
         dist.destroy_process_group()

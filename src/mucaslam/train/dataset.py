@@ -4,7 +4,8 @@ Labels come from ``labels.parquet`` (one row per sequence/camera/frame, see ``do
 whose ``n_good`` is null or negative (e.g. a camera's last frame, which has no next frame to match) is
 not a training example. Splits are by sequence, never by frame: neighbouring frames are near copies.
 The cache is one ``(N, H, W, C)`` uint8 ``.npy`` memmap per split (output of
-:func:`mucaslam.nets.preprocess.resize_frame`), filled by a thread pool with a progress bar and resumable.
+:func:`mucaslam.nets.preprocess.resize_frame`), filled by a thread pool with a progress bar and resumable;
+its :class:`~mucaslam.core.stamps.Stamp` holds the content digest of the frames, so replaced pixels rebuild it.
 """
 
 from __future__ import annotations
@@ -25,10 +26,11 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from mucaslam.core.atomic import atomic_path
+from mucaslam.core.atomic import atomic_path, write_text_atomic
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import DatasetError, LabelError
 from mucaslam.core.sequence import Dataset
+from mucaslam.core.stamps import Stamp
 from mucaslam.core.threads import opencv_threads
 from mucaslam.core.types import Image
 from mucaslam.nets.preprocess import PreprocessConfig, normalise, resize_frame
@@ -164,29 +166,37 @@ def frame_loader(dataset: Dataset, table: FrameTable) -> Callable[[int], Image]:
     return load
 
 
+def frames_digest(dataset: Dataset, table: FrameTable) -> str:
+    """Content digest of the frames of the table's sequences (what caches and checkpoints are keyed by)."""
+    return dataset.digest(table.sequences())
+
+
 def build_cache(
-    dataset: Dataset, table: FrameTable, pre: PreprocessConfig, path: Path, workers: int = 2, desc: str = "cache"
+    dataset: Dataset, table: FrameTable, pre: PreprocessConfig, path: Path, workers: int = 2, desc: str = "cache",
+    content: str | None = None,
 ) -> NDArray[np.uint8]:
-    """``(N, H, W, C)`` uint8 memmap of the table's frames at network size; reused if the key matches.
+    """``(N, H, W, C)`` uint8 memmap of the table's frames at network size; reused when its stamp matches
+    (the preprocessing, the table's rows and the content of the frames, ``content`` when the caller has it).
 
     A killed build resumes: filled rows are recorded in ``<path>.filled.npy`` every few hundred frames.
     """
     from tqdm import tqdm
 
-    from mucaslam.core.atomic import write_text_atomic
-
     path = Path(path)
-    key = {"frames": table.digest(), "n": len(table), "input": to_jsonable(pre), "source": str(dataset.root)}
-    meta_path, filled_path = path.with_suffix(".json"), path.with_suffix(".filled.npy")
+    content = content if content is not None else frames_digest(dataset, table)
+    stamp = Stamp("train-cache", {"input": to_jsonable(pre), "n": len(table)},
+                  {"rows": table.digest(), "frames": content})
+    key = {"stage": stamp.stage, "config": stamp.config, "inputs": dict(stamp.inputs)}
+    filled_path = path.with_suffix(".filled.npy")
     shape = (len(table), pre.height, pre.width, pre.channels)
-    if meta_path.exists() and path.exists() and json.loads(meta_path.read_text()) == key:
+    if stamp.check(path) is None:
         return np.load(path, mmap_mode="r")  # type: ignore[no-any-return]
-    meta_path.unlink(missing_ok=True)
+    Stamp.clear(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     partial_key = path.with_suffix(".partial.json")
     resume = (
         path.exists() and filled_path.exists() and partial_key.exists()
-        and json.loads(partial_key.read_text()) == key
+        and json.loads(partial_key.read_text()) == json.loads(json.dumps(key, default=str))
     )
     if resume:
         images = np.load(path, mmap_mode="r+")
@@ -194,7 +204,7 @@ def build_cache(
     else:
         images = np.lib.format.open_memmap(path, mode="w+", dtype=np.uint8, shape=shape)
         filled = np.zeros(len(table), dtype=bool)
-        write_text_atomic(partial_key, json.dumps(key))
+        write_text_atomic(partial_key, json.dumps(key, default=str))
     todo = np.nonzero(~filled)[0]
     load = frame_loader(dataset, table)
 
@@ -213,7 +223,7 @@ def build_cache(
                 with atomic_path(filled_path) as tmp, open(tmp, "wb") as fh:
                     np.save(fh, filled)
     images.flush()
-    write_text_atomic(meta_path, json.dumps(key))
+    stamp.write(path)
     filled_path.unlink(missing_ok=True)
     partial_key.unlink(missing_ok=True)
     return np.load(path, mmap_mode="r")  # type: ignore[no-any-return]

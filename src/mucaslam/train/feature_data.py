@@ -1,15 +1,15 @@
 """Training data of the ``features-mlp`` selector: measured labelled frames and labelled photo sets.
 
 :func:`measure` decodes each labelled frame once and caches its :mod:`mucaslam.nets.measurements` row per
-sequence (``<cache>/<sequence>.npz``, keyed by the measurement config and the sequence's labels, written
-atomically: an interrupted run keeps the sequences it finished). :func:`photo_sets` makes groups of six
+sequence (``<cache>/<sequence>.npz`` with a :class:`~mucaslam.core.stamps.Stamp` of the measurement config,
+the sequence's labels and the content of its frames, written atomically: an interrupted run keeps the
+sequences it finished). :func:`photo_sets` makes groups of six
 degraded photo views labelled with the labelling code. Torch-free; :mod:`mucaslam.train.features` fits on
 what these return.
 """
 
 from __future__ import annotations
 
-import json
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -20,21 +20,23 @@ from numpy.typing import NDArray
 from mucaslam.core.atomic import atomic_path
 from mucaslam.core.config import to_jsonable
 from mucaslam.core.sequence import Dataset
+from mucaslam.core.stamps import Stamp
 from mucaslam.core.threads import opencv_threads
 from mucaslam.nets.measurements import FEATURES_VERSION, FeatureConfig, frame_features
 from mucaslam.train.dataset import FrameTable, frame_loader
 
 
-def sequence_key(table: FrameTable, fcfg: FeatureConfig) -> str:
-    """The cache key of a sequence's measurements: the measurement config and version, and its rows."""
-    return json.dumps({"features": to_jsonable(fcfg), "version": FEATURES_VERSION, "rows": table.digest()},
-                      sort_keys=True)
+def sequence_stamp(table: FrameTable, fcfg: FeatureConfig, content: str) -> Stamp:
+    """What a sequence's cached measurements were computed from: the measurement config and version, its
+    rows and the content digest of its frames."""
+    return Stamp("measure", {"features": to_jsonable(fcfg), "version": FEATURES_VERSION},
+                 {"rows": table.digest(), "frames": content})
 
 
 def measure(
     dataset: Dataset, table: FrameTable, fcfg: FeatureConfig, cache_dir: Path, workers: int
 ) -> NDArray[np.float32]:
-    """``(N, F)`` measurements of the table's rows, per sequence from the cache when its key matches."""
+    """``(N, F)`` measurements of the table's rows, per sequence from the cache when its stamp matches."""
     from tqdm import tqdm
 
     out: list[NDArray[np.float32]] = []
@@ -43,13 +45,13 @@ def measure(
         rows = np.flatnonzero(table.sequence == seq)
         part = table.take(rows)
         path = cache_dir / f"{seq}.npz"
-        key = sequence_key(part, fcfg)
-        if path.exists():
+        stamp = sequence_stamp(part, fcfg, dataset.digest([seq]))
+        if stamp.check(path) is None:
             with np.load(path) as cached:
-                if str(cached["key"]) == key:
-                    out.append(cached["features"])
-                    order.append(rows)
-                    continue
+                out.append(cached["features"])
+                order.append(rows)
+                continue
+        Stamp.clear(path)
         load = frame_loader(dataset, part)
 
         def work(i: int, load: Any = load) -> NDArray[np.float32]:
@@ -60,7 +62,8 @@ def measure(
         arr = np.stack(feats).astype(np.float32)
         cache_dir.mkdir(parents=True, exist_ok=True)
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-            np.savez(fh, features=arr, key=np.asarray(key))
+            np.savez(fh, features=arr)
+        stamp.write(path)
         out.append(arr)
         order.append(rows)
     result = np.zeros((len(table), out[0].shape[1]), dtype=np.float32)
@@ -83,13 +86,13 @@ def photo_sets(n_sets: int, seed: int, strength: float, fcfg: FeatureConfig, cac
     from mucaslam.synth.photos import PHOTOS_SEEN
     from mucaslam.train.degrade import PhotoPairJob, photo_pair_jobs
 
-    key = json.dumps({"sets": n_sets, "seed": seed, "strength": strength, "features": to_jsonable(fcfg),
-                      "version": FEATURES_VERSION, "photos": list(PHOTOS_SEEN)}, sort_keys=True)
+    stamp = Stamp("photo-sets", {"sets": n_sets, "seed": seed, "strength": strength, "features": to_jsonable(fcfg),
+                                 "version": FEATURES_VERSION, "photos": list(PHOTOS_SEEN)})
     path = cache_dir / f"photos_{n_sets}_{seed}.npz"
-    if path.exists():
+    if stamp.check(path) is None:
         with np.load(path) as cached:
-            if str(cached["key"]) == key:
-                return cached["features"], cached["n_good"], cached["groups"]
+            return cached["features"], cached["n_good"], cached["groups"]
+    Stamp.clear(path)
     label_cfg = LabelConfig(workers=1, progress=False)
     jobs = photo_pair_jobs(6 * n_sets, np.random.default_rng([seed, 11]), strength, clean_fraction=0.2)
 
@@ -104,7 +107,8 @@ def photo_sets(n_sets: int, seed: int, strength: float, fcfg: FeatureConfig, cac
     groups = np.repeat(np.arange(n_sets, dtype=np.int64), 6)
     cache_dir.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.savez(fh, features=feats, n_good=n_good, groups=groups, key=np.asarray(key))
+        np.savez(fh, features=feats, n_good=n_good, groups=groups)
+    stamp.write(path)
     return feats, n_good, groups
 
 

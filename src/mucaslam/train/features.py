@@ -36,6 +36,7 @@ from mucaslam.core.atomic import atomic_path, write_text_atomic
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import TrainError
 from mucaslam.core.metrics import binary_metrics, spearman
+from mucaslam.core.stamps import Stamp, digest_file
 from mucaslam.nets.export import parity_check
 from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureModel, FeatureNet, export_onnx, save
 from mucaslam.nets.measurements import FeatureConfig, Level, feature_names
@@ -162,11 +163,8 @@ def feature_config(config: FeatureTrainConfig) -> FeatureConfig:
                          fast_border=config.feature_border)
 
 
-def _done(out: Path, key: dict[str, Any]) -> bool:
-    path = out / "model.json"
-    if not (path.exists() and (out / "model.onnx").exists()):
-        return False
-    return bool(json.loads(path.read_text()).get("training", {}).get("key") == key)
+def _outputs(out: Path) -> list[Path]:
+    return [out / name for name in ("model.safetensors", "model.json", "model.onnx")]
 
 
 def run(config: FeatureTrainConfig) -> Path:
@@ -186,10 +184,18 @@ def run(config: FeatureTrainConfig) -> Path:
     fcfg = feature_config(config)
     key = {"config": to_jsonable(config), "train_rows": train_t.digest(), "val_rows": val_t.digest(),
            "threshold": threshold}
-    if not config.overwrite and _done(out, key):
-        log.info("%s already holds this fit: skipping", out)
-        return out
     dataset = open_dataset(Path(config.data))
+    content = dataset.digest(sorted(set(train_t.sequences()) | set(val_t.sequences())))
+    result = {k: v for k, v in key["config"].items() if k not in ("out", "overwrite", "workers")}
+    stamp = Stamp("train-features", result,
+                  {"labels": digest_file(labels_path), "frames": content, "threshold": str(threshold)})
+    if not config.overwrite and (reason := stamp.check(out, _outputs(out))) is None:
+        log.info("%s already holds this fit (same config, labels and frames): skipping", out)
+        return out
+    if (out / "model.json").exists():
+        log.info("%s is not up to date (%s): fitting", out, reason if not config.overwrite else "--overwrite")
+    if out.is_dir():
+        Stamp.clear(out)
     x_train = measure(dataset, train_t, fcfg, out / "features", config.workers)
     y_train, g_train = train_t.n_good, group_ids(train_t)
     photo = np.zeros(len(y_train), dtype=bool)
@@ -228,6 +234,7 @@ def run(config: FeatureTrainConfig) -> Path:
     sidecar["export"] = {"opset": 17, "parity_max_abs_diff": parity, "tolerance": 1e-4, "passed": True,
                          "checked_on": "validation features"}
     write_text_atomic(onnx_path.with_suffix(".json"), json.dumps(sidecar, indent=2, sort_keys=True))
+    stamp.write(out, _outputs(out))
     nan = float("nan")
     log.info("features-mlp (%d member(s)): val Spearman %.3f, accuracy %.3f, F1 %.3f, switch-to-best %.1f%% of oracle",
              config.members, final.get("spearman", nan), final.get("accuracy", nan), final.get("f1", nan),
@@ -254,7 +261,6 @@ def fit(config: FeatureTrainConfig, train: TrainArrays, x_val: NDArray[np.float3
     """
     x_train, y_train, groups, photo_rows = train
     torch.manual_seed(config.seed)
-    rng = np.random.default_rng(config.seed)
     names = names or feature_names(feature_config(config))
     if config.prior_feature and config.prior_feature not in names:
         raise TrainError(f"--prior-feature {config.prior_feature!r} is not a measurement; choose one of {list(names)}")
@@ -278,12 +284,12 @@ def fit(config: FeatureTrainConfig, train: TrainArrays, x_val: NDArray[np.float3
             net.load_state_dict(ckpt["model"], strict=True)
             optimizer.load_state_dict(ckpt["optimizer"])
             step, start, history = int(ckpt["step"]), int(ckpt["epoch"]), json.loads(ckpt["history"])
-            rng = np.random.default_rng([config.seed, start])
             log.info("resuming %s at epoch %d", out, start)
     xv = torch.from_numpy(x_val)
     for epoch in range(start, config.epochs):
         net.train()
         sums = np.zeros(2)
+        rng = np.random.default_rng([config.seed, epoch])  # the draws depend on (seed, epoch): resume == no stop
         perm = rng.permutation(len(members))
         for b in range(n_batches):
             if probs is None:
