@@ -11,6 +11,7 @@ import contextlib
 import shutil
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -149,3 +150,71 @@ def tiny_model(path: Path) -> Path:
     torch.manual_seed(0)
     net = build_model("tiny-cnn").eval()
     return save_safetensors(net, path)
+
+
+class NanOnDarkSelector(StandinSelector):
+    """The stand-in, handling undecodable frames like the real Selector (absent), and scoring NaN on an
+    all-black image, as a model that fails on an input does."""
+
+    def choose(self, frames, *, timestamp_ns=None, index=None):
+        import math
+
+        from mucaslam.core.errors import ImageDecodeError
+        from mucaslam.core.types import Choice, Score
+
+        scores = []
+        for cam, ref in frames.frames.items():
+            try:
+                img = ref.load() if ref is not None else None
+            except ImageDecodeError:
+                img = None
+            value = math.nan if img is None or not img.any() else self.score_image(img)
+            scores.append(Score(cam, value))
+        present = [s.camera for s in scores if math.isfinite(s.score)]
+        chosen = self.policy.update({s.camera: s.score for s in scores}, present)
+        return Choice(index or 0, timestamp_ns or 0, chosen, tuple(scores))
+
+
+def nan_on_dark_selector(policy_config: object, cameras: tuple[str, ...]) -> NanOnDarkSelector:
+    return NanOnDarkSelector(policy_config, cameras)
+
+
+MALFORMED = {5: "step smaller than a row", 6: "unknown encoding", 7: "data shorter than height x step"}
+DARK_SET = 9  # cam1's image is black: the stand-in model scores NaN
+SILENT_SETS = range(12, 32)  # cam2 publishes nothing for 1 s
+
+
+def publish_malformed(n_sets: int = 40, width: int = 64, height: int = 48) -> None:
+    """Publish ``n_sets`` sets on /cam0..2/image_raw at 20 Hz: cam1 sends the :data:`MALFORMED` messages and
+    one black image, cam2 stops for :data:`SILENT_SETS` and comes back (run in a child process)."""
+    import rospy
+    from sensor_msgs.msg import Image
+
+    rospy.init_node("malformed_publisher", anonymous=True, disable_signals=True)
+    pubs = {c: rospy.Publisher(f"/{c}/image_raw", Image, queue_size=50) for c in ("cam0", "cam1", "cam2")}
+    deadline = time.monotonic() + 30
+    while any(p.get_num_connections() == 0 for p in pubs.values()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    rng = np.random.default_rng(0)
+    for k in range(n_sets):
+        stamp = rospy.Time(1000, k * PERIOD_NS)
+        for cam, pub in pubs.items():
+            if cam == "cam2" and k in SILENT_SETS:
+                continue
+            pixels = textured_frame(rng, 1.0, height, width)
+            msg = Image(height=height, width=width, encoding="mono8", is_bigendian=0, step=width)
+            msg.header.stamp = stamp
+            msg.data = pixels.tobytes()
+            if cam == "cam1":
+                if k == 5:
+                    msg.step = width // 2
+                elif k == 6:
+                    msg.encoding = "weird16"
+                elif k == 7:
+                    msg.data = pixels.tobytes()[: width * height // 2]
+                elif k == DARK_SET:
+                    msg.data = bytes(width * height)
+            pub.publish(msg)
+        time.sleep(PERIOD_NS / 1e9)
+    time.sleep(1.0)

@@ -22,6 +22,7 @@ selector falls behind, the oldest waiting sets are dropped (and counted) instead
 
 from __future__ import annotations
 
+import math
 import threading
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
@@ -31,7 +32,7 @@ from typing import Any, Generic, Protocol, TypeVar
 import numpy as np
 
 from mucaslam.core.config import opt
-from mucaslam.core.errors import RosError
+from mucaslam.core.errors import ImageDecodeError, RosError
 from mucaslam.core.types import Choice, FrameRef, FrameSet, Image
 from mucaslam.ros.stats import NodeStats
 
@@ -325,9 +326,29 @@ def _finite(value: float | None) -> float | None:
     return float(value)
 
 
-def to_frameset(synced: SyncedSet[P], decode: Callable[[Received[P]], Image]) -> FrameSet:
-    """A :class:`FrameSet` whose frames decode their message only when the selector loads them."""
+def to_frameset(
+    synced: SyncedSet[P], decode: Callable[[Received[P]], Image], stats: NodeStats | None = None,
+    decoded: set[str] | None = None,
+) -> FrameSet:
+    """A :class:`FrameSet` whose frames decode their message only when the selector loads them.
+
+    A message that cannot be decoded (unknown encoding, a step smaller than a row, data shorter than
+    ``height x step``) is counted per camera as ``bad_message`` in ``stats``; the selector treats it as a
+    missing frame. Cameras whose image decoded are added to ``decoded``.
+    """
     frames: dict[str, FrameRef | None] = {}
+
+    def load(r: Received[P]) -> Image:
+        try:
+            img = decode(r)
+        except ImageDecodeError:
+            if stats is not None:
+                stats.count("bad_message", r.camera)
+            raise
+        if decoded is not None:
+            decoded.add(r.camera)
+        return img
+
     for cam, r in synced.frames.items():
         if r is None:
             frames[cam] = None
@@ -337,7 +358,7 @@ def to_frameset(synced: SyncedSet[P], decode: Callable[[Received[P]], Image]) ->
             timestamp_ns=r.stamp_ns,
             index=r.index,
             origin=f"ros:{cam}@{r.stamp_ns}",
-            loader=(lambda r=r: decode(r)),  # type: ignore[misc]
+            loader=(lambda r=r: load(r)),  # type: ignore[misc]
         )
     return FrameSet(index=synced.index, timestamp_ns=synced.stamp_ns, frames=frames)
 
@@ -349,11 +370,19 @@ def select_set(
     clock_ns: Callable[[], int],
     stats: NodeStats,
 ) -> Selection[P]:
-    """Run the selector (and its policy) on one released set and record its latency."""
+    """Run the selector (and its policy) on one released set and record its latency.
+
+    A camera whose image decoded but whose score is NaN or infinite is counted as ``model_nan`` (the
+    model failed on it; the policy sees it as absent for this set).
+    """
     start = clock_ns()
-    frameset = to_frameset(synced, decode)
+    decoded: set[str] = set()
+    frameset = to_frameset(synced, decode, stats, decoded)
     choice = selector.choose(frameset, timestamp_ns=synced.stamp_ns, index=synced.index)
     end = clock_ns()
+    for score in choice.scores:
+        if score.camera in decoded and not math.isfinite(score.score):
+            stats.count("model_nan", score.camera)
     select_ms = (end - start) / 1e6
     latency_ms = (end - synced.last_arrival_ns) / 1e6
     stats.on_selection(select_ms, latency_ms)

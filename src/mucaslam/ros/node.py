@@ -27,7 +27,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from mucaslam.core.config import to_jsonable
-from mucaslam.core.errors import MucaslamError, RosError
+from mucaslam.core.errors import RosError
 from mucaslam.core.extras import require
 from mucaslam.core.types import Image
 from mucaslam.ros.config import (
@@ -173,9 +173,9 @@ class Ros1Node:
             else:
                 try:
                     self._process(synced)
-                except MucaslamError as err:  # one bad message must not end the node
+                except Exception as err:  # one bad message or a failing model must not end the node
                     self.stats.count("select_error")
-                    self._warn_once(type(err).__name__, f"set {synced.index} skipped: {err}")
+                    self._warn_once(type(err).__name__, f"set {synced.index} skipped (counted in diagnostics): {err}")
             if now - self._last_diag > self.cfg.node.diagnostics_period_s * 1e9:
                 self._last_diag = now
                 self.publish_diagnostics(now)

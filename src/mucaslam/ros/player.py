@@ -106,7 +106,10 @@ class Recorder:
 
     def on_diag(self, msg: Any) -> None:
         with self.lock:
-            self.diagnostics.append({s.name: {"level": int(s.level), "message": s.message} for s in msg.status})
+            self.diagnostics.append({
+                s.name: {"level": int(s.level), "message": s.message, "values": {v.key: v.value for v in s.values}}
+                for s in msg.status
+            })
 
     def wait_connected(self, timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s

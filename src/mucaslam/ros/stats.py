@@ -136,6 +136,8 @@ class NodeStats:
                     "out_of_order": self.events[("out_of_order", c)],
                     "excluded_sets": self.excluded[c],
                     "returned": self.events[("camera_returned", c)],
+                    "bad_messages": self.events[("bad_message", c)],
+                    "model_nan": self.events[("model_nan", c)],
                     "silent_s": (
                         round((now_ns - seen) / 1e9, 3) if (seen := self.last_seen_ns[c]) is not None else None
                     ),
@@ -148,6 +150,7 @@ class NodeStats:
                 "selected": self.selected,
                 "dropped_sets": self.dropped_sets,
                 "below_min_cameras": self.events[("below_min_cameras", "")],
+                "select_errors": self.events[("select_error", "")],
                 "latency_ms": self.latency.percentiles(),
                 "select_ms": self.select_time.percentiles(),
                 "cameras": per_cam,
@@ -159,14 +162,18 @@ class NodeStats:
         lat: dict[str, float] = snap["latency_ms"]
         sel: dict[str, float] = snap["select_ms"]
         dropped = int(snap["dropped_sets"])
-        level = WARN if dropped else OK
+        errors = int(snap["select_errors"])
+        level = WARN if dropped or errors else OK
         msg = f"{snap['selected']} sets selected, {dropped} dropped, p95 latency {lat['p95']:.1f} ms"
+        if errors:
+            msg += f", {errors} skipped on an error"
         values = [
             ("sets", snap["sets"]),
             ("complete_sets", snap["complete_sets"]),
             ("selected", snap["selected"]),
             ("dropped_sets", dropped),
             ("below_min_cameras", snap["below_min_cameras"]),
+            ("select_errors", errors),
         ]
         values += [(f"latency_{k}_ms", f"{v:.2f}") for k, v in lat.items()]
         values += [(f"select_{k}_ms", f"{v:.2f}") for k, v in sel.items()]
@@ -178,6 +185,10 @@ class NodeStats:
                 c_level, c_msg = ERROR, "no message yet"
             elif silent > timeout_s:
                 c_level, c_msg = ERROR, f"silent for {silent:.1f} s: excluded from selection"
+            elif info["bad_messages"] or info["model_nan"]:
+                c_level = WARN
+                c_msg = f"{info['rate_hz']:.1f} Hz, {info['bad_messages']} undecodable messages, " \
+                        f"{info['model_nan']} NaN scores"
             elif info["sync_misses"] or info["late"]:
                 c_level, c_msg = WARN, f"{info['rate_hz']:.1f} Hz, {info['sync_misses']} sync misses"
             else:
