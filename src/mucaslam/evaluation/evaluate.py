@@ -27,6 +27,7 @@ from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import EvaluateError
 from mucaslam.core.metrics import binary_metrics, roc_auc, spearman
 from mucaslam.core.sequence import Dataset
+from mucaslam.core.stamps import Stamp, digest_file, digest_files, digest_json
 from mucaslam.core.threads import opencv_threads
 from mucaslam.core.types import Image
 from mucaslam.evaluation.references import best_f1, reference_scores
@@ -195,16 +196,28 @@ def run(config: EvaluateConfig) -> Path:
     sequences = config.sequences or tuple(training.get("val_sequences", ()))
     if not sequences:
         raise EvaluateError("no sequences to evaluate; pass --sequences")
-    stamp = weights.stat().st_mtime_ns if weights.exists() else 0
     labels_path = Path(config.labels or Path(data) / "labels.parquet")
-    # relabelling must invalidate an old evaluation, so the labels file's identity is part of the key
-    labels_stamp = [labels_path.stat().st_size, labels_path.stat().st_mtime_ns] if labels_path.exists() else None
-    key = {"config": to_jsonable(config), "weights": str(weights), "weights_mtime": stamp, "sequences": list(sequences),
-           "labels": str(labels_path), "labels_stamp": labels_stamp}
+    if not labels_path.is_file():
+        raise EvaluateError(f"no labels file at {labels_path}; run 'mucaslam label {data}' or pass --labels")
+    model_files = [p for p in (weights, weights.with_suffix(".json")) if p.is_file()]
+    model_files = model_files or sorted(f for f in run_dir.iterdir() if f.is_file())
+    dataset = open_dataset(Path(data))
+    # Content digests, never timestamps: a retrained model, relabelled data or replaced frames recompute.
+    inputs = {"model": digest_files(model_files), "labels": digest_file(labels_path),
+              "frames": dataset.digest(sequences)}
+    key = {"config": to_jsonable(config), "weights": str(weights), "sequences": list(sequences),
+           "labels": str(labels_path), "inputs": inputs}
+    stamp = Stamp("evaluate", {k: v for k, v in key["config"].items() if k not in ("out", "overwrite", "device")},
+                  {**inputs, "sequences": digest_json(list(sequences))})
     result_path = out / "evaluation.json"
-    if result_path.exists() and not config.overwrite and json.loads(result_path.read_text()).get("key") == key:
-        log.info("evaluation already done in %s: skipping", out)
+    outputs = [result_path, out / "frame_scores.parquet"]
+    if not config.overwrite and (reason := stamp.check(out, outputs)) is None:
+        log.info("evaluation already done in %s (same config, model, labels and frames): skipping", out)
         return out
+    if result_path.exists():
+        log.info("%s is not up to date (%s): evaluating", out, reason if not config.overwrite else "--overwrite")
+    if out.is_dir():
+        Stamp.clear(out)
     selector = Selector.load(weights if weights.exists() else model_path,
                              config=SelectorConfig(device=str(resolve_device(config.device))))
     scorer = selector_scorer(selector)
@@ -215,7 +228,6 @@ def run(config: EvaluateConfig) -> Path:
         table = table.take(table.frame % config.frame_stride == 0)
     if len(table) == 0:
         raise EvaluateError(f"no labelled frames in sequences {list(sequences)}")
-    dataset = open_dataset(Path(data))
     values = score_frames(scorer, dataset, table, config)
     _write_frame_scores(out / "frame_scores.parquet", table, values, key)
     labels = table.n_good >= threshold
@@ -246,6 +258,7 @@ def run(config: EvaluateConfig) -> Path:
     result["verdict"] = verdict(result)
     write_text_atomic(result_path, json.dumps(to_jsonable(result), indent=2, sort_keys=True, default=float))
     report = write_report(out, result, plots)
+    stamp.write(out, outputs)
     log.info("report: %s", report)
     return out
 
