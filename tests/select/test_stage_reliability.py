@@ -225,3 +225,17 @@ def test_kill_9_part_way_then_rerun_is_bit_identical(tmp_path: Path) -> None:
     assert not (out / "c.parquet").exists() and 5 <= len(list(out.glob("c_stream/seq1/selected/*.png"))) < 30
     assert main(argv(out)) == 0
     assert _tree(out) == reference
+
+
+def test_live_selectors_treat_a_nan_score_as_an_absent_camera(tmp_path: Path) -> None:
+    """The ROS node builds its Selector with non_finite=absent: one set leaves that camera out, no error."""
+    from mucaslam.select.selector import NonFinite, Selector, SelectorConfig
+
+    model = _model_copy(tmp_path / "model")
+    _edit_weights(model.with_suffix(".safetensors"), "mean", lambda v: np.full_like(v, np.nan))
+    frames = {c: np.full((48, 64), 40 * k, np.uint8) for k, c in enumerate(("cam0", "cam1"))}
+    with pytest.raises(SelectorError, match="non-finite"):
+        Selector.load(model).choose(frames)
+    live = Selector.load(model, config=SelectorConfig(non_finite=NonFinite.ABSENT))
+    choice = live.choose(frames)
+    assert choice.chosen == () and all(np.isnan(s.score) for s in choice.scores)

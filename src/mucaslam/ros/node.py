@@ -68,10 +68,12 @@ def make_selector(cfg: ResolvedConfig, cameras: tuple[str, ...]) -> SetSelector:
             raise RosError(f"cannot import selector_factory {factory!r}: {err}") from err
         selector: SetSelector = fn(cfg.policy, cameras)
         return selector
-    from mucaslam.select.selector import Selector
+    from mucaslam.select.selector import NonFinite, Selector, SelectorConfig
 
+    # Live, a NaN score leaves that camera out of one set (counted as model_nan) instead of stopping the node.
     loaded: SetSelector = Selector.load(
-        cfg.node.model, backend=cfg.node.backend, policy=cfg.policy, threads=cfg.node.threads
+        cfg.node.model, backend=cfg.node.backend, policy=cfg.policy, threads=cfg.node.threads,
+        config=SelectorConfig(non_finite=NonFinite.ABSENT),
     )
     return loaded
 

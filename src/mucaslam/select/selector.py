@@ -72,6 +72,13 @@ class ScoringBackend(Protocol):
     def run(self, batch: FloatArray) -> FloatArray: ...
 
 
+class NonFinite(enum.Enum):
+    """What a NaN or infinite model score means."""
+
+    ERROR = "error"  # offline: a broken model is an error, never a camera that looks dark
+    ABSENT = "absent"  # live: that camera is absent for this frame set (the node counts it as model_nan)
+
+
 @dataclass(frozen=True)
 class SelectorConfig:
     """How the selector runs its model."""
@@ -81,6 +88,8 @@ class SelectorConfig:
     threads: int | None = opt(None, "intra-op threads (ONNX Runtime runs features-mlp on 1); default all cores")
     device: str = opt("auto", "torch backend device (auto, cpu, cuda); ONNX uses CUDA/TensorRT when present")
     stale_ms: float | None = opt(None, "treat a frame older than its frame set's stamp by more than this as missing")
+    non_finite: NonFinite = opt(NonFinite.ERROR, "a NaN or infinite score: error (offline) or absent (live node)",
+                                cli=False)
 
 
 def _open_backend(path: Path, meta: ModelMeta, config: SelectorConfig) -> tuple[ScoringBackend, Path]:
@@ -186,6 +195,7 @@ class Selector:
             threads=threads if threads is not None else base.threads,
             device=base.device,
             stale_ms=base.stale_ms,
+            non_finite=base.non_finite,
         )
         meta = read_meta(model)
         scoring, weights = _open_backend(model, meta, config)
@@ -202,7 +212,8 @@ class Selector:
         """``N`` images -> ``(N,)`` scores, in one network batch (empty input -> empty output).
 
         A NaN or infinite score is a model error (raised naming the model and the ``cameras``), never a
-        missing camera: a broken model must not look like a rig whose cameras all went dark."""
+        missing camera: a broken model must not look like a rig whose cameras all went dark. A live node
+        that must keep running sets ``non_finite=absent``: the score stays NaN and the policy skips it."""
         if not images:
             return np.zeros(0, dtype=np.float32)
         cfg = self.meta.input
@@ -233,7 +244,7 @@ class Selector:
         if out.shape[0] != n:
             raise SelectorError(f"{self.name}: model returned {out.shape[0]} scores for {n} images")
         bad = np.nonzero(~np.isfinite(out))[0]
-        if len(bad):
+        if len(bad) and self.config.non_finite is NonFinite.ERROR:
             names = [cameras[int(i)] if cameras is not None else f"image {int(i)}" for i in bad]
             raise SelectorError(
                 f"model {self.weights_path} ({self.name}) gave a non-finite score ({out[bad[0]]}) for camera "
