@@ -120,3 +120,33 @@ def test_export_sidecar_records_parity_and_rerun_is_skipped(tiny_model: tuple[Pa
     before = onnx.stat().st_mtime_ns
     run(ExportConfig(checkpoint=st, output=onnx))
     assert onnx.stat().st_mtime_ns == before
+
+
+def test_export_rerun_checks_content_not_times(tiny_model: tuple[Path, Path], tmp_path: Path) -> None:
+    """A garbage .onnx with the old mtime, or new weights under the old name, are exported again."""
+    import os
+    import shutil
+
+    from mucaslam.nets.export import ExportConfig, run
+
+    st, _ = tiny_model
+    src = shutil.copy(st, tmp_path / "m.safetensors")
+    shutil.copy(st.with_suffix(".json"), tmp_path / "m.json")
+    out = tmp_path / "m.onnx"
+    run(ExportConfig(checkpoint=Path(src), output=out))
+    good = out.read_bytes()
+    before = out.stat()
+    out.write_bytes(b"garbage")
+    os.utime(out, ns=(before.st_atime_ns, before.st_mtime_ns))
+    run(ExportConfig(checkpoint=Path(src), output=out))
+    assert out.read_bytes() == good  # the edited output was noticed by content and rewritten
+    net2 = __import__("mucaslam.nets.cnn", fromlist=["build_model"]).build_model(
+        "tiny-cnn", width=32, height=24, conv_channels=(4, 8), hidden=(8,))
+    torch.manual_seed(1)
+    for p in net2.parameters():
+        torch.nn.init.normal_(p)
+    from mucaslam.nets.checkpoint import save_safetensors
+
+    save_safetensors(net2.eval(), Path(src))
+    run(ExportConfig(checkpoint=Path(src), output=out))
+    assert out.read_bytes() != good  # other weights: exported again

@@ -22,6 +22,7 @@ import numpy as np
 from mucaslam.core.atomic import sha256_file
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import ExportError
+from mucaslam.core.stamps import Stamp, digest_file
 
 log = logging.getLogger(__name__)
 
@@ -36,7 +37,7 @@ class ExportConfig:
     tolerance: float = opt(1e-4, "max abs difference allowed between ONNX Runtime and PyTorch scores")
     check_batches: tuple[int, ...] = opt((1, 6), "batch sizes of the parity check (the batch axis is dynamic)")
     seed: int = opt(0, "seed of the random parity inputs")
-    force: bool = opt(False, "export again even if the output is up to date")
+    force: bool = opt(False, "export again even if the output is up to date (its stamp matches)")
 
 
 def _source_file(path: Path) -> Path:
@@ -45,17 +46,6 @@ def _source_file(path: Path) -> Path:
             if (path / name).exists():
                 return path / name
     return path
-
-
-def _up_to_date(config: ExportConfig, source_sha: str) -> bool:
-    sidecar = config.output.with_suffix(".json")
-    if config.force or not (config.output.exists() and sidecar.exists()):
-        return False
-    try:
-        done = json.loads(sidecar.read_text())["export"]
-    except (OSError, KeyError, json.JSONDecodeError):
-        return False
-    return bool(done.get("source_sha256") == source_sha and done.get("passed"))
 
 
 def parity_check(
@@ -107,24 +97,51 @@ def export_onnx(net: Any, path: Path, shape: tuple[int, int, int], opset: int = 
 
 
 def run(config: ExportConfig) -> Path:
-    """Export ``config.checkpoint`` to ``config.output`` (+ sidecar); skipped when already done."""
-    import torch
-
-    from mucaslam import __version__
-    from mucaslam.core.atomic import write_text_atomic
+    """Export ``config.checkpoint`` to ``config.output`` (+ sidecar); skipped when its stamp says the
+    weights, their sidecar, the options and the exported files are all unchanged."""
     from mucaslam.core.extras import require
-    from mucaslam.nets.checkpoint import load_model, sidecar
-    from mucaslam.nets.cnn import ScoringNet
 
-    ort = require("onnxruntime", "onnx", "mucaslam export (parity check)")
+    require("onnxruntime", "onnx", "mucaslam export (parity check)")
     require("onnx", "onnx", "mucaslam export")
     source = _source_file(Path(config.checkpoint))
     if not source.exists():
         raise ExportError(f"checkpoint {source} does not exist; train a model first (mucaslam train)")
     sha = sha256_file(source)
-    if _up_to_date(config, sha):
-        log.info("%s is up to date with %s (use --force to export again)", config.output, source)
+    stamp = _stamp(config, source, sha)
+    sidecar_out = config.output.with_suffix(".json")
+    reason = "--force" if config.force else stamp.check(config.output, [sidecar_out])
+    if reason is None:
+        log.info("%s is up to date with %s (weights, sidecar, options and the exported files checked by content)",
+                 config.output, source)
         return config.output
+    log.info("exporting %s: %s", config.output, reason)
+    Stamp.clear(config.output)
+    out = _export(config, source, sha)
+    stamp.write(out, [sidecar_out])
+    return out
+
+
+def _stamp(config: ExportConfig, source: Path, sha: str) -> Stamp:
+    inputs = {"weights": sha}
+    side = source.with_suffix(".json")
+    # model.safetensors -> model.onnx shares model.json: then the sidecar is an output, checked as one.
+    if side.is_file() and side.resolve() != config.output.with_suffix(".json").resolve():
+        inputs["sidecar"] = digest_file(side)
+    options = {"opset": config.opset, "tolerance": config.tolerance, "check_batches": list(config.check_batches),
+               "seed": config.seed}
+    return Stamp("export", options, inputs)
+
+
+def _export(config: ExportConfig, source: Path, sha: str) -> Path:
+    """The export itself and its parity check (``run`` decides whether it is needed)."""
+    import onnxruntime as ort
+    import torch
+
+    from mucaslam import __version__
+    from mucaslam.core.atomic import write_text_atomic
+    from mucaslam.nets.checkpoint import load_model, sidecar
+    from mucaslam.nets.cnn import ScoringNet
+
     if source.suffix == ".safetensors" and _is_features(source):
         return _run_features(config, source, sha)
     net = load_model(source).cpu().eval()
