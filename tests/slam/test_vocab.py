@@ -136,3 +136,32 @@ def test_orbslam3_loads_the_vocabulary(small_vocab: tuple[Path, list[np.ndarray]
         log_text = worker.log_path.read_text()
     assert "Vocabulary loaded!" in log_text
     assert "failure" not in log_text.lower()
+
+
+def test_vocab_build_is_skipped_only_when_frames_and_file_are_unchanged(tmp_path: Path) -> None:
+    """The vocabulary stage's rerun check reads the frames' content (not their times) and the written file."""
+    import os
+
+    from mucaslam.core.rig import default_rig
+    from mucaslam.slam.vocab_stage import VocabConfig, run
+    from mucaslam.sources.folder import FolderWriter
+    from slam_scene import textures
+
+    pytest.importorskip("skimage", reason="scikit-image (synth extra) provides the test photos")
+    tex = textures()
+    writer = FolderWriter(tmp_path / "ds", default_rig(1, width=256, height=192))
+    frames = [writer.write("seq1", "cam0", 10**9 + k * 10**8, tex[k % len(tex)][:192, :256]) for k in range(4)]
+    cfg = VocabConfig(dataset=tmp_path / "ds", out=tmp_path / "voc.txt", k=4, levels=2, max_descriptors=2000)
+    out = run(cfg)
+    first = out.read_bytes()
+    before = out.stat().st_mtime_ns
+    run(cfg)
+    assert out.stat().st_mtime_ns == before  # up to date: not rebuilt
+    st = frames[0].stat()
+    frames[0].write_bytes(frames[3].read_bytes())  # other pixels under the same name and time
+    os.utime(frames[0], ns=(st.st_atime_ns, st.st_mtime_ns))
+    run(cfg)
+    assert out.stat().st_mtime_ns != before and load_vocabulary(out).n_words > 0
+    out.write_bytes(first + b"\n")  # an edited vocabulary is rebuilt too
+    run(cfg)
+    assert not out.read_bytes().endswith(b"\n\n")

@@ -37,7 +37,6 @@ def cli(args: argparse.Namespace) -> int:
     if args.vocab_command != "build":
         raise SlamError("use 'mucaslam vocab build DATASET -o voc.txt' (or 'mucaslam vocab check voc.txt')")
     source, _ = source_from_args(args)
-    dataset = source.open(args.dataset)
-    out = run(from_namespace(VocabConfig, args), dataset, args.out, force=args.force)
+    out = run(from_namespace(VocabConfig, args, dataset=args.dataset, out=args.out, source=source, force=args.force))
     print(f"vocabulary written to {out}")
     return 0

@@ -14,16 +14,23 @@ from mucaslam.core.atomic import write_text_atomic
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import SlamError
 from mucaslam.core.sequence import Dataset
+from mucaslam.core.stamps import Stamp
 from mucaslam.core.types import FrameRef, Image
 from mucaslam.labels import LabelConfig, extract
 from mucaslam.slam.vocab import Descriptors, build_vocabulary
+from mucaslam.sources.options import SourceConfig
 
 log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
 class VocabConfig:
-    """How to sample frames and shape the DBoW2 tree."""
+    """Which frames, how to sample them and how to shape the DBoW2 tree; where the vocabulary goes."""
+
+    dataset: Path = opt(Path("."), "dataset (any source open_dataset reads)", cli=False)
+    out: Path = opt(Path("voc.txt"), "vocabulary file to write (DBoW2 text); a JSON record goes beside it", cli=False)
+    source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, --fps)", cli=False)
+    force: bool = opt(False, "rebuild even when the vocabulary is up to date", cli=False)
 
     k: int = opt(10, "branching factor of the tree (ORBvoc.txt: 10)")
     levels: int = opt(5, "depth L of the tree: k**L words at most (ORBvoc.txt: 6; keep L <= 5 for small data)")
@@ -76,18 +83,22 @@ def dataset_descriptors(dataset: Dataset, config: VocabConfig, progress: bool = 
     return out
 
 
-def run(config: VocabConfig, dataset: Dataset, out: Path, force: bool = False) -> Path:
-    """Build the vocabulary into ``out`` (skipped when ``out`` exists and its sidecar matches the config)."""
-    out = Path(out)
+def run(config: VocabConfig) -> Path:
+    """Build the vocabulary into ``config.out``; skipped when its stamp shows the same frames (by content), the
+    same sampling and tree options, and an unchanged vocabulary file."""
+    out = Path(config.out)
     sidecar = out.with_name(out.name + ".json")
+    dataset = config.source.open(config.dataset)
     wanted = to_jsonable(config)
-    if out.exists() and sidecar.exists() and not force:
-        try:
-            if json.loads(sidecar.read_text()).get("config") == wanted:
-                log.info("vocabulary %s is up to date", out)
-                return out
-        except (OSError, json.JSONDecodeError):
-            pass
+    options = {k: v for k, v in wanted.items() if k not in ("dataset", "out", "force")}
+    names = [n for n in dataset.sequences if not config.sequences or n in config.sequences]
+    stamp = Stamp("vocab", options, {"frames": dataset.digest(names)})
+    reason = "--force" if config.force else stamp.check(out, [sidecar])
+    if reason is None:
+        log.info("vocabulary %s is up to date (frames, options and the file checked by content)", out)
+        return out
+    log.info("building vocabulary %s: %s", out, reason)
+    Stamp.clear(out)
     start = time.perf_counter()
     images = dataset_descriptors(dataset, config)
     vocab = build_vocabulary(images, config.k, config.levels, config.seed, config.max_iter, progress=True)
@@ -102,6 +113,7 @@ def run(config: VocabConfig, dataset: Dataset, out: Path, force: bool = False) -
         "dataset": str(dataset.root) if dataset.root else None,
     }
     write_text_atomic(sidecar, json.dumps(meta, indent=2))
+    stamp.write(out, [sidecar])
     log.info(
         "vocabulary: %d words, %d nodes from %d descriptors of %d frames in %.1f s",
         vocab.n_words,
