@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 import cv2
@@ -249,3 +250,28 @@ def test_config_from_cli_and_bad_frames() -> None:
     assert seqs[1].world_seed == seqs[2].world_seed != seqs[0].world_seed  # train seqs share a building
     with pytest.raises(SynthError, match="frames"):
         resolve(SynthConfig(frames=1))
+
+
+def test_rerun_checks_the_render_by_content_and_refuses_other_options(tmp_path: Path) -> None:
+    import os
+
+    from mucaslam.core.errors import SynthError
+    from mucaslam.synth.runner import run
+
+    cfg = SynthConfig(out=tmp_path / "r", preset=Preset.TEST, frames=2, sequences=("seq1",), workers=1,
+                      progress=False)
+    run(cfg)
+    seq = open_folder(tmp_path / "r").sequences["seq1"]
+    victim, other = seq.path("cam2", 1), seq.path("cam3", 0)
+    good = victim.read_bytes()
+    kept = other.stat().st_mtime_ns
+    st = victim.stat()
+    victim.write_bytes(other.read_bytes())  # an edited frame under the same name and time
+    os.utime(victim, ns=(st.st_atime_ns, st.st_mtime_ns))
+    run(cfg)
+    assert victim.read_bytes() == good  # found by content and rendered again, bit-identical
+    assert other.stat().st_mtime_ns == kept  # untouched frames are kept
+    run(cfg)  # up to date: nothing is written
+    assert other.stat().st_mtime_ns == kept and victim.read_bytes() == good
+    with pytest.raises(SynthError, match=r"other options \(seed\)"):
+        run(dataclasses.replace(cfg, seed=5))

@@ -36,11 +36,13 @@ from mucaslam.core.errors import MucaslamError, SynthError
 from mucaslam.core.extras import require
 from mucaslam.core.poses import write_tum
 from mucaslam.core.rig import default_rig, load_rig
+from mucaslam.core.stamps import Stamp
 from mucaslam.core.types import Rig
 from mucaslam.sources.folder import ODOMETRY_FILE, FolderWriter
 from mucaslam.synth.odometry import OdometryNoise, draw_errors, odometry_rng, simulate
 from mucaslam.synth.presets import Resolved, SynthConfig, resolve
 from mucaslam.synth.render import Renderer, egl_available
+from mucaslam.synth.resume import drop_edited, refuse_other_options, stamp_for
 from mucaslam.synth.scene import T0_NS, Scene, build_scene, frame_views, invert, render_depth_mm, rig_rate
 from mucaslam.synth.sensor import AE_WINDOW, auto_exposure, develop, meter_value, noise_bank
 from mucaslam.synth.textures import texture_array
@@ -232,15 +234,26 @@ def run(config: SynthConfig) -> Path:
     FolderWriter(out, rig)
     if config.odometry.rate_hz <= 0:
         raise SynthError(f"--odometry-rate-hz {config.odometry.rate_hz}: the odometry rate must be positive")
+    refuse_other_options(out, config, CONFIG_FILE)
+    rate = rig_rate(rig)
+    scenes = [build_scene(spec, rate) for spec in resolved.sequences]
+    wanted = [s for s in scenes if not config.sequences or s.spec.name in config.sequences]
+    outputs = _outputs(out, wanted, rig, config.depth)
+    stamp = stamp_for(config, rig, [s.spec.name for s in wanted])
+    reason = stamp.check(out, outputs)
+    if reason is None:
+        log.info("synth: %s is up to date (%d files checked by content)", out, len(outputs))
+        return out
+    dropped = drop_edited(out, outputs)
+    if dropped:
+        log.warning("synth: %d file(s) in %s differ from the finished render; writing them again", dropped, out)
+    Stamp.clear(out)
     record = {"config": to_jsonable(config), "resolved": to_jsonable(resolved),
               "odometry_errors": _odometry_errors(config, resolved)}
     write_text_atomic(out / CONFIG_FILE, json.dumps(record, indent=2, sort_keys=True))
-    rate = rig_rate(rig)
-    scenes = [build_scene(spec, rate) for spec in resolved.sequences]
-    for scene in scenes:
-        if not config.sequences or scene.spec.name in config.sequences:
-            write_groundtruth(out, scene, rig)
-            write_odometry(out, scene, config.odometry)
+    for scene in wanted:
+        write_groundtruth(out, scene, rig)
+        write_odometry(out, scene, config.odometry)
     tasks = [t for t in plan_tasks(job) if config.depth or _missing(job, t, scenes[t.seq_index]) > 0]
     total = sum(t.stop - t.start for t in plan_tasks(job))
     todo = sum(_missing(job, t, scenes[t.seq_index]) for t in tasks)
@@ -278,5 +291,20 @@ def run(config: SynthConfig) -> Path:
                  written, elapsed, written / elapsed, written / elapsed / len(rig.cameras), len(rig.cameras), out)
     else:
         log.info("synth: nothing to render, %s is complete", out)
+    stamp.write(out, outputs)
     return out
+
+
+def _outputs(out: Path, scenes: list[Scene], rig: Rig, depth: bool) -> list[Path]:
+    """Every file a finished render of ``scenes`` holds (images, depth, ground truth, odometry)."""
+    files = [out / CONFIG_FILE]
+    for scene in scenes:
+        name = scene.spec.name
+        files += [out / name / "groundtruth_body.txt", out / name / ODOMETRY_FILE]
+        for cam in rig.cameras:
+            files.append(out / name / f"groundtruth_{cam.name}.txt")
+            stamps = [scene.timestamp(i) for i in range(scene.spec.frames)]
+            files += [frame_path(out, name, cam.name, s) for s in stamps]
+            files += [frame_path(out, name, cam.name, s, True) for s in stamps] if depth else []
+    return files
 
