@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "label": ("mucaslam.cli.label", "count good ORB features per frame (the training labels)"),
     "train": ("mucaslam.cli.train", "train a frame-quality network"),
     "train-features": ("mucaslam.cli.train_features", "fit the fast features-mlp selector (the shipped default)"),
+    "fit": ("mucaslam.cli.fit", "label, train and evaluate a selector on your own recording (resumable)"),
     "evaluate": ("mucaslam.cli.evaluate", "Table I metrics and switch-to-best on a validation sequence"),
     "export": ("mucaslam.cli.export", "export a model to ONNX and check it against PyTorch"),
     "select": ("mucaslam.cli.select", "score every camera and choose the best per frame set"),

@@ -9,6 +9,7 @@ if TYPE_CHECKING:
     from mucaslam.evaluation.bench import BenchConfig
     from mucaslam.evaluation.evaluate import EvaluateConfig
     from mucaslam.evaluation.metrics import binary_metrics, roc_auc, spearman
+    from mucaslam.evaluation.real import RealEvalConfig, run_evaluation
 
 # name -> module: the heavy modules (torch, ...) load on first use, not at import.
 _WHERE = {
@@ -17,6 +18,8 @@ _WHERE = {
     "binary_metrics": "mucaslam.evaluation.metrics",
     "roc_auc": "mucaslam.evaluation.metrics",
     "spearman": "mucaslam.evaluation.metrics",
+    "RealEvalConfig": "mucaslam.evaluation.real",
+    "run_evaluation": "mucaslam.evaluation.real",
 }
 
 
@@ -26,4 +29,4 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["BenchConfig", "EvaluateConfig", "binary_metrics", "roc_auc", "spearman"]
+__all__ = ["BenchConfig", "EvaluateConfig", "RealEvalConfig", "binary_metrics", "roc_auc", "run_evaluation", "spearman"]

@@ -21,8 +21,10 @@ a model is never fed features computed another way.
 from __future__ import annotations
 
 import enum
-import math
+import itertools
+import threading
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,9 +39,11 @@ from mucaslam.nets.cheap_scores import inner
 from mucaslam.sources.images import to_gray
 
 FEATURES_KIND = "features"
-# 5: colour frames go grey before halving (a grey level apart from 4's order), corners are not counted
-# within fast_border of the edge. A model of another version is refused, never fed these measurements.
-FEATURES_VERSION = 5
+# 6: the Laplacian energy is taken on the middle level by default (FeatureConfig.laplacian), one FAST
+# detector per thread, raw values collected per batch and log1p'd once (5: colour frames grey before
+# halving, no corners within fast_border of the edge). A model of another version is refused, never
+# fed these measurements.
+FEATURES_VERSION = 6
 
 
 class Level(enum.Enum):
@@ -56,7 +60,7 @@ class FeatureConfig:
     width: int = opt(320, "width of the finest pyramid level (half of 640: the cheapest exact resize)")
     fast_threshold: int = opt(20, "FAST threshold, as ORB's (ORB-SLAM's iniThFAST is 20 too)")
     strengths: tuple[int, ...] = opt((20, 25, 30, 40), "corner strengths (FAST scores) counted on the finest level")
-    laplacian: Level = opt(Level.FINE, "level of the Laplacian energy (fine: width, mid: width / 2, ~4x cheaper)")
+    laplacian: Level = opt(Level.MID, "level of the Laplacian energy (mid: width / 2, ~4x cheaper than fine)")
     fast_border: int = opt(16, "pixels at each edge of the fine level where corners are not counted (ORB's edge "
                                "threshold, 31 px at 640, scaled; 0 in models before it)")
 
@@ -112,37 +116,93 @@ def _laplacian(img: NDArray[np.uint8]) -> float:
     return float(cv2.norm(cv2.Laplacian(img, cv2.CV_16S), cv2.NORM_L1)) / img.size
 
 
-def frame_features(image: Image, cfg: FeatureConfig | None = None) -> NDArray[np.float32]:
-    """One frame -> ``(F,)`` float32 measurements (see :func:`feature_names`)."""
-    cfg = cfg or FeatureConfig()
+_DETECTORS = threading.local()
+
+
+def _detector(threshold: int) -> Any:
+    """This thread's FAST detector of ``threshold`` (made once: creating one costs more than a 160 px level)."""
+    cache: dict[int, Any] = _DETECTORS.__dict__.setdefault("by_threshold", {})
+    if threshold not in cache:
+        cache[threshold] = cv2.FastFeatureDetector_create(threshold=threshold)  # type: ignore[attr-defined]
+    return cache[threshold]
+
+
+def _check(image: Image) -> None:
     if image.dtype != np.uint8 or image.ndim not in (2, 3) or image.size == 0:
         raise ModelError(f"expected a non-empty uint8 grey or BGR image, got {image.dtype} {image.shape}")
+
+
+def _measure_into(image: Image, cfg: FeatureConfig, strengths: NDArray[np.float32], row: NDArray[np.float32]) -> None:
+    """Raw (not yet log1p) measurements of one frame into ``row``."""
+    _check(image)
     fine, mid = _levels(image, cfg.width)
-    fast = cv2.FastFeatureDetector_create(threshold=cfg.fast_threshold)  # type: ignore[attr-defined]
     # ORB never keeps a corner within its edge threshold of a level's border (its descriptor patch would
     # leave the image); leaving the border out also ranks frames better (seq1 Spearman 0.937 vs 0.912).
     # FAST needs 3 px of context, so corners within fast_border + 3 px of the edge go uncounted.
-    corners = fast.detect(inner(fine, cfg.fast_border))  # () on a blank wall: the counts are 0
+    corners = _detector(cfg.fast_threshold).detect(inner(fine, cfg.fast_border))  # () on a blank wall
     # One detection at the lowest threshold; after non-maximum suppression a corner's response is its
     # FAST score, so counting responses gives the counts at the higher thresholds (~30 ns a corner).
     score = np.fromiter((k.response for k in corners), dtype=np.float32, count=len(corners))
-    counts = np.count_nonzero(score[:, None] >= np.asarray(cfg.strengths, dtype=np.float32), axis=0)
-    _, std = cv2.meanStdDev(mid)
-    values = (
-        *np.log1p(counts).tolist(),
-        math.log1p(_grad_energy(mid)),
-        math.log1p(_laplacian(fine if cfg.laplacian is Level.FINE else mid)),
-        float(std[0, 0]) / 255.0,
-    )
-    return np.asarray(values, dtype=np.float32)
+    n = len(strengths)
+    row[:n] = np.count_nonzero(score[:, None] >= strengths, axis=0)
+    row[n] = _grad_energy(mid)
+    row[n + 1] = _laplacian(fine if cfg.laplacian is Level.FINE else mid)
+    row[n + 2] = float(cv2.meanStdDev(mid)[1][0, 0]) / 255.0
 
 
-def batch_features(images: Sequence[Image], cfg: FeatureConfig | None = None) -> NDArray[np.float32]:
-    """``N`` frames -> ``(N, F)`` float32; ``N = 0`` gives ``(0, F)``."""
+def _finish(out: NDArray[np.float32], n_strengths: int) -> NDArray[np.float32]:
+    """log1p of the counts and energies, in place (contrast stays linear)."""
+    np.log1p(out[..., :n_strengths + 2], out=out[..., :n_strengths + 2])
+    return out
+
+
+def frame_features(image: Image, cfg: FeatureConfig | None = None) -> NDArray[np.float32]:
+    """One frame -> ``(F,)`` float32 measurements (see :func:`feature_names`)."""
     cfg = cfg or FeatureConfig()
+    strengths = np.asarray(cfg.strengths, dtype=np.float32)
+    out = np.empty(len(strengths) + 3, dtype=np.float32)
+    _measure_into(image, cfg, strengths, out)
+    return _finish(out, len(strengths))
+
+
+def _pool(workers: int) -> ThreadPoolExecutor:
+    """A process-wide pool of ``workers`` threads, made on first use (OpenCV releases the GIL)."""
+    with _POOL_LOCK:
+        pool = _POOLS.get(workers)
+        if pool is None:
+            pool = _POOLS[workers] = ThreadPoolExecutor(workers, thread_name_prefix="mucaslam-measure")
+        return pool
+
+
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+_POOL_LOCK = threading.Lock()
+
+
+def batch_features(images: Sequence[Image], cfg: FeatureConfig | None = None, workers: int = 1) -> NDArray[np.float32]:
+    """``N`` frames -> ``(N, F)`` float32; ``N = 0`` gives ``(0, F)``.
+
+    ``workers > 1`` measures contiguous slices of the batch on that many threads (the numbers are the
+    same; whether it is faster depends on free cores: see docs/results/selector-speed.md).
+    """
+    cfg = cfg or FeatureConfig()
+    strengths = np.asarray(cfg.strengths, dtype=np.float32)
+    out = np.empty((len(images), len(strengths) + 3), dtype=np.float32)
     if not images:
-        return np.zeros((0, len(feature_names(cfg))), dtype=np.float32)
-    return np.stack([frame_features(img, cfg) for img in images])
+        return out
+
+    def measure(lo: int, hi: int) -> None:
+        for i in range(lo, hi):
+            _measure_into(images[i], cfg, strengths, out[i])
+
+    workers = max(1, min(workers, len(images) // 2))
+    if workers == 1:
+        measure(0, len(images))
+    else:
+        cuts = np.linspace(0, len(images), workers + 1).round().astype(int)
+        jobs = [_pool(workers).submit(measure, int(lo), int(hi)) for lo, hi in itertools.pairwise(cuts)]
+        for job in jobs:
+            job.result()
+    return _finish(out, len(strengths))
 
 
 def features_to_jsonable(cfg: FeatureConfig) -> dict[str, Any]:

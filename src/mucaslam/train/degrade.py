@@ -253,3 +253,33 @@ def run(config: DegradeConfig) -> Path:
     write_table_atomic(with_config(merged, meta), out / "labels.parquet")
     log.info("wrote %s: the sequences of %s + degraded %s", out, config.data, names)
     return out
+
+
+# What real cameras deliver besides their imaging chain: frame shapes (4:3, 16:9, 3:2 crops at several
+# widths), colour or grey, and frame rates (the next frame 1-4 frames later).
+ASPECTS = (4 / 3, 16 / 9, 3 / 2)
+WIDTHS = (512, 640, 800)
+GAPS = (1, 1, 1, 2, 4)
+
+
+def random_framing(rng: np.random.Generator, size: tuple[int, int]) -> dict[str, float]:
+    """A crop (aspect from :data:`ASPECTS`, 70-100 % of the frame's width) and an output width."""
+    w, h = size
+    aspect = float(rng.choice(ASPECTS))
+    cw = min(w, round(h * aspect))
+    cw = int(cw * rng.uniform(0.7, 1.0))
+    ch = min(h, round(cw / aspect))
+    return {"x": float(rng.integers(0, w - cw + 1)), "y": float(rng.integers(0, h - ch + 1)), "w": float(cw),
+            "h": float(ch), "out_w": float(rng.choice(WIDTHS)), "grey": float(rng.random() < 0.5)}
+
+
+def reframe(img: Image, f: dict[str, float]) -> Image:
+    """The crop of :func:`random_framing` resized to its width, grey when asked (grey input stays grey)."""
+    from mucaslam.sources.images import to_gray
+
+    x, y, w, h = int(f["x"]), int(f["y"]), int(f["w"]), int(f["h"])
+    crop = img[y:y + h, x:x + w]
+    out_w = int(f["out_w"])
+    out = np.asarray(cv2.resize(crop, (out_w, max(8, round(h * out_w / w))),
+                                interpolation=cv2.INTER_AREA if out_w < w else cv2.INTER_LINEAR), np.uint8)
+    return to_gray(out) if f["grey"] else out

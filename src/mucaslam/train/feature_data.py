@@ -113,3 +113,63 @@ def group_ids(table: FrameTable) -> NDArray[np.int64]:
     keys = np.char.add(np.char.add(table.sequence.astype(str), "/"), table.frame.astype(str))
     _, ids = np.unique(keys, return_inverse=True)
     return np.asarray(ids, dtype=np.int64)
+
+
+def real_sets(dataset: Dataset, table: FrameTable, n_sets: int, seed: int, strength: float, fcfg: FeatureConfig,
+              cache_dir: Path, workers: int, size: int = 6) -> tuple[NDArray[np.float32], NDArray[np.int64],
+                                                                      NDArray[np.int64]]:
+    """``n_sets`` x ``size`` labelled views cut from real frames: ``(N, F)``, ``(N,)`` n_good, ``(N,)`` set ids.
+
+    Half the sets hold frames of one source (a sequence/camera stream), half frames of different sources
+    (a pseudo-rig). Each view is a frame and the frame 1-4 frames later (a lower frame rate), both
+    reframed (crop to 4:3 / 16:9 / 3:2, width 512-800, colour or grey) and degraded with one camera
+    setting (:mod:`mucaslam.train.degrade`, 20 % clean, JPEG among them), labelled with the labelling code.
+    """
+    from tqdm import tqdm
+
+    from mucaslam.labels.orb import LabelConfig, count_good
+    from mucaslam.train.degrade import GAPS, degrade, random_framing, random_params, reframe
+
+    key = json.dumps({"sets": n_sets, "seed": seed, "strength": strength, "size": size, "rows": table.digest(),
+                      "features": to_jsonable(fcfg), "version": FEATURES_VERSION}, sort_keys=True)
+    path = cache_dir / f"real_{n_sets}_{seed}.npz"
+    if path.exists():
+        with np.load(path) as cached:
+            if str(cached["key"]) == key:
+                return cached["features"], cached["n_good"], cached["groups"]
+    keys = np.char.add(np.char.add(table.sequence.astype(str), "/"), table.camera.astype(str))
+    streams = [rows[np.argsort(table.frame[rows])] for k in np.unique(keys) if len(rows := np.flatnonzero(keys == k))
+               > max(GAPS)]
+    if not streams:
+        raise ValueError(f"real sets need a source with more than {max(GAPS)} labelled frames")
+    rng = np.random.default_rng([seed, 23])
+    jobs: list[tuple[int, int, dict[str, float], int]] = []
+    for k in range(n_sets):
+        across = k % 2 == 1 and len(streams) > 1
+        picks = rng.choice(len(streams), size, replace=len(streams) < size) if across else \
+            np.full(size, rng.integers(len(streams)))
+        for s in picks:
+            gap = int(rng.choice(GAPS))
+            pos = int(rng.integers(len(streams[s]) - gap))
+            params = random_params(rng, 0.0 if rng.random() < 0.2 else strength)
+            jobs.append((int(streams[s][pos]), int(streams[s][pos + gap]), params, int(rng.integers(1 << 30))))
+    load = frame_loader(dataset, table)
+    label_cfg = LabelConfig(workers=1, progress=False)
+
+    def work(job: tuple[int, int, dict[str, float], int]) -> tuple[NDArray[np.float32], int]:
+        first, second, params, noise = job
+        a0 = load(first)
+        framing = random_framing(np.random.default_rng(noise), (a0.shape[1], a0.shape[0]))
+        a = degrade(reframe(a0, framing), params, noise)
+        b = degrade(reframe(load(second), framing), params, noise + 1)
+        return frame_features(a, fcfg), int(count_good(a, b, label_cfg)[2])
+
+    with opencv_threads(1), ThreadPoolExecutor(max(1, workers)) as pool:
+        done = list(tqdm(pool.map(work, jobs), total=len(jobs), desc="real sets", unit="view"))
+    feats = np.stack([f for f, _ in done]).astype(np.float32)
+    n_good = np.asarray([n for _, n in done], dtype=np.int64)
+    groups = np.repeat(np.arange(n_sets, dtype=np.int64), size)
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, features=feats, n_good=n_good, groups=groups, key=np.asarray(key))
+    return feats, n_good, groups

@@ -40,7 +40,7 @@ from mucaslam.nets.export import parity_check
 from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureModel, FeatureNet, export_onnx, save
 from mucaslam.nets.measurements import FeatureConfig, Level, feature_names
 from mucaslam.train.dataset import FrameTable, read_labels, split_by_sequence
-from mucaslam.train.feature_data import group_ids, measure, photo_sets
+from mucaslam.train.feature_data import group_ids, measure, photo_sets, real_sets
 
 log = logging.getLogger(__name__)
 
@@ -60,10 +60,12 @@ class FeatureTrainConfig:
     labels: Path | None = opt(None, "labels Parquet (default <data>/labels.parquet)")
     train_sequences: tuple[str, ...] = opt((), "training sequences (default: every labelled one not in validation)")
     val_sequences: tuple[str, ...] = opt(("seq1",), "validation sequences (reported, never used to fit or select)")
+    val_tail: float = opt(0.0, "also hold out the last fraction of every training stream's frames for validation "
+                               "(a single recording: 0.2 keeps its last fifth unseen)")
     out: Path = opt(Path("runs/features"), "run folder")
     threshold: float | None = opt(None, "good/bad split in good features (default: the labels file's, else 350)")
     feature_width: int = opt(320, "finest level of the measurement pyramid (see mucaslam.nets.measurements)")
-    feature_laplacian: Level = opt(Level.FINE, "pyramid level of the Laplacian energy (fine or mid)")
+    feature_laplacian: Level = opt(Level.MID, "pyramid level of the Laplacian energy (mid or fine)")
     feature_border: int = opt(16, "border of the fine level where FAST corners are not counted (0: none)")
     hidden: tuple[int, ...] = opt((32, 32), "hidden layer widths of the MLP")
     prior_feature: str = opt("log_fast_fine_ge25", "measurement the MLP corrects (a linear skip; '' for none)")
@@ -81,6 +83,13 @@ class FeatureTrainConfig:
     photo_strength: float = opt(1.0, "scale of the photo views' degradations (mucaslam.train.degrade)")
     photo_share: float = opt(0.5, "share of each mini-batch's frame sets drawn from the photo sets (they are "
                                   "the only real-image texture in training; 0 = in proportion to their count)")
+    real: Path | None = opt(None, "labelled dataset of real recordings to draw training sets from (--real-sets)")
+    real_sequences: tuple[str, ...] = opt((), "sequences of --real to train on (default: all of them); hold whole "
+                                              "ones out for validation")
+    real_sets: int = opt(0, "training sets of 6 views cut from --real's frames: half of one source, half across "
+                            "sources; reframed, degraded, at lower frame rates, relabelled (train.feature_data)")
+    real_tail: float = opt(0.0, "leave the last fraction of every --real stream out of the real sets (unseen frames "
+                                "for a real-frame evaluation)")
     seed: int = opt(0, "seed of initialisation and batch order")
     members: int = opt(1, "models fitted with seeds seed, seed+1, ...; the score is their mean log count (an "
                           "ensemble: no seed is picked by a validation score)")
@@ -162,6 +171,43 @@ def feature_config(config: FeatureTrainConfig) -> FeatureConfig:
                          fast_border=config.feature_border)
 
 
+def split_tail(table: FrameTable, fraction: float) -> tuple[FrameTable, FrameTable]:
+    """Each ``sequence/camera`` stream's frames before and from its last ``fraction`` (by frame index)."""
+    if not 0.0 < fraction < 1.0:
+        raise TrainError(f"--val-tail {fraction} must be in (0, 1)")
+    keys = np.char.add(np.char.add(table.sequence.astype(str), "/"), table.camera.astype(str))
+    tail = np.zeros(len(table), dtype=bool)
+    for k in np.unique(keys):
+        rows = np.flatnonzero(keys == k)
+        cut = np.sort(table.frame[rows])[int(len(rows) * (1.0 - fraction))] if len(rows) > 1 else np.inf
+        tail[rows] = table.frame[rows] >= cut
+    return table.take(~tail), table.take(tail)
+
+
+def concat_tables(a: FrameTable, b: FrameTable) -> FrameTable:
+    names = ("sequence", "camera", "frame", "timestamp_ns", "n_good")
+    return FrameTable(*(np.concatenate([getattr(a, n), getattr(b, n)]) for n in names))
+
+
+def _real_table(config: FeatureTrainConfig, train_t: FrameTable) -> FrameTable | None:
+    """The labelled real frames the real sets are drawn from (None without --real or --real-sets); the
+    training frames themselves when --real is --data (a user's recording, validation rows kept out)."""
+    if config.real is None or config.real_sets <= 0:
+        return None
+    if Path(config.real).resolve() == Path(config.data).resolve():
+        return train_t
+    path = Path(config.real) / "labels.parquet"
+    if not path.exists():
+        raise TrainError(f"--real {config.real} has no labels.parquet; run `mucaslam label {config.real}` first")
+    table = read_labels(path)
+    if config.real_sequences:
+        missing = sorted(set(config.real_sequences) - set(table.sequences()))
+        if missing:
+            raise TrainError(f"--real-sequences {missing} are not labelled in {path}; choose from {table.sequences()}")
+        table = table.only(config.real_sequences)
+    return split_tail(table, config.real_tail)[0] if config.real_tail > 0 else table
+
+
 def _done(out: Path, key: dict[str, Any]) -> bool:
     path = out / "model.json"
     if not (path.exists() and (out / "model.onnx").exists()):
@@ -181,11 +227,21 @@ def run(config: FeatureTrainConfig) -> Path:
         raise TrainError(f"labels {labels_path} do not exist; run `mucaslam label {config.data}` first")
     table = read_labels(labels_path)
     train_seqs = config.train_sequences or tuple(s for s in table.sequences() if s not in config.val_sequences)
-    train_t, val_t = split_by_sequence(table, train_seqs, config.val_sequences)
+    if config.val_sequences:
+        train_t, val_t = split_by_sequence(table, train_seqs, config.val_sequences)
+    else:  # a single recording: validation is its tail (val_tail) or nothing
+        train_t, val_t = table.only(train_seqs), table.take(np.zeros(len(table), dtype=bool))
+    if config.val_tail > 0:
+        train_t, tail = split_tail(train_t, config.val_tail)
+        val_t = concat_tables(val_t, tail)
+    if len(train_t) == 0:
+        raise TrainError(f"no training frames left in {labels_path} (validation: {list(config.val_sequences)}, "
+                         f"tail {config.val_tail}); label more frames or hold out less")
     threshold = config.threshold if config.threshold is not None else _labels_threshold(labels_path)
     fcfg = feature_config(config)
+    real_t = _real_table(config, train_t)
     key = {"config": to_jsonable(config), "train_rows": train_t.digest(), "val_rows": val_t.digest(),
-           "threshold": threshold}
+           "threshold": threshold, "real_rows": real_t.digest() if real_t is not None else None}
     if not config.overwrite and _done(out, key):
         log.info("%s already holds this fit: skipping", out)
         return out
@@ -200,6 +256,13 @@ def run(config: FeatureTrainConfig) -> Path:
         y_train = np.concatenate([y_train, yp])
         g_train = np.concatenate([g_train, gp + g_train.max() + 1])
         photo = np.concatenate([photo, np.ones(len(yp), dtype=bool)])
+    if real_t is not None and config.real is not None:
+        xr, yr, gr = real_sets(open_dataset(Path(config.real)), real_t, config.real_sets, config.seed,
+                               config.photo_strength, fcfg, out / "features", config.workers)
+        x_train = np.concatenate([x_train, xr])
+        y_train = np.concatenate([y_train, yr])
+        g_train = np.concatenate([g_train, gr + g_train.max() + 1])
+        photo = np.concatenate([photo, np.ones(len(yr), dtype=bool)])  # real texture, drawn like the photo sets
     x_val = measure(dataset, val_t, fcfg, out / "features", config.workers)
     nets, histories = [], []
     for k in range(config.members):  # each member resumes from its own checkpoint folder
@@ -218,7 +281,9 @@ def run(config: FeatureTrainConfig) -> Path:
                 "validation": final,
                 "members": [{"seed": config.seed + k, "validation": h[-1] if h else {}}
                             for k, h in enumerate(histories)],
-                "frames": {"train": len(train_t), "photo_views": 6 * config.photo_sets, "val": len(val_t)}}
+                "frames": {"train": len(train_t), "photo_views": 6 * config.photo_sets, "val": len(val_t),
+                           "real_views": 6 * config.real_sets if real_t is not None else 0},
+                "real": None if real_t is None else {"data": str(config.real), "sequences": list(real_t.sequences())}}
     weights = save(net, out / "model.safetensors", fcfg, threshold, training)
     onnx_path = export_onnx(net, out / "model.onnx")
     parity = parity_check(net, onnx_path, (net.n_features,), (1, 6), inputs=x_val) if len(x_val) else 0.0

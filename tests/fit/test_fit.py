@@ -1,0 +1,61 @@
+"""``mucaslam fit`` end to end on a small real subset, and the shipped default on real JPEG frames."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mucaslam.fit.stage import FitConfig, run
+from mucaslam.select.selector import Selector
+from mucaslam.sources.images import read_image
+
+REAL = Path(__file__).resolve().parents[1] / "data" / "real"  # subsets of two real sequences (README: licences)
+
+
+def _subset(tmp: Path, name: str, frames: int) -> Path:
+    """The first ``frames`` frames of one real sequence as a folder dataset."""
+    src = REAL / name
+    if not src.exists():
+        pytest.skip(f"real test frames {src} are not in this checkout")
+    root = tmp / "rec"
+    (root / "seq" / "cam0").mkdir(parents=True)
+    shutil.copy(src / "rig.yaml", root / "rig.yaml")
+    for f in sorted((src / "seq" / "cam0").glob("*.jpg"))[:frames]:
+        shutil.copy(f, root / "seq" / "cam0" / f.name)
+    return root
+
+
+def test_fit_end_to_end_resumes_and_selects(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    data = _subset(tmp_path, "corridor_sparse", 30)
+    cfg = FitConfig(data=data, out=tmp_path / "model", epochs=2, members=1, photo_sets=0, real_sets=6, workers=1)
+    out = run(cfg)
+    report = json.loads((out / "report.json").read_text())
+    assert report["held_out"] == {"sequences": [], "tail": 0.2, "frames": 6}
+    assert {"fitted", "default", "fast-320", "gradient"} <= set(report["methods"])
+    assert "| fitted |" in (out / "report.md").read_text()
+    sidecar = json.loads((out / "model.json").read_text())
+    assert sidecar["training"]["frames"]["train"] == 23 and sidecar["training"]["frames"]["real_views"] == 36
+    caplog.clear()
+    with caplog.at_level("INFO", logger="mucaslam.fit.stage"):
+        run(cfg)  # every step is up to date now
+    assert sum("up to date" in r.getMessage() for r in caplog.records) == 3
+    selector = Selector.load(out)
+    frames = [read_image(p) for p in sorted((data / "seq" / "cam0").glob("*.jpg"))[:6]]
+    scores = selector.score_images(frames)
+    assert scores.shape == (6,) and np.isfinite(scores).all()
+
+
+def test_shipped_default_scores_real_jpeg_frames_of_two_sizes() -> None:
+    selector = Selector.load(None)
+    corridor = sorted((REAL / "corridor_sparse" / "seq" / "cam0").glob("*.jpg"))
+    desk = sorted((REAL / "tum_fr2_desk" / "seq" / "cam0").glob("*.jpg"))
+    frames = [read_image(corridor[0]), read_image(desk[0])]
+    assert frames[0].shape == (384, 512, 3) and frames[1].shape[:2] == (480, 640)
+    scores = selector.score_images(frames)
+    assert np.isfinite(scores).all()
+    # the textured TUM desk (labelled 500-700 good features) above the low-texture corridor (under 150)
+    assert scores[1] > scores[0]
