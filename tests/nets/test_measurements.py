@@ -24,7 +24,7 @@ def test_blank_frame_has_no_corners_and_textured_frame_has_many():
     names = feature_names(FeatureConfig())
     blank = dict(zip(names, frame_features(np.full((480, 640), 120, np.uint8)), strict=True))
     rich = dict(zip(names, frame_features(_textured()), strict=True))
-    for key in ("log_fast_fine_ge20", "log_grad_mid", "log_lap_fine", "contrast"):
+    for key in ("log_fast_fine_ge20", "log_grad_mid", "log_lap_mid", "contrast"):
         assert blank[key] == 0.0, key
         assert rich[key] > 0.0, key
     assert rich["log_fast_fine_ge20"] > np.log1p(500)
@@ -94,7 +94,7 @@ def test_border_corners_are_not_counted():
     with_border = dict(zip(names, frame_features(frame, FeatureConfig(fast_border=16)), strict=True))
     without = dict(zip(names, frame_features(frame, FeatureConfig(fast_border=0)), strict=True))
     assert with_border["log_fast_fine_ge20"] == 0.0 < without["log_fast_fine_ge20"]
-    assert with_border["log_lap_fine"] == without["log_lap_fine"] > 0  # only the corner counts skip the border
+    assert with_border["log_lap_mid"] == without["log_lap_mid"] > 0  # only the corner counts skip the border
     sliver = _textured(5, (640, 40))  # 20 rows at 320 px: the border shrinks so that 8 rows stay
     assert frame_features(sliver, FeatureConfig(fast_border=16))[0] > 0
     with pytest.raises(ModelError, match="fast_border"):
@@ -102,14 +102,20 @@ def test_border_corners_are_not_counted():
 
 
 def test_laplacian_level_and_old_sidecars():
-    mid = FeatureConfig(laplacian=Level.MID)
-    assert "log_lap_mid" in feature_names(mid) and "log_lap_fine" not in feature_names(mid)
-    assert features_from_jsonable(features_to_jsonable(mid)) == mid
-    old = features_to_jsonable(FeatureConfig())
-    for key in ("fast_border", "laplacian"):  # a version-4 sidecar: colour halved before grey, no border
-        del old[key]
-    with pytest.raises(ModelError, match="version 4 is not 5; retrain"):
-        features_from_jsonable({**old, "version": 4})
+    fine = FeatureConfig(laplacian=Level.FINE)
+    assert "log_lap_fine" in feature_names(fine) and "log_lap_mid" not in feature_names(fine)
+    assert features_from_jsonable(features_to_jsonable(fine)) == fine
+    assert FeatureConfig().laplacian is Level.MID  # version 6: the Laplacian on the 160 px level
+    old = features_to_jsonable(FeatureConfig(laplacian=Level.FINE))  # a version-5 sidecar (the old default)
+    with pytest.raises(ModelError, match="version 5 is not 6; retrain"):
+        features_from_jsonable({**old, "version": 5})
+
+
+def test_threaded_batches_measure_the_same():
+    frames = [_textured(k) for k in range(5)] + [np.full((360, 640), 90, np.uint8)]
+    serial = batch_features(frames)
+    np.testing.assert_array_equal(batch_features(frames, workers=2), serial)
+    np.testing.assert_array_equal(serial[5], frame_features(frames[5]))
 
 
 def test_colour_frames_go_grey_before_halving():

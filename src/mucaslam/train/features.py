@@ -189,6 +189,17 @@ def concat_tables(a: FrameTable, b: FrameTable) -> FrameTable:
     return FrameTable(*(np.concatenate([getattr(a, n), getattr(b, n)]) for n in names))
 
 
+def real_provenance(real: Path, sequences: tuple[str, ...]) -> dict[str, Any]:
+    """What the real training frames were and under which licence (from ``<real>/sources.json`` when there)."""
+    info: dict[str, Any] = {"data": str(real), "sequences": list(sequences)}
+    path = Path(real) / "sources.json"
+    if path.exists():
+        entries = {e.get("name"): e for e in json.loads(path.read_text()) if isinstance(e, dict)}
+        info["sources"] = {q: {k: entries[q][k] for k in ("source", "licence", "scene") if k in entries[q]}
+                           for q in sequences if q in entries}
+    return info
+
+
 def _real_table(config: FeatureTrainConfig, train_t: FrameTable) -> FrameTable | None:
     """The labelled real frames the real sets are drawn from (None without --real or --real-sets); the
     training frames themselves when --real is --data (a user's recording, validation rows kept out)."""
@@ -283,7 +294,8 @@ def run(config: FeatureTrainConfig) -> Path:
                             for k, h in enumerate(histories)],
                 "frames": {"train": len(train_t), "photo_views": 6 * config.photo_sets, "val": len(val_t),
                            "real_views": 6 * config.real_sets if real_t is not None else 0},
-                "real": None if real_t is None else {"data": str(config.real), "sequences": list(real_t.sequences())}}
+                "real": None if real_t is None or config.real is None else real_provenance(
+                    Path(config.real), real_t.sequences())}
     weights = save(net, out / "model.safetensors", fcfg, threshold, training)
     onnx_path = export_onnx(net, out / "model.onnx")
     parity = parity_check(net, onnx_path, (net.n_features,), (1, 6), inputs=x_val) if len(x_val) else 0.0
