@@ -67,7 +67,7 @@ def run(config: DemoConfig) -> Path:
         _stage(f"1/4 render the '{config.synth_preset.value}' synthetic dataset into {data}", t0)
         _render(data, config)
     _stage("2/4 label: good ORB features per frame (matched with the next frame, F-RANSAC inliers)", t0)
-    labels_path = labels.run(labels.LabelConfig(workers=config.workers), data)
+    labels_path = labels.run(labels.LabelRun(dataset=data, labels=labels.LabelConfig(workers=config.workers)))
     _stage(f"3/4 train {config.preset} for {config.epochs} epochs (train seq2+seq3, validate seq1)", t0)
     run_dir = train(TrainConfig(data=data, labels=labels_path, out=out / "train", preset=config.preset,
                                 epochs=config.epochs, batch_size=config.batch_size, frame_stride=config.frame_stride,

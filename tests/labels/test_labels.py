@@ -35,7 +35,7 @@ from mucaslam.labels import (
 )
 from mucaslam.labels import chunks as labels_run
 from mucaslam.labels.orbslam_extractor import OrbSlamExtractor, distribute_quadtree, features_per_level
-from mucaslam.labels.runner import run
+from mucaslam.labels.runner import LabelRun, run
 from mucaslam.labels.table import CONFIG_KEY
 
 # ---- counts on pairs with known motion ---------------------------------------------------------------
@@ -153,10 +153,10 @@ def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def reference(dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Labels from one in-process worker: what every other path must reproduce."""
     out = tmp_path_factory.mktemp("ref") / "l.parquet"
-    return run(LabelConfig(workers=1, chunk_frames=4, progress=False), dataset, out)
+    return run(LabelRun(dataset=dataset, out=out, labels=LabelConfig(workers=1, chunk_frames=4, progress=False)))
 
 
-def test_file_schema_metadata_and_speciallabel_rows_of(reference: Path) -> None:
+def test_file_schema_metadata_and_special_labels(reference: Path) -> None:
     table = read_labels_table(reference)
     assert table.schema.remove_metadata() == SCHEMA
     assert pq.read_schema(reference).names == list(SCHEMA.names)
@@ -182,10 +182,10 @@ def test_rerun_skips_and_different_config_is_refused(dataset: Path, reference: P
     out = tmp_path / "l.parquet"
     out.write_bytes(reference.read_bytes())
     mtime = out.stat().st_mtime_ns
-    assert run(LabelConfig(workers=1, chunk_frames=4, progress=False), dataset, out) == out
+    assert run(LabelRun(dataset=dataset, out=out, labels=LabelConfig(workers=1, chunk_frames=4, progress=False))) == out
     assert out.stat().st_mtime_ns == mtime
     with pytest.raises(LabelError, match="ransac_px"):
-        run(LabelConfig(workers=1, ransac_px=1.0, progress=False), dataset, out)
+        run(LabelRun(dataset=dataset, out=out, labels=LabelConfig(workers=1, ransac_px=1.0, progress=False)))
 
 
 def test_resume_after_a_failure_recomputes_only_missing_chunks(
@@ -205,16 +205,17 @@ def test_resume_after_a_failure_recomputes_only_missing_chunks(
     out = tmp_path / "l.parquet"
     monkeypatch.setattr(labels_run, "label_chunk", failing)
     with pytest.raises(RuntimeError, match="simulated"):
-        run(cfg, dataset, out)
+        run(LabelRun(dataset=dataset, out=out, labels=cfg))
     assert not out.exists()
     parts = sorted(p.name for p in (tmp_path / "l.parquet.parts").glob("*.parquet"))
     assert parts == sorted(calls)
     with pytest.raises(LabelError, match="different config"):
-        run(LabelConfig(workers=1, chunk_frames=4, ratio=0.7, progress=False), dataset, out)
+        other = LabelConfig(workers=1, chunk_frames=4, ratio=0.7, progress=False)
+        run(LabelRun(dataset=dataset, out=out, labels=other))
     first_run = list(calls)
     calls.clear()
     crash_after[0] = -1
-    run(cfg, dataset, out)
+    run(LabelRun(dataset=dataset, out=out, labels=cfg))
     assert not set(calls) & set(first_run)
     assert len(first_run) + len(calls) == 12
     assert label_rows_of(out) == label_rows_of(reference)
@@ -246,12 +247,13 @@ def test_kill_9_leaves_no_corrupt_file_and_resumes(dataset: Path, reference: Pat
     assert 1 <= len(done) < 12
     for p in done:
         pq.read_table(p)  # every part that exists is complete
-    run(LabelConfig(workers=1, chunk_frames=4, progress=False), dataset, out)
+    run(LabelRun(dataset=dataset, out=out, labels=LabelConfig(workers=1, chunk_frames=4, progress=False)))
     assert label_rows_of(out) == label_rows_of(reference)
 
 
-def test_two_processes_give_the_samelabel_rows_of(dataset: Path, reference: Path, tmp_path: Path) -> None:
-    out = run(LabelConfig(workers=2, chunk_frames=5, progress=False), dataset, tmp_path / "l.parquet")
+def test_two_processes_give_the_same_labels(dataset: Path, reference: Path, tmp_path: Path) -> None:
+    two = LabelConfig(workers=2, chunk_frames=5, progress=False)
+    out = run(LabelRun(dataset=dataset, out=tmp_path / "l.parquet", labels=two))
     assert label_rows_of(out) == label_rows_of(reference)
 
 
@@ -261,7 +263,7 @@ def test_dask_local_cluster_gives_the_samelabel_rows_of(dataset: Path, reference
         n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None
     ) as cluster:
         cfg = LabelConfig(scheduler=cluster.scheduler_address, chunk_frames=3, progress=False)
-        out = run(cfg, dataset, tmp_path / "l.parquet")
+        out = run(LabelRun(dataset=dataset, out=tmp_path / "l.parquet", labels=cfg))
     assert label_rows_of(out) == label_rows_of(reference)
 
 
@@ -296,7 +298,7 @@ def test_scheduler_without_the_dask_extra_names_it(monkeypatch: pytest.MonkeyPat
 def test_frames_added_after_a_run_are_labelled_on_the_next_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     root = write_dataset(tmp_path / "ds", frames=6)
     cfg = LabelConfig(workers=1, chunk_frames=4, progress=False)
-    first = read_labels(run(cfg, root))
+    first = read_labels(run(LabelRun(dataset=root, labels=cfg)))
     old_last = first[(first.sequence == "seq2") & (first.camera == "cam0") & (first.frame == 5)]
     assert old_last.n_good.item() == NO_LABEL
     for k in (6, 7):
@@ -309,19 +311,19 @@ def test_frames_added_after_a_run_are_labelled_on_the_next_run(tmp_path: Path, m
         return real(job, *args)  # type: ignore[arg-type]
 
     monkeypatch.setattr(labels_run, "label_chunk", counting)
-    second = read_labels(run(cfg, root))
+    second = read_labels(run(LabelRun(dataset=root, labels=cfg)))
     assert computed == [("seq2", "cam0", 4)]  # every other chunk is taken from the first file
     assert len(second) == len(first) + 2
     cam = second[(second.sequence == "seq2") & (second.camera == "cam0")].set_index("frame")
     assert cam.loc[5, "n_good"] > 150 and cam.loc[7, "n_good"] == NO_LABEL
-    fresh = run(cfg, root, tmp_path / "fresh.parquet")
+    fresh = run(LabelRun(dataset=root, out=tmp_path / "fresh.parquet", labels=cfg))
     assert list(second.itertuples(index=False, name=None)) == label_rows_of(fresh)
 
 
 def test_unreadable_image_gets_no_label_and_so_does_its_predecessor(tmp_path: Path) -> None:
     root = write_dataset(tmp_path / "ds", frames=5)
     (root / "seq2" / "cam1" / f"{10**9 + 2 * PERIOD_NS}.png").write_bytes(b"\x89PNG\r\n\x1a\n broken")
-    df = read_labels(run(LabelConfig(workers=1, chunk_frames=2, progress=False), root))
+    df = read_labels(run(LabelRun(dataset=root, labels=LabelConfig(workers=1, chunk_frames=2, progress=False))))
     cam = df[(df.sequence == "seq2") & (df.camera == "cam1")].set_index("frame")
     assert cam.loc[2, ["n_keypoints", "n_matches", "n_good"]].tolist() == [NO_LABEL] * 3
     assert cam.loc[1, "n_good"] == NO_LABEL and cam.loc[1, "n_keypoints"] > 0
@@ -337,5 +339,5 @@ def test_a_second_run_on_the_same_output_is_refused(dataset: Path, tmp_path: Pat
     with open(parts / ".lock", "a") as held:
         fcntl.flock(held.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)  # what a running labeller holds
         with pytest.raises(LabelError, match="another 'mucaslam label' run"):
-            run(LabelConfig(workers=1, progress=False), dataset, out)
+            run(LabelRun(dataset=dataset, out=out, labels=LabelConfig(workers=1, progress=False)))
     assert not out.exists()

@@ -22,7 +22,7 @@ from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import LabelError, MucaslamError
 from mucaslam.labels import NO_LABEL, LabelConfig, read_labels, read_labels_table
 from mucaslam.labels import chunks as labels_chunks
-from mucaslam.labels.runner import run
+from mucaslam.labels.runner import LabelRun, run
 from mucaslam.labels.table import CONFIG_KEY
 from mucaslam.train.dataset import read_labels as read_training_labels
 
@@ -55,12 +55,12 @@ def _counting(monkeypatch: pytest.MonkeyPatch) -> list[tuple[str, str, int]]:
 def test_unchanged_rerun_is_a_checked_skip(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                            caplog: pytest.LogCaptureFixture) -> None:
     root = write_dataset(tmp_path / "ds", frames=6)
-    out = run(CFG, root)
+    out = run(LabelRun(dataset=root, labels=CFG))
     assert Path(str(out) + ".stamp.json").is_file()
     mtime = out.stat().st_mtime_ns
     computed = _counting(monkeypatch)
     with caplog.at_level(logging.INFO, logger="mucaslam.labels"):
-        run(CFG, root)
+        run(LabelRun(dataset=root, labels=CFG))
     assert computed == [] and out.stat().st_mtime_ns == mtime
     assert "frames unchanged (content checked)" in caplog.text
 
@@ -69,26 +69,27 @@ def test_replaced_pixels_are_relabelled_even_with_the_same_name_and_mtime(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     root = write_dataset(tmp_path / "ds", frames=6)
-    first = read_labels(run(CFG, root))
+    first = read_labels(run(LabelRun(dataset=root, labels=CFG)))
     before = first[(first.sequence == "seq2") & (first.camera == "cam0")].set_index("frame")
     assert before.loc[1, "n_good"] > 150
     _replace_keeping_mtime(_frame(root, "seq2", "cam0", 2), np.full((180, 240), 90, np.uint8))
     computed = _counting(monkeypatch)
-    second = read_labels(run(CFG, root))
+    second = read_labels(run(LabelRun(dataset=root, labels=CFG)))
     assert computed == [("seq2", "cam0", 0)]  # the chunk holding the frame (and its predecessor)
     after = second[(second.sequence == "seq2") & (second.camera == "cam0")].set_index("frame")
     assert after.loc[1, "n_good"] == 0 and after.loc[2, "n_keypoints"] == 0
-    assert list(second.itertuples(index=False, name=None)) == _rows(run(CFG, root, tmp_path / "fresh.parquet"))
+    fresh = run(LabelRun(dataset=root, out=tmp_path / "fresh.parquet", labels=CFG))
+    assert list(second.itertuples(index=False, name=None)) == _rows(fresh)
 
 
 def test_a_replaced_successor_frame_relabels_the_chunk_before_it(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     root = write_dataset(tmp_path / "ds", frames=6)
-    run(CFG, root)
+    run(LabelRun(dataset=root, labels=CFG))
     _replace_keeping_mtime(_frame(root, "seq2", "cam1", 4), np.full((180, 240), 90, np.uint8))
     computed = _counting(monkeypatch)
-    df = read_labels(run(CFG, root))
+    df = read_labels(run(LabelRun(dataset=root, labels=CFG)))
     assert sorted(computed) == [("seq2", "cam1", 0), ("seq2", "cam1", 4)]  # frame 3 pairs with frame 4
     cam = df[(df.sequence == "seq2") & (df.camera == "cam1")].set_index("frame")
     assert cam.loc[3, "n_good"] == 0
@@ -110,21 +111,21 @@ def test_part_files_of_an_interrupted_run_are_reused_only_for_unchanged_frames(
 
     monkeypatch.setattr(labels_chunks, "label_chunk", failing)
     with pytest.raises(RuntimeError, match="simulated"):
-        run(CFG, root, out)
+        run(LabelRun(dataset=root, out=out, labels=CFG))
     seq, cam, start = calls[0]
     _replace_keeping_mtime(_frame(root, seq, cam, start + 1), np.full((180, 240), 90, np.uint8))
     monkeypatch.setattr(labels_chunks, "label_chunk", real)
     computed = _counting(monkeypatch)
-    run(CFG, root, out)
+    run(LabelRun(dataset=root, out=out, labels=CFG))
     assert (seq, cam, start) in computed and not set(calls[1:]) & set(computed)
-    assert _rows(out) == _rows(run(CFG, root, tmp_path / "fresh.parquet"))
+    assert _rows(out) == _rows(run(LabelRun(dataset=root, out=tmp_path / "fresh.parquet", labels=CFG)))
 
 
 def test_a_worker_killed_mid_chunk_is_one_line_error_and_the_rerun_resumes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     root = write_dataset(tmp_path / "ds", frames=6)
-    reference = _rows(run(CFG, root, tmp_path / "ref.parquet"))
+    reference = _rows(run(LabelRun(dataset=root, out=tmp_path / "ref.parquet", labels=CFG)))
     parent = os.getpid()
     real_extract = labels_chunks.extract
     marker = tmp_path / "killed-once"
@@ -142,10 +143,10 @@ def test_a_worker_killed_mid_chunk_is_one_line_error_and_the_rerun_resumes(
     out = tmp_path / "l.parquet"
     cfg = LabelConfig(workers=2, chunk_frames=4, progress=False)
     with pytest.raises(LabelError, match=r"worker process died.*rerun") as err:
-        run(cfg, root, out)
+        run(LabelRun(dataset=root, out=out, labels=cfg))
     assert "\n" not in str(err.value)
     assert not out.exists()
-    run(cfg, root, out)
+    run(LabelRun(dataset=root, out=out, labels=cfg))
     assert _rows(out) == reference
 
 
@@ -191,7 +192,7 @@ def test_frames_of_different_sizes_in_one_camera_are_not_paired(
     odd = _frame(root, "seq2", "cam0", 2)
     cv2.imwrite(str(odd), cv2.resize(crop(20 + 6 + 400), (200, 150)))
     with caplog.at_level(logging.WARNING):
-        df = read_labels(run(CFG, root))
+        df = read_labels(run(LabelRun(dataset=root, labels=CFG)))
     cam = df[(df.sequence == "seq2") & (df.camera == "cam0")].set_index("frame")
     assert cam.loc[1, "n_good"] == NO_LABEL and cam.loc[2, "n_good"] == NO_LABEL
     assert cam.loc[2, "n_keypoints"] > 0 and cam.loc[0, "n_good"] > 150 and cam.loc[3, "n_good"] > 150

@@ -30,7 +30,7 @@ def test_degrade_keeps_shape_and_zero_strength_is_identity() -> None:
 
 def test_run_writes_relabelled_copies(tmp_path: Path) -> None:
     from mucaslam.core.rig import default_rig
-    from mucaslam.labels import LabelConfig, read_labels
+    from mucaslam.labels import LabelConfig, LabelRun, read_labels
     from mucaslam.labels import run as label
     from mucaslam.sources.folder import FolderWriter
 
@@ -44,7 +44,7 @@ def test_run_writes_relabelled_copies(tmp_path: Path) -> None:
                 writer.write(seq, cam, 1_000_000_000 + i * 50_000_000, np.roll(base, 2 * i, axis=1))
     with pytest.raises(DatasetError, match="labels"):
         run(DegradeConfig(data=src, out=tmp_path / "out", sequences=("seq2",)))
-    label(LabelConfig(workers=1, progress=False), src)
+    label(LabelRun(dataset=src, labels=LabelConfig(workers=1, progress=False)))
     out = run(DegradeConfig(data=src, out=tmp_path / "out", sequences=("seq2",), window=4, period=6, segment=2,
                             workers=1))
     df = read_labels(out / "labels.parquet")

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from mucaslam.core.config import add_arguments, from_namespace
-from mucaslam.labels import LabelConfig, labels_config, read_labels, run
+from mucaslam.labels import LabelConfig, LabelRun, labels_config, read_labels, run
 from mucaslam.labels.summary import percentile_lines, suggest_threshold
 from mucaslam.sources.options import SourceConfig
 
@@ -32,7 +32,7 @@ def add_cli(parser: argparse.ArgumentParser) -> None:
 def cli(args: argparse.Namespace) -> int:
     config = from_namespace(LabelConfig, args)
     source = from_namespace(SourceConfig, args)
-    path = run(config, args.dataset, args.out, source=source, overwrite=args.overwrite)
+    path = run(LabelRun(dataset=args.dataset, out=args.out, labels=config, source=source, overwrite=args.overwrite))
     print(f"labels: {path}")
     if args.suggest_threshold or args.plot:
         df = read_labels(path)

@@ -69,6 +69,7 @@ def _split(config: FitConfig, sequences: tuple[str, ...]) -> tuple[tuple[str, ..
 
 def label_step(config: FitConfig, data_digest: str) -> Path:
     from mucaslam.labels.orb import LabelConfig
+    from mucaslam.labels.runner import LabelRun
     from mucaslam.labels.runner import run as label
 
     labels = Path(config.out) / "labels.parquet"
@@ -78,7 +79,7 @@ def label_step(config: FitConfig, data_digest: str) -> Path:
         log.info("labels up to date: %s", labels)
         return labels
     log.info("labelling %s (%s)", config.data, why)
-    label(label_cfg, Path(config.data), labels, overwrite=True)
+    label(LabelRun(dataset=Path(config.data), out=labels, labels=label_cfg, overwrite=True))
     stamp.write(labels)
     return labels
 

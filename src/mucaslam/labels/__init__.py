@@ -15,7 +15,7 @@ from mucaslam.labels.orb import (
     extract,
     labels_config,
 )
-from mucaslam.labels.runner import run
+from mucaslam.labels.runner import LabelRun, run
 from mucaslam.labels.summary import percentile_lines, suggest_threshold
 from mucaslam.labels.table import NO_LABEL, SCHEMA, read_labels, read_labels_table
 
@@ -25,6 +25,7 @@ __all__ = [
     "Extractor",
     "Features",
     "LabelConfig",
+    "LabelRun",
     "Matcher",
     "count_good",
     "count_pair",

@@ -17,13 +17,13 @@ import fcntl
 import logging
 import shutil
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 from tqdm import tqdm
 
-from mucaslam.core.config import to_jsonable
+from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import LabelError
 from mucaslam.core.stamps import Stamp
 from mucaslam.labels.chunks import ChunkJob, Mapper, map_local, open_source, plan_chunks
@@ -45,9 +45,7 @@ from mucaslam.labels.table import (
     with_config,
     write_table_atomic,
 )
-
-if TYPE_CHECKING:
-    from mucaslam.sources.options import SourceConfig
+from mucaslam.sources.options import SourceConfig
 
 log = logging.getLogger(__name__)
 
@@ -58,23 +56,28 @@ def default_out(dataset_path: Path) -> Path:
     return dataset_path.with_name(dataset_path.name + ".labels.parquet")
 
 
-def run(
-    config: LabelConfig,
-    dataset_path: Path,
-    out: Path | None = None,
-    *,
-    source: SourceConfig | None = None,
-    overwrite: bool = False,
-) -> Path:
-    """Label every frame of a dataset into ``out`` (default ``<dataset>/labels.parquet``) and return it.
+@dataclass(frozen=True)
+class LabelRun:
+    """The ``label`` stage: which dataset, how its frames are labelled, and where the labels go."""
+
+    dataset: Path = opt(Path("."), "dataset folder, bag, EuRoC or video source", cli=False)
+    out: Path | None = opt(None, "labels file (default: DATASET/labels.parquet)", cli=False)
+    labels: LabelConfig = opt(LabelConfig(), "how each frame is labelled (recorded in the labels file)", cli=False)
+    source: SourceConfig | None = opt(None, "how the source is opened (--rig, --topics, --fps)", cli=False)
+    overwrite: bool = opt(False, "relabel even if OUT exists with another labelling config", cli=False)
+
+
+def run(run_config: LabelRun) -> Path:
+    """Label every frame of ``dataset`` into ``out`` (default ``<dataset>/labels.parquet``) and return it.
 
     Work already done is skipped: a finished file whose stamp matches (same config, same frame content)
     is returned as is; otherwise chunks whose frames are unchanged (content digests) are taken from an
     interrupted run's part files in ``<out>.parts/`` or from the older ``out``, and the rest is counted.
     A different config raises :class:`~mucaslam.core.errors.LabelError` unless ``overwrite``.
     """
-    dataset_path = Path(dataset_path).resolve()
-    out = Path(out) if out is not None else default_out(dataset_path)
+    config, source, overwrite = run_config.labels, run_config.source, run_config.overwrite
+    dataset_path = Path(run_config.dataset).resolve()
+    out = Path(run_config.out) if run_config.out is not None else default_out(dataset_path)
     dataset = open_source(str(dataset_path), source, fresh=True)
     jobs = plan_chunks(dataset, config)
     if not jobs:

@@ -235,7 +235,7 @@ def run(config: DegradeConfig) -> Path:
     stage = out.with_name(out.name + ".degraded")
     names = write_degraded(config, stage)
     label_cfg = labels.labels_config(src_labels)
-    stage_labels = labels.run(label_cfg, stage)
+    stage_labels = labels.run(labels.LabelRun(dataset=stage, labels=label_cfg))
     for path in sorted(p for p in config.data.iterdir() if p.is_dir() and not p.name.startswith(".")):
         _link_tree(path, out / path.name)
     for name in names:
