@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from mucaslam.sources.convert import run
+from mucaslam.sources.convert import ConvertConfig, run
 from mucaslam.sources.options import add_source_arguments, source_from_args
 
 
@@ -17,6 +17,6 @@ def add_cli(parser: argparse.ArgumentParser) -> None:
 
 def cli(args: argparse.Namespace) -> int:
     source_cfg, _ = source_from_args(args)
-    out = run(source_cfg.open(args.source), args.out)
+    out = run(ConvertConfig(source=args.source, out=args.out, options=source_cfg))
     print(f"folder dataset: {out}")
     return 0

@@ -13,17 +13,20 @@ from __future__ import annotations
 
 import json
 import logging
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
 from mucaslam.core.atomic import clean_stale_temps, write_text_atomic
+from mucaslam.core.config import opt
 from mucaslam.core.errors import ImageDecodeError, SourceError
 from mucaslam.core.sequence import Dataset, all_frames
 from mucaslam.core.stamps import Stamp
 from mucaslam.sources.folder import RIG_FILE, FolderWriter
 from mucaslam.sources.images import read_image
+from mucaslam.sources.options import SourceConfig
 
 log = logging.getLogger(__name__)
 
@@ -69,9 +72,19 @@ def _same_pixels(path: Path, image: np.ndarray) -> bool:
     return old.shape == image.shape and np.array_equal(old, image)
 
 
-def run(dataset: Dataset, out: Path, progress: bool = True) -> Path:
+@dataclass(frozen=True)
+class ConvertConfig:
+    """Which source to convert, how to open it, and the folder to write."""
+
+    source: Path = opt(Path("."), "bag, bag folder, .mcap, EuRoC, video folder or folder dataset", cli=False)
+    out: Path = opt(Path("data"), "output folder (<out>/<sequence>/<camera>/<timestamp_ns>.png + rig.yaml)", cli=False)
+    options: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, --fps)", cli=False)
+    progress: bool = opt(True, "show a progress bar (on a terminal)", cli=False)
+
+
+def run(config: ConvertConfig) -> Path:
     """Write every frame of every sequence as ``out/<seq>/<cam>/<timestamp_ns>.png`` (see the module notes)."""
-    out = Path(out)
+    dataset, out, progress = config.options.open(config.source), Path(config.out), config.progress
     if out.exists() and not out.is_dir():
         raise SourceError(f"output {out} is a file; convert writes a folder: choose another output")
     origin = str(dataset.root) if dataset.root is not None else "unknown"
