@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from mucaslam.sources.inspect import run
+from mucaslam.sources.inspect import InspectConfig, run
 from mucaslam.sources.options import add_source_arguments, source_from_args
 
 
@@ -18,7 +18,6 @@ def add_cli(parser: argparse.ArgumentParser) -> None:
 
 def cli(args: argparse.Namespace) -> int:
     source_cfg, sync_cfg = source_from_args(args)
-    dataset = source_cfg.open(args.source)
     sheet = None if str(args.sheet).lower() == "none" else args.sheet
-    run(args.source, sheet, sync_cfg, dataset=dataset)
+    run(InspectConfig(source=args.source, sheet=sheet, options=source_cfg, sync=sync_cfg))
     return 0

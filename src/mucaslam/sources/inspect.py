@@ -3,17 +3,20 @@
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from mucaslam.core.config import opt
 from mucaslam.core.errors import ImageDecodeError, SourceError
 from mucaslam.core.odometry import drift
 from mucaslam.core.poses import read_tum
 from mucaslam.core.sequence import Dataset, Sequence, SyncConfig
 from mucaslam.core.types import FrameRef, Image
 from mucaslam.sources.folder import FolderSequence
+from mucaslam.sources.options import SourceConfig
 
 log = logging.getLogger(__name__)
 
@@ -120,15 +123,21 @@ def odometry_lines(seq: Sequence) -> list[str]:
     return lines
 
 
-def run(
-    source: Path, out: Path | None = None, sync: SyncConfig | None = None, dataset: Dataset | None = None
-) -> Path | None:
-    """Print the summary; write one contact sheet per sequence beside ``out`` (a PNG path or folder)."""
-    if dataset is None:
-        from mucaslam.sources import open_dataset
+@dataclass(frozen=True)
+class InspectConfig:
+    """Which source to summarise, how to open and synchronise it, and where the contact sheets go."""
 
-        dataset = open_dataset(source)
-    for line in describe(dataset, sync):
+    source: Path = opt(Path("."), "bag, bag folder, .mcap, EuRoC, video folder or folder dataset", cli=False)
+    sheet: Path | None = opt(None, "contact-sheet PNG (or a folder for several sequences); None: no sheet", cli=False)
+    options: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, --fps)", cli=False)
+    sync: SyncConfig = opt(SyncConfig(), "how frame sets are formed (--mode, --tolerance-ms, ...)", cli=False)
+
+
+def run(config: InspectConfig) -> Path | None:
+    """Print the summary; write one contact sheet per sequence at ``config.sheet`` (a PNG path or folder);
+    returns the last sheet written (None without one)."""
+    dataset, out = config.options.open(config.source), config.sheet
+    for line in describe(dataset, config.sync):
         print(line)
     if out is None:
         return None
