@@ -17,7 +17,7 @@ def trained(tmp_path_factory):
     root = tmp_path_factory.mktemp("eval")
     data = make_toy_dataset(root / "data", frames=14, seed=4)
     out = train(TrainConfig(data=data, out=root / "run", preset="tiny-cnn", width=48, height=36, batch_size=16,
-                            epochs=3, threads=1), progress=False)
+                            epochs=3, threads=1, progress=False))
     return data, out
 
 

@@ -1,5 +1,6 @@
 import csv
 import json
+from dataclasses import replace
 
 import pytest
 import torch
@@ -36,7 +37,7 @@ def test_learning_rate_is_pure_and_follows_schedule():
 
 
 def test_training_lowers_the_loss_on_a_learnable_set(toy, tmp_path):
-    out = run(_config(toy, tmp_path / "run"), progress=False)
+    out = run(replace(_config(toy, tmp_path / "run"), progress=False))
     rows = _history(out)
     assert [int(r["epoch"]) for r in rows] == [1, 2, 3, 4]
     assert float(rows[-1]["train_loss"]) < 0.6 * float(rows[0]["train_loss"])
@@ -47,18 +48,18 @@ def test_training_lowers_the_loss_on_a_learnable_set(toy, tmp_path):
     assert model.config.width == 48 and model.config.preset == "tiny-cnn"
     # a second identical run is skipped: nothing is rewritten
     stamp = (out / "model.safetensors").stat().st_mtime_ns
-    run(_config(toy, tmp_path / "run"), progress=False)
+    run(replace(_config(toy, tmp_path / "run"), progress=False))
     assert (out / "model.safetensors").stat().st_mtime_ns == stamp
     with pytest.raises(TrainError):
-        run(_config(toy, tmp_path / "run", lr=0.5), progress=False)
+        run(replace(_config(toy, tmp_path / "run", lr=0.5), progress=False))
 
 
 def test_resume_continues_from_the_last_checkpoint(toy, tmp_path):
-    full = run(_config(toy, tmp_path / "full", epochs=3), progress=False)
-    part = run(_config(toy, tmp_path / "part", epochs=2), progress=False)
+    full = run(replace(_config(toy, tmp_path / "full", epochs=3), progress=False))
+    part = run(replace(_config(toy, tmp_path / "part", epochs=2), progress=False))
     ckpt = load_checkpoint(part / "checkpoints" / "last.pt")
     assert (ckpt.epoch, ckpt.finished) == (2, True)
-    resumed = run(_config(toy, tmp_path / "part", epochs=3), progress=False)
+    resumed = run(replace(_config(toy, tmp_path / "part", epochs=3), progress=False))
     rows_full, rows_resumed = _history(full), _history(resumed)
     assert len(rows_resumed) == 3 and load_checkpoint(resumed / "checkpoints" / "last.pt").step == ckpt.step * 3 // 2
     # same seed and data: resuming reproduces the uninterrupted run
@@ -72,9 +73,9 @@ def test_relabelled_data_does_not_resume_an_old_checkpoint(tmp_path):
     import pandas as pd
 
     data = make_toy_dataset(tmp_path / "data", frames=8)
-    part = run(_config(data, tmp_path / "run", epochs=1), progress=False)
+    part = run(replace(_config(data, tmp_path / "run", epochs=1), progress=False))
     labels = pd.read_parquet(data / "labels.parquet")
     labels.loc[labels.n_good >= 0, "n_good"] = (labels.n_good[labels.n_good >= 0] + 7) % 900  # relabelled
     labels.to_parquet(data / "labels.parquet")
     with pytest.raises(TrainError, match="other frames or labels"):
-        run(_config(data, part, epochs=2), progress=False)
+        run(replace(_config(data, part, epochs=2), progress=False))

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -56,7 +57,7 @@ def _replace_pixels(data: Path, seq: str = "seq1", cam: str = "cam0", index: int
 def _child(stage: str, data: Path, out: Path, slow: str) -> subprocess.Popen[bytes]:
     """A training process that sleeps at ``slow`` (so a kill lands there whatever the machine load)."""
     if stage == "train":
-        call = f"from mucaslam.train.cnn import TrainConfig as C, run\nrun(C(data=D, out=O, **{CNN!r}), progress=False)"
+        call = f"from mucaslam.train.cnn import TrainConfig as C, run\nrun(C(data=D, out=O, progress=False, **{CNN!r}))"
     else:
         call = f"from mucaslam.train.features import FeatureTrainConfig as C, run\nrun(C(data=D, out=O, **{FEAT!r}))"
     code = (
@@ -101,11 +102,11 @@ def test_train_killed_at_several_points_resumes_to_the_same_bytes(toy: Path, tmp
                                                                   point: str) -> None:
     from mucaslam.train.cnn import TrainConfig, run
 
-    clean = run(TrainConfig(data=toy, out=tmp_path / "clean", **CNN), progress=False)  # type: ignore[arg-type]
+    clean = run(TrainConfig(data=toy, out=tmp_path / "clean", progress=False, **CNN))  # type: ignore[arg-type]
     out = tmp_path / "killed"
     _kill_when(_child("train", toy, out, slow), lambda: (out / point).exists())
     assert not (out / "model.safetensors").exists()
-    resumed = run(TrainConfig(data=toy, out=out, **CNN), progress=False)  # type: ignore[arg-type]
+    resumed = run(TrainConfig(data=toy, out=out, progress=False, **CNN))  # type: ignore[arg-type]
     _same_model(clean / "model.safetensors", resumed / "model.safetensors")
 
 
@@ -126,10 +127,10 @@ def test_a_finished_training_is_not_kept_when_its_frames_change(tmp_path: Path) 
 
     data = make_toy_dataset(tmp_path / "data", frames=6)
     cfg = TrainConfig(data=data, out=tmp_path / "run", **{**CNN, "epochs": 1})  # type: ignore[arg-type]
-    run(cfg, progress=False)
+    run(replace(cfg, progress=False))
     _replace_pixels(data)
     with pytest.raises(TrainError, match="other frames or labels"):
-        run(cfg, progress=False)
+        run(replace(cfg, progress=False))
 
 
 def test_the_frame_cache_is_rebuilt_when_pixels_change(tmp_path: Path) -> None:

@@ -245,15 +245,14 @@ def _nothing_chosen(config: SelectConfig, names: list[str], n_sets: int, selecto
     )
 
 
-def run(config: SelectConfig, dataset: Dataset | None = None) -> Path:
+def run(config: SelectConfig) -> Path:
     """Score every frame set of every (chosen) sequence, apply the policy, write Parquet (+ the stream, bags)."""
     import pyarrow as pa
 
     from mucaslam.labels.table import write_table_atomic
 
     check_outputs(config)
-    if dataset is None:
-        dataset = config.source.open(config.dataset)
+    dataset = config.source.open(config.dataset)
     model = config.model or DEFAULT_MODEL
     selector = Selector.load(
         model, backend=config.backend, policy=config.policy_config,

@@ -88,9 +88,10 @@ class TrainConfig:
     cache_workers: int = opt(2, "threads decoding frames into the cache")
     threads: int | None = opt(None, "torch CPU threads (default: torch's choice)")
     overwrite: bool = opt(False, "replace a finished or incompatible run in --out")
+    progress: bool = opt(True, "show a progress bar (on a terminal)", cli=False)
 
 
-RUNTIME_FIELDS = frozenset({"out", "device", "workers", "cache_workers", "threads", "overwrite", "epochs"})
+RUNTIME_FIELDS = frozenset({"out", "device", "workers", "cache_workers", "threads", "overwrite", "epochs", "progress"})
 
 
 def result_key(config: TrainConfig) -> dict[str, Any]:
@@ -154,7 +155,7 @@ def _write_metrics_csv(path: Path, rows: list[dict[str, Any]]) -> None:
     write_text_atomic(path, buf.getvalue())
 
 
-def run(config: TrainConfig, progress: bool = True) -> Path:
+def run(config: TrainConfig) -> Path:
     """Train (or resume, or skip a finished identical run) and return the run folder."""
     from tqdm import tqdm
 
@@ -280,7 +281,7 @@ def run(config: TrainConfig, progress: bool = True) -> Path:
         if sampler is not None:
             sampler.set_epoch(epoch)
         bar = tqdm(train_loader, desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch",
-                   disable=not progress or rank != 0)
+                   disable=not config.progress or rank != 0)
         loss_sum, seen = 0.0, 0
         for x, label, log_count in bar:
             lr = learning_rate(step, total_steps, config)
