@@ -7,7 +7,7 @@ import pytest
 
 pytest.importorskip("onnxruntime", reason="the onnx extra is not installed")
 
-from mucaslam.evaluation.bench import BenchConfig, builtin_frames, run, table
+from mucaslam.evaluation.bench import BenchConfig, builtin_frames, read_timings, run, table
 
 
 def test_builtin_frames_are_640x480_pairs() -> None:
@@ -21,7 +21,8 @@ def test_bench_json_has_machine_and_ratios(tmp_path: Path) -> None:
     out = tmp_path / "bench.json"
     cfg = BenchConfig(builtin=True, presets=("tiny-cnn",), backends=("onnx",), default_model=False, repeats=2, warmup=1,
                       json_path=out)
-    rows = run(cfg)
+    assert run(cfg) == out and out.with_suffix(".md").read_text().startswith("| method")
+    rows = read_timings(out)
     names = [r.method for r in rows]
     assert names[0].startswith("ORB") and "tiny-cnn onnx-cpu" in names
     assert rows[0].ratio_to_orb == pytest.approx(1.0)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from mucaslam.core.config import add_arguments, from_namespace
-from mucaslam.evaluation.bench import BenchConfig, run, table
+from mucaslam.evaluation.bench import BenchConfig, read_timings, run, table
 
 
 def add_cli(parser: argparse.ArgumentParser) -> None:
@@ -13,9 +13,7 @@ def add_cli(parser: argparse.ArgumentParser) -> None:
 
 
 def cli(args: argparse.Namespace) -> int:
-    config = from_namespace(BenchConfig, args)
-    rows = run(config)
-    print(table(rows))
-    if config.json_path is not None:
-        print(f"wrote {config.json_path}")
+    out = run(from_namespace(BenchConfig, args))
+    print(table(read_timings(out)))
+    print(f"wrote {out} and {out.with_suffix('.md')}")
     return 0

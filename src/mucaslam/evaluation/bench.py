@@ -58,7 +58,9 @@ class BenchConfig:
     warmup: int = opt(5, "untimed iterations before timing")
     threads: int | None = opt(None, "threads for OpenCV, torch and ONNX Runtime; default all available cores")
     cameras: int = opt(6, "frames per iteration (the paper's rig: 6)")
-    json_path: Path | None = opt(None, "write the results as JSON here", flag="--json")
+    json_path: Path = opt(Path("runs/bench.json"), "the results as JSON (machine, per method median/p90 ms and the "
+                                                   "ratio to ORB); the Markdown table goes beside it (.md)",
+                          flag="--json")
 
 
 @dataclass(frozen=True)
@@ -256,8 +258,10 @@ def _selectors(config: BenchConfig, tmp: Path, threads: int) -> list[tuple[str, 
     return out
 
 
-def run(config: BenchConfig) -> list[Timing]:
-    """Time every method on the same frames; returns the rows and writes ``--json`` when asked."""
+def run(config: BenchConfig) -> Path:
+    """Time every method on the same frames; writes the JSON (and its Markdown table) and returns its path.
+
+    Timings are never skipped as up to date: a benchmark measures this machine now."""
     from mucaslam.core.threads import available_cores
 
     threads = config.threads or available_cores()
@@ -297,20 +301,31 @@ def run(config: BenchConfig) -> list[Timing]:
     results[0] = (*results[0][:3], f"good features {orb.last_good}")
     orb_ms = results[0][1]
     rows = [Timing(n, m, p, orb_ms / m if m > 0 else float("inf"), note) for n, m, p, note in results]
-    if config.json_path is not None:
-        from mucaslam.core.atomic import write_text_atomic
+    from mucaslam.core.atomic import write_text_atomic
 
-        payload = {
-            "machine": machine_info(threads),
-            "frames": {"count": len(cur), "size": list(FRAME_SIZE), "source": source},
-            "repeats": config.repeats,
-            "warmup": config.warmup,
-            "methods": {r.method: {"median_ms": r.median_ms, "p90_ms": r.p90_ms, "ratio_to_orb": r.ratio_to_orb,
-                                   "note": r.note} for r in rows},
-            "config": to_jsonable(config),
-        }
-        write_text_atomic(Path(config.json_path), json.dumps(payload, indent=2) + "\n")
-    return rows
+    payload = {
+        "machine": machine_info(threads),
+        "frames": {"count": len(cur), "size": list(FRAME_SIZE), "source": source},
+        "repeats": config.repeats,
+        "warmup": config.warmup,
+        "methods": {r.method: {"median_ms": r.median_ms, "p90_ms": r.p90_ms, "ratio_to_orb": r.ratio_to_orb,
+                               "note": r.note} for r in rows},
+        "config": to_jsonable(config),
+    }
+    out = Path(config.json_path)
+    write_text_atomic(out, json.dumps(payload, indent=2) + "\n")
+    write_text_atomic(out.with_suffix(".md"), table(rows) + "\n")
+    return out
+
+
+def read_timings(path: Path) -> list[Timing]:
+    """The rows of a bench JSON file, in the order they were timed (ORB first)."""
+    try:
+        methods = json.loads(Path(path).read_text())["methods"]
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise MucaslamError(f"{path} is not a mucaslam bench JSON ({err}); rerun `mucaslam bench`") from err
+    return [Timing(name, m["median_ms"], m["p90_ms"], m["ratio_to_orb"], m.get("note", ""))
+            for name, m in methods.items()]
 
 
 def table(rows: Sequence[Timing]) -> str:
