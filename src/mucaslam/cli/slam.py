@@ -13,6 +13,7 @@ from pathlib import Path
 from mucaslam.core.config import add_arguments, from_namespace
 from mucaslam.select.policy import PolicyConfig
 from mucaslam.slam.compare import write_comparison
+from mucaslam.slam.fusion_graph import FusionConfig
 from mucaslam.slam.runs import SlamConfig, run
 from mucaslam.sources.options import add_source_arguments, source_from_args
 
@@ -28,6 +29,7 @@ def add_cli(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     add_arguments(parser, SlamConfig, skip=("stream",))
     add_arguments(parser, PolicyConfig)
+    add_arguments(parser, FusionConfig)
     add_source_arguments(parser, sync=False)
 
 
@@ -36,10 +38,11 @@ def cli(args: argparse.Namespace) -> int:
     dataset = source.open(args.dataset)
     base = from_namespace(SlamConfig, args)
     policy = from_namespace(PolicyConfig, args)
+    fusion = from_namespace(FusionConfig, args)
     summary_path = None
     for stream in args.stream:
         config = dataclasses.replace(base, stream=stream)
-        summary_path = run(config, dataset, args.out, policy)
+        summary_path = run(config, dataset, args.out, policy, fusion)
     if summary_path is None:
         return 0
     table, runs = write_comparison(summary_path, Path(args.out))

@@ -40,6 +40,7 @@ from mucaslam.core.sequence import Dataset, Sequence
 from mucaslam.core.types import FrameSet
 from mucaslam.select.policy import PolicyConfig
 from mucaslam.slam.evaluation import StreamRow, evaluate_stream
+from mucaslam.slam.fusion_graph import FusionConfig
 from mucaslam.slam.plans import stream_plan
 from mucaslam.slam.worker import NOT_FED, FrameResult, SlamWorker
 
@@ -82,6 +83,9 @@ class SlamConfig:
     sticky: bool = opt(
         False, "selected/oracle: stay on the camera whose SLAM tracks (the plan's cameras become its standby); "
         "switch when it stops tracking, to a tracking standby if there is one"
+    )
+    odometry: Path | None = opt(
+        None, "wheel odometry (TUM T_odom_body, as given or under DATASET): fuse it with the SLAM (extra gtsam)"
     )
 
 
@@ -255,11 +259,26 @@ def _frames_table(rows: Seq[StreamRow], aligned: dict[int, NDArray[np.float64]])
     return "\n".join(lines) + "\n"
 
 
-def run(config: SlamConfig, dataset: Dataset, out: Path, policy: PolicyConfig | None = None) -> Path:
-    """Run one stream into ``out/<label>/`` and merge its metrics into ``out/summary.json``; returns that file."""
+def run(
+    config: SlamConfig,
+    dataset: Dataset,
+    out: Path,
+    policy: PolicyConfig | None = None,
+    fusion: FusionConfig | None = None,
+) -> Path:
+    """Run one stream into ``out/<label>/`` and merge its metrics into ``out/summary.json``; returns that file.
+
+    With ``config.odometry`` the stream is fused with the odometry (:mod:`mucaslam.slam.fusion_run`).
+    """
     from mucaslam.core.atomic import write_text_atomic
 
     policy = policy or PolicyConfig()
+    fusion = fusion or FusionConfig()
+    odometry = None
+    if config.odometry is not None:
+        from mucaslam.slam.fusion_run import resolve_odometry
+
+        odometry = resolve_odometry(config.odometry, Path(dataset.root) if dataset.root else None)
     out = Path(out)
     sequence = pick_sequence(dataset, config.sequence)
     label = stream_label(config, policy)
@@ -271,6 +290,10 @@ def run(config: SlamConfig, dataset: Dataset, out: Path, policy: PolicyConfig | 
         "sequence": sequence.name,
         "dataset": str(dataset.root) if dataset.root else None,
     }
+    if odometry is not None:
+        from mucaslam.core.stamps import digest_file
+
+        resolved["fusion"] = {"config": to_jsonable(fusion), "odometry_digest": digest_file(odometry)}
     summary_path = stream_dir / "summary.json"
     if summary_path.exists():
         try:
@@ -316,6 +339,10 @@ def run(config: SlamConfig, dataset: Dataset, out: Path, policy: PolicyConfig | 
         result["streams"][key] = to_jsonable(metrics)
         name = "stream" if key == "stream" else key
         write_text_atomic(stream_dir / f"frames_{name}.csv", _frames_table(rows, aligned))
+    if odometry is not None:
+        from mucaslam.slam.fusion_run import fuse_stream
+
+        result["fusion"] = fuse_stream(streams, odometry, T_body_cam, gt, fusion, stream_dir, label)
     if config.stream == "all":
         tracked = np.array([[r.result.tracked for r in rows] for rows in streams.values()])
         result["any_camera_coverage"] = float(tracked.any(axis=0).mean())

@@ -1,0 +1,187 @@
+"""Odometry + SLAM fusion benchmark: every stream fused with the wheel odometry, repeated, mean and spread.
+
+Usage::
+
+    python experiments/fusion_table.py run DATA --vocab DATA/voc.txt --choices DATA/choices.parquet \\
+        --odometry DATA/seq1/odometry.txt --out runs/fusion --repeats 3
+    python experiments/fusion_table.py table runs/fusion --json docs/results/fusion.json \\
+        --plot docs/img/fusion_top_view.png
+
+``run`` runs the rows one after another into ``OUT/rep<r>/`` (repeats outermost, so an interrupted run
+still has whole repeats; a finished stream is skipped on a rerun). ``table`` reads every
+``OUT/rep*/<label>/summary.json`` and writes the table (mean ± standard deviation, and min–max, over the
+repeats) into the results JSON, replacing the table of the same title, and copies the top-view plot of
+the selected stream's best repeat.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import shutil
+import statistics
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from mucaslam.select.policy import PolicyConfig, PolicyKind
+from mucaslam.slam.fusion_graph import FusionConfig
+from mucaslam.slam.runs import SlamConfig, run
+
+HYSTERESIS = PolicyConfig(policy=PolicyKind.HYSTERESIS, margin=0.5, confirm_frames=10, min_dwell=40)
+TITLE = "Odometry + ORB-SLAM3 fusion, one SE(3) alignment of the whole run"
+
+
+def rows(base: SlamConfig, choices: Path | None) -> list[tuple[str, SlamConfig, PolicyConfig]]:
+    """``(row name, config, policy)`` of every benchmark row."""
+    out = [(f"cam{i} + odometry", dataclasses.replace(base, stream=f"cam{i}"), PolicyConfig()) for i in range(6)]
+    out.append(("6xSLAM (all) + odometry", dataclasses.replace(base, stream="all"), PolicyConfig()))
+    out.append(("oracle hysteresis + odometry", dataclasses.replace(base, stream="oracle", oracle_log=True),
+                HYSTERESIS))
+    if choices is not None:
+        sel = dataclasses.replace(base, stream="selected", choices=choices, rescore=True)
+        out.append(("selected hysteresis + odometry", sel, HYSTERESIS))
+        out.append(("selected hysteresis, 1 standby + odometry", dataclasses.replace(sel, standby=1), HYSTERESIS))
+    return out
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from mucaslam.sources.folder import open_folder
+
+    dataset = open_folder(args.data)
+    base = SlamConfig(sequence=args.sequence, vocab=args.vocab, odometry=args.odometry, pace_ms=args.pace_ms,
+                      max_frames=args.max_frames)
+    for r in range(args.repeats):
+        for name, config, policy in rows(base, args.choices):
+            if args.only and not any(o in name for o in args.only):
+                continue
+            print(f"repeat {r}: {name}", flush=True)
+            run(config, dataset, args.out / f"rep{r}", policy, FusionConfig())
+    return 0
+
+
+def _stat(values: list[float], spec: str) -> str:
+    if not values:
+        return "—"
+    if len(values) == 1:
+        return format(values[0], spec)
+    mean, sd = statistics.fmean(values), statistics.stdev(values)
+    return f"{mean:{spec}} ± {sd:{spec}} ({min(values):{spec}}–{max(values):{spec}})"
+
+
+def _collect(out: Path) -> dict[str, list[dict[str, Any]]]:
+    """Stream summaries by label, one per repeat."""
+    found: dict[str, list[dict[str, Any]]] = {}
+    for path in sorted(out.glob("rep*/*/summary.json")):
+        summary = json.loads(path.read_text())
+        if "fusion" in summary:
+            found.setdefault(summary["label"], []).append(summary)
+    return found
+
+
+LABELS = {f"cam{i}": f"cam{i} + odometry" for i in range(6)} | {
+    "all": "6xSLAM (all) + odometry",
+    "oracle-hysteresis-log": "oracle hysteresis + odometry",
+    "selected-hysteresis": "selected hysteresis + odometry",
+    "selected-hysteresis-standby1": "selected hysteresis, 1 standby + odometry",
+}
+COLUMNS = ["row", "runs", "ATE [m] (SE(3))", "RPE 1 m [m]", "RPE 5 s [m]", "constrained by SLAM", "SLAM coverage",
+           "scale breaks", "diagnostic: per-segment Sim(3) ATE [m]"]
+
+
+def table_rows(found: dict[str, list[dict[str, Any]]]) -> tuple[list[list[str]], dict[str, float]]:
+    """Rendered rows and the mean fused ATE per row name."""
+    def pick(runs: list[dict[str, Any]], get: Callable[[dict[str, Any]], Any]) -> list[float]:
+        return [float(v) for v in (get(r) for r in runs) if v is not None]
+
+    any_runs = next(iter(found.values()))
+    odo = any_runs[0]["fusion"]["odometry_alone"]
+    table = [["odometry alone", "deterministic", f"{odo['ate_rmse_m']:.3f}", f"{odo['rpe_1m_rmse_m']:.3f}",
+              f"{odo['rpe_5s_rmse_m']:.3f}", "0 %", "—", "—", "—"]]
+    means = {"odometry alone": float(odo["ate_rmse_m"])}
+    for label, name in LABELS.items():
+        runs = found.get(label)
+        if not runs:
+            continue
+        ate = pick(runs, lambda r: r["fusion"]["fused"]["ate_rmse_m"])
+        means[name] = statistics.fmean(ate)
+        streams = [s for r in runs for s in r["streams"].values()]
+        per_segment = [float(s["ate_rmse_m"]) for s in streams if s["ate_rmse_m"] is not None]
+        if label == "all":
+            coverage = pick(runs, lambda r: r.get("any_camera_coverage"))
+        else:
+            coverage = pick(runs, lambda r: r["streams"]["stream"]["coverage"])
+        table.append([
+            name,
+            str(len(runs)),
+            _stat(ate, ".3f"),
+            _stat(pick(runs, lambda r: r["fusion"]["fused"]["rpe_1m_rmse_m"]), ".3f"),
+            _stat(pick(runs, lambda r: r["fusion"]["fused"]["rpe_5s_rmse_m"]), ".3f"),
+            _stat([100 * v for v in pick(runs, lambda r: r["fusion"]["slam_constrained"])], ".1f") + " %",
+            _stat([100 * v for v in coverage], ".1f") + " %" + (" (any camera)" if label == "all" else ""),
+            _stat(pick(runs, lambda r: r["fusion"]["scale_breaks"]), ".1f"),
+            _stat(per_segment, ".3f"),
+        ])
+    return table, means
+
+
+def cmd_table(args: argparse.Namespace) -> int:
+    found = _collect(args.out)
+    if not found:
+        raise SystemExit(f"no fused stream summaries under {args.out}/rep*/")
+    table, means = table_rows(found)
+    for r in table:
+        print(" | ".join(r))
+    results = json.loads(args.json.read_text()) if args.json.exists() else {"title": "Odometry + SLAM fusion",
+                                                                           "tables": []}
+    entry = {"title": args.title or TITLE, "command": args.command, "date": args.date, "machine": args.machine,
+             "columns": COLUMNS, "rows": table, "notes": args.note or []}
+    if args.plot is not None:
+        label = "selected-hysteresis-standby1" if "selected-hysteresis-standby1" in found else next(iter(found))
+        folders = sorted(args.out.glob(f"rep*/{label}/summary.json"),
+                         key=lambda p: json.loads(p.read_text())["fusion"]["fused"]["ate_rmse_m"])
+        src = folders[len(folders) // 2].parent / "trajectory_fused.png"  # the median repeat
+        if src.exists():
+            args.plot.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, args.plot)
+            entry["images"] = [{"path": f"../img/{args.plot.name}",
+                                "caption": f"{LABELS.get(label, label)}, median repeat: fused, odometry alone and "
+                                           "ground truth, top view, one SE(3) alignment each"}]
+    results["tables"] = [t for t in results.get("tables", []) if t.get("title") != entry["title"]] + [entry]
+    args.json.write_text(json.dumps(results, indent=2, ensure_ascii=False) + "\n")
+    print(json.dumps({k: round(v, 3) for k, v in means.items()}, indent=1))
+    return 0
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command_name", required=True)
+    p = sub.add_parser("run", help="run every row, repeated")
+    p.add_argument("data", type=Path)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--vocab", type=Path, required=True)
+    p.add_argument("--odometry", type=Path, required=True)
+    p.add_argument("--choices", type=Path, default=None)
+    p.add_argument("--sequence", default="seq1")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--pace-ms", type=float, default=40.0)
+    p.add_argument("--max-frames", type=int, default=None)
+    p.add_argument("--only", nargs="*", default=[], help="run only rows whose name contains one of these")
+    p.set_defaults(func=cmd_run)
+    t = sub.add_parser("table", help="write the table into the results JSON")
+    t.add_argument("out", type=Path)
+    t.add_argument("--json", type=Path, required=True)
+    t.add_argument("--plot", type=Path, default=None)
+    t.add_argument("--title", default=None)
+    t.add_argument("--command", default="python experiments/fusion_table.py run ...")
+    t.add_argument("--date", default="2026-01-01")
+    t.add_argument("--machine", default="2-core Intel Xeon CPU, no GPU, shared with other jobs")
+    t.add_argument("--note", action="append")
+    t.set_defaults(func=cmd_table)
+    args = parser.parse_args()
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

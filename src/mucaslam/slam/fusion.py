@@ -1,0 +1,269 @@
+"""Wheel odometry + SLAM map segments fused into one metric body trajectory (extra ``gtsam``).
+
+A *segment* is one SLAM instance's map (see :func:`mucaslam.slam.evaluation.map_ids`). Every frame set gets
+a body pose; odometry links consecutive frame sets and each segment adds relative-pose factors between its
+consecutive observations with one unknown scale (factors: :mod:`mucaslam.slam.fusion_graph`).
+
+:class:`FusionCore` consumes the frame sets in time order and decides, causally, what enters the graph, so
+the offline batch (:func:`fuse`, Levenberg-Marquardt) and the live path (:class:`IncrementalFusion`,
+iSAM2) build the same factors:
+
+* a segment's factors wait until odometry has moved its camera ``scale_min_motion_m`` (path length): the
+  ratio of odometry's camera path to the map's over that stretch gives its first scale (the *reference*);
+* after that, every observation measures the local scale over the last ``scale_window`` observations;
+  when it leaves ``[ref / scale_factor, ref * scale_factor]`` (a scale collapse at an on-the-spot turn,
+  or drift on weak texture) the segment is cut: later observations of that map form a new segment with
+  its own scale, and the event is recorded (``scale_breaks``). The one or two factors between the
+  collapse and its detection are left to the robust loss.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mucaslam.slam.evaluation import StreamRow, map_ids
+from mucaslam.slam.fusion_graph import S, X, FactorBuilder, FusionConfig
+
+log = logging.getLogger(__name__)
+
+SOURCES = ("slam", "odometry", "both")
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One tracked SLAM pose at a frame set: its segment (instance and map), camera and ``T_map_cam``."""
+
+    segment: str
+    camera: str
+    pose_wc: NDArray[np.float64]
+
+
+@dataclass
+class _Segment:
+    name: str
+    var: int | None = None
+    last: tuple[int, NDArray[np.float64], str] | None = None
+    window: deque[tuple[NDArray[np.float64], NDArray[np.float64]]] = field(default_factory=deque)
+    ref_scale: float | None = None
+    pending: list[tuple[int, int, NDArray[np.float64], str, str, float]] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class ScaleBreak:
+    """A segment cut because its local scale left the allowed band around its reference."""
+
+    frame: int
+    segment: str
+    local_scale: float
+    ref_scale: float
+
+
+@dataclass(frozen=True)
+class FusedTrajectory:
+    """The fused body poses ``T_odom_body`` at every frame set, the source of each and the scale breaks."""
+
+    stamps_ns: NDArray[np.int64]
+    poses: NDArray[np.float64]
+    sources: tuple[str, ...]
+    breaks: tuple[ScaleBreak, ...]
+    segments: int
+    segment_scales: tuple[float, ...]
+
+    @property
+    def slam_share(self) -> float:
+        """Share of frame sets constrained by a SLAM factor."""
+        return float(np.mean([s != "odometry" for s in self.sources])) if self.sources else 0.0
+
+
+class FusionCore:
+    """Turns frame sets (odometry pose + SLAM observations) into factors and initial values, causally."""
+
+    def __init__(self, config: FusionConfig, T_body_cam: Mapping[str, NDArray[np.float64]]) -> None:
+        self.config = config
+        self.T_body_cam = {k: np.asarray(v, dtype=np.float64) for k, v in T_body_cam.items()}
+        self.builder = FactorBuilder(config)
+        self.gtsam = self.builder.gtsam
+        self.segments: dict[str, _Segment] = {}
+        self.n_scales = 0
+        self.scale_init: list[float] = []
+        self.breaks: list[ScaleBreak] = []
+        self.constrained: set[int] = set()
+        self.odometry: list[NDArray[np.float64]] = []
+        self.anchor: NDArray[np.float64] | None = None  # the estimate of the last pose (iSAM2 updates it)
+
+    @property
+    def frames(self) -> int:
+        return len(self.odometry)
+
+    def add(self, odom_pose: NDArray[np.float64], observations: Sequence[Observation]) -> tuple[Any, Any]:
+        """Factors and new values of the next frame set; returns ``(NonlinearFactorGraph, Values)``."""
+        g = self.gtsam
+        graph, values = g.NonlinearFactorGraph(), g.Values()
+        k = self.frames
+        odom_pose = np.asarray(odom_pose, dtype=np.float64)
+        if k == 0:
+            graph.add(self.builder.pose_prior(0, odom_pose))
+            initial = odom_pose
+        else:
+            prev = self.odometry[-1]
+            graph.add(self.builder.odometry_factor(k - 1, prev, odom_pose))
+            base = self.anchor if self.anchor is not None else prev
+            initial = base @ np.linalg.inv(prev) @ odom_pose
+        self.odometry.append(odom_pose)
+        self.anchor = initial
+        values.insert(X(k), g.Pose3(initial))
+        for obs in observations:
+            self._observe(k, obs, graph, values)
+        return graph, values
+
+    def _camera(self, camera: str) -> NDArray[np.float64]:
+        T = self.T_body_cam.get(camera)
+        if T is None:
+            from mucaslam.core.errors import SlamError
+
+            raise SlamError(f"camera {camera!r} is not in the rig ({sorted(self.T_body_cam)})")
+        return T
+
+    def _observe(self, k: int, obs: Observation, graph: Any, values: Any) -> None:
+        seg = self.segments.get(obs.segment)
+        if seg is None:
+            seg = self.segments[obs.segment] = _Segment(obs.segment)
+        pose = np.asarray(obs.pose_wc, dtype=np.float64).reshape(4, 4)
+        odo_cam = (self.odometry[k] @ self._camera(obs.camera))[:3, 3]
+        seg.window.append((pose[:3, 3].copy(), odo_cam))
+        while len(seg.window) > self.config.scale_window:
+            seg.window.popleft()
+        local = self._local_scale(seg)
+        if seg.ref_scale is not None and local is not None:
+            f = self.config.scale_factor
+            if not (seg.ref_scale / f <= local <= seg.ref_scale * f):
+                self.breaks.append(ScaleBreak(k, seg.name, local, seg.ref_scale))
+                log.info("segment %s: scale %.3g vs %.3g at frame set %d: new segment", seg.name, local,
+                         seg.ref_scale, k)
+                seg = self.segments[obs.segment] = _Segment(f"{obs.segment}#{len(self.breaks)}")
+                seg.window.append((pose[:3, 3].copy(), odo_cam))
+                local = None
+        if seg.last is not None:
+            i, prev_pose, prev_cam = seg.last
+            step = float(np.linalg.norm(self.odometry[k][:3, 3] - self.odometry[i][:3, 3]))
+            seg.pending.append((i, k, np.linalg.inv(prev_pose) @ pose, prev_cam, obs.camera, step))
+        seg.last = (k, pose, obs.camera)
+        if seg.ref_scale is None and local is not None:
+            seg.ref_scale = local
+            seg.var = self.n_scales
+            self.n_scales += 1
+            self.scale_init.append(local)
+            values.insert(S(seg.var), np.array([math.log(local)]))
+            graph.add(self.builder.scale_prior(seg.var, math.log(local)))
+        if seg.var is not None:
+            for i, j, dC, cam_i, cam_j, step in seg.pending:
+                graph.add(self.builder.slam_factor(i, j, seg.var, dC, self._camera(cam_i), self._camera(cam_j),
+                                                   step))
+                self.constrained.update((i, j))
+            seg.pending.clear()
+
+    def _local_scale(self, seg: _Segment) -> float | None:
+        """Metres per map unit over the window: odometry's camera path length over the map's."""
+        if len(seg.window) < 3:
+            return None
+        cams = np.array([c for c, _ in seg.window])
+        odo = np.array([o for _, o in seg.window])
+        path_odo = float(np.linalg.norm(np.diff(odo, axis=0), axis=1).sum())
+        path_map = float(np.linalg.norm(np.diff(cams, axis=0), axis=1).sum())
+        if path_odo < self.config.scale_min_motion_m or path_map <= 1e-9:
+            return None
+        return path_odo / path_map
+
+    def result(self, stamps_ns: NDArray[np.int64], estimate: Any) -> FusedTrajectory:
+        poses = np.stack([np.asarray(estimate.atPose3(X(k)).matrix()) for k in range(self.frames)])
+        scales = tuple(float(math.exp(estimate.atVector(S(n))[0])) for n in range(self.n_scales))
+        sources = tuple("both" if k in self.constrained else "odometry" for k in range(self.frames))
+        return FusedTrajectory(np.asarray(stamps_ns, dtype=np.int64), poses, sources, tuple(self.breaks),
+                               self.n_scales, scales)
+
+
+def fuse(
+    stamps_ns: NDArray[np.int64],
+    odometry: NDArray[np.float64],
+    observations: Sequence[Sequence[Observation]],
+    T_body_cam: Mapping[str, NDArray[np.float64]],
+    config: FusionConfig | None = None,
+) -> FusedTrajectory:
+    """Batch fusion (Levenberg-Marquardt) of ``(N, 4, 4)`` odometry poses and per-frame-set observations."""
+    from mucaslam.core.errors import SlamError
+
+    if len(stamps_ns) != len(odometry) or len(odometry) != len(observations):
+        raise SlamError(f"fusion needs one odometry pose and one observation list per frame set "
+                        f"({len(stamps_ns)} stamps, {len(odometry)} poses, {len(observations)} lists)")
+    if len(stamps_ns) == 0:
+        raise SlamError("fusion needs at least one frame set")
+    core = FusionCore(config or FusionConfig(), T_body_cam)
+    g = core.gtsam
+    graph, values = g.NonlinearFactorGraph(), g.Values()
+    for T, obs in zip(odometry, observations, strict=True):
+        new_graph, new_values = core.add(T, obs)
+        graph.push_back(new_graph)
+        values.insert(new_values)
+    params = g.LevenbergMarquardtParams()
+    params.setMaxIterations(100)
+    estimate = g.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+    return core.result(stamps_ns, estimate)
+
+
+class IncrementalFusion:
+    """The live path: the same factors, one frame set at a time, solved by iSAM2."""
+
+    def __init__(self, T_body_cam: Mapping[str, NDArray[np.float64]], config: FusionConfig | None = None) -> None:
+        self.core = FusionCore(config or FusionConfig(), T_body_cam)
+        g = self.core.gtsam
+        params = g.ISAM2Params()
+        params.setRelinearizeThreshold(0.01)
+        self.isam = g.ISAM2(params)
+        self.stamps: list[int] = []
+        self.estimate: Any = None
+
+    def step(self, stamp_ns: int, odom_pose: NDArray[np.float64], observations: Sequence[Observation]) -> NDArray[
+            np.float64]:
+        """Add one frame set; returns the fused body pose ``T_odom_body`` now."""
+        if self.stamps and stamp_ns <= self.stamps[-1]:
+            from mucaslam.core.errors import SlamError
+
+            raise SlamError(f"fusion stamps must increase: {stamp_ns} after {self.stamps[-1]}")
+        graph, values = self.core.add(odom_pose, observations)
+        self.isam.update(graph, values)
+        self.estimate = self.isam.calculateEstimate()
+        k = self.core.frames - 1
+        self.stamps.append(int(stamp_ns))
+        pose = np.asarray(self.estimate.atPose3(X(k)).matrix())
+        self.core.anchor = pose
+        return pose
+
+    def trajectory(self) -> FusedTrajectory:
+        return self.core.result(np.asarray(self.stamps, dtype=np.int64), self.estimate)
+
+
+def observations_from_rows(streams: Mapping[str, Sequence[StreamRow]]) -> list[list[Observation]]:
+    """Observations per frame set of a run's streams (``stream``, or one per camera for ``all``)."""
+    lengths = {len(rows) for rows in streams.values()}
+    if len(lengths) > 1:
+        from mucaslam.core.errors import SlamError
+
+        raise SlamError(f"streams have different lengths {sorted(lengths)}")
+    n = lengths.pop() if lengths else 0
+    out: list[list[Observation]] = [[] for _ in range(n)]
+    for key, rows in streams.items():
+        ids, _, _ = map_ids(rows)
+        for k, (row, map_id) in enumerate(zip(rows, ids, strict=True)):
+            if map_id is None or row.result.pose_wc is None:
+                continue
+            pose = np.asarray(row.result.pose_wc, dtype=np.float64).reshape(4, 4)
+            out[k].append(Observation(f"{key}/{row.instance}:{map_id}", row.result.camera, pose))
+    return out

@@ -1,0 +1,168 @@
+"""GTSAM factors of the odometry + SLAM fusion (extra ``gtsam``): one builder for the batch and the iSAM2 path.
+
+Variables: ``x<k>`` (``Pose3``) is the body pose ``T_odom_body`` at frame set ``k``; ``s<n>`` (a 1-vector) is
+the log scale of SLAM segment ``n`` (metres per map unit = ``exp(s)``).
+
+* Odometry: a ``BetweenFactorPose3`` between consecutive frame sets with the odometry's relative pose and a
+  diagonal noise that grows with the step (translation ``floor + per_m * d``; rotation
+  ``floor + per_rad * |angle| + per_m * d``).
+* SLAM: a custom factor on ``(x_i, x_j, s_n)`` for two consecutive observations ``i < j`` of one segment.
+  The map-frame camera motion ``dC = C_i^-1 C_j`` has its translation scaled by ``exp(s_n)`` and is mapped
+  into the body frame, ``M = T_body_cam_i dC(s) T_body_cam_j^-1`` (the lever arm stays metric); the error
+  is ``Log(M^-1 x_i^-1 x_j)``, under a robust (Cauchy or Huber) loss so a scale collapse is an outlier.
+* Priors: the first pose (the gauge) and a weak prior on each segment's log scale at its first estimate
+  (keeps a segment that sees no translation solvable).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mucaslam.core.config import opt
+from mucaslam.core.extras import require
+
+
+class RobustLoss(enum.Enum):
+    CAUCHY = "cauchy"
+    HUBER = "huber"
+
+
+@dataclass(frozen=True)
+class FusionConfig:
+    """Noise model and scale checks of the odometry + SLAM fusion."""
+
+    odom_trans_per_m: float = opt(0.03, "odometry translation sigma per metre driven")
+    odom_rot_per_rad: float = opt(0.03, "odometry rotation sigma per radian turned")
+    odom_rot_per_m: float = opt(0.02, "odometry heading sigma (rad) per metre driven")
+    odom_floor_m: float = opt(0.002, "odometry translation sigma floor per step (m)")
+    odom_floor_rad: float = opt(0.002, "odometry rotation sigma floor per step (rad)")
+    slam_rot_rad: float = opt(0.001, "SLAM relative rotation sigma per step (rad)")
+    slam_trans_m: float = opt(0.01, "SLAM relative translation sigma floor per step (m)")
+    slam_trans_rel: float = opt(0.05, "SLAM relative translation sigma as a share of the step length")
+    robust: RobustLoss = opt(RobustLoss.CAUCHY, "robust loss on the SLAM factors")
+    robust_k: float = opt(2.0, "robust loss threshold (whitened units)")
+    scale_prior_sigma: float = opt(1.0, "sigma of the weak prior on each segment's log scale")
+    scale_window: int = opt(15, "observations in the sliding window that measures a segment's local scale")
+    scale_factor: float = opt(2.0, "start a new segment when the local scale leaves [ref/F, ref*F] of odometry's")
+    scale_min_motion_m: float = opt(0.1, "odometry camera path in the window needed to measure the scale")
+
+
+def X(k: int) -> int:
+    gtsam = _gtsam()
+    return int(gtsam.symbol("x", k))
+
+
+def S(n: int) -> int:
+    gtsam = _gtsam()
+    return int(gtsam.symbol("s", n))
+
+
+def _gtsam() -> Any:
+    return require("gtsam", "gtsam", "odometry + SLAM fusion")
+
+
+def pose3(T: NDArray[np.float64]) -> Any:
+    return _gtsam().Pose3(np.asarray(T, dtype=np.float64))
+
+
+def odometry_sigmas(config: FusionConfig, delta: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(6,)`` sigmas (rotation first, as GTSAM orders Pose3 tangents) of one odometry step."""
+    d = float(np.linalg.norm(delta[:3, 3]))
+    angle = float(np.arccos(np.clip((np.trace(delta[:3, :3]) - 1) / 2, -1.0, 1.0)))
+    rot = config.odom_floor_rad + config.odom_rot_per_rad * angle + config.odom_rot_per_m * d
+    trans = config.odom_floor_m + config.odom_trans_per_m * d
+    return np.array([rot] * 3 + [trans] * 3)
+
+
+def slam_measurement(
+    dC: NDArray[np.float64], T_bc_i: NDArray[np.float64], T_bc_j: NDArray[np.float64], log_scale: float
+) -> NDArray[np.float64]:
+    """Metric body motion ``T_body_cam_i dC(s) T_body_cam_j^-1`` of a map-frame camera motion ``dC``."""
+    D = dC.copy()
+    D[:3, 3] *= math.exp(log_scale)
+    return np.asarray(T_bc_i @ D @ np.linalg.inv(T_bc_j))
+
+
+class FactorBuilder:
+    """Builds the fusion's factors and initial values; the batch and the iSAM2 path use the same calls."""
+
+    def __init__(self, config: FusionConfig) -> None:
+        self.config = config
+        self.gtsam = _gtsam()
+        g = self.gtsam
+        self._robust_est = (
+            g.noiseModel.mEstimator.Cauchy.Create(config.robust_k)
+            if config.robust is RobustLoss.CAUCHY
+            else g.noiseModel.mEstimator.Huber.Create(config.robust_k)
+        )
+
+    def pose_prior(self, k: int, T: NDArray[np.float64]) -> Any:
+        g = self.gtsam
+        return g.PriorFactorPose3(X(k), pose3(T), g.noiseModel.Diagonal.Sigmas(np.full(6, 1e-4)))
+
+    def scale_prior(self, n: int, log_scale: float) -> Any:
+        g = self.gtsam
+        noise = g.noiseModel.Isotropic.Sigma(1, self.config.scale_prior_sigma)
+        return g.PriorFactorVector(S(n), np.array([log_scale]), noise)
+
+    def odometry_factor(self, k: int, T_k: NDArray[np.float64], T_next: NDArray[np.float64]) -> Any:
+        g = self.gtsam
+        delta = np.linalg.inv(T_k) @ T_next
+        noise = g.noiseModel.Diagonal.Sigmas(odometry_sigmas(self.config, delta))
+        return g.BetweenFactorPose3(X(k), X(k + 1), pose3(delta), noise)
+
+    def slam_factor(
+        self,
+        i: int,
+        j: int,
+        n: int,
+        dC: NDArray[np.float64],
+        T_bc_i: NDArray[np.float64],
+        T_bc_j: NDArray[np.float64],
+        step_m: float,
+    ) -> Any:
+        """Relative-pose factor of segment ``n`` between frame sets ``i`` and ``j`` (``step_m``: odometry step)."""
+        g = self.gtsam
+        c = self.config
+        trans = c.slam_trans_m + c.slam_trans_rel * step_m
+        sigmas = np.array([c.slam_rot_rad] * 3 + [trans] * 3)
+        noise = g.noiseModel.Robust.Create(self._robust_est, g.noiseModel.Diagonal.Sigmas(sigmas))
+        error = make_slam_error(dC, T_bc_i, T_bc_j)
+        return g.CustomFactor(noise, [X(i), X(j), S(n)], error)
+
+
+def make_slam_error(
+    dC: NDArray[np.float64], T_bc_i: NDArray[np.float64], T_bc_j: NDArray[np.float64]
+) -> Callable[[Any, Any, Any], NDArray[np.float64]]:
+    """The error function of a SLAM factor, with analytic pose Jacobians and a central difference in scale."""
+    g = _gtsam()
+    Pose3 = g.Pose3
+
+    def measured(log_scale: float) -> Any:
+        return pose3(slam_measurement(dC, T_bc_i, T_bc_j, log_scale))
+
+    def error(this: Any, values: Any, H: Any) -> NDArray[np.float64]:
+        ki, kj, ks = this.keys()
+        Xi, Xj = values.atPose3(ki), values.atPose3(kj)
+        log_scale = float(values.atVector(ks)[0])
+        P = Xi.between(Xj)
+        E = measured(log_scale).between(P)
+        e = np.asarray(Pose3.Logmap(E))
+        if H is not None:
+            J = np.asarray(Pose3.LogmapDerivative(E))
+            H[0] = -J @ np.asarray(P.inverse().AdjointMap())
+            H[1] = J
+            h = 1e-6
+            plus = np.asarray(Pose3.Logmap(measured(log_scale + h).between(P)))
+            minus = np.asarray(Pose3.Logmap(measured(log_scale - h).between(P)))
+            H[2] = ((plus - minus) / (2 * h)).reshape(6, 1)
+        return e
+
+    return error

@@ -1,0 +1,136 @@
+"""The fusion step of ``mucaslam slam --odometry FILE``: fuse a finished stream, write and evaluate it.
+
+Writes into the stream folder ``trajectory_body.txt`` (TUM ``T_odom_body``, one pose per frame set),
+``trajectory_source.csv`` (``timestamp_ns,source``: ``both`` = constrained by SLAM and odometry,
+``odometry`` = bridged by odometry alone), ``odometry_body.txt`` (the odometry at the frame sets) and
+``trajectory_fused.png`` (top view of fused, odometry and ground truth after one SE(3) alignment each);
+returns the ``fusion`` block of the stream's ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mucaslam.core.config import to_jsonable
+from mucaslam.core.errors import SlamError
+from mucaslam.slam.evaluation import StreamRow, ground_truth_at
+from mucaslam.slam.fusion import FusedTrajectory, fuse, observations_from_rows
+from mucaslam.slam.fusion_graph import FusionConfig
+from mucaslam.slam.odometry_track import odometry_at
+
+log = logging.getLogger(__name__)
+
+
+def resolve_odometry(path: Path, dataset_root: Path | None) -> Path:
+    """``path`` as given, else relative to the dataset folder (``seq1/odometry.txt``)."""
+    path = Path(path)
+    if path.is_file():
+        return path
+    if dataset_root is not None and not path.is_absolute() and (Path(dataset_root) / path).is_file():
+        return Path(dataset_root) / path
+    raise SlamError(f"odometry {path} not found (nor under the dataset {dataset_root}): pass a TUM file "
+                    "'t x y z qx qy qz qw' of T_odom_body, e.g. DATASET/seq1/odometry.txt")
+
+
+def write_sources(path: Path, stamps_ns: NDArray[np.int64], sources: Sequence[str]) -> None:
+    from mucaslam.core.atomic import write_text_atomic
+
+    lines = ["timestamp_ns,source"] + [f"{int(t)},{s}" for t, s in zip(stamps_ns, sources, strict=True)]
+    write_text_atomic(path, "\n".join(lines) + "\n")
+
+
+def fuse_stream(
+    streams: Mapping[str, Sequence[StreamRow]],
+    odometry: Path,
+    T_body_cam: Mapping[str, NDArray[np.float64]],
+    ground_truth: tuple[NDArray[np.int64], NDArray[np.float64]] | None,
+    config: FusionConfig,
+    stream_dir: Path,
+    label: str,
+) -> dict[str, Any]:
+    """Fuse the stream(s) of one run with the odometry; write the outputs; the summary's ``fusion`` block."""
+    from mucaslam.core.poses import write_tum
+
+    rows = next(iter(streams.values()))
+    stamps = np.array([r.result.timestamp_ns for r in rows], dtype=np.int64)
+    odom = odometry_at(odometry, stamps)
+    fused = fuse(stamps, odom, observations_from_rows(streams), T_body_cam, config)
+    write_tum(stream_dir / "trajectory_body.txt", stamps, fused.poses)
+    write_tum(stream_dir / "odometry_body.txt", stamps, odom)
+    write_sources(stream_dir / "trajectory_source.csv", stamps, fused.sources)
+    block: dict[str, Any] = {
+        "config": to_jsonable(config),
+        "odometry": str(odometry),
+        "frames": len(stamps),
+        "slam_constrained": round(fused.slam_share, 4),
+        "segments": fused.segments,
+        "segment_scales": [round(s, 4) for s in fused.segment_scales],
+        "scale_breaks": len(fused.breaks),
+        "breaks": [to_jsonable(b) for b in fused.breaks],
+    }
+    if ground_truth is not None:
+        block.update(evaluate_fused(fused, odom, ground_truth, stream_dir, label))
+    return block
+
+
+def evaluate_fused(
+    fused: FusedTrajectory,
+    odom: NDArray[np.float64],
+    ground_truth: tuple[NDArray[np.int64], NDArray[np.float64]],
+    stream_dir: Path,
+    label: str,
+) -> dict[str, Any]:
+    """Metrics of the fused trajectory and of odometry alone (one SE(3) alignment each) and the plot."""
+    from mucaslam.slam.fusion_eval import se3_aligned, trajectory_metrics
+
+    gt, ok = ground_truth_at(ground_truth[0], ground_truth[1], fused.stamps_ns)
+    if ok.sum() < 3:
+        log.warning("ground truth matches %d frame sets: no fusion metrics", int(ok.sum()))
+        return {}
+    stamps = fused.stamps_ns[ok]
+    out = {
+        "fused": to_jsonable(trajectory_metrics(fused.poses[ok], gt[ok], stamps)),
+        "odometry_alone": to_jsonable(trajectory_metrics(odom[ok], gt[ok], stamps)),
+    }
+    try:
+        plot_fused(stream_dir / "trajectory_fused.png", se3_aligned(fused.poses[ok], gt[ok], stamps),
+                   se3_aligned(odom[ok], gt[ok], stamps), gt[ok], np.array(fused.sources)[ok], label)
+    except ImportError as err:
+        log.warning("no fusion plot: %s", err)
+    return out
+
+
+def plot_fused(
+    path: Path,
+    fused: NDArray[np.float64],
+    odom: NDArray[np.float64],
+    gt: NDArray[np.float64],
+    sources: NDArray[np.str_],
+    title: str,
+) -> Path:
+    """Top view (x, y) of the fused, odometry and ground-truth body positions; SLAM-constrained dots."""
+    from mucaslam.core.plotting import pyplot
+
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7, 6))
+    ax.plot(gt[:, 0, 3], gt[:, 1, 3], color="black", lw=2, label="ground truth")
+    ax.plot(odom[:, 0, 3], odom[:, 1, 3], color="#d62728", lw=1.2, ls="--", label="odometry alone")
+    ax.plot(fused[:, 0, 3], fused[:, 1, 3], color="#1f77b4", lw=1.2, label="fused")
+    slam = sources != "odometry"
+    ax.scatter(fused[slam, 0, 3], fused[slam, 1, 3], s=3, color="#2ca02c", label="constrained by SLAM", zorder=3)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"{title}: top view, one SE(3) alignment each")
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

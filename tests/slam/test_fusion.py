@@ -1,0 +1,148 @@
+"""Odometry + SLAM fusion: factors, scale breaks, batch vs iSAM2, odometry interpolation, outputs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from odometry_sim import OdometryNoise, simulate_odometry
+
+pytest.importorskip("gtsam", reason="gtsam extra not installed")
+pytest.importorskip("evo", reason="slam extra (evo) not installed")
+
+from mucaslam.core.rig import default_rig  # noqa: E402
+from mucaslam.slam.fusion import FusedTrajectory, IncrementalFusion, Observation, fuse  # noqa: E402
+from mucaslam.slam.fusion_eval import trajectory_metrics  # noqa: E402
+from mucaslam.slam.fusion_graph import FusionConfig, slam_measurement  # noqa: E402
+
+RATE_NS = 50_000_000
+DRIFTY = OdometryNoise(wheel_scale=0.01, track_scale=-0.04, slip_per_rad=0.05, heading_drift_per_m=0.03)
+
+
+def route(n: int, leg: int = 60) -> np.ndarray:
+    """Drive 3 m straight (1 m/s at 20 Hz), turn 90° on the spot, repeat: the hard case for monocular scale."""
+    poses, x, y, yaw = [], 0.0, 0.0, 0.0
+    for i in range(n):
+        v, w = (0.05, 0.0) if (i // leg) % 2 == 0 else (0.0, np.pi / 2 / leg)
+        x, y, yaw = x + np.cos(yaw) * v, y + np.sin(yaw) * v, yaw + w
+        T = np.eye(4)
+        T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+        T[:2, 3] = [x, y]
+        poses.append(T)
+    return np.array(poses)
+
+
+def map_frame() -> np.ndarray:
+    """An arbitrary SLAM map frame: rotated, offset."""
+    S, a = np.eye(4), 0.7
+    S[:3, :3] = [[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]]
+    S[:3, 3] = [5.0, -1.0, 2.0]
+    return S
+
+
+def slam_observations(gt: np.ndarray, scales: np.ndarray, camera: str = "cam0") -> list[list[Observation]]:
+    """One segment: the true camera poses in a map frame with the per-frame map scale ``scales``."""
+    T_bc, S = default_rig().camera(camera).pose, map_frame()
+    out = []
+    for T, scale in zip(gt, scales, strict=True):
+        Tc = S @ T @ T_bc
+        Tc[:3, 3] *= scale
+        out.append([Observation("cam0/cam0:0", camera, Tc)])
+    return out
+
+
+def rig_poses() -> dict[str, np.ndarray]:
+    return {c.name: c.pose for c in default_rig().cameras}
+
+
+def test_slam_measurement_keeps_the_lever_arm_metric() -> None:
+    T_bc = default_rig().camera("cam2").pose
+    body_motion = np.eye(4)
+    body_motion[:3, 3] = [0.4, 0.1, 0.0]
+    dC = np.linalg.inv(T_bc) @ body_motion @ T_bc
+    dC[:3, 3] *= 0.25  # the map's units are 4x the metre
+    assert np.allclose(slam_measurement(dC, T_bc, T_bc, np.log(4.0)), body_motion, atol=1e-12)
+
+
+def test_fusion_with_consistent_slam_beats_drifting_odometry_and_finds_its_scale() -> None:
+    gt = route(480)
+    stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS
+    odom = simulate_odometry(gt, seed=1, noise=DRIFTY)
+    fused = fuse(stamps, odom, slam_observations(gt, np.full(len(gt), 0.3)), rig_poses())
+    assert fused.poses.shape == (len(gt), 4, 4) and len(fused.sources) == len(gt)
+    assert fused.breaks == ()
+    assert fused.segments == 1 and fused.segment_scales[0] == pytest.approx(1 / 0.3, rel=0.05)
+    assert fused.slam_share == 1.0
+    ate_odom = trajectory_metrics(odom, gt, stamps).ate_rmse_m
+    ate_fused = trajectory_metrics(fused.poses, gt, stamps).ate_rmse_m
+    # the heading drift goes; odometry's wheel-scale error stays (SLAM is scale-free)
+    assert ate_fused < 0.7 * ate_odom, (ate_fused, ate_odom)
+    rot_odom = trajectory_metrics(odom, gt, stamps).rpe_1m_rot_deg
+    rot_fused = trajectory_metrics(fused.poses, gt, stamps).rpe_1m_rot_deg
+    assert rot_odom is not None and rot_fused is not None and rot_fused < 0.3 * rot_odom
+
+
+def test_a_x10_scale_jump_is_rejected_and_the_trajectory_stays_within_odometry_error() -> None:
+    gt = route(480)
+    stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS
+    odom = simulate_odometry(gt, seed=1, noise=DRIFTY)
+    jump = 150  # in the middle of the on-the-spot turn at 120..180, where monocular scale collapses
+    scales = np.where(np.arange(len(gt)) < jump, 0.3, 3.0)
+    obs = slam_observations(gt, scales)
+    fused = fuse(stamps, odom, obs, rig_poses())
+    assert len(fused.breaks) == 1
+    brk = fused.breaks[0]
+    assert jump <= brk.frame <= jump + 3
+    assert brk.local_scale < brk.ref_scale / 2
+    assert fused.segments == 2
+    assert fused.segment_scales[0] == pytest.approx(1 / 0.3, rel=0.05)
+    assert fused.segment_scales[1] == pytest.approx(1 / 3.0, rel=0.05)
+    ate_odom = trajectory_metrics(odom, gt, stamps).ate_rmse_m
+    ate_fused = trajectory_metrics(fused.poses, gt, stamps).ate_rmse_m
+    assert ate_fused <= ate_odom, (ate_fused, ate_odom)
+    assert FusionConfig().scale_factor == 2.0  # the band the break was detected with
+
+
+def test_incremental_isam2_matches_the_batch() -> None:
+    gt = route(200)
+    stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS
+    odom = simulate_odometry(gt, seed=3, noise=DRIFTY)
+    obs = slam_observations(gt, np.full(len(gt), 0.5))
+    obs[80:110] = [[] for _ in range(30)]  # SLAM lost: odometry bridges the gap
+    batch = fuse(stamps, odom, obs, rig_poses())
+    live = IncrementalFusion(rig_poses())
+    for t, T, o in zip(stamps, odom, obs, strict=True):
+        live.step(int(t), T, o)
+    inc: FusedTrajectory = live.trajectory()
+    assert inc.sources == batch.sources
+    assert inc.sources[90] == "odometry" and inc.sources[10] == "both"
+    # iSAM2 relinearises lazily: close to the batch optimum, not equal
+    assert np.abs(inc.poses[:, :3, 3] - batch.poses[:, :3, 3]).max() < 0.05
+    ate_batch = trajectory_metrics(batch.poses, gt, stamps).ate_rmse_m
+    ate_inc = trajectory_metrics(inc.poses, gt, stamps).ate_rmse_m
+    assert ate_inc < 1.3 * ate_batch and ate_inc < trajectory_metrics(odom, gt, stamps).ate_rmse_m
+    with pytest.raises(Exception, match="increase"):
+        live.step(int(stamps[-1]), odom[-1], [])
+
+
+def test_odometry_interpolation_and_coverage(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from mucaslam.core.errors import SlamError
+    from mucaslam.core.poses import write_tum
+    from mucaslam.slam.odometry_track import interpolate_poses, odometry_at
+
+    # constant velocity and yaw rate: linear translation + slerp is exact
+    gt = np.tile(np.eye(4), (130, 1, 1))
+    for i, T in enumerate(gt):
+        yaw = 0.01 * i
+        T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+        T[:3, 3] = [0.05 * i, 0.01 * i, 0.0]
+    stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS
+    path = tmp_path / "odometry.txt"
+    write_tum(path, stamps[::2], gt[::2])  # at half the frame rate
+    at = odometry_at(path, stamps[:-1])
+    assert np.allclose(at[:, :3, 3], gt[:-1, :3, 3], atol=1e-6)
+    assert np.allclose(at[:, :3, :3], gt[:-1, :3, :3], atol=1e-6)  # slerp of a constant-rate turn
+    with pytest.raises(SlamError, match="covers"):
+        interpolate_poses(stamps[:10], gt[:10], stamps[:40])
+    path.write_text("1.0 0 0 0 0 0 0 1\n0.5 0 0 0 0 0 0 1\n")
+    with pytest.raises(SlamError, match="increase"):
+        odometry_at(path, stamps[:2])
