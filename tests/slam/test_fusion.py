@@ -146,3 +146,34 @@ def test_odometry_interpolation_and_coverage(tmp_path) -> None:  # type: ignore[
     path.write_text("1.0 0 0 0 0 0 0 1\n0.5 0 0 0 0 0 0 1\n")
     with pytest.raises(SlamError, match="increase"):
         odometry_at(path, stamps[:2])
+
+
+def test_live_fusion_waits_for_slam_poses_and_bridges_with_odometry() -> None:
+    from mucaslam.ros.fusion_live import FusionNodeConfig, LiveFusion
+
+    gt = route(480)
+    stamps = 1_000_000_000 + np.arange(len(gt), dtype=np.int64) * RATE_NS
+    odom = simulate_odometry(gt, seed=4, noise=DRIFTY)
+    obs = slam_observations(gt, np.full(len(gt), 0.5))
+    live = LiveFusion(rig_poses(), FusionNodeConfig(odometry_topic="/odom", slam_pose_topic="/orb/pose",
+                                                    slam_wait_ms=100))
+    released = []
+    for k, t in enumerate(stamps):
+        now = int(t) + 5_000_000
+        live.add_frame_set(int(t), "cam0", now)
+        live.add_odometry(int(t), odom[k])
+        if not 130 <= k < 160:  # SLAM lost for 30 frame sets: those wait 100 ms, then odometry bridges them
+            live.add_slam_pose(int(t), obs[k][0].pose_wc)
+        released += live.poll(now)
+    released += live.poll(int(stamps[-1]) + 10**9)
+    assert [p.stamp_ns for p in released] == list(stamps)
+    assert [p.source for p in released] == ["odometry" if 130 <= k < 160 else "both" for k in range(len(gt))]
+    assert live.segment == 1  # the gap of 30 > 10 frame sets: the poses after it start a new segment
+    odom_metrics = trajectory_metrics(odom, gt, stamps)
+    causal = trajectory_metrics(np.stack([p.pose for p in released]), gt, stamps)  # as published, unsmoothed
+    assert causal.rpe_1m_rot_deg is not None and odom_metrics.rpe_1m_rot_deg is not None
+    assert causal.rpe_1m_rot_deg < 0.5 * odom_metrics.rpe_1m_rot_deg
+    smoothed = trajectory_metrics(live.fusion.trajectory().poses, gt, stamps)
+    assert smoothed.ate_rmse_m < odom_metrics.ate_rmse_m
+    live.add_odometry(int(stamps[3]), odom[3])  # out of order: dropped, not an error
+    assert live.dropped == 1

@@ -16,6 +16,7 @@ from typing import Any
 from mucaslam.core.config import build, opt
 from mucaslam.core.errors import ConfigError, RosError
 from mucaslam.ros.core import LiveSyncConfig
+from mucaslam.ros.fusion_live import FusionNodeConfig
 from mucaslam.select.policy import PolicyConfig, PolicyKind
 from mucaslam.select.selector import Backend
 from mucaslam.sources.bagtopics import info_topic_for
@@ -92,6 +93,7 @@ class ResolvedConfig:
     node: NodeConfig
     sync: LiveSyncConfig
     policy: PolicyConfig
+    fusion: FusionNodeConfig = FusionNodeConfig()
 
     @property
     def n_outputs(self) -> int:
@@ -100,10 +102,11 @@ class ResolvedConfig:
     def to_jsonable(self) -> dict[str, Any]:
         from mucaslam.core.config import to_jsonable
 
-        return {"node": to_jsonable(self.node), "sync": to_jsonable(self.sync), "policy": to_jsonable(self.policy)}
+        return {"node": to_jsonable(self.node), "sync": to_jsonable(self.sync), "policy": to_jsonable(self.policy),
+                "fusion": to_jsonable(self.fusion)}
 
 
-CONFIG_CLASSES: tuple[type, ...] = (NodeConfig, LiveSyncConfig, PolicyConfig)
+CONFIG_CLASSES: tuple[type, ...] = (NodeConfig, LiveSyncConfig, PolicyConfig, FusionNodeConfig)
 
 
 def parameter_names() -> tuple[str, ...]:
@@ -124,8 +127,8 @@ def resolve(params: Mapping[str, Any], overrides: Mapping[str, Any]) -> Resolved
             out.append(build(cls, values))
         except ConfigError as err:
             raise RosError(f"bad node parameter: {err}") from err
-    node, sync, policy = out
-    return ResolvedConfig(node, sync, policy)
+    node, sync, policy, fusion = out
+    return ResolvedConfig(node, sync, policy, fusion)
 
 
 _TUPLE_FIELDS = frozenset({"image_topics", "cameras", "info_topics"})

@@ -125,6 +125,7 @@ class Ros1Node:
             )
             self.subs.append(rospy.Subscriber(info, CameraInfo, self._on_info, callback_args=cam, queue_size=2))
         self._stop = threading.Event()
+        self.fusion = _fusion_publisher(rospy, cfg)
         self.worker = threading.Thread(target=self._work, name="mucaslam-select", daemon=True)
         self._last_diag = 0
 
@@ -211,6 +212,10 @@ class Ros1Node:
                 info.header.stamp = msg.header.stamp
                 self.pub_infos[rank].publish(info)
         self.pub_selection.publish(String(data=json.dumps(sel.to_jsonable(self._policy_name))))
+        if self.fusion is not None and sel.chosen:
+            frame = sel.synced.frames.get(sel.chosen[0])
+            if frame is not None:  # the SLAM pose of this image carries the image's stamp
+                self.fusion.on_frame_set(frame.stamp_ns, sel.chosen[0])
 
     def _to_raw(self, msg: Any, img: Image | None) -> Any:
         from mucaslam.sources.rosimage import message_to_image
@@ -264,6 +269,13 @@ class Ros1Node:
         if key not in self._warned:
             self._warned.add(key)
             log.warning(message)
+
+
+def _fusion_publisher(rospy: Any, cfg: ResolvedConfig) -> Any:
+    """The odometry fusion (:mod:`mucaslam.ros.fusion_node`), or None while ``~odometry_topic`` is unset."""
+    from mucaslam.ros.fusion_node import make_fusion
+
+    return make_fusion(rospy, cfg.fusion)
 
 
 def warm_up(selector: SetSelector, cameras: tuple[str, ...], size: tuple[int, int] = (480, 640)) -> None:

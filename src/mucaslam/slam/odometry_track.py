@@ -63,6 +63,9 @@ def interpolate_poses(
             f"{at.min() / 1e9:.3f}..{at.max() / 1e9:.3f} s: pass the odometry of this sequence"
         )
     out = np.empty((len(at), 4, 4))
+    if len(stamps) == 1:  # one sample (the live path's first): hold it
+        out[:] = poses[0]
+        return out
     right = np.clip(np.searchsorted(stamps, at), 1, len(stamps) - 1)
     for m, (t, j) in enumerate(zip(at, right, strict=True)):
         i = j - 1
