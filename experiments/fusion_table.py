@@ -34,15 +34,16 @@ TITLE = "Odometry + ORB-SLAM3 fusion, one SE(3) alignment of the whole run"
 
 
 def rows(base: SlamConfig, choices: Path | None) -> list[tuple[str, SlamConfig, PolicyConfig]]:
-    """``(row name, config, policy)`` of every benchmark row."""
-    out = [(f"cam{i} + odometry", dataclasses.replace(base, stream=f"cam{i}"), PolicyConfig()) for i in range(6)]
-    out.append(("6xSLAM (all) + odometry", dataclasses.replace(base, stream="all"), PolicyConfig()))
-    out.append(("oracle hysteresis + odometry", dataclasses.replace(base, stream="oracle", oracle_log=True),
-                HYSTERESIS))
+    """``(row name, config, policy)`` of every benchmark row, the switched streams first."""
+    out = []
     if choices is not None:
         sel = dataclasses.replace(base, stream="selected", choices=choices, rescore=True)
-        out.append(("selected hysteresis + odometry", sel, HYSTERESIS))
         out.append(("selected hysteresis, 1 standby + odometry", dataclasses.replace(sel, standby=1), HYSTERESIS))
+        out.append(("selected hysteresis + odometry", sel, HYSTERESIS))
+    out.append(("oracle hysteresis + odometry", dataclasses.replace(base, stream="oracle", oracle_log=True),
+                HYSTERESIS))
+    out += [(f"cam{i} + odometry", dataclasses.replace(base, stream=f"cam{i}"), PolicyConfig()) for i in range(6)]
+    out.append(("6xSLAM (all) + odometry", dataclasses.replace(base, stream="all"), PolicyConfig()))
     return out
 
 
