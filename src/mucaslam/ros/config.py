@@ -93,7 +93,7 @@ class ResolvedConfig:
     node: NodeConfig
     sync: LiveSyncConfig
     policy: PolicyConfig
-    fusion: FusionNodeConfig = FusionNodeConfig()
+    fusion: FusionNodeConfig = dataclasses.field(default_factory=FusionNodeConfig)
 
     @property
     def n_outputs(self) -> int:

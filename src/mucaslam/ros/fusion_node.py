@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from mucaslam.core.errors import RosError
 from mucaslam.core.poses import matrix_to_quat, pose_matrix
 from mucaslam.ros.fusion_live import FusedPose, FusionNodeConfig, LiveFusion
 
@@ -41,7 +42,11 @@ class FusionPublisher:
     """Subscribes odometry (and SLAM poses), publishes the fused body pose."""
 
     def __init__(self, rospy: Any, config: FusionNodeConfig) -> None:
-        from nav_msgs.msg import Odometry
+        try:
+            from nav_msgs.msg import Odometry
+        except ImportError as err:
+            raise RosError(f"~odometry_topic needs nav_msgs ({err}): apt-get install python3-nav-msgs "
+                           "(and python3-tf2-ros for the TF), then scripts/link-ros.sh") from err
 
         self.rospy = rospy
         self.config = config
@@ -89,7 +94,7 @@ class FusionPublisher:
 
     def publish(self, fused: FusedPose) -> None:
         msg = self._odometry_cls()
-        msg.header.stamp = self.rospy.Time(nsecs=fused.stamp_ns)
+        msg.header.stamp = self.rospy.Time(fused.stamp_ns // 1_000_000_000, fused.stamp_ns % 1_000_000_000)
         msg.header.frame_id = self.config.odom_frame
         msg.child_frame_id = self.config.base_frame
         x, y, z = (float(v) for v in fused.pose[:3, 3])

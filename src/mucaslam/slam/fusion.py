@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mucaslam.slam.evaluation import StreamRow, map_ids
-from mucaslam.slam.fusion_graph import S, X, FactorBuilder, FusionConfig
+from mucaslam.slam.fusion_graph import FactorBuilder, FusionConfig, S, X
 
 log = logging.getLogger(__name__)
 

@@ -44,7 +44,7 @@ def _slerp(q0: NDArray[np.float64], q1: NDArray[np.float64], u: float) -> NDArra
         q = q0 + u * (q1 - q0)
         return q / np.linalg.norm(q)
     theta = np.arccos(dot)
-    return (np.sin((1 - u) * theta) * q0 + np.sin(u * theta) * q1) / np.sin(theta)
+    return np.asarray((np.sin((1 - u) * theta) * q0 + np.sin(u * theta) * q1) / np.sin(theta), dtype=np.float64)
 
 
 def interpolate_poses(
