@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from odometry_sim import OdometryNoise, simulate_odometry
 
 pytest.importorskip("gtsam", reason="gtsam extra not installed")
 pytest.importorskip("evo", reason="slam extra (evo) not installed")
 
-from mucaslam.core.rig import default_rig  # noqa: E402
-from mucaslam.slam.fusion import FusedTrajectory, IncrementalFusion, Observation, fuse  # noqa: E402
-from mucaslam.slam.fusion_eval import trajectory_metrics  # noqa: E402
-from mucaslam.slam.fusion_graph import FusionConfig, slam_measurement  # noqa: E402
+from mucaslam.core.rig import default_rig
+from mucaslam.slam.fusion import FusedTrajectory, IncrementalFusion, Observation, fuse
+from mucaslam.slam.fusion_eval import trajectory_metrics
+from mucaslam.slam.fusion_graph import FusionConfig, slam_measurement
 
 RATE_NS = 50_000_000
 DRIFTY = OdometryNoise(wheel_scale=0.01, track_scale=-0.04, slip_per_rad=0.05, heading_drift_per_m=0.03)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from odometry_sim import OdometryNoise, write_odometry
 
 # heading drift large enough to matter over the room's few metres
@@ -19,9 +20,8 @@ def room_with_odometry(tmp_path_factory: pytest.TempPathFactory) -> Path:
     pytest.importorskip("pyorbslam3", reason="slam extra (pyorbslam3) not installed")
     pytest.importorskip("gtsam", reason="gtsam extra not installed")
     pytest.importorskip("skimage", reason="scikit-image (synth extra) renders the test room")
-    from slam_scene import write_room_dataset
-
     from mucaslam.cli.main import main
+    from slam_scene import write_room_dataset
 
     root = write_room_dataset(tmp_path_factory.mktemp("room") / "room", 80, ("cam1",))
     write_odometry(root / "seq1", seed=0, noise=DRIFTY)
@@ -44,6 +44,7 @@ def test_fused_trajectory_has_every_frame_set_and_beats_odometry(
     summary = json.loads((out / "cam1" / "summary.json").read_text())
     fusion = summary["fusion"]
     stamps, poses = read_tum(out / "cam1" / "trajectory_body.txt")
+    assert poses.shape == (80, 4, 4) and np.isfinite(poses).all()
     assert len(stamps) == summary["frames"] == 80
     assert np.all(np.diff(stamps) > 0)
     with (out / "cam1" / "trajectory_source.csv").open() as fh:
@@ -57,3 +58,11 @@ def test_fused_trajectory_has_every_frame_set_and_beats_odometry(
     assert fused["ate_rmse_m"] < odom["ate_rmse_m"], (fused, odom)
     assert (out / "cam1" / "trajectory_fused.png").stat().st_size > 1000
     assert summary["config"]["fusion"]["config"]["robust"] == "cauchy"
+    # the saved SLAM rows fuse again to the same trajectory, and with another config elsewhere
+    from mucaslam.slam.fusion_graph import FusionConfig
+    from mucaslam.slam.fusion_run import refuse
+
+    again = refuse(out / "cam1", FusionConfig(), tmp_path / "again")
+    assert again["fused"]["ate_rmse_m"] == pytest.approx(fused["ate_rmse_m"], rel=1e-6)
+    other = refuse(out / "cam1", FusionConfig(slam_trans_rel=0.5), tmp_path / "other")
+    assert other["config"]["slam_trans_rel"] == 0.5 and (tmp_path / "other" / "trajectory_body.txt").exists()

@@ -45,6 +45,60 @@ def write_sources(path: Path, stamps_ns: NDArray[np.int64], sources: Sequence[st
     write_text_atomic(path, "\n".join(lines) + "\n")
 
 
+ROW_HEAD = "stream,index,timestamp_ns,instance,camera,state," + ",".join(f"p{i}{j}" for i in range(4) for j in range(4))
+
+
+def write_rows(path: Path, streams: Mapping[str, Sequence[StreamRow]]) -> None:
+    """The SLAM rows with their raw map-frame poses, so a stream can be fused again (:func:`refuse`)."""
+    from mucaslam.core.atomic import write_text_atomic
+
+    lines = [ROW_HEAD]
+    for key, rows in streams.items():
+        for row in rows:
+            r = row.result
+            pose = ",".join(f"{v:.9g}" for v in r.pose_wc) if r.pose_wc is not None else "," * 15
+            lines.append(f"{key},{r.index},{r.timestamp_ns},{row.instance},{r.camera},{r.state},{pose}")
+    write_text_atomic(path, "\n".join(lines) + "\n")
+
+
+def read_rows(path: Path) -> dict[str, list[StreamRow]]:
+    import csv
+
+    from mucaslam.slam.worker import FrameResult
+
+    streams: dict[str, list[StreamRow]] = {}
+    with Path(path).open() as fh:
+        for rec in csv.DictReader(fh):
+            values = [rec[f"p{i}{j}"] for i in range(4) for j in range(4)]
+            pose = tuple(float(v) for v in values) if all(values) else None
+            result = FrameResult(int(rec["index"]), int(rec["timestamp_ns"]), rec["camera"], rec["state"], 0, pose,
+                                 0.0)
+            streams.setdefault(rec["stream"], []).append(StreamRow(rec["instance"], result))
+    return streams
+
+
+def refuse(stream_dir: Path, config: FusionConfig, out_dir: Path | None = None) -> dict[str, Any]:
+    """Fuse a finished stream again (another noise model or scale check) from its ``slam_rows.csv``."""
+    import json
+
+    summary = json.loads((Path(stream_dir) / "summary.json").read_text())
+    odometry = Path(summary["fusion"]["odometry"])
+    dataset = summary["config"]["dataset"]
+    gt = None
+    gt_path = Path(dataset) / summary["config"]["sequence"] / "groundtruth_body.txt" if dataset else None
+    if gt_path is not None and gt_path.exists():
+        from mucaslam.core.poses import read_tum
+
+        gt = read_tum(gt_path)
+    from mucaslam.core.rig import load_rig
+
+    rig = load_rig(Path(dataset) / "rig.yaml")
+    out = Path(out_dir or stream_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    streams = read_rows(Path(stream_dir) / "slam_rows.csv")
+    return fuse_stream(streams, odometry, {c.name: c.pose for c in rig.cameras}, gt, config, out, summary["label"])
+
+
 def fuse_stream(
     streams: Mapping[str, Sequence[StreamRow]],
     odometry: Path,
@@ -57,6 +111,7 @@ def fuse_stream(
     """Fuse the stream(s) of one run with the odometry; write the outputs; the summary's ``fusion`` block."""
     from mucaslam.core.poses import write_tum
 
+    write_rows(stream_dir / "slam_rows.csv", streams)
     rows = next(iter(streams.values()))
     stamps = np.array([r.result.timestamp_ns for r in rows], dtype=np.int64)
     odom = odometry_at(odometry, stamps)
@@ -66,7 +121,7 @@ def fuse_stream(
     write_sources(stream_dir / "trajectory_source.csv", stamps, fused.sources)
     block: dict[str, Any] = {
         "config": to_jsonable(config),
-        "odometry": str(odometry),
+        "odometry": str(Path(odometry).resolve()),
         "frames": len(stamps),
         "slam_constrained": round(fused.slam_share, 4),
         "segments": fused.segments,
