@@ -7,8 +7,9 @@ Usage::
     python experiments/fusion_table.py table runs/fusion --json docs/results/fusion.json \\
         --plot docs/img/fusion_top_view.png
 
-``run`` runs the rows one after another into ``OUT/rep<r>/`` (repeats outermost, so an interrupted run
-still has whole repeats; a finished stream is skipped on a rerun). ``table`` reads every
+``refuse`` fuses every finished stream again from its saved SLAM rows with the current fusion defaults
+(no ORB-SLAM3 rerun). ``run`` runs the rows one after another into ``OUT/rep<r>/`` (repeats outermost,
+so an interrupted run still has whole repeats; a finished stream is skipped on a rerun). ``table`` reads every
 ``OUT/rep*/<label>/summary.json`` and writes the table (mean ± standard deviation, and min–max, over the
 repeats) into the results JSON, replacing the table of the same title, and copies the top-view plot of
 the selected stream's best repeat.
@@ -59,6 +60,23 @@ def cmd_run(args: argparse.Namespace) -> int:
                 continue
             print(f"repeat {r}: {name}", flush=True)
             run(config, dataset, args.out / f"rep{r}", policy, FusionConfig())
+    return 0
+
+
+def cmd_refuse(args: argparse.Namespace) -> int:
+    """Fuse every finished stream again with today's FusionConfig defaults (the SLAM rows are kept)."""
+    from mucaslam.core.config import to_jsonable
+    from mucaslam.slam.fusion_run import refuse
+
+    config = FusionConfig()
+    for path in sorted(args.out.glob("rep*/*/summary.json")):
+        summary = json.loads(path.read_text())
+        if "fusion" not in summary or not (path.parent / "slam_rows.csv").exists():
+            continue
+        summary["fusion"] = refuse(path.parent, config)
+        summary["config"]["fusion"]["config"] = to_jsonable(config)
+        path.write_text(json.dumps(summary, indent=2))
+        print(f"{path.parent}: fused ATE {summary['fusion']['fused']['ate_rmse_m']:.3f} m", flush=True)
     return 0
 
 
@@ -170,6 +188,9 @@ def main() -> int:
     p.add_argument("--max-frames", type=int, default=None)
     p.add_argument("--only", nargs="*", default=[], help="run only rows whose name contains one of these")
     p.set_defaults(func=cmd_run)
+    f = sub.add_parser("refuse", help="fuse the finished streams again with the current FusionConfig defaults")
+    f.add_argument("out", type=Path)
+    f.set_defaults(func=cmd_refuse)
     t = sub.add_parser("table", help="write the table into the results JSON")
     t.add_argument("out", type=Path)
     t.add_argument("--json", type=Path, required=True)

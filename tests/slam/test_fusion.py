@@ -68,7 +68,9 @@ def test_fusion_with_consistent_slam_beats_drifting_odometry_and_finds_its_scale
     gt = route(480)
     stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS
     odom = simulate_odometry(gt, seed=1, noise=DRIFTY)
-    fused = fuse(stamps, odom, slam_observations(gt, np.full(len(gt), 0.3)), rig_poses())
+    # noise-free SLAM poses: tell the fusion so (the default sigmas are for ORB-SLAM3's tracking-time poses)
+    precise = FusionConfig(slam_rot_rad=0.0005)
+    fused = fuse(stamps, odom, slam_observations(gt, np.full(len(gt), 0.3)), rig_poses(), precise)
     assert fused.poses.shape == (len(gt), 4, 4) and len(fused.sources) == len(gt)
     assert fused.breaks == ()
     assert fused.segments == 1 and fused.segment_scales[0] == pytest.approx(1 / 0.3, rel=0.05)

@@ -43,7 +43,7 @@ class FusionConfig:
     odom_rot_per_m: float = opt(0.02, "odometry heading sigma (rad) per metre driven")
     odom_floor_m: float = opt(0.002, "odometry translation sigma floor per step (m)")
     odom_floor_rad: float = opt(0.002, "odometry rotation sigma floor per step (rad)")
-    slam_rot_rad: float = opt(0.001, "SLAM relative rotation sigma per step (rad)")
+    slam_rot_rad: float = opt(0.002, "SLAM relative rotation sigma per step (rad)")
     slam_trans_m: float = opt(0.01, "SLAM relative translation sigma floor per step (m)")
     slam_trans_rel: float = opt(0.05, "SLAM relative translation sigma as a share of the step length")
     robust: RobustLoss = opt(RobustLoss.CAUCHY, "robust loss on the SLAM factors")
