@@ -52,8 +52,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     from mucaslam.sources.folder import open_folder
 
     dataset = open_folder(args.data)
-    base = SlamConfig(sequence=args.sequence, vocab=args.vocab, odometry=args.odometry, pace_ms=args.pace_ms,
-                      max_frames=args.max_frames)
+    if args.odometry is not None:
+        from mucaslam.sources.odometry import attach_odometry
+
+        attach_odometry(dataset, args.odometry)
+    base = SlamConfig(sequence=args.sequence, vocab=args.vocab, pace_ms=args.pace_ms, max_frames=args.max_frames)
     for r in range(args.repeats):
         for name, config, policy in rows(base, args.choices):
             if args.only and not any(o in name for o in args.only):
@@ -152,10 +155,10 @@ def cmd_table(args: argparse.Namespace) -> int:
     table, means = table_rows(found)
     for r in table:
         print(" | ".join(r))
-    results = json.loads(args.json.read_text()) if args.json.exists() else {"title": "Odometry + SLAM fusion",
-                                                                           "tables": []}
-    entry = {"title": args.title or TITLE, "command": args.command, "date": args.date, "machine": args.machine,
-             "columns": COLUMNS, "rows": table, "notes": args.note or []}
+    results: dict[str, Any] = (json.loads(args.json.read_text()) if args.json.exists()
+                               else {"title": "Odometry + SLAM fusion", "tables": []})
+    entry: dict[str, Any] = {"title": args.title or TITLE, "command": args.command, "date": args.date,
+                             "machine": args.machine, "columns": COLUMNS, "rows": table, "notes": args.note or []}
     if args.plot is not None:
         label = "selected-hysteresis-standby1" if "selected-hysteresis-standby1" in found else next(iter(found))
         folders = sorted(args.out.glob(f"rep*/{label}/summary.json"),
@@ -167,7 +170,8 @@ def cmd_table(args: argparse.Namespace) -> int:
             entry["images"] = [{"path": f"../img/{args.plot.name}",
                                 "caption": f"{LABELS.get(label, label)}, median repeat: fused, odometry alone and "
                                            "ground truth, top view, one SE(3) alignment each"}]
-    results["tables"] = [t for t in results.get("tables", []) if t.get("title") != entry["title"]] + [entry]
+    kept: list[dict[str, Any]] = [t for t in results.get("tables", []) if t.get("title") != entry["title"]]
+    results["tables"] = [*kept, entry]
     args.json.write_text(json.dumps(results, indent=2, ensure_ascii=False) + "\n")
     print(json.dumps({k: round(v, 3) for k, v in means.items()}, indent=1))
     return 0
@@ -180,7 +184,7 @@ def main() -> int:
     p.add_argument("data", type=Path)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--vocab", type=Path, required=True)
-    p.add_argument("--odometry", type=Path, required=True)
+    p.add_argument("--odometry", type=Path, default=None, help="TUM odometry (default: the sequence's own)")
     p.add_argument("--choices", type=Path, default=None)
     p.add_argument("--sequence", default="seq1")
     p.add_argument("--repeats", type=int, default=3)

@@ -127,28 +127,17 @@ def test_incremental_isam2_matches_the_batch() -> None:
         live.step(int(stamps[-1]), odom[-1], [])
 
 
-def test_odometry_interpolation_and_coverage(tmp_path) -> None:  # type: ignore[no-untyped-def]
+def test_frame_sets_outside_the_odometry_are_a_clear_error() -> None:
     from mucaslam.core.errors import SlamError
-    from mucaslam.core.poses import write_tum
-    from mucaslam.slam.odometry_track import interpolate_poses, odometry_at
+    from mucaslam.core.odometry import Odometry
+    from mucaslam.slam.fusion_run import odometry_at_frames
 
-    # constant velocity and yaw rate: linear translation + slerp is exact
-    gt = np.tile(np.eye(4), (130, 1, 1))
-    for i, T in enumerate(gt):
-        yaw = 0.01 * i
-        T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
-        T[:3, 3] = [0.05 * i, 0.01 * i, 0.0]
+    gt = route(40)
     stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS
-    path = tmp_path / "odometry.txt"
-    write_tum(path, stamps[::2], gt[::2])  # at half the frame rate
-    at = odometry_at(path, stamps[:-1])
-    assert np.allclose(at[:, :3, 3], gt[:-1, :3, 3], atol=1e-6)
-    assert np.allclose(at[:, :3, :3], gt[:-1, :3, :3], atol=1e-6)  # slerp of a constant-rate turn
-    with pytest.raises(SlamError, match="covers"):
-        interpolate_poses(stamps[:10], gt[:10], stamps[:40])
-    path.write_text("1.0 0 0 0 0 0 0 1\n0.5 0 0 0 0 0 0 1\n")
-    with pytest.raises(SlamError, match="increase"):
-        odometry_at(path, stamps[:2])
+    odometry = Odometry(stamps[::2], gt[::2], origin="half-rate")
+    assert np.allclose(odometry_at_frames(odometry, stamps[:-1])[:, :3, 3], gt[:-1, :3, 3], atol=1e-9)
+    with pytest.raises(SlamError, match="does not cover"):
+        odometry_at_frames(odometry, stamps)
 
 
 def test_live_fusion_waits_for_slam_poses_and_bridges_with_odometry() -> None:

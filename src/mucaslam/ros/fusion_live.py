@@ -27,7 +27,6 @@ from numpy.typing import NDArray
 from mucaslam.core.config import opt
 from mucaslam.slam.fusion import IncrementalFusion, Observation
 from mucaslam.slam.fusion_graph import FusionConfig
-from mucaslam.slam.odometry_track import interpolate_poses
 
 
 @dataclass(frozen=True)
@@ -117,9 +116,16 @@ class LiveFusion:
             out.append(self._release(stamp, camera))
         return out
 
+    def _odometry_at(self, stamp: int) -> NDArray[np.float64]:
+        from mucaslam.core.odometry import Odometry
+
+        if len(self.odom_stamps) == 1:  # the first sample: hold it
+            return self.odom_poses[0]
+        odometry = Odometry(np.asarray(self.odom_stamps, dtype=np.int64), np.asarray(self.odom_poses))
+        return np.asarray(odometry.at(stamp)[0], dtype=np.float64)
+
     def _release(self, stamp: int, camera: str) -> FusedPose:
-        odom = interpolate_poses(np.asarray(self.odom_stamps, dtype=np.int64), np.asarray(self.odom_poses),
-                                 np.array([stamp], dtype=np.int64))[0]
+        odom = self._odometry_at(stamp)
         pose_wc = self._slam_at(stamp)
         observations = []
         if pose_wc is not None:

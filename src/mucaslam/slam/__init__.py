@@ -11,6 +11,9 @@ from typing import TYPE_CHECKING
 from mucaslam.core.lazy import lazy_names
 
 if TYPE_CHECKING:
+    from mucaslam.slam.fusion import FusedTrajectory, IncrementalFusion, Observation, fuse
+    from mucaslam.slam.fusion_graph import FusionConfig
+    from mucaslam.slam.fusion_run import refuse
     from mucaslam.slam.runs import SlamConfig, run
     from mucaslam.slam.vocab import build_vocabulary, load_vocabulary
     from mucaslam.slam.vocab_stage import VocabConfig
@@ -20,6 +23,9 @@ if TYPE_CHECKING:
 __getattr__ = lazy_names(
     __name__,
     {
+        "mucaslam.slam.fusion": ("FusedTrajectory", "IncrementalFusion", "Observation", "fuse"),
+        "mucaslam.slam.fusion_graph": ("FusionConfig",),
+        "mucaslam.slam.fusion_run": ("refuse",),
         "mucaslam.slam.runs": (
             "SlamConfig",
             "run",
@@ -33,4 +39,17 @@ __getattr__ = lazy_names(
     },
 )
 
-__all__ = ["SlamConfig", "SlamWorker", "VocabConfig", "build_vocabulary", "load_vocabulary", "run"]
+__all__ = [
+    "FusedTrajectory",
+    "FusionConfig",
+    "IncrementalFusion",
+    "Observation",
+    "SlamConfig",
+    "SlamWorker",
+    "VocabConfig",
+    "build_vocabulary",
+    "fuse",
+    "load_vocabulary",
+    "refuse",
+    "run",
+]

@@ -18,24 +18,31 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mucaslam.core.config import to_jsonable
-from mucaslam.core.errors import SlamError
+from mucaslam.core.errors import SlamError, SourceError
+from mucaslam.core.odometry import Odometry
 from mucaslam.slam.evaluation import StreamRow, ground_truth_at
 from mucaslam.slam.fusion import FusedTrajectory, fuse, observations_from_rows
 from mucaslam.slam.fusion_graph import FusionConfig
-from mucaslam.slam.odometry_track import odometry_at
 
 log = logging.getLogger(__name__)
 
 
-def resolve_odometry(path: Path, dataset_root: Path | None) -> Path:
-    """``path`` as given, else relative to the dataset folder (``seq1/odometry.txt``)."""
-    path = Path(path)
-    if path.is_file():
-        return path
-    if dataset_root is not None and not path.is_absolute() and (Path(dataset_root) / path).is_file():
-        return Path(dataset_root) / path
-    raise SlamError(f"odometry {path} not found (nor under the dataset {dataset_root}): pass a TUM file "
-                    "'t x y z qx qy qz qw' of T_odom_body, e.g. DATASET/seq1/odometry.txt")
+def odometry_digest(odometry: Odometry) -> str:
+    """Content digest of the odometry samples (a file's or a bag topic's alike)."""
+    import hashlib
+
+    h = hashlib.sha256(np.ascontiguousarray(odometry.stamps_ns).tobytes())
+    h.update(np.ascontiguousarray(odometry.poses).tobytes())
+    return h.hexdigest()[:32]
+
+
+def odometry_at_frames(odometry: Odometry, stamps_ns: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Odometry body poses at the frame-set stamps; a clear error where it does not cover them."""
+    try:
+        return np.asarray(odometry.at(stamps_ns), dtype=np.float64)
+    except SourceError as err:
+        raise SlamError(f"the odometry does not cover the frame sets ({err}); pass the odometry of this sequence "
+                        "or --no-fuse") from err
 
 
 def write_sources(path: Path, stamps_ns: NDArray[np.int64], sources: Sequence[str]) -> None:
@@ -77,12 +84,23 @@ def read_rows(path: Path) -> dict[str, list[StreamRow]]:
     return streams
 
 
-def refuse(stream_dir: Path, config: FusionConfig, out_dir: Path | None = None) -> dict[str, Any]:
-    """Fuse a finished stream again (another noise model or scale check) from its ``slam_rows.csv``."""
+def refuse(
+    stream_dir: Path, config: FusionConfig, out_dir: Path | None = None, odometry: Odometry | None = None
+) -> dict[str, Any]:
+    """Fuse a finished stream again (another noise model or scale check) from its ``slam_rows.csv``.
+
+    ``odometry`` defaults to the TUM file the run used (a bag topic's odometry must be passed).
+    """
     import json
 
+    from mucaslam.core.odometry import read_odometry_file
+
     summary = json.loads((Path(stream_dir) / "summary.json").read_text())
-    odometry = Path(summary["fusion"]["odometry"])
+    if odometry is None:
+        origin = Path(summary["fusion"]["odometry"])
+        if not origin.is_file():
+            raise SlamError(f"the run's odometry {origin} is not a file: pass odometry= to refuse()")
+        odometry = read_odometry_file(origin)
     dataset = summary["config"]["dataset"]
     gt = None
     gt_path = Path(dataset) / summary["config"]["sequence"] / "groundtruth_body.txt" if dataset else None
@@ -101,7 +119,7 @@ def refuse(stream_dir: Path, config: FusionConfig, out_dir: Path | None = None) 
 
 def fuse_stream(
     streams: Mapping[str, Sequence[StreamRow]],
-    odometry: Path,
+    odometry: Odometry,
     T_body_cam: Mapping[str, NDArray[np.float64]],
     ground_truth: tuple[NDArray[np.int64], NDArray[np.float64]] | None,
     config: FusionConfig,
@@ -114,14 +132,14 @@ def fuse_stream(
     write_rows(stream_dir / "slam_rows.csv", streams)
     rows = next(iter(streams.values()))
     stamps = np.array([r.result.timestamp_ns for r in rows], dtype=np.int64)
-    odom = odometry_at(odometry, stamps)
+    odom = odometry_at_frames(odometry, stamps)
     fused = fuse(stamps, odom, observations_from_rows(streams), T_body_cam, config)
     write_tum(stream_dir / "trajectory_body.txt", stamps, fused.poses)
     write_tum(stream_dir / "odometry_body.txt", stamps, odom)
     write_sources(stream_dir / "trajectory_source.csv", stamps, fused.sources)
     block: dict[str, Any] = {
         "config": to_jsonable(config),
-        "odometry": str(Path(odometry).resolve()),
+        "odometry": odometry.origin,
         "frames": len(stamps),
         "slam_constrained": round(fused.slam_share, 4),
         "segments": fused.segments,

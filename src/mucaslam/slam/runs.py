@@ -84,8 +84,9 @@ class SlamConfig:
         False, "selected/oracle: stay on the camera whose SLAM tracks (the plan's cameras become its standby); "
         "switch when it stops tracking, to a tracking standby if there is one"
     )
-    odometry: Path | None = opt(
-        None, "wheel odometry (TUM T_odom_body, as given or under DATASET): fuse it with the SLAM (extra gtsam)"
+    fuse: bool = opt(
+        True, "fuse the sequence's wheel odometry (its odometry.txt, a bag topic or --odometry FILE) with the SLAM "
+        "into one metric body trajectory (extra gtsam); without odometry nothing is fused"
     )
 
 
@@ -268,19 +269,15 @@ def run(
 ) -> Path:
     """Run one stream into ``out/<label>/`` and merge its metrics into ``out/summary.json``; returns that file.
 
-    With ``config.odometry`` the stream is fused with the odometry (:mod:`mucaslam.slam.fusion_run`).
+    With ``config.fuse`` and odometry on the sequence, the stream is fused with it (:mod:`mucaslam.slam.fusion_run`).
     """
     from mucaslam.core.atomic import write_text_atomic
 
     policy = policy or PolicyConfig()
     fusion = fusion or FusionConfig()
-    odometry = None
-    if config.odometry is not None:
-        from mucaslam.slam.fusion_run import resolve_odometry
-
-        odometry = resolve_odometry(config.odometry, Path(dataset.root) if dataset.root else None)
     out = Path(out)
     sequence = pick_sequence(dataset, config.sequence)
+    odometry = sequence.odometry() if config.fuse else None
     label = stream_label(config, policy)
     stream_dir = out / label
     kept, kept_policy = relevant(config, policy)
@@ -291,9 +288,10 @@ def run(
         "dataset": str(dataset.root) if dataset.root else None,
     }
     if odometry is not None:
-        from mucaslam.core.stamps import digest_file
+        from mucaslam.slam.fusion_run import odometry_digest
 
-        resolved["fusion"] = {"config": to_jsonable(fusion), "odometry_digest": digest_file(odometry)}
+        resolved["fusion"] = {"config": to_jsonable(fusion), "odometry": odometry.origin,
+                              "odometry_digest": odometry_digest(odometry)}
     summary_path = stream_dir / "summary.json"
     if summary_path.exists():
         try:
