@@ -169,3 +169,19 @@ def test_live_fusion_waits_for_slam_poses_and_bridges_with_odometry() -> None:
     assert smoothed.ate_rmse_m < odom_metrics.ate_rmse_m
     live.add_odometry(int(stamps[3]), odom[3])  # out of order: dropped, not an error
     assert live.dropped == 1
+
+
+def test_a_map_whose_rotation_drifts_from_odometry_is_cut_when_the_rotation_check_is_on() -> None:
+    gt = route(240)
+    stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS
+    odom = simulate_odometry(gt, seed=5, noise=DRIFTY)
+    obs = slam_observations(gt, np.full(len(gt), 0.5))
+    for k in range(100, len(gt)):  # from frame set 100 the map spins 0.02 rad per frame set about the camera's z
+        a = 0.02 * (k - 100)
+        spin = np.eye(4)
+        spin[:3, :3] = [[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]]
+        obs[k] = [Observation(obs[k][0].segment, "cam0", obs[k][0].pose_wc @ spin)]
+    assert fuse(stamps, odom, obs, rig_poses()).breaks == ()  # the scale check alone does not see it
+    checked = fuse(stamps, odom, obs, rig_poses(), FusionConfig(rot_tolerance_rad=0.1))
+    assert checked.breaks and all(b.kind == "rotation" for b in checked.breaks)
+    assert 100 < checked.breaks[0].frame <= 130  # within about one window (15) of the start of the drift

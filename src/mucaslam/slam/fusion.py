@@ -52,18 +52,21 @@ class _Segment:
     var: int | None = None
     last: tuple[int, NDArray[np.float64], str] | None = None
     window: deque[tuple[NDArray[np.float64], NDArray[np.float64]]] = field(default_factory=deque)
+    rotations: deque[tuple[NDArray[np.float64], NDArray[np.float64]]] = field(default_factory=deque)
     ref_scale: float | None = None
     pending: list[tuple[int, int, NDArray[np.float64], str, str, float]] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
 class ScaleBreak:
-    """A segment cut because its local scale left the allowed band around its reference."""
+    """A segment cut: ``kind`` ``scale`` (local scale outside the band around the reference; the two values are
+    scales) or ``rotation`` (the SLAM's rotation over the window against odometry's; the two values are angles)."""
 
     frame: int
     segment: str
     local_scale: float
     ref_scale: float
+    kind: str = "scale"
 
 
 @dataclass(frozen=True)
@@ -81,6 +84,10 @@ class FusedTrajectory:
     def slam_share(self) -> float:
         """Share of frame sets constrained by a SLAM factor."""
         return float(np.mean([s != "odometry" for s in self.sources])) if self.sources else 0.0
+
+
+def _angle(R: NDArray[np.float64]) -> float:
+    return float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)))
 
 
 class FusionCore:
@@ -139,18 +146,24 @@ class FusionCore:
         pose = np.asarray(obs.pose_wc, dtype=np.float64).reshape(4, 4)
         odo_cam = (self.odometry[k] @ self._camera(obs.camera))[:3, 3]
         seg.window.append((pose[:3, 3].copy(), odo_cam))
+        seg.rotations.append((pose[:3, :3].copy(), self.odometry[k][:3, :3]))
         while len(seg.window) > self.config.scale_window:
             seg.window.popleft()
+            seg.rotations.popleft()
         local = self._local_scale(seg)
-        if seg.ref_scale is not None and local is not None:
+        cut = self._rotation_break(k, seg)
+        if cut is None and seg.ref_scale is not None and local is not None:
             f = self.config.scale_factor
             if not (seg.ref_scale / f <= local <= seg.ref_scale * f):
-                self.breaks.append(ScaleBreak(k, seg.name, local, seg.ref_scale))
-                log.info("segment %s: scale %.3g vs %.3g at frame set %d: new segment", seg.name, local,
-                         seg.ref_scale, k)
-                seg = self.segments[obs.segment] = _Segment(f"{obs.segment}#{len(self.breaks)}")
-                seg.window.append((pose[:3, 3].copy(), odo_cam))
-                local = None
+                cut = ScaleBreak(k, seg.name, local, seg.ref_scale)
+        if cut is not None:
+            self.breaks.append(cut)
+            log.info("segment %s: %s %.3g vs %.3g at frame set %d: new segment", seg.name, cut.kind,
+                     cut.local_scale, cut.ref_scale, k)
+            seg = self.segments[obs.segment] = _Segment(f"{obs.segment}#{len(self.breaks)}")
+            seg.window.append((pose[:3, 3].copy(), odo_cam))
+            seg.rotations.append((pose[:3, :3].copy(), self.odometry[k][:3, :3]))
+            local = None
         if seg.last is not None:
             i, prev_pose, prev_cam = seg.last
             step = float(np.linalg.norm(self.odometry[k][:3, 3] - self.odometry[i][:3, 3]))
@@ -169,6 +182,16 @@ class FusionCore:
                                                    step))
                 self.constrained.update((i, j))
             seg.pending.clear()
+
+    def _rotation_break(self, k: int, seg: _Segment) -> ScaleBreak | None:
+        """A cut when the map's rotation over the window disagrees with odometry's (a map that drifts)."""
+        if self.config.rot_tolerance_rad <= 0 or seg.ref_scale is None or len(seg.rotations) < 3:
+            return None
+        (c0, o0), (c1, o1) = seg.rotations[0], seg.rotations[-1]
+        slam_angle, odo_angle = _angle(c0.T @ c1), _angle(o0.T @ o1)  # conjugation by T_body_cam keeps the angle
+        if abs(slam_angle - odo_angle) > self.config.rot_tolerance_rad + self.config.rot_tolerance_rel * odo_angle:
+            return ScaleBreak(k, seg.name, slam_angle, odo_angle, kind="rotation")
+        return None
 
     def _local_scale(self, seg: _Segment) -> float | None:
         """Metres per map unit over the window: odometry's camera path length over the map's."""

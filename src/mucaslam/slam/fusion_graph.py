@@ -52,6 +52,11 @@ class FusionConfig:
     scale_window: int = opt(15, "observations in the sliding window that measures a segment's local scale")
     scale_factor: float = opt(2.0, "start a new segment when the local scale leaves [ref/F, ref*F] of odometry's")
     scale_min_motion_m: float = opt(0.1, "odometry camera path in the window needed to measure the scale")
+    rot_tolerance_rad: float = opt(
+        0.0, "also start a new segment when the SLAM's rotation over the window differs from odometry's by more "
+        "than this plus --rot-tolerance-rel of odometry's (0: no rotation check)"
+    )
+    rot_tolerance_rel: float = opt(0.1, "rotation check: share of odometry's rotation over the window allowed")
 
 
 def X(k: int) -> int:
