@@ -139,7 +139,8 @@ def fuse_stream(
     write_sources(stream_dir / "trajectory_source.csv", stamps, fused.sources)
     block: dict[str, Any] = {
         "config": to_jsonable(config),
-        "odometry": odometry.origin,
+        # a file as an absolute path, so refuse() finds it from anywhere; a bag topic as its origin
+        "odometry": str(Path(odometry.origin).resolve()) if Path(odometry.origin).is_file() else odometry.origin,
         "frames": len(stamps),
         "slam_constrained": round(fused.slam_share, 4),
         "segments": fused.segments,
