@@ -28,7 +28,7 @@ from typing import Any
 
 from mucaslam.select.policy import PolicyConfig, PolicyKind
 from mucaslam.slam.fusion_graph import FusionConfig
-from mucaslam.slam.runs import SlamConfig, run
+from mucaslam.slam.runs import SlamConfig, run_stream
 
 HYSTERESIS = PolicyConfig(policy=PolicyKind.HYSTERESIS, margin=0.5, confirm_frames=10, min_dwell=40)
 TITLE = "Odometry + ORB-SLAM3 fusion, one SE(3) alignment of the whole run"
@@ -62,7 +62,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             if args.only and not any(o in name for o in args.only):
                 continue
             print(f"repeat {r}: {name}", flush=True)
-            run(config, dataset, args.out / f"rep{r}", policy, FusionConfig())
+            run_stream(config, dataset, args.out / f"rep{r}", policy, FusionConfig())
     return 0
 
 

@@ -292,3 +292,40 @@ def test_sticky_stream_stays_on_a_tracking_camera_and_falls_back_to_a_tracking_s
     assert all(r.result.tracked for r in rows)
     plain = feed(plan, [fs(i) for i in range(10)], Instances(), False, Switching.PER_CAMERA)["stream"]  # type: ignore[arg-type]
     assert sum(a.result.camera != b.result.camera for a, b in itertools.pairwise(plain)) >= 3  # the plan's flicker
+
+
+def test_a_stream_is_rerun_when_its_frames_vocabulary_or_choices_change(tmp_path: Path) -> None:
+    """The stream stamp covers inputs by content; a fixed camera's stream ignores the choices file."""
+    import os
+
+    from mucaslam.core.rig import default_rig
+    from mucaslam.select.policy import PolicyConfig
+    from mucaslam.slam.runs import SlamConfig, relevant, stream_stamp
+    from mucaslam.sources import open_dataset
+    from mucaslam.sources.folder import FolderWriter
+
+    writer = FolderWriter(tmp_path / "ds", default_rig(2, width=32, height=24))
+    rng = np.random.default_rng(0)
+    frames = [writer.write("seq1", f"cam{c}", 10**9 + k * 10**8, rng.integers(0, 255, (24, 32), np.uint8))
+              for c in range(2) for k in range(3)]
+    vocab, choices = tmp_path / "voc.txt", tmp_path / "c.parquet"
+    vocab.write_text("10 5 0 0\n")
+    choices.write_bytes(b"choices-1")
+
+    def inputs(stream: str) -> dict[str, str]:
+        ds = open_dataset(tmp_path / "ds")
+        kept, _ = relevant(SlamConfig(stream=stream, choices=choices), PolicyConfig())
+        stamp = stream_stamp({"slam": {}}, ds, ds.sequence("seq1"), kept, vocab)
+        assert stamp is not None
+        return dict(stamp.inputs)
+
+    fixed, selected = inputs("cam0"), inputs("selected")
+    assert "choices" not in fixed and "choices" in selected
+    choices.write_bytes(b"choices-2")
+    assert inputs("cam0") == fixed and inputs("selected")["choices"] != selected["choices"]
+    st = frames[0].stat()
+    frames[0].write_bytes(frames[1].read_bytes())
+    os.utime(frames[0], ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert inputs("cam0")["frames"] != fixed["frames"]
+    vocab.write_text("10 5 0 1\n")
+    assert inputs("cam0")["vocabulary"] != fixed["vocabulary"]

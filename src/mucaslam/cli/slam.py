@@ -7,14 +7,14 @@ every run made into ``DIR`` and ``DIR/comparison.md`` / ``DIR/tracking.png`` com
 from __future__ import annotations
 
 import argparse
-import dataclasses
+import json
 from pathlib import Path
 
 from mucaslam.core.config import add_arguments, from_namespace
 from mucaslam.select.policy import PolicyConfig
-from mucaslam.slam.compare import write_comparison
 from mucaslam.slam.fusion_graph import FusionConfig
-from mucaslam.slam.runs import SlamConfig, run
+from mucaslam.slam.runs import SlamConfig
+from mucaslam.slam.stage import SlamRun, run
 from mucaslam.sources.options import add_source_arguments, source_from_args
 
 
@@ -35,19 +35,13 @@ def add_cli(parser: argparse.ArgumentParser) -> None:
 
 def cli(args: argparse.Namespace) -> int:
     source, _ = source_from_args(args)
-    dataset = source.open(args.dataset)
-    base = from_namespace(SlamConfig, args)
-    policy = from_namespace(PolicyConfig, args)
-    fusion = from_namespace(FusionConfig, args)
-    summary_path = None
-    for stream in args.stream:
-        config = dataclasses.replace(base, stream=stream)
-        summary_path = run(config, dataset, args.out, policy, fusion)
-    if summary_path is None:
-        return 0
-    table, runs = write_comparison(summary_path, Path(args.out))
+    config = SlamRun(dataset=args.dataset, out=args.out, streams=tuple(args.stream),
+                     slam=from_namespace(SlamConfig, args), policy=from_namespace(PolicyConfig, args),
+                     fusion=from_namespace(FusionConfig, args), source=source)
+    summary_path = run(config)
+    table = (Path(args.out) / "comparison.md").read_text()
     print(table, end="")
-    for label, r in runs.items():
+    for label, r in json.loads(summary_path.read_text())["runs"].items():
         for crash in r.get("crashes", []):
             print(f"{label}: {crash}")
     print(f"summary written to {summary_path}")

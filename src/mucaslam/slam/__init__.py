@@ -14,7 +14,8 @@ if TYPE_CHECKING:
     from mucaslam.slam.fusion import FusedTrajectory, IncrementalFusion, Observation, fuse
     from mucaslam.slam.fusion_graph import FusionConfig
     from mucaslam.slam.fusion_run import refuse
-    from mucaslam.slam.runs import SlamConfig, run
+    from mucaslam.slam.runs import SlamConfig, run_stream
+    from mucaslam.slam.stage import SlamRun, run
     from mucaslam.slam.vocab import build_vocabulary, load_vocabulary
     from mucaslam.slam.vocab_stage import VocabConfig
     from mucaslam.slam.worker import SlamWorker
@@ -26,10 +27,8 @@ __getattr__ = lazy_names(
         "mucaslam.slam.fusion": ("FusedTrajectory", "IncrementalFusion", "Observation", "fuse"),
         "mucaslam.slam.fusion_graph": ("FusionConfig",),
         "mucaslam.slam.fusion_run": ("refuse",),
-        "mucaslam.slam.runs": (
-            "SlamConfig",
-            "run",
-        ),
+        "mucaslam.slam.runs": ("SlamConfig", "run_stream"),
+        "mucaslam.slam.stage": ("SlamRun", "run"),
         "mucaslam.slam.vocab": (
             "build_vocabulary",
             "load_vocabulary",
@@ -45,6 +44,7 @@ __all__ = [
     "IncrementalFusion",
     "Observation",
     "SlamConfig",
+    "SlamRun",
     "SlamWorker",
     "VocabConfig",
     "build_vocabulary",
@@ -52,4 +52,5 @@ __all__ = [
     "load_vocabulary",
     "refuse",
     "run",
+    "run_stream",
 ]

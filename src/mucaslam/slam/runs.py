@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import SlamError
 from mucaslam.core.sequence import Dataset, Sequence
+from mucaslam.core.stamps import Stamp, digest_file
 from mucaslam.core.types import FrameSet
 from mucaslam.select.policy import PolicyConfig
 from mucaslam.slam.evaluation import StreamRow, evaluate_stream
@@ -260,7 +261,7 @@ def _frames_table(rows: Seq[StreamRow], aligned: dict[int, NDArray[np.float64]])
     return "\n".join(lines) + "\n"
 
 
-def run(
+def run_stream(
     config: SlamConfig,
     dataset: Dataset,
     out: Path,
@@ -269,7 +270,9 @@ def run(
 ) -> Path:
     """Run one stream into ``out/<label>/`` and merge its metrics into ``out/summary.json``; returns that file.
 
-    With ``config.fuse`` and odometry on the sequence, the stream is fused with it (:mod:`mucaslam.slam.fusion_run`).
+    Skipped when the stream folder's stamp shows the same options, the same frames, vocabulary, choices, model,
+    labels and odometry (by content) and unchanged outputs. With ``config.fuse`` and odometry on the sequence,
+    the stream is fused with it (:mod:`mucaslam.slam.fusion_run`).
     """
     from mucaslam.core.atomic import write_text_atomic
 
@@ -293,14 +296,14 @@ def run(
         resolved["fusion"] = {"config": to_jsonable(fusion), "odometry": odometry.origin,
                               "odometry_digest": odometry_digest(odometry)}
     summary_path = stream_dir / "summary.json"
-    if summary_path.exists():
-        try:
-            if json.loads(summary_path.read_text()).get("config") == resolved:
-                log.info("stream %s is already done: %s", label, summary_path)
-                return _merge_summary(out, label, json.loads(summary_path.read_text()))
-        except (OSError, json.JSONDecodeError):
-            pass
     vocab = config.vocab or (Path(dataset.root) / "voc.txt" if dataset.root else None)
+    stamp = stream_stamp(resolved, dataset, sequence, kept, vocab)
+    if stamp is not None and stamp.check(stream_dir, [summary_path]) is None:
+        log.info("stream %s is up to date (options, frames, vocabulary and inputs checked by content): %s",
+                 label, summary_path)
+        return _merge_summary(out, label, json.loads(summary_path.read_text()))
+    if stream_dir.exists():
+        Stamp.clear(stream_dir)
     if vocab is None or not Path(vocab).is_file():
         raise SlamError(
             f"vocabulary {vocab} not found: pass --vocab (ORBvoc.txt) or build one with "
@@ -351,7 +354,23 @@ def run(
     except ImportError as err:  # plots are a convenience; metrics are already written
         log.warning("no plots: %s", err)
     write_text_atomic(summary_path, json.dumps(result, indent=2))
+    if stamp is not None:
+        stamp.write(stream_dir, [summary_path])
     return _merge_summary(out, label, result)
+
+
+def stream_stamp(resolved: dict[str, Any], dataset: Dataset, sequence: Sequence, config: SlamConfig,
+                 vocab: Path | None) -> Stamp | None:
+    """What a stream's results depend on (``config`` is the :func:`relevant` one: a fixed camera's stream does not
+    depend on a choices file); None while the vocabulary is missing (the run then fails clearly)."""
+    if vocab is None or not Path(vocab).is_file():
+        return None
+    inputs = {"frames": dataset.digest([sequence.name]), "vocabulary": digest_file(Path(vocab))}
+    for name, path in (("choices", config.choices), ("model", config.model), ("labels", config.labels)):
+        if path is not None and Path(path).is_file():
+            inputs[name] = digest_file(Path(path))
+    options = {k: v for k, v in resolved.items() if k != "dataset"}
+    return Stamp("slam", options, inputs)
 
 
 def _ground_truth(dataset: Dataset, sequence: Sequence) -> tuple[NDArray[np.int64], NDArray[np.float64]] | None:
