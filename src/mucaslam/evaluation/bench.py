@@ -166,7 +166,7 @@ def time_interleaved(fns: Sequence[Callable[[], object]], repeats: int, warmup: 
     and is 20-40 % slower than one right after another cheap call (6 demo frames: 1.5 vs 1.1 ms). Timing
     each method in the same place keeps that from favouring whichever method happens to run later.
     """
-    from tqdm import tqdm
+    from mucaslam.core.progress import progress_bar
 
     if not fns:
         return []
@@ -183,7 +183,7 @@ def time_interleaved(fns: Sequence[Callable[[], object]], repeats: int, warmup: 
         fn()
         times[k].append((time.perf_counter() - t0) * 1e3)
 
-    for _ in tqdm(range(max(1, repeats)), desc="bench", unit="round"):
+    for _ in progress_bar(range(max(1, repeats)), desc="bench", unit="round"):
         if not others:
             timed(0, reference)
         for k, fn in enumerate(others, start=1):

@@ -86,7 +86,7 @@ def score_frames(
     scorer: NetworkScorer, dataset: Dataset, table: FrameTable, cfg: EvaluateConfig
 ) -> dict[str, NDArray[np.float64]]:
     """``(N,)`` scores of every table row for each of :data:`METHODS`; each frame is decoded once."""
-    from tqdm import tqdm
+    from mucaslam.core.progress import progress_bar
 
     load = frame_loader(dataset, table)
 
@@ -106,7 +106,7 @@ def score_frames(
             pending.clear()
 
     with opencv_threads(1), ThreadPoolExecutor(max(1, cfg.workers)) as pool:
-        for small, f, ff, g in tqdm(pool.map(work, range(len(table))), total=len(table), desc="evaluate",
+        for small, f, ff, g in progress_bar(pool.map(work, range(len(table))), total=len(table), desc="evaluate",
                                     unit="frame"):
             pending.append(small)
             fast.append(f)

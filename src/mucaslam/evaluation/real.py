@@ -190,11 +190,11 @@ def baseline_scorers() -> dict[str, Scorer]:
 def score_frames(load: Callable[[int], Image], n: int, scorers: Mapping[str, Scorer], batch: int,
                  workers: int) -> dict[str, FloatArray]:
     """``{name: (n,)}``: every frame decoded once (in order, ``batch`` at a time) and scored by each scorer."""
-    from tqdm import tqdm
+    from mucaslam.core.progress import progress_bar
 
     out = {name: np.full(n, np.nan) for name in scorers}
     with opencv_threads(1), ThreadPoolExecutor(max(1, workers)) as pool:
-        for lo in tqdm(range(0, n, batch), desc="score real frames", unit="batch", disable=n <= batch):
+        for lo in progress_bar(range(0, n, batch), desc="score real frames", unit="batch", disable=n <= batch):
             hi = min(n, lo + batch)
             images = list(pool.map(load, range(lo, hi)))
             for name, fn in scorers.items():

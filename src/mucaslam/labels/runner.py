@@ -21,10 +21,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import LabelError
+from mucaslam.core.progress import progress_bar
 from mucaslam.core.stamps import Stamp
 from mucaslam.labels.chunks import ChunkJob, Mapper, map_local, open_source, plan_chunks
 from mucaslam.labels.content import with_content
@@ -135,7 +135,7 @@ def _label_pending(
         from mucaslam.labels.dask_map import map_dask
 
         mapper = map_dask
-    with tqdm(total=total, initial=resumed, unit="frame", desc="labels", disable=not config.progress) as bar:
+    with progress_bar(total=total, initial=resumed, unit="frame", desc="labels", disable=not config.progress) as bar:
         for result in mapper(pending, str(dataset_path), source, config):
             table = with_config(result.table(), config.result_json())
             table = with_chunks(table, {result.job.name: result.job.content})

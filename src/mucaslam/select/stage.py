@@ -193,9 +193,8 @@ def _empty_columns() -> dict[str, list[Any]]:
 def _select_sequence(config: SelectConfig, dataset: Dataset, name: str, selector: Selector,
                      cols: dict[str, list[Any]]) -> int:
     """Score and choose one sequence into ``cols`` (and its stream); returns the frame sets with a choice."""
-    from tqdm import tqdm
-
     from mucaslam.core.atomic import clean_stale_temps, write_text_atomic
+    from mucaslam.core.progress import progress_bar
 
     seq = dataset.sequence(name)
     plan = seq.sync(config.sync)
@@ -205,8 +204,8 @@ def _select_sequence(config: SelectConfig, dataset: Dataset, name: str, selector
         clean_stale_temps(config.stream_root / name)
     picked: list[str] = []
     n_chosen = 0
-    for fs in tqdm(iter_framesets(seq, plan=plan), desc=f"select {name}", unit="set", total=len(plan.timestamps),
-                   disable=None):
+    for fs in progress_bar(iter_framesets(seq, plan=plan), desc=f"select {name}", unit="set",
+                           total=len(plan.timestamps)):
         choice = selector.choose(fs)
         order = ranks({s.camera: s.score for s in choice.scores})
         for s in choice.scores:

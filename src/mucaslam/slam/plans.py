@@ -112,13 +112,12 @@ def choice_scores(
 
 def model_scores(model: Path, framesets: Seq[FrameSet], cameras: Seq[str]) -> NDArray[np.float64]:
     """``(T, C)`` selector scores computed here, one batch per frame set."""
-    from tqdm import tqdm
-
+    from mucaslam.core.progress import progress_bar
     from mucaslam.select.selector import Selector
 
     selector = Selector.load(model)
     out = np.full((len(framesets), len(cameras)), np.nan)
-    for t, fs in enumerate(tqdm(framesets, desc="scoring", unit="set")):
+    for t, fs in enumerate(progress_bar(framesets, desc="scoring", unit="set")):
         by_cam = {s.camera: s.score for s in selector.score(fs)}
         out[t] = [by_cam.get(c, np.nan) for c in cameras]
     return out

@@ -188,14 +188,14 @@ def feed(
     tracked row leads the next frame set (the plan's cameras fill the remaining slots as standby), so
     the stream leaves a camera only when its SLAM stops tracking, and then for a standby that tracks.
     """
-    from tqdm import tqdm
+    from mucaslam.core.progress import progress_bar
 
     streams: dict[str, list[StreamRow]] = {}
     lost_run: dict[str, int] = {}
     single = switching is Switching.SINGLE and not all_cameras
     sticky = sticky and not single and not all_cameras
     current: str | None = None
-    for fs, cams in tqdm(list(zip(framesets, plan, strict=True)), desc="SLAM", unit="set"):
+    for fs, cams in progress_bar(list(zip(framesets, plan, strict=True)), desc="SLAM", unit="set"):
         wanted = cams[:1] if single else cams
         if sticky and current is not None and fs.frames.get(current) is not None:
             wanted = (current, *(c for c in cams if c != current))[: max(1, len(cams))]

@@ -249,9 +249,9 @@ def cluster_tree(
     queue = deque([0])
     bar = None
     if progress:
-        from tqdm import tqdm
+        from mucaslam.core.progress import progress_bar
 
-        bar = tqdm(total=len(desc) * levels, desc="vocabulary", unit="desc", unit_scale=True)
+        bar = progress_bar(total=len(desc) * levels, desc="vocabulary", unit="desc", unit_scale=True)
     while queue:
         node = queue.popleft()
         idx = members[node]

@@ -64,11 +64,11 @@ def dataset_descriptors(dataset: Dataset, config: VocabConfig, progress: bool = 
         )
     # random order, so that stopping at the cap still samples the whole dataset evenly
     order = np.random.default_rng(config.seed).permutation(len(refs))
-    from tqdm import tqdm
+    from mucaslam.core.progress import progress_bar
 
     out: list[Descriptors] = []
     total = 0
-    with tqdm(
+    with progress_bar(
         total=config.max_descriptors, desc="ORB descriptors", unit="desc", unit_scale=True, disable=not progress
     ) as bar:
         for i in order:

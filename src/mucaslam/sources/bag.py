@@ -202,12 +202,12 @@ SIZE_SAMPLES = 16  # messages tried for a camera's size when its first ones do n
 
 def _index_pass(reader: Any, image_topics: Mapping[str, str], info_topics: Mapping[str, str], ros2: bool) -> _Pass:
     """One pass over the bag: header stamps of image topics, first message of each CameraInfo topic."""
-    from tqdm import tqdm
+    from mucaslam.core.progress import progress_bar
 
     result = _Pass({t: [] for t in image_topics}, {t: [] for t in image_topics}, {}, {}, {}, {})
     conns = [c for c in reader.connections if c.topic in image_topics or c.topic in info_topics]
     total = sum(c.msgcount for c in conns)
-    with tqdm(total=total, desc="index bag", unit="msg", disable=total < 5000, leave=False) as bar:
+    with progress_bar(total=total, desc="index bag", unit="msg", disable=total < 5000, leave=False) as bar:
         for conn, log_time, raw in reader.messages(connections=conns):
             bar.update(1)
             topic = conn.topic

@@ -17,11 +17,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from mucaslam.core.atomic import clean_stale_temps, write_text_atomic
 from mucaslam.core.config import opt
 from mucaslam.core.errors import ImageDecodeError, SourceError
+from mucaslam.core.progress import progress_bar
 from mucaslam.core.sequence import Dataset, all_frames
 from mucaslam.core.stamps import Stamp
 from mucaslam.sources.folder import RIG_FILE, FolderWriter
@@ -101,7 +101,7 @@ def run(config: ConvertConfig) -> Path:
             clean_stale_temps(out / name / cam)  # temporary frames of a killed run
         total = sum(seq.frame_count(c) for c in dataset.rig.names)
         written = skipped = rewritten = undecodable = 0
-        with tqdm(total=total, desc=f"convert {name}", unit="frame", disable=not progress) as bar:
+        with progress_bar(total=total, desc=f"convert {name}", unit="frame", disable=not progress) as bar:
             for frame in all_frames(seq):
                 bar.update(1)
                 path = writer.frame_path(name, frame.camera, frame.timestamp_ns)

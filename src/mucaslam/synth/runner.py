@@ -28,13 +28,13 @@ from typing import Any
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from tqdm import tqdm
 
 from mucaslam.core.atomic import write_text_atomic
 from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import MucaslamError, SynthError
 from mucaslam.core.extras import require
 from mucaslam.core.poses import write_tum
+from mucaslam.core.progress import progress_bar
 from mucaslam.core.rig import default_rig, load_rig
 from mucaslam.core.stamps import Stamp
 from mucaslam.core.types import Rig
@@ -265,7 +265,7 @@ def run(config: SynthConfig) -> Path:
         _check_renderer()
     start = time.perf_counter()
     written = 0
-    with tqdm(total=todo, desc=f"synth {config.preset.value}", unit="img", disable=not config.progress) as bar:
+    with progress_bar(total=todo, desc=f"synth {config.preset.value}", unit="img", disable=not config.progress) as bar:
         if workers <= 1 or len(tasks) <= 1:
             for task in tasks:
                 n = render_task(job, task)

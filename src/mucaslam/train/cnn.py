@@ -157,9 +157,8 @@ def _write_metrics_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 
 def run(config: TrainConfig) -> Path:
     """Train (or resume, or skip a finished identical run) and return the run folder."""
-    from tqdm import tqdm
-
     from mucaslam.core.atomic import write_text_atomic
+    from mucaslam.core.progress import progress_bar
     from mucaslam.sources import open_dataset
 
     out = Path(config.out)
@@ -280,7 +279,7 @@ def run(config: TrainConfig) -> Path:
         gen.manual_seed(config.seed * 100_003 + epoch)  # the order depends on (seed, epoch) only: resume == no stop
         if sampler is not None:
             sampler.set_epoch(epoch)
-        bar = tqdm(train_loader, desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch",
+        bar = progress_bar(train_loader, desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch",
                    disable=not config.progress or rank != 0)
         loss_sum, seen = 0.0, 0
         for x, label, log_count in bar:

@@ -180,7 +180,7 @@ def build_cache(
 
     A killed build resumes: filled rows are recorded in ``<path>.filled.npy`` every few hundred frames.
     """
-    from tqdm import tqdm
+    from mucaslam.core.progress import progress_bar
 
     path = Path(path)
     content = content if content is not None else frames_digest(dataset, table)
@@ -212,7 +212,7 @@ def build_cache(
         images[i] = resize_frame(load(int(i)), pre)
         return int(i)
 
-    with opencv_threads(1), ThreadPoolExecutor(max_workers=max(1, workers)) as pool, tqdm(
+    with opencv_threads(1), ThreadPoolExecutor(max_workers=max(1, workers)) as pool, progress_bar(
         total=len(table), initial=len(table) - len(todo), desc=desc, unit="frame"
     ) as bar:
         for n, i in enumerate(pool.map(work, todo), 1):

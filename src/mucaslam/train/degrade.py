@@ -135,8 +135,7 @@ def write_photo_pairs(config: DegradeConfig, root: Path, cameras: tuple[str, ...
     Pairs are 1 s apart, so only the first frame of a pair has a successor; its label comes from
     :func:`mucaslam.labels.orb.count_good`, the second frame carries ``NO_LABEL``. Grey, like the renderer.
     """
-    from tqdm import tqdm
-
+    from mucaslam.core.progress import progress_bar
     from mucaslam.labels import NO_LABEL, LabelConfig, count_good
     from mucaslam.labels.table import rows_table
     from mucaslam.sources.images import write_png
@@ -145,7 +144,7 @@ def write_photo_pairs(config: DegradeConfig, root: Path, cameras: tuple[str, ...
     cfg = LabelConfig(workers=1, progress=False)
     rows: dict[str, list[list[int]]] = {c: [[], [], [], [], []] for c in cameras}
     jobs = photo_pair_jobs(config.photo_pairs, rng, config.strength, config.clean_fraction)
-    for i, job in enumerate(tqdm(jobs, desc="photo pairs", unit="pair")):
+    for i, job in enumerate(progress_bar(jobs, desc="photo pairs", unit="pair")):
         a, b = job.degraded()
         cam = cameras[i % len(cameras)]
         j = i // len(cameras)
@@ -178,8 +177,7 @@ def _link_tree(src: Path, dst: Path) -> None:
 
 def write_degraded(config: DegradeConfig, stage: Path) -> list[str]:
     """Write the degraded sequences into ``stage`` (folder layout); returns their names."""
-    from tqdm import tqdm
-
+    from mucaslam.core.progress import progress_bar
     from mucaslam.core.rig import load_rig, save_rig
     from mucaslam.sources.folder import open_folder
     from mucaslam.sources.images import write_png
@@ -216,7 +214,7 @@ def write_degraded(config: DegradeConfig, stage: Path) -> list[str]:
 
     cv2.setNumThreads(1)
     with ThreadPoolExecutor(max(1, config.workers)) as pool:
-        list(tqdm(pool.map(work, jobs), total=len(jobs), desc="degrade", unit="frame"))
+        list(progress_bar(pool.map(work, jobs), total=len(jobs), desc="degrade", unit="frame"))
     return names
 
 

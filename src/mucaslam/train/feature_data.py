@@ -37,7 +37,7 @@ def measure(
     dataset: Dataset, table: FrameTable, fcfg: FeatureConfig, cache_dir: Path, workers: int
 ) -> NDArray[np.float32]:
     """``(N, F)`` measurements of the table's rows, per sequence from the cache when its stamp matches."""
-    from tqdm import tqdm
+    from mucaslam.core.progress import progress_bar
 
     out: list[NDArray[np.float32]] = []
     order: list[NDArray[np.int64]] = []
@@ -58,7 +58,8 @@ def measure(
             return frame_features(load(i), fcfg)
 
         with opencv_threads(1), ThreadPoolExecutor(max(1, workers)) as pool:
-            feats = list(tqdm(pool.map(work, range(len(part))), total=len(part), desc=f"measure {seq}", unit="frame"))
+            feats = list(progress_bar(pool.map(work, range(len(part))), total=len(part), desc=f"measure {seq}",
+                                      unit="frame"))
         arr = np.stack(feats).astype(np.float32)
         cache_dir.mkdir(parents=True, exist_ok=True)
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
@@ -80,8 +81,7 @@ def photo_sets(n_sets: int, seed: int, strength: float, fcfg: FeatureConfig, cac
     for :mod:`mucaslam.heldout`. Each view gets its own camera degradation (20 % stay clean), applied to
     both frames of its pair like a camera's settings; cached in ``cache_dir`` by the arguments.
     """
-    from tqdm import tqdm
-
+    from mucaslam.core.progress import progress_bar
     from mucaslam.labels import LabelConfig, count_good
     from mucaslam.synth.photos import PHOTOS_SEEN
     from mucaslam.train.degrade import PhotoPairJob, photo_pair_jobs
@@ -101,7 +101,7 @@ def photo_sets(n_sets: int, seed: int, strength: float, fcfg: FeatureConfig, cac
         return frame_features(a, fcfg), int(count_good(a, b, label_cfg)[2])
 
     with opencv_threads(1), ThreadPoolExecutor(max(1, workers)) as pool:
-        done = list(tqdm(pool.map(work, jobs), total=len(jobs), desc="photo sets", unit="view"))
+        done = list(progress_bar(pool.map(work, jobs), total=len(jobs), desc="photo sets", unit="view"))
     feats = np.stack([f for f, _ in done]).astype(np.float32)
     n_good = np.asarray([n for _, n in done], dtype=np.int64)
     groups = np.repeat(np.arange(n_sets, dtype=np.int64), 6)
@@ -129,8 +129,7 @@ def real_sets(dataset: Dataset, table: FrameTable, n_sets: int, seed: int, stren
     reframed (crop to 4:3 / 16:9 / 3:2, width 512-800, colour or grey) and degraded with one camera
     setting (:mod:`mucaslam.train.degrade`, 20 % clean, JPEG among them), labelled with the labelling code.
     """
-    from tqdm import tqdm
-
+    from mucaslam.core.progress import progress_bar
     from mucaslam.labels.orb import LabelConfig, count_good
     from mucaslam.train.degrade import GAPS, degrade, random_framing, random_params, reframe
 
@@ -170,7 +169,7 @@ def real_sets(dataset: Dataset, table: FrameTable, n_sets: int, seed: int, stren
         return frame_features(a, fcfg), int(count_good(a, b, label_cfg)[2])
 
     with opencv_threads(1), ThreadPoolExecutor(max(1, workers)) as pool:
-        done = list(tqdm(pool.map(work, jobs), total=len(jobs), desc="real sets", unit="view"))
+        done = list(progress_bar(pool.map(work, jobs), total=len(jobs), desc="real sets", unit="view"))
     feats = np.stack([f for f, _ in done]).astype(np.float32)
     n_good = np.asarray([n for _, n in done], dtype=np.int64)
     groups = np.repeat(np.arange(n_sets, dtype=np.int64), size)
