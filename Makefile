@@ -2,7 +2,7 @@
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
-EXTRAS ?= dev,onnx,dask,synth,slam,video
+EXTRAS ?= dev,onnx,dask,synth,slam,video,rerun
 DEMO_OUT ?= runs/demo
 
 .PHONY: install system-deps demo test lint typecheck unit bench clean

@@ -31,6 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("mucaslam.cli.bench", "time ORB matching against the selector backends"),
     "vocab": ("mucaslam.cli.vocab", "build an ORB vocabulary (DBoW2 text) for ORB-SLAM3"),
     "slam": ("mucaslam.cli.slam", "run ORB-SLAM3 on a fixed, selected, oracle or every camera stream"),
+    "view": ("mucaslam.cli.view", "Rerun recording of cameras, scores, choices and trajectories (or a live viewer)"),
     "ros1": ("mucaslam.cli.ros1", "live ROS 1 node: camera topics in, best camera out"),
     "augment": ("mucaslam.cli.augment", "write degraded, relabelled copies of labelled sequences (augmentation)"),
     "demo": ("mucaslam.cli.demo", "synthetic data -> labels -> train -> evaluate, end to end"),

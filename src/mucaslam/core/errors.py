@@ -71,6 +71,10 @@ class RosError(MucaslamError):
     """The ROS integration failed (no ROS, no master, bad topic)."""
 
 
+class RecorderError(MucaslamError):
+    """A Rerun recording target cannot be opened or written, or its inputs cannot be read."""
+
+
 class MissingExtraError(MucaslamError):
     """An optional dependency is not installed; the message names the extra to install."""
 

@@ -41,6 +41,7 @@ class NodeConfig:
     diagnostics_period_s: float = opt(1.0, "seconds between diagnostics messages")
     buff_size_mb: int = opt(16, "TCP receive buffer per image subscriber (640x480 BGR is ~0.9 MB per message)")
     stats_path: str | None = opt(None, "also write the counters as JSON here (every diagnostics period and at exit)")
+    rerun: str | None = opt(None, "log the live selection to Rerun: FILE.rrd, spawn, or a rerun+http:// viewer URL")
 
     def resolved_cameras(self) -> tuple[str, ...]:
         if not self.image_topics:

@@ -29,6 +29,7 @@ from typing import Any
 from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import RosError
 from mucaslam.core.extras import require
+from mucaslam.core.recorder import LIVE, open_optional
 from mucaslam.core.types import Image
 from mucaslam.ros.config import (
     ResolvedConfig,
@@ -127,6 +128,7 @@ class Ros1Node:
         self._stop = threading.Event()
         self.worker = threading.Thread(target=self._work, name="mucaslam-select", daemon=True)
         self._last_diag = 0
+        self.recorder = open_optional(cfg.node.rerun, (LIVE,), self.cameras)
 
     def _diagnostics_publisher(self) -> Any:
         try:
@@ -165,6 +167,8 @@ class Ros1Node:
         self.queue.close()
         self.worker.join(timeout=5)
         self.write_stats()
+        if self.recorder is not None:
+            self.recorder.close()
 
     def _work(self) -> None:
         while not self._stop.is_set():
@@ -195,6 +199,8 @@ class Ros1Node:
 
         sel = select_set(synced, self.selector, decode, time.monotonic_ns, self.stats)
         self.publish(sel, cache)
+        if self.recorder is not None:
+            self.recorder.log_choice(LIVE, synced.stamp_ns, cache, sel.choice)
 
     def publish(self, sel: Selection[Any], decoded: dict[str, Image]) -> None:
         String = self.pub_selection.data_class

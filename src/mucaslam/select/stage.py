@@ -33,6 +33,7 @@ from typing import Any
 
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import SelectorError
+from mucaslam.core.recorder import Recorder, open_optional
 from mucaslam.core.sequence import Dataset, SyncConfig, iter_framesets
 from mucaslam.core.stamps import Stamp, digest_file
 from mucaslam.core.types import FrameRef
@@ -45,7 +46,7 @@ log = logging.getLogger(__name__)
 CONFIG_KEY = b"mucaslam.select.config"
 STREAM_CAMERA = "selected"
 STAMP_STAGE = "select"
-_NOT_RESULT = ("threads",)  # config fields that do not change what select writes
+_NOT_RESULT = ("threads", "rerun")  # config fields that do not change what select writes
 
 
 @dataclass(frozen=True)
@@ -68,6 +69,7 @@ class SelectConfig:
     stream_dir: Path | None = opt(None, "folder of the selected stream; default <output stem>_stream")
     bag_out: Path | None = opt(None, "also write the selected stream as a bag (NAME.bag: ROS 1; NAME.mcap, DIR: ROS 2)")
     bag_format: str | None = opt(None, "bag format: ros1, sqlite3 or mcap (default: from --bag-out's name)")
+    rerun: str | None = opt(None, "log a Rerun recording as it runs: FILE.rrd, spawn, serve or a rerun+http:// URL")
     source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, --fps)", cli=False)
     sync: SyncConfig = opt(SyncConfig(), "how frame sets are formed (--mode, --tolerance-ms, ...)", cli=False)
 
@@ -191,7 +193,7 @@ def _empty_columns() -> dict[str, list[Any]]:
 
 
 def _select_sequence(config: SelectConfig, dataset: Dataset, name: str, selector: Selector,
-                     cols: dict[str, list[Any]]) -> int:
+                     cols: dict[str, list[Any]], recorder: Recorder | None = None) -> int:
     """Score and choose one sequence into ``cols`` (and its stream); returns the frame sets with a choice."""
     from mucaslam.core.atomic import clean_stale_temps, write_text_atomic
     from mucaslam.core.progress import progress_bar
@@ -204,9 +206,13 @@ def _select_sequence(config: SelectConfig, dataset: Dataset, name: str, selector
         clean_stale_temps(config.stream_root / name)
     picked: list[str] = []
     n_chosen = 0
+    if recorder is not None:
+        recorder.log_dataset_context(dataset, name)
     for fs in progress_bar(iter_framesets(seq, plan=plan), desc=f"select {name}", unit="set",
                            total=len(plan.timestamps)):
         choice = selector.choose(fs)
+        if recorder is not None:
+            recorder.log_choice(name, fs.timestamp_ns, fs.images(), choice)
         order = ranks({s.camera: s.score for s in choice.scores})
         for s in choice.scores:
             cols["sequence"].append(name)
@@ -265,7 +271,7 @@ def run(config: SelectConfig) -> Path:
              model_digest[:12], "" if selector.weights_path == Path(model) else f"; {model} itself does not run")
     outputs = _output_files(config, names)
     reason = stamp.check(config.output, outputs)
-    if reason is None:
+    if reason is None and config.rerun is None:
         log.info("%s is up to date: the frames and rig of %s, the model (%s), the config and the outputs are "
                  "unchanged; delete it to select again", config.output, ", ".join(names), selector.weights_path)
         for bag in _bag_paths(config, names):
@@ -278,7 +284,10 @@ def run(config: SelectConfig) -> Path:
     cols = _empty_columns()
     if config.stream:
         _stream_rig(dataset, config.stream_root)
-    n_chosen = sum(_select_sequence(config, dataset, name, selector, cols) for name in names)
+    recorder = open_optional(config.rerun, names, dataset.rig.names)
+    n_chosen = sum(_select_sequence(config, dataset, name, selector, cols, recorder) for name in names)
+    if recorder is not None:
+        recorder.close()
     if n_chosen == 0:
         raise _nothing_chosen(config, names, len(set(zip(cols["sequence"], cols["index"], strict=True))), selector)
     schema = pa.schema([

@@ -83,6 +83,7 @@ class SlamConfig:
         False, "selected/oracle: stay on the camera whose SLAM tracks (the plan's cameras become its standby); "
         "switch when it stops tracking, to a tracking standby if there is one"
     )
+    rerun: str | None = opt(None, "log each stream's poses to Rerun: FILE.rrd, spawn, serve or a rerun+http:// URL")
 
 
 def stream_label(config: SlamConfig, policy: PolicyConfig) -> str:
@@ -264,7 +265,7 @@ def run(config: SlamConfig, dataset: Dataset, out: Path, policy: PolicyConfig | 
     sequence = pick_sequence(dataset, config.sequence)
     label = stream_label(config, policy)
     stream_dir = out / label
-    kept, kept_policy = relevant(config, policy)
+    kept, kept_policy = relevant(dataclasses.replace(config, rerun=None), policy)
     resolved = {
         "slam": to_jsonable(kept),
         "policy": to_jsonable(kept_policy),
@@ -275,7 +276,7 @@ def run(config: SlamConfig, dataset: Dataset, out: Path, policy: PolicyConfig | 
     if summary_path.exists():
         try:
             if json.loads(summary_path.read_text()).get("config") == resolved:
-                log.info("stream %s is already done: %s", label, summary_path)
+                log.info("stream %s is already done: %s (record it with 'mucaslam view --slam')", label, summary_path)
                 return _merge_summary(out, label, json.loads(summary_path.read_text()))
         except (OSError, json.JSONDecodeError):
             pass
@@ -311,8 +312,10 @@ def run(config: SlamConfig, dataset: Dataset, out: Path, policy: PolicyConfig | 
         "ground_truth": gt is not None,
         "streams": {},
     }
+    aligned_by_key: dict[str, dict[int, NDArray[np.float64]]] = {}
     for key, rows in streams.items():
         metrics, aligned = evaluate_stream(rows, T_body_cam, gt, config.min_segment)
+        aligned_by_key[key] = aligned
         result["streams"][key] = to_jsonable(metrics)
         name = "stream" if key == "stream" else key
         write_text_atomic(stream_dir / f"frames_{name}.csv", _frames_table(rows, aligned))
@@ -326,6 +329,7 @@ def run(config: SlamConfig, dataset: Dataset, out: Path, policy: PolicyConfig | 
     except ImportError as err:  # plots are a convenience; metrics are already written
         log.warning("no plots: %s", err)
     write_text_atomic(summary_path, json.dumps(result, indent=2))
+    _record(config.rerun, dataset, sequence.name, label, streams, aligned_by_key, stream_dir)
     return _merge_summary(out, label, result)
 
 
@@ -354,3 +358,26 @@ def _merge_summary(out: Path, label: str, result: dict[str, Any]) -> Path:
     merged.setdefault("runs", {})[label] = result
     write_text_atomic(path, json.dumps(merged, indent=2))
     return path
+
+
+def _record(target: str | None, dataset: Dataset, sequence: str, label: str, streams: dict[str, list[StreamRow]],
+            aligned: dict[str, dict[int, NDArray[np.float64]]], stream_dir: Path) -> None:
+    """``--rerun``: the rig, ground truth, each stream's aligned body poses and the fused trajectory."""
+    from mucaslam.core.recorder import open_optional
+
+    recorder = open_optional(target, (sequence,), dataset.rig.names)
+    if recorder is None:
+        return
+    with recorder:
+        recorder.log_dataset_context(dataset, sequence)
+        for key, rows in streams.items():
+            done = sorted(aligned.get(key, {}))
+            name = f"slam/{label}" if key == "stream" else f"slam/{label}/{key}"
+            recorder.log_poses(sequence, name, [rows[k].result.timestamp_ns for k in done],
+                               [aligned[key][k] for k in done])
+        fused = stream_dir / "trajectory_body.txt"
+        if fused.is_file():
+            from mucaslam.core.poses import read_tum
+
+            stamps, poses = read_tum(fused)
+            recorder.log_trajectory(sequence, f"fused/{label}", poses, stamps)

@@ -1,0 +1,34 @@
+"""``mucaslam view``: parses its options and calls :mod:`mucaslam.view.stage`."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from mucaslam.core.config import add_arguments, from_namespace
+from mucaslam.view.stage import ViewConfig, run
+
+DEFAULT_LABELS = "DATASET/labels.parquet"
+
+
+def add_cli(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("dataset", type=Path, help="dataset folder, bag or videos")
+    parser.add_argument("-o", "--output", type=Path, default=None, help="Rerun recording to write (.rrd)")
+    parser.add_argument("--labels", nargs="?", const=DEFAULT_LABELS, default=None, metavar="FILE",
+                        help="log good features from this labels.parquet (no value: DATASET/labels.parquet)")
+    add_arguments(parser, ViewConfig, skip=("dataset", "output", "labels"))
+
+
+def cli(args: argparse.Namespace) -> int:
+    labels = None
+    if args.labels is not None:
+        labels = args.dataset / "labels.parquet" if args.labels == DEFAULT_LABELS else Path(args.labels)
+    config = from_namespace(ViewConfig, args, dataset=args.dataset, output=args.output, labels=labels)
+    out = run(config)
+    print(out)
+    if config.serve:  # the web viewer lives in this process: keep it up until Ctrl-C
+        print("serving the recording at http://localhost:9090 (Ctrl-C to stop)")
+        while True:
+            time.sleep(3600)
+    return 0

@@ -1,0 +1,116 @@
+"""``mucaslam view DATASET [--choices C] [--labels [L]] [--slam DIR] -o out.rrd``: a Rerun recording of a dataset.
+
+Logs every frame set of the chosen sequences through :class:`mucaslam.core.recorder.Recorder` (the same
+entities ``select --rerun``, ``slam --rerun`` and the ROS node's ``--rerun`` log while they run): each
+camera's thumbnail, its score (from ``--choices``) and good features (from ``--labels``), the chosen camera,
+switches, ground truth, the SLAM streams' poses and fused trajectory (from ``--slam``), the rig's frustums.
+A file output is stamped (:class:`mucaslam.core.stamps.Stamp`): a rerun with the same inputs is skipped.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+from mucaslam.core.config import opt, to_jsonable
+from mucaslam.core.errors import RecorderError
+from mucaslam.core.progress import progress_bar
+from mucaslam.core.recorder import Recorder, open_recorder
+from mucaslam.core.sequence import Dataset
+from mucaslam.view.inputs import read_choice_sets, read_good_features, read_slam_runs
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ViewConfig:
+    """Which dataset and stage outputs to record, and where the recording goes."""
+
+    dataset: Path = opt(Path("."), "dataset (any source open_dataset reads)", cli=False)
+    output: Path | None = opt(None, "recording file (.rrd)", cli=False)
+    spawn: bool = opt(False, "log to a newly started local Rerun viewer instead of a file")
+    serve: bool = opt(False, "serve a web viewer at http://localhost:9090 instead of writing a file")
+    choices: Path | None = opt(None, "choices.parquet of 'mucaslam select': scores and the chosen camera")
+    labels: Path | None = opt(None, "labels.parquet: good features per frame", cli=False)
+    slam: Path | None = opt(None, "--out folder of 'mucaslam slam': each stream's poses and fused trajectory")
+    sequences: tuple[str, ...] = opt((), "sequences to record; default all")
+    max_frames: int | None = opt(None, "only the first N frame sets of each sequence")
+
+    @property
+    def target(self) -> str:
+        if self.spawn and self.serve:
+            raise RecorderError("--spawn and --serve: choose one viewer")
+        if self.spawn:
+            return "spawn"
+        if self.serve:
+            return "serve"
+        if self.output is None:
+            raise RecorderError("no output: give -o FILE.rrd, --spawn or --serve")
+        if self.output.suffix != ".rrd":
+            raise RecorderError(f"-o {self.output}: a Rerun recording file ends in .rrd")
+        return str(self.output)
+
+
+def record_sequence(recorder: Recorder, dataset: Dataset, name: str, config: ViewConfig) -> int:
+    """Log one sequence; returns the number of frame sets logged."""
+    recorder.log_dataset_context(dataset, name)
+    if config.slam is not None:
+        for entity, (stamps, poses) in read_slam_runs(config.slam, name).items():
+            recorder.log_trajectory(name, entity, poses, stamps)
+    choices = read_choice_sets(config.choices, name) if config.choices is not None else {}
+    good = read_good_features(config.labels, name) if config.labels is not None else {}
+    if config.choices is not None and not choices:
+        log.warning("%s has no frame sets of sequence %s: no scores or choices logged", config.choices, name)
+    seq = dataset.sequence(name)
+    count = 0
+    for fs in progress_bar(seq.framesets(), desc=f"view {name}", unit="set", total=len(seq)):
+        if config.max_frames is not None and count >= config.max_frames:
+            break
+        choice = choices.get(fs.index)
+        frame_good = {c: good[(c, ref.timestamp_ns)] for c, ref in fs.frames.items()
+                      if ref is not None and (c, ref.timestamp_ns) in good}
+        recorder.log_frameset(name, fs.timestamp_ns, fs.images(), choice.scores if choice else None,
+                              choice.chosen if choice else (), frame_good)
+        count += 1
+    return count
+
+
+def run(config: ViewConfig) -> Path:
+    """Write (or stream) the recording; returns the file (or ``spawn`` / ``serve`` as a path)."""
+    from mucaslam.core.stamps import Stamp, digest_file, digest_files
+    from mucaslam.sources import open_dataset
+
+    target = config.target
+    dataset = open_dataset(config.dataset)
+    names = list(config.sequences) or sorted(dataset.sequences)
+    for name in names:
+        dataset.sequence(name)  # an unknown name fails before anything is written
+    stamp = None
+    if config.output is not None and target == str(config.output):
+        inputs = {"dataset": dataset.digest(names)}
+        if config.choices is not None:
+            inputs["choices"] = digest_file(config.choices)
+        if config.labels is not None:
+            inputs["labels"] = digest_file(config.labels)
+        if config.slam is not None:
+            inputs["slam"] = digest_files(sorted(p for p in Path(config.slam).rglob("*")
+                                                 if p.suffix in (".csv", ".txt", ".json") and p.is_file()),
+                                          Path(config.slam))
+        settings = {k: v for k, v in to_jsonable(config).items() if k not in ("output", "spawn", "serve")}
+        stamp = Stamp("view", settings, inputs)
+        reason = stamp.check(config.output)
+        if reason is None:
+            log.info("%s is up to date (same dataset, inputs and config); delete it to record again", config.output)
+            return config.output
+        log.info("recording %s: %s", config.output, reason)
+        Stamp.clear(config.output)
+    recording = dataset.root.name if dataset.root else "view"
+    with open_recorder(target, names, dataset.rig.names, recording=recording) as rec:
+        for name in names:
+            n = record_sequence(rec, dataset, name, config)
+            log.info("%s: %d frame sets recorded", name, n)
+    if stamp is not None and config.output is not None:
+        stamp.write(config.output)
+        return config.output
+    return Path(target)
