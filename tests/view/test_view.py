@@ -6,16 +6,17 @@ import math
 from pathlib import Path
 
 import pytest
+
 from rerun_support import column_values, entity_rows, verify
 
 pytest.importorskip("rerun", reason="extra 'rerun' (rerun-sdk) not installed")
 
-from mucaslam.core.errors import RecorderError  # noqa: E402
-from mucaslam.core.recorder import open_recorder  # noqa: E402
-from mucaslam.select.stage import SelectConfig, read_choices  # noqa: E402
-from mucaslam.select.stage import run as select  # noqa: E402
-from mucaslam.view.stage import ViewConfig  # noqa: E402
-from mucaslam.view.stage import run as view  # noqa: E402
+from mucaslam.core.errors import RecorderError
+from mucaslam.core.recorder import open_recorder
+from mucaslam.select.stage import SelectConfig, read_choices
+from mucaslam.select.stage import run as select
+from mucaslam.view.stage import ViewConfig
+from mucaslam.view.stage import run as view
 
 CAMERAS = [f"cam{i}" for i in range(6)]
 

@@ -59,6 +59,7 @@ class EvaluateConfig:
     seed: int = opt(0, "seed of the random baseline")
     workers: int = opt(2, "threads decoding frames")
     overwrite: bool = opt(False, "recompute even if results with the same inputs exist")
+    recording: Path | None = opt(None, "link this Rerun recording from the report (default: any .rrd in the output)")
 
 
 @dataclass(frozen=True)
@@ -171,7 +172,7 @@ def _nanmean(values: list[float]) -> float:
 def run(config: EvaluateConfig) -> Path:
     """Evaluate and write the report; returns the output folder (skips when already done)."""
     from mucaslam.core.atomic import write_text_atomic
-    from mucaslam.evaluation.report import write_report
+    from mucaslam.evaluation.report import recordings, write_report
     from mucaslam.nets.sidecar import read_sidecar
     from mucaslam.sources import open_dataset
     from mucaslam.train.cnn import resolve_device
@@ -207,7 +208,8 @@ def run(config: EvaluateConfig) -> Path:
               "frames": dataset.digest(sequences)}
     key = {"config": to_jsonable(config), "weights": str(weights), "sequences": list(sequences),
            "labels": str(labels_path), "inputs": inputs}
-    stamp = Stamp("evaluate", {k: v for k, v in key["config"].items() if k not in ("out", "overwrite", "device")},
+    settings = {k: v for k, v in key["config"].items() if k not in ("out", "overwrite", "device", "recording")}
+    stamp = Stamp("evaluate", settings,
                   {**inputs, "sequences": digest_json(list(sequences))})
     result_path = out / "evaluation.json"
     outputs = [result_path, out / "frame_scores.parquet"]
@@ -257,7 +259,7 @@ def run(config: EvaluateConfig) -> Path:
     plots.append(plot_roc(out / "roc.png", labels, {m: values[m] for m in METHODS}))
     result["verdict"] = verdict(result)
     write_text_atomic(result_path, json.dumps(to_jsonable(result), indent=2, sort_keys=True, default=float))
-    report = write_report(out, result, plots)
+    report = write_report(out, result, plots, recordings(out, config.recording))
     stamp.write(out, outputs)
     log.info("report: %s", report)
     return out

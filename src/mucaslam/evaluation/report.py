@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 from mucaslam.core.plotting import pyplot
 
 Block = tuple[Any, ...]  # ("h", level, text) | ("p", text) | ("table", headers, rows) | ("img", path, alt)
+#                         | ("link", href, text)
 
 PAPER = {"accuracy": 0.926, "f1": 0.924, "chosen": 691.0, "mean_camera": 386.0}
 
@@ -142,6 +143,8 @@ def to_markdown(content: Sequence[Block]) -> str:
             lines.append("")
         elif b[0] == "img":
             lines += [f"![{b[2]}]({b[1]})", ""]
+        elif b[0] == "link":
+            lines += [f"[{b[2]}]({b[1]})", ""]
     return "\n".join(lines)
 
 
@@ -164,17 +167,39 @@ def to_html(content: Sequence[Block], title: str) -> str:
             body.append(f"<table><tr>{head}</tr>{rows}</table>")
         elif b[0] == "img":
             body.append(f'<p><img src="{html.escape(b[1])}" alt="{html.escape(b[2])}"></p>')
+        elif b[0] == "link":
+            body.append(f'<p><a href="{html.escape(b[1])}">{html.escape(b[2])}</a></p>')
     style = ("body{font-family:sans-serif;max-width:60em;margin:2em auto}table{border-collapse:collapse}"
              "td,th{border:1px solid #ccc;padding:2px 8px;text-align:right}img{max-width:100%}")
     return (f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
             f"<style>{style}</style></head><body>{''.join(body)}</body></html>\n")
 
 
-def write_report(out: Path, result: Mapping[str, Any], plots: Sequence[Path]) -> Path:
-    """Write ``report.md`` and ``report.html`` (PNG plots beside them); returns the HTML path."""
+def recordings(out: Path, given: Path | None = None) -> list[Path]:
+    """The Rerun recordings a report links: ``given`` (if it exists) and every ``.rrd`` in ``out``."""
+    found = [given] if given is not None and Path(given).is_file() else []
+    found += [p for p in sorted(Path(out).glob("*.rrd")) if given is None or p.resolve() != Path(given).resolve()]
+    return found
+
+
+def recording_blocks(out: Path, paths: Sequence[Path]) -> list[Block]:
+    """A section linking each recording (relative to the report where it lies below it)."""
+    if not paths:
+        return []
+    content: list[Block] = [("h", 2, "Rerun recording"),
+                            ("p", "Cameras, scores, choices and trajectories over time: open the file with "
+                                  "'rerun FILE.rrd' (extra mucaslam[rerun]); docs/view.md lists what it shows.")]
+    for p in paths:
+        href = str(p.relative_to(out)) if p.is_relative_to(out) else str(p.resolve())
+        content.append(("link", href, p.name))
+    return content
+
+
+def write_report(out: Path, result: Mapping[str, Any], plots: Sequence[Path], recordings: Sequence[Path] = ()) -> Path:
+    """Write ``report.md`` and ``report.html`` (PNG plots beside them, links to ``recordings``); returns the HTML."""
     from mucaslam.core.atomic import write_text_atomic
 
-    content = blocks(result, plots)
+    content = blocks(result, plots) + recording_blocks(Path(out), recordings)
     write_text_atomic(out / "report.md", to_markdown(content))
     write_text_atomic(out / "report.html", to_html(content, f"mucaslam evaluation: {result['preset']}"))
     return out / "report.html"
