@@ -83,7 +83,9 @@ def blueprint(sequences: Sequence[str], cameras: Sequence[str]) -> Any:
         )
         logs = rrb.Horizontal(rrb.TextLogView(origin=f"{seq}/choice", name="choice"),
                               rrb.TextLogView(origin=f"{seq}/switches", name="switches"))
-        right = rrb.Vertical(rrb.Spatial3DView(origin=f"{seq}/world", name="world"), logs, row_shares=[3, 1])
+        world = rrb.Spatial3DView(origin=f"{seq}/world", name="world",
+                                  eye_controls=rrb.EyeControls3D(tracking_entity=f"{seq}/world/body"))
+        right = rrb.Vertical(world, logs, row_shares=[3, 1])
         return rrb.Horizontal(rrb.Vertical(images, series, row_shares=[3, 2]), right, column_shares=[3, 2],
                               name=seq)
 
@@ -110,6 +112,8 @@ class Recorder:
         """The rig's camera frustums on the body, and the series' names and colours."""
         rr = self.rr
         self._rigs[sequence] = rig
+        # mucaslam's worlds (synthetic, EuRoC, ground truth files) are z-up
+        self.stream.log(f"{sequence}/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         for k, cam in enumerate(rig.cameras):
             base = f"{sequence}/world/body/{cam.name}"
             T = cam.pose
@@ -141,7 +145,7 @@ class Recorder:
         if len(poses) == 0:
             return
         self.stream.log(f"{sequence}/world/{name}",
-                        self.rr.LineStrips3D([poses[:, :3, 3]], colors=color, radii=0.01, labels=name.split("/")[-1]),
+                        self.rr.LineStrips3D([poses[:, :3, 3]], colors=color, radii=0.02),
                         static=True)
 
     def log_dataset_context(self, dataset: Dataset, sequence: str) -> None:
