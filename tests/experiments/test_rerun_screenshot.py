@@ -1,0 +1,53 @@
+"""experiments/rerun_screenshot.py: the web viewer, shot by headless Chromium, shows the recorded cameras."""
+
+from __future__ import annotations
+
+import importlib.util
+import shutil
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _script() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("rerun_screenshot", ROOT / "experiments" / "rerun_screenshot.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_free_ports_differ() -> None:
+    shot = _script()
+    assert len({shot.free_port() for _ in range(3)}) == 3
+
+
+@pytest.mark.slow
+def test_screenshot_of_a_small_recording(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    pytest.importorskip("rerun", reason="extra 'rerun' not installed")
+    if shutil.which("chromium") is None or not Path(sys.executable).with_name("rerun").is_file():
+        pytest.skip("needs chromium (apt-get install chromium) and the rerun CLI")
+    import cv2
+
+    from mucaslam.core.recorder import open_recorder
+
+    rrd = tmp_path / "small.rrd"
+    cams = ["cam0", "cam1"]
+    with open_recorder(rrd, ["seq1"], cams) as rec:
+        for k in range(5):
+            images = {c: np.full((48, 64, 3), (0, 0, 255) if c == "cam0" else (255, 0, 0), np.uint8) for c in cams}
+            rec.log_frameset("seq1", 1_000_000_000 + k * 50_000_000, images, {"cam0": 1.0, "cam1": 0.5}, ("cam0",))
+    png = tmp_path / "shot.png"
+    monkeypatch.setattr(sys, "argv", ["rerun_screenshot.py", str(rrd), str(png), "--wait", "25", "--size", "800x600"])
+    assert _script().main() == 0
+    img = cv2.imread(str(png))
+    assert img is not None and img.shape[1] == 800  # the height is the window less the browser frame
+    # the two logged cameras are on screen: a red and a blue image (BGR), not the viewer's loading page
+    red = np.all(np.abs(img.astype(int) - (0, 0, 255)) < 40, axis=2).sum()
+    blue = np.all(np.abs(img.astype(int) - (255, 0, 0)) < 40, axis=2).sum()
+    assert red > 500 and blue > 500, (red, blue)
