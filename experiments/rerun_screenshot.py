@@ -18,6 +18,7 @@ import shutil
 import socket
 import subprocess
 import sys
+import threading
 import time
 import urllib.request
 from pathlib import Path
@@ -39,6 +40,26 @@ def wait_http(url: str, timeout_s: float) -> str:
             if time.monotonic() > end:
                 raise
             time.sleep(0.5)
+
+
+def serve_file(path: Path, port: int) -> None:
+    """Serve ``path`` (only) over HTTP with CORS, so the viewer on another port may fetch it."""
+    from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+    class Handler(BaseHTTPRequestHandler):
+        def do_GET(self) -> None:
+            data = path.read_bytes()
+            self.send_response(200)
+            self.send_header("Access-Control-Allow-Origin", "*")
+            self.send_header("Content-Type", "application/octet-stream")
+            self.send_header("Content-Length", str(len(data)))
+            self.end_headers()
+            self.wfile.write(data)
+
+        def log_message(self, *args: object) -> None:
+            return
+
+    ThreadingHTTPServer(("127.0.0.1", port), Handler).serve_forever()
 
 
 async def capture(ws_url: str, out: Path) -> None:
@@ -65,14 +86,17 @@ def main() -> int:
     if not rerun.is_file() or chromium is None:
         print("needs the rerun CLI (extra 'rerun') and chromium (apt-get install chromium)", file=sys.stderr)
         return 1
-    web, grpc, debug = free_port(), free_port(), free_port()
+    web, grpc, debug, files = free_port(), free_port(), free_port(), free_port()
     env = {**os.environ, "RERUN_TELEMETRY_ENABLED": "false"}
-    server = subprocess.Popen([str(rerun), "--serve-web", "--web-viewer-port", str(web), "--port", str(grpc),
-                               str(args.recording)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    server = subprocess.Popen([str(rerun), "--serve-web", "--web-viewer-port", str(web), "--port", str(grpc)],
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # the viewer fetches the whole file over HTTP (much faster than streaming it through the gRPC proxy)
+    host = threading.Thread(target=serve_file, args=(args.recording.resolve(), files), daemon=True)
+    host.start()
     browser = None
     try:
         wait_http(f"http://127.0.0.1:{web}/", 30)
-        url = f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy"
+        url = f"http://127.0.0.1:{web}/?url=http%3A%2F%2F127.0.0.1%3A{files}%2F{args.recording.name}"
         w, h = args.size.split("x")
         browser = subprocess.Popen(
             [chromium, "--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",

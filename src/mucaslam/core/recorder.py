@@ -83,8 +83,7 @@ def blueprint(sequences: Sequence[str], cameras: Sequence[str]) -> Any:
         )
         logs = rrb.Horizontal(rrb.TextLogView(origin=f"{seq}/choice", name="choice"),
                               rrb.TextLogView(origin=f"{seq}/switches", name="switches"))
-        world = rrb.Spatial3DView(origin=f"{seq}/world", name="world",
-                                  eye_controls=rrb.EyeControls3D(tracking_entity=f"{seq}/world/body"))
+        world = rrb.Spatial3DView(origin=f"{seq}/world", name="world")
         right = rrb.Vertical(world, logs, row_shares=[3, 1])
         return rrb.Horizontal(rrb.Vertical(images, series, row_shares=[3, 2]), right, column_shares=[3, 2],
                               name=seq)
@@ -145,7 +144,7 @@ class Recorder:
         if len(poses) == 0:
             return
         self.stream.log(f"{sequence}/world/{name}",
-                        self.rr.LineStrips3D([poses[:, :3, 3]], colors=color, radii=0.02),
+                        self.rr.LineStrips3D([poses[:, :3, 3]], colors=color, radii=self.rr.Radius.ui_points(2.0)),
                         static=True)
 
     def log_dataset_context(self, dataset: Dataset, sequence: str) -> None:

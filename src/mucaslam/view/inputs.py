@@ -29,7 +29,7 @@ class SetChoice:
 
 def read_choice_sets(path: Path, sequence: str) -> dict[int, SetChoice]:
     """Per frame-set index of ``sequence``: every camera's score and the chosen cameras (best first)."""
-    from mucaslam.select.stage import read_choices
+    from mucaslam.select import read_choices
 
     df, _ = read_choices(path)
     need = {"sequence", "index", "camera", "score", "chosen", "rank"}
@@ -48,7 +48,7 @@ def read_choice_sets(path: Path, sequence: str) -> dict[int, SetChoice]:
 
 def read_good_features(path: Path, sequence: str) -> dict[tuple[str, int], int]:
     """``(camera, frame timestamp_ns) -> n_good`` of ``sequence`` from a labels file."""
-    from mucaslam.labels.table import read_labels_table
+    from mucaslam.labels import read_labels_table
 
     table = read_labels_table(path, ("sequence", "camera", "timestamp_ns", "n_good"))
     cols = {c: table.column(c).to_pylist() for c in ("sequence", "camera", "timestamp_ns", "n_good")}
