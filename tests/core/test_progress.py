@@ -64,6 +64,8 @@ def test_a_stage_off_a_terminal_logs_one_line_per_sequence(synth_test_root: Path
     run(SelectConfig(dataset=synth_test_root, output=tmp_path / "choices.parquet", stream=False))
     err = capsys.readouterr().err
     ours = [line for line in err.splitlines() if line.startswith("select seq")]
-    assert len(ours) == 3, err
-    assert all(" 10/10 set done in " in line for line in ours)
+    finals = [line for line in ours if " 10/10 set done in " in line]
+    assert [line.split(":")[0] for line in finals] == ["select seq1", "select seq2", "select seq3"], err
+    # a loaded machine may take longer than QUIET_S per sequence: then at most 3 quarter lines come before each
+    assert len(ours) <= 3 * 4, err
     assert "\r" not in err
