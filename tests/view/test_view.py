@@ -24,11 +24,12 @@ CAMERAS = [f"cam{i}" for i in range(6)]
 @pytest.fixture(scope="module")
 def staged(synth_test_root: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """Labels and choices of the render, and the selection's own recording (select --rerun)."""
-    from mucaslam.labels.orb import LabelConfig
-    from mucaslam.labels.runner import run as label
+    from mucaslam.labels import LabelConfig, LabelRun
+    from mucaslam.labels import run as label
 
     tmp = tmp_path_factory.mktemp("view")
-    labels = label(LabelConfig(workers=2, progress=False), synth_test_root, tmp / "labels.parquet")
+    labels = label(LabelRun(dataset=synth_test_root, out=tmp / "labels.parquet",
+                            labels=LabelConfig(workers=2, progress=False)))
     choices = select(SelectConfig(dataset=synth_test_root, output=tmp / "choices.parquet", stream=False,
                                   rerun=str(tmp / "select.rrd")))
     return {"labels": labels, "choices": choices, "select_rrd": tmp / "select.rrd", "tmp": tmp}
