@@ -89,6 +89,7 @@ class SlamConfig:
         True, "fuse the sequence's wheel odometry (its odometry.txt, a bag topic or --odometry FILE) with the SLAM "
         "into one metric body trajectory (extra gtsam); without odometry nothing is fused"
     )
+    rerun: str | None = opt(None, "log each stream's poses to Rerun: FILE.rrd, spawn, serve or a rerun+http:// URL")
 
 
 def stream_label(config: SlamConfig, policy: PolicyConfig) -> str:
@@ -111,6 +112,7 @@ def stream_label(config: SlamConfig, policy: PolicyConfig) -> str:
 
 def relevant(config: SlamConfig, policy: PolicyConfig) -> tuple[SlamConfig, PolicyConfig | None]:
     """The config with options that cannot change this stream's result cleared (so reruns are skipped)."""
+    config = dataclasses.replace(config, rerun=None)  # where it is logged never changes a result
     if config.stream not in ("selected", "oracle"):
         return dataclasses.replace(config, choices=None, rescore=False, model=None, labels=None, standby=0,
                                    standby_hold=20, sticky=False, oracle_log=False), None
@@ -194,14 +196,14 @@ def feed(
     tracked row leads the next frame set (the plan's cameras fill the remaining slots as standby), so
     the stream leaves a camera only when its SLAM stops tracking, and then for a standby that tracks.
     """
-    from tqdm import tqdm
+    from mucaslam.core.progress import progress_bar
 
     streams: dict[str, list[StreamRow]] = {}
     lost_run: dict[str, int] = {}
     single = switching is Switching.SINGLE and not all_cameras
     sticky = sticky and not single and not all_cameras
     current: str | None = None
-    for fs, cams in tqdm(list(zip(framesets, plan, strict=True)), desc="SLAM", unit="set"):
+    for fs, cams in progress_bar(list(zip(framesets, plan, strict=True)), desc="SLAM", unit="set"):
         wanted = cams[:1] if single else cams
         if sticky and current is not None and fs.frames.get(current) is not None:
             wanted = (current, *(c for c in cams if c != current))[: max(1, len(cams))]
@@ -283,7 +285,7 @@ def run_stream(
     odometry = sequence.odometry() if config.fuse else None
     label = stream_label(config, policy)
     stream_dir = out / label
-    kept, kept_policy = relevant(config, policy)
+    kept, kept_policy = relevant(dataclasses.replace(config, rerun=None), policy)
     resolved = {
         "slam": to_jsonable(kept),
         "policy": to_jsonable(kept_policy),
@@ -299,8 +301,8 @@ def run_stream(
     vocab = config.vocab or (Path(dataset.root) / "voc.txt" if dataset.root else None)
     stamp = stream_stamp(resolved, dataset, sequence, kept, vocab)
     if stamp is not None and stamp.check(stream_dir, [summary_path]) is None:
-        log.info("stream %s is up to date (options, frames, vocabulary and inputs checked by content): %s",
-                 label, summary_path)
+        log.info("stream %s is up to date (options, frames, vocabulary and inputs checked by content): %s "
+                 "(record it with 'mucaslam view --slam')", label, summary_path)
         return _merge_summary(out, label, json.loads(summary_path.read_text()))
     if stream_dir.exists():
         Stamp.clear(stream_dir)
@@ -335,8 +337,10 @@ def run_stream(
         "ground_truth": gt is not None,
         "streams": {},
     }
+    aligned_by_key: dict[str, dict[int, NDArray[np.float64]]] = {}
     for key, rows in streams.items():
         metrics, aligned = evaluate_stream(rows, T_body_cam, gt, config.min_segment)
+        aligned_by_key[key] = aligned
         result["streams"][key] = to_jsonable(metrics)
         name = "stream" if key == "stream" else key
         write_text_atomic(stream_dir / f"frames_{name}.csv", _frames_table(rows, aligned))
@@ -356,6 +360,7 @@ def run_stream(
     write_text_atomic(summary_path, json.dumps(result, indent=2))
     if stamp is not None:
         stamp.write(stream_dir, [summary_path])
+    _record(config.rerun, dataset, sequence.name, label, streams, aligned_by_key, stream_dir)
     return _merge_summary(out, label, result)
 
 
@@ -398,3 +403,26 @@ def _merge_summary(out: Path, label: str, result: dict[str, Any]) -> Path:
     merged.setdefault("runs", {})[label] = result
     write_text_atomic(path, json.dumps(merged, indent=2))
     return path
+
+
+def _record(target: str | None, dataset: Dataset, sequence: str, label: str, streams: dict[str, list[StreamRow]],
+            aligned: dict[str, dict[int, NDArray[np.float64]]], stream_dir: Path) -> None:
+    """``--rerun``: the rig, ground truth, each stream's aligned body poses and the fused trajectory."""
+    from mucaslam.core.recorder import open_optional
+
+    recorder = open_optional(target, (sequence,), dataset.rig.names)
+    if recorder is None:
+        return
+    with recorder:
+        recorder.log_dataset_context(dataset, sequence)
+        for key, rows in streams.items():
+            done = sorted(aligned.get(key, {}))
+            name = f"slam/{label}" if key == "stream" else f"slam/{label}/{key}"
+            recorder.log_poses(sequence, name, [rows[k].result.timestamp_ns for k in done],
+                               [aligned[key][k] for k in done])
+        fused = stream_dir / "trajectory_body.txt"
+        if fused.is_file():
+            from mucaslam.core.poses import read_tum
+
+            stamps, poses = read_tum(fused)
+            recorder.log_trajectory(sequence, f"fused/{label}", poses, stamps)
