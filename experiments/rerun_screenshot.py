@@ -68,7 +68,10 @@ async def capture(ws_url: str, out: Path) -> None:
     conn = await websocket_connect(ws_url, max_message_size=256 << 20)
     await conn.write_message(json.dumps({"id": 1, "method": "Page.captureScreenshot", "params": {"format": "png"}}))
     while True:
-        msg = json.loads(await conn.read_message())
+        raw = await conn.read_message()
+        if raw is None:
+            raise RuntimeError("the browser closed the DevTools connection before the screenshot")
+        msg = json.loads(raw)
         if msg.get("id") == 1:
             out.write_bytes(base64.b64decode(msg["result"]["data"]))
             return
