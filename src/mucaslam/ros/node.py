@@ -125,7 +125,7 @@ class Ros1Node:
             )
             self.subs.append(rospy.Subscriber(info, CameraInfo, self._on_info, callback_args=cam, queue_size=2))
         self._stop = threading.Event()
-        self.fusion = _fusion_publisher(rospy, cfg)
+        self.fusion = _fusion_publisher(rospy, cfg, self.stats)
         self.worker = threading.Thread(target=self._work, name="mucaslam-select", daemon=True)
         self._last_diag = 0
 
@@ -271,11 +271,11 @@ class Ros1Node:
             log.warning(message)
 
 
-def _fusion_publisher(rospy: Any, cfg: ResolvedConfig) -> Any:
+def _fusion_publisher(rospy: Any, cfg: ResolvedConfig, stats: NodeStats) -> Any:
     """The odometry fusion (:mod:`mucaslam.ros.fusion_node`), or None while ``~odometry_topic`` is unset."""
     from mucaslam.ros.fusion_node import make_fusion
 
-    return make_fusion(rospy, cfg.fusion)
+    return make_fusion(rospy, cfg.fusion, stats)
 
 
 def warm_up(selector: SetSelector, cameras: tuple[str, ...], size: tuple[int, int] = (480, 640)) -> None:

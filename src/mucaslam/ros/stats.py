@@ -88,6 +88,7 @@ class NodeStats:
         self.selected = 0
         self.latency = LatencyWindow(latency_window)
         self.select_time = LatencyWindow(latency_window)
+        self.fusion = False  # set by the odometry fusion: its counters join the snapshot and diagnostics
 
     def on_message(self, camera: str, now_ns: int) -> None:
         with self._lock:
@@ -144,7 +145,7 @@ class NodeStats:
                 }
                 for c in self.cameras
             }
-            return {
+            out: dict[str, Any] = {
                 "sets": self.sets,
                 "complete_sets": self.complete_sets,
                 "selected": self.selected,
@@ -155,6 +156,15 @@ class NodeStats:
                 "select_ms": self.select_time.percentiles(),
                 "cameras": per_cam,
             }
+            if self.fusion:
+                out["fusion"] = {
+                    "published": self.events[("fused", "both")] + self.events[("fused", "odometry")],
+                    "bridged": self.events[("fused", "odometry")],
+                    "bad_odometry": self.events[("bad_odometry", "")],
+                    "bad_slam_pose": self.events[("bad_slam_pose", "")],
+                    "dropped": self.events[("fusion_dropped", "")],
+                }
+            return out
 
     def diagnostics(self, now_ns: int, timeout_s: float, node: str = "mucaslam") -> list[DiagStatus]:
         """One status for the node (sets, drops, latency) and one per camera (rate, misses, timeouts)."""
@@ -194,4 +204,14 @@ class NodeStats:
             else:
                 c_level, c_msg = OK, f"{info['rate_hz']:.1f} Hz"
             out.append(DiagStatus(f"{node}: camera {cam}", c_level, c_msg, tuple((k, str(v)) for k, v in info.items())))
+        if "fusion" in snap:
+            out.append(_fusion_status(snap["fusion"], node))
         return out
+
+
+def _fusion_status(fusion: dict[str, int], node: str) -> DiagStatus:
+    bad = fusion["bad_odometry"] + fusion["bad_slam_pose"]
+    msg = f"{fusion['published']} fused poses, {fusion['bridged']} bridged by odometry"
+    if bad:
+        msg += f", {fusion['bad_odometry']} malformed odometry and {fusion['bad_slam_pose']} SLAM pose messages skipped"
+    return DiagStatus(f"{node}: fusion", WARN if bad else OK, msg, tuple((k, str(v)) for k, v in fusion.items()))
