@@ -25,7 +25,7 @@ FRAME_OFFSET_NS = 10_000_000  # images fall between odometry samples: the node i
 DURATION_S = 4.0
 MAP_SCALE = 3.0  # the SLAM map is 3x the metric world, unknown to the node
 SLAM_GAP = range(44, 52)  # frames without a SLAM pose (lost track for 0.4 s)
-BAD_ODOMETRY = 30  # this odometry sample is sent with a NaN position
+BAD_ODOMETRY = {30: "nan", 50: "zero quaternion"}  # odometry samples sent malformed (the node skips them)
 DRIFT = OdometryNoise(wheel_scale=0.005, track_scale=-0.08, slip_per_rad=0.05, heading_drift_per_m=0.1,
                       trans_noise_m=0.0005)
 CAMERAS = ("cam0", "cam1")
@@ -82,13 +82,13 @@ def slam_pose(truth: NDArray[np.float64], T_body_cam: NDArray[np.float64]) -> ND
     return T
 
 
-def _pose_msg(pose_msg, T: NDArray[np.float64], position_nan: bool = False) -> None:
+def _pose_msg(pose_msg, T: NDArray[np.float64], malformed: str | None = None) -> None:
     from mucaslam.core.poses import matrix_to_quat
 
-    x, y, z = (float("nan"),) * 3 if position_nan else (float(v) for v in T[:3, 3])
+    x, y, z = (float("nan"),) * 3 if malformed == "nan" else (float(v) for v in T[:3, 3])
     pose_msg.position.x, pose_msg.position.y, pose_msg.position.z = x, y, z
     o = pose_msg.orientation
-    o.x, o.y, o.z, o.w = matrix_to_quat(T[:3, :3])
+    o.x, o.y, o.z, o.w = (0.0,) * 4 if malformed == "zero quaternion" else matrix_to_quat(T[:3, :3])
 
 
 def _frame(rng: np.random.Generator, contrast: float, height: int = 48, width: int = 64) -> bytes:
@@ -168,7 +168,7 @@ def play(out: str, fused_topic: str = "/mucaslam/odometry_fused", slam_topic: st
         odom = Odometry()
         odom.header.stamp = rospy.Time(int(stamp) // 1_000_000_000, int(stamp) % 1_000_000_000)
         odom.header.frame_id, odom.child_frame_id = "odom", "base_link"
-        _pose_msg(odom.pose.pose, drive.odometry[j], position_nan=j == BAD_ODOMETRY)
+        _pose_msg(odom.pose.pose, drive.odometry[j], BAD_ODOMETRY.get(j))
         pub_odom.publish(odom)
         image_stamp = int(stamp) + FRAME_OFFSET_NS
         if image_stamp in frames:

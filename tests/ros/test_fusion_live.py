@@ -1,7 +1,7 @@
 """The node's live odometry + SLAM fusion against a real roscore (private master), with synthetic topics.
 
 A child process (:func:`fusion_drive.play`) drives 4 s at 20 Hz: two camera topics, a drifting wheel
-odometry at 40 Hz (one sample with a NaN position) and, as the external ORB-SLAM node would, the chosen
+odometry at 40 Hz (one sample with a NaN position, one with a zero quaternion) and, as the external ORB-SLAM node would, the chosen
 camera's ``T_map_cam`` in a map at 3x scale, lost for 0.4 s. The node publishes the fused body pose as
 ``nav_msgs/Odometry`` and TF; it is closer to the true drive than the odometry alone, bridges the SLAM gap
 with odometry, and counts the malformed odometry in ``/diagnostics`` without stopping.
@@ -62,7 +62,7 @@ def drive_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, dict]:
                 env=master, capture_output=True, text=True, timeout=120,
             )
             assert drive.returncode == 0, drive.stderr[-2000:] + _log(work / "node.log")
-            assert node.poll() is None, _log(work / "node.log")  # still running after the NaN odometry
+            assert node.poll() is None, _log(work / "node.log")  # still running after the malformed odometry
         finally:
             assert stop(node) == 0, _log(work / "node.log")
     return json.loads(record.read_text()), json.loads(stats.read_text())
@@ -119,11 +119,11 @@ def test_fused_odometry_and_tf_follow_the_drive_better_than_odometry(drive_run: 
 
 def test_malformed_odometry_is_counted_in_diagnostics(drive_run: tuple[dict, dict]) -> None:
     got, stats = drive_run
-    assert stats["fusion"]["bad_odometry"] == 1  # the NaN sample, skipped
+    assert stats["fusion"]["bad_odometry"] == len(fd.BAD_ODOMETRY)  # skipped, the fusion goes on
     assert stats["fusion"]["bad_slam_pose"] == 0
     assert stats["fusion"]["published"] == len(got["fused"])
     assert stats["fusion"]["bridged"] >= len(fd.SLAM_GAP) - 2
     last = got["diagnostics"][-1]["mucaslam: fusion"]
-    assert last["values"]["bad_odometry"] == "1"
+    assert last["values"]["bad_odometry"] == str(len(fd.BAD_ODOMETRY))
     assert last["level"] == 1  # WARN
-    assert "1 malformed odometry" in last["message"]
+    assert f"{len(fd.BAD_ODOMETRY)} malformed odometry" in last["message"]
