@@ -1,10 +1,10 @@
 """The node's live odometry + SLAM fusion against a real roscore (private master), with synthetic topics.
 
 A child process (:func:`fusion_drive.play`) drives 4 s at 20 Hz: two camera topics, a drifting wheel
-odometry at 40 Hz (one sample with a NaN position, one with a zero quaternion) and, as the external ORB-SLAM node would, the chosen
-camera's ``T_map_cam`` in a map at 3x scale, lost for 0.4 s. The node publishes the fused body pose as
-``nav_msgs/Odometry`` and TF; it is closer to the true drive than the odometry alone, bridges the SLAM gap
-with odometry, and counts the malformed odometry in ``/diagnostics`` without stopping.
+odometry at 40 Hz (one sample with a NaN position, one with a zero quaternion) and, as the external ORB-SLAM
+node would, the chosen camera's ``T_map_cam`` in a map at 3x scale, lost for 0.4 s. The node publishes the
+fused body pose as ``nav_msgs/Odometry`` and TF; it is closer to the true drive than the odometry alone,
+bridges the SLAM gap with odometry, and counts the malformed odometry in ``/diagnostics`` without stopping.
 """
 
 from __future__ import annotations
