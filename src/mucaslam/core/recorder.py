@@ -129,7 +129,7 @@ class Recorder:
             f"{sequence}/world/body/{camera}",
             self.rr.Pinhole(image_from_camera=cam.K, resolution=(cam.width, cam.height),
                             image_plane_distance=FRUSTUM_DEPTH_M, color=CHOSEN if chosen else OTHER,
-                            line_width=3.0 if chosen else 1.0),
+                            line_width=0.012 if chosen else 0.004),  # metres: frustums are scene objects
             static=static,
         )
 
