@@ -4,17 +4,15 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import os
 import shutil
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from kill_support import kill_cli_part_way
 from mucaslam.cli.main import main
 from mucaslam.core.errors import SelectorError
 from mucaslam.core.rig import default_rig
@@ -207,21 +205,11 @@ def test_kill_9_part_way_then_rerun_is_bit_identical(tmp_path: Path) -> None:
     assert main(argv(out)) == 0  # the clean run, into the same paths (the config and the stamp name them)
     reference = _tree(out)
     shutil.rmtree(out)
-    code = (  # every frame set takes >= 0.05 s in the child, so the kill lands part-way whatever the load
-        "import time\nfrom mucaslam.select.selector import Selector\nreal = Selector.choose\n"
-        "Selector.choose = lambda self, *a, **k: (time.sleep(0.05), real(self, *a, **k))[1]\n"
-        "from mucaslam.cli.main import main\n"
-        f"main({argv(out)!r})\n"
+    slowed = (  # every frame set takes >= 0.05 s in the child, so the kill lands part-way whatever the load
+        "from mucaslam.select.selector import Selector\nreal = Selector.choose\n"
+        "Selector.choose = lambda self, *a, **k: (time.sleep(0.05), real(self, *a, **k))[1]"
     )
-    child = subprocess.Popen([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
-    try:
-        deadline = time.monotonic() + 60
-        while len(list(out.glob("c_stream/seq1/selected/*.png"))) < 5 and time.monotonic() < deadline:
-            time.sleep(0.01)
-        os.kill(child.pid, signal.SIGKILL)
-    finally:
-        child.wait()
-    assert child.returncode == -signal.SIGKILL
+    kill_cli_part_way(slowed, argv(out), lambda: len(list(out.glob("c_stream/seq1/selected/*.png"))) >= 5)
     assert not (out / "c.parquet").exists() and 5 <= len(list(out.glob("c_stream/seq1/selected/*.png"))) < 30
     assert main(argv(out)) == 0
     assert _tree(out) == reference

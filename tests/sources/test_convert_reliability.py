@@ -3,16 +3,12 @@
 from __future__ import annotations
 
 import logging
-import os
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from kill_support import kill_cli_part_way
 from mucaslam.cli.main import main
 from mucaslam.core.errors import SourceError
 from mucaslam.core.rig import default_rig
@@ -86,21 +82,11 @@ def test_kill_9_half_way_then_rerun_is_bit_identical(tmp_path: Path) -> None:
     a = _source(tmp_path / "a", seed=1, n=30)
     reference = convert.run(ConvertConfig(source=a, out=tmp_path / "ref", progress=False))
     out = tmp_path / "out"
-    code = (  # every frame takes >= 0.05 s in the child, so the kill lands part-way whatever the machine load
-        "import time\nfrom mucaslam.sources.folder import FolderWriter\nreal = FolderWriter.write\n"
-        "FolderWriter.write = lambda *a: (time.sleep(0.05), real(*a))[1]\n"
-        "from mucaslam.cli.main import main\n"
-        f"main(['convert', {str(a)!r}, {str(out)!r}])\n"
+    slowed = (  # every frame takes >= 0.05 s in the child, so the kill lands part-way whatever the machine load
+        "from mucaslam.sources.folder import FolderWriter\nreal = FolderWriter.write\n"
+        "FolderWriter.write = lambda *a: (time.sleep(0.05), real(*a))[1]"
     )
-    child = subprocess.Popen([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
-    try:
-        deadline = time.monotonic() + 60
-        while len(list(out.glob("drive/*/*.png"))) < 8 and time.monotonic() < deadline:
-            time.sleep(0.01)
-        os.kill(child.pid, signal.SIGKILL)
-    finally:
-        child.wait()
-    assert child.returncode == -signal.SIGKILL
+    kill_cli_part_way(slowed, ["convert", str(a), str(out)], lambda: len(list(out.glob("drive/*/*.png"))) >= 8)
     n_done = len(list(out.glob("drive/*/*.png")))
     assert 8 <= n_done < 60 and not (out / "stamp.json").exists()
     convert.run(ConvertConfig(source=a, out=out, progress=False))
