@@ -19,7 +19,7 @@ while read -r kind name pkg group _; do
   [ -n "$group" ] || { echo "system-deps: $LIST: bad line: $kind $name $pkg" >&2; exit 2; }
   case "$group" in
     gl)  [[ " ${gl[*]} " == *" $pkg "* ]] || gl+=("$pkg") ;;
-    ros) [[ " ${ros[*]} " == *" $pkg "* ]] || ros+=("$pkg") ;;
+    ros|opt) [[ " ${ros[*]} " == *" $pkg "* ]] || ros+=("$pkg") ;;  # opt: optional like ROS, not ROS
     dep|venv) ;;
     *) echo "system-deps: $LIST: unknown group '$group' for $name" >&2; exit 2 ;;
   esac
@@ -62,7 +62,7 @@ for p in "${miss_ros[@]}"; do
   if [ -n "$cand" ] && [ "$cand" != "(none)" ]; then
     want+=("$p")
   else
-    echo "system-deps: WARNING: this distribution has no package '$p' (ROS 1); the ROS tests will skip" >&2
+    echo "system-deps: WARNING: this distribution has no package '$p' (optional: ROS 1 or the viewer's browser); the tests that need it will skip" >&2
   fi
 done
 [ ${#want[@]} -eq 0 ] && exit 0

@@ -38,7 +38,7 @@ MAP = REPO / "scripts" / "system-deps.txt"
 DIST = Path(os.environ.get("ROS_DIST_PACKAGES", "/usr/lib/python3/dist-packages"))
 
 KINDS = {"cmd", "lib", "py", "meta"}
-GROUPS = {"gl", "ros", "dep", "venv"}
+GROUPS = {"gl", "ros", "opt", "dep", "venv"}
 # ROS 1 command-line tools: a string literal equal to one of these, anywhere in tests/ or src/, is a command run.
 ROS_COMMANDS = frozenset({
     "roscore", "roslaunch", "rosrun", "rosbag", "rostopic", "rosnode", "rosparam", "rosmsg", "rossrv", "rosservice",
@@ -273,7 +273,7 @@ def test_map_is_well_formed():
 
 def test_script_installs_the_package_column():
     """system-deps.sh reads the map: its list is exactly the gl/ros packages of system-deps.txt."""
-    want = {e.package for e in read_map() if e.group in ("gl", "ros")}
+    want = {e.package for e in read_map() if e.group in ("gl", "ros", "opt")}
     assert set(listed_packages()) == want
 
 
