@@ -14,7 +14,8 @@ sources (pairs of frames of different sources in one pseudo-rig set) and within 
 within-source sets), over the pairs whose counts differ by at least 20 and 10 % (closer pairs are a tie
 for a SLAM); switch-to-best as % of the oracle's mean good features on either kind of set.
 
-Scorers: selector models (:class:`mucaslam.select.selector.Selector`, ``default`` = the shipped one), the
+Scorers: selector models (anything :class:`mucaslam.select.selector.Selector` opens: a features model or an
+image network as ``.onnx``, ``.safetensors`` + sidecar or a run folder; ``default`` = the shipped one), the
 cheap baselines (FAST count at 320 px without ORB's 16 px border, gradient energy at 160 px) and the
 references that cost ORB (:mod:`mucaslam.evaluation.references`; NaN where undefined, left out there).
 """
