@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from learning_toy import make_toy_dataset
 
+from learning_toy import make_toy_dataset
 from mucaslam.core.errors import EvaluateError
 from mucaslam.evaluation.real import RealEvalConfig, pairwise_accuracy, pseudo_rig_sets, run_evaluation
 from mucaslam.select.selector import Selector
