@@ -150,3 +150,19 @@ def test_export_rerun_checks_content_not_times(tiny_model: tuple[Path, Path], tm
     save_safetensors(net2.eval(), Path(src))
     run(ExportConfig(checkpoint=Path(src), output=out))
     assert out.read_bytes() != good  # other weights: exported again
+
+
+def test_export_without_output_writes_beside_the_weights(tiny_model: tuple[Path, Path], tmp_path: Path,
+                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    import shutil
+
+    from mucaslam.cli.main import main
+
+    st, _ = tiny_model
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    shutil.copy(st, run_dir / "model.safetensors")
+    shutil.copy(st.with_suffix(".json"), run_dir / "model.json")
+    monkeypatch.chdir(tmp_path)
+    assert main(["export", str(run_dir)]) == 0
+    assert (run_dir / "model.onnx").is_file() and not (tmp_path / "model.onnx").exists()

@@ -40,6 +40,12 @@ class ExportConfig:
     force: bool = opt(False, "export again even if the output is up to date (its stamp matches)")
 
 
+def default_output(checkpoint: Path) -> Path:
+    """Where ``mucaslam export`` writes without ``-o``: beside the weights (``RUN/model.onnx`` for a run folder),
+    so exporting several runs never overwrites one file."""
+    return _source_file(Path(checkpoint)).with_suffix(".onnx")
+
+
 def _source_file(path: Path) -> Path:
     if path.is_dir():
         for name in ("model.safetensors", "checkpoints/last.pt"):
