@@ -1,7 +1,7 @@
 """scripts/system-deps.sh installs every Debian package the tests, the demo and the package run or load.
 
-The map is scripts/system-deps.txt (``kind name package group``); the script installs its ``gl``/``ros`` package
-column. These tests
+The map sits at the end of scripts/system-deps.sh (``kind name package group``); the script installs its
+``gl``/``ros``/``opt`` package column. These tests
 
 (a) scan tests/ and src/ for the external commands run (ROS 1 command names anywhere in the code, the first
     word of every subprocess / ``shutil.which`` call), the ROS modules imported from Debian and the system
@@ -34,7 +34,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 SCRIPT = REPO / "scripts" / "system-deps.sh"
-MAP = REPO / "scripts" / "system-deps.txt"
+MAP: Path | None = None  # None: the map inside scripts/system-deps.sh (its --map)
 DIST = Path(os.environ.get("ROS_DIST_PACKAGES", "/usr/lib/python3/dist-packages"))
 
 KINDS = {"cmd", "lib", "py", "meta"}
@@ -71,24 +71,37 @@ class Entry:
     line: int
 
     def __str__(self) -> str:
-        return f"{self.kind} {self.name} -> {self.package} ({self.group}, system-deps.txt:{self.line})"
+        return f"{self.kind} {self.name} -> {self.package} ({self.group}, the system-deps.sh map:{self.line})"
 
 
-def read_map(path: Path = MAP) -> list[Entry]:
+def map_text(path: Path | None = MAP) -> str:
+    """The map system-deps.sh installs from: its own (``--map``), or the file ``path`` (an edited copy)."""
+    if path is not None:
+        return path.read_text()
+    res = subprocess.run(["bash", str(SCRIPT), "--map"], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and res.stdout.strip(), f"system-deps.sh --map: {res.stderr}"
+    return res.stdout
+
+
+def read_map(path: Path | None = MAP) -> list[Entry]:
     out = []
-    for n, raw in enumerate(path.read_text().splitlines(), 1):
+    for n, raw in enumerate(map_text(path).splitlines(), 1):
         words = raw.split("#", 1)[0].split()
         if words:
-            assert len(words) == 4, f"system-deps.txt:{n}: want 'kind name package group', got {raw!r}"
+            assert len(words) == 4, f"the system-deps.sh map:{n}: want 'kind name package group', got {raw!r}"
             out.append(Entry(*words, line=n))
     return out
 
 
-def listed_packages(map_path: Path = MAP) -> tuple[str, ...]:
+def listed_packages(map_path: Path | None = MAP) -> tuple[str, ...]:
     """What system-deps.sh installs (asked from the script itself, so the check follows what it really reads)."""
+    env = dict(os.environ)
+    env.pop("SYSTEM_DEPS_LIST", None)
+    if map_path is not None:
+        env["SYSTEM_DEPS_LIST"] = str(map_path)
     res = subprocess.run(
         ["bash", str(SCRIPT), "--list"],
-        env={**os.environ, "SYSTEM_DEPS_LIST": str(map_path)},
+        env=env,
         capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert res.returncode == 0, f"system-deps.sh --list: {res.stderr}"
@@ -272,7 +285,7 @@ def test_map_is_well_formed():
 
 
 def test_script_installs_the_package_column():
-    """system-deps.sh reads the map: its list is exactly the gl/ros packages of system-deps.txt."""
+    """system-deps.sh reads the map: its list is exactly the gl/ros packages of the system-deps.sh map."""
     want = {e.package for e in read_map() if e.group in ("gl", "ros", "opt")}
     assert set(listed_packages()) == want
 
@@ -284,12 +297,12 @@ def test_every_command_and_module_the_code_uses_is_mapped():
     assert {"roscore", "roslaunch", "rosrun", "rosbag", "rosmaster"} <= set(commands), sorted(commands)
     mapped = {e.name for e in entries if e.kind == "cmd"}
     missing = {c: where for c, where in commands.items() if c not in mapped}
-    assert not missing, f"commands the code runs that scripts/system-deps.txt does not map: {missing}"
+    assert not missing, f"commands the code runs that the system-deps.sh map does not map: {missing}"
     modules = scan_ros_modules()
     assert {"rospy", "rosbag", "sensor_msgs"} <= set(modules), sorted(modules)
     mapped = {e.name for e in entries if e.kind == "py"}
     missing = {m: where for m, where in modules.items() if m not in mapped}
-    assert not missing, f"Debian ROS modules the code imports that scripts/system-deps.txt does not map: {missing}"
+    assert not missing, f"Debian ROS modules the code imports that the system-deps.sh map does not map: {missing}"
 
 
 # ---------------------------------------------------------------- (b) the map's packages are installed
@@ -330,7 +343,7 @@ def test_libraries_pyorbslam3_and_moderngl_load_are_covered():
         owners = owned[path] if path else set()
         if not owners & have:
             problems.append(f"{soname} ({who}; {path or 'not found'}; dpkg: {sorted(owners) or 'no package'})")
-    assert not problems, "libraries neither mapped in system-deps.txt nor from its packages:\n  " + "\n  ".join(
+    assert not problems, "libraries neither mapped in the system-deps.sh map nor from its packages:\n  " + "\n  ".join(
         problems
     )
 
@@ -340,7 +353,7 @@ def test_check_catches_a_missing_package():
     """The regression this check exists for: without rosbash in the list, rosrun is reported."""
     entries = read_map()
     assert any(e.kind == "cmd" and e.name == "rosrun" and e.package == "rosbash" for e in entries), (
-        "system-deps.txt no longer maps rosrun to rosbash"
+        "the system-deps.sh map no longer maps rosrun to rosbash"
     )
     if "rosbash" not in closure(listed_packages()):
         pytest.skip("this distribution has no rosbash")
