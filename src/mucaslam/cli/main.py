@@ -1,7 +1,8 @@
 """The ``mucaslam`` command: one subcommand per stage, each imported only when it runs.
 
-A stage module offers ``add_cli(parser)`` (its options, mostly built from its config dataclass) and
-``cli(args) -> int | None``. Package errors become one line on stderr and exit code 1; ``--debug``
+Each verb module in :mod:`mucaslam.cli` offers ``add_cli(parser)`` (its options, mostly built from the
+stage's config dataclass) and ``cli(args) -> int | None``, which builds the config and calls the stage's
+``run(config)``. Package errors become one line on stderr and exit code 1; ``--debug``
 shows the traceback instead.
 """
 
