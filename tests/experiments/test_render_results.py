@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 
@@ -14,23 +14,17 @@ ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "docs" / "results"
 
 
-def _script() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("render_results", ROOT / "experiments" / "render_results.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_repo_results_match_their_json() -> None:
-    rr = _script()
+def test_repo_results_match_their_json(script: Callable[[str], ModuleType]) -> None:
+    rr = script("render_results")
     assert sorted(RESULTS.glob("*.json")), "docs/results holds no JSON"
     assert rr.check(RESULTS) == []
     assert rr.main(["--check", "--dir", str(RESULTS)]) == 0
 
 
-def test_an_edited_number_fails_the_check_naming_the_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    rr = _script()
+def test_an_edited_number_fails_the_check_naming_the_file(
+    script: Callable[[str], ModuleType], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rr = script("render_results")
     copy = tmp_path / "results"
     shutil.copytree(RESULTS, copy)
     page = copy / "selector.md"
@@ -45,8 +39,8 @@ def test_an_edited_number_fails_the_check_naming_the_file(tmp_path: Path, capsys
     assert page.read_text(encoding="utf-8") == text
 
 
-def test_render_states_command_date_machine_and_table(tmp_path: Path) -> None:
-    rr = _script()
+def test_render_states_command_date_machine_and_table(script: Callable[[str], ModuleType], tmp_path: Path) -> None:
+    rr = script("render_results")
     data = {
         "title": "Toy",
         "intro": "What the toy measures.",

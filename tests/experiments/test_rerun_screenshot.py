@@ -2,33 +2,25 @@
 
 from __future__ import annotations
 
-import importlib.util
 import shutil
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
 
-
-def _script() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("rerun_screenshot", ROOT / "experiments" / "rerun_screenshot.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_free_ports_differ() -> None:
-    shot = _script()
+def test_free_ports_differ(script: Callable[[str], ModuleType]) -> None:
+    shot = script("rerun_screenshot")
     assert len({shot.free_port() for _ in range(3)}) == 3
 
 
 @pytest.mark.slow
-def test_screenshot_of_a_small_recording(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_screenshot_of_a_small_recording(
+    script: Callable[[str], ModuleType], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     pytest.importorskip("rerun", reason="extra 'rerun' not installed")
     if shutil.which("chromium") is None or not Path(sys.executable).with_name("rerun").is_file():
         pytest.skip("needs chromium (apt-get install chromium) and the rerun CLI")
@@ -44,7 +36,7 @@ def test_screenshot_of_a_small_recording(tmp_path: Path, monkeypatch: pytest.Mon
             rec.log_frameset("seq1", 1_000_000_000 + k * 50_000_000, images, {"cam0": 1.0, "cam1": 0.5}, ("cam0",))
     png = tmp_path / "shot.png"
     monkeypatch.setattr(sys, "argv", ["rerun_screenshot.py", str(rrd), str(png), "--wait", "25", "--size", "800x600"])
-    assert _script().main() == 0
+    assert script("rerun_screenshot").main() == 0
     img = cv2.imread(str(png))
     assert img is not None and img.shape[1] == 800  # the height is the window less the browser frame
     # the two logged cameras are on screen: a red and a blue image (BGR), not the viewer's loading page
