@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -23,7 +24,7 @@ from mucaslam.core.atomic import write_text_atomic
 from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import LabelError, MucaslamError
 from mucaslam.core.sequence import Dataset
-from mucaslam.core.stamps import Stamp
+from mucaslam.core.stamps import Stamp, digest_json
 from mucaslam.labels.orb import LabelConfig
 from mucaslam.labels.table import (
     read_chunks,
@@ -50,10 +51,12 @@ def _differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     return [f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
 
 
-def label_stamp(config: LabelConfig, dataset: Dataset) -> Stamp:
-    """What a finished labels file was computed from: the counting config and the dataset's content."""
+def label_stamp(config: LabelConfig, dataset: Dataset, jobs: Sequence[ChunkJob]) -> Stamp:
+    """What a finished labels file was computed from: the counting config, the rig, and the content digests of
+    its chunks (``jobs`` from :func:`~mucaslam.labels.content.with_content`: the frames are read once, for both)."""
     result = {k: v for k, v in config.result_json().items() if k not in _FINAL_IGNORED}
-    return Stamp("label", result, {"dataset": dataset.digest()})
+    content = digest_json({"rig": digest_json(to_jsonable(dataset.rig)), "chunks": [j.content for j in jobs]})
+    return Stamp("label", result, {"dataset": content})
 
 
 def check_config(out: Path, config: LabelConfig, overwrite: bool) -> None:

@@ -85,12 +85,12 @@ def run(run_config: LabelRun) -> Path:
     parts = out.with_name(out.name + ".parts")
     with _exclusive(parts, out):
         check_config(out, config, overwrite)
-        stamp = label_stamp(config, dataset)
+        jobs = with_content(dataset, jobs)
+        stamp = label_stamp(config, dataset, jobs)
         if finished(out, config, stamp, overwrite):
             shutil.rmtree(parts, ignore_errors=True)
             log.info("labels already complete, frames unchanged (content checked): %s", out)
             return out
-        jobs = with_content(dataset, jobs)
         return _label_pending(config, dataset_path, out, parts, jobs, source, overwrite, stamp)
 
 
