@@ -10,6 +10,7 @@ what these return.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -34,9 +35,12 @@ def sequence_stamp(table: FrameTable, fcfg: FeatureConfig, content: str) -> Stam
 
 
 def measure(
-    dataset: Dataset, table: FrameTable, fcfg: FeatureConfig, cache_dir: Path, workers: int
+    dataset: Dataset, table: FrameTable, fcfg: FeatureConfig, cache_dir: Path, workers: int,
+    digests: Mapping[str, str] | None = None,
 ) -> NDArray[np.float32]:
-    """``(N, F)`` measurements of the table's rows, per sequence from the cache when its stamp matches."""
+    """``(N, F)`` measurements of the table's rows, per sequence from the cache when its stamp matches.
+
+    ``digests`` are the sequences' frame digests (``Dataset.digest([seq])``) when the caller has them already."""
     from mucaslam.core.progress import progress_bar
 
     out: list[NDArray[np.float32]] = []
@@ -45,7 +49,8 @@ def measure(
         rows = np.flatnonzero(table.sequence == seq)
         part = table.take(rows)
         path = cache_dir / f"{seq}.npz"
-        stamp = sequence_stamp(part, fcfg, dataset.digest([seq]))
+        content = digests[seq] if digests is not None and seq in digests else dataset.digest([seq])
+        stamp = sequence_stamp(part, fcfg, content)
         if stamp.check(path) is None:
             with np.load(path) as cached:
                 out.append(cached["features"])
@@ -120,14 +125,15 @@ def group_ids(table: FrameTable) -> NDArray[np.int64]:
 
 
 def real_sets(dataset: Dataset, table: FrameTable, n_sets: int, seed: int, strength: float, fcfg: FeatureConfig,
-              cache_dir: Path, workers: int, size: int = 6) -> tuple[NDArray[np.float32], NDArray[np.int64],
-                                                                      NDArray[np.int64]]:
+              cache_dir: Path, workers: int, size: int = 6, content: str = "") -> tuple[
+                  NDArray[np.float32], NDArray[np.int64], NDArray[np.int64]]:
     """``n_sets`` x ``size`` labelled views cut from real frames: ``(N, F)``, ``(N,)`` n_good, ``(N,)`` set ids.
 
     Half the sets hold frames of one source (a sequence/camera stream), half frames of different sources
     (a pseudo-rig). Each view is a frame and the frame 1-4 frames later (a lower frame rate), both
     reframed (crop to 4:3 / 16:9 / 3:2, width 512-800, colour or grey) and degraded with one camera
     setting (:mod:`mucaslam.train.degrade`, 20 % clean, JPEG among them), labelled with the labelling code.
+    ``content`` is the frames' digest when the caller has it already (else it is computed here).
     """
     from mucaslam.core.progress import progress_bar
     from mucaslam.labels.orb import LabelConfig, count_good
@@ -135,7 +141,7 @@ def real_sets(dataset: Dataset, table: FrameTable, n_sets: int, seed: int, stren
 
     stamp = Stamp("real-sets", {"sets": n_sets, "seed": seed, "strength": strength, "size": size,
                                 "features": to_jsonable(fcfg), "version": FEATURES_VERSION},
-                  {"rows": table.digest(), "frames": dataset.digest(sorted(set(table.sequences())))})
+                  {"rows": table.digest(), "frames": content or dataset.digest(sorted(set(table.sequences())))})
     path = cache_dir / f"real_{n_sets}_{seed}.npz"
     if stamp.check(path) is None:
         with np.load(path) as cached:

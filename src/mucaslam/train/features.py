@@ -36,7 +36,7 @@ from mucaslam.core.atomic import atomic_path, write_text_atomic
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import TrainError
 from mucaslam.core.metrics import binary_metrics, spearman
-from mucaslam.core.stamps import Stamp, digest_file
+from mucaslam.core.stamps import Stamp, digest_file, digest_json
 from mucaslam.nets.export import parity_check
 from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureModel, FeatureNet, export_onnx, save
 from mucaslam.nets.measurements import FeatureConfig, Level, feature_names
@@ -252,13 +252,19 @@ def run(config: FeatureTrainConfig) -> Path:
     key = {"config": to_jsonable(config), "train_rows": train_t.digest(), "val_rows": val_t.digest(),
            "threshold": threshold, "real_rows": real_t.digest() if real_t is not None else None}
     dataset = open_dataset(Path(config.data))
-    content = dataset.digest(sorted(set(train_t.sequences()) | set(val_t.sequences())))
+    # Each sequence's frames are read once: the stamp and the measurement caches share these digests.
+    seq_digests = {s: dataset.digest([s]) for s in sorted(set(train_t.sequences()) | set(val_t.sequences()))}
     result = {k: v for k, v in key["config"].items() if k not in ("out", "overwrite", "workers")}
-    inputs = {"labels": digest_file(labels_path), "frames": content, "threshold": str(threshold)}
-    if real_t is not None and Path(config.real or "").resolve() != Path(config.data).resolve():
-        real = open_dataset(Path(str(config.real)))
-        inputs["real_labels"] = digest_file(Path(str(config.real)) / "labels.parquet")
-        inputs["real_frames"] = real.digest(sorted(set(real_t.sequences())))
+    inputs = {"labels": digest_file(labels_path), "frames": digest_json(seq_digests), "threshold": str(threshold)}
+    real, real_content = dataset, ""
+    if real_t is not None:
+        if Path(config.real or "").resolve() == Path(config.data).resolve():
+            real_content = digest_json({s: seq_digests[s] for s in sorted(set(real_t.sequences()))})
+        else:
+            real = open_dataset(Path(str(config.real)))
+            real_content = real.digest(sorted(set(real_t.sequences())))
+            inputs["real_labels"] = digest_file(Path(str(config.real)) / "labels.parquet")
+            inputs["real_frames"] = real_content
     stamp = Stamp("train-features", result, inputs)
     if not config.overwrite and (reason := stamp.check(out, _outputs(out))) is None:
         log.info("%s already holds this fit (same config, labels and frames): skipping", out)
@@ -267,7 +273,7 @@ def run(config: FeatureTrainConfig) -> Path:
         log.info("%s is not up to date (%s): fitting", out, reason if not config.overwrite else "--overwrite")
     if out.is_dir():
         Stamp.clear(out)
-    x_train = measure(dataset, train_t, fcfg, out / "features", config.workers)
+    x_train = measure(dataset, train_t, fcfg, out / "features", config.workers, seq_digests)
     y_train, g_train = train_t.n_good, group_ids(train_t)
     photo = np.zeros(len(y_train), dtype=bool)
     if config.photo_sets > 0:
@@ -278,13 +284,13 @@ def run(config: FeatureTrainConfig) -> Path:
         g_train = np.concatenate([g_train, gp + g_train.max() + 1])
         photo = np.concatenate([photo, np.ones(len(yp), dtype=bool)])
     if real_t is not None and config.real is not None:
-        xr, yr, gr = real_sets(open_dataset(Path(config.real)), real_t, config.real_sets, config.seed,
-                               config.photo_strength, fcfg, out / "features", config.workers)
+        xr, yr, gr = real_sets(real, real_t, config.real_sets, config.seed, config.photo_strength, fcfg,
+                               out / "features", config.workers, content=real_content)
         x_train = np.concatenate([x_train, xr])
         y_train = np.concatenate([y_train, yr])
         g_train = np.concatenate([g_train, gr + g_train.max() + 1])
         photo = np.concatenate([photo, np.ones(len(yr), dtype=bool)])  # real texture, drawn like the photo sets
-    x_val = measure(dataset, val_t, fcfg, out / "features", config.workers)
+    x_val = measure(dataset, val_t, fcfg, out / "features", config.workers, seq_digests)
     nets, histories = [], []
     for k in range(config.members):  # each member resumes from its own checkpoint folder
         member_cfg = dataclasses.replace(config, seed=config.seed + k)
