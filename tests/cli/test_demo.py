@@ -26,7 +26,7 @@ def test_demo_stages_on_an_existing_dataset(tmp_path):
 def test_ddp_two_processes_on_cpu(tmp_path):
     data = make_toy_dataset(tmp_path / "data", frames=10)
     torchrun = shutil.which("torchrun", path=os.path.dirname(sys.executable))
-    cmd = [torchrun, "--nproc-per-node", "2", "-m", "mucaslam.cli.main", "-q", "train", str(data),
+    cmd = [torchrun, "--nproc-per-node", "2", "-m", "mucaslam.cli", "-q", "train", str(data),
            "--preset", "tiny-cnn",
            "--out", str(tmp_path / "run"), "--epochs", "2", "--width", "48", "--height", "36", "--batch-size", "8",
            "--threads", "1"]

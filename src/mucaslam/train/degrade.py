@@ -281,3 +281,7 @@ def reframe(img: Image, f: dict[str, float]) -> Image:
     out = np.asarray(cv2.resize(crop, (out_w, max(8, round(h * out_w / w))),
                                 interpolation=cv2.INTER_AREA if out_w < w else cv2.INTER_LINEAR), np.uint8)
     return to_gray(out) if f["grey"] else out
+
+
+if __name__ == "__main__":  # a library module, not an entry point: say which command runs it
+    raise SystemExit("mucaslam.train.degrade has no command line of its own; run 'mucaslam augment DATASET --out DIR'")
