@@ -30,7 +30,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--unseen-tail", type=float, default=0.3)
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
-    cfg = RealEvalConfig(data=args.data, models=tuple(args.models))
+    cfg = RealEvalConfig(dataset=args.data, models=tuple(args.models))
     table = None
     if args.unseen is not None:
         full = read_labels(args.data / "labels.parquet")

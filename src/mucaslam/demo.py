@@ -20,8 +20,9 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class DemoConfig:
-    out: Path = opt(Path("runs/demo"), "demo folder (data, labels, run, report)")
-    data: Path | None = opt(None, "use this dataset instead of rendering one (default <out>/data)")
+    out: Path = opt(Path("runs/demo"), "demo folder (data, labels, run, report)", flag=("-o", "--out"))
+    dataset: Path | None = opt(None, "use this dataset instead of rendering one (default <out>/data)",
+                               aliases=("--data",), was=("data",))
     synth_preset: Preset = opt(Preset.DEMO, "synthetic preset to render: demo (~2 min) or test (seconds)")
     preset: str = opt("tiny-cnn", "model preset")
     epochs: int = opt(4, "training epochs")
@@ -62,17 +63,17 @@ def run(config: DemoConfig) -> Path:
 
     t0 = time.perf_counter()
     out = Path(config.out)
-    data = Path(config.data) if config.data else out / "data"
-    if config.data is None:
+    data = Path(config.dataset) if config.dataset else out / "data"
+    if config.dataset is None:
         _stage(f"1/4 render the '{config.synth_preset.value}' synthetic dataset into {data}", t0)
         _render(data, config)
     _stage("2/4 label: good ORB features per frame (matched with the next frame, F-RANSAC inliers)", t0)
     labels_path = labels.run(labels.LabelRun(dataset=data, labels=labels.LabelConfig(workers=config.workers)))
     _stage(f"3/4 train {config.preset} for {config.epochs} epochs (train seq2+seq3, validate seq1)", t0)
-    run_dir = train(TrainConfig(data=data, labels=labels_path, out=out / "train", preset=config.preset,
+    run_dir = train(TrainConfig(dataset=data, labels=labels_path, out=out / "train", preset=config.preset,
                                 epochs=config.epochs, batch_size=config.batch_size, frame_stride=config.frame_stride,
                                 suggest_threshold=config.suggest_threshold))
     _stage("4/4 evaluate: Table I, switch-to-best, cheap baselines", t0)
-    eval_dir = evaluate(EvaluateConfig(model=run_dir, data=data, labels=labels_path, out=out / "eval"))
+    eval_dir = evaluate(EvaluateConfig(model=run_dir, dataset=data, labels=labels_path, out=out / "eval"))
     log.info("demo finished in %.0f s", time.perf_counter() - t0)
     return eval_dir / "report.html"

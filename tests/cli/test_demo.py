@@ -14,7 +14,7 @@ def test_demo_stages_on_an_existing_dataset(tmp_path):
     """label -> train -> evaluate wired together (rendering is the synth stage's own test)."""
     data = make_toy_dataset(tmp_path / "data", frames=8, size=(160, 120))
     (data / "labels.parquet").unlink()  # the demo labels the frames itself
-    report = run(DemoConfig(out=tmp_path / "demo", data=data, epochs=1, batch_size=16, workers=1))
+    report = run(DemoConfig(out=tmp_path / "demo", dataset=data, epochs=1, batch_size=16, workers=1))
     assert report.exists() and report.name == "report.html"
     result = json.loads((report.parent / "evaluation.json").read_text())
     assert result["preset"] == "tiny-cnn" and result["sequences"] == ["seq1"]

@@ -20,7 +20,7 @@ def test_builtin_frames_are_640x480_pairs() -> None:
 def test_bench_json_has_machine_and_ratios(tmp_path: Path) -> None:
     out = tmp_path / "bench.json"
     cfg = BenchConfig(builtin=True, presets=("tiny-cnn",), backends=("onnx",), default_model=False, repeats=2, warmup=1,
-                      json_path=out)
+                      out=out)
     assert run(cfg) == out and out.with_suffix(".md").read_text().startswith("| method")
     rows = read_timings(out)
     names = [r.method for r in rows]

@@ -16,7 +16,7 @@ from mucaslam.train.dataset import read_labels
 def trained(tmp_path_factory):
     root = tmp_path_factory.mktemp("eval")
     data = make_toy_dataset(root / "data", frames=14, seed=4)
-    out = train(TrainConfig(data=data, out=root / "run", preset="tiny-cnn", width=48, height=36, batch_size=16,
+    out = train(TrainConfig(dataset=data, out=root / "run", preset="tiny-cnn", width=48, height=36, batch_size=16,
                             epochs=3, threads=1, progress=False))
     return data, out
 

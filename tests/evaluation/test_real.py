@@ -35,7 +35,7 @@ def test_image_network_is_scored_like_the_selector_scores_it(toy: tuple[Path, Pa
     data, model = toy
     full = read_labels(data / "labels.parquet")
     unseen = concat_tables(full.only(["seqA"]), split_tail(full.only(["seqB"]), 0.3)[1])
-    result = run_evaluation(RealEvalConfig(data=data, models=("default", str(model)), within_sets=4, workers=1,
+    result = run_evaluation(RealEvalConfig(dataset=data, models=("default", str(model)), within_sets=4, workers=1,
                                            batch=5), unseen)
     name = f"{model} (tiny-cnn)"
     assert set(result["methods"]) >= {"default", name, "fast-320", "gradient"}
@@ -54,4 +54,4 @@ def test_image_network_is_scored_like_the_selector_scores_it(toy: tuple[Path, Pa
 
 def test_missing_labels_name_the_command(tmp_path: Path) -> None:
     with pytest.raises(EvaluateError, match="mucaslam label"):
-        run_evaluation(RealEvalConfig(data=tmp_path))
+        run_evaluation(RealEvalConfig(dataset=tmp_path))

@@ -37,7 +37,7 @@ def test_retrained_weights_with_the_same_mtime_are_evaluated_again(runs: tuple[P
     model = tmp_path / "model.safetensors"
     model.write_bytes((a / "model.safetensors").read_bytes())
     model.with_suffix(".json").write_bytes((a / "model.json").read_bytes())
-    cfg = EvaluateConfig(model=model, data=data, out=tmp_path / "eval")
+    cfg = EvaluateConfig(model=model, dataset=data, out=tmp_path / "eval")
     out = evaluate(cfg)
     first = json.loads((out / "evaluation.json").read_text())["ranking"]["network"]
     mtime = (out / "evaluation.json").stat().st_mtime_ns
@@ -57,7 +57,7 @@ def test_relabelled_data_with_the_same_size_and_mtime_is_evaluated_again(runs: t
     data, a, _ = runs
     labels = tmp_path / "labels.parquet"
     labels.write_bytes((data / "labels.parquet").read_bytes())
-    cfg = EvaluateConfig(model=a / "model.safetensors", data=data, labels=labels, out=tmp_path / "eval")
+    cfg = EvaluateConfig(model=a / "model.safetensors", dataset=data, labels=labels, out=tmp_path / "eval")
     first = json.loads((evaluate(cfg) / "evaluation.json").read_text())["ranking"]["network"]
     table = pq.read_table(labels)
     good = table.column("n_good")

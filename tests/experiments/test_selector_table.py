@@ -14,7 +14,7 @@ def test_selector_table_row(features_run: Path, script, tmp_path: Path, capsys: 
 
     bench_json = tmp_path / "bench.json"
     bench(BenchConfig(builtin=True, presets=("none",), default_model=False, models=(str(features_run / "model.onnx"),),
-                      repeats=3, warmup=1, threads=1, json_path=bench_json))
+                      repeats=3, warmup=1, threads=1, out=bench_json))
     assert script("selector_table").main(["--bench", str(bench_json), str(features_run)]) == 0
     out = capsys.readouterr().out
     assert out.startswith("ORB extract+match+F-RANSAC, 6 frames:")

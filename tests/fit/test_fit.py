@@ -31,7 +31,7 @@ def _subset(tmp: Path, name: str, frames: int) -> Path:
 
 def test_fit_end_to_end_resumes_and_selects(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     data = _subset(tmp_path, "corridor_sparse", 30)
-    cfg = FitConfig(data=data, out=tmp_path / "model", epochs=2, members=1, photo_sets=0, real_sets=6, workers=1)
+    cfg = FitConfig(dataset=data, out=tmp_path / "model", epochs=2, members=1, photo_sets=0, real_sets=6, workers=1)
     out = run(cfg)
     report = json.loads((out / "report.json").read_text())
     assert report["held_out"] == {"sequences": [], "tail": 0.2, "frames": 6}

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import ast
 import re
-import subprocess
 from functools import cache
 from pathlib import Path
 
@@ -29,8 +28,11 @@ PATH_TOKEN = re.compile(r"^[\w./{},*-]+$")
 
 
 def _markdown_files() -> list[Path]:
-    out = subprocess.run(["git", "ls-files", "*.md"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
-    return [ROOT / line for line in out.split()]
+    """README.md and every Markdown page of the repository's own folders (not a venv or a build)."""
+    pages = [ROOT / "README.md"]
+    for folder in ("docs", "experiments", "src", "tests", "scripts", "requirements"):
+        pages += sorted(p for p in (ROOT / folder).rglob("*.md") if not any(part.startswith(".") for part in p.parts))
+    return pages
 
 
 def _subpackages() -> set[str]:

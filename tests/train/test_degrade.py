@@ -43,9 +43,9 @@ def test_run_writes_relabelled_copies(tmp_path: Path) -> None:
             for cam in rig.names:
                 writer.write(seq, cam, 1_000_000_000 + i * 50_000_000, np.roll(base, 2 * i, axis=1))
     with pytest.raises(DatasetError, match="labels"):
-        run(DegradeConfig(data=src, out=tmp_path / "out", sequences=("seq2",)))
+        run(DegradeConfig(dataset=src, out=tmp_path / "out", sequences=("seq2",)))
     label(LabelRun(dataset=src, labels=LabelConfig(workers=1, progress=False)))
-    out = run(DegradeConfig(data=src, out=tmp_path / "out", sequences=("seq2",), window=4, period=6, segment=2,
+    out = run(DegradeConfig(dataset=src, out=tmp_path / "out", sequences=("seq2",), window=4, period=6, segment=2,
                             workers=1))
     df = read_labels(out / "labels.parquet")
     assert set(df.sequence) == {"seq1", "seq2", "seq2_d0"}

@@ -28,7 +28,7 @@ from mucaslam.train.features import (
 def fitted(tmp_path_factory):
     root = tmp_path_factory.mktemp("feat")
     data = make_toy_dataset(root / "data", frames=14, seed=3)
-    cfg = FeatureTrainConfig(data=data, out=root / "run", feature_width=64, epochs=6, batch_sets=4, workers=1)
+    cfg = FeatureTrainConfig(dataset=data, out=root / "run", feature_width=64, epochs=6, batch_sets=4, workers=1)
     return data, cfg, run(cfg)
 
 
@@ -113,7 +113,7 @@ def test_evaluate_takes_the_onnx_export_and_the_shipped_default(fitted, tmp_path
     a = pd.read_parquet(onnx_dir / "frame_scores.parquet")
     b = pd.read_parquet(torch_dir / "frame_scores.parquet")
     np.testing.assert_allclose(a["network"], b["network"], atol=1e-5)  # same model, two runtimes
-    shipped = evaluate(EvaluateConfig(model=Path("default"), data=data, sequences=("seq1",), workers=1,
+    shipped = evaluate(EvaluateConfig(model=Path("default"), dataset=data, sequences=("seq1",), workers=1,
                                       out=tmp_path / "default"))
     res = json.loads((shipped / "evaluation.json").read_text())
     assert res["preset"] == "features-mlp" and res["model"].endswith("default.onnx")
@@ -146,7 +146,7 @@ def test_checkpoint_resumes_only_on_the_same_data(tmp_path):
 
 def test_missing_labels_are_a_clear_error(tmp_path):
     with pytest.raises(TrainError, match="mucaslam label"):
-        run(FeatureTrainConfig(data=tmp_path, out=tmp_path / "run"))
+        run(FeatureTrainConfig(dataset=tmp_path, out=tmp_path / "run"))
 
 
 def test_ranking_loss_counts_only_same_set_pairs_beyond_the_margin():

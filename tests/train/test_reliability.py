@@ -102,23 +102,23 @@ def test_train_killed_at_several_points_resumes_to_the_same_bytes(toy: Path, tmp
                                                                   point: str) -> None:
     from mucaslam.train.cnn import TrainConfig, run
 
-    clean = run(TrainConfig(data=toy, out=tmp_path / "clean", progress=False, **CNN))  # type: ignore[arg-type]
+    clean = run(TrainConfig(dataset=toy, out=tmp_path / "clean", progress=False, **CNN))  # type: ignore[arg-type]
     out = tmp_path / "killed"
     _kill_when(_child("train", toy, out, slow), lambda: (out / point).exists())
     assert not (out / "model.safetensors").exists()
-    resumed = run(TrainConfig(data=toy, out=out, progress=False, **CNN))  # type: ignore[arg-type]
+    resumed = run(TrainConfig(dataset=toy, out=out, progress=False, **CNN))  # type: ignore[arg-type]
     _same_model(clean / "model.safetensors", resumed / "model.safetensors")
 
 
 def test_train_features_killed_after_a_checkpoint_resumes_to_the_same_bytes(toy: Path, tmp_path: Path) -> None:
     from mucaslam.train.features import run
 
-    clean = run(FeatureTrainConfig(data=toy, out=tmp_path / "clean", **FEAT))  # type: ignore[arg-type]
+    clean = run(FeatureTrainConfig(dataset=toy, out=tmp_path / "clean", **FEAT))  # type: ignore[arg-type]
     out = tmp_path / "killed"
     _kill_when(_child("features", toy, out, "mucaslam.train.features._write_csv"),
                lambda: (out / "metrics.csv").exists())
     assert not (out / "model.safetensors").exists()
-    resumed = run(FeatureTrainConfig(data=toy, out=out, **FEAT))  # type: ignore[arg-type]
+    resumed = run(FeatureTrainConfig(dataset=toy, out=out, **FEAT))  # type: ignore[arg-type]
     _same_model(clean / "model.safetensors", resumed / "model.safetensors")
 
 
@@ -126,7 +126,7 @@ def test_a_finished_training_is_not_kept_when_its_frames_change(tmp_path: Path) 
     from mucaslam.train.cnn import TrainConfig, run
 
     data = make_toy_dataset(tmp_path / "data", frames=6)
-    cfg = TrainConfig(data=data, out=tmp_path / "run", **{**CNN, "epochs": 1})  # type: ignore[arg-type]
+    cfg = TrainConfig(dataset=data, out=tmp_path / "run", **{**CNN, "epochs": 1})  # type: ignore[arg-type]
     run(replace(cfg, progress=False))
     _replace_pixels(data)
     with pytest.raises(TrainError, match="other frames or labels"):
@@ -159,7 +159,7 @@ def test_a_finished_feature_fit_is_refit_when_its_frames_change(tmp_path: Path) 
     from mucaslam.train.features import run
 
     data = make_toy_dataset(tmp_path / "data", frames=6)
-    cfg = FeatureTrainConfig(data=data, out=tmp_path / "run", **{**FEAT, "epochs": 1})  # type: ignore[arg-type]
+    cfg = FeatureTrainConfig(dataset=data, out=tmp_path / "run", **{**FEAT, "epochs": 1})  # type: ignore[arg-type]
     out = run(cfg)
     before = (out / "model.safetensors").read_bytes()
     _replace_pixels(data, seq="seq2")  # a training sequence

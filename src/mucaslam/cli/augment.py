@@ -10,10 +10,10 @@ from mucaslam.train.degrade import DegradeConfig, run
 
 
 def add_cli(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("data", type=Path, help="labelled source dataset")
-    add_arguments(parser, DegradeConfig, skip=("data",))
+    parser.add_argument("dataset", type=Path, help="labelled source dataset")
+    add_arguments(parser, DegradeConfig, skip=("dataset",))
 
 
 def cli(args: argparse.Namespace) -> int:
-    print(run(from_namespace(DegradeConfig, args, data=args.data)))
+    print(run(from_namespace(DegradeConfig, args, dataset=args.dataset)))
     return 0

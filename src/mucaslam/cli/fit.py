@@ -7,15 +7,18 @@ from pathlib import Path
 
 from mucaslam.core.config import add_arguments, from_namespace
 from mucaslam.fit.stage import FitConfig, run
+from mucaslam.sources.options import add_source_arguments, source_from_args
 
 
 def add_cli(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("data", type=Path, help="the recording: a folder dataset, EuRoC folder or bag")
+    parser.add_argument("dataset", type=Path, help="the recording: a folder dataset, EuRoC folder or bag")
     parser.add_argument("-o", "--out", type=Path, required=True, help="model folder to write")
     add_arguments(parser, FitConfig)
+    add_source_arguments(parser, sync=False)
 
 
 def cli(args: argparse.Namespace) -> int:
-    out = run(from_namespace(FitConfig, args, data=args.data, out=args.out))
+    source, _ = source_from_args(args)
+    out = run(from_namespace(FitConfig, args, dataset=args.dataset, out=args.out, source=source))
     print(out / "report.md")
     return 0

@@ -7,23 +7,24 @@ import time
 from pathlib import Path
 
 from mucaslam.core.config import add_arguments, from_namespace
+from mucaslam.labels import labels_file
 from mucaslam.view.stage import ViewConfig, run
 
-DEFAULT_LABELS = "DATASET/labels.parquet"
+DEFAULT_LABELS = "DATASET/labels.parquet"  # shown in --help; the file is labels_file(DATASET)
 
 
 def add_cli(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("dataset", type=Path, help="dataset folder, bag or videos")
     parser.add_argument("-o", "--output", type=Path, default=None, help="Rerun recording to write (.rrd)")
     parser.add_argument("--labels", nargs="?", const=DEFAULT_LABELS, default=None, metavar="FILE",
-                        help="log good features from this labels.parquet (no value: DATASET/labels.parquet)")
+                        help="log good features from this labels Parquet (no value: the one `label DATASET` wrote)")
     add_arguments(parser, ViewConfig, skip=("dataset", "output", "labels"))
 
 
 def cli(args: argparse.Namespace) -> int:
     labels = None
     if args.labels is not None:
-        labels = args.dataset / "labels.parquet" if args.labels == DEFAULT_LABELS else Path(args.labels)
+        labels = labels_file(args.dataset) if args.labels == DEFAULT_LABELS else Path(args.labels)
     config = from_namespace(ViewConfig, args, dataset=args.dataset, output=args.output, labels=labels)
     out = run(config)
     print(out)

@@ -23,9 +23,15 @@ from mucaslam.core.errors import ConfigError
 T = TypeVar("T")
 
 
-def opt(default: Any = dataclasses.MISSING, help: str = "", *, cli: bool = True, flag: str | None = None) -> Any:
-    """A config field with its help text. ``cli=False`` keeps it out of the command line."""
-    meta = {"help": help, "cli": cli, "flag": flag}
+def opt(
+    default: Any = dataclasses.MISSING, help: str = "", *, cli: bool = True, flag: str | tuple[str, ...] | None = None,
+    aliases: tuple[str, ...] = (), was: tuple[str, ...] = (),
+) -> Any:
+    """A config field with its help text. ``cli=False`` keeps it out of the command line; ``flag`` replaces the
+    ``--field-name`` spelling (one flag or several, e.g. ``("-o", "--out")``); ``aliases`` are older spellings
+    still accepted but not shown in ``--help``; ``was`` are the field's former names, accepted when a stored
+    config is read back (:func:`build`)."""
+    meta = {"help": help, "cli": cli, "flag": flag, "aliases": aliases, "was": was}
     if isinstance(default, list | dict | set):
         raise TypeError("use tuples, not mutable defaults, in frozen configs")
     return dataclasses.field(default=default, metadata=meta)
@@ -53,13 +59,18 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type, *, skip: tuple[str
             continue
         tp, optional = _unwrap_optional(_resolve_type(cls, f))
         flag = f.metadata.get("flag") or "--" + f.name.replace("_", "-")
+        flags = (flag,) if isinstance(flag, str) else tuple(flag)
+        aliases = tuple(f.metadata.get("aliases", ()))
         default = f.default if f.default is not dataclasses.MISSING else None
         shown = default.value if isinstance(default, enum.Enum) else default
         # argparse %-formats help text: a literal '%' (e.g. "top 10% of frames") must be doubled
         help_text = f"{f.metadata.get('help', '')} (default: {shown})".replace("%", "%%")
         kwargs: dict[str, Any] = {"dest": f.name, "default": argparse.SUPPRESS, "help": help_text}
         if tp is bool:
-            group.add_argument(flag, action=argparse.BooleanOptionalAction, **kwargs)
+            group.add_argument(*flags, action=argparse.BooleanOptionalAction, **kwargs)
+            if aliases:
+                group.add_argument(*aliases, action=argparse.BooleanOptionalAction,
+                                   **{**kwargs, "help": argparse.SUPPRESS})
             continue
         origin = typing.get_origin(tp)
         if origin is tuple:
@@ -79,7 +90,9 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type, *, skip: tuple[str
         if optional and kwargs.get("type") in (int, float):
             base = kwargs["type"]
             kwargs["type"] = lambda s, base=base: None if s.lower() in ("none", "") else base(s)
-        group.add_argument(flag, **kwargs)
+        group.add_argument(*flags, **kwargs)
+        if aliases:
+            group.add_argument(*aliases, **{**kwargs, "help": argparse.SUPPRESS})
 
 
 def from_namespace(cls: type[T], ns: argparse.Namespace, **overrides: Any) -> T:
@@ -123,6 +136,13 @@ def _coerce(tp: Any, value: Any, where: str) -> Any:
 def build(cls: type[T], values: Mapping[str, Any]) -> T:
     """Build a config from plain values (JSON, CLI), checking names and coercing types."""
     names = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    former = {old: f.name for f in names.values() for old in f.metadata.get("was", ())}
+    renamed = dict(values)
+    for old_name, name in former.items():  # a config stored before a field was renamed reads back the same
+        if old_name in renamed:
+            value = renamed.pop(old_name)
+            renamed.setdefault(name, value)
+    values = renamed
     unknown = set(values) - set(names)
     if unknown:
         raise ConfigError(f"unknown {cls.__name__} option(s) {sorted(unknown)}; known: {sorted(names)}")

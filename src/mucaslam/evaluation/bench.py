@@ -35,8 +35,10 @@ import numpy as np
 
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import ConfigError, DatasetError, MucaslamError
+from mucaslam.core.sequence import SyncConfig
 from mucaslam.core.types import Image
 from mucaslam.nets import cheap_scores
+from mucaslam.sources.options import SourceConfig
 
 log = logging.getLogger(__name__)
 
@@ -48,7 +50,10 @@ FRAME_SIZE = (640, 480)
 class BenchConfig:
     """What to time and how often."""
 
-    data: Path | None = opt(None, "dataset to take the 6 frames from; default data/demo, else built-in photos")
+    dataset: Path | None = opt(None, "dataset to take the 6 frames from; default data/demo, else built-in photos",
+                               aliases=("--data",), was=("data",))
+    source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, ...)", cli=False)
+    sync: SyncConfig = opt(SyncConfig(), "how frame sets are formed (--mode, --tolerance-ms, ...)", cli=False)
     builtin: bool = opt(False, "use the built-in photos even when data/demo exists")
     presets: tuple[str, ...] = opt((), "model presets to time (random weights); default all; 'none' for none")
     backends: tuple[str, ...] = opt(("onnx", "torch"), "selector backends to time (onnx, torch)")
@@ -58,9 +63,9 @@ class BenchConfig:
     warmup: int = opt(5, "untimed iterations before timing")
     threads: int | None = opt(None, "threads for OpenCV, torch and ONNX Runtime; default all available cores")
     cameras: int = opt(6, "frames per iteration (the paper's rig: 6)")
-    json_path: Path = opt(Path("runs/bench.json"), "the results as JSON (machine, per method median/p90 ms and the "
-                                                   "ratio to ORB); the Markdown table goes beside it (.md)",
-                          flag="--json")
+    out: Path = opt(Path("runs/bench.json"), "the results as JSON (machine, per method median/p90 ms and the "
+                                             "ratio to ORB); the Markdown table goes beside it (.md)",
+                    flag=("-o", "--out"), aliases=("--json",), was=("json_path",))
 
 
 @dataclass(frozen=True)
@@ -98,15 +103,15 @@ def builtin_frames(n: int = 6) -> tuple[list[Image], list[Image]]:
     return prev, cur
 
 
-def dataset_frames(path: Path, n: int = 6) -> tuple[list[Image], list[Image]]:
+def dataset_frames(
+    path: Path, n: int = 6, source: SourceConfig | None = None, sync: SyncConfig | None = None,
+) -> tuple[list[Image], list[Image]]:
     """Two consecutive complete frame sets of the first sequence with ``n`` cameras, resized to 640x480."""
-    from mucaslam.sources import open_dataset
-
-    ds = open_dataset(path)
+    ds = (source or SourceConfig()).open(path)
     for name in sorted(ds.sequences):
         seq = ds.sequences[name]
         sets = []
-        for fs in seq.framesets():
+        for fs in seq.framesets(sync):
             if len(fs.present) >= n:
                 sets.append(fs)
             if len(sets) == 2:
@@ -272,13 +277,16 @@ def run(config: BenchConfig) -> Path:
         torch.set_num_threads(threads)
     except ImportError:
         pass
-    data = config.data if config.data is not None else (DEFAULT_DATA if DEFAULT_DATA.exists() else None)
+    data = config.dataset if config.dataset is not None else (DEFAULT_DATA if DEFAULT_DATA.exists() else None)
     if config.builtin:
         data = None
     try:
-        prev, cur = dataset_frames(data, config.cameras) if data is not None else builtin_frames(config.cameras)
+        if data is not None:
+            prev, cur = dataset_frames(data, config.cameras, config.source, config.sync)
+        else:
+            prev, cur = builtin_frames(config.cameras)
     except MucaslamError as err:
-        if config.data is not None:
+        if config.dataset is not None:
             raise
         log.warning("%s; using the built-in photos instead", err)
         data = None
@@ -312,7 +320,7 @@ def run(config: BenchConfig) -> Path:
                                "note": r.note} for r in rows},
         "config": to_jsonable(config),
     }
-    out = Path(config.json_path)
+    out = Path(config.out)
     write_text_atomic(out, json.dumps(payload, indent=2) + "\n")
     write_text_atomic(out.with_suffix(".md"), table(rows) + "\n")
     return out

@@ -31,9 +31,11 @@ from mucaslam.core.stamps import Stamp, digest_file, digest_files, digest_json
 from mucaslam.core.threads import opencv_threads
 from mucaslam.core.types import Image
 from mucaslam.evaluation.references import best_f1, reference_scores
+from mucaslam.labels import labels_file
 from mucaslam.nets.cheap_scores import fast_count, gradient_energy
 from mucaslam.select.policy import SwitchStats, switch_stats, switch_to_best
 from mucaslam.select.selector import DEFAULT_MODEL, Selector, SelectorConfig
+from mucaslam.sources.options import SourceConfig
 from mucaslam.train.dataset import FrameTable, frame_loader, read_labels
 
 log = logging.getLogger(__name__)
@@ -45,10 +47,12 @@ CHEAP = ("fast", "fast-fine", "gradient")  # the hand-made scores a network must
 @dataclass(frozen=True)
 class EvaluateConfig:
     model: Path = opt(Path("runs/train"), "run folder or model file (.safetensors / .pt)", cli=False)
-    data: Path | None = opt(None, "dataset folder (default: the one the model was trained on)")
+    dataset: Path | None = opt(None, "dataset (default: the one the model was trained on)", flag="--dataset",
+                               aliases=("--data",), was=("data",))
+    source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, ...)", cli=False)
     labels: Path | None = opt(None, "labels Parquet (default <data>/labels.parquet)")
     sequences: tuple[str, ...] = opt((), "sequences to evaluate (default: the model's validation sequences)")
-    out: Path | None = opt(None, "output folder (default <run folder>/eval)")
+    out: Path | None = opt(None, "output folder (default <run folder>/eval)", flag=("-o", "--out"))
     frame_stride: int = opt(1, "evaluate every k-th frame of each camera (frame index % k == 0); 1 = all")
     batch_size: int = opt(64, "frames per network batch")
     device: str = opt("auto", "auto, cpu or cuda")
@@ -174,7 +178,6 @@ def run(config: EvaluateConfig) -> Path:
     from mucaslam.core.atomic import write_text_atomic
     from mucaslam.evaluation.report import recordings, write_report
     from mucaslam.nets.sidecar import read_sidecar
-    from mucaslam.sources import open_dataset
     from mucaslam.train.cnn import resolve_device
 
     if config.fine_border < 0 or config.cheap_width < 8 or config.fine_width < 8:
@@ -191,18 +194,18 @@ def run(config: EvaluateConfig) -> Path:
     training: dict[str, Any] = {}
     if weights.suffix in (".safetensors", ".onnx") and weights.with_suffix(".json").exists():
         training = read_sidecar(weights).get("training", {})
-    data = config.data or (Path(training["data"]) if "data" in training else None)
+    data = config.dataset or (Path(training["data"]) if "data" in training else None)
     if data is None:
-        raise EvaluateError(f"no dataset given and {weights} does not name one; pass --data")
+        raise EvaluateError(f"no dataset given and {weights} does not name one; pass --dataset")
     sequences = config.sequences or tuple(training.get("val_sequences", ()))
     if not sequences:
         raise EvaluateError("no sequences to evaluate; pass --sequences")
-    labels_path = Path(config.labels or Path(data) / "labels.parquet")
+    labels_path = Path(config.labels or labels_file(data))
     if not labels_path.is_file():
         raise EvaluateError(f"no labels file at {labels_path}; run 'mucaslam label {data}' or pass --labels")
     model_files = [p for p in (weights, weights.with_suffix(".json")) if p.is_file()]
     model_files = model_files or sorted(f for f in run_dir.iterdir() if f.is_file())
-    dataset = open_dataset(Path(data))
+    dataset = config.source.open(Path(data))
     # Content digests, never timestamps: a retrained model, relabelled data or replaced frames recompute.
     inputs = {"model": digest_files(model_files), "labels": digest_file(labels_path),
               "frames": dataset.digest(sequences)}

@@ -38,6 +38,7 @@ from mucaslam.core.metrics import spearman
 from mucaslam.core.threads import opencv_threads
 from mucaslam.core.types import Image
 from mucaslam.nets.cheap_scores import fast_count, gradient_energy
+from mucaslam.sources.options import SourceConfig
 from mucaslam.train.dataset import FrameTable
 
 log = logging.getLogger(__name__)
@@ -52,7 +53,8 @@ MIN_DIFF, MIN_REL = 20, 0.1
 class RealEvalConfig:
     """Which frames, which scorers, which sets."""
 
-    data: Path = opt(Path("data/real"), "labelled dataset of real sequences", cli=False)
+    dataset: Path = opt(Path("data/real"), "labelled dataset of real sequences", cli=False, was=("data",))
+    source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, ...)", cli=False)
     labels: Path | None = opt(None, "labels Parquet (default <data>/labels.parquet)")
     sequences: tuple[str, ...] = opt((), "sequences to evaluate (default: every labelled one)")
     models: tuple[str, ...] = opt(("default",), "selector models to score ('default': the shipped one)")
@@ -207,12 +209,12 @@ def run_evaluation(config: RealEvalConfig, table: FrameTable | None = None) -> d
     """Score the real frames with every scorer and summarise; ``table``: only these labelled rows (a
     held-out part of the labels) instead of ``config.sequences``."""
     from mucaslam.evaluation.references import reference_scores
-    from mucaslam.sources import open_dataset
+    from mucaslam.labels import labels_file
     from mucaslam.train.dataset import frame_loader, read_labels
 
-    labels = Path(config.labels or Path(config.data) / "labels.parquet")
+    labels = Path(config.labels or labels_file(config.dataset))
     if not labels.exists():
-        raise EvaluateError(f"labels {labels} do not exist; run `mucaslam label {config.data}` first")
+        raise EvaluateError(f"labels {labels} do not exist; run `mucaslam label {config.dataset}` first")
     full = read_labels(labels)
     if table is None:
         table = full.only(config.sequences) if config.sequences else full
@@ -220,7 +222,7 @@ def run_evaluation(config: RealEvalConfig, table: FrameTable | None = None) -> d
         raise EvaluateError(f"{labels} holds no labelled frames of {list(config.sequences)}")
     scorers: dict[str, Scorer] = dict(model_scorer(m) for m in config.models)
     scorers.update(baseline_scorers())
-    load = frame_loader(open_dataset(Path(config.data)), table)
+    load = frame_loader(config.source.open(config.dataset), table)
     scores = score_frames(load, len(table), scorers, config.batch, config.workers)
     scores.update(reference_scores(labels, table, full))
     rig = pseudo_rig_sets(table)

@@ -28,6 +28,7 @@ from mucaslam.core.atomic import write_text_atomic
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import TrainError
 from mucaslam.core.stamps import Stamp, digest_file
+from mucaslam.sources.options import SourceConfig
 
 log = logging.getLogger(__name__)
 
@@ -40,7 +41,8 @@ METRICS = (("spearman", "Spearman"), ("pairwise_across", "pairwise across camera
 class FitConfig:
     """What to fit on and how; the report and the model's sidecar store it resolved."""
 
-    data: Path = opt(Path("data"), "the recording: a folder dataset, EuRoC folder or bag", cli=False)
+    dataset: Path = opt(Path("data"), "the recording: a folder dataset, EuRoC folder or bag", cli=False, was=("data",))
+    source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, ...)", cli=False)
     out: Path = opt(Path("runs/fit"), "model folder to write (labels, model, report)", cli=False)
     val_sequences: tuple[str, ...] = opt((), "sequences held out for the report (default: the last one when there "
                                               "are several, else the last --val-tail of each camera)")
@@ -78,8 +80,8 @@ def label_step(config: FitConfig, data_digest: str) -> Path:
     if (why := stamp.check(labels)) is None:
         log.info("labels up to date: %s", labels)
         return labels
-    log.info("labelling %s (%s)", config.data, why)
-    label(LabelRun(dataset=Path(config.data), out=labels, labels=label_cfg, overwrite=True))
+    log.info("labelling %s (%s)", config.dataset, why)
+    label(LabelRun(dataset=Path(config.dataset), out=labels, labels=label_cfg, source=config.source, overwrite=True))
     stamp.write(labels)
     return labels
 
@@ -92,10 +94,10 @@ def train_step(config: FitConfig, labels: Path, data_digest: str) -> Path:
     out = Path(config.out)
     val, tail = _split(config, read_labels(labels).sequences())
     train_cfg = FeatureTrainConfig(
-        data=Path(config.data), labels=labels, out=out, val_sequences=val, val_tail=tail,
+        dataset=Path(config.dataset), labels=labels, out=out, val_sequences=val, val_tail=tail,
         threshold=float(config.threshold), epochs=config.epochs, members=config.members,
-        photo_sets=config.photo_sets, real=Path(config.data), real_sets=config.real_sets, seed=config.seed,
-        workers=config.workers, overwrite=True)
+        photo_sets=config.photo_sets, real=Path(config.dataset), real_sets=config.real_sets, seed=config.seed,
+        workers=config.workers, overwrite=True, source=config.source)
     model = out / "model.onnx"
     outputs = [out / "model.safetensors", out / "model.json"]
     stamp = Stamp("fit-train", to_jsonable(train_cfg), {"labels": digest_file(labels), "data": data_digest})
@@ -120,8 +122,8 @@ def evaluate_step(config: FitConfig, labels: Path, model: Path) -> Path:
     val, tail = _split(config, table.sequences())
     held = table.only(val) if val else split_tail(table, tail)[1]
     models = ("default", str(model)) if DEFAULT_MODEL.exists() else (str(model),)
-    eval_cfg = RealEvalConfig(data=Path(config.data), labels=labels, models=models, seed=config.seed,
-                              workers=config.workers)
+    eval_cfg = RealEvalConfig(dataset=Path(config.dataset), labels=labels, models=models, seed=config.seed,
+                              workers=config.workers, source=config.source)
     inputs = {"labels": digest_file(labels), "model": digest_file(model.with_suffix(".safetensors"))}
     if DEFAULT_MODEL.exists():
         inputs["default"] = digest_file(DEFAULT_MODEL.with_suffix(".safetensors"))
@@ -155,13 +157,11 @@ def report_markdown(result: dict[str, Any]) -> str:
 
 def run(config: FitConfig) -> Path:
     """Label, train and evaluate; returns the model folder (``select --model`` takes it)."""
-    from mucaslam.sources import open_dataset
-
-    data = Path(config.data)
+    data = Path(config.dataset)
     if not data.exists():
         raise TrainError(f"recording {data} does not exist; pass a folder dataset, EuRoC folder or bag")
     Path(config.out).mkdir(parents=True, exist_ok=True)
-    digest = open_dataset(data).digest()
+    digest = config.source.open(data).digest()
     labels = label_step(config, digest)
     model = train_step(config, labels, digest)
     report = evaluate_step(config, labels, model)

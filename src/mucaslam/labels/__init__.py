@@ -15,7 +15,7 @@ from mucaslam.labels.orb import (
     extract,
     labels_config,
 )
-from mucaslam.labels.runner import LabelRun, run
+from mucaslam.labels.runner import LabelRun, labels_file, run
 from mucaslam.labels.summary import percentile_lines, suggest_threshold
 from mucaslam.labels.table import NO_LABEL, SCHEMA, read_labels, read_labels_table
 
@@ -31,6 +31,7 @@ __all__ = [
     "count_pair",
     "extract",
     "labels_config",
+    "labels_file",
     "percentile_lines",
     "read_labels",
     "read_labels_table",

@@ -50,10 +50,13 @@ from mucaslam.sources.options import SourceConfig
 log = logging.getLogger(__name__)
 
 
-def default_out(dataset_path: Path) -> Path:
-    if dataset_path.is_dir():
-        return dataset_path / "labels.parquet"
-    return dataset_path.with_name(dataset_path.name + ".labels.parquet")
+def labels_file(dataset_path: Path | str) -> Path:
+    """Where the labels of a dataset live unless a stage is given another file: ``DATASET/labels.parquet`` for
+    a folder, ``BAG.labels.parquet`` beside a file source (a bag, an .mcap). Every stage uses this rule."""
+    path = Path(dataset_path)
+    if path.is_dir():
+        return path / "labels.parquet"
+    return path.with_name(path.name + ".labels.parquet")
 
 
 @dataclass(frozen=True)
@@ -61,7 +64,7 @@ class LabelRun:
     """The ``label`` stage: which dataset, how its frames are labelled, and where the labels go."""
 
     dataset: Path = opt(Path("."), "dataset folder, bag, EuRoC or video source", cli=False)
-    out: Path | None = opt(None, "labels file (default: DATASET/labels.parquet)", cli=False)
+    out: Path | None = opt(None, "labels file (default: labels_file(DATASET))", cli=False)
     labels: LabelConfig = opt(LabelConfig(), "how each frame is labelled (recorded in the labels file)", cli=False)
     source: SourceConfig | None = opt(None, "how the source is opened (--rig, --topics, --fps)", cli=False)
     overwrite: bool = opt(False, "relabel even if OUT exists with another labelling config", cli=False)
@@ -77,7 +80,7 @@ def run(run_config: LabelRun) -> Path:
     """
     config, source, overwrite = run_config.labels, run_config.source, run_config.overwrite
     dataset_path = Path(run_config.dataset).resolve()
-    out = Path(run_config.out) if run_config.out is not None else default_out(dataset_path)
+    out = Path(run_config.out) if run_config.out is not None else labels_file(dataset_path)
     dataset = open_source(str(dataset_path), source, fresh=True)
     jobs = plan_chunks(dataset, config)
     if not jobs:

@@ -142,7 +142,9 @@ def _policy_plan(
     if config.stream in cameras:
         return [(config.stream,)] * len(framesets), None
     if config.stream == "oracle":
-        labels = config.labels or (Path(dataset.root) / "labels.parquet" if dataset.root else None)
+        from mucaslam.labels import labels_file
+
+        labels = config.labels or (labels_file(dataset.root) if dataset.root else None)
         if labels is None:
             raise SlamError("oracle stream needs --labels (the dataset has no root folder)")
         scores = oracle_scores(labels, sequence.name, framesets, cameras)

@@ -68,7 +68,7 @@ class SlamConfig:
     choices: Path | None = opt(None, "selected stream: choices.parquet from 'mucaslam select'")
     rescore: bool = opt(False, "selected stream: apply --policy to the choices file's scores instead of its 'chosen'")
     model: Path | None = opt(None, "selected stream: score frames with this model (ONNX / checkpoint) here")
-    labels: Path | None = opt(None, "oracle stream: labels.parquet (default DATASET/labels.parquet)")
+    labels: Path | None = opt(None, "oracle stream: labels Parquet (default: the one `mucaslam label DATASET` wrote)")
     oracle_log: bool = opt(False, "oracle stream: score log1p(n_good), so hysteresis margins are relative")
     pace_ms: float = opt(40.0, "least time per frame and instance, so ORB-SLAM3's local mapping keeps up")
     max_frames: int | None = opt(None, "only the first N frame sets")

@@ -30,9 +30,11 @@ from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import TrainError
 from mucaslam.core.metrics import binary_metrics, spearman
 from mucaslam.core.stamps import Stamp, digest_file, digest_json
+from mucaslam.labels import labels_file
 from mucaslam.nets.checkpoint import load_checkpoint, save_checkpoint, save_safetensors
 from mucaslam.nets.cnn import FrameQualityNet, Head, ModelConfig, model_config, score_threshold, scores
 from mucaslam.nets.preprocess import ColorMode
+from mucaslam.sources.options import SourceConfig
 from mucaslam.train.dataset import (
     AugmentConfig,
     FrameDataset,
@@ -56,9 +58,10 @@ class Schedule(enum.Enum):
 class TrainConfig:
     """One training run. Fields in ``RUNTIME_FIELDS`` may change between a run and its resume."""
 
-    data: Path = opt(Path("data/paper"), "dataset (folder layout)", cli=False)
+    dataset: Path = opt(Path("data/paper"), "dataset (folder layout, bag, EuRoC, video)", cli=False, was=("data",))
+    source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, ...)", cli=False)
     labels: Path | None = opt(None, "labels Parquet (default <data>/labels.parquet)")
-    out: Path = opt(Path("runs/train"), "run folder (checkpoints, metrics, model)")
+    out: Path = opt(Path("runs/train"), "run folder (checkpoints, metrics, model)", flag=("-o", "--out"))
     preset: str = opt("resnet18-paper", "model preset (mucaslam.nets.cnn.PRESETS)")
     head: Head | None = opt(None, "override the preset's head: classify or regress")
     width: int | None = opt(None, "override the preset's input width")
@@ -159,18 +162,16 @@ def run(config: TrainConfig) -> Path:
     """Train (or resume, or skip a finished identical run) and return the run folder."""
     from mucaslam.core.atomic import write_text_atomic
     from mucaslam.core.progress import progress_bar
-    from mucaslam.sources import open_dataset
-
     out = Path(config.out)
     summary_path = out / "train.json"
     last_path = out / "checkpoints" / "last.pt"
-    labels_path = config.labels or Path(config.data) / "labels.parquet"
+    labels_path = config.labels or labels_file(config.dataset)
     table = read_labels(labels_path)
     train_t, val_t = split_by_sequence(table, config.train_sequences, config.val_sequences)
     train_t, val_t = _stride(train_t, config.frame_stride), _stride(val_t, config.val_stride)
     if len(train_t) == 0 or len(val_t) == 0:
         raise TrainError(f"no frames left after --frame-stride {config.frame_stride}, --val-stride {config.val_stride}")
-    dataset = open_dataset(Path(config.data))
+    dataset = config.source.open(config.dataset)
     content = dataset.digest(sorted(set(train_t.sequences()) | set(val_t.sequences())))
     stamp = Stamp("train", {**result_key(config), "epochs": config.epochs},
                   {"labels": digest_file(Path(labels_path)), "frames": content})
@@ -315,7 +316,7 @@ def run(config: TrainConfig) -> Path:
             dist.barrier()
     if rank == 0:
         training = {
-            "data": str(config.data), "labels": str(labels_path), "train_sequences": list(config.train_sequences),
+            "data": str(config.dataset), "labels": str(labels_path), "train_sequences": list(config.train_sequences),
             "val_sequences": list(config.val_sequences), "epochs": config.epochs, "threshold": threshold,
             "final": rows[-1] if rows else {}, "config": to_jsonable(config),
         }

@@ -6,7 +6,7 @@ camera's imaging chain (exposure gain, gamma, sensor noise, motion blur, defocus
 segments of consecutive frames, written as new sequences ``<seq>_d<k>`` of a folder dataset, and labelled
 with the labelling code, so every degraded frame carries its own good-feature count.
 
-``run(DegradeConfig(data=..., out=...)) -> Path`` writes ``<out>/`` with the original sequences (hard links)
+``run(DegradeConfig(dataset=..., out=...)) -> Path`` writes ``<out>/`` with the original sequences (hard links)
 plus the degraded ones, and ``<out>/labels.parquet`` = the original labels + labels of the degraded
 frames (computed in ``<out>.degraded/``, whose files ``<out>`` links to). Windows of ``window`` frames
 every ``period`` frames keep the copy small; each window's last frame has no successor and no label.
@@ -82,8 +82,9 @@ def degrade(img: Image, p: dict[str, float], seed: int) -> Image:
 class DegradeConfig:
     """Which sequences to degrade and how much."""
 
-    data: Path = opt(Path("data/paper"), "source dataset (folder layout, labelled)", cli=False)
-    out: Path = opt(Path("data/paper_degraded"), "dataset to write (originals linked + degraded copies)")
+    dataset: Path = opt(Path("data/paper"), "source dataset (folder layout, labelled)", cli=False, was=("data",))
+    out: Path = opt(Path("data/paper_degraded"), "dataset to write (originals linked + degraded copies)",
+                    flag=("-o", "--out"))
     sequences: tuple[str, ...] = opt(("seq2", "seq3"), "sequences to degrade (the training ones)")
     copies: int = opt(1, "degraded copies per sequence")
     window: int = opt(40, "consecutive frames per degraded window")
@@ -182,9 +183,9 @@ def write_degraded(config: DegradeConfig, stage: Path) -> list[str]:
     from mucaslam.sources.folder import open_folder
     from mucaslam.sources.images import write_png
 
-    ds = open_folder(config.data)
+    ds = open_folder(config.dataset)
     stage.mkdir(parents=True, exist_ok=True)
-    save_rig(load_rig(config.data / "rig.yaml"), stage / "rig.yaml")
+    save_rig(load_rig(config.dataset / "rig.yaml"), stage / "rig.yaml")
     jobs: list[tuple[Path, Path, dict[str, float], int]] = []
     names = []
     for s_idx, name in enumerate(config.sequences):
@@ -226,30 +227,30 @@ def run(config: DegradeConfig) -> Path:
     from mucaslam.core.rig import load_rig
     from mucaslam.labels.table import read_config_json, read_labels_table, write_table_atomic
 
-    src_labels = config.data / "labels.parquet"
+    src_labels = config.dataset / "labels.parquet"
     if not src_labels.exists():
-        raise DatasetError(f"{config.data} has no labels.parquet; run `mucaslam label {config.data}` first")
+        raise DatasetError(f"{config.dataset} has no labels.parquet; run `mucaslam label {config.dataset}` first")
     out = Path(config.out)
     stage = out.with_name(out.name + ".degraded")
     names = write_degraded(config, stage)
     label_cfg = labels.labels_config(src_labels)
     stage_labels = labels.run(labels.LabelRun(dataset=stage, labels=label_cfg))
-    for path in sorted(p for p in config.data.iterdir() if p.is_dir() and not p.name.startswith(".")):
+    for path in sorted(p for p in config.dataset.iterdir() if p.is_dir() and not p.name.startswith(".")):
         _link_tree(path, out / path.name)
     for name in names:
         _link_tree(stage / name, out / name)
-    shutil.copyfile(config.data / "rig.yaml", out / "rig.yaml")
+    shutil.copyfile(config.dataset / "rig.yaml", out / "rig.yaml")
     tables = [read_labels_table(src_labels), read_labels_table(stage_labels)]
     if config.photo_pairs > 0:
         shutil.rmtree(out / PHOTO_SEQUENCE, ignore_errors=True)  # regenerated whole: labels stay consistent
-        tables += write_photo_pairs(config, out, load_rig(config.data / "rig.yaml").names)
+        tables += write_photo_pairs(config, out, load_rig(config.dataset / "rig.yaml").names)
         names.append(PHOTO_SEQUENCE)
     merged = pa.concat_tables([t.cast(tables[0].schema) for t in tables])
     meta = {**read_config_json(src_labels), "degraded": to_jsonable(config), "degraded_sequences": names}
     from mucaslam.labels.table import with_config
 
     write_table_atomic(with_config(merged, meta), out / "labels.parquet")
-    log.info("wrote %s: the sequences of %s + degraded %s", out, config.data, names)
+    log.info("wrote %s: the sequences of %s + degraded %s", out, config.dataset, names)
     return out
 
 

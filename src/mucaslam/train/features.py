@@ -37,9 +37,11 @@ from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import TrainError
 from mucaslam.core.metrics import binary_metrics, spearman
 from mucaslam.core.stamps import Stamp, digest_file, digest_json
+from mucaslam.labels import labels_file
 from mucaslam.nets.export import parity_check
 from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureModel, FeatureNet, export_onnx, save
 from mucaslam.nets.measurements import FeatureConfig, Level, feature_names
+from mucaslam.sources.options import SourceConfig
 from mucaslam.train.dataset import FrameTable, read_labels, split_by_sequence
 from mucaslam.train.feature_data import group_ids, measure, photo_sets, real_sets
 
@@ -57,13 +59,14 @@ class RankLoss(enum.Enum):
 class FeatureTrainConfig:
     """What to fit and how; ``model.json`` stores it resolved."""
 
-    data: Path = opt(Path("data/paper"), "dataset folder with labels.parquet", cli=False)
+    dataset: Path = opt(Path("data/paper"), "labelled dataset (folder, bag, EuRoC, video)", cli=False, was=("data",))
+    source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, ...)", cli=False)
     labels: Path | None = opt(None, "labels Parquet (default <data>/labels.parquet)")
     train_sequences: tuple[str, ...] = opt((), "training sequences (default: every labelled one not in validation)")
     val_sequences: tuple[str, ...] = opt(("seq1",), "validation sequences (reported, never used to fit or select)")
     val_tail: float = opt(0.0, "also hold out the last fraction of every training stream's frames for validation "
                                "(a single recording: 0.2 keeps its last fifth unseen)")
-    out: Path = opt(Path("runs/features"), "run folder")
+    out: Path = opt(Path("runs/features"), "run folder", flag=("-o", "--out"))
     threshold: float | None = opt(None, "good/bad split in good features (default: the labels file's, else 350)")
     feature_width: int = opt(320, "finest level of the measurement pyramid (see mucaslam.nets.measurements)")
     feature_laplacian: Level = opt(Level.MID, "pyramid level of the Laplacian energy (mid or fine)")
@@ -210,7 +213,7 @@ def _real_table(config: FeatureTrainConfig, train_t: FrameTable) -> FrameTable |
     training frames themselves when --real is --data (a user's recording, validation rows kept out)."""
     if config.real is None or config.real_sets <= 0:
         return None
-    if Path(config.real).resolve() == Path(config.data).resolve():
+    if Path(config.real).resolve() == Path(config.dataset).resolve():
         return train_t
     path = Path(config.real) / "labels.parquet"
     if not path.exists():
@@ -231,9 +234,9 @@ def run(config: FeatureTrainConfig) -> Path:
     if config.members < 1:
         raise TrainError(f"--members {config.members}: fit at least one model")
     out = Path(config.out)
-    labels_path = Path(config.labels or Path(config.data) / "labels.parquet")
+    labels_path = Path(config.labels or labels_file(config.dataset))
     if not labels_path.exists():
-        raise TrainError(f"labels {labels_path} do not exist; run `mucaslam label {config.data}` first")
+        raise TrainError(f"labels {labels_path} do not exist; run `mucaslam label {config.dataset}` first")
     table = read_labels(labels_path)
     train_seqs = config.train_sequences or tuple(s for s in table.sequences() if s not in config.val_sequences)
     if config.val_sequences:
@@ -251,14 +254,14 @@ def run(config: FeatureTrainConfig) -> Path:
     real_t = _real_table(config, train_t)
     key = {"config": to_jsonable(config), "train_rows": train_t.digest(), "val_rows": val_t.digest(),
            "threshold": threshold, "real_rows": real_t.digest() if real_t is not None else None}
-    dataset = open_dataset(Path(config.data))
+    dataset = config.source.open(config.dataset)
     # Each sequence's frames are read once: the stamp and the measurement caches share these digests.
     seq_digests = {s: dataset.digest([s]) for s in sorted(set(train_t.sequences()) | set(val_t.sequences()))}
     result = {k: v for k, v in key["config"].items() if k not in ("out", "overwrite", "workers")}
     inputs = {"labels": digest_file(labels_path), "frames": digest_json(seq_digests), "threshold": str(threshold)}
     real, real_content = dataset, ""
     if real_t is not None:
-        if Path(config.real or "").resolve() == Path(config.data).resolve():
+        if Path(config.real or "").resolve() == Path(config.dataset).resolve():
             real_content = digest_json({s: seq_digests[s] for s in sorted(set(real_t.sequences()))})
         else:
             real = open_dataset(Path(str(config.real)))
@@ -303,7 +306,8 @@ def run(config: FeatureTrainConfig) -> Path:
     with torch.inference_mode():
         final = validation_metrics(net(torch.from_numpy(x_val)).numpy().astype(np.float64), val_t, threshold) \
             if len(x_val) else {}
-    training = {"key": key, "data": str(config.data), "labels": str(labels_path), "train_sequences": list(train_seqs),
+    training = {"key": key, "data": str(config.dataset), "labels": str(labels_path),
+                "train_sequences": list(train_seqs),
                 "val_sequences": list(config.val_sequences), "threshold": threshold, "history": history,
                 "validation": final,
                 "members": [{"seed": config.seed + k, "validation": h[-1] if h else {}}
