@@ -85,7 +85,7 @@ def _model(args: argparse.Namespace, work: Path) -> tuple[str, str]:
         from mucaslam.nets.export import ExportConfig
         from mucaslam.nets.export import run as export
 
-        onnx = export(ExportConfig(checkpoint=weights, output=work / "tiny.onnx"))
+        onnx = export(ExportConfig(checkpoint=weights, out=work / "tiny.onnx"))
         return str(onnx), "tiny-cnn ONNX Runtime (random seeded weights; no shipped model yet)"
     except ImportError:
         return str(weights), "tiny-cnn PyTorch (random seeded weights; no shipped model yet)"

@@ -61,7 +61,7 @@ def test_a_stage_off_a_terminal_logs_one_line_per_sequence(synth_test_root: Path
                                                            capsys: pytest.CaptureFixture[str]) -> None:
     from mucaslam.select.stage import SelectConfig, run
 
-    run(SelectConfig(dataset=synth_test_root, output=tmp_path / "choices.parquet", stream=False))
+    run(SelectConfig(dataset=synth_test_root, out=tmp_path / "choices.parquet", stream=False))
     err = capsys.readouterr().err
     ours = [line for line in err.splitlines() if line.startswith("select seq")]
     finals = [line for line in ours if " 10/10 set done in " in line]

@@ -25,7 +25,7 @@ def _replace_keeping_mtime(path: Path, data: bytes) -> None:
 def runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
     root = tmp_path_factory.mktemp("eval")
     data = make_toy_dataset(root / "data", frames=8)
-    base = dict(data=data, feature_width=64, epochs=2, batch_sets=4, workers=1)
+    base = dict(dataset=data, feature_width=64, epochs=2, batch_sets=4, workers=1)
     a = train_features(FeatureTrainConfig(out=root / "a", seed=0, **base))  # type: ignore[arg-type]
     b = train_features(FeatureTrainConfig(out=root / "b", seed=5, **base))  # type: ignore[arg-type]
     return data, a, b

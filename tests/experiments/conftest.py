@@ -41,7 +41,8 @@ def features_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
     root = tmp_path_factory.mktemp("features_run")
     data = make_toy_dataset(root / "data", frames=14, seed=3)
-    config = FeatureTrainConfig(dataset=data, out=root / "feat_toy", feature_width=64, epochs=3, batch_sets=4, workers=1)
+    config = FeatureTrainConfig(dataset=data, out=root / "feat_toy", feature_width=64, epochs=3, batch_sets=4,
+                                workers=1)
     out = train(config)
     evaluate(EvaluateConfig(model=out, workers=1))
     return out

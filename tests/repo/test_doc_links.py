@@ -124,9 +124,9 @@ def _problems(md: Path) -> list[str]:
                 if token.startswith(REPO_DIRS):
                     if not _path_exists(token, ROOT):
                         problems.append(f"{where}: `{token}` does not exist")
-                elif token.split("/")[0] in subpackages and (token.endswith("/") or SOURCE_FILE.search(token)):
-                    if not _path_exists(token, PKG):
-                        problems.append(f"{where}: `{token}` is not a file of src/mucaslam")
+                elif (token.split("/")[0] in subpackages and (token.endswith("/") or SOURCE_FILE.search(token))
+                      and not _path_exists(token, PKG)):
+                    problems.append(f"{where}: `{token}` is not a file of src/mucaslam")
     return problems
 
 

@@ -73,7 +73,7 @@ def offline(work: Path, dataset: Path, model: Path) -> Path:
     return run(
         SelectConfig(
             dataset=dataset,
-            output=work / "choices.parquet",
+            out=work / "choices.parquet",
             model=model,
             stream=False,
             threads=1,

@@ -28,7 +28,7 @@ def tiny_model(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     net = build_model("tiny-cnn", width=32, height=24, conv_channels=(4, 8), hidden=(8,)).eval()
     root = tmp_path_factory.mktemp("model")
     st = save_safetensors(net, root / "tiny.safetensors", training={"data": "none (test)"})
-    onnx = run(ExportConfig(checkpoint=st, output=root / "tiny.onnx"))
+    onnx = run(ExportConfig(checkpoint=st, out=root / "tiny.onnx"))
     return st, onnx
 
 
@@ -118,7 +118,7 @@ def test_export_sidecar_records_parity_and_rerun_is_skipped(tiny_model: tuple[Pa
     assert meta["export"]["passed"] and meta["export"]["parity_max_abs_diff"] <= 1e-4
     assert meta["input"]["width"] == 32 and meta["head"] == "classify"
     before = onnx.stat().st_mtime_ns
-    run(ExportConfig(checkpoint=st, output=onnx))
+    run(ExportConfig(checkpoint=st, out=onnx))
     assert onnx.stat().st_mtime_ns == before
 
 
@@ -133,12 +133,12 @@ def test_export_rerun_checks_content_not_times(tiny_model: tuple[Path, Path], tm
     src = shutil.copy(st, tmp_path / "m.safetensors")
     shutil.copy(st.with_suffix(".json"), tmp_path / "m.json")
     out = tmp_path / "m.onnx"
-    run(ExportConfig(checkpoint=Path(src), output=out))
+    run(ExportConfig(checkpoint=Path(src), out=out))
     good = out.read_bytes()
     before = out.stat()
     out.write_bytes(b"garbage")
     os.utime(out, ns=(before.st_atime_ns, before.st_mtime_ns))
-    run(ExportConfig(checkpoint=Path(src), output=out))
+    run(ExportConfig(checkpoint=Path(src), out=out))
     assert out.read_bytes() == good  # the edited output was noticed by content and rewritten
     net2 = __import__("mucaslam.nets.cnn", fromlist=["build_model"]).build_model(
         "tiny-cnn", width=32, height=24, conv_channels=(4, 8), hidden=(8,))
@@ -148,7 +148,7 @@ def test_export_rerun_checks_content_not_times(tiny_model: tuple[Path, Path], tm
     from mucaslam.nets.checkpoint import save_safetensors
 
     save_safetensors(net2.eval(), Path(src))
-    run(ExportConfig(checkpoint=Path(src), output=out))
+    run(ExportConfig(checkpoint=Path(src), out=out))
     assert out.read_bytes() != good  # other weights: exported again
 
 

@@ -10,7 +10,7 @@ torch = pytest.importorskip("torch")
 
 from mucaslam.cli.main import main  # noqa: E402
 from mucaslam.core.rig import default_rig  # noqa: E402
-from mucaslam.select.policy import PolicyKind  # noqa: E402
+from mucaslam.select.policy import PolicyConfig, PolicyKind  # noqa: E402
 from mucaslam.select.stage import SelectConfig, read_choices, run  # noqa: E402
 from mucaslam.sources.folder import FolderWriter  # noqa: E402
 
@@ -41,12 +41,13 @@ def tiny_onnx(tmp_path_factory: pytest.TempPathFactory) -> Path:
     torch.manual_seed(1)
     net = build_model("tiny-cnn", width=32, height=24, conv_channels=(4, 8), hidden=(8,)).eval()
     root = tmp_path_factory.mktemp("m")
-    return export(ExportConfig(checkpoint=save_safetensors(net, root / "m.safetensors"), output=root / "m.onnx"))
+    return export(ExportConfig(checkpoint=save_safetensors(net, root / "m.safetensors"), out=root / "m.onnx"))
 
 
 def test_select_writes_long_parquet_and_stream(small_dataset: Path, tiny_onnx: Path, tmp_path: Path) -> None:
     out = tmp_path / "choices.parquet"
-    cfg = SelectConfig(dataset=small_dataset, output=out, model=tiny_onnx, policy=PolicyKind.TOP_K, k=2)
+    top2 = PolicyConfig(policy=PolicyKind.TOP_K, k=2)
+    cfg = SelectConfig(dataset=small_dataset, out=out, model=tiny_onnx, policy=top2)
     assert run(cfg) == out
     df, meta = read_choices(out)
     assert list(df.columns) == [

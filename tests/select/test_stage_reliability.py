@@ -61,7 +61,7 @@ def _frame(root: Path, cam: str, i: int) -> Path:
 def test_deleted_and_blanked_frames_are_selected_again(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     ds = _dataset(tmp_path / "ds")
     out = tmp_path / "c.parquet"
-    cfg = SelectConfig(dataset=ds, output=out)
+    cfg = SelectConfig(dataset=ds, out=out)
     run(cfg)
     df, _ = read_choices(out)
     best = df[df.chosen].set_index("index").camera
@@ -86,7 +86,7 @@ def test_the_file_that_runs_is_the_one_checked_and_recorded(tmp_path: Path, capl
     model = _model_copy(tmp_path / "model")
     model.write_bytes(b"not an onnx file")  # garbage .onnx beside a valid .safetensors: numpy runs the latter
     out = tmp_path / "c.parquet"
-    cfg = SelectConfig(dataset=ds, output=out, model=model)
+    cfg = SelectConfig(dataset=ds, out=out, model=model)
     with caplog.at_level(logging.INFO, logger="mucaslam"):
         run(cfg)
     weights = model.with_suffix(".safetensors")
@@ -113,13 +113,13 @@ def test_a_changed_choice_rewrites_the_bag(tmp_path: Path) -> None:
     pytest.importorskip("rosbags", reason="needs the ros extra")
     ds = _dataset(tmp_path / "ds")
     bag = tmp_path / "sel.bag"
-    cfg = SelectConfig(dataset=ds, output=tmp_path / "c.parquet", bag_out=bag)
+    cfg = SelectConfig(dataset=ds, out=tmp_path / "c.parquet", bag_out=bag)
     run(cfg)
     first = bag.read_bytes()
     FolderWriter(ds, default_rig(n_cameras=3, width=64, height=48)).write(
         "seq1", "cam0", T0 + 2 * PERIOD, np.zeros((48, 64, 3), np.uint8))
     run(cfg)
-    fresh = SelectConfig(dataset=ds, output=tmp_path / "fresh" / "c.parquet", bag_out=tmp_path / "fresh" / "sel.bag")
+    fresh = SelectConfig(dataset=ds, out=tmp_path / "fresh" / "c.parquet", bag_out=tmp_path / "fresh" / "sel.bag")
     run(fresh)
     assert bag.read_bytes() != first and bag.read_bytes() == (tmp_path / "fresh" / "sel.bag").read_bytes()
     bag.unlink()  # a deleted output is noticed too
@@ -132,7 +132,7 @@ def test_a_nan_model_is_a_model_error_naming_model_and_camera(tmp_path: Path) ->
     model = _model_copy(tmp_path / "model")
     _edit_weights(model.with_suffix(".safetensors"), "mean", lambda v: np.full_like(v, np.nan))
     with pytest.raises(SelectorError, match=r"m\.safetensors .*non-finite score \(nan\) for camera cam0, cam1, cam2"):
-        run(SelectConfig(dataset=ds, output=tmp_path / "c.parquet", model=model))
+        run(SelectConfig(dataset=ds, out=tmp_path / "c.parquet", model=model))
     assert not (tmp_path / "c.parquet").exists()
 
 
@@ -184,7 +184,7 @@ def test_stale_bag_temps_of_a_killed_run_are_removed(tmp_path: Path) -> None:
     stale = tmp_path / f".sel.bag.{dead}.0badf00d.tmp"
     (stale / "sel.bag").parent.mkdir()
     (stale / "sel.bag").write_bytes(b"half a bag")
-    run(SelectConfig(dataset=ds, output=tmp_path / "c.parquet", bag_out=tmp_path / "sel.bag"))
+    run(SelectConfig(dataset=ds, out=tmp_path / "c.parquet", bag_out=tmp_path / "sel.bag"))
     assert not stale.exists() and (tmp_path / "sel.bag").is_file()
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
 

@@ -18,7 +18,7 @@ from source_files import write_euroc, write_video
 def test_bag_to_folder_and_resume(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     bag = write_bag(tmp_path / "drive_sqlite", "sqlite3", six_cameras(), n_frames=6)
     source = open_bag(bag)
-    out = convert.run(ConvertConfig(source=bag, out=tmp_path / "out", progress=False))
+    out = convert.run(ConvertConfig(dataset=bag, out=tmp_path / "out", progress=False))
     folder = open_dataset(out)
     assert folder.rig.names == source.rig.names and folder.rig.camera("cam3").fx == source.rig.camera("cam3").fx
     src_seq, dst_seq = source.sequence("drive_sqlite"), folder.sequence("drive_sqlite")
@@ -32,7 +32,7 @@ def test_bag_to_folder_and_resume(tmp_path: Path, caplog: pytest.LogCaptureFixtu
     stamp = {f: f.stat().st_mtime_ns for f in files}
     files[0].unlink()  # as if the first run had been killed before this frame
     with caplog.at_level(logging.INFO, logger="mucaslam"):
-        convert.run(ConvertConfig(source=bag, out=out, progress=False))
+        convert.run(ConvertConfig(dataset=bag, out=out, progress=False))
     assert "1 frames written, 34 already there" in caplog.text
     assert all(f.stat().st_mtime_ns == stamp[f] for f in files[1:]) and files[0].exists()
 
@@ -40,18 +40,18 @@ def test_bag_to_folder_and_resume(tmp_path: Path, caplog: pytest.LogCaptureFixtu
 def test_corrupt_frame_becomes_a_counted_gap(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     bag = write_bag(tmp_path / "bad.bag", "ros1", [CamSpec("cam0", "jpeg")], n_frames=4, corrupt=("cam0", 2))
     with caplog.at_level(logging.WARNING, logger="mucaslam"):
-        out = convert.run(ConvertConfig(source=bag, out=tmp_path / "out", progress=False))
+        out = convert.run(ConvertConfig(dataset=bag, out=tmp_path / "out", progress=False))
     assert len(list((out / "bad" / "cam0").glob("*.png"))) == 3
     assert "1 frame(s) could not be decoded" in caplog.text and "/cam0/image_raw/compressed@" in caplog.text
 
 
 def test_euroc_and_video_to_folder(tmp_path: Path) -> None:
     write_euroc(tmp_path / "euroc" / "MH_01", n=3)
-    out = convert.run(ConvertConfig(source=tmp_path / "euroc", out=tmp_path / "from_euroc", progress=False))
+    out = convert.run(ConvertConfig(dataset=tmp_path / "euroc", out=tmp_path / "from_euroc", progress=False))
     assert open_dataset(out).sequence("MH_01").frame_count("cam1") == 3
     for c in range(2):
         write_video(tmp_path / "vid" / f"cam{c}.mp4", c, 5)
-    out = convert.run(ConvertConfig(source=tmp_path / "vid", out=tmp_path / "from_video", progress=False))
+    out = convert.run(ConvertConfig(dataset=tmp_path / "vid", out=tmp_path / "from_video", progress=False))
     seq = open_dataset(out).sequence("vid")
     assert [seq.frame_count(c) for c in ("cam0", "cam1")] == [5, 5] and len(seq) == 5
 
@@ -59,7 +59,7 @@ def test_euroc_and_video_to_folder(tmp_path: Path) -> None:
 def test_converted_beside_the_bag_is_a_folder_dataset(tmp_path: Path) -> None:
     bag = write_bag(tmp_path / "drive.bag", "ros1", six_cameras()[:2], n_frames=3)
     assert detect_kind(tmp_path) == "bag"
-    convert.run(ConvertConfig(source=bag, out=tmp_path, progress=False))  # rig.yaml + drive/cam0/... next to drive.bag
+    convert.run(ConvertConfig(dataset=bag, out=tmp_path, progress=False))  # rig.yaml + drive/cam0/... next to drive.bag
     assert detect_kind(tmp_path) == "folder"
     seq = open_dataset(tmp_path).sequence("drive")
     assert [seq.frame_count(c) for c in ("cam0", "cam1")] == [3, 3]

@@ -38,12 +38,12 @@ def test_another_source_into_the_same_output_is_refused(tmp_path: Path) -> None:
     a = _source(tmp_path / "a", seed=1)
     b_same_stamps = _source(tmp_path / "b", seed=2)  # the same stamps, other pixels
     b_shifted = _source(tmp_path / "c", seed=3, shift_ns=7 * PERIOD)  # would merge into the same sequence
-    out = convert.run(ConvertConfig(source=a, out=tmp_path / "out", progress=False))
+    out = convert.run(ConvertConfig(dataset=a, out=tmp_path / "out", progress=False))
     before = _files(out)
     for other in (b_same_stamps, b_shifted):
         with pytest.raises(SourceError, match=r"already holds a conversion of another source .*choose another "
                                               r"output folder or delete"):
-            convert.run(ConvertConfig(source=other, out=out, progress=False))
+            convert.run(ConvertConfig(dataset=other, out=out, progress=False))
         assert _files(out) == before
     code = main(["convert", str(b_same_stamps), str(out)])
     assert code == 1 and _files(out) == before
@@ -53,17 +53,17 @@ def test_same_source_is_up_to_date_and_edited_frames_are_rewritten(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
     a = _source(tmp_path / "a", seed=1)
-    out = convert.run(ConvertConfig(source=a, out=tmp_path / "out", progress=False))
+    out = convert.run(ConvertConfig(dataset=a, out=tmp_path / "out", progress=False))
     clean = _files(out)
     with caplog.at_level(logging.INFO, logger="mucaslam"):
-        convert.run(ConvertConfig(source=a, out=out, progress=False))
+        convert.run(ConvertConfig(dataset=a, out=out, progress=False))
     assert "is up to date: same source content" in caplog.text and _files(out) == clean
     victim = out / "drive" / "cam1" / f"{1000 + 2 * PERIOD}.png"
     FolderWriter(out, default_rig(n_cameras=2, width=64, height=48)).write(
         "drive", "cam1", 1000 + 2 * PERIOD, np.zeros((48, 64, 3), np.uint8))
     caplog.clear()
     with caplog.at_level(logging.INFO, logger="mucaslam"):
-        convert.run(ConvertConfig(source=a, out=out, progress=False))
+        convert.run(ConvertConfig(dataset=a, out=out, progress=False))
     assert "1 frame(s) already in" in caplog.text and "rewritten" in caplog.text
     assert _files(out) == clean and read_image(victim).any()
 
@@ -71,7 +71,7 @@ def test_same_source_is_up_to_date_and_edited_frames_are_rewritten(
 def test_a_folder_no_record_vouches_for_is_checked_frame_by_frame(tmp_path: Path) -> None:
     a = _source(tmp_path / "a", seed=1)
     foreign = _source(tmp_path / "out", seed=9)  # someone else's frames under the same names, no record
-    convert.run(ConvertConfig(source=a, out=foreign, progress=False))
+    convert.run(ConvertConfig(dataset=a, out=foreign, progress=False))
     src, dst = open_dataset(a).sequence("drive"), open_dataset(foreign).sequence("drive")
     for cam in ("cam0", "cam1"):
         for s, d in zip(src.frames(cam), dst.frames(cam), strict=True):
@@ -80,7 +80,7 @@ def test_a_folder_no_record_vouches_for_is_checked_frame_by_frame(tmp_path: Path
 
 def test_kill_9_half_way_then_rerun_is_bit_identical(tmp_path: Path) -> None:
     a = _source(tmp_path / "a", seed=1, n=30)
-    reference = convert.run(ConvertConfig(source=a, out=tmp_path / "ref", progress=False))
+    reference = convert.run(ConvertConfig(dataset=a, out=tmp_path / "ref", progress=False))
     out = tmp_path / "out"
     slowed = (  # every frame takes >= 0.05 s in the child, so the kill lands part-way whatever the machine load
         "from mucaslam.sources.folder import FolderWriter\nreal = FolderWriter.write\n"
@@ -89,6 +89,6 @@ def test_kill_9_half_way_then_rerun_is_bit_identical(tmp_path: Path) -> None:
     kill_cli_part_way(slowed, ["convert", str(a), str(out)], lambda: len(list(out.glob("drive/*/*.png"))) >= 8)
     n_done = len(list(out.glob("drive/*/*.png")))
     assert 8 <= n_done < 60 and not (out / "stamp.json").exists()
-    convert.run(ConvertConfig(source=a, out=out, progress=False))
+    convert.run(ConvertConfig(dataset=a, out=out, progress=False))
     assert _files(out) == _files(reference)
     assert not list(out.rglob(".*.tmp")) and not (out / convert.IN_PROGRESS).exists()

@@ -202,7 +202,7 @@ def test_export_redoes_a_features_model(fitted, tmp_path):
     from mucaslam.nets.export import run as export
 
     _data, _cfg, out = fitted
-    onnx = export(ExportConfig(checkpoint=out / "model.safetensors", output=tmp_path / "again.onnx"))
+    onnx = export(ExportConfig(checkpoint=out / "model.safetensors", out=tmp_path / "again.onnx"))
     side = json.loads(onnx.with_suffix(".json").read_text())
     assert side["export"]["passed"] and side["preset"] == "features-mlp"
     x = np.random.default_rng(0).normal(size=(4, side["architecture"]["n_features"])).astype(np.float32)

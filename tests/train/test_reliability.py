@@ -57,9 +57,9 @@ def _replace_pixels(data: Path, seq: str = "seq1", cam: str = "cam0", index: int
 def _child(stage: str, data: Path, out: Path, slow: str) -> subprocess.Popen[bytes]:
     """A training process that sleeps at ``slow`` (so a kill lands there whatever the machine load)."""
     if stage == "train":
-        call = f"from mucaslam.train.cnn import TrainConfig as C, run\nrun(C(data=D, out=O, progress=False, **{CNN!r}))"
+        call = f"from mucaslam.train.cnn import TrainConfig as C, run\nrun(C(dataset=D, out=O, progress=False, **{CNN!r}))"
     else:
-        call = f"from mucaslam.train.features import FeatureTrainConfig as C, run\nrun(C(data=D, out=O, **{FEAT!r}))"
+        call = f"from mucaslam.train.features import FeatureTrainConfig as C, run\nrun(C(dataset=D, out=O, **{FEAT!r}))"
     code = (
         "import time, importlib, torch\nfrom pathlib import Path\ntorch.set_num_threads(1)\n"
         f"mod, name = {slow!r}.rsplit('.', 1)\nm = importlib.import_module(mod)\nreal = getattr(m, name)\n"

@@ -30,7 +30,7 @@ def staged(synth_test_root: Path, tmp_path_factory: pytest.TempPathFactory) -> d
     tmp = tmp_path_factory.mktemp("view")
     labels = label(LabelRun(dataset=synth_test_root, out=tmp / "labels.parquet",
                             labels=LabelConfig(workers=2, progress=False)))
-    choices = select(SelectConfig(dataset=synth_test_root, output=tmp / "choices.parquet", stream=False,
+    choices = select(SelectConfig(dataset=synth_test_root, out=tmp / "choices.parquet", stream=False,
                                   rerun=str(tmp / "select.rrd")))
     return {"labels": labels, "choices": choices, "select_rrd": tmp / "select.rrd", "tmp": tmp}
 
@@ -38,7 +38,7 @@ def staged(synth_test_root: Path, tmp_path_factory: pytest.TempPathFactory) -> d
 def test_view_recording_has_every_camera_the_scores_and_the_choice(synth_test_root: Path,
                                                                     staged: dict[str, Path]) -> None:
     out = staged["tmp"] / "view.rrd"
-    config = ViewConfig(dataset=synth_test_root, output=out, choices=staged["choices"], labels=staged["labels"])
+    config = ViewConfig(dataset=synth_test_root, out=out, choices=staged["choices"], labels=staged["labels"])
     assert view(config) == out
     verify(out)
     rows = entity_rows(out)
@@ -69,7 +69,7 @@ def test_select_records_the_same_entities_as_view(synth_test_root: Path, staged:
     live = staged["select_rrd"]
     verify(live)
     offline = staged["tmp"] / "offline.rrd"
-    view(ViewConfig(dataset=synth_test_root, output=offline, choices=staged["choices"]))
+    view(ViewConfig(dataset=synth_test_root, out=offline, choices=staged["choices"]))
 
     def data_entities(path: Path) -> set[str]:
         return {e for e in entity_rows(path) if e.startswith("/seq")}
@@ -94,7 +94,7 @@ def test_slam_folder_trajectories_are_logged(synth_test_root: Path, tmp_path: Pa
     (stream / "frames_stream.csv").write_text("\n".join(lines) + "\n")
     write_tum(stream / "trajectory_body.txt", stamps, poses)
     out = tmp_path / "slam.rrd"
-    view(ViewConfig(dataset=synth_test_root, output=out, slam=tmp_path / "slam", sequences=("seq1",), max_frames=3))
+    view(ViewConfig(dataset=synth_test_root, out=out, slam=tmp_path / "slam", sequences=("seq1",), max_frames=3))
     rows = entity_rows(out)
     assert rows["/seq1/world/slam/selected"] == 1
     assert rows["/seq1/world/fused/selected"] == 1

@@ -5,14 +5,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from mucaslam.core.config import add_arguments, from_namespace
+from mucaslam.core.config import add_arguments, add_out_argument, from_namespace
 from mucaslam.fit.stage import FitConfig, run
 from mucaslam.sources.options import add_source_arguments, source_from_args
 
 
 def add_cli(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("dataset", type=Path, help="the recording: a folder dataset, EuRoC folder or bag")
-    parser.add_argument("-o", "--out", type=Path, required=True, help="model folder to write")
+    add_out_argument(parser, None, "model folder to write", required=True)
     add_arguments(parser, FitConfig)
     add_source_arguments(parser, sync=False)
 

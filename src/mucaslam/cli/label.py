@@ -4,20 +4,16 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import TYPE_CHECKING
 
-from mucaslam.core.config import add_arguments, from_namespace
+from mucaslam.core.config import add_arguments, add_out_argument, from_namespace
 from mucaslam.labels import LabelConfig, LabelRun, labels_config, read_labels, run
 from mucaslam.labels.summary import percentile_lines, suggest_threshold
 from mucaslam.sources.options import SourceConfig
 
-if TYPE_CHECKING:
-    pass
-
 
 def add_cli(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("dataset", type=Path, help="dataset folder (or bag / EuRoC / video source)")
-    parser.add_argument("-o", "--out", type=Path, default=None, help="labels file (default: DATASET/labels.parquet)")
+    add_out_argument(parser, None, "labels file (default: DATASET/labels.parquet; BAG.labels.parquet beside a bag)")
     parser.add_argument(
         "--suggest-threshold", action="store_true",
         help="print n_good percentiles per camera and suggest a class threshold (the median)",

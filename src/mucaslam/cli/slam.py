@@ -10,7 +10,7 @@ import argparse
 import json
 from pathlib import Path
 
-from mucaslam.core.config import add_arguments, from_namespace
+from mucaslam.core.config import add_arguments, add_out_argument, from_namespace
 from mucaslam.select.policy import PolicyConfig
 from mucaslam.slam.fusion_graph import FusionConfig
 from mucaslam.slam.runs import SlamConfig
@@ -26,7 +26,7 @@ def add_cli(parser: argparse.ArgumentParser) -> None:
         default=["cam0"],
         help="camN, selected, oracle and/or all (several run one after another)",
     )
-    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    add_out_argument(parser, None, "output folder", required=True)
     add_arguments(parser, SlamConfig, skip=("stream",))
     add_arguments(parser, PolicyConfig)
     add_arguments(parser, FusionConfig)

@@ -95,6 +95,33 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type, *, skip: tuple[str
             group.add_argument(*aliases, **{**kwargs, "help": argparse.SUPPRESS})
 
 
+def add_out_argument(
+    parser: argparse.ArgumentParser, default: Path | None, help: str, *, required: bool = False,
+    aliases: tuple[str, ...] = (), positional: bool = False,
+) -> None:
+    """``-o/--out``, the one output option of every verb (``aliases``: its older spellings, hidden).
+    ``positional``: the verb also takes the output as its last argument (``convert SRC OUT``); read it back
+    with :func:`out_from_args`."""
+    shown = " (required)" if required or positional else "" if default is None else f" (default: {default})"
+    parser.add_argument("-o", "--out", type=Path, default=default, required=required and not positional, dest="out",
+                        help=f"{help}{shown}".replace("%", "%%"))
+    if aliases:
+        parser.add_argument(*aliases, type=Path, dest="out", help=argparse.SUPPRESS)
+    if positional:
+        parser.add_argument("out_positional", type=Path, nargs="?", default=None, metavar="OUT",
+                            help="the same as -o OUT")
+
+
+def out_from_args(args: argparse.Namespace) -> Path:
+    """The output of a verb that takes it as ``OUT`` or ``-o OUT`` (one of them, once)."""
+    given = [p for p in (getattr(args, "out_positional", None), getattr(args, "out", None)) if p is not None]
+    if not given:
+        raise ConfigError("no output given: pass it as the last argument or with -o OUT")
+    if len(given) == 2 and given[0] != given[1]:
+        raise ConfigError(f"two outputs given ({given[0]} and -o {given[1]}); give one")
+    return Path(given[0])
+
+
 def from_namespace(cls: type[T], ns: argparse.Namespace, **overrides: Any) -> T:
     """Build ``cls`` from the options argparse saw (unset ones keep the dataclass default)."""
     values = {f.name: getattr(ns, f.name) for f in dataclasses.fields(cls) if hasattr(ns, f.name)}  # type: ignore[arg-type]

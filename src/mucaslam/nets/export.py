@@ -32,12 +32,14 @@ class ExportConfig:
     """Which model to export and how strictly to check it."""
 
     checkpoint: Path = opt(Path("model.pt"), "checkpoint (.pt), .safetensors (+ .json) or run folder", cli=False)
-    output: Path = opt(Path("model.onnx"), "ONNX file to write; the sidecar goes beside it (.json)", cli=False)
+    out: Path = opt(Path("model.onnx"), "ONNX file to write; the sidecar goes beside it (.json)", cli=False,
+                    was=("output",))
     opset: int = opt(17, "ONNX opset version")
     tolerance: float = opt(1e-4, "max abs difference allowed between ONNX Runtime and PyTorch scores")
     check_batches: tuple[int, ...] = opt((1, 6), "batch sizes of the parity check (the batch axis is dynamic)")
     seed: int = opt(0, "seed of the random parity inputs")
-    force: bool = opt(False, "export again even if the output is up to date (its stamp matches)")
+    overwrite: bool = opt(False, "export again even if the output is up to date (its stamp matches)",
+                          aliases=("--force",), was=("force",))
 
 
 def default_output(checkpoint: Path) -> Path:
@@ -103,7 +105,7 @@ def export_onnx(net: Any, path: Path, shape: tuple[int, int, int], opset: int = 
 
 
 def run(config: ExportConfig) -> Path:
-    """Export ``config.checkpoint`` to ``config.output`` (+ sidecar); skipped when its stamp says the
+    """Export ``config.checkpoint`` to ``config.out`` (+ sidecar); skipped when its stamp says the
     weights, their sidecar, the options and the exported files are all unchanged."""
     from mucaslam.core.extras import require
 
@@ -114,14 +116,14 @@ def run(config: ExportConfig) -> Path:
         raise ExportError(f"checkpoint {source} does not exist; train a model first (mucaslam train)")
     sha = sha256_file(source)
     stamp = _stamp(config, source, sha)
-    sidecar_out = config.output.with_suffix(".json")
-    reason = "--force" if config.force else stamp.check(config.output, [sidecar_out])
+    sidecar_out = config.out.with_suffix(".json")
+    reason = "--overwrite" if config.overwrite else stamp.check(config.out, [sidecar_out])
     if reason is None:
         log.info("%s is up to date with %s (weights, sidecar, options and the exported files checked by content)",
-                 config.output, source)
-        return config.output
-    log.info("exporting %s: %s", config.output, reason)
-    Stamp.clear(config.output)
+                 config.out, source)
+        return config.out
+    log.info("exporting %s: %s", config.out, reason)
+    Stamp.clear(config.out)
     out = _export(config, source, sha)
     stamp.write(out, [sidecar_out])
     return out
@@ -131,7 +133,7 @@ def _stamp(config: ExportConfig, source: Path, sha: str) -> Stamp:
     inputs = {"weights": sha}
     side = source.with_suffix(".json")
     # model.safetensors -> model.onnx shares model.json: then the sidecar is an output, checked as one.
-    if side.is_file() and side.resolve() != config.output.with_suffix(".json").resolve():
+    if side.is_file() and side.resolve() != config.out.with_suffix(".json").resolve():
         inputs["sidecar"] = digest_file(side)
     options = {"opset": config.opset, "tolerance": config.tolerance, "check_batches": list(config.check_batches),
                "seed": config.seed}
@@ -153,9 +155,9 @@ def _export(config: ExportConfig, source: Path, sha: str) -> Path:
     net = load_model(source).cpu().eval()
     scoring = ScoringNet(net).eval()
     shape = net.config.preprocess.shape
-    config.output.parent.mkdir(parents=True, exist_ok=True)
-    export_onnx(scoring, config.output, shape, config.opset)
-    diff = parity_check(scoring, config.output, shape, config.check_batches, config.seed)
+    config.out.parent.mkdir(parents=True, exist_ok=True)
+    export_onnx(scoring, config.out, shape, config.opset)
+    diff = parity_check(scoring, config.out, shape, config.check_batches, config.seed)
     passed = diff <= config.tolerance
     training = {}
     if source.suffix == ".safetensors" and source.with_suffix(".json").exists():
@@ -180,15 +182,15 @@ def _export(config: ExportConfig, source: Path, sha: str) -> Path:
         "mucaslam": __version__,
         "config": to_jsonable(config),
     }
-    write_text_atomic(config.output.with_suffix(".json"), json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    write_text_atomic(config.out.with_suffix(".json"), json.dumps(meta, indent=2, sort_keys=True) + "\n")
     if not passed:
         raise ExportError(
-            f"ONNX Runtime and PyTorch disagree on {config.output}: max abs diff {diff:.3g} > tolerance "
+            f"ONNX Runtime and PyTorch disagree on {config.out}: max abs diff {diff:.3g} > tolerance "
             f"{config.tolerance:g}; try another --opset or report the model preset {net.config.preset!r}"
         )
     log.info("wrote %s (+ .json); parity ONNX Runtime vs PyTorch: max abs diff %.2e <= %g",
-             config.output, diff, config.tolerance)
-    return config.output
+             config.out, diff, config.tolerance)
+    return config.out
 
 
 def _is_features(source: Path) -> bool:
@@ -204,16 +206,16 @@ def _run_features(config: ExportConfig, source: Path, sha: str) -> Path:
     from mucaslam.nets.features_mlp import load
 
     net, _features = load(source)
-    config.output.parent.mkdir(parents=True, exist_ok=True)
-    export_features(net, config.output, config.opset)
-    diff = parity_check(net, config.output, (net.n_features,), config.check_batches, config.seed)
+    config.out.parent.mkdir(parents=True, exist_ok=True)
+    export_features(net, config.out, config.opset)
+    diff = parity_check(net, config.out, (net.n_features,), config.check_batches, config.seed)
     meta = json.loads(source.with_suffix(".json").read_text())
     meta["export"] = {"source": str(source), "source_sha256": sha, "opset": config.opset,
                       "graph": "input features float32 (B, F), output score (B,); batch axis dynamic",
                       "parity_max_abs_diff": diff, "tolerance": config.tolerance, "passed": diff <= config.tolerance,
                       "check_batches": list(config.check_batches), "config": to_jsonable(config)}
-    write_text_atomic(config.output.with_suffix(".json"), json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    write_text_atomic(config.out.with_suffix(".json"), json.dumps(meta, indent=2, sort_keys=True) + "\n")
     if diff > config.tolerance:
-        raise ExportError(f"ONNX Runtime and PyTorch disagree on {config.output}: max abs diff {diff:.3g} > "
+        raise ExportError(f"ONNX Runtime and PyTorch disagree on {config.out}: max abs diff {diff:.3g} > "
                           f"tolerance {config.tolerance:g}")
-    return config.output
+    return config.out

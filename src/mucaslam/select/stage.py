@@ -37,7 +37,7 @@ from mucaslam.core.recorder import Recorder, open_optional
 from mucaslam.core.sequence import Dataset, SyncConfig, iter_framesets
 from mucaslam.core.stamps import Stamp, digest_file
 from mucaslam.core.types import FrameRef
-from mucaslam.select.policy import PolicyConfig, PolicyKind, ranks
+from mucaslam.select.policy import PolicyConfig, ranks
 from mucaslam.select.selector import DEFAULT_MODEL, Backend, Selector, SelectorConfig
 from mucaslam.sources.options import SourceConfig
 
@@ -54,19 +54,15 @@ class SelectConfig:
     """Which data, model and policy; where the choices and the selected stream go."""
 
     dataset: Path = opt(Path("."), "dataset (any source open_dataset reads)", cli=False)
-    output: Path = opt(Path("choices.parquet"), "Parquet file of scores and choices", cli=False)
+    out: Path = opt(Path("choices.parquet"), "Parquet file of scores and choices", cli=False, was=("output",))
     model: Path | None = opt(None, "model: .onnx (+ .json), checkpoint or .safetensors; default the shipped one")
     backend: Backend = opt(Backend.AUTO, "auto (numpy for features models with .safetensors), onnx, torch or numpy")
     threads: int | None = opt(None, "inference threads; default all available cores")
     stale_ms: float | None = opt(None, "treat frames older than their set's stamp by more than this as missing")
     sequences: tuple[str, ...] = opt((), "sequences to process; default all")
-    policy: PolicyKind = opt(PolicyKind.ARGMAX, "argmax (paper), top-k, or hysteresis")
-    k: int = opt(2, "top-k: cameras chosen per frame set")
-    margin: float = opt(0.05, "hysteresis: score margin a challenger must beat the current camera by")
-    confirm_frames: int = opt(3, "hysteresis: consecutive frame sets the challenger must win")
-    min_dwell: int = opt(5, "hysteresis: frame sets to stay on a camera after a switch")
+    policy: PolicyConfig = opt(PolicyConfig(), "switching policy and its knobs (--policy, --k, ...)", cli=False)
     stream: bool = opt(True, "write the selected stream as a folder dataset")
-    stream_dir: Path | None = opt(None, "folder of the selected stream; default <output stem>_stream")
+    stream_dir: Path | None = opt(None, "folder of the selected stream; default <out stem>_stream")
     bag_out: Path | None = opt(None, "also write the selected stream as a bag (NAME.bag: ROS 1; NAME.mcap, DIR: ROS 2)")
     bag_format: str | None = opt(None, "bag format: ros1, sqlite3 or mcap (default: from --bag-out's name)")
     rerun: str | None = opt(None, "log a Rerun recording as it runs: FILE.rrd, spawn, serve or a rerun+http:// URL")
@@ -74,21 +70,14 @@ class SelectConfig:
     sync: SyncConfig = opt(SyncConfig(), "how frame sets are formed (--mode, --tolerance-ms, ...)", cli=False)
 
     @property
-    def policy_config(self) -> PolicyConfig:
-        return PolicyConfig(
-            policy=self.policy, k=self.k, margin=self.margin, confirm_frames=self.confirm_frames,
-            min_dwell=self.min_dwell,
-        )
-
-    @property
     def stream_root(self) -> Path:
-        return self.stream_dir or self.output.with_name(self.output.stem + "_stream")
+        return self.stream_dir or self.out.with_name(self.out.stem + "_stream")
 
 
 def _metadata(config: SelectConfig, selector: Selector, model_digest: str) -> dict[str, Any]:
     return {
         "config": to_jsonable(config),
-        "policy": {"name": config.policy_config.describe(), **to_jsonable(config.policy_config)},
+        "policy": {"name": config.policy.describe(), **to_jsonable(config.policy)},
         "model": {
             "path": str(selector.weights_path),
             "sha256": model_digest,
@@ -103,7 +92,7 @@ def _metadata(config: SelectConfig, selector: Selector, model_digest: str) -> di
 
 def check_outputs(config: SelectConfig) -> None:
     """Refuse output paths that cannot be written, before any frame is scored."""
-    out = Path(config.output)
+    out = Path(config.out)
     if out.is_dir():
         raise SelectorError(f"output {out} is a folder; -o takes the Parquet file to write "
                             f"(e.g. {out}/choices.parquet)")
@@ -147,7 +136,7 @@ def _write_bags(config: SelectConfig, dataset: Dataset) -> None:
     if config.bag_out is not None:
         from mucaslam.sources.bagwriter import write_selection_bags
 
-        for path in write_selection_bags(dataset, config.output, config.bag_out, config.bag_format,
+        for path in write_selection_bags(dataset, config.out, config.bag_out, config.bag_format,
                                          sync=config.sync, overwrite=True):
             print(path)
 
@@ -260,7 +249,7 @@ def run(config: SelectConfig) -> Path:
     dataset = config.source.open(config.dataset)
     model = config.model or DEFAULT_MODEL
     selector = Selector.load(
-        model, backend=config.backend, policy=config.policy_config,
+        model, backend=config.backend, policy=config.policy,
         config=SelectorConfig(backend=config.backend, threads=config.threads, stale_ms=config.stale_ms),
     )
     names = list(config.sequences) or sorted(dataset.sequences)
@@ -270,16 +259,16 @@ def run(config: SelectConfig) -> Path:
     log.info("scoring with %s (%s backend, sha256 %s)%s", selector.weights_path, selector.backend.name,
              model_digest[:12], "" if selector.weights_path == Path(model) else f"; {model} itself does not run")
     outputs = _output_files(config, names)
-    reason = stamp.check(config.output, outputs)
+    reason = stamp.check(config.out, outputs)
     if reason is None and config.rerun is None:
         log.info("%s is up to date: the frames and rig of %s, the model (%s), the config and the outputs are "
-                 "unchanged; delete it to select again", config.output, ", ".join(names), selector.weights_path)
+                 "unchanged; delete it to select again", config.out, ", ".join(names), selector.weights_path)
         for bag in _bag_paths(config, names):
             print(bag)
-        return config.output
-    if config.output.exists():
+        return config.out
+    if config.out.exists():
         log.info("selecting again: %s", reason)
-    Stamp.clear(config.output)
+    Stamp.clear(config.out)
     meta = _metadata(config, selector, model_digest)
     cols = _empty_columns()
     if config.stream:
@@ -302,11 +291,11 @@ def run(config: SelectConfig) -> Path:
         pa.field("rank", pa.int16(), nullable=False),
     ], metadata={CONFIG_KEY: json.dumps(meta, sort_keys=True).encode()})
     table = pa.Table.from_pydict(cols, schema=schema)
-    config.output.parent.mkdir(parents=True, exist_ok=True)
-    write_table_atomic(table, config.output)
+    config.out.parent.mkdir(parents=True, exist_ok=True)
+    write_table_atomic(table, config.out)
     _write_bags(config, dataset)
-    stamp.write(config.output, _output_files(config, names))
-    return config.output
+    stamp.write(config.out, _output_files(config, names))
+    return config.out
 
 
 def read_choices(path: Path) -> tuple[Any, dict[str, Any]]:

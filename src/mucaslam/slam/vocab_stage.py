@@ -30,7 +30,7 @@ class VocabConfig:
     dataset: Path = opt(Path("."), "dataset (any source open_dataset reads)", cli=False)
     out: Path = opt(Path("voc.txt"), "vocabulary file to write (DBoW2 text); a JSON record goes beside it", cli=False)
     source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, --fps)", cli=False)
-    force: bool = opt(False, "rebuild even when the vocabulary is up to date", cli=False)
+    overwrite: bool = opt(False, "rebuild even when the vocabulary is up to date", cli=False, was=("force",))
 
     k: int = opt(10, "branching factor of the tree (ORBvoc.txt: 10)")
     levels: int = opt(5, "depth L of the tree: k**L words at most (ORBvoc.txt: 6; keep L <= 5 for small data)")
@@ -90,10 +90,10 @@ def run(config: VocabConfig) -> Path:
     sidecar = out.with_name(out.name + ".json")
     dataset = config.source.open(config.dataset)
     wanted = to_jsonable(config)
-    options = {k: v for k, v in wanted.items() if k not in ("dataset", "out", "force")}
+    options = {k: v for k, v in wanted.items() if k not in ("dataset", "out", "overwrite")}
     names = [n for n in dataset.sequences if not config.sequences or n in config.sequences]
     stamp = Stamp("vocab", options, {"frames": dataset.digest(names)})
-    reason = "--force" if config.force else stamp.check(out, [sidecar])
+    reason = "--overwrite" if config.overwrite else stamp.check(out, [sidecar])
     if reason is None:
         log.info("vocabulary %s is up to date (frames, options and the file checked by content)", out)
         return out

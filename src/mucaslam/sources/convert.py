@@ -76,15 +76,17 @@ def _same_pixels(path: Path, image: np.ndarray) -> bool:
 class ConvertConfig:
     """Which source to convert, how to open it, and the folder to write."""
 
-    source: Path = opt(Path("."), "bag, bag folder, .mcap, EuRoC, video folder or folder dataset", cli=False)
+    dataset: Path = opt(Path("."), "bag, bag folder, .mcap, EuRoC, video folder or folder dataset", cli=False,
+                        was=("source",))
     out: Path = opt(Path("data"), "output folder (<out>/<sequence>/<camera>/<timestamp_ns>.png + rig.yaml)", cli=False)
-    options: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, --fps)", cli=False)
+    source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, --fps)", cli=False,
+                               was=("options",))
     progress: bool = opt(True, "show a progress bar (on a terminal)", cli=False)
 
 
 def run(config: ConvertConfig) -> Path:
     """Write every frame of every sequence as ``out/<seq>/<cam>/<timestamp_ns>.png`` (see the module notes)."""
-    dataset, out, progress = config.options.open(config.source), Path(config.out), config.progress
+    dataset, out, progress = config.source.open(config.dataset), Path(config.out), config.progress
     if out.exists() and not out.is_dir():
         raise SourceError(f"output {out} is a file; convert writes a folder: choose another output")
     origin = str(dataset.root) if dataset.root is not None else "unknown"

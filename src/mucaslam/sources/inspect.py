@@ -127,16 +127,19 @@ def odometry_lines(seq: Sequence) -> list[str]:
 class InspectConfig:
     """Which source to summarise, how to open and synchronise it, and where the contact sheets go."""
 
-    source: Path = opt(Path("."), "bag, bag folder, .mcap, EuRoC, video folder or folder dataset", cli=False)
-    sheet: Path | None = opt(None, "contact-sheet PNG (or a folder for several sequences); None: no sheet", cli=False)
-    options: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, --fps)", cli=False)
+    dataset: Path = opt(Path("."), "bag, bag folder, .mcap, EuRoC, video folder or folder dataset", cli=False,
+                        was=("source",))
+    out: Path | None = opt(None, "contact-sheet PNG (or a folder for several sequences); None: no sheet", cli=False,
+                           was=("sheet",))
+    source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, --fps)", cli=False,
+                               was=("options",))
     sync: SyncConfig = opt(SyncConfig(), "how frame sets are formed (--mode, --tolerance-ms, ...)", cli=False)
 
 
 def run(config: InspectConfig) -> Path | None:
-    """Print the summary; write one contact sheet per sequence at ``config.sheet`` (a PNG path or folder);
+    """Print the summary; write one contact sheet per sequence at ``config.out`` (a PNG path or folder);
     returns the last sheet written (None without one)."""
-    dataset, out = config.options.open(config.source), config.sheet
+    dataset, out = config.source.open(config.dataset), config.out
     for line in describe(dataset, config.sync):
         print(line)
     if out is None:

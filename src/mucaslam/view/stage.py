@@ -17,7 +17,8 @@ from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import RecorderError
 from mucaslam.core.progress import progress_bar
 from mucaslam.core.recorder import Recorder, open_recorder
-from mucaslam.core.sequence import Dataset
+from mucaslam.core.sequence import Dataset, SyncConfig
+from mucaslam.sources.options import SourceConfig
 from mucaslam.view.inputs import read_choice_sets, read_good_features, read_slam_runs
 
 log = logging.getLogger(__name__)
@@ -28,7 +29,7 @@ class ViewConfig:
     """Which dataset and stage outputs to record, and where the recording goes."""
 
     dataset: Path = opt(Path("."), "dataset (any source open_dataset reads)", cli=False)
-    output: Path | None = opt(None, "recording file (.rrd)", cli=False)
+    out: Path | None = opt(None, "recording file (.rrd)", cli=False, was=("output",))
     spawn: bool = opt(False, "log to a newly started local Rerun viewer instead of a file")
     serve: bool = opt(False, "serve a web viewer at http://localhost:9090 instead of writing a file")
     choices: Path | None = opt(None, "choices.parquet of 'mucaslam select': scores and the chosen camera")
@@ -36,6 +37,8 @@ class ViewConfig:
     slam: Path | None = opt(None, "--out folder of 'mucaslam slam': each stream's poses and fused trajectory")
     sequences: tuple[str, ...] = opt((), "sequences to record; default all")
     max_frames: int | None = opt(None, "only the first N frame sets of each sequence")
+    source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, ...)", cli=False)
+    sync: SyncConfig = opt(SyncConfig(), "how frame sets are formed (as for the choices: --mode, ...)", cli=False)
 
     @property
     def target(self) -> str:
@@ -45,11 +48,11 @@ class ViewConfig:
             return "spawn"
         if self.serve:
             return "serve"
-        if self.output is None:
+        if self.out is None:
             raise RecorderError("no output: give -o FILE.rrd, --spawn or --serve")
-        if self.output.suffix != ".rrd":
-            raise RecorderError(f"-o {self.output}: a Rerun recording file ends in .rrd")
-        return str(self.output)
+        if self.out.suffix != ".rrd":
+            raise RecorderError(f"-o {self.out}: a Rerun recording file ends in .rrd")
+        return str(self.out)
 
 
 def record_sequence(recorder: Recorder, dataset: Dataset, name: str, config: ViewConfig) -> int:
@@ -64,7 +67,7 @@ def record_sequence(recorder: Recorder, dataset: Dataset, name: str, config: Vie
         log.warning("%s has no frame sets of sequence %s: no scores or choices logged", config.choices, name)
     seq = dataset.sequence(name)
     count = 0
-    for fs in progress_bar(seq.framesets(), desc=f"view {name}", unit="set", total=len(seq)):
+    for fs in progress_bar(seq.framesets(config.sync), desc=f"view {name}", unit="set", total=len(seq)):
         if config.max_frames is not None and count >= config.max_frames:
             break
         choice = choices.get(fs.index)
@@ -79,15 +82,13 @@ def record_sequence(recorder: Recorder, dataset: Dataset, name: str, config: Vie
 def run(config: ViewConfig) -> Path:
     """Write (or stream) the recording; returns the file (or ``spawn`` / ``serve`` as a path)."""
     from mucaslam.core.stamps import Stamp, digest_file, digest_files
-    from mucaslam.sources import open_dataset
-
     target = config.target
-    dataset = open_dataset(config.dataset)
+    dataset = config.source.open(config.dataset)
     names = list(config.sequences) or sorted(dataset.sequences)
     for name in names:
         dataset.sequence(name)  # an unknown name fails before anything is written
     stamp = None
-    if config.output is not None and target == str(config.output):
+    if config.out is not None and target == str(config.out):
         inputs = {"dataset": dataset.digest(names)}
         if config.choices is not None:
             inputs["choices"] = digest_file(config.choices)
@@ -97,20 +98,20 @@ def run(config: ViewConfig) -> Path:
             inputs["slam"] = digest_files(sorted(p for p in Path(config.slam).rglob("*")
                                                  if p.suffix in (".csv", ".txt", ".json") and p.is_file()),
                                           Path(config.slam))
-        settings = {k: v for k, v in to_jsonable(config).items() if k not in ("output", "spawn", "serve")}
+        settings = {k: v for k, v in to_jsonable(config).items() if k not in ("out", "spawn", "serve")}
         stamp = Stamp("view", settings, inputs)
-        reason = stamp.check(config.output)
+        reason = stamp.check(config.out)
         if reason is None:
-            log.info("%s is up to date (same dataset, inputs and config); delete it to record again", config.output)
-            return config.output
-        log.info("recording %s: %s", config.output, reason)
-        Stamp.clear(config.output)
+            log.info("%s is up to date (same dataset, inputs and config); delete it to record again", config.out)
+            return config.out
+        log.info("recording %s: %s", config.out, reason)
+        Stamp.clear(config.out)
     recording = dataset.root.name if dataset.root else "view"
     with open_recorder(target, names, dataset.rig.names, recording=recording) as rec:
         for name in names:
             n = record_sequence(rec, dataset, name, config)
             log.info("%s: %d frame sets recorded", name, n)
-    if stamp is not None and config.output is not None:
-        stamp.write(config.output)
-        return config.output
+    if stamp is not None and config.out is not None:
+        stamp.write(config.out)
+        return config.out
     return Path(target)
