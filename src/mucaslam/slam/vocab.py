@@ -309,8 +309,11 @@ def build_vocabulary(
         descriptors=np.stack(centres),
         weights=np.zeros(len(parents), dtype=np.float64),
     )
+    from mucaslam.core.progress import progress_bar
+
     n_images_with = np.zeros(vocab.n_nodes, dtype=np.int64)
-    for d in images:
+    # idf: every training image's descriptors go down the tree once (about a minute for 150 000 descriptors)
+    for d in progress_bar(images, desc="vocabulary weights", unit="img", disable=not progress):
         n_images_with[np.unique(vocab.transform(d))] += 1
     weights = np.zeros(vocab.n_nodes, dtype=np.float64)
     seen = vocab.is_leaf & (n_images_with > 0)

@@ -102,6 +102,7 @@ def run(config: VocabConfig) -> Path:
     start = time.perf_counter()
     images = dataset_descriptors(dataset, config)
     vocab = build_vocabulary(images, config.k, config.levels, config.seed, config.max_iter, progress=True)
+    log.info("writing %s (%d nodes)", out, vocab.n_nodes)
     vocab.save(out)
     meta = {
         "config": wanted,

@@ -21,6 +21,7 @@ import multiprocessing as mp
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -283,6 +284,11 @@ def run(config: SynthConfig) -> Path:
                         bar.update(n)
                 except MucaslamError:
                     raise
+                except BrokenProcessPool as err:  # a worker died; most often a script without a main guard
+                    raise SynthError(
+                        "the render workers stopped before finishing (BrokenProcessPool). From a Python script, "
+                        "call mucaslam.synth.run() under `if __name__ == \"__main__\":` (each worker process imports "
+                        "the script again), or pass workers=1") from err
                 except Exception as err:
                     raise SynthError(f"a render worker failed: {type(err).__name__}: {err}") from err
     elapsed = time.perf_counter() - start
