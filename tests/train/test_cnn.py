@@ -17,7 +17,8 @@ def toy(tmp_path_factory):
 
 
 def _config(toy, out, **kw):
-    base = dict(dataset=toy, out=out, preset="tiny-cnn", width=48, height=36, batch_size=16, epochs=4, seed=3, threads=1)
+    base = dict(dataset=toy, out=out, preset="tiny-cnn", width=48, height=36, batch_size=16, epochs=4, seed=3,
+                threads=1)
     base.update(kw)
     return TrainConfig(**base)
 

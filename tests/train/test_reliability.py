@@ -57,7 +57,8 @@ def _replace_pixels(data: Path, seq: str = "seq1", cam: str = "cam0", index: int
 def _child(stage: str, data: Path, out: Path, slow: str) -> subprocess.Popen[bytes]:
     """A training process that sleeps at ``slow`` (so a kill lands there whatever the machine load)."""
     if stage == "train":
-        call = f"from mucaslam.train.cnn import TrainConfig as C, run\nrun(C(dataset=D, out=O, progress=False, **{CNN!r}))"
+        call = (f"from mucaslam.train.cnn import TrainConfig as C, run\n"
+                f"run(C(dataset=D, out=O, progress=False, **{CNN!r}))")
     else:
         call = f"from mucaslam.train.features import FeatureTrainConfig as C, run\nrun(C(dataset=D, out=O, **{FEAT!r}))"
     code = (
