@@ -86,3 +86,98 @@ def test_every_verb_module_is_in_the_cli_package() -> None:
         assert module.startswith("mucaslam.cli."), verb
         mod = importlib.import_module(module)
         assert callable(mod.add_cli) and callable(mod.cli), verb
+
+
+def _verb_parser(verb: str):
+    import argparse
+
+    from mucaslam.cli.main import build_parser
+
+    def sub(parser: argparse.ArgumentParser, name: str) -> argparse.ArgumentParser:
+        action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        return action.choices[name]
+
+    parser = sub(build_parser([verb]), verb)
+    return sub(parser, "build") if verb == "vocab" else parser
+
+
+# ros1 publishes topics and writes no file: it is the one verb without an output option
+WRITING_VERBS = sorted(set(COMMANDS) - {"ros1"})
+
+
+@pytest.mark.parametrize("verb", WRITING_VERBS)
+def test_every_verb_that_writes_takes_dash_o_and_dash_dash_out(verb: str) -> None:
+    options = _verb_parser(verb)._option_string_actions
+    assert "-o" in options and "--out" in options, verb
+    assert options["-o"].dest == options["--out"].dest == "out", verb
+
+
+SOURCE_VERBS = {  # verb -> arguments before the source options; the config the stage gets must carry them
+    "inspect": ["inspect", "d"], "convert": ["convert", "d", "o"], "label": ["label", "d"],
+    "train": ["train", "d"], "train-features": ["train-features", "d"], "fit": ["fit", "d", "-o", "m"],
+    "evaluate": ["evaluate", "m", "--dataset", "d"], "bench": ["bench", "--dataset", "d"],
+    "select": ["select", "d"], "view": ["view", "d", "-o", "v.rrd"], "vocab": ["vocab", "build", "d", "-o", "v.txt"],
+    "slam": ["slam", "d", "-o", "s"],
+}
+MODULES = {"train-features": "train_features"}
+
+
+@pytest.mark.parametrize("verb", sorted(SOURCE_VERBS))
+def test_every_verb_that_opens_a_dataset_passes_the_source_options_to_its_stage(
+    verb: str, monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    module = importlib.import_module(f"mucaslam.cli.{MODULES.get(verb, verb)}")
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def capture(config):
+        seen.append(config)
+        raise Stop
+
+    monkeypatch.setattr(module, "run", capture)
+    with pytest.raises(Stop):
+        main([*SOURCE_VERBS[verb], "--topics", "a=/x", "--rig", "r.yaml", "--odometry", "o.txt"])
+    config = seen[0]
+    source = config.source
+    assert source.topics == ("a=/x",) and source.rig == Path("r.yaml") and source.odometry == Path("o.txt"), verb
+    assert config.dataset == Path("d"), verb
+
+
+def test_inspect_writes_nothing_unless_asked(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    bag = write_bag(tmp_path / "two.bag", "ros1", six_cameras()[:2], n_frames=4)
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    assert main(["inspect", str(bag)]) == 0
+    assert list(work.iterdir()) == [] and "contact sheet" not in capsys.readouterr().out
+    assert main(["inspect", str(bag), "-o", "sheet.png"]) == 0
+    assert [p.name for p in work.iterdir()] == ["sheet.png"]
+
+
+def test_python_dash_m_mucaslam_cli_runs_the_command() -> None:
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "mucaslam.cli", "--version"], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0 and done.stdout.startswith("mucaslam ")
+    degrade = subprocess.run([sys.executable, "-m", "mucaslam.train.degrade"], capture_output=True, text=True,
+                             timeout=120)
+    assert degrade.returncode == 1 and "mucaslam augment" in degrade.stderr
+
+
+def test_labels_of_a_bag_are_found_where_label_wrote_them(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """One rule for every stage: `label BAG` writes BAG.labels.parquet, and `view BAG --labels` reads it."""
+    from mucaslam.labels import labels_file
+
+    bag = write_bag(tmp_path / "drive.bag", "ros1", six_cameras()[:2], n_frames=4, width=96, height=72)
+    assert labels_file(bag) == tmp_path / "drive.bag.labels.parquet"
+    assert labels_file(tmp_path) == tmp_path / "labels.parquet"
+    assert main(["label", str(bag), "--workers", "1"]) == 0
+    assert f"labels: {labels_file(bag)}" in capsys.readouterr().out
+    pytest.importorskip("rerun", reason="rerun-sdk not installed")
+    assert main(["view", str(bag), "--labels", "-o", str(tmp_path / "v.rrd")]) == 0, capsys.readouterr().err
+    assert (tmp_path / "v.rrd").is_file()

@@ -69,3 +69,25 @@ def test_json_round_trip_and_errors() -> None:
         build(Example, {"colour": "purple"})
     with pytest.raises(ConfigError, match=r"Example\.count"):
         build(Example, {"count": "many"})
+
+
+@dataclass(frozen=True)
+class Renamed:
+    """A config whose fields were renamed: the old spellings still work, hidden, and read back."""
+
+    dataset: Path = opt(Path("."), "input", was=("data",))
+    out: Path = opt(Path("x.json"), "output", flag=("-o", "--out"), aliases=("--json",), was=("json_path",))
+    overwrite: bool = opt(False, "redo", aliases=("--force",), was=("force",))
+
+
+def test_renamed_fields_keep_their_old_flags_hidden_and_read_back() -> None:
+    parser = argparse.ArgumentParser()
+    add_arguments(parser, Renamed)
+    for argv in (["-o", "a.json", "--overwrite"], ["--out", "a.json", "--overwrite"], ["--json", "a.json", "--force"]):
+        assert from_namespace(Renamed, parser.parse_args(argv)) == Renamed(out=Path("a.json"), overwrite=True)
+    shown = parser.format_help()
+    assert "-o OUT, --out OUT" in shown and "--overwrite" in shown
+    assert "--json" not in shown and "--force" not in shown  # the old spellings work but are not advertised
+    old = {"data": "d", "json_path": "o.json", "force": True}  # a config stored before the rename
+    assert build(Renamed, old) == Renamed(dataset=Path("d"), out=Path("o.json"), overwrite=True)
+    assert build(Renamed, {"data": "old", "dataset": "new"}).dataset == Path("new")  # the current name wins

@@ -14,7 +14,7 @@ In one process and one run, on the same frames (6 cameras, 640x480, two consecut
 Each method runs ``warmup`` iterations, then ``repeats`` timed rounds in which every method runs once in
 turn (round-robin, so a change of machine load hits all methods alike); the table reports the median and
 p90 in ms and the ratio of ORB's median to the method's (how many times faster than ORB). All threads
-are pinned to the cores this process may use. ``--json PATH`` writes the machine and the numbers.
+are pinned to the cores this process may use. ``-o PATH`` writes the machine and the numbers.
 """
 
 from __future__ import annotations

@@ -127,12 +127,9 @@ def open_source(dataset_path: str, source: SourceConfig | None, fresh: bool = Fa
     key = (dataset_path, to_json(source) if source is not None else "")
     with _datasets_lock:
         if fresh or key not in _datasets:
-            if source is not None:
-                _datasets[key] = source.open(Path(dataset_path))
-            else:
-                from mucaslam.sources import open_dataset
+            from mucaslam.sources.options import SourceConfig
 
-                _datasets[key] = open_dataset(Path(dataset_path))
+            _datasets[key] = (source or SourceConfig()).open(Path(dataset_path))
         return _datasets[key]
 
 

@@ -229,8 +229,6 @@ def _real_table(config: FeatureTrainConfig, train_t: FrameTable) -> FrameTable |
 
 def run(config: FeatureTrainConfig) -> Path:
     """Measure, fit, save and export; returns the run folder (skipped when the same fit exists)."""
-    from mucaslam.sources import open_dataset
-
     if config.members < 1:
         raise TrainError(f"--members {config.members}: fit at least one model")
     out = Path(config.out)
@@ -264,7 +262,7 @@ def run(config: FeatureTrainConfig) -> Path:
         if Path(config.real or "").resolve() == Path(config.dataset).resolve():
             real_content = digest_json({s: seq_digests[s] for s in sorted(set(real_t.sequences()))})
         else:
-            real = open_dataset(Path(str(config.real)))
+            real = SourceConfig().open(Path(str(config.real)))  # another dataset: the source options are not its
             real_content = real.digest(sorted(set(real_t.sequences())))
             inputs["real_labels"] = digest_file(Path(str(config.real)) / "labels.parquet")
             inputs["real_frames"] = real_content
