@@ -9,9 +9,10 @@ pytest.importorskip("onnxruntime", reason="the onnx extra is not installed")
 torch = pytest.importorskip("torch")
 
 from mucaslam.cli.main import main  # noqa: E402
+from mucaslam.core.choices import read_choices  # noqa: E402
 from mucaslam.core.rig import default_rig  # noqa: E402
 from mucaslam.select.policy import PolicyKind  # noqa: E402
-from mucaslam.select.stage import SelectConfig, read_choices, run  # noqa: E402
+from mucaslam.select.stage import SelectConfig, run  # noqa: E402
 from mucaslam.sources.folder import FolderWriter  # noqa: E402
 
 

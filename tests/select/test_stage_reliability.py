@@ -14,10 +14,11 @@ import pytest
 
 from kill_support import kill_cli_part_way
 from mucaslam.cli.main import main
+from mucaslam.core.choices import read_choices
 from mucaslam.core.errors import SelectorError
 from mucaslam.core.rig import default_rig
 from mucaslam.select.selector import MODELS_DIR
-from mucaslam.select.stage import SelectConfig, read_choices, run
+from mucaslam.select.stage import SelectConfig, run
 from mucaslam.sources.folder import FolderWriter
 
 PERIOD = 50_000_000

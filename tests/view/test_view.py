@@ -11,9 +11,10 @@ from rerun_support import column_values, entity_rows, verify
 
 pytest.importorskip("rerun", reason="extra 'rerun' (rerun-sdk) not installed")
 
+from mucaslam.core.choices import read_choices
 from mucaslam.core.errors import RecorderError
 from mucaslam.core.recorder import open_recorder
-from mucaslam.select.stage import SelectConfig, read_choices
+from mucaslam.select.stage import SelectConfig
 from mucaslam.select.stage import run as select
 from mucaslam.view.stage import ViewConfig
 from mucaslam.view.stage import run as view

@@ -39,6 +39,10 @@ class LabelError(MucaslamError):
     """Labelling failed or a label file is malformed."""
 
 
+class ChoicesError(MucaslamError):
+    """A choices file (``mucaslam select`` output) is missing or malformed."""
+
+
 class DatasetError(MucaslamError):
     """The training dataset cannot be assembled (no labels, empty split)."""
 

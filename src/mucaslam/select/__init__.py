@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from mucaslam.core.choices import read_choices
 from mucaslam.select.policy import (
     ArgmaxPolicy,
     HysteresisPolicy,
@@ -13,7 +14,7 @@ from mucaslam.select.policy import (
     make_policy,
 )
 from mucaslam.select.selector import DEFAULT_MODEL, Backend, Selector, SelectorConfig, read_meta
-from mucaslam.select.stage import SelectConfig, read_choices, run
+from mucaslam.select.stage import SelectConfig, run
 
 __all__ = [
     "DEFAULT_MODEL",

@@ -22,7 +22,6 @@ and rewrites every output, so the Parquet file, the stream and the bag always ag
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import os
@@ -31,6 +30,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from mucaslam.core.choices import COLUMNS as CHOICES_COLUMNS
+from mucaslam.core.choices import write_choices
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import SelectorError
 from mucaslam.core.recorder import Recorder, open_optional
@@ -43,7 +44,6 @@ from mucaslam.sources.options import SourceConfig
 
 log = logging.getLogger(__name__)
 
-CONFIG_KEY = b"mucaslam.select.config"
 STREAM_CAMERA = "selected"
 STAMP_STAGE = "select"
 _NOT_RESULT = ("threads", "rerun")  # config fields that do not change what select writes
@@ -97,7 +97,7 @@ def _metadata(config: SelectConfig, selector: Selector, model_digest: str) -> di
             "backend": selector.backend.name,
             "sidecar": dict(selector.meta.sidecar),
         },
-        "columns": "sequence, timestamp_ns, index, camera, present, score, probability, chosen, rank",
+        "columns": ", ".join(CHOICES_COLUMNS),
     }
 
 
@@ -252,10 +252,6 @@ def _nothing_chosen(config: SelectConfig, names: list[str], n_sets: int, selecto
 
 def run(config: SelectConfig) -> Path:
     """Score every frame set of every (chosen) sequence, apply the policy, write Parquet (+ the stream, bags)."""
-    import pyarrow as pa
-
-    from mucaslam.labels.table import write_table_atomic
-
     check_outputs(config)
     dataset = config.source.open(config.dataset)
     model = config.model or DEFAULT_MODEL
@@ -290,32 +286,7 @@ def run(config: SelectConfig) -> Path:
         recorder.close()
     if n_chosen == 0:
         raise _nothing_chosen(config, names, len(set(zip(cols["sequence"], cols["index"], strict=True))), selector)
-    schema = pa.schema([
-        pa.field("sequence", pa.string(), nullable=False),
-        pa.field("timestamp_ns", pa.int64(), nullable=False),
-        pa.field("index", pa.int64(), nullable=False),
-        pa.field("camera", pa.string(), nullable=False),
-        pa.field("present", pa.bool_(), nullable=False),
-        pa.field("score", pa.float64(), nullable=False),
-        pa.field("probability", pa.float64(), nullable=True),
-        pa.field("chosen", pa.bool_(), nullable=False),
-        pa.field("rank", pa.int16(), nullable=False),
-    ], metadata={CONFIG_KEY: json.dumps(meta, sort_keys=True).encode()})
-    table = pa.Table.from_pydict(cols, schema=schema)
-    config.output.parent.mkdir(parents=True, exist_ok=True)
-    write_table_atomic(table, config.output)
+    write_choices(cols, meta, config.output)
     _write_bags(config, dataset)
     stamp.write(config.output, _output_files(config, names))
     return config.output
-
-
-def read_choices(path: Path) -> tuple[Any, dict[str, Any]]:
-    """The choices table as a pandas DataFrame, and its metadata (config, policy, model)."""
-    import pyarrow.parquet as pq
-
-    try:
-        table = pq.read_table(path)
-    except (OSError, ValueError) as err:
-        raise SelectorError(f"cannot read choices file {path}: {err}") from err
-    meta = json.loads((table.schema.metadata or {}).get(CONFIG_KEY, b"{}"))
-    return table.to_pandas(), meta

@@ -85,15 +85,9 @@ def choice_scores(
     path: Path, sequence: str, framesets: Seq[FrameSet], cameras: Seq[str]
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """``(T, C)`` scores and chosen mask of a choices file, matched to frame sets by timestamp."""
-    import pyarrow.parquet as pq
+    from mucaslam.core.choices import read_choices
 
-    try:
-        table = pq.read_table(Path(path)).to_pandas()
-    except (OSError, ValueError) as err:
-        raise SlamError(f"cannot read choices file {path}: {err}") from err
-    missing = {"timestamp_ns", "camera", "score", "chosen"} - set(table.columns)
-    if missing:
-        raise SlamError(f"choices file {path} lacks columns {sorted(missing)} (expected 'mucaslam select' output)")
+    table, _ = read_choices(Path(path), ("timestamp_ns", "camera", "score", "chosen"), optional=("sequence",))
     if "sequence" in table.columns:
         table = table[table["sequence"] == sequence]
     stamp_index = {fs.timestamp_ns: t for t, fs in enumerate(framesets)}

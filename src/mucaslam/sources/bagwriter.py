@@ -28,7 +28,8 @@ from typing import Any
 import numpy as np
 
 from mucaslam.core.atomic import make_temp_dir
-from mucaslam.core.errors import RosError
+from mucaslam.core.choices import policy_name, read_choices_table, read_metadata
+from mucaslam.core.errors import ChoicesError, RosError
 from mucaslam.core.sequence import Dataset, SyncConfig
 from mucaslam.core.types import Camera, Image
 from mucaslam.sources.bagtopics import output_topic
@@ -202,12 +203,8 @@ class BagSink:
 
 def _choice_rows(choices: Path) -> Iterator[tuple[str, int, int, list[dict[str, Any]]]]:
     """``(sequence, index, timestamp_ns, rows)`` per frame set of a ``mucaslam select`` Parquet file."""
-    import pyarrow.parquet as pq
-
-    try:
-        table = pq.read_table(choices)
-    except (OSError, ValueError) as err:
-        raise RosError(f"cannot read choices file {choices}: {err}") from err
+    table = read_choices_table(choices, ("sequence", "index", "timestamp_ns", "camera", "present", "score",
+                                         "probability", "chosen", "rank"))
     groups: dict[tuple[str, int], list[dict[str, Any]]] = {}
     for row in table.to_pylist():
         groups.setdefault((str(row["sequence"]), int(row["index"])), []).append(row)
@@ -250,12 +247,8 @@ def write_selection_bag(
     the synchronisation the choices were made with; ``overwrite`` replaces an existing bag (atomically)."""
     policy = ""
     try:
-        import pyarrow.parquet as pq
-
-        meta = json.loads((pq.read_schema(choices).metadata or {}).get(b"mucaslam.select.config", b"{}"))
-        named = meta.get("policy", "")
-        policy = str(named.get("name", "")) if isinstance(named, dict) else str(named)
-    except (OSError, ValueError) as err:
+        policy = policy_name(read_metadata(choices))
+    except ChoicesError as err:
         log.warning("%s: policy name not readable from the file metadata (%s); bag selection messages leave it empty",
                     choices, err)
     rows_by_set = [r for r in _choice_rows(Path(choices)) if sequence is None or r[0] == sequence]
@@ -306,12 +299,7 @@ def write_selection_bags(
 ) -> list[Path]:
     """One bag per sequence of the choices file (see :func:`selection_bag_paths`). Bags that already exist are
     kept unless ``overwrite``: the caller (``mucaslam select``) knows whether they still match the choices."""
-    import pyarrow.parquet as pq
-
-    try:
-        names = sorted(set(pq.read_table(choices, columns=["sequence"]).column("sequence").to_pylist()))
-    except (OSError, ValueError, KeyError) as err:
-        raise RosError(f"cannot read the sequences of choices file {choices}: {err}") from err
+    names = sorted(set(read_choices_table(choices, ["sequence"]).column("sequence").to_pylist()))
     paths = []
     for name, path in zip(names, selection_bag_paths(Path(out), names), strict=True):
         if path.exists() and not overwrite:

@@ -29,12 +29,9 @@ class SetChoice:
 
 def read_choice_sets(path: Path, sequence: str) -> dict[int, SetChoice]:
     """Per frame-set index of ``sequence``: every camera's score and the chosen cameras (best first)."""
-    from mucaslam.select import read_choices
+    from mucaslam.core.choices import read_choices
 
-    df, _ = read_choices(path)
-    need = {"sequence", "index", "camera", "score", "chosen", "rank"}
-    if not need <= set(df.columns):
-        raise RecorderError(f"{path} lacks column(s) {sorted(need - set(df.columns))}: not a 'mucaslam select' file")
+    df, _ = read_choices(path, ("sequence", "index", "camera", "score", "chosen", "rank"))
     out: dict[int, SetChoice] = {}
     part = df[df["sequence"] == sequence]
     for index, group in part.groupby("index", sort=True):
