@@ -34,10 +34,11 @@ from mucaslam.core.config import build, to_jsonable
 from mucaslam.core.metrics import spearman
 from mucaslam.core.stamps import stamp_path
 from mucaslam.labels import LabelConfig, count_good
+from mucaslam.labels.table import FrameTable, read_frame_table
 from mucaslam.nets.measurements import FeatureConfig, feature_names, features_from_jsonable, frame_features
 from mucaslam.sources import open_dataset
 from mucaslam.synth.photos import PHOTOS_UNSEEN, photo_pairs
-from mucaslam.train.dataset import FrameTable, read_labels, split_by_sequence
+from mucaslam.train.dataset import split_by_sequence
 from mucaslam.train.degrade import photo_pair_jobs
 from mucaslam.train.feature_data import group_ids, sequence_stamp
 from mucaslam.train.features import FeatureTrainConfig, RankLoss, fit, switch_pct_of_oracle
@@ -79,7 +80,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     base = build(FeatureTrainConfig, side["training"]["key"]["config"])
     if args.epochs:
         base = dataclasses.replace(base, epochs=args.epochs)
-    table = read_labels(Path(side["training"]["labels"]))
+    table = read_frame_table(Path(side["training"]["labels"]))
     train_t, val_t = split_by_sequence(table, tuple(side["training"]["train_sequences"]), base.val_sequences)
     cache = args.run / "features"
     features = features_from_jsonable(side["input"])  # the run's measurements, not today's defaults

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from mucaslam.evaluation.real import RealEvalConfig, run_evaluation
-from mucaslam.train.dataset import read_labels
+from mucaslam.labels.table import read_frame_table
 from mucaslam.train.features import concat_tables, split_tail
 
 
@@ -33,7 +33,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     cfg = RealEvalConfig(data=args.data, models=tuple(args.models))
     table = None
     if args.unseen is not None:
-        full = read_labels(args.data / "labels.parquet")
+        full = read_frame_table(args.data / "labels.parquet")
         others = [s for s in full.sequences() if s not in args.unseen]
         table = concat_tables(full.only(args.unseen), split_tail(full.only(others), args.unseen_tail)[1])
     result = run_evaluation(cfg, table)

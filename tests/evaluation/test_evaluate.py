@@ -6,10 +6,10 @@ import pytest
 from learning_toy import make_toy_dataset
 from mucaslam.core.metrics import binary_metrics
 from mucaslam.evaluation.evaluate import EvaluateConfig, run, table_one
+from mucaslam.labels.table import read_frame_table
 from mucaslam.nets.cheap_scores import fast_count, gradient_energy
 from mucaslam.train.cnn import TrainConfig
 from mucaslam.train.cnn import run as train
-from mucaslam.train.dataset import read_labels
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +35,7 @@ def test_cheap_scores_prefer_texture():
 
 def test_table_one_per_camera_by_hand(tmp_path):
     data = make_toy_dataset(tmp_path / "d", cameras=("a", "b"), sequences=("seq1",), frames=5)
-    table = read_labels(data / "labels.parquet")
+    table = read_frame_table(data / "labels.parquet")
     s = (table.n_good / 1000.0).astype(float)
     t1 = table_one(table, s, 350, 0.35)  # a perfect score: n_good / 1000 against 350 / 1000
     assert t1["mean"]["accuracy"] == 1.0 and t1["pooled"]["accuracy"] == 1.0

@@ -10,9 +10,10 @@ import pytest
 from learning_toy import make_toy_dataset
 from mucaslam.core.errors import EvaluateError
 from mucaslam.evaluation.real import RealEvalConfig, pairwise_accuracy, pseudo_rig_sets, run_evaluation
+from mucaslam.labels.table import read_frame_table
 from mucaslam.select.selector import Selector
 from mucaslam.sources import open_dataset
-from mucaslam.train.dataset import frame_loader, read_labels
+from mucaslam.train.dataset import frame_loader
 from mucaslam.train.features import concat_tables, split_tail
 
 
@@ -33,7 +34,7 @@ def toy(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 
 def test_image_network_is_scored_like_the_selector_scores_it(toy: tuple[Path, Path]) -> None:
     data, model = toy
-    full = read_labels(data / "labels.parquet")
+    full = read_frame_table(data / "labels.parquet")
     unseen = concat_tables(full.only(["seqA"]), split_tail(full.only(["seqB"]), 0.3)[1])
     result = run_evaluation(RealEvalConfig(data=data, models=("default", str(model)), within_sets=4, workers=1,
                                            batch=5), unseen)

@@ -4,7 +4,7 @@ import pytest
 
 from mucaslam.core.metrics import f1_score
 from mucaslam.evaluation.references import best_f1, orb_keypoints, previous_frame, reference_scores
-from mucaslam.train.dataset import FrameTable
+from mucaslam.labels.table import FrameTable
 
 
 def _table(rows):

@@ -20,11 +20,10 @@ from label_frames import PERIOD_NS, crop, write_dataset
 from label_frames import label_rows_of as _rows
 from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import LabelError, MucaslamError
-from mucaslam.labels import NO_LABEL, LabelConfig, read_labels, read_labels_table
+from mucaslam.labels import NO_LABEL, LabelConfig, read_frame_table, read_labels, read_labels_table
 from mucaslam.labels import chunks as labels_chunks
 from mucaslam.labels.runner import LabelRun, run
 from mucaslam.labels.table import CONFIG_KEY
-from mucaslam.train.dataset import read_labels as read_training_labels
 
 CFG = LabelConfig(workers=1, chunk_frames=4, progress=False)
 
@@ -167,7 +166,7 @@ def _table(n_good: list[object], frames: list[int] | None = None) -> pa.Table:
 
 def test_n_good_stored_as_strings_is_one_line_error_naming_column_and_file(tmp_path: Path) -> None:
     path = _write_rows(tmp_path / "l.parquet", _table(["400", "380"]))
-    for reader in (read_labels_table, read_training_labels):
+    for reader in (read_labels_table, read_frame_table):
         with pytest.raises(MucaslamError, match=r"l\.parquet: column 'n_good' holds string"):
             reader(path)
 
@@ -177,7 +176,7 @@ def test_duplicated_rows_are_dropped_with_a_warning_and_conflicting_ones_refused
 ) -> None:
     path = _write_rows(tmp_path / "dup.parquet", _table([400, 380, 380, 370], frames=[0, 1, 1, 2]))
     with caplog.at_level(logging.WARNING):
-        table = read_training_labels(path)
+        table = read_frame_table(path)
     assert len(table) == 3 and table.n_good.tolist() == [400, 380, 370]
     assert "1 duplicated row" in caplog.text and "dup.parquet" in caplog.text
     bad = _write_rows(tmp_path / "bad.parquet", _table([400, 380, 10, 370], frames=[0, 1, 1, 2]))

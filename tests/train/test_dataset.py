@@ -5,6 +5,7 @@ import pytest
 
 from learning_toy import make_toy_dataset
 from mucaslam.core.errors import DatasetError
+from mucaslam.labels.table import read_frame_table
 from mucaslam.nets.preprocess import ColorMode, PreprocessConfig, resize_frame
 from mucaslam.sources import open_dataset
 from mucaslam.train.dataset import (
@@ -13,7 +14,6 @@ from mucaslam.train.dataset import (
     build_cache,
     class_balance,
     make_augment,
-    read_labels,
     split_by_sequence,
 )
 
@@ -24,7 +24,7 @@ def toy(tmp_path_factory):
 
 
 def test_labels_split_by_sequence_and_balance(toy):
-    table = read_labels(toy / "labels.parquet")
+    table = read_frame_table(toy / "labels.parquet")
     assert len(table) == 3 * 3 * 5  # the last frame of each camera is unlabelled (-1) and dropped
     assert (table.n_good >= 0).all()
     train, val = split_by_sequence(table, ("seq2", "seq3"), ("seq1",))
@@ -43,11 +43,11 @@ def test_null_labels_are_skipped(tmp_path):
     cols = {"sequence": ["s", "s"], "camera": ["c", "c"], "frame": [0, 1], "timestamp_ns": [1, 2],
             "n_good": pa.array([5, None], pa.int32())}
     pq.write_table(pa.table(cols), tmp_path / "l.parquet")
-    assert len(read_labels(tmp_path / "l.parquet")) == 1
+    assert len(read_frame_table(tmp_path / "l.parquet")) == 1
 
 
 def test_cache_matches_preprocessing_and_is_reused(toy, tmp_path):
-    table = read_labels(toy / "labels.parquet").only(["seq1"])
+    table = read_frame_table(toy / "labels.parquet").only(["seq1"])
     ds = open_dataset(toy)
     pre = PreprocessConfig(width=32, height=24, color=ColorMode.GREY, mean=(0.5,), std=(0.25,))
     cache = build_cache(ds, table, pre, tmp_path / "val.npy", workers=2)

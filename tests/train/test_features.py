@@ -120,7 +120,7 @@ def test_evaluate_takes_the_onnx_export_and_the_shipped_default(fitted, tmp_path
 
 
 def test_checkpoint_resumes_only_on_the_same_data(tmp_path):
-    from mucaslam.train.dataset import FrameTable
+    from mucaslam.labels.table import FrameTable
     from mucaslam.train.features import fit
 
     rng = np.random.default_rng(0)

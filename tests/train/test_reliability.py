@@ -18,9 +18,10 @@ from safetensors.numpy import load_file
 
 from learning_toy import make_toy_dataset, toy_frame
 from mucaslam.core.errors import TrainError
+from mucaslam.labels.table import read_frame_table
 from mucaslam.nets.preprocess import PreprocessConfig
 from mucaslam.sources import open_dataset
-from mucaslam.train.dataset import build_cache, read_labels
+from mucaslam.train.dataset import build_cache
 from mucaslam.train.feature_data import measure
 from mucaslam.train.features import FeatureTrainConfig, feature_config
 
@@ -135,7 +136,7 @@ def test_a_finished_training_is_not_kept_when_its_frames_change(tmp_path: Path) 
 
 def test_the_frame_cache_is_rebuilt_when_pixels_change(tmp_path: Path) -> None:
     data = make_toy_dataset(tmp_path / "data", frames=6)
-    table = read_labels(data / "labels.parquet").only(["seq1"])
+    table = read_frame_table(data / "labels.parquet").only(["seq1"])
     pre = PreprocessConfig(width=48, height=36)
     first = np.array(build_cache(open_dataset(data), table, pre, tmp_path / "c.npy", 1))
     _replace_pixels(data)
@@ -146,7 +147,7 @@ def test_the_frame_cache_is_rebuilt_when_pixels_change(tmp_path: Path) -> None:
 
 def test_the_measurement_cache_is_recomputed_when_pixels_change(tmp_path: Path) -> None:
     data = make_toy_dataset(tmp_path / "data", frames=6)
-    table = read_labels(data / "labels.parquet").only(["seq1"])
+    table = read_frame_table(data / "labels.parquet").only(["seq1"])
     fcfg = feature_config(FeatureTrainConfig(**FEAT))  # type: ignore[arg-type]
     first = measure(open_dataset(data), table, fcfg, tmp_path / "features", 1)
     _replace_pixels(data)

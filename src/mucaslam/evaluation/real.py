@@ -37,8 +37,8 @@ from mucaslam.core.errors import EvaluateError
 from mucaslam.core.metrics import spearman
 from mucaslam.core.threads import opencv_threads
 from mucaslam.core.types import Image
+from mucaslam.labels.table import FrameTable, read_frame_table
 from mucaslam.nets.cheap_scores import fast_count, gradient_energy
-from mucaslam.train.dataset import FrameTable
 
 log = logging.getLogger(__name__)
 
@@ -208,12 +208,12 @@ def run_evaluation(config: RealEvalConfig, table: FrameTable | None = None) -> d
     held-out part of the labels) instead of ``config.sequences``."""
     from mucaslam.evaluation.references import reference_scores
     from mucaslam.sources import open_dataset
-    from mucaslam.train.dataset import frame_loader, read_labels
+    from mucaslam.train.dataset import frame_loader
 
     labels = Path(config.labels or Path(config.data) / "labels.parquet")
     if not labels.exists():
         raise EvaluateError(f"labels {labels} do not exist; run `mucaslam label {config.data}` first")
-    full = read_labels(labels)
+    full = read_frame_table(labels)
     if table is None:
         table = full.only(config.sequences) if config.sequences else full
     if len(table) == 0:

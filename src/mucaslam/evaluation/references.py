@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mucaslam.core.metrics import ranked_counts
-from mucaslam.train.dataset import FrameTable
+from mucaslam.labels.table import FrameTable, label_columns, read_frame_table, read_labels_table
 
 log = logging.getLogger(__name__)
 
@@ -61,14 +61,11 @@ def previous_frame(table: FrameTable, full: FrameTable | None = None) -> NDArray
 
 def orb_keypoints(labels_path: Path, table: FrameTable) -> NDArray[np.float64] | None:
     """``(N,)`` ORB keypoint counts of the table's rows; None when the labels carry no ``n_keypoints``."""
-    import pyarrow.parquet as pq
-
     cols = ("sequence", "camera", "frame", "n_keypoints")
-    names = pq.read_schema(labels_path).names
-    if "n_keypoints" not in names:
+    if "n_keypoints" not in label_columns(labels_path):
         log.info("%s has no n_keypoints column: no orb-keypoints reference", labels_path)
         return None
-    data = pq.read_table(labels_path, columns=list(cols)).to_pydict()
+    data = read_labels_table(labels_path, cols).to_pydict()
     lookup = {(str(q), str(c), int(f)): float(n) if n is not None else np.nan
               for q, c, f, n in zip(*(data[k] for k in cols), strict=True)}
     keys = zip(table.sequence, table.camera, table.frame, strict=True)
@@ -82,14 +79,12 @@ def reference_scores(labels_path: Path, table: FrameTable, full: FrameTable | No
     ``full``: the labels of ``table``'s sequences before any frame stride (read from ``labels_path`` when
     not given; a caller that has read them passes them).
     """
-    from mucaslam.train.dataset import read_labels
-
     out: dict[str, NDArray[np.float64]] = {}
     keypoints = orb_keypoints(labels_path, table)
     if keypoints is not None:
         out["orb-keypoints"] = keypoints
     if full is None:
-        full = read_labels(labels_path).only(table.sequences())
+        full = read_frame_table(labels_path).only(table.sequences())
     previous = previous_frame(table, full)
     if np.isfinite(previous).any():  # a table of first frames only has no previous frames
         out["previous-frame"] = previous

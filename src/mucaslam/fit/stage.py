@@ -85,12 +85,12 @@ def label_step(config: FitConfig, data_digest: str) -> Path:
 
 
 def train_step(config: FitConfig, labels: Path, data_digest: str) -> Path:
-    from mucaslam.train.dataset import read_labels
+    from mucaslam.labels.table import read_frame_table
     from mucaslam.train.features import FeatureTrainConfig
     from mucaslam.train.features import run as train
 
     out = Path(config.out)
-    val, tail = _split(config, read_labels(labels).sequences())
+    val, tail = _split(config, read_frame_table(labels).sequences())
     train_cfg = FeatureTrainConfig(
         data=Path(config.data), labels=labels, out=out, val_sequences=val, val_tail=tail,
         threshold=float(config.threshold), epochs=config.epochs, members=config.members,
@@ -110,13 +110,13 @@ def train_step(config: FitConfig, labels: Path, data_digest: str) -> Path:
 
 def evaluate_step(config: FitConfig, labels: Path, model: Path) -> Path:
     from mucaslam.evaluation.real import RealEvalConfig, run_evaluation
+    from mucaslam.labels.table import read_frame_table
     from mucaslam.select.selector import DEFAULT_MODEL
-    from mucaslam.train.dataset import read_labels
     from mucaslam.train.features import split_tail
 
     out = Path(config.out)
     report = out / "report.json"
-    table = read_labels(labels)
+    table = read_frame_table(labels)
     val, tail = _split(config, table.sequences())
     held = table.only(val) if val else split_tail(table, tail)[1]
     models = ("default", str(model)) if DEFAULT_MODEL.exists() else (str(model),)

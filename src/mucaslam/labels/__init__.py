@@ -17,13 +17,14 @@ from mucaslam.labels.orb import (
 )
 from mucaslam.labels.runner import LabelRun, run
 from mucaslam.labels.summary import percentile_lines, suggest_threshold
-from mucaslam.labels.table import NO_LABEL, SCHEMA, read_labels, read_labels_table
+from mucaslam.labels.table import NO_LABEL, SCHEMA, FrameTable, read_frame_table, read_labels, read_labels_table
 
 __all__ = [
     "NO_LABEL",
     "SCHEMA",
     "Extractor",
     "Features",
+    "FrameTable",
     "LabelConfig",
     "LabelRun",
     "Matcher",
@@ -32,6 +33,7 @@ __all__ = [
     "extract",
     "labels_config",
     "percentile_lines",
+    "read_frame_table",
     "read_labels",
     "read_labels_table",
     "run",

@@ -18,7 +18,6 @@ from typing import TYPE_CHECKING, Any
 
 import pyarrow as pa
 import pyarrow.compute as pc
-import pyarrow.parquet as pq
 
 from mucaslam.core.atomic import write_text_atomic
 from mucaslam.core.config import to_jsonable
@@ -29,7 +28,9 @@ from mucaslam.labels.orb import LabelConfig
 from mucaslam.labels.table import (
     read_chunks,
     read_config_json,
+    read_file_chunks,
     read_labels_table,
+    read_whole_table,
     sort_rows,
     with_chunks,
     with_config,
@@ -94,7 +95,7 @@ def finished(out: Path, config: LabelConfig, stamp: Stamp, overwrite: bool) -> b
 def refresh_runtime(out: Path, config: LabelConfig, stamp: Stamp) -> None:
     """Store the current runtime fields (the threshold) in ``out`` without relabelling, and restamp it."""
     if read_config_json(out) != to_jsonable(config):
-        write_table_atomic(with_config(pq.read_table(out), to_jsonable(config)), out)
+        write_table_atomic(with_config(read_whole_table(out), to_jsonable(config)), out)
         stamp.write(out)
 
 
@@ -128,7 +129,7 @@ def load_parts(parts: Path, config: LabelConfig, jobs: list[ChunkJob], overwrite
         if not path.exists():
             continue
         try:
-            table = pq.read_table(path)
+            table = read_whole_table(path)
             ok = read_chunks(table.schema).get(job.name) == job.content
             ok = ok and table.column("timestamp_ns").to_pylist() == list(job.timestamps)
         except (OSError, pa.ArrowInvalid, KeyError) as err:
@@ -144,7 +145,7 @@ def load_parts(parts: Path, config: LabelConfig, jobs: list[ChunkJob], overwrite
 def reuse_previous(out: Path, jobs: list[ChunkJob], done: dict[str, pa.Table], config: LabelConfig) -> int:
     """Fill ``done`` with chunks an older ``out`` (same config) holds for the same frame content; frames reused."""
     table = sort_rows(read_labels_table(out))
-    stored = read_chunks(pq.read_schema(out))
+    stored = read_file_chunks(out)
     by_stream: dict[tuple[str, str], pa.Table] = {}
     reused = 0
     for job in jobs:

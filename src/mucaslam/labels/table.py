@@ -16,12 +16,16 @@ one is right.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
+from collections.abc import Iterable
 from collections.abc import Sequence as Seq
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -31,6 +35,7 @@ from mucaslam.core.types import LabelRow
 
 if TYPE_CHECKING:
     import pandas as pd
+    from numpy.typing import NDArray
 
 log = logging.getLogger(__name__)
 
@@ -108,6 +113,17 @@ def read_chunks(schema: pa.Schema) -> dict[str, str]:
     return {str(k): str(v) for k, v in data.items()} if isinstance(data, dict) else {}
 
 
+def read_file_chunks(path: Path) -> dict[str, str]:
+    """The chunk digests stored in the labels (or part) file at ``path``, read from its schema alone."""
+    return read_chunks(pq.read_schema(Path(path)))
+
+
+def read_whole_table(path: Path) -> pa.Table:
+    """A labels or part file as written, every column and its metadata, unchecked (for resuming and rewriting
+    it; readers of labels use :func:`read_labels_table`). Raises what pyarrow raises."""
+    return pq.read_table(Path(path))
+
+
 def write_table_atomic(table: pa.Table, path: Path) -> None:
     """Write a Parquet file that appears under ``path`` only once complete (survives ``kill -9``)."""
     with atomic_path(Path(path)) as tmp:
@@ -151,6 +167,11 @@ def read_config_json(path: Path) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise LabelError(f"{path}: the stored labels config is not a JSON object")
     return data
+
+
+def label_columns(path: Path) -> tuple[str, ...]:
+    """The column names a labels file holds (older files may lack ``n_keypoints``)."""
+    return tuple(_open(path).schema_arrow.names)
 
 
 def read_labels_table(path: Path, columns: Seq[str] = COLUMNS) -> pa.Table:
@@ -221,3 +242,63 @@ def label_rows(path: Path) -> list[LabelRow]:
     table = read_labels_table(path)
     cols = [table.column(c).to_pylist() for c in COLUMNS]
     return [LabelRow(*values) for values in zip(*cols, strict=True)]
+
+
+@dataclass(frozen=True)
+class FrameTable:
+    """Labelled frames as columns, each ``(N,)``; ``path`` is the first thing to look at when one is wrong."""
+
+    sequence: NDArray[np.str_]
+    camera: NDArray[np.str_]
+    frame: NDArray[np.int64]
+    timestamp_ns: NDArray[np.int64]
+    n_good: NDArray[np.int64]
+
+    def __len__(self) -> int:
+        return len(self.frame)
+
+    def take(self, mask_or_index: NDArray[Any]) -> FrameTable:
+        names = ("sequence", "camera", "frame", "timestamp_ns", "n_good")
+        return FrameTable(*(getattr(self, n)[mask_or_index] for n in names))
+
+    def sequences(self) -> tuple[str, ...]:
+        return tuple(sorted(set(self.sequence.tolist())))
+
+    def cameras(self) -> tuple[str, ...]:
+        return tuple(sorted(set(self.camera.tolist())))
+
+    def only(self, sequences: Iterable[str]) -> FrameTable:
+        return self.take(np.isin(self.sequence, list(sequences)))
+
+    def digest(self) -> str:
+        """Hash of which frames (and labels) the table holds: the cache key."""
+        h = hashlib.sha256()
+        for col in (self.sequence, self.camera):
+            h.update("\n".join(col.tolist()).encode())
+        for arr in (self.frame, self.n_good):
+            h.update(np.ascontiguousarray(arr, dtype=np.int64).tobytes())
+        return h.hexdigest()[:16]
+
+
+def read_frame_table(path: Path) -> FrameTable:
+    """The labelled frames of a labels file; unlabelled rows (``n_good`` null or < 0) are dropped and counted."""
+    path = Path(path)
+    table = read_labels_table(path, columns=("sequence", "camera", "frame", "timestamp_ns", "n_good"))
+    good_col = table.column("n_good")
+    valid = np.asarray(good_col.is_valid().to_numpy(zero_copy_only=False), dtype=bool)
+    n_good = np.asarray(good_col.fill_null(-1).to_numpy(zero_copy_only=False), dtype=np.int64)
+    keep = valid & (n_good >= 0)
+    if (~keep).any():
+        log.info("%s: %d of %d rows have no label (a camera's last frame, or unreadable) and are skipped",
+                 path.name, int((~keep).sum()), len(keep))
+    cols = {c: table.column(c).to_numpy(zero_copy_only=False) for c in ("sequence", "camera", "frame", "timestamp_ns")}
+    out = FrameTable(
+        sequence=np.asarray(cols["sequence"], dtype=str)[keep],
+        camera=np.asarray(cols["camera"], dtype=str)[keep],
+        frame=np.asarray(cols["frame"], dtype=np.int64)[keep],
+        timestamp_ns=np.asarray(cols["timestamp_ns"], dtype=np.int64)[keep],
+        n_good=n_good[keep],
+    )
+    if len(out) == 0:
+        raise LabelError(f"{path} holds no labelled frames; label the dataset again ('mucaslam label')")
+    return out

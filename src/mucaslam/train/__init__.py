@@ -8,7 +8,7 @@ from mucaslam.core.lazy import lazy_names
 
 if TYPE_CHECKING:
     from mucaslam.train.cnn import TrainConfig
-    from mucaslam.train.dataset import FrameTable, read_labels, split_by_sequence
+    from mucaslam.train.dataset import split_by_sequence
     from mucaslam.train.degrade import DegradeConfig, degrade
     from mucaslam.train.features import FeatureTrainConfig
 
@@ -17,11 +17,7 @@ __getattr__ = lazy_names(
     __name__,
     {
         "mucaslam.train.cnn": ("TrainConfig",),
-        "mucaslam.train.dataset": (
-            "FrameTable",
-            "read_labels",
-            "split_by_sequence",
-        ),
+        "mucaslam.train.dataset": ("split_by_sequence",),
         "mucaslam.train.degrade": (
             "DegradeConfig",
             "degrade",
@@ -34,9 +30,7 @@ __getattr__ = lazy_names(
 __all__ = [
     "DegradeConfig",
     "FeatureTrainConfig",
-    "FrameTable",
     "TrainConfig",
     "degrade",
-    "read_labels",
     "split_by_sequence",
 ]

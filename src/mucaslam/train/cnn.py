@@ -30,6 +30,7 @@ from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import TrainError
 from mucaslam.core.metrics import binary_metrics, spearman
 from mucaslam.core.stamps import Stamp, digest_file, digest_json
+from mucaslam.labels.table import read_frame_table
 from mucaslam.nets.checkpoint import load_checkpoint, save_checkpoint, save_safetensors
 from mucaslam.nets.cnn import FrameQualityNet, Head, ModelConfig, model_config, score_threshold, scores
 from mucaslam.nets.preprocess import ColorMode
@@ -40,7 +41,6 @@ from mucaslam.train.dataset import (
     build_cache,
     class_balance,
     make_augment,
-    read_labels,
     split_by_sequence,
 )
 
@@ -165,7 +165,7 @@ def run(config: TrainConfig) -> Path:
     summary_path = out / "train.json"
     last_path = out / "checkpoints" / "last.pt"
     labels_path = config.labels or Path(config.data) / "labels.parquet"
-    table = read_labels(labels_path)
+    table = read_frame_table(labels_path)
     train_t, val_t = split_by_sequence(table, config.train_sequences, config.val_sequences)
     train_t, val_t = _stride(train_t, config.frame_stride), _stride(val_t, config.val_stride)
     if len(train_t) == 0 or len(val_t) == 0:

@@ -10,7 +10,6 @@ its :class:`~mucaslam.core.stamps.Stamp` holds the content digest of the frames,
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import math
@@ -28,82 +27,15 @@ from numpy.typing import NDArray
 
 from mucaslam.core.atomic import atomic_path, write_text_atomic
 from mucaslam.core.config import opt, to_jsonable
-from mucaslam.core.errors import DatasetError, LabelError
+from mucaslam.core.errors import DatasetError
 from mucaslam.core.sequence import Dataset
 from mucaslam.core.stamps import Stamp
 from mucaslam.core.threads import opencv_threads
 from mucaslam.core.types import Image
+from mucaslam.labels.table import FrameTable
 from mucaslam.nets.preprocess import PreprocessConfig, normalise, resize_frame
 
 log = logging.getLogger(__name__)
-
-LABEL_COLUMNS = ("sequence", "camera", "frame", "timestamp_ns", "n_keypoints", "n_matches", "n_good")
-
-
-@dataclass(frozen=True)
-class FrameTable:
-    """Labelled frames as columns, each ``(N,)``; ``path`` is the first thing to look at when one is wrong."""
-
-    sequence: NDArray[np.str_]
-    camera: NDArray[np.str_]
-    frame: NDArray[np.int64]
-    timestamp_ns: NDArray[np.int64]
-    n_good: NDArray[np.int64]
-
-    def __len__(self) -> int:
-        return len(self.frame)
-
-    def take(self, mask_or_index: NDArray[Any]) -> FrameTable:
-        names = ("sequence", "camera", "frame", "timestamp_ns", "n_good")
-        return FrameTable(*(getattr(self, n)[mask_or_index] for n in names))
-
-    def sequences(self) -> tuple[str, ...]:
-        return tuple(sorted(set(self.sequence.tolist())))
-
-    def cameras(self) -> tuple[str, ...]:
-        return tuple(sorted(set(self.camera.tolist())))
-
-    def only(self, sequences: Iterable[str]) -> FrameTable:
-        return self.take(np.isin(self.sequence, list(sequences)))
-
-    def digest(self) -> str:
-        """Hash of which frames (and labels) the table holds: the cache key."""
-        h = hashlib.sha256()
-        for col in (self.sequence, self.camera):
-            h.update("\n".join(col.tolist()).encode())
-        for arr in (self.frame, self.n_good):
-            h.update(np.ascontiguousarray(arr, dtype=np.int64).tobytes())
-        return h.hexdigest()[:16]
-
-
-def read_labels(path: Path) -> FrameTable:
-    """Read ``labels.parquet``; unlabelled rows (``n_good`` null or < 0) are dropped and counted."""
-    from mucaslam.labels.table import read_labels_table
-
-    path = Path(path)
-    try:
-        table = read_labels_table(path, columns=("sequence", "camera", "frame", "timestamp_ns", "n_good"))
-    except LabelError as err:
-        raise DatasetError(str(err)) from err
-    good_col = table.column("n_good")
-    valid = np.asarray(good_col.is_valid().to_numpy(zero_copy_only=False), dtype=bool)
-    n_good = np.asarray(good_col.fill_null(-1).to_numpy(zero_copy_only=False), dtype=np.int64)
-    keep = valid & (n_good >= 0)
-    if (~keep).any():
-        log.info("%s: %d of %d rows have no label (a camera's last frame, or unreadable) and are skipped",
-                 path.name, int((~keep).sum()), len(keep))
-    cols = {c: table.column(c).to_numpy(zero_copy_only=False) for c in ("sequence", "camera", "frame", "timestamp_ns")}
-    out = FrameTable(
-        sequence=np.asarray(cols["sequence"], dtype=str)[keep],
-        camera=np.asarray(cols["camera"], dtype=str)[keep],
-        frame=np.asarray(cols["frame"], dtype=np.int64)[keep],
-        timestamp_ns=np.asarray(cols["timestamp_ns"], dtype=np.int64)[keep],
-        n_good=n_good[keep],
-    )
-    if len(out) == 0:
-        raise DatasetError(f"{path} holds no labelled frames")
-    return out
-
 
 def split_by_sequence(
     table: FrameTable, train: tuple[str, ...], val: tuple[str, ...]

@@ -23,8 +23,9 @@ from mucaslam.core.config import to_jsonable
 from mucaslam.core.sequence import Dataset
 from mucaslam.core.stamps import Stamp
 from mucaslam.core.threads import opencv_threads
+from mucaslam.labels.table import FrameTable
 from mucaslam.nets.measurements import FEATURES_VERSION, FeatureConfig, frame_features
-from mucaslam.train.dataset import FrameTable, frame_loader
+from mucaslam.train.dataset import frame_loader
 
 
 def sequence_stamp(table: FrameTable, fcfg: FeatureConfig, content: str) -> Stamp:
