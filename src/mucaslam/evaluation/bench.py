@@ -232,10 +232,10 @@ def _selectors(config: BenchConfig, tmp: Path, threads: int) -> list[tuple[str, 
         out.append((f"{Path(path).parent.name}/{Path(path).name} ({sel.meta.preset}) {sel.backend.name}", sel))
     import torch
 
-    from mucaslam.core.atomic import write_text_atomic
     from mucaslam.nets.checkpoint import save_safetensors, sidecar
     from mucaslam.nets.cnn import PRESETS, ScoringNet, build_model
     from mucaslam.nets.export import export_onnx
+    from mucaslam.nets.sidecar import write_sidecar
 
     devices = ["cpu", "cuda"] if torch.cuda.is_available() else ["cpu"]
     for preset in config.presets or tuple(PRESETS):
@@ -245,7 +245,7 @@ def _selectors(config: BenchConfig, tmp: Path, threads: int) -> list[tuple[str, 
         for backend in config.backends:
             if backend == "onnx":
                 onnx = export_onnx(ScoringNet(net).eval(), tmp / f"{preset}.onnx", net.config.preprocess.shape)
-                write_text_atomic(onnx.with_suffix(".json"), json.dumps(sidecar(net.config)))
+                write_sidecar(onnx, sidecar(net.config))
                 sel = Selector.load(onnx, threads=threads)
                 out.append((f"{preset} {sel.backend.name}", sel))
             elif backend == "torch":

@@ -31,10 +31,11 @@ from mucaslam.core.stamps import Stamp, digest_file, digest_files, digest_json
 from mucaslam.core.threads import opencv_threads
 from mucaslam.core.types import Image
 from mucaslam.evaluation.references import best_f1, reference_scores
+from mucaslam.labels.table import FrameTable, read_frame_table
 from mucaslam.nets.cheap_scores import fast_count, gradient_energy
 from mucaslam.select.policy import SwitchStats, switch_stats, switch_to_best
 from mucaslam.select.selector import DEFAULT_MODEL, Selector, SelectorConfig
-from mucaslam.train.dataset import FrameTable, frame_loader, read_labels
+from mucaslam.train.dataset import frame_loader
 
 log = logging.getLogger(__name__)
 
@@ -173,7 +174,7 @@ def run(config: EvaluateConfig) -> Path:
     """Evaluate and write the report; returns the output folder (skips when already done)."""
     from mucaslam.core.atomic import write_text_atomic
     from mucaslam.evaluation.report import recordings, write_report
-    from mucaslam.nets.sidecar import read_sidecar
+    from mucaslam.nets.sidecar import read_sidecar, sidecar_path
     from mucaslam.sources import open_dataset
     from mucaslam.train.cnn import resolve_device
 
@@ -189,7 +190,7 @@ def run(config: EvaluateConfig) -> Path:
     out = Path(config.out) if config.out else (Path("runs/eval_default") if shipped else run_dir / "eval")
     weights = run_dir / "model.safetensors" if model_path.is_dir() else model_path
     training: dict[str, Any] = {}
-    if weights.suffix in (".safetensors", ".onnx") and weights.with_suffix(".json").exists():
+    if weights.suffix in (".safetensors", ".onnx") and sidecar_path(weights).exists():
         training = read_sidecar(weights).get("training", {})
     data = config.data or (Path(training["data"]) if "data" in training else None)
     if data is None:
@@ -200,7 +201,7 @@ def run(config: EvaluateConfig) -> Path:
     labels_path = Path(config.labels or Path(data) / "labels.parquet")
     if not labels_path.is_file():
         raise EvaluateError(f"no labels file at {labels_path}; run 'mucaslam label {data}' or pass --labels")
-    model_files = [p for p in (weights, weights.with_suffix(".json")) if p.is_file()]
+    model_files = [p for p in (weights, sidecar_path(weights)) if p.is_file()]
     model_files = model_files or sorted(f for f in run_dir.iterdir() if f.is_file())
     dataset = open_dataset(Path(data))
     # Content digests, never timestamps: a retrained model, relabelled data or replaced frames recompute.
@@ -224,7 +225,7 @@ def run(config: EvaluateConfig) -> Path:
                              config=SelectorConfig(device=str(resolve_device(config.device))))
     scorer = selector_scorer(selector)
     threshold = float(training.get("threshold", scorer.threshold))
-    every_frame = read_labels(labels_path).only(sequences)
+    every_frame = read_frame_table(labels_path).only(sequences)
     table = every_frame
     if config.frame_stride > 1:
         table = table.take(table.frame % config.frame_stride == 0)

@@ -102,7 +102,8 @@ def sidecar(config: ModelConfig, training: Mapping[str, Any] | None = None) -> d
 
 
 def save_safetensors(model: FrameQualityNet, path: Path, training: Mapping[str, Any] | None = None) -> Path:
-    """Write ``path`` (``.safetensors``) plus its sidecar ``path.with_suffix('.json')``; returns the weights path."""
+    """Write ``path`` (``.safetensors``) plus its sidecar (:func:`~mucaslam.nets.sidecar.sidecar_path`); returns
+    the weights path."""
     return save_weights(model.state_dict(), path, sidecar(model.config, training))
 
 

@@ -10,7 +10,6 @@ already valid and raises :class:`~mucaslam.core.errors.ExportError`.
 
 from __future__ import annotations
 
-import json
 import logging
 import warnings
 from dataclasses import dataclass
@@ -23,6 +22,7 @@ from mucaslam.core.atomic import sha256_file
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import ExportError
 from mucaslam.core.stamps import Stamp, digest_file
+from mucaslam.nets.sidecar import is_feature_model, read_sidecar, sidecar_path, write_sidecar
 
 log = logging.getLogger(__name__)
 
@@ -114,7 +114,7 @@ def run(config: ExportConfig) -> Path:
         raise ExportError(f"checkpoint {source} does not exist; train a model first (mucaslam train)")
     sha = sha256_file(source)
     stamp = _stamp(config, source, sha)
-    sidecar_out = config.output.with_suffix(".json")
+    sidecar_out = sidecar_path(config.output)
     reason = "--force" if config.force else stamp.check(config.output, [sidecar_out])
     if reason is None:
         log.info("%s is up to date with %s (weights, sidecar, options and the exported files checked by content)",
@@ -129,9 +129,9 @@ def run(config: ExportConfig) -> Path:
 
 def _stamp(config: ExportConfig, source: Path, sha: str) -> Stamp:
     inputs = {"weights": sha}
-    side = source.with_suffix(".json")
+    side = sidecar_path(source)
     # model.safetensors -> model.onnx shares model.json: then the sidecar is an output, checked as one.
-    if side.is_file() and side.resolve() != config.output.with_suffix(".json").resolve():
+    if side.is_file() and side.resolve() != sidecar_path(config.output).resolve():
         inputs["sidecar"] = digest_file(side)
     options = {"opset": config.opset, "tolerance": config.tolerance, "check_batches": list(config.check_batches),
                "seed": config.seed}
@@ -144,7 +144,6 @@ def _export(config: ExportConfig, source: Path, sha: str) -> Path:
     import torch
 
     from mucaslam import __version__
-    from mucaslam.core.atomic import write_text_atomic
     from mucaslam.nets.checkpoint import load_model, sidecar
     from mucaslam.nets.cnn import ScoringNet
 
@@ -158,8 +157,8 @@ def _export(config: ExportConfig, source: Path, sha: str) -> Path:
     diff = parity_check(scoring, config.output, shape, config.check_batches, config.seed)
     passed = diff <= config.tolerance
     training = {}
-    if source.suffix == ".safetensors" and source.with_suffix(".json").exists():
-        training = json.loads(source.with_suffix(".json").read_text()).get("training", {})
+    if source.suffix == ".safetensors" and sidecar_path(source).exists():
+        training = read_sidecar(source).get("training", {})
     elif source.suffix != ".safetensors":
         from mucaslam.nets.checkpoint import load_checkpoint
 
@@ -180,7 +179,7 @@ def _export(config: ExportConfig, source: Path, sha: str) -> Path:
         "mucaslam": __version__,
         "config": to_jsonable(config),
     }
-    write_text_atomic(config.output.with_suffix(".json"), json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    write_sidecar(config.output, meta)
     if not passed:
         raise ExportError(
             f"ONNX Runtime and PyTorch disagree on {config.output}: max abs diff {diff:.3g} > tolerance "
@@ -192,14 +191,11 @@ def _export(config: ExportConfig, source: Path, sha: str) -> Path:
 
 
 def _is_features(source: Path) -> bool:
-    from mucaslam.nets.sidecar import is_feature_model, read_sidecar
-
-    return source.with_suffix(".json").exists() and is_feature_model(read_sidecar(source))
+    return sidecar_path(source).exists() and is_feature_model(read_sidecar(source))
 
 
 def _run_features(config: ExportConfig, source: Path, sha: str) -> Path:
     """Export a ``features-mlp`` model (``mucaslam train-features`` writes one itself; this redoes it)."""
-    from mucaslam.core.atomic import write_text_atomic
     from mucaslam.nets.features_mlp import export_onnx as export_features
     from mucaslam.nets.features_mlp import load
 
@@ -207,12 +203,12 @@ def _run_features(config: ExportConfig, source: Path, sha: str) -> Path:
     config.output.parent.mkdir(parents=True, exist_ok=True)
     export_features(net, config.output, config.opset)
     diff = parity_check(net, config.output, (net.n_features,), config.check_batches, config.seed)
-    meta = json.loads(source.with_suffix(".json").read_text())
+    meta = read_sidecar(source)
     meta["export"] = {"source": str(source), "source_sha256": sha, "opset": config.opset,
                       "graph": "input features float32 (B, F), output score (B,); batch axis dynamic",
                       "parity_max_abs_diff": diff, "tolerance": config.tolerance, "passed": diff <= config.tolerance,
                       "check_batches": list(config.check_batches), "config": to_jsonable(config)}
-    write_text_atomic(config.output.with_suffix(".json"), json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    write_sidecar(config.output, meta)
     if diff > config.tolerance:
         raise ExportError(f"ONNX Runtime and PyTorch disagree on {config.output}: max abs diff {diff:.3g} > "
                           f"tolerance {config.tolerance:g}")

@@ -24,6 +24,7 @@ from mucaslam.nets.sidecar import (
     is_feature_model,
     read_sidecar,
     save_weights,
+    sidecar_path,
 )
 
 PRESET = FEATURES_PRESET
@@ -150,7 +151,7 @@ def load(path: Path) -> tuple[FeatureModel, FeatureConfig]:
     meta = read_sidecar(path)
     if not is_feature_model(meta):
         raise ModelError(f"{path} is a {meta.get('preset')!r} model with image input, not {PRESET}")
-    checked = ModelMeta.from_sidecar(meta, str(path.with_suffix(".json")))  # head, input, n_features
+    checked = ModelMeta.from_sidecar(meta, str(sidecar_path(path)))  # head, input, n_features
     if not isinstance(checked.input, FeatureConfig):
         raise ModelError(f"{path}: a {PRESET} sidecar's input is the features measurements; re-export the model")
     features = checked.input

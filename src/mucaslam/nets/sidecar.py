@@ -21,6 +21,7 @@ from typing import Any
 from mucaslam.core.atomic import atomic_path, write_text_atomic
 from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import ModelError, MucaslamError
+from mucaslam.core.sidecar import sidecar_path as beside
 from mucaslam.nets.measurements import FeatureConfig, feature_names, features_from_jsonable, is_features_input
 from mucaslam.nets.preprocess import PreprocessConfig, input_from_jsonable
 
@@ -63,7 +64,17 @@ def save_weights(state: Mapping[str, Any], path: Path, sidecar_data: Mapping[str
     tensors = {k: v.detach().cpu().contiguous() for k, v in state.items()}
     with atomic_path(path) as tmp:
         save_file(tensors, str(tmp), metadata={"format": SIDECAR_FORMAT, "preset": str(sidecar_data["preset"])})
-    write_text_atomic(path.with_suffix(".json"), json.dumps(dict(sidecar_data), indent=2, sort_keys=True))
+    write_sidecar(path, sidecar_data)
+    return path
+
+
+def write_sidecar(model_path: Path, sidecar_data: Mapping[str, Any]) -> Path:
+    """Write the sidecar of ``model_path`` (at :func:`sidecar_path`) atomically; returns the sidecar's path."""
+    if sidecar_data.get("format") != SIDECAR_FORMAT:
+        raise ModelError(f"sidecar of {model_path}: format {sidecar_data.get('format')!r} is not {SIDECAR_FORMAT}; "
+                         "build it with build_sidecar")
+    path = sidecar_path(model_path)
+    write_text_atomic(path, json.dumps(to_jsonable(dict(sidecar_data)), indent=2, sort_keys=True) + "\n")
     return path
 
 
@@ -76,9 +87,7 @@ def is_feature_model(sidecar_data: Mapping[str, Any]) -> bool:
 
 def read_sidecar(path: Path) -> dict[str, Any]:
     """The model's JSON sidecar (``model.json`` beside ``model.safetensors`` / ``model.onnx``)."""
-    path = Path(path)
-    if path.suffix != ".json":
-        path = path.with_suffix(".json")
+    path = sidecar_path(path)
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError, UnicodeDecodeError) as err:
@@ -91,8 +100,9 @@ def read_sidecar(path: Path) -> dict[str, Any]:
 
 
 def sidecar_path(model_path: Path) -> Path:
-    """``model.onnx`` / ``model.safetensors`` / ``model.pt`` -> ``model.json``."""
-    return Path(model_path).with_suffix(".json")
+    """``model.onnx`` / ``model.safetensors`` / ``model.pt`` -> ``model.json`` (the rule of
+    :func:`mucaslam.core.sidecar.sidecar_path`; a path ending in ``.json`` is the sidecar itself)."""
+    return beside(model_path)
 
 
 @dataclass(frozen=True)

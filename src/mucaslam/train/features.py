@@ -32,15 +32,17 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from mucaslam.core.atomic import atomic_path, write_text_atomic
+from mucaslam.core.atomic import atomic_path
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import TrainError
 from mucaslam.core.metrics import binary_metrics, spearman
 from mucaslam.core.stamps import Stamp, digest_file, digest_json
+from mucaslam.labels.table import FrameTable, read_frame_table
 from mucaslam.nets.export import parity_check
 from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureModel, FeatureNet, export_onnx, save
 from mucaslam.nets.measurements import FeatureConfig, Level, feature_names
-from mucaslam.train.dataset import FrameTable, read_labels, split_by_sequence
+from mucaslam.nets.sidecar import read_sidecar, write_sidecar
+from mucaslam.train.dataset import split_by_sequence
 from mucaslam.train.feature_data import group_ids, measure, photo_sets, real_sets
 
 log = logging.getLogger(__name__)
@@ -215,7 +217,7 @@ def _real_table(config: FeatureTrainConfig, train_t: FrameTable) -> FrameTable |
     path = Path(config.real) / "labels.parquet"
     if not path.exists():
         raise TrainError(f"--real {config.real} has no labels.parquet; run `mucaslam label {config.real}` first")
-    table = read_labels(path)
+    table = read_frame_table(path)
     if config.real_sequences:
         missing = sorted(set(config.real_sequences) - set(table.sequences()))
         if missing:
@@ -234,7 +236,7 @@ def run(config: FeatureTrainConfig) -> Path:
     labels_path = Path(config.labels or Path(config.data) / "labels.parquet")
     if not labels_path.exists():
         raise TrainError(f"labels {labels_path} do not exist; run `mucaslam label {config.data}` first")
-    table = read_labels(labels_path)
+    table = read_frame_table(labels_path)
     train_seqs = config.train_sequences or tuple(s for s in table.sequences() if s not in config.val_sequences)
     if config.val_sequences:
         train_t, val_t = split_by_sequence(table, train_seqs, config.val_sequences)
@@ -317,10 +319,10 @@ def run(config: FeatureTrainConfig) -> Path:
     parity = parity_check(net, onnx_path, (net.n_features,), (1, 6), inputs=x_val) if len(x_val) else 0.0
     if parity > 1e-4:
         raise TrainError(f"ONNX Runtime and PyTorch scores differ by {parity:.2e} (> 1e-4) on {onnx_path}")
-    sidecar = json.loads(weights.with_suffix(".json").read_text())
+    sidecar = read_sidecar(weights)
     sidecar["export"] = {"opset": 17, "parity_max_abs_diff": parity, "tolerance": 1e-4, "passed": True,
                          "checked_on": "validation features"}
-    write_text_atomic(onnx_path.with_suffix(".json"), json.dumps(sidecar, indent=2, sort_keys=True))
+    write_sidecar(onnx_path, sidecar)
     stamp.write(out, _outputs(out))
     nan = float("nan")
     log.info("features-mlp (%d member(s)): val Spearman %.3f, accuracy %.3f, F1 %.3f, switch-to-best %.1f%% of oracle",
