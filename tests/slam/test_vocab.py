@@ -154,6 +154,11 @@ def test_vocab_build_is_skipped_only_when_frames_and_file_are_unchanged(tmp_path
     cfg = VocabConfig(dataset=tmp_path / "ds", out=tmp_path / "voc.txt", k=4, levels=2, max_descriptors=2000)
     out = run(cfg)
     first = out.read_bytes()
+    from mucaslam.slam.vocab import META_KEYS, meta_path, read_meta
+
+    assert meta_path(out) == tmp_path / "voc.json"  # the one sidecar rule: same stem, .json
+    record = read_meta(out)
+    assert set(record) == set(META_KEYS) and record["n_words"] == load_vocabulary(out).n_words
     before = out.stat().st_mtime_ns
     run(cfg)
     assert out.stat().st_mtime_ns == before  # up to date: not rebuilt

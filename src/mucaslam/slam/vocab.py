@@ -18,16 +18,19 @@ Descriptors are ``(N, 32)`` uint8 (256 bits, OpenCV ORB layout).
 
 from __future__ import annotations
 
+import json
 import logging
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from mucaslam.core.atomic import write_text_atomic
 from mucaslam.core.errors import SlamError
+from mucaslam.core.sidecar import sidecar_path
 
 log = logging.getLogger(__name__)
 
@@ -150,6 +153,37 @@ def load_vocabulary(path: Path) -> Vocabulary:
         descriptors[node] = [int(v) for v in parts[2:-1]]
         weights[node] = float(parts[-1])
     return Vocabulary(k, levels, parents, is_leaf, descriptors, weights, scoring, weighting)
+
+
+META_KEYS = ("config", "n_images", "n_descriptors", "n_nodes", "n_words", "seconds", "dataset")
+"""The keys of a vocabulary's build record (``voc.txt`` -> ``voc.json``, written by ``mucaslam vocab build``)."""
+
+
+def meta_path(vocab: Path) -> Path:
+    """Where the build record of vocabulary file ``vocab`` lives (the one sidecar naming rule)."""
+    return sidecar_path(vocab)
+
+
+def write_meta(vocab: Path, meta: dict[str, Any]) -> Path:
+    """Write the build record of ``vocab`` atomically; its keys are :data:`META_KEYS`."""
+    if set(meta) != set(META_KEYS):
+        raise SlamError(f"vocabulary record of {vocab}: keys {sorted(meta)} are not {sorted(META_KEYS)}; this is a bug")
+    path = meta_path(vocab)
+    write_text_atomic(path, json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    return path
+
+
+def read_meta(vocab: Path) -> dict[str, Any]:
+    """The build record of ``vocab`` (how it was built: config, counts, seconds, dataset)."""
+    path = meta_path(vocab)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise SlamError(f"cannot read the vocabulary record {path}: {err}; "
+                        "rebuild it with 'mucaslam vocab build'") from err
+    if not isinstance(data, dict):
+        raise SlamError(f"{path}: a vocabulary record is a JSON object, not {type(data).__name__}")
+    return data
 
 
 def check_vocabulary_file(path: Path) -> list[str]:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from dataclasses import dataclass
@@ -10,14 +9,13 @@ from pathlib import Path
 
 import numpy as np
 
-from mucaslam.core.atomic import write_text_atomic
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import SlamError
 from mucaslam.core.sequence import Dataset
 from mucaslam.core.stamps import Stamp
 from mucaslam.core.types import FrameRef, Image
 from mucaslam.labels import LabelConfig, extract
-from mucaslam.slam.vocab import Descriptors, build_vocabulary
+from mucaslam.slam.vocab import Descriptors, build_vocabulary, meta_path, write_meta
 from mucaslam.sources.options import SourceConfig
 
 log = logging.getLogger(__name__)
@@ -87,7 +85,7 @@ def run(config: VocabConfig) -> Path:
     """Build the vocabulary into ``config.out``; skipped when its stamp shows the same frames (by content), the
     same sampling and tree options, and an unchanged vocabulary file."""
     out = Path(config.out)
-    sidecar = out.with_name(out.name + ".json")
+    sidecar = meta_path(out)
     dataset = config.source.open(config.dataset)
     wanted = to_jsonable(config)
     options = {k: v for k, v in wanted.items() if k not in ("dataset", "out", "force")}
@@ -112,7 +110,7 @@ def run(config: VocabConfig) -> Path:
         "seconds": round(time.perf_counter() - start, 2),
         "dataset": str(dataset.root) if dataset.root else None,
     }
-    write_text_atomic(sidecar, json.dumps(meta, indent=2))
+    write_meta(out, meta)
     stamp.write(out, [sidecar])
     log.info(
         "vocabulary: %d words, %d nodes from %d descriptors of %d frames in %.1f s",
