@@ -28,6 +28,8 @@ from mucaslam.core.atomic import write_text_atomic
 from mucaslam.core.errors import MucaslamError
 
 STAMP_FORMAT = "mucaslam-stamp/1"
+KEYS = ("format", "stage", "config", "inputs", "outputs")
+"""The keys of a stamp file, in the order the docs list them."""
 _CHUNK = 1 << 20
 
 
@@ -137,13 +139,8 @@ class Stamp:
 
     def write(self, output: Path, outputs: Sequence[Path] = ()) -> Path:
         """Record this stamp for ``output`` (after every output is complete); returns the stamp's path."""
-        data = {
-            "format": STAMP_FORMAT,
-            "stage": self.stage,
-            "config": dict(self.config),
-            "inputs": dict(self.inputs),
-            "outputs": self._outputs(Path(output), outputs),
-        }
+        values = (STAMP_FORMAT, self.stage, dict(self.config), dict(self.inputs), self._outputs(Path(output), outputs))
+        data = dict(zip(KEYS, values, strict=True))
         path = stamp_path(Path(output))
         write_text_atomic(path, json.dumps(data, indent=1, sort_keys=True, default=str) + "\n")
         return path

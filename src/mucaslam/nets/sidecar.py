@@ -28,6 +28,10 @@ from mucaslam.nets.preprocess import PreprocessConfig, input_from_jsonable
 SIDECAR_FORMAT = "mucaslam-model/1"
 FEATURES_PRESET = "features-mlp"
 HEADS = ("classify", "regress")
+KEYS = ("format", "preset", "head", "score", "score_threshold", "threshold", "input", "training")
+"""The keys every sidecar has (written by :func:`build_sidecar`); plus one of :data:`SECTIONS`, and ``export``
+once the model is exported."""
+SECTIONS = ("model_config", "architecture")
 
 
 def build_sidecar(
@@ -42,6 +46,8 @@ def build_sidecar(
     """The sidecar of any model kind; ``section`` is its kind-specific ``(name, content)``."""
     if head not in HEADS:
         raise ModelError(f"head {head!r} is not one of {HEADS}")
+    if section[0] not in SECTIONS:
+        raise ModelError(f"sidecar section {section[0]!r} is not one of {SECTIONS}")
     classify = head == "classify"
     return {
         "format": SIDECAR_FORMAT,
