@@ -80,7 +80,8 @@ def violations(rel: str, tree: ast.Module) -> list[str]:
         if isinstance(node, ast.Import | ast.ImportFrom) and rel not in PARQUET_OWNERS:
             names = [a.name for a in node.names]
             module = node.module if isinstance(node, ast.ImportFrom) else None
-            if "pyarrow.parquet" in names or module == "pyarrow.parquet" or (module == "pyarrow" and "parquet" in names):
+            parquet = module == "pyarrow.parquet" or (module == "pyarrow" and "parquet" in names)
+            if parquet or "pyarrow.parquet" in names:
                 out.append(f"{where}: pyarrow.parquet outside the Parquet owners {sorted(PARQUET_OWNERS)}")
         if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
             func = node.func
@@ -97,9 +98,9 @@ def violations(rel: str, tree: ast.Module) -> list[str]:
                 out.append(f"{where}: np.{func.attr}: trajectories are read and written by {TUM_OWNER}")
         if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Add):
             for side in (node.left, node.right):
-                if isinstance(side, ast.Constant) and isinstance(side.value, str) and side.value.endswith(".json"):
-                    if rel not in (SIDECAR_RULE_OWNER, "core/stamps.py"):
-                        out.append(f"{where}: a name + '.json' rule; use core.sidecar.sidecar_path()")
+                json_name = isinstance(side, ast.Constant) and str(side.value).endswith(".json")
+                if json_name and rel not in (SIDECAR_RULE_OWNER, "core/stamps.py"):
+                    out.append(f"{where}: a name + '.json' rule; use core.sidecar.sidecar_path()")
         if isinstance(node, ast.Constant) and isinstance(node.value, str | bytes) and id(node) not in docs:
             value = node.value.decode(errors="replace") if isinstance(node.value, bytes) else node.value
             for marker, owner in LITERAL_OWNERS.items():

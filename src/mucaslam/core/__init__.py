@@ -5,7 +5,7 @@ Imports nothing else of mucaslam.
 
 from __future__ import annotations
 
-from mucaslam.core.atomic import atomic_path, open_atomic, sha256_file, write_bytes_atomic, write_text_atomic
+from mucaslam.core.atomic import atomic_path, open_atomic, write_bytes_atomic, write_text_atomic
 from mucaslam.core.config import add_arguments, build, from_namespace, opt, to_json, to_jsonable
 from mucaslam.core.errors import (
     ConfigError,
@@ -96,7 +96,6 @@ __all__ = [
     "read_tum",
     "require",
     "save_rig",
-    "sha256_file",
     "synchronise",
     "to_json",
     "to_jsonable",

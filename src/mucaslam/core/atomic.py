@@ -10,7 +10,6 @@ renamed output has the mode the user expects (``tempfile.mkstemp`` would leave i
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import logging
 import os
 import re
@@ -132,12 +131,3 @@ def open_atomic(path: Path, mode: str = "w") -> Iterator[IO[str]]:
     """Open a text file for writing that appears under ``path`` only when the block succeeds."""
     with atomic_path(path) as tmp, open(tmp, mode, encoding="utf-8") as fh:
         yield fh
-
-
-def sha256_file(path: Path) -> str:
-    """Hex SHA-256 of a file, read in 1 MiB chunks."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()

@@ -18,7 +18,6 @@ from typing import Any
 
 import numpy as np
 
-from mucaslam.core.atomic import sha256_file
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import ExportError
 from mucaslam.core.stamps import Stamp, digest_file
@@ -112,7 +111,7 @@ def run(config: ExportConfig) -> Path:
     source = _source_file(Path(config.checkpoint))
     if not source.exists():
         raise ExportError(f"checkpoint {source} does not exist; train a model first (mucaslam train)")
-    sha = sha256_file(source)
+    sha = digest_file(source)
     stamp = _stamp(config, source, sha)
     sidecar_out = sidecar_path(config.output)
     reason = "--force" if config.force else stamp.check(config.output, [sidecar_out])
