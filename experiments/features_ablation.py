@@ -31,7 +31,7 @@ import torch
 from heldout import rank_stats  # experiments/heldout.py, next to this script
 
 from mucaslam.core.config import build, to_jsonable
-from mucaslam.core.metrics import spearman
+from mucaslam.core.metrics import grouped_pct_of_oracle, spearman
 from mucaslam.core.stamps import stamp_path
 from mucaslam.labels import LabelConfig, count_good
 from mucaslam.labels.table import FrameTable, read_frame_table
@@ -41,7 +41,7 @@ from mucaslam.synth.photos import PHOTOS_UNSEEN, photo_pairs
 from mucaslam.train.dataset import split_by_sequence
 from mucaslam.train.degrade import photo_pair_jobs
 from mucaslam.train.feature_data import group_ids, sequence_stamp
-from mucaslam.train.features import FeatureTrainConfig, RankLoss, fit, switch_pct_of_oracle
+from mucaslam.train.features import FeatureTrainConfig, RankLoss, fit
 
 
 def photo_check_sets(n_sets: int, unseen: bool, seed: int, features: FeatureConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -146,7 +146,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     def row_of(label: str, val_pred: np.ndarray, check_preds: list[np.ndarray]) -> str:
         row = [f"{spearman(val_pred, val_t.n_good):.3f} / "
-               f"{switch_pct_of_oracle(val_pred, val_t.n_good, group_ids(val_t)):.1f}"]
+               f"{grouped_pct_of_oracle(val_pred, val_t.n_good, group_ids(val_t)):.1f}"]
         for pred, (_, y) in zip(check_preds, checks.values(), strict=True):
             st = rank_stats(pred.reshape(-1, 6), y.reshape(-1, 6))
             row.append(f"{st.spearman:.3f} / {st.pairwise_accuracy:.3f} / {st.pct_of_oracle:.1f}")

@@ -8,6 +8,7 @@ import torch
 
 from learning_toy import make_toy_dataset
 from mucaslam.core.errors import TrainError
+from mucaslam.core.metrics import grouped_pct_of_oracle
 from mucaslam.evaluation.evaluate import EvaluateConfig
 from mucaslam.evaluation.evaluate import run as evaluate
 from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureNet, fuse, load
@@ -20,7 +21,6 @@ from mucaslam.train.features import (
     loss_terms,
     run,
     set_probabilities,
-    switch_pct_of_oracle,
 )
 
 
@@ -173,8 +173,8 @@ def test_pure_helpers():
     assert set_probabilities(np.array([False, False]), 0.5) is None
     n_good = np.array([10, 50, 30, 0])
     groups = np.array([0, 0, 1, 1])
-    assert switch_pct_of_oracle(np.array([0.0, 1.0, 1.0, 0.0]), n_good, groups) == pytest.approx(100.0)
-    assert switch_pct_of_oracle(np.array([1.0, 0.0, 0.0, 1.0]), n_good, groups) == pytest.approx(12.5)
+    assert grouped_pct_of_oracle(np.array([0.0, 1.0, 1.0, 0.0]), n_good, groups) == pytest.approx(100.0)
+    assert grouped_pct_of_oracle(np.array([1.0, 0.0, 0.0, 1.0]), n_good, groups) == pytest.approx(12.5)
 
 
 def test_photo_sets_are_labelled_grouped_and_cached(tmp_path):

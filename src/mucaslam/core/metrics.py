@@ -107,3 +107,30 @@ def binary_metrics(labels: ArrayLike, scores: ArrayLike, score_threshold: float)
         roc_auc=roc_auc(y, s),
         confusion=((int(tn), int(fp)), (int(fn), int(tp))),
     )
+
+
+def pct_of_oracle(chosen_good: ArrayLike, best_good: ArrayLike) -> float:
+    """Switch-to-best quality: the mean good features of the chosen frames as % of the mean of the best frame of
+    each set (the oracle's); NaN when there are no sets or the oracle's mean is 0."""
+    chosen = np.asarray(chosen_good, dtype=np.float64)
+    best = np.asarray(best_good, dtype=np.float64)
+    if best.size == 0 or not best.mean() > 0:
+        return float("nan")
+    return 100.0 * float(chosen.mean()) / float(best.mean())
+
+
+def grouped_pct_of_oracle(scores: ArrayLike, n_good: ArrayLike, groups: ArrayLike) -> float:
+    """:func:`pct_of_oracle` of frames grouped into sets (``groups`` = set id per frame): in each set the
+    best-scored frame is chosen (the first of equal scores; a non-finite score is never chosen unless the whole
+    set has one)."""
+    s = np.asarray(scores, dtype=np.float64)
+    n = np.asarray(n_good, dtype=np.float64)
+    g = np.asarray(groups, dtype=np.int64)
+    if g.size == 0:
+        return float("nan")
+    s = np.where(np.isfinite(s), s, -np.inf)
+    order = np.lexsort((-s, g))  # by set, best score first; stable, so ties keep their order
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = g[order][1:] != g[order][:-1]
+    starts = np.flatnonzero(first)
+    return pct_of_oracle(n[order][first], np.maximum.reduceat(n[order], starts))

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from mucaslam.core.config import opt
 from mucaslam.core.errors import EvaluateError
-from mucaslam.core.metrics import spearman
+from mucaslam.core.metrics import grouped_pct_of_oracle, spearman
 from mucaslam.core.threads import opencv_threads
 from mucaslam.core.types import Image
 from mucaslam.labels.table import FrameTable, read_frame_table
@@ -129,12 +129,9 @@ def pct_of_oracle(scores: FloatArray, n_good: NDArray[np.int64], sets: Sets) -> 
     """Switch-to-best (argmax score per set; NaN scores never chosen) as % of the best camera's mean."""
     if not sets:
         return float("nan")
-    chosen, best = [], []
-    for rows in sets:
-        s = np.where(np.isfinite(scores[rows]), scores[rows], -np.inf)
-        chosen.append(float(n_good[rows[int(np.argmax(s))]]))
-        best.append(float(n_good[rows].max()))
-    return 100.0 * float(np.mean(chosen)) / float(np.mean(best)) if np.mean(best) > 0 else float("nan")
+    rows = np.concatenate([np.asarray(r, dtype=np.int64) for r in sets])
+    groups = np.repeat(np.arange(len(sets)), [len(r) for r in sets])
+    return grouped_pct_of_oracle(scores[rows], n_good[rows], groups)
 
 
 def _finite_spearman(scores: FloatArray, n_good: NDArray[np.int64]) -> float:

@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from mucaslam.core.config import opt
 from mucaslam.core.errors import SelectorError
+from mucaslam.core.metrics import pct_of_oracle
 
 
 class PolicyKind(enum.Enum):
@@ -295,7 +296,7 @@ def switch_stats(
         per_camera={
             cam: float(n[p[:, k], k].mean()) if p[:, k].any() else float("nan") for k, cam in enumerate(cameras)
         },
-        pct_of_oracle=100.0 * float(got.mean()) / oracle_mean if oracle_mean > 0 else float("nan"),
+        pct_of_oracle=pct_of_oracle(got, best),
         oracle_agreement=float(np.mean(got >= best)),
         switches=switched,
         switches_per_minute=switched / minutes if minutes > 0 else float("nan"),

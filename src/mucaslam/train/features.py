@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from mucaslam.core.atomic import atomic_path
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import TrainError
-from mucaslam.core.metrics import binary_metrics, spearman
+from mucaslam.core.metrics import binary_metrics, grouped_pct_of_oracle, spearman
 from mucaslam.core.stamps import Stamp, digest_file, digest_json
 from mucaslam.labels.table import FrameTable, read_frame_table
 from mucaslam.nets.export import parity_check
@@ -140,21 +140,10 @@ def loss_terms(
     return fit, torch.nn.functional.softplus(-diff_p[pairs]).mean()
 
 
-def switch_pct_of_oracle(scores: NDArray[np.float64], n_good: NDArray[np.int64], groups: NDArray[np.int64]) -> float:
-    """Switch-to-best over frame sets as % of the oracle's mean good features."""
-    order = np.lexsort((-scores, groups))
-    first = np.ones(len(order), dtype=bool)
-    first[1:] = groups[order][1:] != groups[order][:-1]
-    chosen = n_good[order][first].astype(np.float64)
-    best = np.zeros(groups.max() + 1)
-    np.maximum.at(best, groups, n_good.astype(np.float64))
-    return 100.0 * float(chosen.mean()) / float(best.mean()) if best.mean() > 0 else float("nan")
-
-
 def validation_metrics(pred: NDArray[np.float64], table: FrameTable, threshold: float) -> dict[str, float]:
     m = binary_metrics(table.n_good >= threshold, pred, math.log1p(threshold))
     return {"spearman": spearman(pred, table.n_good), "accuracy": m.accuracy, "f1": m.f1,
-            "pct_of_oracle": switch_pct_of_oracle(pred, table.n_good, group_ids(table))}
+            "pct_of_oracle": grouped_pct_of_oracle(pred, table.n_good, group_ids(table))}
 
 
 def _labels_threshold(path: Path) -> float:
