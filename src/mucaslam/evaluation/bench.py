@@ -148,14 +148,9 @@ class OrbIteration:
         self.last_good = good
 
 
-def gradient_energy(frames: Sequence[Image]) -> list[float]:
-    """:func:`mucaslam.nets.cheap_scores.gradient_energy` of every frame."""
-    return [cheap_scores.gradient_energy(img) for img in frames]
-
-
-def fast_count(frames: Sequence[Image], width: int = 160, border: int = 0) -> list[float]:
-    """:func:`mucaslam.nets.cheap_scores.fast_count` of every frame."""
-    return [cheap_scores.fast_count(img, width, border=border) for img in frames]
+def per_frame(score: Callable[..., float], frames: Sequence[Image], *args: Any) -> list[float]:
+    """``score(frame, *args)`` of every frame (a hand-made score of :mod:`mucaslam.nets.cheap_scores`)."""
+    return [score(img, *args) for img in frames]
 
 
 def time_interleaved(fns: Sequence[Callable[[], object]], repeats: int, warmup: int) -> list[tuple[float, float]]:
@@ -289,9 +284,9 @@ def run(config: BenchConfig) -> Path:
     orb = OrbIteration(prev)
     methods: list[tuple[str, Callable[[], object], str]] = [
         ("ORB extract+match+F-RANSAC", partial(orb, cur), ""),
-        ("gradient energy", partial(gradient_energy, cur), "hand-made score"),
-        ("FAST count", partial(fast_count, cur), "hand-made score"),
-        ("FAST count 320 px", partial(fast_count, cur, 320, 16), "hand-made score"),
+        ("gradient energy", partial(per_frame, cheap_scores.gradient_energy, cur), "hand-made score"),
+        ("FAST count", partial(per_frame, cheap_scores.fast_count, cur), "hand-made score"),
+        ("FAST count 320 px", partial(per_frame, cheap_scores.fast_count, cur, 320, 20, 16), "hand-made score"),
     ]
     with tempfile.TemporaryDirectory(prefix="mucaslam-bench-") as tmp:
         for name, sel in _selectors(config, Path(tmp), threads):

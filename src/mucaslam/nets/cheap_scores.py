@@ -5,6 +5,9 @@ Both work on a grey copy downscaled to ``width`` pixels (160 by default, as a se
 
 from __future__ import annotations
 
+import threading
+from typing import Any
+
 import cv2
 import numpy as np
 
@@ -27,8 +30,19 @@ def fast_count(image: Image, width: int = 160, threshold: int = 20, border: int 
     """
     if border < 0:
         raise ValueError(f"fast_count border {border} must be >= 0 pixels")
-    detector = cv2.FastFeatureDetector_create(threshold=threshold)  # type: ignore[attr-defined]
-    return float(len(detector.detect(inner(small_grey(image, width), border))))
+    return float(len(fast_detector(threshold).detect(inner(small_grey(image, width), border))))
+
+
+_DETECTORS = threading.local()
+
+
+def fast_detector(threshold: int) -> Any:
+    """This thread's FAST detector of ``threshold`` (made once: creating one costs more than a 160 px level);
+    the FAST count here and the features-mlp measurements share it."""
+    cache: dict[int, Any] = _DETECTORS.__dict__.setdefault("by_threshold", {})
+    if threshold not in cache:
+        cache[threshold] = cv2.FastFeatureDetector_create(threshold=threshold)  # type: ignore[attr-defined]
+    return cache[threshold]
 
 
 def inner(image: Image, border: int) -> Image:

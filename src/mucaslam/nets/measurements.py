@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from mucaslam.core.config import build, opt, to_jsonable
 from mucaslam.core.errors import ModelError
 from mucaslam.core.types import Image
-from mucaslam.nets.cheap_scores import inner
+from mucaslam.nets.cheap_scores import fast_detector, inner
 from mucaslam.sources.images import to_gray
 
 FEATURES_KIND = "features"
@@ -116,17 +116,6 @@ def _laplacian(img: NDArray[np.uint8]) -> float:
     return float(cv2.norm(cv2.Laplacian(img, cv2.CV_16S), cv2.NORM_L1)) / img.size
 
 
-_DETECTORS = threading.local()
-
-
-def _detector(threshold: int) -> Any:
-    """This thread's FAST detector of ``threshold`` (made once: creating one costs more than a 160 px level)."""
-    cache: dict[int, Any] = _DETECTORS.__dict__.setdefault("by_threshold", {})
-    if threshold not in cache:
-        cache[threshold] = cv2.FastFeatureDetector_create(threshold=threshold)  # type: ignore[attr-defined]
-    return cache[threshold]
-
-
 def _check(image: Image) -> None:
     if image.dtype != np.uint8 or image.ndim not in (2, 3) or image.size == 0:
         raise ModelError(f"expected a non-empty uint8 grey or BGR image, got {image.dtype} {image.shape}")
@@ -139,7 +128,7 @@ def _measure_into(image: Image, cfg: FeatureConfig, strengths: NDArray[np.float3
     # ORB never keeps a corner within its edge threshold of a level's border (its descriptor patch would
     # leave the image); leaving the border out also ranks frames better (seq1 Spearman 0.937 vs 0.912).
     # FAST needs 3 px of context, so corners within fast_border + 3 px of the edge go uncounted.
-    corners = _detector(cfg.fast_threshold).detect(inner(fine, cfg.fast_border))  # () on a blank wall
+    corners = fast_detector(cfg.fast_threshold).detect(inner(fine, cfg.fast_border))  # () on a blank wall
     # One detection at the lowest threshold; after non-maximum suppression a corner's response is its
     # FAST score, so counting responses gives the counts at the higher thresholds (~30 ns a corner).
     score = np.fromiter((k.response for k in corners), dtype=np.float32, count=len(corners))
