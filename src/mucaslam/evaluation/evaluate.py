@@ -34,7 +34,7 @@ from mucaslam.evaluation.references import best_f1, reference_scores
 from mucaslam.labels.table import FrameTable, read_frame_table
 from mucaslam.nets.cheap_scores import fast_count, gradient_energy
 from mucaslam.select.policy import SwitchStats, switch_stats, switch_to_best
-from mucaslam.select.selector import DEFAULT_MODEL, Selector, SelectorConfig
+from mucaslam.select.selector import Selector, SelectorConfig, is_default_model, resolve_model
 from mucaslam.train.dataset import frame_loader
 
 log = logging.getLogger(__name__)
@@ -174,17 +174,15 @@ def run(config: EvaluateConfig) -> Path:
     """Evaluate and write the report; returns the output folder (skips when already done)."""
     from mucaslam.core.atomic import write_text_atomic
     from mucaslam.evaluation.report import recordings, write_report
+    from mucaslam.nets.cnn import pick_device
     from mucaslam.nets.sidecar import read_sidecar, sidecar_path
     from mucaslam.sources import open_dataset
-    from mucaslam.train.cnn import resolve_device
 
     if config.fine_border < 0 or config.cheap_width < 8 or config.fine_width < 8:
         raise EvaluateError(f"--fine-border {config.fine_border} must be >= 0 and --cheap-width {config.cheap_width} / "
                             f"--fine-width {config.fine_width} >= 8 pixels")
-    model_path = Path(config.model)
-    shipped = str(config.model) == "default" and not model_path.exists()
-    if shipped:
-        model_path = DEFAULT_MODEL
+    shipped = is_default_model(config.model)
+    model_path = resolve_model(config.model)
     run_dir = model_path if model_path.is_dir() else model_path.parent
     # the shipped model lives inside the installed package: its report goes to the working directory
     out = Path(config.out) if config.out else (Path("runs/eval_default") if shipped else run_dir / "eval")
@@ -222,7 +220,7 @@ def run(config: EvaluateConfig) -> Path:
     if out.is_dir():
         Stamp.clear(out)
     selector = Selector.load(weights if weights.exists() else model_path,
-                             config=SelectorConfig(device=str(resolve_device(config.device))))
+                             config=SelectorConfig(device=str(pick_device(config.device))))
     scorer = selector_scorer(selector)
     threshold = float(training.get("threshold", scorer.threshold))
     every_frame = read_frame_table(labels_path).only(sequences)

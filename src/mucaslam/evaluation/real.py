@@ -167,10 +167,10 @@ Scorer = Callable[[Sequence[Image]], list[float]]
 
 def model_scorer(model: str) -> tuple[str, Scorer]:
     """``(name, score frames)`` of a selector model path or run folder (``default``: the shipped model)."""
-    from mucaslam.select.selector import Selector
+    from mucaslam.select.selector import DEFAULT_NAME, Selector, is_default_model
 
-    selector = Selector.load(None if model == "default" else Path(model))
-    name = "default" if model == "default" else f"{model} ({selector.meta.preset})"
+    selector = Selector.load(model)
+    name = DEFAULT_NAME if is_default_model(model) else f"{model} ({selector.meta.preset})"
 
     def score(images: Sequence[Image]) -> list[float]:
         return [float(v) for v in selector.score_images(list(images))]

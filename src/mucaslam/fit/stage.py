@@ -111,7 +111,7 @@ def train_step(config: FitConfig, labels: Path, data_digest: str) -> Path:
 def evaluate_step(config: FitConfig, labels: Path, model: Path) -> Path:
     from mucaslam.evaluation.real import RealEvalConfig, run_evaluation
     from mucaslam.labels.table import read_frame_table
-    from mucaslam.select.selector import DEFAULT_MODEL
+    from mucaslam.select.selector import DEFAULT_MODEL, DEFAULT_NAME
     from mucaslam.train.features import split_tail
 
     out = Path(config.out)
@@ -119,7 +119,7 @@ def evaluate_step(config: FitConfig, labels: Path, model: Path) -> Path:
     table = read_frame_table(labels)
     val, tail = _split(config, table.sequences())
     held = table.only(val) if val else split_tail(table, tail)[1]
-    models = ("default", str(model)) if DEFAULT_MODEL.exists() else (str(model),)
+    models = (DEFAULT_NAME, str(model)) if DEFAULT_MODEL.exists() else (str(model),)
     eval_cfg = RealEvalConfig(data=Path(config.data), labels=labels, models=models, seed=config.seed,
                               workers=config.workers)
     inputs = {"labels": digest_file(labels), "model": digest_file(model.with_suffix(".safetensors"))}

@@ -92,6 +92,19 @@ class ModelConfig:
 PRESETS: dict[str, ModelConfig] = {}
 
 
+def pick_device(name: str = "auto") -> torch.device:
+    """The torch device a network runs on: ``auto`` is CUDA when torch sees one, else the CPU; naming CUDA
+    without one is an error."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ModelError(f"device {name!r} asked for but torch sees no CUDA device; use --device cpu or auto")
+    try:
+        return torch.device(name)
+    except RuntimeError as err:
+        raise ModelError(f"device {name!r} is not a torch device ({err}); use auto, cpu or cuda[:N]") from err
+
+
 def register_preset(config: ModelConfig) -> ModelConfig:
     """Add a preset under ``config.preset``; names are unique."""
     if config.preset in PRESETS:

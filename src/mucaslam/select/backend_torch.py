@@ -14,18 +14,10 @@ from numpy.typing import NDArray
 
 from mucaslam.core.errors import SelectorError
 from mucaslam.nets.checkpoint import load_model
-from mucaslam.nets.cnn import ScoringNet
+from mucaslam.nets.cnn import ScoringNet, pick_device
 from mucaslam.nets.sidecar import ModelMeta
 
 log = logging.getLogger(__name__)
-
-
-def pick_device(device: str = "auto") -> torch.device:
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise SelectorError(f"device={device} but torch sees no CUDA device; use --device cpu")
-    return torch.device(device)
 
 
 class TorchBackend:

@@ -38,6 +38,17 @@ log = logging.getLogger(__name__)
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 DEFAULT_MODEL = MODELS_DIR / "default.onnx"
+DEFAULT_NAME = "default"  # what --model takes for the shipped model, where the option has a value
+
+
+def is_default_model(model: str | Path | None) -> bool:
+    """Whether a ``--model`` value names the shipped model: none given, or ``default`` (and no such file)."""
+    return model is None or (str(model) == DEFAULT_NAME and not Path(model).exists())
+
+
+def resolve_model(model: str | Path | None) -> Path:
+    """The model path a ``--model`` value names; the one place the shipped default is resolved."""
+    return DEFAULT_MODEL if is_default_model(model) else Path(str(model))
 
 FloatArray = NDArray[np.float32]
 Frames = FrameSet | Mapping[str, Image | FrameRef | None]
@@ -172,7 +183,7 @@ class Selector:
         threads: int | None = None,
     ) -> Selector:
         """Open a model file (``None``: the shipped default) with its sidecar."""
-        model = Path(path) if path is not None else DEFAULT_MODEL
+        model = resolve_model(path)
         if model.is_dir():  # a training run folder: its export, else its weights
             names = ("model.onnx", "model.safetensors", "checkpoints/last.pt")
             found = [model / n for n in names if (model / n).exists()]
@@ -181,7 +192,7 @@ class Selector:
             want_torch = backend in (Backend.TORCH, "torch")
             model = next((f for f in found if f.suffix != ".onnx"), found[0]) if want_torch else found[0]
         if not model.exists():
-            hint = "this build ships no default model; pass --model" if path is None else "check the path"
+            hint = "this build ships no default model; pass --model" if is_default_model(path) else "check the path"
             raise SelectorError(f"model file {model} does not exist ({hint})")
         try:
             chosen = backend if isinstance(backend, Backend) else Backend(backend)

@@ -39,7 +39,7 @@ from mucaslam.core.sequence import Dataset, SyncConfig, iter_framesets
 from mucaslam.core.stamps import Stamp, digest_file
 from mucaslam.core.types import FrameRef
 from mucaslam.select.policy import PolicyConfig, PolicyKind, ranks
-from mucaslam.select.selector import DEFAULT_MODEL, Backend, Selector, SelectorConfig
+from mucaslam.select.selector import Backend, Selector, SelectorConfig, resolve_model
 from mucaslam.sources.options import SourceConfig
 
 log = logging.getLogger(__name__)
@@ -254,7 +254,7 @@ def run(config: SelectConfig) -> Path:
     """Score every frame set of every (chosen) sequence, apply the policy, write Parquet (+ the stream, bags)."""
     check_outputs(config)
     dataset = config.source.open(config.dataset)
-    model = config.model or DEFAULT_MODEL
+    model = resolve_model(config.model)
     selector = Selector.load(
         model, backend=config.backend, policy=config.policy_config,
         config=SelectorConfig(backend=config.backend, threads=config.threads, stale_ms=config.stale_ms),

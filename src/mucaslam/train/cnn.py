@@ -32,7 +32,15 @@ from mucaslam.core.metrics import binary_metrics, spearman
 from mucaslam.core.stamps import Stamp, digest_file, digest_json
 from mucaslam.labels.table import read_frame_table
 from mucaslam.nets.checkpoint import load_checkpoint, save_checkpoint, save_safetensors
-from mucaslam.nets.cnn import FrameQualityNet, Head, ModelConfig, model_config, score_threshold, scores
+from mucaslam.nets.cnn import (
+    FrameQualityNet,
+    Head,
+    ModelConfig,
+    model_config,
+    pick_device,
+    score_threshold,
+    scores,
+)
 from mucaslam.nets.preprocess import ColorMode
 from mucaslam.train.dataset import (
     AugmentConfig,
@@ -110,14 +118,6 @@ def learning_rate(step: int, total_steps: int, config: TrainConfig) -> float:
     return config.lr * 0.5 * (1.0 + math.cos(math.pi * progress))
 
 
-def resolve_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise TrainError(f"device {name!r} asked for but CUDA is not available; use --device cpu or auto")
-    return torch.device(name)
-
-
 def loss_fn(output: torch.Tensor, label: torch.Tensor, log_count: torch.Tensor, head: Head) -> torch.Tensor:
     """Cross-entropy on the 2 logits (classify) or mean squared error on ``log1p(n_good)`` (regress)."""
     if head is Head.CLASSIFY:
@@ -186,7 +186,7 @@ def run(config: TrainConfig) -> Path:
         log.info("%s is not up to date (%s)", out, reason)
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
-    device = resolve_device(config.device)
+    device = pick_device(config.device)
     if world > 1:
         import torch.distributed as dist
 
