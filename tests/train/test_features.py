@@ -206,6 +206,6 @@ def test_export_redoes_a_features_model(fitted, tmp_path):
     side = json.loads(onnx.with_suffix(".json").read_text())
     assert side["export"]["passed"] and side["preset"] == "features-mlp"
     x = np.random.default_rng(0).normal(size=(4, side["architecture"]["n_features"])).astype(np.float32)
-    from mucaslam.nets.onnx_runtime import OnnxBackend
+    from mucaslam.select.backend_onnx import OnnxBackend
 
     np.testing.assert_allclose(OnnxBackend(onnx).run(x), OnnxBackend(out / "model.onnx").run(x), atol=1e-6)

@@ -61,9 +61,15 @@ def parity_check(
     (or over ``inputs``, real ``(N, *shape)`` network inputs, when given)."""
     import torch
 
-    from mucaslam.nets.onnx_runtime import OnnxBackend
+    from mucaslam.core.extras import require
 
-    session = OnnxBackend(onnx_path, threads=1, device="cpu")
+    ort: Any = require("onnxruntime", "onnx", "the ONNX parity check")
+    # A plain CPU session: the check compares graphs, not the selector's runtime (select.backend_onnx).
+    try:
+        session = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    except Exception as err:  # onnxruntime raises its own exception types
+        raise ExportError(f"cannot open ONNX model {onnx_path}: {err}") from err
+    input_name = session.get_inputs()[0].name
     rng = np.random.default_rng(seed)
     worst = 0.0
     for b in batches if inputs is None else (len(inputs),):
@@ -71,7 +77,7 @@ def parity_check(
         x = rng.uniform(-2.2, 2.7, size=(b, *shape)).astype(np.float32) if inputs is None else inputs
         with torch.inference_mode():
             ref = net(torch.from_numpy(x)).numpy().reshape(-1)
-        got = session.run(x)
+        got = np.asarray(session.run(None, {input_name: np.ascontiguousarray(x, np.float32)})[0]).reshape(-1)
         if got.shape != ref.shape:
             raise ExportError(f"ONNX model returned shape {got.shape} for batch {b}, PyTorch {ref.shape}")
         worst = max(worst, float(np.max(np.abs(got - ref))))

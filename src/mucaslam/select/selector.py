@@ -127,7 +127,7 @@ def _open_backend(path: Path, meta: ModelMeta, config: SelectorConfig) -> tuple[
     if backend is Backend.ONNX:
         if not is_onnx:
             raise SelectorError(f"the onnx backend needs an .onnx file, got {path}; run `mucaslam export {path}`")
-        from mucaslam.nets.onnx_runtime import OnnxBackend
+        from mucaslam.select.backend_onnx import OnnxBackend
 
         if features:
             # ~30k multiply-adds: a second thread buys nothing (0.01-0.04 ms slower for 6 frames, timed

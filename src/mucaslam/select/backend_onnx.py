@@ -1,4 +1,4 @@
-"""ONNX Runtime backend of the selector (the ``onnx`` extra).
+"""The ``onnx`` selector backend: an ONNX Runtime session (the ``onnx`` extra).
 
 CPU by default with ``intra_op_num_threads`` = the cores this process may use; the TensorRT and CUDA
 execution providers are put first when this onnxruntime build has them (and ``device`` allows it).
