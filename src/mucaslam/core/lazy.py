@@ -1,7 +1,7 @@
 """Lazy public names for packages whose modules pull in heavy dependencies (torch, ONNX Runtime, ...).
 
-``__getattr__ = lazy_names(__name__, {"mucaslam.nets.cnn": ("ModelConfig", ...)})`` in a package's
-``__init__`` makes ``from mucaslam.nets import ModelConfig`` import ``mucaslam.nets.cnn`` on first use only,
+``__getattr__ = lazy_names(__name__, {"mucaslam.slam.runs": ("SlamConfig", ...)})`` in a package's
+``__init__`` makes ``from mucaslam.slam import SlamConfig`` import ``mucaslam.slam.runs`` on first use only,
 so importing the package itself stays cheap and free of side effects.
 """
 

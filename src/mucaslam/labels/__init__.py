@@ -16,15 +16,13 @@ from mucaslam.labels.orb import (
     labels_config,
 )
 from mucaslam.labels.runner import LabelRun, run
-from mucaslam.labels.summary import percentile_lines, suggest_threshold
-from mucaslam.labels.table import NO_LABEL, SCHEMA, FrameTable, read_frame_table, read_labels, read_labels_table
+from mucaslam.labels.table import NO_LABEL, SCHEMA, read_frame_table, read_labels, read_labels_table
 
 __all__ = [
     "NO_LABEL",
     "SCHEMA",
     "Extractor",
     "Features",
-    "FrameTable",
     "LabelConfig",
     "LabelRun",
     "Matcher",
@@ -32,10 +30,8 @@ __all__ = [
     "count_pair",
     "extract",
     "labels_config",
-    "percentile_lines",
     "read_frame_table",
     "read_labels",
     "read_labels_table",
     "run",
-    "suggest_threshold",
 ]

@@ -6,9 +6,7 @@ see :mod:`mucaslam.synth.runner`. moderngl and scikit-image (the ``synth`` extra
 
 from pathlib import Path
 
-from mucaslam.synth.odometry import OdometryNoise
 from mucaslam.synth.presets import Preset, SynthConfig
-from mucaslam.synth.trajectory import TurnStyle
 
 
 def run(config: SynthConfig) -> Path:
@@ -18,4 +16,4 @@ def run(config: SynthConfig) -> Path:
     return _run(config)
 
 
-__all__ = ["OdometryNoise", "Preset", "SynthConfig", "TurnStyle", "run"]
+__all__ = ["Preset", "SynthConfig", "run"]

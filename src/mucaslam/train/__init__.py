@@ -1,36 +1,9 @@
-"""Training: the CNN loop (``mucaslam train``), the features-mlp loop (``train-features``), datasets, augmentation."""
+"""Training: the CNN loop (``mucaslam train``), the features-mlp loop (``train-features``), datasets, augmentation.
+
+The stages are ``mucaslam.train.cnn`` (``mucaslam train``), ``.features`` (``train-features``) and ``.degrade``
+(``augment``); the package re-exports nothing, so torch loads only with a module that needs it.
+"""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
-from mucaslam.core.lazy import lazy_names
-
-if TYPE_CHECKING:
-    from mucaslam.train.cnn import TrainConfig
-    from mucaslam.train.dataset import split_by_sequence
-    from mucaslam.train.degrade import DegradeConfig, degrade
-    from mucaslam.train.features import FeatureTrainConfig
-
-# The heavy modules (torch, ...) load on first use of one of their names, not at import.
-__getattr__ = lazy_names(
-    __name__,
-    {
-        "mucaslam.train.cnn": ("TrainConfig",),
-        "mucaslam.train.dataset": ("split_by_sequence",),
-        "mucaslam.train.degrade": (
-            "DegradeConfig",
-            "degrade",
-        ),
-        "mucaslam.train.features": ("FeatureTrainConfig",),
-    },
-)
-
-
-__all__ = [
-    "DegradeConfig",
-    "FeatureTrainConfig",
-    "TrainConfig",
-    "degrade",
-    "split_by_sequence",
-]
+__all__: list[str] = []
