@@ -76,3 +76,19 @@ def test_vocabulary_row_matches_the_vocabulary_owner() -> None:
     row = _rows()["vocabulary"]
     assert f"`{vocab.meta_path(Path('voc.txt')).name}`" in row
     assert [q for q in _quoted(row) if q in vocab.META_KEYS] == list(vocab.META_KEYS)
+
+
+def test_owner_table_names_modules_and_error_classes_that_exist() -> None:
+    import importlib
+
+    from mucaslam.core import errors
+
+    text = DOC.read_text(encoding="utf-8")
+    owners = text[text.index("## One owner per format"):]
+    rows = [line for line in owners.splitlines() if line.startswith("| ") and "`mucaslam." in line]
+    assert len(rows) == 6
+    for row in rows:
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        modules = [importlib.import_module(m) for m in re.findall(r"`(mucaslam\.[\w.]+)`", cells[1])]
+        error = cells[2].strip("`")
+        assert modules and (hasattr(errors, error) or hasattr(modules[0], error)), row
