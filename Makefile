@@ -1,18 +1,26 @@
 # Two entry points for a fresh machine: `make demo` and `make test` (see README).
+# Both install from requirements/lock.txt (every package of every extra pinned with hashes); `make lock` refreshes it.
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
-EXTRAS ?= dev,onnx,dask,synth,slam,video,gtsam,rerun
 DEMO_OUT ?= runs/demo
+# the tools that write and install the lock are pinned too, so a new machine resolves nothing on its own
+PIP_VERSION       := 25.3
+PIP_TOOLS_VERSION := 7.5.2
+LOCK_VENV         ?= .venv-lock
 
-.PHONY: install system-deps demo test lint typecheck unit bench clean
+.PHONY: install system-deps demo test lint typecheck unit lock clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q pip==$(PIP_VERSION)
 
-$(VENV)/.installed: pyproject.toml | $(BIN)/python
-	$(BIN)/pip install -q -e ".[$(EXTRAS)]"
+# --no-deps + --require-hashes: exactly the locked files, nothing resolved on the day; the project itself last
+$(VENV)/.installed: requirements/lock.txt pyproject.toml | $(BIN)/python
+	$(BIN)/pip install -q --require-hashes --no-deps -r requirements/lock.txt
+	$(BIN)/pip install -q --no-deps --no-build-isolation -e .
+	$(BIN)/pip check
+	$(PYTHON) scripts/lockfile.py check $(BIN)/python
 	touch $@
 
 system-deps:
@@ -22,11 +30,16 @@ system-deps:
 install: system-deps $(VENV)/.installed
 	@scripts/link-ros.sh $(BIN)/python
 
+lock:
+	$(PYTHON) -m venv $(LOCK_VENV)
+	$(LOCK_VENV)/bin/pip install -q pip==$(PIP_VERSION) pip-tools==$(PIP_TOOLS_VERSION)
+	$(PYTHON) scripts/lockfile.py refresh $(LOCK_VENV)/bin/pip-compile
+
 demo: install
 	$(BIN)/mucaslam demo --out $(DEMO_OUT)
 
 lint: install
-	$(BIN)/ruff check src tests experiments
+	$(BIN)/ruff check src tests experiments scripts
 
 typecheck: install
 	$(BIN)/mypy src
@@ -38,4 +51,4 @@ unit: install
 test: lint typecheck unit
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(LOCK_VENV) .pytest_cache .mypy_cache .ruff_cache

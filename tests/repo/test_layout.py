@@ -26,11 +26,11 @@ def _modules() -> dict[str, Path]:
     return mods
 
 
-def _imports(path: Path, module: str) -> Iterator[tuple[str, list[str], int]]:
-    """``(imported module, imported names, line)`` for every import, inside functions too, but not the
-    ones under ``if TYPE_CHECKING:`` (those never run)."""
+def _imports(path: Path, module: str, type_checking: bool = False) -> Iterator[tuple[str, list[str], int]]:
+    """``(imported module, imported names, line)`` for every import, inside functions too; the ones under
+    ``if TYPE_CHECKING:`` (those never run) only with ``type_checking``."""
     tree = ast.parse(path.read_text(), str(path))
-    skip = {
+    skip = set() if type_checking else {
         id(n) for node in ast.walk(tree)
         if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)
         for n in ast.walk(node)
@@ -56,11 +56,11 @@ def _resolve(name: str, mods: dict[str, Path]) -> str | None:
     return name or None
 
 
-def _graph() -> dict[str, set[str]]:
+def _graph(type_checking: bool = False) -> dict[str, set[str]]:
     mods = _modules()
     edges: dict[str, set[str]] = {m: set() for m in mods}
     for m, f in mods.items():
-        for base, names, _ in _imports(f, m):
+        for base, names, _ in _imports(f, m, type_checking):
             for target in [base, *(f"{base}.{n}" for n in names)]:
                 r = _resolve(target, mods) if target.startswith("mucaslam") else None
                 if r and r != m:
@@ -73,8 +73,9 @@ def _stage(module: str) -> str:
     return parts[1] if len(parts) > 1 else "__init__"
 
 
-def test_no_import_cycles_counting_imports_inside_functions() -> None:
-    edges = _graph()
+def test_no_import_cycles_counting_imports_inside_functions_and_type_checking() -> None:
+    # a TYPE_CHECKING import never runs, but a type-only cycle still ties two modules into one design unit
+    edges = _graph(type_checking=True)
     index: dict[str, int] = {}
     low: dict[str, int] = {}
     stack: list[str] = []

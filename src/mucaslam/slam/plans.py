@@ -19,7 +19,7 @@ from mucaslam.core.types import FrameSet
 from mucaslam.select.policy import PolicyConfig, apply_policy, make_policy
 
 if TYPE_CHECKING:
-    from mucaslam.slam.runs import SlamConfig
+    from mucaslam.slam.config import SlamConfig
 
 SPECIAL_STREAMS = ("selected", "oracle", "all")
 
