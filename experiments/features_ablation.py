@@ -111,7 +111,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             g_parts.append(ph["groups"] + offset)
             p_parts.append(np.ones(len(ph["n_good"]), bool))
             offset = int(g_parts[-1].max()) + 1
-    x_all, y_all, g_all, p_all = (np.concatenate(v) for v in (x_parts, y_parts, g_parts, p_parts))
+    # typed one by one: a generator over the four would give all of them one dtype (mypy >= 2.5 says so)
+    x_all = np.concatenate(x_parts).astype(np.float32, copy=False)
+    y_all = np.concatenate(y_parts).astype(np.int64, copy=False)
+    g_all = np.concatenate(g_parts).astype(np.int64, copy=False)
+    p_all = np.concatenate(p_parts).astype(bool, copy=False)
     x_val = np.zeros((len(val_t), len(feature_names(features))), np.float32)
     for seq in val_t.sequences():  # the cache holds each sequence's rows in table order
         x_val[np.flatnonzero(val_t.sequence == seq)] = cached(seq, val_t.only([seq]))

@@ -27,8 +27,9 @@ from pathlib import Path
 from typing import Any
 
 from mucaslam.select.policy import PolicyConfig, PolicyKind
+from mucaslam.slam.config import SlamConfig
 from mucaslam.slam.fusion_graph import FusionConfig
-from mucaslam.slam.runs import SlamConfig, run_stream
+from mucaslam.slam.runs import run_stream
 
 HYSTERESIS = PolicyConfig(policy=PolicyKind.HYSTERESIS, margin=0.5, confirm_frames=10, min_dwell=40)
 TITLE = "Odometry + ORB-SLAM3 fusion, one SE(3) alignment of the whole run"

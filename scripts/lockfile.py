@@ -76,7 +76,10 @@ def refresh(pip_compile: str) -> None:
 
 def check(python: str) -> int:
     """Compare PYTHON's installed distributions with the lock; print every locked version."""
-    probe = "import importlib.metadata as m, json; print(json.dumps({d.metadata['Name']: d.version for d in m.distributions()}))"
+    probe = (
+        "import importlib.metadata as m, json; "
+        "print(json.dumps({d.metadata['Name']: d.version for d in m.distributions()}))"
+    )
     installed = {canonical(k): v for k, v in json.loads(subprocess.check_output([python, "-c", probe])).items()}
     pins = locked_pins()
     wrong = []

@@ -11,10 +11,11 @@ from typing import TYPE_CHECKING
 from mucaslam.core.lazy import lazy_names
 
 if TYPE_CHECKING:
+    from mucaslam.slam.config import SlamConfig
     from mucaslam.slam.fusion import FusedTrajectory, IncrementalFusion, Observation, fuse
     from mucaslam.slam.fusion_graph import FusionConfig
     from mucaslam.slam.fusion_run import refuse
-    from mucaslam.slam.runs import SlamConfig, run_stream
+    from mucaslam.slam.runs import run_stream
     from mucaslam.slam.stage import SlamRun, run
     from mucaslam.slam.vocab import build_vocabulary, load_vocabulary
     from mucaslam.slam.vocab_stage import VocabConfig

@@ -22,19 +22,17 @@ A run is not resumable mid-way (ORB-SLAM3's state lives in memory); a finished s
 from __future__ import annotations
 
 import dataclasses
-import enum
 import json
 import logging
 import time
 from collections.abc import Sequence as Seq
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from mucaslam.core.config import opt, to_jsonable
+from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import SlamError
 from mucaslam.core.sequence import Dataset, Sequence
 from mucaslam.core.stamps import Stamp, digest_file

@@ -10,8 +10,9 @@ from mucaslam.core.config import opt
 from mucaslam.core.errors import SlamError
 from mucaslam.select.policy import PolicyConfig
 from mucaslam.slam.compare import write_comparison
+from mucaslam.slam.config import SlamConfig
 from mucaslam.slam.fusion_graph import FusionConfig
-from mucaslam.slam.runs import SlamConfig, run_stream
+from mucaslam.slam.runs import run_stream
 from mucaslam.sources.options import SourceConfig
 
 
