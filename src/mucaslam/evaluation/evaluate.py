@@ -31,10 +31,12 @@ from mucaslam.core.stamps import Stamp, digest_file, digest_files, digest_json
 from mucaslam.core.threads import opencv_threads
 from mucaslam.core.types import Image
 from mucaslam.evaluation.references import best_f1, reference_scores
+from mucaslam.labels import labels_file
 from mucaslam.labels.table import FrameTable, read_frame_table
 from mucaslam.nets.cheap_scores import fast_count, gradient_energy
 from mucaslam.select.policy import SwitchStats, switch_stats, switch_to_best
 from mucaslam.select.selector import Selector, SelectorConfig, is_default_model, resolve_model
+from mucaslam.sources.options import SourceConfig
 from mucaslam.train.dataset import frame_loader
 
 log = logging.getLogger(__name__)
@@ -46,10 +48,12 @@ CHEAP = ("fast", "fast-fine", "gradient")  # the hand-made scores a network must
 @dataclass(frozen=True)
 class EvaluateConfig:
     model: Path = opt(Path("runs/train"), "run folder or model file (.safetensors / .pt)", cli=False)
-    data: Path | None = opt(None, "dataset folder (default: the one the model was trained on)")
+    dataset: Path | None = opt(None, "dataset (default: the one the model was trained on)", flag="--dataset",
+                               aliases=("--data",), was=("data",))
+    source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, ...)", cli=False)
     labels: Path | None = opt(None, "labels Parquet (default <data>/labels.parquet)")
     sequences: tuple[str, ...] = opt((), "sequences to evaluate (default: the model's validation sequences)")
-    out: Path | None = opt(None, "output folder (default <run folder>/eval)")
+    out: Path | None = opt(None, "output folder (default <run folder>/eval)", flag=("-o", "--out"))
     frame_stride: int = opt(1, "evaluate every k-th frame of each camera (frame index % k == 0); 1 = all")
     batch_size: int = opt(64, "frames per network batch")
     device: str = opt("auto", "auto, cpu or cuda")
@@ -176,7 +180,6 @@ def run(config: EvaluateConfig) -> Path:
     from mucaslam.evaluation.report import recordings, write_report
     from mucaslam.nets.cnn import pick_device
     from mucaslam.nets.sidecar import read_sidecar, sidecar_path
-    from mucaslam.sources import open_dataset
 
     if config.fine_border < 0 or config.cheap_width < 8 or config.fine_width < 8:
         raise EvaluateError(f"--fine-border {config.fine_border} must be >= 0 and --cheap-width {config.cheap_width} / "
@@ -190,18 +193,18 @@ def run(config: EvaluateConfig) -> Path:
     training: dict[str, Any] = {}
     if weights.suffix in (".safetensors", ".onnx") and sidecar_path(weights).exists():
         training = read_sidecar(weights).get("training", {})
-    data = config.data or (Path(training["data"]) if "data" in training else None)
+    data = config.dataset or (Path(training["data"]) if "data" in training else None)
     if data is None:
-        raise EvaluateError(f"no dataset given and {weights} does not name one; pass --data")
+        raise EvaluateError(f"no dataset given and {weights} does not name one; pass --dataset")
     sequences = config.sequences or tuple(training.get("val_sequences", ()))
     if not sequences:
         raise EvaluateError("no sequences to evaluate; pass --sequences")
-    labels_path = Path(config.labels or Path(data) / "labels.parquet")
+    labels_path = Path(config.labels or labels_file(data))
     if not labels_path.is_file():
         raise EvaluateError(f"no labels file at {labels_path}; run 'mucaslam label {data}' or pass --labels")
     model_files = [p for p in (weights, sidecar_path(weights)) if p.is_file()]
     model_files = model_files or sorted(f for f in run_dir.iterdir() if f.is_file())
-    dataset = open_dataset(Path(data))
+    dataset = config.source.open(Path(data))
     # Content digests, never timestamps: a retrained model, relabelled data or replaced frames recompute.
     inputs = {"model": digest_files(model_files), "labels": digest_file(labels_path),
               "frames": dataset.digest(sequences)}

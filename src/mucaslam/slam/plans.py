@@ -19,7 +19,7 @@ from mucaslam.core.types import FrameSet
 from mucaslam.select.policy import PolicyConfig, apply_policy, make_policy
 
 if TYPE_CHECKING:
-    from mucaslam.slam.runs import SlamConfig
+    from mucaslam.slam.config import SlamConfig
 
 SPECIAL_STREAMS = ("selected", "oracle", "all")
 
@@ -136,7 +136,9 @@ def _policy_plan(
     if config.stream in cameras:
         return [(config.stream,)] * len(framesets), None
     if config.stream == "oracle":
-        labels = config.labels or (Path(dataset.root) / "labels.parquet" if dataset.root else None)
+        from mucaslam.labels import labels_file
+
+        labels = config.labels or (labels_file(dataset.root) if dataset.root else None)
         if labels is None:
             raise SlamError("oracle stream needs --labels (the dataset has no root folder)")
         scores = oracle_scores(labels, sequence.name, framesets, cameras)
