@@ -64,7 +64,7 @@ def refresh(pip_compile: str) -> None:
     command = [
         pip_compile, "--quiet", "--all-extras", "--generate-hashes", "--strip-extras", "--allow-unsafe",
         "--no-emit-index-url", "--no-emit-find-links", "--no-emit-trusted-host", "--upgrade",
-        "--output-file", str(out), str(PYPROJECT),
+        "--output-file", str(out.relative_to(ROOT)), PYPROJECT.name,  # relative: the lock's header names no folder
     ]  # fmt: skip
     subprocess.run(command, check=True, cwd=ROOT)
     body = out.read_text(encoding="utf-8")
