@@ -8,6 +8,7 @@ import torch
 
 from learning_toy import make_toy_dataset
 from mucaslam.core.errors import TrainError
+from mucaslam.core.metrics import grouped_pct_of_oracle
 from mucaslam.evaluation.evaluate import EvaluateConfig
 from mucaslam.evaluation.evaluate import run as evaluate
 from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureNet, fuse, load
@@ -20,7 +21,6 @@ from mucaslam.train.features import (
     loss_terms,
     run,
     set_probabilities,
-    switch_pct_of_oracle,
 )
 
 
@@ -120,7 +120,7 @@ def test_evaluate_takes_the_onnx_export_and_the_shipped_default(fitted, tmp_path
 
 
 def test_checkpoint_resumes_only_on_the_same_data(tmp_path):
-    from mucaslam.train.dataset import FrameTable
+    from mucaslam.labels.table import FrameTable
     from mucaslam.train.features import fit
 
     rng = np.random.default_rng(0)
@@ -173,8 +173,8 @@ def test_pure_helpers():
     assert set_probabilities(np.array([False, False]), 0.5) is None
     n_good = np.array([10, 50, 30, 0])
     groups = np.array([0, 0, 1, 1])
-    assert switch_pct_of_oracle(np.array([0.0, 1.0, 1.0, 0.0]), n_good, groups) == pytest.approx(100.0)
-    assert switch_pct_of_oracle(np.array([1.0, 0.0, 0.0, 1.0]), n_good, groups) == pytest.approx(12.5)
+    assert grouped_pct_of_oracle(np.array([0.0, 1.0, 1.0, 0.0]), n_good, groups) == pytest.approx(100.0)
+    assert grouped_pct_of_oracle(np.array([1.0, 0.0, 0.0, 1.0]), n_good, groups) == pytest.approx(12.5)
 
 
 def test_photo_sets_are_labelled_grouped_and_cached(tmp_path):
@@ -206,6 +206,6 @@ def test_export_redoes_a_features_model(fitted, tmp_path):
     side = json.loads(onnx.with_suffix(".json").read_text())
     assert side["export"]["passed"] and side["preset"] == "features-mlp"
     x = np.random.default_rng(0).normal(size=(4, side["architecture"]["n_features"])).astype(np.float32)
-    from mucaslam.nets.onnx_runtime import OnnxBackend
+    from mucaslam.select.backend_onnx import OnnxBackend
 
     np.testing.assert_allclose(OnnxBackend(onnx).run(x), OnnxBackend(out / "model.onnx").run(x), atol=1e-6)

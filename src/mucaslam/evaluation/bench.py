@@ -153,14 +153,9 @@ class OrbIteration:
         self.last_good = good
 
 
-def gradient_energy(frames: Sequence[Image]) -> list[float]:
-    """:func:`mucaslam.nets.cheap_scores.gradient_energy` of every frame."""
-    return [cheap_scores.gradient_energy(img) for img in frames]
-
-
-def fast_count(frames: Sequence[Image], width: int = 160, border: int = 0) -> list[float]:
-    """:func:`mucaslam.nets.cheap_scores.fast_count` of every frame."""
-    return [cheap_scores.fast_count(img, width, border=border) for img in frames]
+def per_frame(score: Callable[..., float], frames: Sequence[Image], *args: Any) -> list[float]:
+    """``score(frame, *args)`` of every frame (a hand-made score of :mod:`mucaslam.nets.cheap_scores`)."""
+    return [score(img, *args) for img in frames]
 
 
 def time_interleaved(fns: Sequence[Callable[[], object]], repeats: int, warmup: int) -> list[tuple[float, float]]:
@@ -237,10 +232,10 @@ def _selectors(config: BenchConfig, tmp: Path, threads: int) -> list[tuple[str, 
         out.append((f"{Path(path).parent.name}/{Path(path).name} ({sel.meta.preset}) {sel.backend.name}", sel))
     import torch
 
-    from mucaslam.core.atomic import write_text_atomic
     from mucaslam.nets.checkpoint import save_safetensors, sidecar
     from mucaslam.nets.cnn import PRESETS, ScoringNet, build_model
     from mucaslam.nets.export import export_onnx
+    from mucaslam.nets.sidecar import write_sidecar
 
     devices = ["cpu", "cuda"] if torch.cuda.is_available() else ["cpu"]
     for preset in config.presets or tuple(PRESETS):
@@ -250,7 +245,7 @@ def _selectors(config: BenchConfig, tmp: Path, threads: int) -> list[tuple[str, 
         for backend in config.backends:
             if backend == "onnx":
                 onnx = export_onnx(ScoringNet(net).eval(), tmp / f"{preset}.onnx", net.config.preprocess.shape)
-                write_text_atomic(onnx.with_suffix(".json"), json.dumps(sidecar(net.config)))
+                write_sidecar(onnx, sidecar(net.config))
                 sel = Selector.load(onnx, threads=threads)
                 out.append((f"{preset} {sel.backend.name}", sel))
             elif backend == "torch":
@@ -297,9 +292,9 @@ def run(config: BenchConfig) -> Path:
     orb = OrbIteration(prev)
     methods: list[tuple[str, Callable[[], object], str]] = [
         ("ORB extract+match+F-RANSAC", partial(orb, cur), ""),
-        ("gradient energy", partial(gradient_energy, cur), "hand-made score"),
-        ("FAST count", partial(fast_count, cur), "hand-made score"),
-        ("FAST count 320 px", partial(fast_count, cur, 320, 16), "hand-made score"),
+        ("gradient energy", partial(per_frame, cheap_scores.gradient_energy, cur), "hand-made score"),
+        ("FAST count", partial(per_frame, cheap_scores.fast_count, cur), "hand-made score"),
+        ("FAST count 320 px", partial(per_frame, cheap_scores.fast_count, cur, 320, 20, 16), "hand-made score"),
     ]
     with tempfile.TemporaryDirectory(prefix="mucaslam-bench-") as tmp:
         for name, sel in _selectors(config, Path(tmp), threads):

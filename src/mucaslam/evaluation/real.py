@@ -34,12 +34,12 @@ from numpy.typing import NDArray
 
 from mucaslam.core.config import opt
 from mucaslam.core.errors import EvaluateError
-from mucaslam.core.metrics import spearman
+from mucaslam.core.metrics import grouped_pct_of_oracle, spearman
 from mucaslam.core.threads import opencv_threads
 from mucaslam.core.types import Image
+from mucaslam.labels.table import FrameTable, read_frame_table
 from mucaslam.nets.cheap_scores import fast_count, gradient_energy
 from mucaslam.sources.options import SourceConfig
-from mucaslam.train.dataset import FrameTable
 
 log = logging.getLogger(__name__)
 
@@ -131,12 +131,9 @@ def pct_of_oracle(scores: FloatArray, n_good: NDArray[np.int64], sets: Sets) -> 
     """Switch-to-best (argmax score per set; NaN scores never chosen) as % of the best camera's mean."""
     if not sets:
         return float("nan")
-    chosen, best = [], []
-    for rows in sets:
-        s = np.where(np.isfinite(scores[rows]), scores[rows], -np.inf)
-        chosen.append(float(n_good[rows[int(np.argmax(s))]]))
-        best.append(float(n_good[rows].max()))
-    return 100.0 * float(np.mean(chosen)) / float(np.mean(best)) if np.mean(best) > 0 else float("nan")
+    rows = np.concatenate([np.asarray(r, dtype=np.int64) for r in sets])
+    groups = np.repeat(np.arange(len(sets)), [len(r) for r in sets])
+    return grouped_pct_of_oracle(scores[rows], n_good[rows], groups)
 
 
 def _finite_spearman(scores: FloatArray, n_good: NDArray[np.int64]) -> float:
@@ -172,10 +169,10 @@ Scorer = Callable[[Sequence[Image]], list[float]]
 
 def model_scorer(model: str) -> tuple[str, Scorer]:
     """``(name, score frames)`` of a selector model path or run folder (``default``: the shipped model)."""
-    from mucaslam.select.selector import Selector
+    from mucaslam.select.selector import DEFAULT_NAME, Selector, is_default_model
 
-    selector = Selector.load(None if model == "default" else Path(model))
-    name = "default" if model == "default" else f"{model} ({selector.meta.preset})"
+    selector = Selector.load(model)
+    name = DEFAULT_NAME if is_default_model(model) else f"{model} ({selector.meta.preset})"
 
     def score(images: Sequence[Image]) -> list[float]:
         return [float(v) for v in selector.score_images(list(images))]
@@ -210,12 +207,12 @@ def run_evaluation(config: RealEvalConfig, table: FrameTable | None = None) -> d
     held-out part of the labels) instead of ``config.sequences``."""
     from mucaslam.evaluation.references import reference_scores
     from mucaslam.labels import labels_file
-    from mucaslam.train.dataset import frame_loader, read_labels
+    from mucaslam.train.dataset import frame_loader
 
     labels = Path(config.labels or labels_file(config.dataset))
     if not labels.exists():
         raise EvaluateError(f"labels {labels} do not exist; run `mucaslam label {config.dataset}` first")
-    full = read_labels(labels)
+    full = read_frame_table(labels)
     if table is None:
         table = full.only(config.sequences) if config.sequences else full
     if len(table) == 0:

@@ -16,8 +16,7 @@ from mucaslam.labels.orb import (
     labels_config,
 )
 from mucaslam.labels.runner import LabelRun, labels_file, run
-from mucaslam.labels.summary import percentile_lines, suggest_threshold
-from mucaslam.labels.table import NO_LABEL, SCHEMA, read_labels, read_labels_table
+from mucaslam.labels.table import NO_LABEL, SCHEMA, read_frame_table, read_labels, read_labels_table
 
 __all__ = [
     "NO_LABEL",
@@ -32,9 +31,8 @@ __all__ = [
     "extract",
     "labels_config",
     "labels_file",
-    "percentile_lines",
+    "read_frame_table",
     "read_labels",
     "read_labels_table",
     "run",
-    "suggest_threshold",
 ]

@@ -10,7 +10,6 @@ already valid and raises :class:`~mucaslam.core.errors.ExportError`.
 
 from __future__ import annotations
 
-import json
 import logging
 import warnings
 from dataclasses import dataclass
@@ -19,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from mucaslam.core.atomic import sha256_file
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import ExportError
 from mucaslam.core.stamps import Stamp, digest_file
+from mucaslam.nets.sidecar import is_feature_model, read_sidecar, sidecar_path, write_sidecar
 
 log = logging.getLogger(__name__)
 
@@ -64,9 +63,15 @@ def parity_check(
     (or over ``inputs``, real ``(N, *shape)`` network inputs, when given)."""
     import torch
 
-    from mucaslam.nets.onnx_runtime import OnnxBackend
+    from mucaslam.core.extras import require
 
-    session = OnnxBackend(onnx_path, threads=1, device="cpu")
+    ort: Any = require("onnxruntime", "onnx", "the ONNX parity check")
+    # A plain CPU session: the check compares graphs, not the selector's runtime (select.backend_onnx).
+    try:
+        session = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    except Exception as err:  # onnxruntime raises its own exception types
+        raise ExportError(f"cannot open ONNX model {onnx_path}: {err}") from err
+    input_name = session.get_inputs()[0].name
     rng = np.random.default_rng(seed)
     worst = 0.0
     for b in batches if inputs is None else (len(inputs),):
@@ -74,7 +79,7 @@ def parity_check(
         x = rng.uniform(-2.2, 2.7, size=(b, *shape)).astype(np.float32) if inputs is None else inputs
         with torch.inference_mode():
             ref = net(torch.from_numpy(x)).numpy().reshape(-1)
-        got = session.run(x)
+        got = np.asarray(session.run(None, {input_name: np.ascontiguousarray(x, np.float32)})[0]).reshape(-1)
         if got.shape != ref.shape:
             raise ExportError(f"ONNX model returned shape {got.shape} for batch {b}, PyTorch {ref.shape}")
         worst = max(worst, float(np.max(np.abs(got - ref))))
@@ -114,9 +119,9 @@ def run(config: ExportConfig) -> Path:
     source = _source_file(Path(config.checkpoint))
     if not source.exists():
         raise ExportError(f"checkpoint {source} does not exist; train a model first (mucaslam train)")
-    sha = sha256_file(source)
+    sha = digest_file(source)
     stamp = _stamp(config, source, sha)
-    sidecar_out = config.out.with_suffix(".json")
+    sidecar_out = sidecar_path(config.out)
     reason = "--overwrite" if config.overwrite else stamp.check(config.out, [sidecar_out])
     if reason is None:
         log.info("%s is up to date with %s (weights, sidecar, options and the exported files checked by content)",
@@ -131,9 +136,9 @@ def run(config: ExportConfig) -> Path:
 
 def _stamp(config: ExportConfig, source: Path, sha: str) -> Stamp:
     inputs = {"weights": sha}
-    side = source.with_suffix(".json")
+    side = sidecar_path(source)
     # model.safetensors -> model.onnx shares model.json: then the sidecar is an output, checked as one.
-    if side.is_file() and side.resolve() != config.out.with_suffix(".json").resolve():
+    if side.is_file() and side.resolve() != sidecar_path(config.out).resolve():
         inputs["sidecar"] = digest_file(side)
     options = {"opset": config.opset, "tolerance": config.tolerance, "check_batches": list(config.check_batches),
                "seed": config.seed}
@@ -146,7 +151,6 @@ def _export(config: ExportConfig, source: Path, sha: str) -> Path:
     import torch
 
     from mucaslam import __version__
-    from mucaslam.core.atomic import write_text_atomic
     from mucaslam.nets.checkpoint import load_model, sidecar
     from mucaslam.nets.cnn import ScoringNet
 
@@ -160,8 +164,8 @@ def _export(config: ExportConfig, source: Path, sha: str) -> Path:
     diff = parity_check(scoring, config.out, shape, config.check_batches, config.seed)
     passed = diff <= config.tolerance
     training = {}
-    if source.suffix == ".safetensors" and source.with_suffix(".json").exists():
-        training = json.loads(source.with_suffix(".json").read_text()).get("training", {})
+    if source.suffix == ".safetensors" and sidecar_path(source).exists():
+        training = read_sidecar(source).get("training", {})
     elif source.suffix != ".safetensors":
         from mucaslam.nets.checkpoint import load_checkpoint
 
@@ -182,7 +186,7 @@ def _export(config: ExportConfig, source: Path, sha: str) -> Path:
         "mucaslam": __version__,
         "config": to_jsonable(config),
     }
-    write_text_atomic(config.out.with_suffix(".json"), json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    write_sidecar(config.out, meta)
     if not passed:
         raise ExportError(
             f"ONNX Runtime and PyTorch disagree on {config.out}: max abs diff {diff:.3g} > tolerance "
@@ -194,14 +198,11 @@ def _export(config: ExportConfig, source: Path, sha: str) -> Path:
 
 
 def _is_features(source: Path) -> bool:
-    from mucaslam.nets.sidecar import is_feature_model, read_sidecar
-
-    return source.with_suffix(".json").exists() and is_feature_model(read_sidecar(source))
+    return sidecar_path(source).exists() and is_feature_model(read_sidecar(source))
 
 
 def _run_features(config: ExportConfig, source: Path, sha: str) -> Path:
     """Export a ``features-mlp`` model (``mucaslam train-features`` writes one itself; this redoes it)."""
-    from mucaslam.core.atomic import write_text_atomic
     from mucaslam.nets.features_mlp import export_onnx as export_features
     from mucaslam.nets.features_mlp import load
 
@@ -209,12 +210,12 @@ def _run_features(config: ExportConfig, source: Path, sha: str) -> Path:
     config.out.parent.mkdir(parents=True, exist_ok=True)
     export_features(net, config.out, config.opset)
     diff = parity_check(net, config.out, (net.n_features,), config.check_batches, config.seed)
-    meta = json.loads(source.with_suffix(".json").read_text())
+    meta = read_sidecar(source)
     meta["export"] = {"source": str(source), "source_sha256": sha, "opset": config.opset,
                       "graph": "input features float32 (B, F), output score (B,); batch axis dynamic",
                       "parity_max_abs_diff": diff, "tolerance": config.tolerance, "passed": diff <= config.tolerance,
                       "check_batches": list(config.check_batches), "config": to_jsonable(config)}
-    write_text_atomic(config.out.with_suffix(".json"), json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    write_sidecar(config.out, meta)
     if diff > config.tolerance:
         raise ExportError(f"ONNX Runtime and PyTorch disagree on {config.out}: max abs diff {diff:.3g} > "
                           f"tolerance {config.tolerance:g}")
