@@ -30,14 +30,14 @@ def add_cli(parser: argparse.ArgumentParser) -> None:
     add_arguments(parser, SlamConfig, skip=("stream",))
     add_arguments(parser, PolicyConfig)
     add_arguments(parser, FusionConfig)
-    add_source_arguments(parser, sync=False)
+    add_source_arguments(parser)
 
 
 def cli(args: argparse.Namespace) -> int:
-    source, _ = source_from_args(args)
+    source, sync = source_from_args(args)
     config = SlamRun(dataset=args.dataset, out=args.out, streams=tuple(args.stream),
                      slam=from_namespace(SlamConfig, args), policy=from_namespace(PolicyConfig, args),
-                     fusion=from_namespace(FusionConfig, args), source=source)
+                     fusion=from_namespace(FusionConfig, args), source=source, sync=sync)
     summary_path = run(config)
     table = (Path(args.out) / "comparison.md").read_text()
     print(table, end="")

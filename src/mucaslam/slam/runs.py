@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import SlamError
-from mucaslam.core.sequence import Dataset, Sequence
+from mucaslam.core.sequence import Dataset, Sequence, SyncConfig
 from mucaslam.core.stamps import Stamp, digest_file
 from mucaslam.core.types import FrameSet
 from mucaslam.select.policy import PolicyConfig
@@ -194,6 +194,7 @@ def run_stream(
     out: Path,
     policy: PolicyConfig | None = None,
     fusion: FusionConfig | None = None,
+    sync: SyncConfig | None = None,
 ) -> Path:
     """Run one stream into ``out/<label>/`` and merge its metrics into ``out/summary.json``; returns that file.
 
@@ -217,6 +218,8 @@ def run_stream(
         "sequence": sequence.name,
         "dataset": str(dataset.root) if dataset.root else None,
     }
+    if sync is not None and sync != SyncConfig():  # frame sets formed another way are other frames
+        resolved["sync"] = to_jsonable(sync)
     if odometry is not None:
         from mucaslam.slam.fusion_run import odometry_digest
 
@@ -236,7 +239,7 @@ def run_stream(
             f"vocabulary {vocab} not found: pass --vocab (ORBvoc.txt) or build one with "
             f"'mucaslam vocab build DATASET -o voc.txt'"
         )
-    framesets = list(sequence.framesets())
+    framesets = list(sequence.framesets(sync))
     if config.max_frames is not None:
         framesets = framesets[: config.max_frames]
     if not framesets:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from mucaslam.core.config import opt
 from mucaslam.core.errors import SlamError
+from mucaslam.core.sequence import SyncConfig
 from mucaslam.select.policy import PolicyConfig
 from mucaslam.slam.compare import write_comparison
 from mucaslam.slam.config import SlamConfig
@@ -27,6 +28,7 @@ class SlamRun:
     policy: PolicyConfig = opt(PolicyConfig(), "switching policy of the selected and oracle streams", cli=False)
     fusion: FusionConfig = opt(FusionConfig(), "how SLAM and wheel odometry are fused", cli=False)
     source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, --odometry)", cli=False)
+    sync: SyncConfig = opt(SyncConfig(), "how frame sets are formed (as for the choices: --mode, ...)", cli=False)
 
 
 def run(config: SlamRun) -> Path:
@@ -38,6 +40,6 @@ def run(config: SlamRun) -> Path:
     summary = Path(config.out) / "summary.json"
     for stream in config.streams:
         summary = run_stream(dataclasses.replace(config.slam, stream=stream), dataset, Path(config.out),
-                             config.policy, config.fusion)
+                             config.policy, config.fusion, config.sync)
     write_comparison(summary, Path(config.out))
     return summary
