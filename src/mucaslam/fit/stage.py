@@ -75,7 +75,7 @@ def label_step(config: FitConfig, data_digest: str) -> Path:
     from mucaslam.labels.runner import run as label
 
     labels = Path(config.out) / "labels.parquet"
-    label_cfg = LabelConfig(threshold=config.threshold, workers=config.workers, progress=False)
+    label_cfg = LabelConfig(threshold=config.threshold, workers=config.workers)  # its progress shows: labelling is long
     stamp = Stamp("fit-label", label_cfg.result_json(), {"data": data_digest})
     if (why := stamp.check(labels)) is None:
         log.info("labels up to date: %s", labels)
