@@ -12,6 +12,7 @@ from __future__ import annotations
 import re
 import shlex
 import shutil
+import time
 from pathlib import Path
 
 import pytest
@@ -31,7 +32,8 @@ PARSE_ONLY = {
 }
 SKIPPED_OPTIONS = {"--slam": "the slam steps that write runs/slam are parse-only"}
 FAST = {  # verb -> options that keep the step small
-    "train": ["--epochs", "1", "--width", "64", "--height", "48", "--batch-size", "32", "--threads", "2"],
+    "train": ["--epochs", "1", "--width", "32", "--height", "32", "--batch-size", "64", "--threads", "2",
+              "--frame-stride", "2", "--val-stride", "2"],
     "train-features": ["--epochs", "2", "--workers", "1"],
     "fit": ["--epochs", "2", "--members", "1", "--photo-sets", "0", "--real-sets", "20", "--workers", "1"],
     "evaluate": ["--workers", "1"],
@@ -96,18 +98,23 @@ def test_the_readme_tour_runs_as_written(synth_test_root: Path, tmp_path: Path, 
     before = {p.name for p in work.iterdir()}
     asked: set[str] = set()
     ran = []
+    seconds: dict[str, float] = {}
     for command in tour():
         argv = shlex.split(command)[1:]
         _check_parses(argv)
         if _parse_only(argv):
             continue
         verb = argv[0]
+        start = time.perf_counter()
         code = main([*_without_skipped(argv), *FAST.get(verb, [])])
+        seconds[command] = time.perf_counter() - start
         out = capsys.readouterr()
         assert code == 0, f"`{command}` exited {code}: {out.err.strip()[-2000:]}"
         ran.append(verb)
         for token in argv:  # what a step names as an output or input is allowed to exist
             asked.add(Path(token).parts[0] if token and not token.startswith("-") else "")
+    with capsys.disabled():  # how long each step took, for keeping the tour small
+        print("".join(f"\n{t:6.1f} s  {c}" for c, t in seconds.items()))
     assert {"inspect", "convert", "label", "train", "train-features", "fit", "evaluate", "select", "vocab",
             "view"} <= set(ran), ran
     assert (work / "sheet.png").is_file() and (work / "mine" / "rig.yaml").is_file()

@@ -123,14 +123,15 @@ def test_arcs_turn_with_forward_speed_and_stay_in_the_building() -> None:
 
 def test_config_and_cli_record_the_turn_style_and_noise() -> None:
     from mucaslam.cli.synth import add_cli
+    from mucaslam.core.config import out_from_args
 
     parser = argparse.ArgumentParser()
     add_cli(parser)
     args = parser.parse_args(["out", "--turn-style", "arc", "--arc-radius-m", "0.8", "--odometry-rate-hz", "50",
                               "--odometry-turn-slip", "0.02"])
     noise = from_namespace(OdometryNoise, args)
-    config = from_namespace(SynthConfig, args, out=args.out, odometry=noise)
-    assert config.turn_style is TurnStyle.ARC and config.arc_radius_m == 0.8
+    config = from_namespace(SynthConfig, args, out=out_from_args(args), odometry=noise)
+    assert config.out == Path("out") and config.turn_style is TurnStyle.ARC and config.arc_radius_m == 0.8
     assert config.odometry.rate_hz == 50.0 and config.odometry.turn_slip == 0.02
     assert {s.turn_style for s in resolve(config).sequences} == {TurnStyle.ARC}
     plain = argparse.ArgumentParser()
