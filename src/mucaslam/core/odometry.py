@@ -72,6 +72,11 @@ class Odometry:
             raise SourceError(f"odometry{where}: {len(stamps)} stamps but poses of shape {poses.shape}")
         if len(stamps) < 2:
             raise SourceError(f"odometry{where}: {len(stamps)} pose(s); need at least two to interpolate")
+        finite = np.isfinite(poses).all(axis=(1, 2))
+        if not finite.all():  # a bag message with NaN (a TUM file is checked line by line when read)
+            i = int(np.nonzero(~finite)[0][0])
+            raise SourceError(f"odometry{where}: pose {i} at {int(stamps[i])} ns is not finite ({int((~finite).sum())} "
+                              f"of {len(stamps)} poses hold NaN or inf); fix the source")
         bad = np.nonzero(np.diff(stamps) <= 0)[0]
         if len(bad):
             i = int(bad[0])

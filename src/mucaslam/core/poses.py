@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from decimal import ROUND_HALF_EVEN, Decimal
 from pathlib import Path
 
@@ -12,6 +13,7 @@ from mucaslam.core.atomic import open_atomic
 from mucaslam.core.errors import SourceError
 
 FloatArray = NDArray[np.float64]
+TUM_FIELDS = ("t", "x", "y", "z", "qx", "qy", "qz", "qw")
 
 
 def quat_to_matrix(qx: float, qy: float, qz: float, qw: float) -> FloatArray:
@@ -78,9 +80,13 @@ def read_tum(path: Path) -> tuple[NDArray[np.int64], FloatArray]:
     stamps: list[int] = []
     poses: list[FloatArray] = []
     try:
-        lines = path.read_text().splitlines()
+        lines = path.read_text(encoding="utf-8").splitlines()
     except OSError as err:
         raise SourceError(f"cannot read trajectory {path}: {err}") from err
+    except UnicodeDecodeError as err:
+        line = err.object[: err.start].count(b"\n") + 1
+        raise SourceError(f"{path}:{line}: not UTF-8 text (byte {err.object[err.start:err.start + 1]!r}); a TUM file "
+                          "is text lines 't x y z qx qy qz qw'") from err
     for lineno, line in enumerate(lines, 1):
         line = line.strip()
         if not line or line.startswith("#"):
@@ -90,6 +96,13 @@ def read_tum(path: Path) -> tuple[NDArray[np.int64], FloatArray]:
             raise SourceError(f"{path}:{lineno}: expected 8 TUM columns 't x y z qx qy qz qw', got {len(parts)}")
         try:
             vals = [float(p) for p in parts]
+        except ValueError as err:
+            raise SourceError(f"{path}:{lineno}: bad TUM line {line!r} ({err}); fix or delete it") from err
+        for field, value in zip(TUM_FIELDS, vals, strict=True):
+            if not math.isfinite(value):
+                raise SourceError(f"{path}:{lineno}: {field} is {parts[TUM_FIELDS.index(field)]!r}; every TUM value "
+                                  "must be a finite number (fix or delete the line)")
+        try:
             pose = pose_matrix(np.array(vals[1:4]), np.array(vals[4:8]))
         except ValueError as err:
             raise SourceError(f"{path}:{lineno}: bad TUM line {line!r} ({err}); fix or delete it") from err

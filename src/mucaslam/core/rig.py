@@ -47,6 +47,8 @@ def _matrix(value: Any, where: str) -> tuple[float, ...]:
         arr = np.asarray(value, dtype=np.float64).reshape(4, 4)
     except (TypeError, ValueError) as err:
         raise RigError(f"{where}: expected a 4x4 matrix, got {value!r}") from err
+    if not np.isfinite(arr).all():
+        raise RigError(f"{where}: holds {arr[~np.isfinite(arr)][0]} (every entry must be a finite number)")
     if not np.allclose(arr[3], [0, 0, 0, 1]) or not np.allclose(arr[:3, :3] @ arr[:3, :3].T, np.eye(3), atol=1e-4):
         raise RigError(f"{where}: not a rigid transform (rotation not orthonormal or last row not 0 0 0 1)")
     return tuple(float(v) for v in arr.ravel())
@@ -57,7 +59,12 @@ def _distortion(model: Any, coeffs: Any, where: str) -> tuple[DistortionModel, t
     if name not in _KALIBR_DISTORTION:
         raise RigError(f"{where}: unknown distortion model {model!r}; use one of radtan, equidistant, none")
     dist = _KALIBR_DISTORTION[name]
-    values = tuple(float(v) for v in (coeffs or ()))
+    try:
+        values = tuple(float(v) for v in (coeffs or ()))
+    except (TypeError, ValueError) as err:
+        raise RigError(f"{where}: distortion {coeffs!r} must be a list of numbers") from err
+    if not all(math.isfinite(v) for v in values):
+        raise RigError(f"{where}: distortion {list(values)} must hold finite numbers")
     expected = {DistortionModel.RADTAN: (4, 5), DistortionModel.EQUIDISTANT: (4,), DistortionModel.NONE: (0,)}
     if dist is DistortionModel.NONE and values and not any(values):
         values = ()
@@ -73,8 +80,20 @@ def _camera_from_dict(entry: Mapping[str, Any], where: str) -> Camera:
         name = str(entry["name"])
     except (KeyError, TypeError, ValueError) as err:
         raise RigError(f"{where}: needs name, resolution [w, h] and intrinsics [fx, fy, cx, cy] ({err})") from err
+    if width <= 0 or height <= 0:
+        raise RigError(f"{where}: resolution {[width, height]} must be positive pixels [w, h]")
+    for field, value in (("fx", fx), ("fy", fy), ("cx", cx), ("cy", cy)):
+        if not math.isfinite(value) or (field in ("fx", "fy") and value <= 0):
+            raise RigError(f"{where}: intrinsics {field} = {value} must be a finite number"
+                           + (" above 0" if field in ("fx", "fy") else ""))
     dist, coeffs = _distortion(entry.get("distortion_model"), entry.get("distortion"), where)
     rate = entry.get("rate_hz")
+    try:
+        rate = None if rate is None else float(rate)
+    except (TypeError, ValueError) as err:
+        raise RigError(f"{where}: rate_hz {rate!r} is not a number") from err
+    if rate is not None and not (math.isfinite(rate) and rate > 0):
+        raise RigError(f"{where}: rate_hz {rate} must be a finite number above 0 (or left out)")
     return Camera(
         name=name,
         width=width,
@@ -86,7 +105,7 @@ def _camera_from_dict(entry: Mapping[str, Any], where: str) -> Camera:
         distortion_model=dist,
         distortion=coeffs,
         T_body_cam=_matrix(entry.get("T_body_cam", np.eye(4)), f"{where}.T_body_cam"),
-        rate_hz=float(rate) if rate is not None else None,
+        rate_hz=rate,
         topic=entry.get("topic"),
     )
 
@@ -120,13 +139,23 @@ def rig_to_dict(rig: Rig) -> dict[str, Any]:
     return {"name": rig.name, "cameras": cams}
 
 
+def _yaml_problem(err: yaml.YAMLError) -> str:
+    """A parser error as one line: where (line, column) and what, without the parser's context lines."""
+    mark = getattr(err, "problem_mark", None)
+    problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+    return f"line {mark.line + 1}, column {mark.column + 1}: {problem}" if mark is not None else str(problem)
+
+
 def _load_yaml(path: Path) -> Any:
     try:
-        return yaml.safe_load(Path(path).read_text())
+        return yaml.safe_load(Path(path).read_text(encoding="utf-8"))
     except OSError as err:
         raise RigError(f"cannot read rig file {path}: {err}") from err
+    except UnicodeDecodeError as err:
+        raise RigError(f"rig file {path} is not UTF-8 text (byte {err.start}: {err.object[err.start:err.start + 1]!r}); "
+                       "give a rig.yaml or a Kalibr camchain.yaml") from err
     except yaml.YAMLError as err:
-        raise RigError(f"rig file {path} is not valid YAML: {err}") from err
+        raise RigError(f"rig file {path} is not valid YAML ({_yaml_problem(err)}); fix it there") from err
 
 
 def load_rig(path: Path) -> Rig:

@@ -272,8 +272,9 @@ def run_stream(
 ) -> Path:
     """Run one stream into ``out/<label>/`` and merge its metrics into ``out/summary.json``; returns that file.
 
-    Skipped when the stream folder's stamp shows the same options, the same frames, vocabulary, choices, model,
-    labels and odometry (by content) and unchanged outputs. With ``config.fuse`` and odometry on the sequence,
+    Skipped when the stream folder's stamp shows the same options, the same frames and rig, vocabulary, choices,
+    model, labels (the default ``DATASET/labels.parquet`` too), ground truth and odometry (by content) and
+    unchanged outputs. With ``config.fuse`` and odometry on the sequence,
     the stream is fused with it (:mod:`mucaslam.slam.fusion_run`).
     """
     from mucaslam.core.atomic import write_text_atomic
@@ -371,17 +372,26 @@ def stream_stamp(resolved: dict[str, Any], dataset: Dataset, sequence: Sequence,
     if vocab is None or not Path(vocab).is_file():
         return None
     inputs = {"frames": dataset.digest([sequence.name]), "vocabulary": digest_file(Path(vocab))}
-    for name, path in (("choices", config.choices), ("model", config.model), ("labels", config.labels)):
+    labels = config.labels
+    if config.stream == "oracle" and labels is None and dataset.root is not None:
+        labels = Path(dataset.root) / "labels.parquet"  # the default the oracle plan reads
+    for name, path in (("choices", config.choices), ("model", config.model), ("labels", labels),
+                       ("ground_truth", ground_truth_path(dataset, sequence))):
         if path is not None and Path(path).is_file():
             inputs[name] = digest_file(Path(path))
     options = {k: v for k, v in resolved.items() if k != "dataset"}
     return Stamp("slam", options, inputs)
 
 
+def ground_truth_path(dataset: Dataset, sequence: Sequence) -> Path | None:
+    """The sequence's ``groundtruth_body.txt`` (the metrics depend on it), or None without a dataset folder."""
+    return None if dataset.root is None else Path(dataset.root) / sequence.name / "groundtruth_body.txt"
+
+
 def _ground_truth(dataset: Dataset, sequence: Sequence) -> tuple[NDArray[np.int64], NDArray[np.float64]] | None:
-    if dataset.root is None:
+    path = ground_truth_path(dataset, sequence)
+    if path is None:
         return None
-    path = Path(dataset.root) / sequence.name / "groundtruth_body.txt"
     if not path.exists():
         log.warning("no ground truth at %s: ATE/RPE are left out", path)
         return None
