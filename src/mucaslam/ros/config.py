@@ -47,6 +47,11 @@ class NodeConfig:
     def resolved_cameras(self) -> tuple[str, ...]:
         if not self.image_topics:
             raise RosError("no camera topics: set ~image_topics (or --image-topics) to the N image topics")
+        for what, values in (("image topic", self.image_topics), ("camera name", self.cameras)):
+            repeated = sorted({v for v in values if values.count(v) > 1})
+            if repeated:  # one topic as two cameras would feed the selector the same frames twice
+                raise RosError(f"{what} {repeated[0]} is given {values.count(repeated[0])} times in {list(values)}; "
+                               "each camera needs its own topic and name")
         if self.cameras:
             if len(self.cameras) != len(self.image_topics):
                 raise RosError(
