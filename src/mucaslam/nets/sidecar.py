@@ -151,9 +151,32 @@ class ModelMeta:
             )
             if isinstance(meta.input, FeatureConfig):
                 _check_n_features(meta.input, data.get("architecture", {}))
+            else:
+                _check_model_config(meta, data.get("model_config"))
             return meta
         except (KeyError, TypeError, ValueError, AttributeError, MucaslamError) as err:
             raise ModelError(f"{origin}: malformed model sidecar ({err}); re-run `mucaslam export`") from err
+
+
+def _check_model_config(meta: ModelMeta, model_config: Any) -> None:
+    """An image network's ``preset`` and ``input`` must be the ones of the ``model_config`` it was built from
+    (a sidecar claiming another preset or input size is refused rather than recorded as-is)."""
+    if model_config is None:
+        return
+    if not isinstance(model_config, Mapping):
+        raise ModelError(f"model_config is a {type(model_config).__name__}, not an object")
+    built = model_config.get("preset", meta.preset)
+    if built != meta.preset:
+        raise ModelError(f"preset is {meta.preset!r} but model_config.preset is {built!r}")
+    if isinstance(meta.input, FeatureConfig):
+        return
+    for name in ("width", "height"):
+        want = model_config.get(name, getattr(meta.input, name))
+        if want != getattr(meta.input, name):
+            raise ModelError(f"input.{name} is {getattr(meta.input, name)} but model_config.{name} is {want!r}")
+    color = model_config.get("color", meta.input.color.value)
+    if color != meta.input.color.value:
+        raise ModelError(f"input.color is {meta.input.color.value!r} but model_config.color is {color!r}")
 
 
 def _check_n_features(features: FeatureConfig, architecture: Any) -> None:

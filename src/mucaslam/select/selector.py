@@ -124,7 +124,9 @@ def _open_backend(path: Path, meta: ModelMeta, config: SelectorConfig) -> tuple[
             if threads != 1:
                 log.debug("%s: features model, ONNX Runtime on 1 thread instead of %d", path, threads)
             threads = 1
-        return OnnxBackend(path, threads=threads, device=config.device), path
+        shape = ((len(feature_names(meta.input)),) if isinstance(meta.input, FeatureConfig)
+                 else (meta.input.color.channels, meta.input.height, meta.input.width))
+        return OnnxBackend(path, threads=threads, device=config.device, input_shape=shape), path
     if is_onnx:
         raise SelectorError(f"the torch backend needs a checkpoint or .safetensors file, got {path}; use onnx")
     from mucaslam.select.backend_torch import TorchBackend
