@@ -197,3 +197,19 @@ def test_frames_of_different_sizes_in_one_camera_are_not_paired(
     assert cam.loc[1, "n_good"] == NO_LABEL and cam.loc[2, "n_good"] == NO_LABEL
     assert cam.loc[2, "n_keypoints"] > 0 and cam.loc[0, "n_good"] > 150 and cam.loc[3, "n_good"] > 150
     assert "seq2/cam0" in caplog.text and odd.name in caplog.text and "240x180" in caplog.text
+
+
+def test_a_frame_too_small_for_orb_is_counted_not_a_traceback(tmp_path: Path,
+                                                              caplog: pytest.LogCaptureFixture) -> None:
+    from mucaslam.labels.orb import MIN_FRAME_SIDE, extract
+
+    for side in (1, 2, MIN_FRAME_SIDE - 1):
+        assert len(extract(np.full((side, side), 128, np.uint8), CFG)) == 0
+    root = write_dataset(tmp_path / "ds", frames=5)
+    tiny = _frame(root, "seq1", "cam0", 2)
+    cv2.imwrite(str(tiny), np.full((1, 1), 128, np.uint8))
+    with caplog.at_level(logging.WARNING):
+        df = read_labels(run(LabelRun(dataset=root, labels=CFG)))
+    cam = df[(df.sequence == "seq1") & (df.camera == "cam0")].set_index("frame")
+    assert cam.loc[2, "n_good"] == NO_LABEL and cam.loc[1, "n_good"] == NO_LABEL and cam.loc[3, "n_good"] > 150
+    assert tiny.name in caplog.text and "1x1" in caplog.text

@@ -31,7 +31,7 @@ from mucaslam.core.errors import ImageDecodeError, LabelError
 from mucaslam.core.sequence import Dataset, Sequence
 from mucaslam.core.threads import opencv_threads
 from mucaslam.core.types import FrameRef
-from mucaslam.labels.orb import Features, LabelConfig, count_pair, extract
+from mucaslam.labels.orb import MIN_FRAME_SIDE, Features, LabelConfig, count_pair, extract
 from mucaslam.labels.table import (
     NO_LABEL,
     rows_table,
@@ -161,10 +161,16 @@ def label_chunk(job: ChunkJob, dataset_path: str, source: SourceConfig | None, c
             cache.pop(k - 2, None)
             try:
                 img = refs[k].load()
-                cache[k] = (extract(img, config), img.shape[:2])
             except ImageDecodeError as err:
                 log.warning("unreadable frame, labelled %d: %s", NO_LABEL, err)
                 cache[k] = None
+            else:
+                if min(img.shape[:2]) < MIN_FRAME_SIDE:
+                    log.warning("%s is %dx%d, smaller than ORB can use (%d px a side): labelled %d",
+                                refs[k].origin, img.shape[1], img.shape[0], MIN_FRAME_SIDE, NO_LABEL)
+                    cache[k] = None
+                else:
+                    cache[k] = (extract(img, config), img.shape[:2])
         return cache[k]
 
     n_kp: list[int] = []

@@ -131,6 +131,10 @@ class Features:
 
 
 _local = threading.local()
+# ORB's pyramid shrinks a frame by scale_factor per level and OpenCV asserts on a 0-pixel level; its
+# 31-pixel patches find nothing in a frame this small anyway. Smaller frames have no features (and get
+# no label: labels/chunks.py counts them).
+MIN_FRAME_SIDE = 16
 
 
 def _detector(config: LabelConfig) -> Any:
@@ -157,7 +161,7 @@ def extract(image: Image, config: LabelConfig) -> Features:
     """ORB features of one ``(H, W)`` grey or ``(H, W, 3)`` BGR uint8 image (possibly none)."""
     gray = to_gray(image)
     empty = Features(np.zeros((0, 2), np.float32), np.zeros((0, 32), np.uint8))
-    if config.n_features == 0 or gray.size == 0:
+    if config.n_features == 0 or min(gray.shape[:2], default=0) < MIN_FRAME_SIDE:
         return empty
     det = _detector(config)
     if config.extractor is Extractor.ORBSLAM:
