@@ -57,3 +57,70 @@ def test_an_absent_ground_truth_is_part_of_the_stamp(tmp_path: Path, stream: str
     without = _inputs(root, vocab, stream=stream)
     (root / "seq1" / "groundtruth_body.txt").write_text("1700000000.0 0 0 0 0 0 0 1\n")
     assert _inputs(root, vocab, stream=stream) != without
+
+
+def _choices(root: Path, path: Path, drop_cameras: tuple[str, ...] = ()) -> Path:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    seq = open_dataset(root).sequence("seq1")
+    rows: dict[str, list[object]] = {"sequence": [], "timestamp_ns": [], "camera": [], "score": [], "chosen": []}
+    for fs in seq.framesets():
+        for cam in fs.frames:
+            if cam in drop_cameras:
+                continue
+            rows["sequence"].append("seq1")
+            rows["timestamp_ns"].append(fs.timestamp_ns)
+            rows["camera"].append(cam)
+            rows["score"].append(1.0 if cam == "cam1" else 0.5)
+            rows["chosen"].append(cam == "cam1")
+    pq.write_table(pa.table(rows), path)
+    return path
+
+
+def test_choices_missing_cameras_rows_are_refused_with_counts(tmp_path: Path) -> None:
+    from mucaslam.core.errors import SlamError
+    from mucaslam.slam.plans import choice_scores
+
+    root = _dataset(tmp_path / "ds", cams=3, n=6)
+    seq = open_dataset(root).sequence("seq1")
+    framesets = list(seq.framesets())
+    full = _choices(root, tmp_path / "full.parquet")
+    scores, chosen = choice_scores(full, "seq1", framesets, list(seq.rig.names))
+    assert chosen[:, 1].all()
+    partial = _choices(root, tmp_path / "partial.parquet", drop_cameras=("cam0", "cam2"))
+    with pytest.raises(SlamError, match=r"partial.parquet matches 0 of 6 frame sets .* unmatched, 100%"):
+        choice_scores(partial, "seq1", framesets, list(seq.rig.names))
+
+
+def test_oracle_labels_of_another_recording_are_refused(tmp_path: Path) -> None:
+    from mucaslam.core.errors import SlamError
+    from mucaslam.labels import LabelConfig
+    from mucaslam.labels.runner import LabelRun
+    from mucaslam.labels.runner import run as label
+    from mucaslam.slam.plans import oracle_scores
+
+    root = _dataset(tmp_path / "ds", cams=2, n=6)
+    labels = label(LabelRun(dataset=root, labels=LabelConfig(workers=1, progress=False)))
+    seq = open_dataset(root).sequence("seq1")
+    scores = oracle_scores(labels, "seq1", list(seq.framesets()), list(seq.rig.names))
+    assert scores.shape == (6, 2)
+    other = _dataset(tmp_path / "other", cams=2, n=6)
+    for png in (other / "seq1").glob("cam*/*.png"):  # the same layout on another clock
+        png.rename(png.with_name(f"{int(png.stem) + 3600 * 10**9}.png"))
+    seq = open_dataset(other).sequence("seq1")
+    with pytest.raises(SlamError, match=r"matches 0 of 12 frames of 'seq1'"):
+        oracle_scores(labels, "seq1", list(seq.framesets()), list(seq.rig.names))
+
+
+def test_ground_truth_of_another_recording_is_refused_before_slam_runs(tmp_path: Path) -> None:
+    from mucaslam.core.errors import SlamError
+    from mucaslam.slam.runs import run_stream
+
+    root = _dataset(tmp_path / "ds", cams=1, n=6)
+    (root / "voc.txt").write_text("10 5 0 0\n")
+    (root / "seq1" / "groundtruth_body.txt").write_text(
+        "".join(f"{1_600_000_000 + k * 0.1:.1f} {k} 0 0 0 0 0 1\n" for k in range(6)))
+    with pytest.raises(SlamError, match=r"groundtruth_body.txt matches 0 of 6 frame sets"):
+        run_stream(SlamConfig(stream="cam0", fuse=False), open_dataset(root), tmp_path / "out")
+    assert not (tmp_path / "out" / "cam0" / "work").exists()  # no SLAM instance was started

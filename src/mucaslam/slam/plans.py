@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from mucaslam.core.coverage import check_coverage
 from mucaslam.core.errors import SlamError
 from mucaslam.core.sequence import Dataset, Sequence
 from mucaslam.core.types import FrameSet
@@ -68,16 +69,27 @@ def oracle_scores(labels: Path, sequence: str, framesets: Seq[FrameSet], cameras
     if not Path(labels).exists():
         raise SlamError(f"oracle stream needs labels: {labels} does not exist (run 'mucaslam label' first)")
     df = read_labels(Path(labels))
-    df = df[(df["sequence"] == sequence) & (df["n_good"] >= 0)]
-    if df.empty:
+    df = df[df["sequence"] == sequence]
+    if not (df["n_good"] >= 0).any():
         raise SlamError(f"{labels} has no labelled frames of sequence {sequence!r}")
-    good = {(str(c), int(f)): float(g) for c, f, g in zip(df["camera"], df["frame"], df["n_good"], strict=True)}
+    rows = {(str(c), int(f)): (int(ts), float(g))
+            for c, f, ts, g in zip(df["camera"], df["frame"], df["timestamp_ns"], df["n_good"], strict=True)}
     out = np.full((len(framesets), len(cameras)), np.nan)
+    frames = matched = 0
     for t, fs in enumerate(framesets):
         for j, cam in enumerate(cameras):
             ref = fs.frames.get(cam)
-            if ref is not None:
-                out[t, j] = good.get((cam, ref.index), np.nan)
+            if ref is None:
+                continue
+            frames += 1
+            row = rows.get((cam, ref.index))
+            if row is None or row[0] != ref.timestamp_ns:  # a row of another recording, or a shifted clock
+                continue
+            matched += 1
+            if row[1] >= 0:  # -1: the frame has no label (a camera's last frame)
+                out[t, j] = row[1]
+    check_coverage(matched, frames, source=labels, what=f"frames of {sequence!r} by (camera, frame, timestamp_ns)",
+                   error=SlamError, hint="label this recording: mucaslam label DATASET")
     return out
 
 
@@ -100,13 +112,20 @@ def choice_scores(
     col = {c: j for j, c in enumerate(cameras)}
     scores = np.full((len(framesets), len(cameras)), np.nan)
     chosen = np.zeros(scores.shape, dtype=bool)
+    has_row = np.zeros(scores.shape, dtype=bool)
     for ts, cam, score, ch in zip(table["timestamp_ns"], table["camera"], table["score"], table["chosen"], strict=True):
         t = stamp_index.get(int(ts))
         if t is not None and cam in col:
             scores[t, col[cam]] = float(score)
             chosen[t, col[cam]] = bool(ch)
+            has_row[t, col[cam]] = True
     if not chosen.any():
         raise SlamError(f"choices file {path} matches no frame set of {sequence!r} by timestamp_ns")
+    present = np.array([[c in fs.frames for c in cameras] for fs in framesets], dtype=bool).reshape(scores.shape)
+    covered = (has_row | ~present).all(axis=1)  # a row for every camera with a frame in the set
+    check_coverage(int(covered.sum()), len(framesets), source=path,
+                   what=f"frame sets of {sequence!r} (a row for each camera with a frame)", error=SlamError,
+                   hint="run 'mucaslam select' on this recording with every camera of its rig")
     return scores, chosen
 
 

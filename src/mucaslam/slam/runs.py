@@ -318,6 +318,7 @@ def run_stream(
     if not framesets:
         raise SlamError(f"sequence {sequence.name!r} has no frame sets")
     plan = stream_plan(config, policy, dataset, sequence, framesets)
+    gt = _ground_truth(dataset, sequence, framesets)  # checked against the frame sets before any SLAM runs
     instances = _Instances(dataset, Path(vocab), stream_dir / "work", config)
     start = time.perf_counter()
     try:
@@ -327,7 +328,6 @@ def run_stream(
         instances.close(save_to=stream_dir / "trajectories")
     elapsed = time.perf_counter() - start
     T_body_cam = {c.name: c.pose for c in dataset.rig.cameras}
-    gt = _ground_truth(dataset, sequence)
     result: dict[str, Any] = {
         "config": resolved,
         "label": label,
@@ -388,16 +388,26 @@ def ground_truth_path(dataset: Dataset, sequence: Sequence) -> Path | None:
     return None if dataset.root is None else Path(dataset.root) / sequence.name / "groundtruth_body.txt"
 
 
-def _ground_truth(dataset: Dataset, sequence: Sequence) -> tuple[NDArray[np.int64], NDArray[np.float64]] | None:
+def _ground_truth(dataset: Dataset, sequence: Sequence, framesets: list[FrameSet],
+                 ) -> tuple[NDArray[np.int64], NDArray[np.float64]] | None:
+    """The sequence's ground truth; refused when it has no pose near most frame sets (another recording)."""
     path = ground_truth_path(dataset, sequence)
     if path is None:
         return None
     if not path.exists():
         log.warning("no ground truth at %s: ATE/RPE are left out", path)
         return None
+    from mucaslam.core.coverage import check_coverage
     from mucaslam.core.poses import read_tum
 
-    return read_tum(path)
+    stamps, poses = read_tum(path)
+    sets = np.array([fs.timestamp_ns for fs in framesets], dtype=np.int64)
+    slack = 20_000_000  # the association tolerance of the metrics (slam/evaluation.py)
+    inside = (len(stamps) > 0) & (sets >= stamps.min(initial=0) - slack) & (sets <= stamps.max(initial=0) + slack)
+    check_coverage(int(np.sum(inside)), len(framesets), source=path,
+                   what=f"frame sets of {sequence.name!r} (inside the ground truth's time span)", error=SlamError,
+                   hint="give this recording's ground truth, in TUM seconds on the frames' clock")
+    return stamps, poses
 
 
 def _merge_summary(out: Path, label: str, result: dict[str, Any]) -> Path:

@@ -49,13 +49,14 @@ class FrameTable:
     frame: NDArray[np.int64]
     timestamp_ns: NDArray[np.int64]
     n_good: NDArray[np.int64]
+    origin: str = ""  # the labels file the rows were read from, for messages
 
     def __len__(self) -> int:
         return len(self.frame)
 
     def take(self, mask_or_index: NDArray[Any]) -> FrameTable:
         names = ("sequence", "camera", "frame", "timestamp_ns", "n_good")
-        return FrameTable(*(getattr(self, n)[mask_or_index] for n in names))
+        return FrameTable(*(getattr(self, n)[mask_or_index] for n in names), origin=self.origin)
 
     def sequences(self) -> tuple[str, ...]:
         return tuple(sorted(set(self.sequence.tolist())))
@@ -71,7 +72,7 @@ class FrameTable:
         h = hashlib.sha256()
         for col in (self.sequence, self.camera):
             h.update("\n".join(col.tolist()).encode())
-        for arr in (self.frame, self.n_good):
+        for arr in (self.frame, self.timestamp_ns, self.n_good):  # stamps too: rows of a shifted clock differ
             h.update(np.ascontiguousarray(arr, dtype=np.int64).tobytes())
         return h.hexdigest()[:16]
 
@@ -99,6 +100,7 @@ def read_labels(path: Path) -> FrameTable:
         frame=np.asarray(cols["frame"], dtype=np.int64)[keep],
         timestamp_ns=np.asarray(cols["timestamp_ns"], dtype=np.int64)[keep],
         n_good=n_good[keep],
+        origin=str(path),
     )
     if len(out) == 0:
         raise DatasetError(f"{path} holds no labelled frames")
@@ -145,7 +147,12 @@ def balance_lines(name: str, balance: dict[str, dict[str, float]]) -> list[str]:
 
 
 def frame_loader(dataset: Dataset, table: FrameTable) -> Callable[[int], Image]:
-    """``load(i)`` decodes row ``i`` of the table, by random access when the source offers it."""
+    """``load(i)`` decodes row ``i`` of the table, by random access when the source offers it. The rows join
+    the frames by index; their stamps are checked first (labels of another recording are refused)."""
+    from mucaslam.core.coverage import check_frames
+
+    check_frames(dataset, zip(table.sequence, table.camera, table.frame, table.timestamp_ns, strict=True),
+                 source=table.origin or "the labels", error=DatasetError)
     refs: dict[tuple[str, str], dict[int, Any]] = {}
     lock = threading.Lock()
 
