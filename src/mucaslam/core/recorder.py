@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import logging
 import os
+import sys
 import zlib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -246,7 +247,10 @@ class Recorder:
         if self._closed:
             return
         self._closed = True
-        self.stream.flush()
+        try:
+            self.stream.flush()
+        except Exception as err:  # rerun raises its own (gRPC) errors when a viewer went away
+            raise RecorderError(f"the Rerun target {self.target!r} did not take the recording: {err}") from err
         if self._part is not None:
             self.stream.disconnect()
             if keep:
@@ -259,10 +263,21 @@ class Recorder:
         self.close(keep=kind is None)
 
 
+def check_target(target: str | Path | None) -> None:
+    """Refuse, before any work, a ``spawn`` target where no viewer window can open: on Linux without
+    ``DISPLAY`` or ``WAYLAND_DISPLAY`` the viewer dies and the run would fail only when it flushes."""
+    if str(target) != "spawn" or not sys.platform.startswith("linux"):
+        return
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise RecorderError("Rerun target 'spawn' needs a display (DISPLAY and WAYLAND_DISPLAY are unset): "
+                            "record to a file (FILE.rrd, open it later with 'rerun FILE.rrd') or use 'serve'")
+
+
 def open_recorder(target: str | Path, sequences: Sequence[str], cameras: Sequence[str],
                   recording: str = "mucaslam") -> Recorder:
     """A recorder for ``target``: a ``.rrd`` file, ``spawn`` (start a local viewer), ``serve`` (a web viewer
     at http://localhost:9090) or a ``rerun+http://HOST:PORT/proxy`` URL of a running viewer."""
+    check_target(target)
     rr = _rerun()
     text = str(target)
     stream = rr.RecordingStream("mucaslam", recording_id=recording)

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from mucaslam.core.config import opt, to_jsonable
-from mucaslam.core.errors import SelectorError
+from mucaslam.core.errors import RecorderError, SelectorError
 from mucaslam.core.recorder import Recorder, open_optional
 from mucaslam.core.sequence import Dataset, SyncConfig, iter_framesets
 from mucaslam.core.stamps import Stamp, digest_file
@@ -279,15 +279,18 @@ def run(config: SelectConfig) -> Path:
         return config.output
     if config.output.exists():
         log.info("selecting again: %s", reason)
+    recorder = open_optional(config.rerun, names, dataset.rig.names)  # a target that cannot open fails here
     Stamp.clear(config.output)
     meta = _metadata(config, selector, model_digest)
     cols = _empty_columns()
     if config.stream:
         _stream_rig(dataset, config.stream_root)
-    recorder = open_optional(config.rerun, names, dataset.rig.names)
     n_chosen = sum(_select_sequence(config, dataset, name, selector, cols, recorder) for name in names)
     if recorder is not None:
-        recorder.close()
+        try:
+            recorder.close()
+        except RecorderError as err:  # the choices are computed: keep them, lose only the live view
+            log.warning("%s; the choices are written all the same", err)
     if n_chosen == 0:
         raise _nothing_chosen(config, names, len(set(zip(cols["sequence"], cols["index"], strict=True))), selector)
     schema = pa.schema([

@@ -33,6 +33,9 @@ def run(config: SlamRun) -> Path:
     returns ``summary.json``."""
     if not config.streams:
         raise SlamError("no stream to run: pass --stream camN, selected, oracle or all")
+    from mucaslam.core.recorder import check_target
+
+    check_target(config.slam.rerun)  # before the streams run, not when their poses are logged at the end
     dataset = config.source.open(config.dataset)
     summary = Path(config.out) / "summary.json"
     for stream in config.streams:

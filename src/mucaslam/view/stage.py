@@ -86,6 +86,9 @@ def run(config: ViewConfig) -> Path:
     names = list(config.sequences) or sorted(dataset.sequences)
     for name in names:
         dataset.sequence(name)  # an unknown name fails before anything is written
+    if sum(len(dataset.sequence(name)) for name in names) == 0:
+        raise RecorderError(f"{config.dataset} holds no frame sets in {names or 'any sequence'}: nothing to record "
+                            "(is it the dataset folder, with rig.yaml and <sequence>/<camera>/<stamp>.png?)")
     stamp = None
     if config.output is not None and target == str(config.output):
         inputs = {"dataset": dataset.digest(names)}
