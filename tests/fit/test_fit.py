@@ -59,3 +59,19 @@ def test_shipped_default_scores_real_jpeg_frames_of_two_sizes() -> None:
     assert np.isfinite(scores).all()
     # the textured TUM desk (labelled 500-700 good features) above the low-texture corridor (under 150)
     assert scores[1] > scores[0]
+
+
+def test_fit_on_all_black_frames_is_refused_before_training(tmp_path: Path) -> None:
+    from mucaslam.core.errors import TrainError
+    from mucaslam.core.rig import default_rig
+    from mucaslam.sources.folder import FolderWriter
+
+    writer = FolderWriter(tmp_path / "black", default_rig(2, width=64, height=48))
+    for cam in ("cam0", "cam1"):
+        for k in range(6):
+            writer.write("seq1", cam, 1_700_000_000 * 10**9 + k * 50_000_000, np.zeros((48, 64), np.uint8))
+    cfg = FitConfig(data=tmp_path / "black", out=tmp_path / "model", epochs=1, members=1, photo_sets=0,
+                    real_sets=0, workers=1)
+    with pytest.raises(TrainError, match=r"0 of \d+ labelled frames are good"):
+        run(cfg)
+    assert not (tmp_path / "model" / "model.onnx").exists()

@@ -90,7 +90,13 @@ def train_step(config: FitConfig, labels: Path, data_digest: str) -> Path:
     from mucaslam.train.features import run as train
 
     out = Path(config.out)
-    val, tail = _split(config, read_labels(labels).sequences())
+    table = read_labels(labels)
+    good = int((table.n_good >= config.threshold).sum())
+    if good == 0 or good == len(table):  # one class only: a "model" that learns nothing about the frames
+        raise TrainError(
+            f"{labels}: {good} of {len(table)} labelled frames are good (n_good >= {config.threshold}); a selector "
+            "needs good and bad frames to learn from: check the frames (all black, blank or blurred?) or --threshold")
+    val, tail = _split(config, table.sequences())
     train_cfg = FeatureTrainConfig(
         data=Path(config.data), labels=labels, out=out, val_sequences=val, val_tail=tail,
         threshold=float(config.threshold), epochs=config.epochs, members=config.members,
