@@ -86,7 +86,7 @@ def test_choices_missing_cameras_rows_are_refused_with_counts(tmp_path: Path) ->
     seq = open_dataset(root).sequence("seq1")
     framesets = list(seq.framesets())
     full = _choices(root, tmp_path / "full.parquet")
-    scores, chosen = choice_scores(full, "seq1", framesets, list(seq.rig.names))
+    _, chosen = choice_scores(full, "seq1", framesets, list(seq.rig.names))
     assert chosen[:, 1].all()
     partial = _choices(root, tmp_path / "partial.parquet", drop_cameras=("cam0", "cam2"))
     with pytest.raises(SlamError, match=r"partial.parquet matches 0 of 6 frame sets .* unmatched, 100%"):

@@ -33,7 +33,7 @@ def test_header_size_reads_what_opencv_writes(fmt: str) -> None:
 def test_a_header_claiming_too_many_pixels_is_refused_before_decoding(tmp_path: Path) -> None:
     path = tmp_path / "1000000000.png"
     path.write_bytes(_png_claiming(30000, 30000))  # 900 Mpixel, 5.4 GB of 16-bit RGB
-    assert 30000 * 30000 > MAX_IMAGE_PIXELS
+    assert MAX_IMAGE_PIXELS < 30000 * 30000
     with pytest.raises(ImageDecodeError) as err:
         read_image(path)
     assert "claims 30000x30000 pixels" in str(err.value) and str(path) in str(err.value)

@@ -87,7 +87,7 @@ def test_a_viewer_that_goes_away_loses_the_view_not_the_choices(monkeypatch: pyt
     def open_then_lose(*args: object, **kwargs: object) -> recorder_module.Recorder:
         rec = real_open(tmp_path / "live.rrd", *args[1:], **kwargs)  # type: ignore[arg-type]
         rec.stream = GoneStream(rec.stream)
-        rec._part = None  # noqa: SLF001 - a live viewer has no part file
+        rec._part = None  # a live viewer has no part file
         return rec
 
     monkeypatch.setattr(recorder_module, "open_recorder", open_then_lose)

@@ -84,8 +84,8 @@ def read_tum(path: Path) -> tuple[NDArray[np.int64], FloatArray]:
     except OSError as err:
         raise SourceError(f"cannot read trajectory {path}: {err}") from err
     except UnicodeDecodeError as err:
-        line = err.object[: err.start].count(b"\n") + 1
-        raise SourceError(f"{path}:{line}: not UTF-8 text (byte {err.object[err.start:err.start + 1]!r}); a TUM file "
+        bad_line = err.object[: err.start].count(b"\n") + 1
+        raise SourceError(f"{path}:{bad_line}: not UTF-8 text (byte {err.object[err.start:err.start + 1]!r}); a TUM file "
                           "is text lines 't x y z qx qy qz qw'") from err
     for lineno, line in enumerate(lines, 1):
         line = line.strip()

@@ -152,7 +152,8 @@ def _load_yaml(path: Path) -> Any:
     except OSError as err:
         raise RigError(f"cannot read rig file {path}: {err}") from err
     except UnicodeDecodeError as err:
-        raise RigError(f"rig file {path} is not UTF-8 text (byte {err.start}: {err.object[err.start:err.start + 1]!r}); "
+        bad = err.object[err.start:err.start + 1]
+        raise RigError(f"rig file {path} is not UTF-8 text (byte {err.start}: {bad!r}); "
                        "give a rig.yaml or a Kalibr camchain.yaml") from err
     except yaml.YAMLError as err:
         raise RigError(f"rig file {path} is not valid YAML ({_yaml_problem(err)}); fix it there") from err

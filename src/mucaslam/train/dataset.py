@@ -55,8 +55,8 @@ class FrameTable:
         return len(self.frame)
 
     def take(self, mask_or_index: NDArray[Any]) -> FrameTable:
-        names = ("sequence", "camera", "frame", "timestamp_ns", "n_good")
-        return FrameTable(*(getattr(self, n)[mask_or_index] for n in names), origin=self.origin)
+        return FrameTable(self.sequence[mask_or_index], self.camera[mask_or_index], self.frame[mask_or_index],
+                          self.timestamp_ns[mask_or_index], self.n_good[mask_or_index], origin=self.origin)
 
     def sequences(self) -> tuple[str, ...]:
         return tuple(sorted(set(self.sequence.tolist())))

@@ -190,8 +190,11 @@ def split_tail(table: FrameTable, fraction: float) -> tuple[FrameTable, FrameTab
 
 
 def concat_tables(a: FrameTable, b: FrameTable) -> FrameTable:
-    names = ("sequence", "camera", "frame", "timestamp_ns", "n_good")
-    return FrameTable(*(np.concatenate([getattr(a, n), getattr(b, n)]) for n in names))
+    def cat(name: str) -> NDArray[Any]:
+        return np.concatenate([getattr(a, name), getattr(b, name)])
+
+    return FrameTable(cat("sequence"), cat("camera"), cat("frame"), cat("timestamp_ns"), cat("n_good"),
+                      origin=a.origin or b.origin)
 
 
 def real_provenance(real: Path, sequences: tuple[str, ...]) -> dict[str, Any]:
