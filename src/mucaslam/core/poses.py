@@ -85,8 +85,9 @@ def read_tum(path: Path) -> tuple[NDArray[np.int64], FloatArray]:
         raise SourceError(f"cannot read trajectory {path}: {err}") from err
     except UnicodeDecodeError as err:
         bad_line = err.object[: err.start].count(b"\n") + 1
-        raise SourceError(f"{path}:{bad_line}: not UTF-8 text (byte {err.object[err.start:err.start + 1]!r}); a TUM file "
-                          "is text lines 't x y z qx qy qz qw'") from err
+        bad = err.object[err.start:err.start + 1]
+        raise SourceError(f"{path}:{bad_line}: not UTF-8 text (byte {bad!r}); a TUM file is text lines "
+                          "'t x y z qx qy qz qw'") from err
     for lineno, line in enumerate(lines, 1):
         line = line.strip()
         if not line or line.startswith("#"):
