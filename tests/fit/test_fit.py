@@ -31,7 +31,7 @@ def _subset(tmp: Path, name: str, frames: int) -> Path:
 
 def test_fit_end_to_end_resumes_and_selects(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     data = _subset(tmp_path, "corridor_sparse", 30)
-    cfg = FitConfig(data=data, out=tmp_path / "model", epochs=2, members=1, photo_sets=0, real_sets=6, workers=1)
+    cfg = FitConfig(dataset=data, out=tmp_path / "model", epochs=2, members=1, photo_sets=0, real_sets=6, workers=1)
     out = run(cfg)
     report = json.loads((out / "report.json").read_text())
     assert report["held_out"] == {"sequences": [], "tail": 0.2, "frames": 6}
@@ -70,7 +70,7 @@ def test_fit_on_all_black_frames_is_refused_before_training(tmp_path: Path) -> N
     for cam in ("cam0", "cam1"):
         for k in range(6):
             writer.write("seq1", cam, 1_700_000_000 * 10**9 + k * 50_000_000, np.zeros((48, 64), np.uint8))
-    cfg = FitConfig(data=tmp_path / "black", out=tmp_path / "model", epochs=1, members=1, photo_sets=0,
+    cfg = FitConfig(dataset=tmp_path / "black", out=tmp_path / "model", epochs=1, members=1, photo_sets=0,
                     real_sets=0, workers=1)
     with pytest.raises(TrainError, match=r"0 of \d+ labelled frames are good"):
         run(cfg)

@@ -8,6 +8,7 @@ import torch
 
 from learning_toy import make_toy_dataset
 from mucaslam.core.errors import TrainError
+from mucaslam.core.metrics import grouped_pct_of_oracle
 from mucaslam.evaluation.evaluate import EvaluateConfig
 from mucaslam.evaluation.evaluate import run as evaluate
 from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureNet, fuse, load
@@ -20,7 +21,6 @@ from mucaslam.train.features import (
     loss_terms,
     run,
     set_probabilities,
-    switch_pct_of_oracle,
 )
 
 
@@ -28,7 +28,7 @@ from mucaslam.train.features import (
 def fitted(tmp_path_factory):
     root = tmp_path_factory.mktemp("feat")
     data = make_toy_dataset(root / "data", frames=14, seed=3)
-    cfg = FeatureTrainConfig(data=data, out=root / "run", feature_width=64, epochs=6, batch_sets=4, workers=1)
+    cfg = FeatureTrainConfig(dataset=data, out=root / "run", feature_width=64, epochs=6, batch_sets=4, workers=1)
     return data, cfg, run(cfg)
 
 
@@ -113,14 +113,14 @@ def test_evaluate_takes_the_onnx_export_and_the_shipped_default(fitted, tmp_path
     a = pd.read_parquet(onnx_dir / "frame_scores.parquet")
     b = pd.read_parquet(torch_dir / "frame_scores.parquet")
     np.testing.assert_allclose(a["network"], b["network"], atol=1e-5)  # same model, two runtimes
-    shipped = evaluate(EvaluateConfig(model=Path("default"), data=data, sequences=("seq1",), workers=1,
+    shipped = evaluate(EvaluateConfig(model=Path("default"), dataset=data, sequences=("seq1",), workers=1,
                                       out=tmp_path / "default"))
     res = json.loads((shipped / "evaluation.json").read_text())
     assert res["preset"] == "features-mlp" and res["model"].endswith("default.onnx")
 
 
 def test_checkpoint_resumes_only_on_the_same_data(tmp_path):
-    from mucaslam.train.dataset import FrameTable
+    from mucaslam.labels.table import FrameTable
     from mucaslam.train.features import fit
 
     rng = np.random.default_rng(0)
@@ -146,7 +146,7 @@ def test_checkpoint_resumes_only_on_the_same_data(tmp_path):
 
 def test_missing_labels_are_a_clear_error(tmp_path):
     with pytest.raises(TrainError, match="mucaslam label"):
-        run(FeatureTrainConfig(data=tmp_path, out=tmp_path / "run"))
+        run(FeatureTrainConfig(dataset=tmp_path, out=tmp_path / "run"))
 
 
 def test_ranking_loss_counts_only_same_set_pairs_beyond_the_margin():
@@ -173,8 +173,8 @@ def test_pure_helpers():
     assert set_probabilities(np.array([False, False]), 0.5) is None
     n_good = np.array([10, 50, 30, 0])
     groups = np.array([0, 0, 1, 1])
-    assert switch_pct_of_oracle(np.array([0.0, 1.0, 1.0, 0.0]), n_good, groups) == pytest.approx(100.0)
-    assert switch_pct_of_oracle(np.array([1.0, 0.0, 0.0, 1.0]), n_good, groups) == pytest.approx(12.5)
+    assert grouped_pct_of_oracle(np.array([0.0, 1.0, 1.0, 0.0]), n_good, groups) == pytest.approx(100.0)
+    assert grouped_pct_of_oracle(np.array([1.0, 0.0, 0.0, 1.0]), n_good, groups) == pytest.approx(12.5)
 
 
 def test_photo_sets_are_labelled_grouped_and_cached(tmp_path):
@@ -202,10 +202,10 @@ def test_export_redoes_a_features_model(fitted, tmp_path):
     from mucaslam.nets.export import run as export
 
     _data, _cfg, out = fitted
-    onnx = export(ExportConfig(checkpoint=out / "model.safetensors", output=tmp_path / "again.onnx"))
+    onnx = export(ExportConfig(checkpoint=out / "model.safetensors", out=tmp_path / "again.onnx"))
     side = json.loads(onnx.with_suffix(".json").read_text())
     assert side["export"]["passed"] and side["preset"] == "features-mlp"
     x = np.random.default_rng(0).normal(size=(4, side["architecture"]["n_features"])).astype(np.float32)
-    from mucaslam.nets.onnx_runtime import OnnxBackend
+    from mucaslam.select.backend_onnx import OnnxBackend
 
     np.testing.assert_allclose(OnnxBackend(onnx).run(x), OnnxBackend(out / "model.onnx").run(x), atol=1e-6)

@@ -16,7 +16,8 @@ from mucaslam.labels import LabelConfig
 from mucaslam.labels.runner import LabelRun
 from mucaslam.labels.runner import run as label
 from mucaslam.sources import open_dataset
-from mucaslam.train.dataset import frame_loader, read_labels
+from mucaslam.labels.table import read_frame_table as read_labels
+from mucaslam.train.dataset import frame_loader
 
 
 @pytest.fixture(scope="module")

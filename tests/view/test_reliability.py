@@ -33,7 +33,7 @@ def test_view_on_a_dataset_without_frames_is_refused_and_writes_nothing(tmp_path
         (root / "seq1" / cam).mkdir(parents=True)  # the layout, without a frame
     out = tmp_path / "v.rrd"
     with pytest.raises(RecorderError, match="holds no frame sets"):
-        run(ViewConfig(dataset=root, output=out))
+        run(ViewConfig(dataset=root, out=out))
     assert not out.exists() and not out.with_name("v.rrd.part").exists()
 
 
@@ -56,14 +56,14 @@ def test_select_with_spawn_and_no_display_keeps_the_earlier_choices_and_stamp(
 
     ds = _dataset(tmp_path / "ds")
     out = tmp_path / "c.parquet"
-    run(SelectConfig(dataset=ds, output=out, stream=False))
+    run(SelectConfig(dataset=ds, out=out, stream=False))
     stamp = Path(str(out) + ".stamp.json")
     before = (out.read_bytes(), stamp.read_bytes())
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     monkeypatch.setattr("sys.platform", "linux")
     with pytest.raises(RecorderError, match="needs a display"):
-        run(SelectConfig(dataset=ds, output=out, stream=False, rerun="spawn"))
+        run(SelectConfig(dataset=ds, out=out, stream=False, rerun="spawn"))
     assert (out.read_bytes(), stamp.read_bytes()) == before
 
 
