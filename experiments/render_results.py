@@ -13,6 +13,16 @@ JSON schema of one topic (every cell is a string, so numbers keep the digits the
                  "columns": [str] (optional), "rows": [[str, ...]] (optional), "notes": [str] (optional),
                  "images": [{"path": str, "caption": str}] (optional)}]}
 
+A page of cases grouped by principle (``reliability.json``) has, instead of (or besides) ``tables``::
+
+    {"command": str, "date": str, "machine": str,
+     "principles": [{"id": str, "title": str, "rule": str}],
+     "cases": [{"principle": id, "case": str, "test": str, "before": str, "after": str}],
+     "notes": [str] (optional)}
+
+and renders one section per principle, in the order listed, each with its rule and a table of its cases;
+a case naming an unknown principle is an error.
+
 ``command`` may span several lines (one command per line). A table without ``columns`` is a measurement
 reported in its ``notes`` only; it still states its command, date and machine. Image paths are relative
 to the results folder (``../img/x.png``).
@@ -103,6 +113,63 @@ def _table(table: dict[str, Any], where: str) -> list[str]:
     return out
 
 
+CASE_KEYS = ("principle", "case", "test", "before", "after")
+
+
+def _cases(data: dict[str, Any], where: str) -> list[str]:
+    """The sections of a page of cases grouped by principle (see the module docstring)."""
+    out = _stated(data, where)
+    principles = _require(data, "principles", list, where)
+    cases = _require(data, "cases", list, where)
+    order: dict[str, list[list[str]]] = {}
+    titles: dict[str, tuple[str, str]] = {}
+    for i, item in enumerate(principles):
+        at = f"{where} principle {i}"
+        if not isinstance(item, dict):
+            raise ValueError(f"{at}: must be an object")
+        pid = _require(item, "id", str, at)
+        if pid in order:
+            raise ValueError(f"{at}: principle {pid!r} listed twice")
+        order[pid] = []
+        titles[pid] = (_require(item, "title", str, at), _require(item, "rule", str, at))
+    for i, case in enumerate(cases):
+        at = f"{where} case {i}"
+        if not isinstance(case, dict):
+            raise ValueError(f"{at}: must be an object")
+        cells = [_require(case, key, str, at) for key in CASE_KEYS]
+        extra = sorted(set(case) - set(CASE_KEYS))
+        if extra:
+            raise ValueError(f"{at}: unknown keys {extra}")
+        if cells[0] not in order:
+            raise ValueError(f"{at}: principle {cells[0]!r} is not one of {list(order)}")
+        order[cells[0]].append(cells[1:])
+    out += [f"Cases: {len(cases)}, by principle: " + ", ".join(f"{pid} {len(rows)}" for pid, rows in order.items()), ""]
+    for pid, rows in order.items():
+        title, rule = titles[pid]
+        out += [f"## {title} (`{pid}`)", "", rule, ""]
+        if not rows:
+            out += ["No case yet.", ""]
+            continue
+        out += ["| case | before | after | test |", "|---|---|---|---|"]
+        out += ["| " + " | ".join(_cell(c) for c in (case, before, after, test)) + " |"
+                for case, test, before, after in rows]
+        out.append("")
+    for note in _strings(data.get("notes", []), f"{where} notes"):
+        out += [note, ""]
+    return out
+
+
+def _stated(data: dict[str, Any], where: str) -> list[str]:
+    """The command, date and machine lines of a page of cases."""
+    command = _require(data, "command", str, where)
+    date = _require(data, "date", str, where)
+    if not DATE.match(date):
+        raise ValueError(f"{where}: date {date!r} is not YYYY-MM-DD")
+    machine = _require(data, "machine", str, where)
+    lines = ["Command:", "", "```bash", command, "```", ""] if "\n" in command else [f"Command: `{command}`", ""]
+    return lines + [f"Date: {date}", "", f"Machine: {machine}", ""]
+
+
 def render(data: dict[str, Any], json_name: str) -> str:
     """The Markdown page of one topic's JSON object."""
     where = json_name
@@ -116,7 +183,11 @@ def render(data: dict[str, Any], json_name: str) -> str:
         lines += [intro, ""]
     for line in _images(data.get("images", []), where):
         lines += [line, ""]
-    tables = _require(data, "tables", list, where)
+    if "cases" in data:
+        lines += _cases(data, where)
+    tables = data.get("tables", []) if "cases" in data else _require(data, "tables", list, where)
+    if not isinstance(tables, list):
+        raise ValueError(f"{where}: 'tables' must be a list")
     for i, table in enumerate(tables):
         if not isinstance(table, dict):
             raise ValueError(f"{where} table {i}: must be an object")

@@ -75,3 +75,32 @@ def test_render_states_command_date_machine_and_table(script: Callable[[str], Mo
     (tmp_path / "toy.json").write_text(json.dumps(data), encoding="utf-8")
     with pytest.raises(ValueError, match="YYYY-MM-DD"):
         rr.check(tmp_path)
+
+
+PRINCIPLES = ("one-writer", "no-alias", "integer-stamps", "stamps-cover-inputs", "partial-inputs",
+              "validated-values", "bounded-memory", "no-overwrite", "distributed", "clear-errors")
+
+
+def test_reliability_cases_are_grouped_by_the_principles_and_name_existing_tests() -> None:
+    data = json.loads((RESULTS / "reliability.json").read_text(encoding="utf-8"))
+    assert tuple(p["id"] for p in data["principles"]) == PRINCIPLES
+    assert len(data["cases"]) >= 60
+    for case in data["cases"]:
+        assert set(case) == {"principle", "case", "test", "before", "after"}, case
+        first, *more = case["test"].split(" (")[0].split(", ")  # "FILE::test, other_test (what it shows)"
+        path, _, name = first.partition("::")
+        source = (ROOT / path).read_text(encoding="utf-8")  # a case's test file exists ...
+        for test in ([name] if name else []) + more:  # ... and defines each test it names
+            assert f"def {test.split('[')[0]}(" in source, (path, test)
+
+
+def test_a_case_of_an_unknown_principle_is_refused(script: Callable[[str], ModuleType]) -> None:
+    rr = script("render_results")
+    page = {"title": "R", "command": "pytest", "date": "2026-12-21", "machine": "m",
+            "principles": [{"id": "clear-errors", "title": "Clear errors", "rule": "One line."}],
+            "cases": [{"principle": "clear-errors", "case": "c", "test": "t", "before": "b", "after": "a"}]}
+    text = rr.render(page, "r.json")
+    assert "## Clear errors (`clear-errors`)" in text and "| c | b | a | t |" in text
+    page["cases"].append({"principle": "speed", "case": "c", "test": "t", "before": "b", "after": "a"})
+    with pytest.raises(ValueError, match="principle 'speed' is not one of"):
+        rr.render(page, "r.json")

@@ -25,7 +25,7 @@ def tiny_onnx(tmp_path_factory: pytest.TempPathFactory) -> Path:
     net = build_model("tiny-cnn", width=32, height=24, conv_channels=(4, 8), hidden=(8,)).eval()
     root = tmp_path_factory.mktemp("model")
     st = save_safetensors(net, root / "tiny.safetensors", training={"data": "none (test)"})
-    return run(ExportConfig(checkpoint=st, output=root / "tiny.onnx"))
+    return run(ExportConfig(checkpoint=st, out=root / "tiny.onnx"))
 
 
 def _copy_with_sidecar(onnx: Path, folder: Path, **changes: object) -> Path:

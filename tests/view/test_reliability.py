@@ -92,5 +92,5 @@ def test_a_viewer_that_goes_away_loses_the_view_not_the_choices(monkeypatch: pyt
 
     monkeypatch.setattr(recorder_module, "open_recorder", open_then_lose)
     out = tmp_path / "c.parquet"
-    run(SelectConfig(dataset=_dataset(tmp_path / "ds"), output=out, stream=False, rerun="rerun+http://127.0.0.1:1/proxy"))
+    run(SelectConfig(dataset=_dataset(tmp_path / "ds"), out=out, stream=False, rerun="rerun+http://127.0.0.1:1/proxy"))
     assert out.is_file() and Path(str(out) + ".stamp.json").is_file()
