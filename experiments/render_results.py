@@ -167,7 +167,7 @@ def _stated(data: dict[str, Any], where: str) -> list[str]:
         raise ValueError(f"{where}: date {date!r} is not YYYY-MM-DD")
     machine = _require(data, "machine", str, where)
     lines = ["Command:", "", "```bash", command, "```", ""] if "\n" in command else [f"Command: `{command}`", ""]
-    return lines + [f"Date: {date}", "", f"Machine: {machine}", ""]
+    return [*lines, f"Date: {date}", "", f"Machine: {machine}", ""]
 
 
 def render(data: dict[str, Any], json_name: str) -> str:

@@ -15,8 +15,8 @@ from mucaslam.core.errors import DatasetError
 from mucaslam.labels import LabelConfig
 from mucaslam.labels.runner import LabelRun
 from mucaslam.labels.runner import run as label
-from mucaslam.sources import open_dataset
 from mucaslam.labels.table import read_frame_table as read_labels
+from mucaslam.sources import open_dataset
 from mucaslam.train.dataset import frame_loader
 
 
