@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 
 from mucaslam.core.errors import SelectorError
 from mucaslam.core.extras import require
+from mucaslam.core.sidecar import sidecar_path
 
 log = logging.getLogger(__name__)
 
@@ -68,5 +69,5 @@ def check_input_shape(path: Path, graph_shape: list[Any], expected: tuple[int, .
     if len(dims) != len(expected) or any(d != expected[i] for i, d in fixed):
         shown = "x".join(str(d) for d in dims)
         raise SelectorError(f"ONNX model {path} takes inputs of {shown} per item but its sidecar "
-                            f"{Path(path).with_suffix('.json')} describes {'x'.join(map(str, expected))}; "
+                            f"{sidecar_path(Path(path))} describes {'x'.join(map(str, expected))}; "
                             "the sidecar belongs to another model: export them together (mucaslam export)")
