@@ -28,7 +28,7 @@ from mucaslam.labels.runner import LabelRun, run
 
 pytest.importorskip("distributed", reason="dask extra not installed")
 DASK = Path(sys.executable).with_name("dask")
-START_S = 60.0
+START_S = 180.0  # bound on starting the cluster
 
 
 def _free_port() -> int:
@@ -56,11 +56,23 @@ def _env() -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": os.pathsep.join([src, tests]), "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}
 
 
-def _wait_for_workers(address: str, n: int) -> None:
+def _wait_for_workers(scheduler: subprocess.Popen[bytes], port: int, n: int) -> None:
+    """Until the scheduler listens (importing Dask takes tens of seconds on a loaded machine) and has ``n`` workers."""
     import distributed
 
-    with distributed.Client(address, timeout="30s") as client:
-        client.wait_for_workers(n, timeout=START_S)
+    deadline = time.monotonic() + START_S
+    while True:
+        if scheduler.poll() is not None:
+            raise RuntimeError(f"dask scheduler exited with {scheduler.returncode}; see cluster.log")
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1).close()
+            break
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+    with distributed.Client(f"tcp://127.0.0.1:{port}", timeout="60s") as client:
+        client.wait_for_workers(n, timeout=max(1.0, deadline - time.monotonic()))
 
 
 @pytest.fixture
@@ -78,7 +90,7 @@ def cluster(tmp_path: Path) -> Iterator[Cluster]:
             found.workers.append(subprocess.Popen(
                 [str(DASK), "worker", address, "--host", "127.0.0.1", "--nworkers", "1", "--nthreads", "1",
                  "--no-nanny", "--no-dashboard"], env=_env(), stdout=log, stderr=log))
-        _wait_for_workers(address, 2)
+        _wait_for_workers(scheduler, port, 2)
         yield found
     finally:
         found.stop()
