@@ -94,3 +94,19 @@ def test_a_viewer_that_goes_away_loses_the_view_not_the_choices(monkeypatch: pyt
     out = tmp_path / "c.parquet"
     run(SelectConfig(dataset=_dataset(tmp_path / "ds"), out=out, stream=False, rerun="rerun+http://127.0.0.1:1/proxy"))
     assert out.is_file() and Path(str(out) + ".stamp.json").is_file()
+
+
+def test_a_view_rerun_after_the_ground_truth_changed_records_again(tmp_path: Path) -> None:
+    from mucaslam.view.stage import ViewConfig, run
+
+    root = _dataset(tmp_path / "ds")
+    gt = root / "seq1" / "groundtruth_body.txt"
+    gt.write_text("1700000000.0 0 0 0 0 0 0 1\n1700000000.2 1 0 0 0 0 0 1\n")
+    out = tmp_path / "v.rrd"
+    run(ViewConfig(dataset=root, out=out))
+    stamp = Path(str(out) + ".stamp.json").read_bytes()
+    run(ViewConfig(dataset=root, out=out))
+    assert Path(str(out) + ".stamp.json").read_bytes() == stamp  # unchanged: up to date
+    gt.write_text("1700000000.0 0 0 0 0 0 0 1\n1700000000.2 2 0 0 0 0 0 1\n")
+    run(ViewConfig(dataset=root, out=out))
+    assert Path(str(out) + ".stamp.json").read_bytes() != stamp  # recorded again with the new ground truth

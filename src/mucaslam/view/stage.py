@@ -93,6 +93,9 @@ def run(config: ViewConfig) -> Path:
     stamp = None
     if config.out is not None and target == str(config.out):
         inputs = {"dataset": dataset.digest(names)}
+        if dataset.root is not None:  # the recording shows each sequence's ground truth (log_dataset_context)
+            truths = [Path(dataset.root) / n / "groundtruth_body.txt" for n in names]
+            inputs["ground_truth"] = digest_files([p for p in truths if p.is_file()], Path(dataset.root))
         if config.choices is not None:
             inputs["choices"] = digest_file(config.choices)
         if config.labels is not None:
