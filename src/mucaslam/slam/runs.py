@@ -198,8 +198,9 @@ def run_stream(
 ) -> Path:
     """Run one stream into ``out/<label>/`` and merge its metrics into ``out/summary.json``; returns that file.
 
-    Skipped when the stream folder's stamp shows the same options, the same frames, vocabulary, choices, model,
-    labels and odometry (by content) and unchanged outputs. With ``config.fuse`` and odometry on the sequence,
+    Skipped when the stream folder's stamp shows the same options, the same frames and rig, vocabulary, choices,
+    model, labels (the default ``DATASET/labels.parquet`` too), ground truth and odometry (by content) and
+    unchanged outputs. With ``config.fuse`` and odometry on the sequence,
     the stream is fused with it (:mod:`mucaslam.slam.fusion_run`).
     """
     from mucaslam.core.atomic import write_text_atomic
@@ -245,6 +246,7 @@ def run_stream(
     if not framesets:
         raise SlamError(f"sequence {sequence.name!r} has no frame sets")
     plan = stream_plan(config, policy, dataset, sequence, framesets)
+    gt = _ground_truth(dataset, sequence, framesets)  # checked against the frame sets before any SLAM runs
     instances = _Instances(dataset, Path(vocab), stream_dir / "work", config)
     start = time.perf_counter()
     try:
@@ -254,7 +256,6 @@ def run_stream(
         instances.close(save_to=stream_dir / "trajectories")
     elapsed = time.perf_counter() - start
     T_body_cam = {c.name: c.pose for c in dataset.rig.cameras}
-    gt = _ground_truth(dataset, sequence)
     result: dict[str, Any] = {
         "config": resolved,
         "label": label,
@@ -299,23 +300,42 @@ def stream_stamp(resolved: dict[str, Any], dataset: Dataset, sequence: Sequence,
     if vocab is None or not Path(vocab).is_file():
         return None
     inputs = {"frames": dataset.digest([sequence.name]), "vocabulary": digest_file(Path(vocab))}
-    for name, path in (("choices", config.choices), ("model", config.model), ("labels", config.labels)):
+    labels = config.labels
+    if config.stream == "oracle" and labels is None and dataset.root is not None:
+        labels = Path(dataset.root) / "labels.parquet"  # the default the oracle plan reads
+    for name, path in (("choices", config.choices), ("model", config.model), ("labels", labels),
+                       ("ground_truth", ground_truth_path(dataset, sequence))):
         if path is not None and Path(path).is_file():
             inputs[name] = digest_file(Path(path))
     options = {k: v for k, v in resolved.items() if k != "dataset"}
     return Stamp("slam", options, inputs)
 
 
-def _ground_truth(dataset: Dataset, sequence: Sequence) -> tuple[NDArray[np.int64], NDArray[np.float64]] | None:
-    if dataset.root is None:
+def ground_truth_path(dataset: Dataset, sequence: Sequence) -> Path | None:
+    """The sequence's ``groundtruth_body.txt`` (the metrics depend on it), or None without a dataset folder."""
+    return None if dataset.root is None else Path(dataset.root) / sequence.name / "groundtruth_body.txt"
+
+
+def _ground_truth(dataset: Dataset, sequence: Sequence, framesets: list[FrameSet],
+                 ) -> tuple[NDArray[np.int64], NDArray[np.float64]] | None:
+    """The sequence's ground truth; refused when it has no pose near most frame sets (another recording)."""
+    path = ground_truth_path(dataset, sequence)
+    if path is None:
         return None
-    path = Path(dataset.root) / sequence.name / "groundtruth_body.txt"
     if not path.exists():
         log.warning("no ground truth at %s: ATE/RPE are left out", path)
         return None
+    from mucaslam.core.coverage import check_coverage
     from mucaslam.core.poses import read_tum
 
-    return read_tum(path)
+    stamps, poses = read_tum(path)
+    sets = np.array([fs.timestamp_ns for fs in framesets], dtype=np.int64)
+    slack = 20_000_000  # the association tolerance of the metrics (slam/evaluation.py)
+    inside = (len(stamps) > 0) & (sets >= stamps.min(initial=0) - slack) & (sets <= stamps.max(initial=0) + slack)
+    check_coverage(int(np.sum(inside)), len(framesets), source=path,
+                   what=f"frame sets of {sequence.name!r} (inside the ground truth's time span)", error=SlamError,
+                   hint="give this recording's ground truth, in TUM seconds on the frames' clock")
+    return stamps, poses
 
 
 def _merge_summary(out: Path, label: str, result: dict[str, Any]) -> Path:
