@@ -140,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
 
     from mucaslam.core.threads import cpu_model
-    from mucaslam.ros.master import private_master, start_process, stop_process
+    from ros1_master import private_master, start_process, stop_process
 
     work = Path(tempfile.mkdtemp(prefix="soak_ros1_"))
     data = _dataset(args, work)
@@ -188,8 +188,7 @@ def main(argv: list[str] | None = None) -> int:
         rec = work / "live.jsonl"
         cmd = [
             sys.executable,
-            "-m",
-            "mucaslam.ros.player",
+            str(REPO / "tests" / "ros1_player.py"),
             str(data),
             "--duration",
             str(args.duration),

@@ -37,20 +37,20 @@ def ros_missing_reason() -> str | None:
 @contextlib.contextmanager
 def roscore(home: Path) -> Iterator[dict[str, str]]:
     """A private master; children also import this module (``~selector_factory:=ros_support:...``)."""
-    from mucaslam.ros.master import private_master
+    from ros1_master import private_master
 
     with private_master(home, extra_pythonpath=(str(REPO / "tests"),)) as env:
         yield env
 
 
 def start(cmd: list[str], env: dict[str, str], log_path: Path) -> subprocess.Popen[bytes]:
-    from mucaslam.ros.master import start_process
+    from ros1_master import start_process
 
     return start_process(cmd, env, log_path)
 
 
 def stop(proc: subprocess.Popen[bytes], timeout: float = 10) -> int:
-    from mucaslam.ros.master import stop_process
+    from ros1_master import stop_process
 
     return stop_process(proc, timeout)
 

@@ -49,7 +49,7 @@ def test_bad_parameters_name_the_problem():
 
 
 def test_selector_factory_injection_and_warm_up():
-    from mucaslam.ros.node import make_selector, warm_up
+    from mucaslam.ros.base import make_selector, warm_up
 
     cfg = resolve(
         {

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from ros_support import (
+    REPO,
     dataset_from_synth,
     make_dataset,
     node_cmd,
@@ -120,7 +121,8 @@ def test_live_choices_equal_offline_selection(work, dataset, model, master, offl
     try:
         rec = work / "live1.jsonl"
         player = subprocess.run(
-            [sys.executable, "-m", "mucaslam.ros.player", str(dataset), "--record", str(rec), "--wait", "60"],
+            [sys.executable, str(REPO / "tests" / "ros1_player.py"), str(dataset), "--record", str(rec),
+             "--wait", "60"],
             env=master,
             capture_output=True,
             text=True,
@@ -198,8 +200,7 @@ def test_rosbag_play_topk_compressed_and_silent_camera(work, dataset, master):
     listener = start(
         [
             sys.executable,
-            "-m",
-            "mucaslam.ros.player",
+            str(REPO / "tests" / "ros1_player.py"),
             "--listen-only",
             "60",
             "--record",
@@ -332,7 +333,7 @@ def test_launch_file_and_rosrun_entry(master):
 
 
 def test_no_master_is_one_line_error(work):
-    from mucaslam.ros.master import free_port, ros_env
+    from ros1_master import free_port, ros_env
 
     env = ros_env(free_port(), work / "nomaster")
     res = subprocess.run(

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from ros_support import DARK_SET, MALFORMED, SILENT_SETS, node_cmd, ros_missing_reason, roscore, start, stop
+from ros_support import DARK_SET, MALFORMED, REPO, SILENT_SETS, node_cmd, ros_missing_reason, roscore, start, stop
 
 REASON = ros_missing_reason()
 pytestmark = [pytest.mark.ros, pytest.mark.skipif(REASON is not None, reason=REASON or "")]
@@ -34,7 +34,7 @@ def test_malformed_messages_are_counted_and_the_node_keeps_running(tmp_path: Pat
             "_camera_timeout_s:=0.5", "_diagnostics_period_s:=0.3", f"_stats_path:={stats}",
         ), master, tmp_path / "node.log")
         listener = start([
-            sys.executable, "-m", "mucaslam.ros.player", "--listen-only", "60", "--record", str(rec),
+            sys.executable, str(REPO / "tests" / "ros1_player.py"), "--listen-only", "60", "--record", str(rec),
             "--image-topics", "/mucaslam/image_raw", "--diagnostics", "--linger", "1.5", "--wait", "60",
         ], master, tmp_path / "listener.log")
         try:

@@ -232,7 +232,7 @@ def test_feed_records_the_fed_camera_and_prefers_a_tracking_instance() -> None:
 
 
 def test_standby_adds_the_best_other_cameras_and_holds_them() -> None:
-    from mucaslam.slam.plans import with_standby
+    from mucaslam.select.policy import with_standby
 
     cams = ["cam0", "cam1", "cam2"]
     scores = np.array([[9, 5, 1], [9, 1, 5], [9, 1, 5], [1, 9, 5], [9, np.nan, 5]], dtype=float)

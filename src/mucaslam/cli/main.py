@@ -34,6 +34,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "slam": ("mucaslam.cli.slam", "run ORB-SLAM3 on a fixed, selected, oracle or every camera stream"),
     "view": ("mucaslam.cli.view", "Rerun recording of cameras, scores, choices and trajectories (or a live viewer)"),
     "ros1": ("mucaslam.cli.ros1", "live ROS 1 node: camera topics in, best camera out"),
+    "ros2": ("mucaslam.cli.ros2", "live ROS 2 node (rclpy): camera topics in, best camera out"),
     "augment": ("mucaslam.cli.augment", "write degraded, relabelled copies of labelled sequences (augmentation)"),
     "demo": ("mucaslam.cli.demo", "synthetic data -> labels -> train -> evaluate, end to end"),
 }

@@ -10,15 +10,8 @@ from mucaslam.core.config import add_arguments
 from mucaslam.core.errors import MucaslamError
 from mucaslam.core.extras import require
 from mucaslam.core.logs import configure_logging
-from mucaslam.ros.config import (
-    NodeConfig,
-    parameter_names,
-)
-from mucaslam.ros.core import (
-    LiveSyncConfig,
-)
+from mucaslam.ros.config import CONFIG_CLASSES, parameter_names
 from mucaslam.ros.node import run_node
-from mucaslam.select.policy import PolicyConfig
 
 
 def add_cli(parser: argparse.ArgumentParser) -> None:
@@ -26,9 +19,8 @@ def add_cli(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "ros_args", nargs="*", metavar="NAME:=VALUE", help="ROS remappings and private parameters (_k:=2)"
     )
-    add_arguments(parser, NodeConfig)
-    add_arguments(parser, LiveSyncConfig)
-    add_arguments(parser, PolicyConfig)
+    for cls in CONFIG_CLASSES:
+        add_arguments(parser, cls)
 
 
 def cli(args: argparse.Namespace) -> int:

@@ -1,9 +1,10 @@
 """Configuration of the live node (ROS-free): topics, model, outputs, and how parameters are merged.
 
-Every field of :class:`NodeConfig`, :class:`~mucaslam.ros.core.LiveSyncConfig` and
-:class:`~mucaslam.select.policy.PolicyConfig` is also a private ROS parameter of the same name (``~image_topics``,
-``~tolerance_ms``, ``~policy``, ``~k``, ``~margin``, ...). Precedence: command-line option > parameter
-server > default. Lists may be given as YAML lists or comma-separated strings.
+Every field of :class:`NodeConfig`, :class:`~mucaslam.ros.core.LiveSyncConfig`,
+:class:`~mucaslam.select.policy.PolicyConfig`, :class:`~mucaslam.select.policy.StandbyConfig` and
+:class:`~mucaslam.fusion.live.FusionNodeConfig` is also a ROS parameter of the same name in both nodes
+(ROS 1: private ``~image_topics``, ``~tolerance_ms``, ``~policy``, ...; ROS 2: ``-p image_topics:=...``).
+Precedence: command-line option > parameters > default. Lists may be given as lists or comma-separated strings.
 """
 
 from __future__ import annotations
@@ -16,8 +17,8 @@ from typing import Any
 from mucaslam.core.config import build, opt
 from mucaslam.core.errors import ConfigError, RosError
 from mucaslam.ros.core import LiveSyncConfig
-from mucaslam.ros.fusion_live import FusionNodeConfig
-from mucaslam.select.policy import PolicyConfig, PolicyKind
+from mucaslam.ros.fusion_node import FusionNodeConfig
+from mucaslam.select.policy import PolicyConfig, PolicyKind, StandbyConfig
 from mucaslam.select.selector import Backend
 from mucaslam.sources.bagtopics import info_topic_for
 
@@ -95,19 +96,21 @@ class ResolvedConfig:
     sync: LiveSyncConfig
     policy: PolicyConfig
     fusion: FusionNodeConfig = dataclasses.field(default_factory=FusionNodeConfig)
+    standby: StandbyConfig = dataclasses.field(default_factory=StandbyConfig)
 
     @property
     def n_outputs(self) -> int:
-        return self.policy.k if self.policy.policy is PolicyKind.TOP_K else 1
+        """Image streams published: the policy's cameras, then the warm-standby ones."""
+        return (self.policy.k if self.policy.policy is PolicyKind.TOP_K else 1) + self.standby.standby
 
     def to_jsonable(self) -> dict[str, Any]:
         from mucaslam.core.config import to_jsonable
 
         return {"node": to_jsonable(self.node), "sync": to_jsonable(self.sync), "policy": to_jsonable(self.policy),
-                "fusion": to_jsonable(self.fusion)}
+                "fusion": to_jsonable(self.fusion), "standby": to_jsonable(self.standby)}
 
 
-CONFIG_CLASSES: tuple[type, ...] = (NodeConfig, LiveSyncConfig, PolicyConfig, FusionNodeConfig)
+CONFIG_CLASSES: tuple[type, ...] = (NodeConfig, LiveSyncConfig, PolicyConfig, FusionNodeConfig, StandbyConfig)
 
 
 def parameter_names() -> tuple[str, ...]:
@@ -115,7 +118,7 @@ def parameter_names() -> tuple[str, ...]:
 
 
 def resolve(params: Mapping[str, Any], overrides: Mapping[str, Any]) -> ResolvedConfig:
-    """Merge parameter-server values and command-line overrides (which win) into the three configs."""
+    """Merge parameter values and command-line overrides (which win) into the configs."""
     merged = {**params, **overrides}
     unknown = sorted(set(merged) - set(parameter_names()))
     if unknown:
@@ -128,8 +131,8 @@ def resolve(params: Mapping[str, Any], overrides: Mapping[str, Any]) -> Resolved
             out.append(build(cls, values))
         except ConfigError as err:
             raise RosError(f"bad node parameter: {err}") from err
-    node, sync, policy, fusion = out
-    return ResolvedConfig(node, sync, policy, fusion)
+    node, sync, policy, fusion, standby = out
+    return ResolvedConfig(node, sync, policy, fusion, standby)
 
 
 _TUPLE_FIELDS = frozenset({"image_topics", "cameras", "info_topics"})

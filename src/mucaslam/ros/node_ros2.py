@@ -1,184 +1,249 @@
-"""The selection node for ROS 2 (rclpy) — NOT TESTED LIVE: rclpy cannot be installed on the machines
-mucaslam is developed on. It is the ROS 1 node's twin around the same ROS-free core
-(:mod:`mucaslam.ros.core`: sync, drop-oldest queue, timeouts, selection; :mod:`mucaslam.ros.config`:
-parameters), so only the message plumbing below is unverified.
+"""The live ROS 2 node (rclpy): N camera topics in, the best camera's image + CameraInfo out (``mucaslam ros2``).
 
-    python -m mucaslam.ros.node_ros2 --ros-args -p image_topics:="['/cam0/image_raw', ...]" -p policy:=argmax
+    mucaslam ros2 --image-topics /cam0/image_raw /cam1/image_raw ... [--ros-args -p policy:=hysteresis]
+    python -m mucaslam.cli.ros2 --ros-args -p image_topics:="['/cam0/image_raw', '/cam1/image_raw']"
 
-Parameters are declared with the names of :func:`mucaslam.ros.config.parameter_names` (lists as string
-arrays or comma-separated strings). Outputs as in ROS 1: ``mucaslam/image_raw``, ``mucaslam/camera_info``,
-``mucaslam/selection`` (``std_msgs/String`` JSON), ``/diagnostics``. Sensor-data QoS (best effort, depth 4)
-on the camera subscriptions, like camera drivers publish.
+Everything but the rclpy plumbing is :class:`mucaslam.ros.base.LiveNode`, shared with the ROS 1 node.
+Parameters have the names and defaults of ``mucaslam ros1`` (:func:`mucaslam.ros.config.parameter_names`);
+lists are string arrays or comma-separated strings; command-line options override ``--ros-args -p``.
+
+QoS: sensor-data QoS in (best effort, depth 5: what camera drivers publish; a reliable publisher matches it
+too), reliable out (depth 4 for images, 20 for the selection, like ROS 1's queues), so a SLAM node
+subscribing with default QoS gets every selected image. Outputs as in ROS 1: ``mucaslam/image_raw`` (+
+``_2``... for top-k and standby), ``mucaslam/camera_info``, ``mucaslam/selection`` (``std_msgs/String``
+JSON), ``/diagnostics`` and, with ``odometry_topic``, the fused ``nav_msgs/Odometry``. TF: ``tf2_msgs``
+has no PyPI wheel, so with the wheels alone the node publishes no ``/tf`` (it says so); with a sourced ROS 2
+install that has ``tf2_msgs`` it broadcasts ``/tf`` like ``tf2_ros.TransformBroadcaster``.
+
+Fast DDS: unless ``FASTDDS_DEFAULT_PROFILES_FILE`` is set, the node loads the shipped profile
+(:func:`fastdds_profile`): a 32 MB shared-memory segment plus UDPv4; 640x480 images do not fit the default
+segment and get lost or delayed over UDP fragments.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-import json
-import sys
-import threading
-import time
+import enum
+import os
+from collections.abc import Sequence
+from importlib import resources
+from pathlib import Path
 from typing import Any
 
-from mucaslam.core.errors import MucaslamError
 from mucaslam.core.extras import require
 from mucaslam.core.types import Image
-from mucaslam.ros.config import CONFIG_CLASSES, ResolvedConfig, is_compressed, resolve
-from mucaslam.ros.core import DropOldestQueue, LiveSynchronizer, Received, SyncedSet, select_set
-from mucaslam.ros.stats import NodeStats
+from mucaslam.ros.base import LiveNode, make_selector, warm_up
+from mucaslam.ros.config import CONFIG_CLASSES, ResolvedConfig, resolve
+from mucaslam.ros.core import SetSelector
+from mucaslam.ros.fusion_node import FusedPose, FusionBridge, fill_odometry, fill_transform
+from mucaslam.ros.stats import DiagStatus
 from mucaslam.sources.bagtopics import output_topic
+
+PROFILE_ENV = "FASTDDS_DEFAULT_PROFILES_FILE"
 
 
 def _rclpy() -> Any:
-    return require("rclpy", "ros", "the ROS 2 node (install ROS 2 and source its setup script)")
+    return require("rclpy", "ros2", "the ROS 2 node (pip install 'mucaslam[ros2]', or source a ROS 2 install)")
 
 
-def _declare_all(node: Any) -> dict[str, Any]:
-    """Declare every config field as a parameter (default: unset) and return the ones that were set."""
+def fastdds_profile(environ: dict[str, str] | None = None) -> Path | None:
+    """The Fast DDS profile the node sets, or None when the user set ``FASTDDS_DEFAULT_PROFILES_FILE``.
+
+    Under ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` the profile's UDP transport is held to 127.0.0.1 too.
+    """
+    env = os.environ if environ is None else environ
+    if env.get(PROFILE_ENV):
+        return None
+    local = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").upper() == "LOCALHOST"
+    name = "fastdds_localhost.xml" if local else "fastdds.xml"
+    return Path(str(resources.files("mucaslam.ros") / "profiles" / name))
+
+
+def _stamp_ns(header: Any) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def _stamp_msg(stamp_ns: int) -> Any:
+    from builtin_interfaces.msg import Time
+
+    return Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
+
+
+def _default(value: Any) -> Any:
+    """A config default as a ROS 2 parameter value (None: declared unset, any type accepted)."""
+    if isinstance(value, enum.Enum):
+        return value.value
+    if isinstance(value, tuple) and not value:
+        return None  # an empty array has no type to declare
+    return list(value) if isinstance(value, tuple) else value
+
+
+def declare_parameters(node: Any) -> dict[str, Any]:
+    """Declare every config field as a parameter with its default; return those given other values."""
     from rcl_interfaces.msg import ParameterDescriptor
 
     out: dict[str, Any] = {}
     for cls in CONFIG_CLASSES:
         for f in dataclasses.fields(cls):
-            # no default and dynamic typing: unset unless given with --ros-args -p, any type accepted
-            node.declare_parameter(f.name, None, ParameterDescriptor(dynamic_typing=True))
+            default = _default(f.default)
+            doc = str(f.metadata.get("help", ""))
+            node.declare_parameter(f.name, default, ParameterDescriptor(description=doc, dynamic_typing=True))
             value = node.get_parameter(f.name).value
-            if value is not None:
-                out[f.name] = value
+            if value is not None and value != default:
+                out[f.name] = list(value) if isinstance(value, (list, tuple)) else value
     return out
 
 
-class Ros2Node:
-    """rclpy plumbing around the shared core (mirrors :class:`mucaslam.ros.node.Ros1Node`)."""
+class Ros2Node(LiveNode):
+    """rclpy subscriptions and publishers around :class:`~mucaslam.ros.base.LiveNode`."""
 
-    def __init__(self, node: Any, cfg: ResolvedConfig, selector: Any) -> None:
-        from rclpy.qos import qos_profile_sensor_data
+    ros = "ros2"
+
+    def __init__(self, node: Any, cfg: ResolvedConfig, selector: SetSelector) -> None:
+        super().__init__(cfg, selector)
+        from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
         from sensor_msgs.msg import CameraInfo, CompressedImage
         from sensor_msgs.msg import Image as ImageMsg
         from std_msgs.msg import String
 
-        self.node, self.cfg, self.selector = node, cfg, selector
-        self.cameras = cfg.node.resolved_cameras()
-        self.stats = NodeStats(self.cameras)
-        self.sync: LiveSynchronizer[Any] = LiveSynchronizer(self.cameras, cfg.sync, self.stats)
-        self.queue: DropOldestQueue[SyncedSet[Any]] = DropOldestQueue(
-            cfg.sync.queue_size, round(cfg.sync.burst_ms * 1e6), cfg.sync.queue_size + cfg.sync.max_pending
-        )
-        self.infos: dict[str, Any] = {}
-        self.compressed = {c: is_compressed(t) for c, t in zip(self.cameras, cfg.node.image_topics, strict=True)}
-        self._string = String
-        self.pub_images = [
-            node.create_publisher(ImageMsg, output_topic(cfg.node.output_image_topic, i), 4)
-            for i in range(cfg.n_outputs)
-        ]
-        self.pub_infos = [
-            node.create_publisher(CameraInfo, output_topic(cfg.node.output_info_topic, i), 4)
-            for i in range(cfg.n_outputs)
-        ]
+        self.node = node
+        self._image_cls, self._string = ImageMsg, String
+        out_qos = QoSProfile(depth=4, reliability=ReliabilityPolicy.RELIABLE)
+        n = cfg.n_outputs
+        self.pub_images = [node.create_publisher(ImageMsg, output_topic(cfg.node.output_image_topic, i), out_qos)
+                           for i in range(n)]
+        self.pub_infos = [node.create_publisher(CameraInfo, output_topic(cfg.node.output_info_topic, i), out_qos)
+                          for i in range(n)]
         self.pub_selection = node.create_publisher(String, cfg.node.selection_topic, 20)
+        self.pub_diag = self._diagnostics_publisher()
+        self.subs = []
         for cam, topic, info in zip(self.cameras, cfg.node.image_topics, cfg.node.resolved_info_topics(), strict=True):
             cls = CompressedImage if self.compressed[cam] else ImageMsg
-            node.create_subscription(cls, topic, lambda m, c=cam: self._on_image(m, c), qos_profile_sensor_data)
-            node.create_subscription(CameraInfo, info, lambda m, c=cam: self.infos.__setitem__(c, m), 4)
-        self._stop = threading.Event()
-        self.worker = threading.Thread(target=self._work, daemon=True)
-        self._diag = self._diagnostics_publisher()
-        node.create_timer(cfg.node.diagnostics_period_s, self._publish_diagnostics)
+            self.subs.append(node.create_subscription(
+                cls, topic, lambda m, c=cam: self.on_image(c, m, _stamp_ns(m.header)), qos_profile_sensor_data))
+            self.subs.append(node.create_subscription(
+                CameraInfo, info, lambda m, c=cam: self.on_info(c, m), qos_profile_sensor_data))
+        self._fusion_plumbing()
 
     def _diagnostics_publisher(self) -> Any:
         try:
             from diagnostic_msgs.msg import DiagnosticArray
         except ImportError:
-            return None
+            self.say("diagnostic_msgs not installed: diagnostics go to mucaslam/diagnostics as JSON")
+            self._diag_json = True
+            return self.node.create_publisher(self._string, "mucaslam/diagnostics", 2)
+        self._diag_json = False
         return self.node.create_publisher(DiagnosticArray, self.cfg.node.diagnostics_topic, 2)
 
-    def _on_image(self, msg: Any, cam: str) -> None:
-        stamp = int(msg.header.stamp.sec) * 10**9 + int(msg.header.stamp.nanosec)
-        released = self.sync.add(cam, stamp, msg, time.monotonic_ns())
-        if released and (dropped := self.queue.put_many(released, time.monotonic_ns())):
-            self.stats.on_dropped(len(dropped))
+    def _fusion_plumbing(self) -> None:
+        config = self.cfg.fusion
+        if not config.odometry_topic:
+            return
+        from geometry_msgs.msg import PoseStamped
+        from nav_msgs.msg import Odometry
 
-    def _work(self) -> None:
-        from mucaslam.sources.rosimage import message_to_image
-
-        def decode(r: Received[Any]) -> Image:
-            kind = "CompressedImage" if self.compressed[r.camera] else "Image"
-            return message_to_image(r.payload, kind, f"ros2:{r.camera}@{r.stamp_ns}")
-
-        while not self._stop.is_set():
-            synced = self.queue.get(timeout_s=0.05)
-            if synced is None:
-                released = self.sync.poll(time.monotonic_ns())
-                if released and (dropped := self.queue.put_many(released, time.monotonic_ns())):
-                    self.stats.on_dropped(len(dropped))
-                continue
+        node = self.node
+        self._odometry_cls = Odometry
+        self.pub_fused = node.create_publisher(Odometry, config.fused_topic, 20)
+        self.pub_tf = None
+        if config.publish_tf:
             try:
-                sel = select_set(synced, self.selector, decode, time.monotonic_ns, self.stats)
-            except MucaslamError as err:
-                self.stats.count("select_error")
-                self.node.get_logger().warning(f"set {synced.index} skipped: {err}")
-                continue
-            for rank, cam in enumerate(sel.chosen[: len(self.pub_images)]):
-                if self.compressed[cam]:
-                    continue  # raw re-encoding of compressed input: see the ROS 1 node (not ported)
-                msg = sel.payload(cam)
-                self.pub_images[rank].publish(msg)
-                info = self.infos.get(cam)
-                if info is not None:
-                    info.header.stamp = msg.header.stamp
-                    self.pub_infos[rank].publish(info)
-            self.pub_selection.publish(self._string(data=json.dumps(sel.to_jsonable(self.cfg.policy.describe()))))
+                from tf2_msgs.msg import TFMessage
 
-    def _publish_diagnostics(self) -> None:
-        if self._diag is None:
+                self.pub_tf = node.create_publisher(TFMessage, "/tf", 100)
+            except ImportError:
+                self.say(f"tf2_msgs is not installed (no PyPI wheel): no TF {config.odom_frame} -> "
+                         f"{config.base_frame}; the pose is on {config.fused_topic}")
+
+        def now() -> int:
+            return int(node.get_clock().now().nanoseconds)
+
+        self.fusion = bridge = FusionBridge(config, self.stats, now, self._publish_fused)
+        self.subs.append(node.create_subscription(
+            Odometry, config.odometry_topic, lambda m: bridge.on_odometry(_stamp_ns(m.header), m.pose.pose), 200))
+        if config.slam_pose_topic:
+            self.subs.append(node.create_subscription(
+                PoseStamped, config.slam_pose_topic, lambda m: bridge.on_slam_pose(_stamp_ns(m.header), m.pose), 50))
+
+    def _publish_fused(self, fused: FusedPose) -> None:
+        msg = fill_odometry(self._odometry_cls(), fused, self.cfg.fusion)
+        msg.header.stamp = _stamp_msg(fused.stamp_ns)
+        self.pub_fused.publish(msg)
+        if self.pub_tf is not None:
+            from geometry_msgs.msg import TransformStamped
+            from tf2_msgs.msg import TFMessage
+
+            self.pub_tf.publish(TFMessage(transforms=[fill_transform(TransformStamped(), msg)]))
+
+    # --- plumbing --------------------------------------------------------------------------------------
+    def publish_image(self, rank: int, msg: Any) -> None:
+        self.pub_images[rank].publish(msg)
+
+    def publish_info(self, rank: int, info: Any, image: Any) -> None:
+        info.header.stamp = image.header.stamp
+        self.pub_infos[rank].publish(info)
+
+    def publish_selection(self, text: str) -> None:
+        self.pub_selection.publish(self._string(data=text))
+
+    def raw_image(self, msg: Any, img: Image) -> Any:
+        return self._image_cls(
+            header=msg.header, height=int(img.shape[0]), width=int(img.shape[1]),
+            encoding="mono8" if img.ndim == 2 else "bgr8", is_bigendian=0, step=int(img.strides[0]),
+            data=img.tobytes(),
+        )
+
+    def publish_statuses(self, statuses: Sequence[DiagStatus]) -> None:
+        if self._diag_json:
+            import json
+
+            from mucaslam.core.config import to_jsonable
+
+            self.pub_diag.publish(self._string(data=json.dumps([to_jsonable(s) for s in statuses])))
             return
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
         arr = DiagnosticArray()
         arr.header.stamp = self.node.get_clock().now().to_msg()
-        for s in self.stats.diagnostics(time.monotonic_ns(), self.cfg.sync.camera_timeout_s):
-            arr.status.append(
-                DiagnosticStatus(
-                    level=bytes([s.level]),
-                    name=s.name,
-                    message=s.message,
-                    values=[KeyValue(key=k, value=v) for k, v in s.values],
-                )
-            )
-        self._diag.publish(arr)
-
-    def start(self) -> None:
-        self.worker.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        self.queue.close()
-        self.worker.join(timeout=5)
+        arr.status = [
+            DiagnosticStatus(level=bytes([s.level]), name=s.name, message=s.message, hardware_id="mucaslam",
+                             values=[KeyValue(key=k, value=v) for k, v in s.values])
+            for s in statuses
+        ]
+        self.pub_diag.publish(arr)
 
 
-def main(argv: list[str] | None = None) -> int:
+def run_node(overrides: dict[str, Any], ros_args: Sequence[str] = (), node_name: str = "mucaslam") -> int:
+    """Start the node and spin until Ctrl-C / SIGTERM; ``ros_args`` are what follows ``--ros-args``."""
+    profile = fastdds_profile()
+    if profile is not None:
+        os.environ[PROFILE_ENV] = str(profile)  # read by Fast DDS when rclpy creates the first participant
     rclpy = _rclpy()
-    from mucaslam.ros.node import make_selector, warm_up
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=argv if argv is not None else sys.argv)
-    node = rclpy.create_node("mucaslam")
+    args = ["mucaslam", "--ros-args", *ros_args] if ros_args else ["mucaslam"]
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
+    node = rclpy.create_node(node_name)
+    wrapper: Ros2Node | None = None
     try:
-        cfg = resolve(_declare_all(node), {})
+        cfg = resolve(declare_parameters(node), overrides)
         cameras = cfg.node.resolved_cameras()
         selector = make_selector(cfg, cameras)
         warm_up(selector, cameras)
         wrapper = Ros2Node(node, cfg, selector)
+        if profile is not None:
+            wrapper.say(f"Fast DDS profile {profile} (set {PROFILE_ENV} to use your own)")
         wrapper.start()
-        rclpy.spin(node)
-        wrapper.stop()
-    except MucaslamError as err:
-        print(f"mucaslam ros2 node: error: {err}", file=sys.stderr)
-        return 1
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
+            executor.spin()  # until Ctrl-C / SIGTERM (rclpy's handlers shut the context down)
     finally:
+        if wrapper is not None:
+            wrapper.stop()
         node.destroy_node()
-        rclpy.shutdown()
+        if rclpy.ok():
+            rclpy.shutdown()
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -138,6 +138,7 @@ class NodeStats:
                     "excluded_sets": self.excluded[c],
                     "returned": self.events[("camera_returned", c)],
                     "bad_messages": self.events[("bad_message", c)],
+                    "resized": self.events[("resized", c)],
                     "model_nan": self.events[("model_nan", c)],
                     "silent_s": (
                         round((now_ns - seen) / 1e9, 3) if (seen := self.last_seen_ns[c]) is not None else None
@@ -195,10 +196,10 @@ class NodeStats:
                 c_level, c_msg = ERROR, "no message yet"
             elif silent > timeout_s:
                 c_level, c_msg = ERROR, f"silent for {silent:.1f} s: excluded from selection"
-            elif info["bad_messages"] or info["model_nan"]:
+            elif info["bad_messages"] or info["model_nan"] or info["resized"]:
                 c_level = WARN
                 c_msg = f"{info['rate_hz']:.1f} Hz, {info['bad_messages']} undecodable messages, " \
-                        f"{info['model_nan']} NaN scores"
+                        f"{info['model_nan']} NaN scores, {info['resized']} size changes"
             elif info["sync_misses"] or info["late"]:
                 c_level, c_msg = WARN, f"{info['rate_hz']:.1f} Hz, {info['sync_misses']} sync misses"
             else:

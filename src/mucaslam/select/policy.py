@@ -11,6 +11,10 @@ score is never chosen. With no camera present a policy returns ``()``.
   ``confirm_frames`` consecutive frame sets and the current camera has been held for ``min_dwell`` frame
   sets; if the current camera goes missing, switch at once to the best present one.
 
+Two rules sit on top of any policy, for consumers that run one SLAM instance per camera (``mucaslam slam``
+and the live nodes): :class:`Standby` adds warm-standby cameras (the best-scored cameras not chosen, held
+for a while), and :func:`sticky_order` keeps the camera whose SLAM still tracks in the lead.
+
 Ties are broken by camera order (the order of the ``scores`` mapping, i.e. rig order), so runs are
 reproducible. :func:`apply_policy` runs a policy over a ``(T, C)`` score array; :func:`switch_to_best`,
 :func:`oracle` and :func:`switch_stats` judge a whole stream against the true good-feature counts.
@@ -159,6 +163,75 @@ class HysteresisPolicy(Policy):
         if ready and self.dwell >= self.config.min_dwell:
             return self._switch(ready[0])  # ``order`` is best first, so this is the best confirmed camera
         return (self.current,)
+
+
+@dataclass(frozen=True)
+class StandbyConfig:
+    """Warm standby and sticky switching, for one SLAM instance per camera (slam and the live nodes)."""
+
+    standby: int = opt(0, "also feed this many next-best cameras (warm standby SLAM instances)")
+    standby_hold: int = opt(20, "keep a standby camera at least this many frame sets")
+    sticky: bool = opt(
+        False, "stay on the camera whose SLAM tracks (the policy's cameras become its standby); "
+        "switch when it stops tracking, to a tracking standby if there is one"
+    )
+
+    def __post_init__(self) -> None:
+        if self.standby < 0 or self.standby_hold < 1:
+            raise SelectorError(f"standby must be >= 0 and standby_hold >= 1, got {self.standby}, {self.standby_hold}")
+
+
+class Standby:
+    """Warm-standby picks, one frame set at a time: the best-scored usable cameras the policy did not choose.
+
+    A standby camera's SLAM instance is fed (it keeps a live map) but its result is used only when the
+    chosen camera does not track. Picks are kept for at least ``hold`` frame sets unless they become the
+    chosen camera, so the standby instances are not fed in flickering bursts.
+    """
+
+    def __init__(self, n: int, hold: int = 20) -> None:
+        self.n = n
+        self.hold = hold
+        self.reset()
+
+    def reset(self) -> None:
+        self.current: list[str] = []
+        self.since = 0
+
+    def update(
+        self, chosen: Sequence[str], scores: Mapping[str, float], present: Collection[str] | None = None
+    ) -> tuple[str, ...]:
+        if self.n <= 0:
+            return ()
+        others = [c for c in ranked(scores, present) if c not in chosen]
+        kept = [c for c in self.current if c not in chosen]
+        if self.since >= self.hold or len(kept) < min(self.n, len(others)):
+            self.current, self.since = others[: self.n], 0
+        else:
+            self.current = kept
+        self.since += 1
+        return tuple(self.current)
+
+
+def with_standby(
+    plan: Sequence[tuple[str, ...]], scores: NDArray[np.float64], cameras: Sequence[str], standby: int, hold: int
+) -> list[tuple[str, ...]]:
+    """A whole stream's plan (chosen cameras per frame set) with :class:`Standby` picks appended to each entry;
+    ``scores`` is ``(T, C)`` in ``cameras`` order, NaN where a camera is missing."""
+    picker = Standby(standby, hold)
+    out = []
+    for t, chosen in enumerate(plan):
+        row = {cam: float(scores[t, j]) for j, cam in enumerate(cameras)}
+        out.append(tuple(chosen) + picker.update(chosen, row))
+    return out
+
+
+def sticky_order(current: str | None, wanted: Sequence[str], present: Collection[str]) -> tuple[str, ...]:
+    """``wanted`` (the policy's cameras, then standby) led by ``current``, the camera whose SLAM tracked last,
+    while it has a frame; as many cameras as ``wanted`` (at least one)."""
+    if current is None or current not in present:
+        return tuple(wanted)
+    return (current, *(c for c in wanted if c != current))[: max(1, len(wanted))]
 
 
 def make_policy(config: PolicyConfig | None = None) -> Policy:

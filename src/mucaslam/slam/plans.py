@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from mucaslam.core.errors import SlamError
 from mucaslam.core.sequence import Dataset, Sequence
 from mucaslam.core.types import FrameSet
-from mucaslam.select.policy import PolicyConfig, apply_policy, make_policy
+from mucaslam.select.policy import PolicyConfig, apply_policy, make_policy, with_standby
 
 if TYPE_CHECKING:
     from mucaslam.slam.runs import SlamConfig
@@ -32,33 +32,6 @@ def _scores_to_plan(scores: NDArray[np.float64], cameras: Seq[str], policy: Poli
         picked.sort(key=lambda c: -scores[t, cameras.index(c)])
         plan.append(tuple(picked))
     return plan
-
-
-def with_standby(
-    plan: Seq[tuple[str, ...]], scores: NDArray[np.float64], cameras: Seq[str], standby: int, hold: int
-) -> list[tuple[str, ...]]:
-    """Append ``standby`` warm-standby cameras to each plan entry: the best-scored cameras not chosen.
-
-    A standby camera's SLAM instance is fed (it keeps a live map) but its result is used only when the
-    chosen camera does not track. Standby picks are kept for at least ``hold`` frame sets unless they
-    become the chosen camera, so the standby instances are not fed in flickering bursts.
-    """
-    if standby <= 0:
-        return list(plan)
-    out: list[tuple[str, ...]] = []
-    current: list[str] = []
-    since = 0
-    for t, chosen in enumerate(plan):
-        ranked = [cameras[j] for j in np.argsort(-np.nan_to_num(scores[t], nan=-np.inf), kind="stable")
-                  if not np.isnan(scores[t, j]) and cameras[j] not in chosen]
-        kept = [c for c in current if c not in chosen]
-        if since >= hold or len(kept) < min(standby, len(ranked)):
-            current, since = ranked[:standby], 0
-        else:
-            current = kept
-        since += 1
-        out.append(tuple(chosen) + tuple(current))
-    return out
 
 
 def oracle_scores(labels: Path, sequence: str, framesets: Seq[FrameSet], cameras: Seq[str]) -> NDArray[np.float64]:

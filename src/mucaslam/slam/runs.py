@@ -39,7 +39,7 @@ from mucaslam.core.errors import SlamError
 from mucaslam.core.sequence import Dataset, Sequence
 from mucaslam.core.stamps import Stamp, digest_file
 from mucaslam.core.types import FrameSet
-from mucaslam.select.policy import PolicyConfig
+from mucaslam.select.policy import PolicyConfig, sticky_order
 from mucaslam.slam.evaluation import StreamRow, evaluate_stream
 from mucaslam.slam.fusion_graph import FusionConfig
 from mucaslam.slam.plans import stream_plan
@@ -205,8 +205,8 @@ def feed(
     current: str | None = None
     for fs, cams in progress_bar(list(zip(framesets, plan, strict=True)), desc="SLAM", unit="set"):
         wanted = cams[:1] if single else cams
-        if sticky and current is not None and fs.frames.get(current) is not None:
-            wanted = (current, *(c for c in cams if c != current))[: max(1, len(cams))]
+        if sticky:
+            wanted = sticky_order(current, cams, [c for c, ref in fs.frames.items() if ref is not None])
         fed = []
         for cam in wanted:
             ref = fs.frames.get(cam)

@@ -61,6 +61,26 @@ def header_stamp_ns(raw: bytes | memoryview, ros2: bool) -> int:
     return sec * 1_000_000_000 + nsec
 
 
+def raw_layout_problem(width: int, height: int, encoding: str, step: int, n_bytes: int) -> str | None:
+    """Why a ``sensor_msgs/Image`` with this layout cannot be decoded, or None (no pixel is read: the live
+    node checks every message on arrival with it)."""
+    spec = _RAW.get(encoding)
+    if spec is None:
+        return (f"unknown image encoding {encoding!r}; supported: {', '.join(RAW_ENCODINGS)} "
+                "(convert the topic, e.g. with image_proc, or leave this camera out with --topics)")
+    kind, channels, _ = spec
+    itemsize = 2 if kind == "u2" else 1
+    row_bytes = width * channels * itemsize
+    if width <= 0 or height <= 0:
+        return f"empty image ({width}x{height})"
+    if step < row_bytes:
+        return f"step {step} is smaller than a row ({width} px x {channels * itemsize} B)"
+    if n_bytes < step * (height - 1) + row_bytes:
+        return (f"{encoding} image {width}x{height} with step {step} needs {step * height} bytes, "
+                f"message holds {n_bytes}; the message is truncated")
+    return None
+
+
 def raw_to_image(
     data: Any, width: int, height: int, encoding: str, step: int, is_bigendian: int, origin: str
 ) -> Image:
@@ -69,25 +89,12 @@ def raw_to_image(
     Row padding (``step`` larger than ``width * pixel size``) is cut off; 16-bit data honours
     ``is_bigendian`` and is scaled to 8 bits by dropping the low byte.
     """
-    spec = _RAW.get(encoding)
-    if spec is None:
-        raise ImageDecodeError(
-            f"{origin}: unknown image encoding {encoding!r}; supported: {', '.join(RAW_ENCODINGS)} "
-            "(convert the topic, e.g. with image_proc, or leave this camera out with --topics)"
-        )
-    kind, channels, conversion = spec
-    itemsize = 2 if kind == "u2" else 1
-    row_bytes = width * channels * itemsize
-    if width <= 0 or height <= 0:
-        raise ImageDecodeError(f"{origin}: empty image ({width}x{height})")
-    if step < row_bytes:
-        raise ImageDecodeError(f"{origin}: step {step} is smaller than a row ({width} px x {channels * itemsize} B)")
+    problem = raw_layout_problem(width, height, encoding, step, len(memoryview(data).cast("B")))
+    if problem is not None:
+        raise ImageDecodeError(f"{origin}: {problem}")
+    kind, channels, conversion = _RAW[encoding]
+    row_bytes = width * channels * (2 if kind == "u2" else 1)
     buf = np.frombuffer(memoryview(data).cast("B"), dtype=np.uint8)
-    if buf.size < step * (height - 1) + row_bytes:
-        raise ImageDecodeError(
-            f"{origin}: {encoding} image {width}x{height} with step {step} needs {step * height} bytes, "
-            f"message holds {buf.size}; the message is truncated"
-        )
     if buf.size < step * height:
         buf = np.concatenate([buf, np.zeros(step * height - buf.size, np.uint8)])
     rows = buf[: step * height].reshape(height, step)[:, :row_bytes]

@@ -1,6 +1,6 @@
 """Play a folder dataset as live ROS 1 camera topics and record what the selection node answers.
 
-``python -m mucaslam.ros.player DATASET --sequence seq1 --record out.jsonl`` publishes every camera's
+``python tests/ros1_player.py DATASET --sequence seq1 --record out.jsonl`` publishes every camera's
 frames as ``/<cam>/image_raw`` (``sensor_msgs/Image``, or ``/<cam>/image_raw/compressed`` for the cameras
 named in ``--compressed``) plus ``/<cam>/camera_info`` at the dataset's rate in real time, stamped with the
 dataset's timestamps (shifted forward on every further loop, so stamps keep increasing). It listens to
@@ -251,7 +251,7 @@ def play(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m mucaslam.ros.player", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python tests/ros1_player.py", description=__doc__.splitlines()[0])
     p.add_argument("dataset", type=Path, nargs="?", help="folder dataset to play (not with --listen-only)")
     p.add_argument("--sequence", default=None)
     p.add_argument("--rate", type=float, default=20.0, help="frame sets per second (default 20)")
