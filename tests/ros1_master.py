@@ -15,6 +15,7 @@ import shutil
 import signal
 import socket
 import subprocess
+import sys
 import time
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -30,7 +31,9 @@ def free_port() -> int:
 
 def ros_env(port: int, home: Path, extra_pythonpath: tuple[str, ...] = ()) -> dict[str, str]:
     env = dict(os.environ)
-    path = [*extra_pythonpath, env.get("PYTHONPATH", "")]
+    # scripts/link-ros.sh's folder first: the ros2 extra's wheels have packages of the same names (sensor_msgs, ...)
+    links = Path(sys.prefix) / "ros-dist"
+    path = [*extra_pythonpath, *([str(links)] if links.is_dir() else []), env.get("PYTHONPATH", "")]
     env.update(
         ROS_MASTER_URI=f"http://127.0.0.1:{port}",
         ROS_IP="127.0.0.1",

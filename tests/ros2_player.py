@@ -171,7 +171,15 @@ def play(args: argparse.Namespace) -> int:
             print(f"player: the node did not connect within {args.wait} s", file=sys.stderr)
             return 1
         time.sleep(0.5)  # discovery of the remaining endpoints (camera_info, outputs)
-        images = [{c: (ref.timestamp_ns, ref.load()) for c, ref in s.frames.items() if ref is not None}
+        def load(ref: Any) -> np.ndarray:
+            img = ref.load()
+            if args.bgr and img.ndim == 2:  # grey datasets played as colour: 3x the bytes
+                import cv2
+
+                img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+            return np.asarray(img)
+
+        images = [{c: (ref.timestamp_ns, load(ref)) for c, ref in s.frames.items() if ref is not None}
                   for s in sets]
         msgs = [{c: image_msg(img, t, c) for c, (t, img) in frame.items()} for frame in images]
         infos = {c: CameraInfo(width=ds.rig.camera(c).width, height=ds.rig.camera(c).height) for c in cams}
@@ -242,6 +250,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fused-topic", default=None, help="also record this nav_msgs/Odometry topic")
     p.add_argument("--odometry", default=None, metavar="TOPIC", help="publish straight-line odometry here")
     p.add_argument("--faults", action="store_true", help="inject the faults of the module doc")
+    p.add_argument("--bgr", action="store_true", help="publish grey frames as bgr8 (3x the bytes)")
     p.add_argument("--wait", type=float, default=30.0, help="seconds to wait for the node to subscribe")
     p.add_argument("--linger", type=float, default=1.5, help="seconds to keep listening after the last set")
     return play(p.parse_args(argv))

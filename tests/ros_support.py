@@ -25,12 +25,13 @@ def ros_missing_reason() -> str | None:
     """Why the live ROS tests cannot run here, or None."""
     if shutil.which("roscore") is None:
         return "Debian ROS 1 not installed (apt-get install ros-core python3-rospy ...; scripts/system-deps.sh)"
-    try:
-        import rosbag  # noqa: F401
-        import rospy  # noqa: F401
-        import sensor_msgs.msg  # noqa: F401
-    except ImportError as err:
-        return f"ROS 1 Python modules not importable in this venv ({err}); run scripts/link-ros.sh .venv/bin/python"
+    # found, not imported: with the ros2 extra, this process's sensor_msgs is ROS 2's (the children put
+    # link-ros.sh's folder first, see ros1_master.ros_env)
+    import importlib.util
+
+    missing = [m for m in ("rosbag", "rospy", "genpy") if importlib.util.find_spec(m) is None]
+    if missing:
+        return f"ROS 1 Python modules {missing} not importable in this venv; run scripts/link-ros.sh .venv/bin/python"
     return None
 
 

@@ -123,3 +123,33 @@ def test_selection_bags_one_per_sequence_and_resume(small: Path, tmp_path: Path)
     assert path.stat().st_mtime_ns == stamp
     with pytest.raises(RosError, match="holds no frame sets of sequence 'seq9'"):
         write_selection_bag(ds, choices, tmp_path / "z.bag", sequence="seq9")
+
+
+def test_mcap_bag_is_the_file_the_user_named_and_rclpy_reads_it(small: Path, tmp_path: Path):
+    from rosbags.highlevel import AnyReader
+
+    ds = open_folder(small)
+    best = ["cam1", "cam1", "cam0", "cam2", "cam2"]
+    choices = _choices(tmp_path / "choices.parquet", ds, best)
+    out = write_selection_bag(ds, choices, tmp_path / "sel.mcap")
+    assert out == tmp_path / "sel.mcap" and out.is_file()  # one MCAP file, not a folder sel.mcap/sel.mcap.mcap
+    assert out.read_bytes()[:8] == b"\x89MCAP0\r\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["choices.parquet", "data", "sel.mcap"]
+    with AnyReader([out]) as reader:  # the schemas come from the file itself
+        raw = [(c.topic, c.msgtype, bytes(r)) for c, _, r in reader.messages()]
+        chosen = [json.loads(reader.deserialize(r, t).data)["chosen"] for topic, t, r in raw
+                  if topic == "/mucaslam/selection"]
+    assert chosen == [[b] for b in best]
+    rclpy_ser = pytest.importorskip("rclpy.serialization", reason="ros2 extra (rclpy) not installed")
+    from sensor_msgs.msg import CameraInfo, Image
+    from std_msgs.msg import String
+
+    types = {"sensor_msgs/msg/Image": Image, "sensor_msgs/msg/CameraInfo": CameraInfo, "std_msgs/msg/String": String}
+    msgs = [(topic, rclpy_ser.deserialize_message(r, types[t])) for topic, t, r in raw]
+    images = [m for topic, m in msgs if topic == "/mucaslam/image_raw"]
+    assert [m.header.frame_id for m in images] == best and images[2].encoding == "mono8"
+    assert np.all(np.frombuffer(bytes(images[2].data), np.uint8) == 2)  # cam0's pixels at set 2
+    info = next(m for topic, m in msgs if topic == "/mucaslam/camera_info")
+    assert info.k[0] == pytest.approx(ds.rig.camera("cam1").fx)
+    # rewritten in place when asked (the select stage does so when the choices change)
+    assert write_selection_bag(ds, choices, out, overwrite=True) == out and out.is_file()

@@ -2,8 +2,10 @@
 
 ROS 1 bags use the ROS 1 Noetic type store, so connection md5sums and message definitions are those of
 Debian's ``sensor_msgs``/``std_msgs``: ``rosbag info``, ``rosbag play`` and every ROS 1 node accept them.
-ROS 2 bags (``sqlite3`` or ``mcap`` storage) use the Humble type store (CDR). Bags are written under a
-temporary name and renamed when complete, so an interrupted run leaves no half bag behind.
+ROS 2 bags (``sqlite3`` or ``mcap`` storage) use the Humble type store (CDR; the message definitions of
+Image, CameraInfo, String, Odometry are those of Jazzy and Kilted, so rclpy deserialises them). A name ending
+in ``.mcap`` gives one MCAP file of that name; other ROS 2 names give a rosbag2 folder. Bags are written under
+a temporary name and renamed when complete, so an interrupted run leaves no half bag behind.
 
 The selected stream (:func:`write_selection_bag`, ``mucaslam select --bag-out``) holds, per frame set,
 the chosen camera's image on ``/mucaslam/image_raw`` (header stamp = that frame's own stamp, ``frame_id``
@@ -97,9 +99,25 @@ class BagSink:
         else:
             self.abort()
 
+    @property
+    def bare_mcap(self) -> bool:
+        """A ROS 2 MCAP bag named ``*.mcap`` is written as that one file (rosbag2 would make a folder
+        ``x.mcap/`` holding ``x.mcap.mcap``); MCAP carries its schemas, so it needs no ``metadata.yaml``
+        (``ros2 bag play x.mcap`` and rosbags read it)."""
+        return self.format is BagFormat.MCAP and self.path.suffix.lower() == ".mcap"
+
     def close(self) -> Path:
         """Finish the bag and move it into place."""
         self._writer.close()
+        if self.bare_mcap:
+            inner = self._tmp / f"{self._tmp.name}.mcap"
+            if not inner.is_file():
+                raise RosError(f"the MCAP writer left no {inner.name} in {self._tmp}")
+            if self.overwrite and self.path.is_dir():
+                shutil.rmtree(self.path)  # a folder bag of an earlier version of this writer
+            os.replace(inner, self.path)
+            shutil.rmtree(self._tmpdir, ignore_errors=True)
+            return self.path
         if self.overwrite and self.path.is_dir() and not self._tmp.is_dir():
             shutil.rmtree(self.path)
         elif self.overwrite and self._tmp.is_dir() and self.path.exists():

@@ -1,16 +1,22 @@
-"""Soak test of the live ROS 1 node: 6 cameras at 20 Hz for minutes; latency, drops and memory over time.
+"""Soak test of the live node, ROS 1 or ROS 2: 6 cameras at 20 Hz for minutes; latency, drops and memory over time.
 
-    .venv/bin/python experiments/soak_ros1.py --duration 180 [--data data/test] [--model M.onnx]
-        [--json runs/soak_ros1.json] [--plot docs/img/soak_ros1.png]
+    .venv/bin/python experiments/soak_ros.py --ros 2 --duration 180 [--data data/test] [--model M.onnx]
+        [--json runs/soak_ros2.json] [--plot docs/img/soak_ros2.png]
 
-A private master on a free loopback port; the node (``mucaslam ros1``, default parameters: queue of 2 sets,
-drop-oldest) in one process; the player (``mucaslam.ros.player``: the dataset's frames looped, stamps
-shifted every loop, real time) in another, which also records every selection message. The benchmark
-samples the node's RSS and CPU time every second from ``/proc``. Reported:
+ROS 1: a private master on a free loopback port. ROS 2: a random ``ROS_DOMAIN_ID``, loopback discovery
+(``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) and the node's shipped Fast DDS profile (32 MB shared-memory
+segment + UDPv4 held to 127.0.0.1) for both processes. The node (``mucaslam ros1`` / ``mucaslam ros2``,
+default parameters: queue of 2 sets, drop-oldest) runs in one process; the player (``tests/ros1_player.py`` /
+``tests/ros2_player.py``: the dataset's frames looped, stamps shifted every loop, real time) in another,
+which also records every selection message. The benchmark samples the node's RSS and CPU time every second
+from ``/proc``. Reported:
 
 * latency: end-to-end (last frame of a set published -> selection received, one monotonic clock) and in
   the node (newest frame of the set arrived -> choice made), p50/p95/p99;
-* dropped sets: published sets without an answer (sync misses, queue drops, anything);
+* sets, counted at both ends: each answer is matched to the published set its frames came from (so a set
+  that went out with a gap still counts as answered), and every published set without an answer is put
+  where it went: never formed in the node (its frames lost on the way in), dropped by the node's queue,
+  below ``min_cameras``, skipped on a selection error, or answered but the answer lost on the way back;
 * memory: node RSS at start, end, max, and its slope after the first 30 s (MB/min);
 * the machine: CPU, cores, load average before/after (the machine may be shared; say so).
 
@@ -21,6 +27,7 @@ Without ``--model`` the shipped default model is used when present, else a seede
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
@@ -91,6 +98,56 @@ def _model(args: argparse.Namespace, work: Path) -> tuple[str, str]:
         return str(weights), "tiny-cnn PyTorch (random seeded weights; no shipped model yet)"
 
 
+def _frame_owner(data: Path, sequence: str | None, n_published: int, period_ns: int) -> dict[tuple[str, int], int]:
+    """``(camera, frame stamp) -> published set number`` for the player's looped, re-stamped stream."""
+    from mucaslam.sources.folder import open_folder
+
+    ds = open_folder(data)
+    seq = ds.sequence(sequence) if sequence else next(iter(ds.sequences.values()))
+    sets = list(seq.framesets())
+    span = sets[-1].timestamp_ns - sets[0].timestamp_ns + period_ns
+    out = {}
+    for n in range(n_published):
+        loop, i = divmod(n, len(sets))
+        for cam, ref in sets[i].frames.items():
+            if ref is not None:
+                out[(cam, ref.timestamp_ns + loop * span)] = n
+    return out
+
+
+def account(published: int, live: list[dict[str, Any]], owner: dict[tuple[str, int], int],
+            node_stats: dict[str, Any], sent_per_camera: int) -> dict[str, Any]:
+    """Both ends' counts: which published sets were answered (complete or with gaps) and where the rest went."""
+    answered: dict[int, bool] = {}
+    for x in live:
+        sets = [owner.get((c, int(s))) for c, s in x["frame_stamps_ns"].items() if s is not None]
+        sets = [k for k in sets if k is not None]
+        if sets:
+            answered[max(set(sets), key=sets.count)] = len(x["present"]) == len(x["frame_stamps_ns"])
+    lost = published - len(answered)
+    formed = int(node_stats["sets"]) + int(node_stats["below_min_cameras"])
+    where = {
+        "never formed in the node (frames lost on the way in)": max(0, published - formed),
+        "dropped by the node's queue (selector behind)": int(node_stats["dropped_sets"]),
+        "below min_cameras": int(node_stats["below_min_cameras"]),
+        "skipped on a selection error": int(node_stats["select_errors"]),
+        "answered, answer lost on the way back": max(0, int(node_stats["selected"]) - len(live)),
+    }
+    received = {c: int(v["messages"]) for c, v in node_stats["cameras"].items()}
+    return {
+        "published_sets": published,
+        "answered_sets": len(answered),
+        "answered_complete": sum(answered.values()),
+        "answered_with_gaps": len(answered) - sum(answered.values()),
+        "lost_sets": lost,
+        "lost_sets_where": where,
+        "unexplained": lost - sum(where.values()),
+        "frames_sent_per_camera": sent_per_camera,
+        "frames_received_per_camera": received,
+        "node_sync_misses": sum(int(c["sync_misses"]) for c in node_stats["cameras"].values()),
+    }
+
+
 def _plot(result: dict[str, Any], samples: list[dict[str, Any]], live: list[dict[str, Any]], path: Path) -> None:
     import matplotlib
 
@@ -120,6 +177,7 @@ def _plot(result: dict[str, Any], samples: list[dict[str, Any]], live: list[dict
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--ros", type=int, choices=(1, 2), default=2, help="which node: ROS 1 (rospy) or ROS 2 (rclpy)")
     p.add_argument("--duration", type=float, default=180.0, help="seconds of playing (default 180)")
     p.add_argument("--data", type=Path, default=None, help="folder dataset (default data/test)")
     p.add_argument("--sequence", default=None)
@@ -133,42 +191,44 @@ def main(argv: list[str] | None = None) -> int:
         action="append",
         default=[],
         metavar="NAME:=VALUE",
-        help="extra node parameter, e.g. --param buff_size_mb:=4 (repeatable)",
+        help="extra node parameter, e.g. --param queue_size:=4 (repeatable)",
     )
-    p.add_argument("--json", type=Path, default=REPO / "runs" / "soak_ros1.json")
+    p.add_argument("--json", type=Path, default=None, help="result JSON (default runs/soak_ros<N>.json)")
     p.add_argument("--plot", type=Path, default=None, help="PNG of latency and memory over time")
     args = p.parse_args(argv)
+    args.json = args.json or REPO / "runs" / f"soak_ros{args.ros}.json"
+    sys.path.insert(0, str(REPO / "tests"))  # the players and the private ROS 1 master / ROS 2 environment
 
     from mucaslam.core.threads import cpu_model
     from ros1_master import private_master, start_process, stop_process
 
-    work = Path(tempfile.mkdtemp(prefix="soak_ros1_"))
+    work = Path(tempfile.mkdtemp(prefix=f"soak_ros{args.ros}_"))
     data = _dataset(args, work)
     model, model_name = _model(args, work)
     from mucaslam.sources.folder import open_folder
 
     ds = open_folder(data)
-    topics = "[" + ",".join(f"/{c}/image_raw" for c in ds.rig.names) + "]"
+    image_topics = [f"/{c}/image_raw" for c in ds.rig.names]
     load_before = os.getloadavg()
     samples: list[dict[str, Any]] = []
-    with private_master(work / "ros_home") as env:
-        node = start_process(
-            [
-                sys.executable,
-                "-m",
-                "mucaslam.cli.main",
-                "ros1",
-                f"_image_topics:={topics}",
-                f"_model:={model}",
-                f"_backend:={args.backend}",
-                f"_threads:={args.threads}",
-                f"_policy:={args.policy}",
-                f"_stats_path:={work / 'node_stats.json'}",
-                *(f"_{x}" for x in args.param),
-            ],
-            env,
-            work / "node.log",
-        )
+    node_stats_path = work / "node_stats.json"
+    with contextlib.ExitStack() as stack:
+        if args.ros == 1:
+            env = stack.enter_context(private_master(work / "ros_home"))
+            params = {"image_topics": "[" + ",".join(image_topics) + "]", "model": model, "backend": args.backend,
+                      "threads": args.threads, "policy": args.policy, "stats_path": node_stats_path}
+            node_cmd = [sys.executable, "-m", "mucaslam.cli.main", "ros1", *(f"_{k}:={v}" for k, v in params.items()),
+                        *(f"_{x}" for x in args.param)]
+        else:
+            from ros2_support import ros2_env
+
+            env = ros2_env(work / "ros_home")
+            node_cmd = [sys.executable, "-m", "mucaslam.cli.main", "ros2", "--image-topics", *image_topics,
+                        "--model", model, "--backend", args.backend, "--threads", str(args.threads),
+                        "--policy", args.policy, "--stats-path", str(node_stats_path)]
+            if args.param:
+                node_cmd += ["--ros-args", *(a for x in args.param for a in ("-p", x))]
+        node = start_process(node_cmd, env, work / "node.log")
         stop = threading.Event()
 
         def sample() -> None:
@@ -186,19 +246,9 @@ def main(argv: list[str] | None = None) -> int:
         sampler = threading.Thread(target=sample, daemon=True)
         sampler.start()
         rec = work / "live.jsonl"
-        cmd = [
-            sys.executable,
-            str(REPO / "tests" / "ros1_player.py"),
-            str(data),
-            "--duration",
-            str(args.duration),
-            "--record",
-            str(rec),
-            "--wait",
-            "120",
-            "--linger",
-            "2",
-        ]
+        player = REPO / "tests" / ("ros1_player.py" if args.ros == 1 else "ros2_player.py")
+        cmd = [sys.executable, str(player), str(data), "--duration", str(args.duration), "--record", str(rec),
+               "--wait", "120", "--linger", "2"]
         if args.sequence:
             cmd += ["--sequence", args.sequence]
         if args.bgr:
@@ -210,15 +260,16 @@ def main(argv: list[str] | None = None) -> int:
             stop_process(player_proc)
             stop.set()
             sampler.join()
-            node_rc = stop_process(node)
+            node_rc = stop_process(node, 30)
     if player_rc != 0:
         print((work / "player.log").read_text()[-3000:], (work / "node.log").read_text()[-3000:], file=sys.stderr)
         return 1
     lines = [json.loads(x) for x in rec.read_text().splitlines()]
     head, live = lines[0], lines[1:]
-    node_stats = json.loads((work / "node_stats.json").read_text())
-    answered = {x["stamp_ns"] for x in live}
+    node_stats = json.loads(node_stats_path.read_text())
     published = head["set_stamps_ns"]
+    counts = account(len(published), live, _frame_owner(data, args.sequence, len(published),
+                                                        round(1e9 / head["rate_hz"])), node_stats, len(published))
     e2e = np.array([x["e2e_ms"] for x in live if x["e2e_ms"] is not None])
     in_node = np.array([x["latency_ms"] for x in live])
     select = np.array([x["select_ms"] for x in live])
@@ -233,7 +284,9 @@ def main(argv: list[str] | None = None) -> int:
         return {f"p{q}": round(float(np.percentile(a, q)), 2) for q in (50, 95, 99)} if len(a) else {}
 
     result = {
-        "title": f"ROS 1 soak: {len(ds.rig)} cameras x {head['rate_hz']:.0f} Hz, {args.duration:.0f} s, {model_name}",
+        "title": f"ROS {args.ros} soak: {len(ds.rig)} cameras x {head['rate_hz']:.0f} Hz, {args.duration:.0f} s, "
+                 f"{model_name}",
+        "ros": args.ros,
         "duration_s": args.duration,
         "cameras": len(ds.rig),
         "image": "x".join(str(v) for v in ds.rig.cameras[0].resolution) + (" bgr8" if args.bgr else " as stored"),
@@ -242,11 +295,7 @@ def main(argv: list[str] | None = None) -> int:
         "threads": args.threads,
         "policy": args.policy,
         "node_params": list(args.param),
-        "published_sets": len(published),
-        "answered_sets": len(answered & set(published)),
-        "dropped_sets": len(set(published) - answered),
-        "node_dropped_sets": node_stats["dropped_sets"],
-        "node_sync_misses": sum(c["sync_misses"] for c in node_stats["cameras"].values()),
+        **counts,
         "latency_e2e_ms": pct(e2e),
         "latency_in_node_ms": pct(in_node),
         "select_ms": pct(select),
