@@ -113,3 +113,48 @@ def test_bad_configs_raise() -> None:
         PolicyConfig(margin=-1.0)
     with pytest.raises(SelectorError, match=r"\(T, 2\)"):
         apply_policy(ArgmaxPolicy(), np.zeros((3, 3)), ("a", "b"))
+
+
+def test_standby_adds_the_best_other_cameras_and_holds_them() -> None:
+    from mucaslam.select.policy import with_standby
+
+    cams = ["cam0", "cam1", "cam2"]
+    scores = np.array([[9, 5, 1], [9, 1, 5], [9, 1, 5], [1, 9, 5], [9, np.nan, 5]], dtype=float)
+    plan = [("cam0",), ("cam0",), ("cam0",), ("cam1",), ("cam0",)]
+    out = with_standby(plan, scores, cams, standby=1, hold=3)
+    # cam1 is held as standby for 3 frame sets although cam2 scores higher at 1-2; then cam2; chosen first
+    assert out == [("cam0", "cam1"), ("cam0", "cam1"), ("cam0", "cam1"), ("cam1", "cam2"), ("cam0", "cam2")]
+    assert with_standby(plan, scores, cams, standby=0, hold=3) == plan
+    # a standby camera that becomes the chosen one is replaced at once (no camera is fed twice)
+    assert all(len(set(entry)) == len(entry) for entry in with_standby(plan, scores, cams, standby=2, hold=10))
+
+
+def test_standby_per_frame_set_skips_missing_cameras_and_resets() -> None:
+    from mucaslam.select.policy import Standby
+
+    picker = Standby(2, hold=5)
+    assert picker.update(("cam0",), {"cam0": 3.0, "cam1": 2.0, "cam2": 1.0}) == ("cam1", "cam2")
+    # cam2 has no frame in this set: still held (its SLAM keeps its map), but not returned to be fed
+    assert picker.update(("cam0",), {"cam0": 3.0, "cam1": 2.0, "cam2": 1.0}, present=("cam0", "cam1")) == ("cam1",)
+    assert picker.current == ["cam1", "cam2"]
+    picker.reset()
+    assert picker.current == [] and Standby(0).update(("cam0",), {"cam0": 1.0, "cam1": 2.0}) == ()
+
+
+def test_sticky_order_keeps_the_tracking_camera_in_the_lead_while_it_has_a_frame() -> None:
+    from mucaslam.select.policy import sticky_order
+
+    assert sticky_order("cam2", ("cam0", "cam1"), present=("cam0", "cam1", "cam2")) == ("cam2", "cam0")
+    assert sticky_order("cam1", ("cam0", "cam1"), present=("cam0", "cam1")) == ("cam1", "cam0")
+    assert sticky_order("cam2", ("cam0",), present=("cam0", "cam1")) == ("cam0",)  # no frame: the policy's
+    assert sticky_order(None, ("cam0", "cam1"), present=CAMS) == ("cam0", "cam1")
+    assert sticky_order("cam2", (), present=CAMS) == ("cam2",)
+
+
+def test_standby_config_refuses_negative_values() -> None:
+    from mucaslam.select.policy import StandbyConfig
+
+    with pytest.raises(SelectorError, match="standby"):
+        StandbyConfig(standby=-1)
+    with pytest.raises(SelectorError, match="standby_hold"):
+        StandbyConfig(standby_hold=0)

@@ -231,20 +231,6 @@ def test_feed_records_the_fed_camera_and_prefers_a_tracking_instance() -> None:
     assert all(r.instance == "cam1" and r.result.tracked for r in rows), "top-2: the tracking instance wins"
 
 
-def test_standby_adds_the_best_other_cameras_and_holds_them() -> None:
-    from mucaslam.select.policy import with_standby
-
-    cams = ["cam0", "cam1", "cam2"]
-    scores = np.array([[9, 5, 1], [9, 1, 5], [9, 1, 5], [1, 9, 5], [9, np.nan, 5]], dtype=float)
-    plan = [("cam0",), ("cam0",), ("cam0",), ("cam1",), ("cam0",)]
-    out = with_standby(plan, scores, cams, standby=1, hold=3)
-    # cam1 is held as standby for 3 frame sets although cam2 scores higher at 1-2; then cam2; chosen first
-    assert out == [("cam0", "cam1"), ("cam0", "cam1"), ("cam0", "cam1"), ("cam1", "cam2"), ("cam0", "cam2")]
-    assert with_standby(plan, scores, cams, standby=0, hold=3) == plan
-    # a standby camera that becomes the chosen one is replaced at once (no camera is fed twice)
-    assert all(len(set(entry)) == len(entry) for entry in with_standby(plan, scores, cams, standby=2, hold=10))
-
-
 class _ScriptedWorker:
     """Tracks on the frame indices of ``good`` (a stand-in for an ORB-SLAM3 worker)."""
 

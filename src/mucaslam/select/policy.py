@@ -210,7 +210,7 @@ class Standby:
         else:
             self.current = kept
         self.since += 1
-        return tuple(self.current)
+        return tuple(c for c in self.current if c in others)  # a held camera without a frame now is not fed
 
 
 def with_standby(
