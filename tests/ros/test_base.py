@@ -58,7 +58,8 @@ def image(cam: str, contrast: float, width: int = 64, height: int = 48, **broken
 
 def feed(node: RecordingNode, k: int, contrast: dict[str, float], **per_camera: dict[str, Any]) -> None:
     for cam in CAMS:
-        node.on_image(cam, image(cam, contrast.get(cam, 0.2), **per_camera.get(cam, {})), 1_000_000_000 + k * 50_000_000)
+        msg = image(cam, contrast.get(cam, 0.2), **per_camera.get(cam, {}))
+        node.on_image(cam, msg, 1_000_000_000 + k * 50_000_000)
 
 
 def run(node: RecordingNode, n_sets: int, wait_s: float = 5.0) -> None:
@@ -88,7 +89,7 @@ def test_the_policy_camera_then_warm_standby_go_out_in_rank_order(capfd: pytest.
 
 def test_bad_and_resized_images_are_counted_on_arrival_and_silent_topics_named(
         capfd: pytest.CaptureFixture[str]) -> None:
-    node = RecordingNode({"image_topics": TOPICS + ["/cam3/image_raw"], "cameras": [*CAMS, "cam3"]})
+    node = RecordingNode({"image_topics": [*TOPICS, "/cam3/image_raw"], "cameras": [*CAMS, "cam3"]})
     feed(node, 0, {})
     feed(node, 1, {}, cam1={"step": 10})
     feed(node, 2, {}, cam1={"encoding": "weird16"})
