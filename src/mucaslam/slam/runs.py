@@ -357,6 +357,10 @@ def run_stream(
         plot_stream(stream_dir, streams, gt, label)
     except ImportError as err:  # plots are a convenience; metrics are already written
         log.warning("no plots: %s", err)
+    if "stream" in streams:  # the switched / fixed stream as a ROS 2 bag (not for the per-camera "all" runs)
+        from mucaslam.slam.bags import write_stream_bag
+
+        write_stream_bag(stream_dir, streams["stream"], stream_dir / "trajectory_body.txt")
     write_text_atomic(summary_path, json.dumps(result, indent=2))
     if stamp is not None:
         stamp.write(stream_dir, [summary_path])

@@ -217,6 +217,34 @@ class BagSink:
     def string(self, topic: str, bag_time_ns: int, text: str) -> None:
         self.write(topic, "std_msgs/msg/String", bag_time_ns, self.types["std_msgs/msg/String"](data=text))
 
+    def _pose(self, pose: np.ndarray) -> Any:
+        from mucaslam.core.poses import matrix_to_quat
+
+        m = np.asarray(pose, dtype=np.float64).reshape(4, 4)
+        qx, qy, qz, qw = matrix_to_quat(m[:3, :3])
+        point = self.types["geometry_msgs/msg/Point"](x=float(m[0, 3]), y=float(m[1, 3]), z=float(m[2, 3]))
+        quat = self.types["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw)
+        return self.types["geometry_msgs/msg/Pose"](position=point, orientation=quat)
+
+    def pose(self, topic: str, stamp_ns: int, pose: np.ndarray, frame_id: str) -> None:
+        """A ``(4, 4)`` pose as ``geometry_msgs/PoseStamped`` in ``frame_id``."""
+        msg = self.types["geometry_msgs/msg/PoseStamped"](header=self._header(topic, stamp_ns, frame_id),
+                                                          pose=self._pose(pose))
+        self.write(topic, "geometry_msgs/msg/PoseStamped", stamp_ns, msg)
+
+    def odometry(self, topic: str, stamp_ns: int, pose: np.ndarray, frame_id: str, child_frame_id: str) -> None:
+        """A ``(4, 4)`` body pose as ``nav_msgs/Odometry`` (no twist, zero covariances: unknown)."""
+        t = self.types
+        zeros = np.zeros(36, np.float64)
+        vec = t["geometry_msgs/msg/Vector3"]
+        twist = t["geometry_msgs/msg/Twist"](linear=vec(x=0.0, y=0.0, z=0.0), angular=vec(x=0.0, y=0.0, z=0.0))
+        msg = t["nav_msgs/msg/Odometry"](
+            header=self._header(topic, stamp_ns, frame_id), child_frame_id=child_frame_id,
+            pose=t["geometry_msgs/msg/PoseWithCovariance"](pose=self._pose(pose), covariance=zeros),
+            twist=t["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=zeros.copy()),
+        )
+        self.write(topic, "nav_msgs/msg/Odometry", stamp_ns, msg)
+
 
 def _choice_rows(choices: Path) -> Iterator[tuple[str, int, int, list[dict[str, Any]]]]:
     """``(sequence, index, timestamp_ns, rows)`` per frame set of a ``mucaslam select`` Parquet file."""
