@@ -15,9 +15,7 @@ socket write per message.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -27,6 +25,7 @@ import numpy as np
 
 from mucaslam.core.extras import require
 from mucaslam.core.types import Camera, FrameRef, FrameSet
+from player_record import Answers
 
 
 def _image_msg(rospy: Any, img: np.ndarray, stamp_ns: int, frame_id: str) -> Any:
@@ -70,18 +69,16 @@ def camera_info_msg(camera: Camera, frame_id: str) -> Any:
     return info
 
 
-class Recorder:
+class Recorder(Answers):
     """Subscribes to the node's outputs; keeps selections, output image headers and diagnostics counts."""
 
     def __init__(self, rospy: Any, selection_topic: str, image_topics: list[str], diagnostics: bool) -> None:
         from sensor_msgs.msg import Image as ImageMsg
         from std_msgs.msg import String
 
-        self.lines: list[dict[str, Any]] = []
-        self.images: dict[str, list[tuple[int, str, str]]] = {t: [] for t in image_topics}
-        self.diagnostics: list[dict[str, Any]] = []
-        self.lock = threading.Lock()
-        self.subs = [rospy.Subscriber(selection_topic, String, self.on_selection, queue_size=1000)]
+        super().__init__(image_topics)
+        self.subs = [rospy.Subscriber(selection_topic, String, lambda m: self.on_selection_text(m.data),
+                                      queue_size=1000)]
         for t in image_topics:
             self.subs.append(
                 rospy.Subscriber(t, ImageMsg, self.on_image, callback_args=t, queue_size=1000, buff_size=64 << 20)
@@ -90,26 +87,13 @@ class Recorder:
             from diagnostic_msgs.msg import DiagnosticArray
 
             self.subs.append(rospy.Subscriber("/diagnostics", DiagnosticArray, self.on_diag, queue_size=10))
-        self.last_ns = time.monotonic_ns()
-
-    def on_selection(self, msg: Any) -> None:
-        now = time.monotonic_ns()
-        body = json.loads(msg.data)
-        body["received_mono_ns"] = now
-        with self.lock:
-            self.lines.append(body)
-            self.last_ns = now
 
     def on_image(self, msg: Any, topic: str) -> None:
-        with self.lock:
-            self.images[topic].append((int(msg.header.stamp.to_nsec()), str(msg.header.frame_id), str(msg.encoding)))
+        self.add_image(topic, int(msg.header.stamp.to_nsec()), str(msg.header.frame_id), str(msg.encoding))
 
     def on_diag(self, msg: Any) -> None:
-        with self.lock:
-            self.diagnostics.append({
-                s.name: {"level": int(s.level), "message": s.message, "values": {v.key: v.value for v in s.values}}
-                for s in msg.status
-            })
+        self.add_diagnostics([(s.name, int(s.level), s.message, {v.key: v.value for v in s.values})
+                              for s in msg.status])
 
     def wait_connected(self, timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s
@@ -118,24 +102,6 @@ class Recorder:
                 return True
             time.sleep(0.05)
         return False
-
-    def dump(self, path: Path, header: dict[str, Any], sent: dict[int, int] | None = None) -> int:
-        with self.lock:
-            lines = list(self.lines)
-            header = {
-                **header,
-                "images": self.images,
-                "diagnostics": self.diagnostics[-3:],
-                "n_diagnostics": len(self.diagnostics),
-            }
-        for line in lines:
-            t = (sent or {}).get(int(line["stamp_ns"]))
-            line["e2e_ms"] = (line["received_mono_ns"] - t) / 1e6 if t is not None else None
-        with path.open("w") as fh:
-            fh.write(json.dumps(header) + "\n")
-            for line in lines:
-                fh.write(json.dumps(line) + "\n")
-        return len(lines)
 
 
 def listen(args: argparse.Namespace) -> int:

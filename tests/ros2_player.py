@@ -18,7 +18,6 @@ profile: :func:`ros2_support.ros2_env`).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import threading
 import time
@@ -26,6 +25,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from player_record import Answers
 
 FAULT_SETS = {5: "step", 6: "encoding", 7: "short", 8: "resized"}
 SILENT_SETS = range(12, 40)  # 2 s: longer than the node's camera_timeout_s (1 s)
@@ -68,7 +69,7 @@ def faulty(msg: Any, kind: str) -> Any:
     return msg
 
 
-class Recorder:
+class Recorder(Answers):
     """Subscribes to the node's outputs; keeps selections, output image headers, diagnostics, fused poses."""
 
     def __init__(self, node: Any, selection_topic: str, image_topics: list[str], fused_topic: str | None) -> None:
@@ -78,59 +79,27 @@ class Recorder:
         from sensor_msgs.msg import Image
         from std_msgs.msg import String
 
+        super().__init__(image_topics)
+        self.extra["fused"] = []
         reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        self.lines: list[dict[str, Any]] = []
-        self.images: dict[str, list[tuple[int, str, str]]] = {t: [] for t in image_topics}
-        self.diagnostics: list[dict[str, Any]] = []
-        self.fused: list[dict[str, Any]] = []
-        self.lock = threading.Lock()
-        self.last_ns = time.monotonic_ns()
-        self.subs = [node.create_subscription(String, selection_topic, self.on_selection, reliable)]
+        self.subs = [node.create_subscription(String, selection_topic, lambda m: self.on_selection_text(m.data),
+                                              reliable)]
         for t in image_topics:
-            self.subs.append(node.create_subscription(Image, t, lambda m, t=t: self.on_image(m, t), reliable))
+            self.subs.append(node.create_subscription(
+                Image, t, lambda m, t=t: self.add_image(t, _ns(m.header.stamp), m.header.frame_id, m.encoding),
+                reliable))
         self.subs.append(node.create_subscription(DiagnosticArray, "/diagnostics", self.on_diag, 10))
         if fused_topic:
             self.subs.append(node.create_subscription(Odometry, fused_topic, self.on_fused, reliable))
 
-    def on_selection(self, msg: Any) -> None:
-        now = time.monotonic_ns()
-        body = json.loads(msg.data)
-        body["received_mono_ns"] = now
-        with self.lock:
-            self.lines.append(body)
-            self.last_ns = now
-
-    def on_image(self, msg: Any, topic: str) -> None:
-        with self.lock:
-            self.images[topic].append((_ns(msg.header.stamp), str(msg.header.frame_id), str(msg.encoding)))
-
     def on_diag(self, msg: Any) -> None:
-        with self.lock:
-            self.diagnostics.append({
-                s.name: {"level": int.from_bytes(s.level, "little") if isinstance(s.level, bytes) else int(s.level),
-                         "message": s.message, "values": {v.key: v.value for v in s.values}}
-                for s in msg.status
-            })
+        self.add_diagnostics([(s.name, int.from_bytes(s.level, "little") if isinstance(s.level, bytes)
+                               else int(s.level), s.message, {v.key: v.value for v in s.values}) for s in msg.status])
 
     def on_fused(self, msg: Any) -> None:
         p = msg.pose.pose.position
-        with self.lock:
-            self.fused.append({"stamp_ns": _ns(msg.header.stamp), "frame_id": msg.header.frame_id,
-                               "child_frame_id": msg.child_frame_id, "xyz": [p.x, p.y, p.z]})
-
-    def dump(self, path: Path, header: dict[str, Any], sent: dict[int, int]) -> int:
-        with self.lock:
-            lines = list(self.lines)
-            header = {**header, "images": self.images, "diagnostics": self.diagnostics[-3:],
-                      "n_diagnostics": len(self.diagnostics), "fused": self.fused}
-        for line in lines:
-            t = sent.get(int(line["stamp_ns"]))
-            line["e2e_ms"] = (line["received_mono_ns"] - t) / 1e6 if t is not None else None
-        with path.open("w") as fh:
-            fh.write(json.dumps(header) + "\n")
-            for line in lines:
-                fh.write(json.dumps(line) + "\n")
-        return len(lines)
+        self.add("fused", {"stamp_ns": _ns(msg.header.stamp), "frame_id": msg.header.frame_id,
+                           "child_frame_id": msg.child_frame_id, "xyz": [p.x, p.y, p.z]})
 
 
 def play(args: argparse.Namespace) -> int:

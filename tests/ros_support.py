@@ -61,6 +61,18 @@ def node_cmd(*params: str) -> list[str]:
     return [sys.executable, "-m", "mucaslam.cli.main", "ros1", *params]
 
 
+def offline_choices(choices: Path) -> dict[int, list[str]]:
+    """``set stamp -> chosen cameras`` of a ``mucaslam select`` choices file (the reference of the live tests)."""
+    import pyarrow.parquet as pq
+
+    out: dict[int, list[str]] = {}
+    for row in pq.read_table(choices).to_pylist():
+        out.setdefault(int(row["timestamp_ns"]), [])
+        if row["chosen"]:
+            out[int(row["timestamp_ns"])].append(row["camera"])
+    return out
+
+
 def textured_frame(rng: np.random.Generator, contrast: float, h: int = 480, w: int = 640) -> np.ndarray:
     """A grey frame whose amount of texture grows with ``contrast`` (0 flat .. 1 busy)."""
     base = np.full((h, w), 110, np.float32)

@@ -25,6 +25,7 @@ from ros_support import (
     dataset_from_synth,
     make_dataset,
     node_cmd,
+    offline_choices,
     ros_missing_reason,
     roscore,
     start,
@@ -88,17 +89,6 @@ def _read_record(path: Path) -> tuple[dict, list[dict]]:
     return lines[0], lines[1:]
 
 
-def _offline_choices(choices: Path) -> dict[int, list[str]]:
-    import pyarrow.parquet as pq
-
-    out: dict[int, list[str]] = {}
-    for row in pq.read_table(choices).to_pylist():
-        out.setdefault(int(row["timestamp_ns"]), [])
-        if row["chosen"]:
-            out[int(row["timestamp_ns"])].append(row["camera"])
-    return out
-
-
 def _node_log(work: Path, name: str) -> str:
     p = work / f"{name}.log"
     return p.read_text()[-3000:] if p.exists() else ""
@@ -140,7 +130,7 @@ def test_live_choices_equal_offline_selection(work, dataset, model, master, offl
     assert node_stats["sets"] == node_stats["complete_sets"] == node_stats["selected"] == N_SETS
     assert node_stats["dropped_sets"] == 0
     # the same choices as `mucaslam select` on the same frames
-    ref = _offline_choices(offline)
+    ref = offline_choices(offline)
     assert {x["stamp_ns"]: x["chosen"] for x in live} == {t: ref[t] for t in head["set_stamps_ns"]}
     assert len({tuple(x["chosen"]) for x in live}) > 1  # the choice does move between cameras
     # the chosen camera's own image went out, with its original stamp
@@ -261,7 +251,7 @@ def test_selected_stream_bags(work, dataset, offline):
     from mucaslam.sources.folder import open_folder
 
     ds = open_folder(dataset)
-    chosen = _offline_choices(offline)
+    chosen = offline_choices(offline)
     assert (work / "select_cli.bag").is_file()  # `mucaslam select --bag-out` wrote one too
     ros1 = write_selection_bag(ds, offline, work / "selected.bag")
     assert (work / "selected.bag").read_bytes() == (work / "select_cli.bag").read_bytes()

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from ros2_support import node2_cmd, player2_cmd, ros2_env, ros2_missing_reason
-from ros_support import make_dataset, tiny_model
+from ros_support import make_dataset, offline_choices, tiny_model
 
 REASON = ros2_missing_reason()
 pytestmark = [pytest.mark.ros, pytest.mark.skipif(REASON is not None, reason=REASON or "")]
@@ -62,19 +62,11 @@ def _run_pair(work: Path, name: str, node_opts: list[str], player_opts: list[str
 
 
 def _offline(work: Path, dataset: Path, model: Path) -> dict[int, list[str]]:
-    import pyarrow.parquet as pq
-
     from mucaslam.select.selector import Backend
     from mucaslam.select.stage import SelectConfig, run
 
-    choices = run(SelectConfig(dataset=dataset, output=work / "choices.parquet", model=model, stream=False,
-                               threads=1, backend=Backend.TORCH))
-    out: dict[int, list[str]] = {}
-    for row in pq.read_table(choices).to_pylist():
-        out.setdefault(int(row["timestamp_ns"]), [])
-        if row["chosen"]:
-            out[int(row["timestamp_ns"])].append(row["camera"])
-    return out
+    return offline_choices(run(SelectConfig(dataset=dataset, output=work / "choices.parquet", model=model,
+                                            stream=False, threads=1, backend=Backend.TORCH)))
 
 
 def test_ros2_choices_equal_offline_and_the_fused_pose_is_published(work: Path, dataset: Path) -> None:

@@ -5,8 +5,8 @@
 queue, the worker thread that decodes, scores and chooses, warm standby and sticky switching
 (:mod:`mucaslam.select.policy`), the counters and ``/diagnostics`` content (:class:`~mucaslam.ros.stats.NodeStats`),
 the optional odometry fusion (:class:`~mucaslam.ros.fusion_node.FusionBridge`) and what the node says on the
-terminal. A subclass only moves messages: it subscribes, calls :meth:`LiveNode.on_image` /
-:meth:`LiveNode.on_info`, and implements the ``publish_*`` methods and :meth:`LiveNode.raw_image`.
+terminal. A subclass only moves messages: it makes the publishers, subscribes, calls :meth:`LiveNode.on_image`
+/ :meth:`LiveNode.on_info`, and publishes the diagnostics (:meth:`LiveNode.publish_statuses`).
 
 Threads: subscriber callbacks only hand messages to the synchroniser (cheap). One worker thread takes
 released sets from the queue, decodes only what the selector needs, scores, and publishes. The chosen
@@ -75,26 +75,40 @@ class LiveNode(ABC):
         self._silent_said = False
         self.recorder = open_optional(cfg.node.rerun, (LIVE,), self.cameras)
 
-    # --- plumbing: one implementation per ROS ---------------------------------------------------------------
-    @abstractmethod
+    # --- plumbing: the subclass makes these publishers and message classes (rospy's and rclpy's publish alike)
+    pub_images: list[Any]
+    pub_infos: list[Any]
+    pub_selection: Any
+    _image_cls: Any
+    _string: Any
+
     def publish_image(self, rank: int, msg: Any) -> None:
         """The chosen camera's image message on the rank's output topic."""
+        self.pub_images[rank].publish(msg)
 
-    @abstractmethod
     def publish_info(self, rank: int, info: Any, image: Any) -> None:
         """The chosen camera's CameraInfo, stamped like ``image``."""
+        info.header.stamp = image.header.stamp
+        self.pub_infos[rank].publish(info)
 
-    @abstractmethod
     def publish_selection(self, text: str) -> None:
         """The selection JSON as ``std_msgs/String``."""
+        self.pub_selection.publish(self._string(data=text))
+
+    def raw_image(self, msg: Any, img: Image) -> Any:
+        """A raw ``sensor_msgs/Image`` with ``msg``'s header holding ``img`` (for CompressedImage input)."""
+        out = self._image_cls()
+        out.header = msg.header
+        out.height, out.width = int(img.shape[0]), int(img.shape[1])
+        out.encoding = "mono8" if img.ndim == 2 else "bgr8"
+        out.step = int(img.strides[0])
+        out.is_bigendian = 0
+        out.data = img.tobytes()
+        return out
 
     @abstractmethod
     def publish_statuses(self, statuses: Sequence[DiagStatus]) -> None:
         """The diagnostics as ``diagnostic_msgs/DiagnosticArray`` (or JSON where that is not installed)."""
-
-    @abstractmethod
-    def raw_image(self, msg: Any, img: Image) -> Any:
-        """A raw ``sensor_msgs/Image`` with ``msg``'s header holding ``img`` (for CompressedImage input)."""
 
     # --- terminal ----------------------------------------------------------------------------------------
     def say(self, text: str) -> None:

@@ -24,7 +24,6 @@ from typing import Any
 from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import RosError
 from mucaslam.core.extras import require
-from mucaslam.core.types import Image
 from mucaslam.ros.base import LiveNode, make_selector, warm_up
 from mucaslam.ros.config import ResolvedConfig, parameter_names, resolve
 from mucaslam.ros.core import SetSelector
@@ -133,27 +132,7 @@ class Ros1Node(LiveNode):
     def on_info_cb(self, msg: Any, cam: str) -> None:
         self.on_info(cam, msg)
 
-    # --- plumbing --------------------------------------------------------------------------------------
-    def publish_image(self, rank: int, msg: Any) -> None:
-        self.pub_images[rank].publish(msg)
-
-    def publish_info(self, rank: int, info: Any, image: Any) -> None:
-        info.header.stamp = image.header.stamp
-        self.pub_infos[rank].publish(info)
-
-    def publish_selection(self, text: str) -> None:
-        self.pub_selection.publish(self._string(data=text))
-
-    def raw_image(self, msg: Any, img: Image) -> Any:
-        out = self._image_cls()
-        out.header = msg.header
-        out.height, out.width = int(img.shape[0]), int(img.shape[1])
-        out.encoding = "mono8" if img.ndim == 2 else "bgr8"
-        out.step = int(img.strides[0])
-        out.is_bigendian = 0
-        out.data = img.tobytes()
-        return out
-
+    # --- plumbing (images, CameraInfo and the selection: LiveNode) ----------------------------------------
     def publish_statuses(self, statuses: Sequence[DiagStatus]) -> None:
         if self._diag_json:
             self.pub_diag.publish(self._string(data=json.dumps([to_jsonable(s) for s in statuses])))

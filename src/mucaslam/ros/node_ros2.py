@@ -32,7 +32,6 @@ from pathlib import Path
 from typing import Any
 
 from mucaslam.core.extras import require
-from mucaslam.core.types import Image
 from mucaslam.ros.base import LiveNode, make_selector, warm_up
 from mucaslam.ros.config import CONFIG_CLASSES, ResolvedConfig, resolve
 from mucaslam.ros.core import SetSelector
@@ -176,24 +175,7 @@ class Ros2Node(LiveNode):
 
             self.pub_tf.publish(TFMessage(transforms=[fill_transform(TransformStamped(), msg)]))
 
-    # --- plumbing --------------------------------------------------------------------------------------
-    def publish_image(self, rank: int, msg: Any) -> None:
-        self.pub_images[rank].publish(msg)
-
-    def publish_info(self, rank: int, info: Any, image: Any) -> None:
-        info.header.stamp = image.header.stamp
-        self.pub_infos[rank].publish(info)
-
-    def publish_selection(self, text: str) -> None:
-        self.pub_selection.publish(self._string(data=text))
-
-    def raw_image(self, msg: Any, img: Image) -> Any:
-        return self._image_cls(
-            header=msg.header, height=int(img.shape[0]), width=int(img.shape[1]),
-            encoding="mono8" if img.ndim == 2 else "bgr8", is_bigendian=0, step=int(img.strides[0]),
-            data=img.tobytes(),
-        )
-
+    # --- plumbing (images, CameraInfo and the selection: LiveNode) ----------------------------------------
     def publish_statuses(self, statuses: Sequence[DiagStatus]) -> None:
         if self._diag_json:
             import json
