@@ -106,3 +106,34 @@ def test_bad_and_resized_images_are_counted_on_arrival_and_silent_topics_named(
     assert "/cam1/image_raw: step 10 is smaller than a row" in err  # once per camera, then only counted
     assert err.count("counted as bad_messages") == 1
     assert "never published: /cam3/image_raw" in err
+
+
+class _Tracking:
+    """Stands in for the fusion bridge: the camera whose SLAM gave the latest pose."""
+
+    def __init__(self, camera: str | None) -> None:
+        self.camera = camera
+        self.sets: list[tuple[int, str]] = []
+
+    def tracking_camera(self) -> str | None:
+        return self.camera
+
+    def on_frame_set(self, stamp_ns: int, camera: str) -> None:
+        self.sets.append((stamp_ns, camera))
+
+    def flush(self) -> None:
+        pass
+
+
+def test_sticky_keeps_the_tracking_camera_in_the_lead_while_it_has_a_frame() -> None:
+    node = RecordingNode({"sticky": True, "standby": 1, "slam_pose_topic": "/orb_slam/pose"})
+    tracking = _Tracking("cam2")
+    node.fusion = tracking  # type: ignore[assignment]
+    feed(node, 0, {"cam0": 0.9, "cam1": 0.5, "cam2": 0.1})
+    feed(node, 1, {"cam0": 0.9, "cam1": 0.5}, cam2={"step": 1})  # cam2's frame is unusable: the policy's order
+    feed(node, 2, {"cam0": 0.9, "cam1": 0.5, "cam2": 0.1})
+    run(node, 3)
+    sel = node.selections
+    assert [s["chosen"] for s in sel] == [["cam0"]] * 3  # the policy itself is unchanged
+    assert [s["published"] for s in sel] == [["cam2", "cam0"], ["cam0", "cam1"], ["cam2", "cam0"]]
+    assert [cam for _, cam in tracking.sets] == ["cam2", "cam0", "cam2"]  # the fusion follows the lead camera
