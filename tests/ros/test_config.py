@@ -95,3 +95,29 @@ def test_link_ros_script_is_a_no_op_without_ros(tmp_path):
     env = {"PATH": "/usr/bin:/bin", "ROS_DIST_PACKAGES": str(tmp_path)}  # a dist-packages without rospy
     res = subprocess.run([str(script), sys.executable], env=env, capture_output=True, text=True, timeout=60)
     assert res.returncode == 0 and "nothing to do" in res.stdout
+
+
+def test_ros2_profile_is_the_shipped_one_unless_the_user_set_one():
+    from mucaslam.ros.node_ros2 import fastdds_profile
+
+    shipped = fastdds_profile({})
+    assert shipped is not None and shipped.name == "fastdds.xml" and shipped.is_file()
+    text = shipped.read_text()
+    assert "<segment_size>33554432</segment_size>" in text and "<useBuiltinTransports>false" in text
+    local = fastdds_profile({"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
+    assert local is not None and "<address>127.0.0.1</address>" in local.read_text()
+    assert fastdds_profile({"FASTDDS_DEFAULT_PROFILES_FILE": "/etc/mine.xml"}) is None
+
+
+def test_ros2_cli_has_the_ros1_options_and_passes_ros_args_through():
+    import argparse
+
+    from mucaslam.cli import ros1, ros2
+
+    p1, p2 = argparse.ArgumentParser(), argparse.ArgumentParser()
+    ros1.add_cli(p1)
+    ros2.add_cli(p2)
+    flags = {a.dest for a in p1._actions} - {"ros_args", "help"}
+    assert flags <= {a.dest for a in p2._actions}
+    args = p2.parse_args(["--image-topics", "/a/image_raw", "--standby", "1", "--ros-args", "-p", "k:=3"])
+    assert args.image_topics == ["/a/image_raw"] and args.standby == 1 and args.ros_args == ["-p", "k:=3"]

@@ -33,7 +33,7 @@ from mucaslam.core.poses import matrix_to_quat, pose_matrix
 from mucaslam.ros.fusion_live import FusedPose, FusionNodeConfig, LiveFusion
 from mucaslam.ros.stats import NodeStats
 
-__all__ = ["FusedPose", "FusionBridge", "FusionNodeConfig", "fill_odometry", "fill_transform", "pose_of"]
+__all__ = ["FusedPose", "FusionBridge", "FusionNodeConfig", "LiveFusion", "fill_odometry", "fill_transform", "pose_of"]
 
 
 def pose_of(p: Any) -> NDArray[np.float64] | None:
