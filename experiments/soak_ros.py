@@ -92,7 +92,7 @@ def _model(args: argparse.Namespace, work: Path) -> tuple[str, str]:
         from mucaslam.nets.export import ExportConfig
         from mucaslam.nets.export import run as export
 
-        onnx = export(ExportConfig(checkpoint=weights, output=work / "tiny.onnx"))
+        onnx = export(ExportConfig(checkpoint=weights, out=work / "tiny.onnx"))
         return str(onnx), "tiny-cnn ONNX Runtime (random seeded weights; no shipped model yet)"
     except ImportError:
         return str(weights), "tiny-cnn PyTorch (random seeded weights; no shipped model yet)"
@@ -120,8 +120,8 @@ def account(published: int, live: list[dict[str, Any]], owner: dict[tuple[str, i
     """Both ends' counts: which published sets were answered (complete or with gaps) and where the rest went."""
     answered: dict[int, bool] = {}
     for x in live:
-        sets = [owner.get((c, int(s))) for c, s in x["frame_stamps_ns"].items() if s is not None]
-        sets = [k for k in sets if k is not None]
+        found = [owner.get((c, int(s))) for c, s in x["frame_stamps_ns"].items() if s is not None]
+        sets = [k for k in found if k is not None]
         if sets:
             answered[max(set(sets), key=sets.count)] = len(x["present"]) == len(x["frame_stamps_ns"])
     lost = published - len(answered)

@@ -65,7 +65,7 @@ def _offline(work: Path, dataset: Path, model: Path) -> dict[int, list[str]]:
     from mucaslam.select.selector import Backend
     from mucaslam.select.stage import SelectConfig, run
 
-    return offline_choices(run(SelectConfig(dataset=dataset, output=work / "choices.parquet", model=model,
+    return offline_choices(run(SelectConfig(dataset=dataset, out=work / "choices.parquet", model=model,
                                             stream=False, threads=1, backend=Backend.TORCH)))
 
 

@@ -34,11 +34,12 @@ from numpy.typing import NDArray
 
 from mucaslam.core.config import opt
 from mucaslam.core.errors import EvaluateError
-from mucaslam.core.metrics import spearman
+from mucaslam.core.metrics import grouped_pct_of_oracle, spearman
 from mucaslam.core.threads import opencv_threads
 from mucaslam.core.types import Image
+from mucaslam.labels.table import FrameTable, read_frame_table
 from mucaslam.nets.cheap_scores import fast_count, gradient_energy
-from mucaslam.train.dataset import FrameTable
+from mucaslam.sources.options import SourceConfig
 
 log = logging.getLogger(__name__)
 
@@ -52,7 +53,8 @@ MIN_DIFF, MIN_REL = 20, 0.1
 class RealEvalConfig:
     """Which frames, which scorers, which sets."""
 
-    data: Path = opt(Path("data/real"), "labelled dataset of real sequences", cli=False)
+    dataset: Path = opt(Path("data/real"), "labelled dataset of real sequences", cli=False, was=("data",))
+    source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, ...)", cli=False)
     labels: Path | None = opt(None, "labels Parquet (default <data>/labels.parquet)")
     sequences: tuple[str, ...] = opt((), "sequences to evaluate (default: every labelled one)")
     models: tuple[str, ...] = opt(("default",), "selector models to score ('default': the shipped one)")
@@ -129,12 +131,9 @@ def pct_of_oracle(scores: FloatArray, n_good: NDArray[np.int64], sets: Sets) -> 
     """Switch-to-best (argmax score per set; NaN scores never chosen) as % of the best camera's mean."""
     if not sets:
         return float("nan")
-    chosen, best = [], []
-    for rows in sets:
-        s = np.where(np.isfinite(scores[rows]), scores[rows], -np.inf)
-        chosen.append(float(n_good[rows[int(np.argmax(s))]]))
-        best.append(float(n_good[rows].max()))
-    return 100.0 * float(np.mean(chosen)) / float(np.mean(best)) if np.mean(best) > 0 else float("nan")
+    rows = np.concatenate([np.asarray(r, dtype=np.int64) for r in sets])
+    groups = np.repeat(np.arange(len(sets)), [len(r) for r in sets])
+    return grouped_pct_of_oracle(scores[rows], n_good[rows], groups)
 
 
 def _finite_spearman(scores: FloatArray, n_good: NDArray[np.int64]) -> float:
@@ -170,10 +169,10 @@ Scorer = Callable[[Sequence[Image]], list[float]]
 
 def model_scorer(model: str) -> tuple[str, Scorer]:
     """``(name, score frames)`` of a selector model path or run folder (``default``: the shipped model)."""
-    from mucaslam.select.selector import Selector
+    from mucaslam.select.selector import DEFAULT_NAME, Selector, is_default_model
 
-    selector = Selector.load(None if model == "default" else Path(model))
-    name = "default" if model == "default" else f"{model} ({selector.meta.preset})"
+    selector = Selector.load(model)
+    name = DEFAULT_NAME if is_default_model(model) else f"{model} ({selector.meta.preset})"
 
     def score(images: Sequence[Image]) -> list[float]:
         return [float(v) for v in selector.score_images(list(images))]
@@ -207,20 +206,20 @@ def run_evaluation(config: RealEvalConfig, table: FrameTable | None = None) -> d
     """Score the real frames with every scorer and summarise; ``table``: only these labelled rows (a
     held-out part of the labels) instead of ``config.sequences``."""
     from mucaslam.evaluation.references import reference_scores
-    from mucaslam.sources import open_dataset
-    from mucaslam.train.dataset import frame_loader, read_labels
+    from mucaslam.labels import labels_file
+    from mucaslam.train.dataset import frame_loader
 
-    labels = Path(config.labels or Path(config.data) / "labels.parquet")
+    labels = Path(config.labels or labels_file(config.dataset))
     if not labels.exists():
-        raise EvaluateError(f"labels {labels} do not exist; run `mucaslam label {config.data}` first")
-    full = read_labels(labels)
+        raise EvaluateError(f"labels {labels} do not exist; run `mucaslam label {config.dataset}` first")
+    full = read_frame_table(labels)
     if table is None:
         table = full.only(config.sequences) if config.sequences else full
     if len(table) == 0:
         raise EvaluateError(f"{labels} holds no labelled frames of {list(config.sequences)}")
     scorers: dict[str, Scorer] = dict(model_scorer(m) for m in config.models)
     scorers.update(baseline_scorers())
-    load = frame_loader(open_dataset(Path(config.data)), table)
+    load = frame_loader(config.source.open(config.dataset), table)
     scores = score_frames(load, len(table), scorers, config.batch, config.workers)
     scores.update(reference_scores(labels, table, full))
     rig = pseudo_rig_sets(table)

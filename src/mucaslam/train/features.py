@@ -32,15 +32,19 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from mucaslam.core.atomic import atomic_path, write_text_atomic
+from mucaslam.core.atomic import atomic_path
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import TrainError
-from mucaslam.core.metrics import binary_metrics, spearman
+from mucaslam.core.metrics import binary_metrics, grouped_pct_of_oracle, spearman
 from mucaslam.core.stamps import Stamp, digest_file, digest_json
+from mucaslam.labels import labels_file
+from mucaslam.labels.table import FrameTable, read_frame_table
 from mucaslam.nets.export import parity_check
 from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureModel, FeatureNet, export_onnx, save
 from mucaslam.nets.measurements import FeatureConfig, Level, feature_names
-from mucaslam.train.dataset import FrameTable, read_labels, split_by_sequence
+from mucaslam.nets.sidecar import read_sidecar, write_sidecar
+from mucaslam.sources.options import SourceConfig
+from mucaslam.train.dataset import split_by_sequence
 from mucaslam.train.feature_data import group_ids, measure, photo_sets, real_sets
 
 log = logging.getLogger(__name__)
@@ -57,13 +61,14 @@ class RankLoss(enum.Enum):
 class FeatureTrainConfig:
     """What to fit and how; ``model.json`` stores it resolved."""
 
-    data: Path = opt(Path("data/paper"), "dataset folder with labels.parquet", cli=False)
+    dataset: Path = opt(Path("data/paper"), "labelled dataset (folder, bag, EuRoC, video)", cli=False, was=("data",))
+    source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, ...)", cli=False)
     labels: Path | None = opt(None, "labels Parquet (default <data>/labels.parquet)")
     train_sequences: tuple[str, ...] = opt((), "training sequences (default: every labelled one not in validation)")
     val_sequences: tuple[str, ...] = opt(("seq1",), "validation sequences (reported, never used to fit or select)")
     val_tail: float = opt(0.0, "also hold out the last fraction of every training stream's frames for validation "
                                "(a single recording: 0.2 keeps its last fifth unseen)")
-    out: Path = opt(Path("runs/features"), "run folder")
+    out: Path = opt(Path("runs/features"), "run folder", flag=("-o", "--out"))
     threshold: float | None = opt(None, "good/bad split in good features (default: the labels file's, else 350)")
     feature_width: int = opt(320, "finest level of the measurement pyramid (see mucaslam.nets.measurements)")
     feature_laplacian: Level = opt(Level.MID, "pyramid level of the Laplacian energy (mid or fine)")
@@ -138,21 +143,10 @@ def loss_terms(
     return fit, torch.nn.functional.softplus(-diff_p[pairs]).mean()
 
 
-def switch_pct_of_oracle(scores: NDArray[np.float64], n_good: NDArray[np.int64], groups: NDArray[np.int64]) -> float:
-    """Switch-to-best over frame sets as % of the oracle's mean good features."""
-    order = np.lexsort((-scores, groups))
-    first = np.ones(len(order), dtype=bool)
-    first[1:] = groups[order][1:] != groups[order][:-1]
-    chosen = n_good[order][first].astype(np.float64)
-    best = np.zeros(groups.max() + 1)
-    np.maximum.at(best, groups, n_good.astype(np.float64))
-    return 100.0 * float(chosen.mean()) / float(best.mean()) if best.mean() > 0 else float("nan")
-
-
 def validation_metrics(pred: NDArray[np.float64], table: FrameTable, threshold: float) -> dict[str, float]:
     m = binary_metrics(table.n_good >= threshold, pred, math.log1p(threshold))
     return {"spearman": spearman(pred, table.n_good), "accuracy": m.accuracy, "f1": m.f1,
-            "pct_of_oracle": switch_pct_of_oracle(pred, table.n_good, group_ids(table))}
+            "pct_of_oracle": grouped_pct_of_oracle(pred, table.n_good, group_ids(table))}
 
 
 def _labels_threshold(path: Path) -> float:
@@ -210,12 +204,12 @@ def _real_table(config: FeatureTrainConfig, train_t: FrameTable) -> FrameTable |
     training frames themselves when --real is --data (a user's recording, validation rows kept out)."""
     if config.real is None or config.real_sets <= 0:
         return None
-    if Path(config.real).resolve() == Path(config.data).resolve():
+    if Path(config.real).resolve() == Path(config.dataset).resolve():
         return train_t
     path = Path(config.real) / "labels.parquet"
     if not path.exists():
         raise TrainError(f"--real {config.real} has no labels.parquet; run `mucaslam label {config.real}` first")
-    table = read_labels(path)
+    table = read_frame_table(path)
     if config.real_sequences:
         missing = sorted(set(config.real_sequences) - set(table.sequences()))
         if missing:
@@ -231,10 +225,10 @@ def run(config: FeatureTrainConfig) -> Path:
     if config.members < 1:
         raise TrainError(f"--members {config.members}: fit at least one model")
     out = Path(config.out)
-    labels_path = Path(config.labels or Path(config.data) / "labels.parquet")
+    labels_path = Path(config.labels or labels_file(config.dataset))
     if not labels_path.exists():
-        raise TrainError(f"labels {labels_path} do not exist; run `mucaslam label {config.data}` first")
-    table = read_labels(labels_path)
+        raise TrainError(f"labels {labels_path} do not exist; run `mucaslam label {config.dataset}` first")
+    table = read_frame_table(labels_path)
     train_seqs = config.train_sequences or tuple(s for s in table.sequences() if s not in config.val_sequences)
     if config.val_sequences:
         train_t, val_t = split_by_sequence(table, train_seqs, config.val_sequences)
@@ -251,14 +245,14 @@ def run(config: FeatureTrainConfig) -> Path:
     real_t = _real_table(config, train_t)
     key = {"config": to_jsonable(config), "train_rows": train_t.digest(), "val_rows": val_t.digest(),
            "threshold": threshold, "real_rows": real_t.digest() if real_t is not None else None}
-    dataset = open_dataset(Path(config.data))
+    dataset = config.source.open(config.dataset)
     # Each sequence's frames are read once: the stamp and the measurement caches share these digests.
     seq_digests = {s: dataset.digest([s]) for s in sorted(set(train_t.sequences()) | set(val_t.sequences()))}
     result = {k: v for k, v in key["config"].items() if k not in ("out", "overwrite", "workers")}
     inputs = {"labels": digest_file(labels_path), "frames": digest_json(seq_digests), "threshold": str(threshold)}
     real, real_content = dataset, ""
     if real_t is not None:
-        if Path(config.real or "").resolve() == Path(config.data).resolve():
+        if Path(config.real or "").resolve() == Path(config.dataset).resolve():
             real_content = digest_json({s: seq_digests[s] for s in sorted(set(real_t.sequences()))})
         else:
             real = open_dataset(Path(str(config.real)))
@@ -303,7 +297,8 @@ def run(config: FeatureTrainConfig) -> Path:
     with torch.inference_mode():
         final = validation_metrics(net(torch.from_numpy(x_val)).numpy().astype(np.float64), val_t, threshold) \
             if len(x_val) else {}
-    training = {"key": key, "data": str(config.data), "labels": str(labels_path), "train_sequences": list(train_seqs),
+    training = {"key": key, "data": str(config.dataset), "labels": str(labels_path),
+                "train_sequences": list(train_seqs),
                 "val_sequences": list(config.val_sequences), "threshold": threshold, "history": history,
                 "validation": final,
                 "members": [{"seed": config.seed + k, "validation": h[-1] if h else {}}
@@ -317,10 +312,10 @@ def run(config: FeatureTrainConfig) -> Path:
     parity = parity_check(net, onnx_path, (net.n_features,), (1, 6), inputs=x_val) if len(x_val) else 0.0
     if parity > 1e-4:
         raise TrainError(f"ONNX Runtime and PyTorch scores differ by {parity:.2e} (> 1e-4) on {onnx_path}")
-    sidecar = json.loads(weights.with_suffix(".json").read_text())
+    sidecar = read_sidecar(weights)
     sidecar["export"] = {"opset": 17, "parity_max_abs_diff": parity, "tolerance": 1e-4, "passed": True,
                          "checked_on": "validation features"}
-    write_text_atomic(onnx_path.with_suffix(".json"), json.dumps(sidecar, indent=2, sort_keys=True))
+    write_sidecar(onnx_path, sidecar)
     stamp.write(out, _outputs(out))
     nan = float("nan")
     log.info("features-mlp (%d member(s)): val Spearman %.3f, accuracy %.3f, F1 %.3f, switch-to-best %.1f%% of oracle",
