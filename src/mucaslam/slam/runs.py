@@ -37,7 +37,7 @@ from mucaslam.core.errors import SlamError
 from mucaslam.core.sequence import Dataset, Sequence, SyncConfig
 from mucaslam.core.stamps import Stamp, digest_file
 from mucaslam.core.types import FrameSet
-from mucaslam.select.policy import PolicyConfig
+from mucaslam.select.policy import PolicyConfig, sticky_order
 from mucaslam.slam.config import SlamConfig, Switching, relevant, stream_label
 from mucaslam.slam.evaluation import StreamRow, evaluate_stream
 from mucaslam.slam.fusion_graph import FusionConfig
@@ -130,8 +130,8 @@ def feed(
     current: str | None = None
     for fs, cams in progress_bar(list(zip(framesets, plan, strict=True)), desc="SLAM", unit="set"):
         wanted = cams[:1] if single else cams
-        if sticky and current is not None and fs.frames.get(current) is not None:
-            wanted = (current, *(c for c in cams if c != current))[: max(1, len(cams))]
+        if sticky:
+            wanted = sticky_order(current, cams, [c for c, ref in fs.frames.items() if ref is not None])
         fed = []
         for cam in wanted:
             ref = fs.frames.get(cam)
@@ -286,6 +286,10 @@ def run_stream(
         plot_stream(stream_dir, streams, gt, label)
     except ImportError as err:  # plots are a convenience; metrics are already written
         log.warning("no plots: %s", err)
+    if "stream" in streams:  # the switched / fixed stream as a ROS 2 bag (not for the per-camera "all" runs)
+        from mucaslam.slam.bags import write_stream_bag
+
+        write_stream_bag(stream_dir, streams["stream"], stream_dir / "trajectory_body.txt")
     write_text_atomic(summary_path, json.dumps(result, indent=2))
     if stamp is not None:
         stamp.write(stream_dir, [summary_path])
