@@ -13,10 +13,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from mucaslam.core.coverage import check_coverage
 from mucaslam.core.errors import SlamError
 from mucaslam.core.sequence import Dataset, Sequence
 from mucaslam.core.types import FrameSet
-from mucaslam.select.policy import PolicyConfig, apply_policy, make_policy
+from mucaslam.select.policy import PolicyConfig, apply_policy, make_policy, with_standby
 
 if TYPE_CHECKING:
     from mucaslam.slam.config import SlamConfig
@@ -34,33 +35,6 @@ def _scores_to_plan(scores: NDArray[np.float64], cameras: Seq[str], policy: Poli
     return plan
 
 
-def with_standby(
-    plan: Seq[tuple[str, ...]], scores: NDArray[np.float64], cameras: Seq[str], standby: int, hold: int
-) -> list[tuple[str, ...]]:
-    """Append ``standby`` warm-standby cameras to each plan entry: the best-scored cameras not chosen.
-
-    A standby camera's SLAM instance is fed (it keeps a live map) but its result is used only when the
-    chosen camera does not track. Standby picks are kept for at least ``hold`` frame sets unless they
-    become the chosen camera, so the standby instances are not fed in flickering bursts.
-    """
-    if standby <= 0:
-        return list(plan)
-    out: list[tuple[str, ...]] = []
-    current: list[str] = []
-    since = 0
-    for t, chosen in enumerate(plan):
-        ranked = [cameras[j] for j in np.argsort(-np.nan_to_num(scores[t], nan=-np.inf), kind="stable")
-                  if not np.isnan(scores[t, j]) and cameras[j] not in chosen]
-        kept = [c for c in current if c not in chosen]
-        if since >= hold or len(kept) < min(standby, len(ranked)):
-            current, since = ranked[:standby], 0
-        else:
-            current = kept
-        since += 1
-        out.append(tuple(chosen) + tuple(current))
-    return out
-
-
 def oracle_scores(labels: Path, sequence: str, framesets: Seq[FrameSet], cameras: Seq[str]) -> NDArray[np.float64]:
     """``(T, C)`` true ``n_good`` of each frame set's frames (NaN: missing or unlabelled)."""
     from mucaslam.labels.table import read_labels
@@ -68,16 +42,27 @@ def oracle_scores(labels: Path, sequence: str, framesets: Seq[FrameSet], cameras
     if not Path(labels).exists():
         raise SlamError(f"oracle stream needs labels: {labels} does not exist (run 'mucaslam label' first)")
     df = read_labels(Path(labels))
-    df = df[(df["sequence"] == sequence) & (df["n_good"] >= 0)]
-    if df.empty:
+    df = df[df["sequence"] == sequence]
+    if not (df["n_good"] >= 0).any():
         raise SlamError(f"{labels} has no labelled frames of sequence {sequence!r}")
-    good = {(str(c), int(f)): float(g) for c, f, g in zip(df["camera"], df["frame"], df["n_good"], strict=True)}
+    rows = {(str(c), int(f)): (int(ts), float(g))
+            for c, f, ts, g in zip(df["camera"], df["frame"], df["timestamp_ns"], df["n_good"], strict=True)}
     out = np.full((len(framesets), len(cameras)), np.nan)
+    frames = matched = 0
     for t, fs in enumerate(framesets):
         for j, cam in enumerate(cameras):
             ref = fs.frames.get(cam)
-            if ref is not None:
-                out[t, j] = good.get((cam, ref.index), np.nan)
+            if ref is None:
+                continue
+            frames += 1
+            row = rows.get((cam, ref.index))
+            if row is None or row[0] != ref.timestamp_ns:  # a row of another recording, or a shifted clock
+                continue
+            matched += 1
+            if row[1] >= 0:  # -1: the frame has no label (a camera's last frame)
+                out[t, j] = row[1]
+    check_coverage(matched, frames, source=labels, what=f"frames of {sequence!r} by (camera, frame, timestamp_ns)",
+                   error=SlamError, hint="label this recording: mucaslam label DATASET")
     return out
 
 
@@ -94,13 +79,20 @@ def choice_scores(
     col = {c: j for j, c in enumerate(cameras)}
     scores = np.full((len(framesets), len(cameras)), np.nan)
     chosen = np.zeros(scores.shape, dtype=bool)
+    has_row = np.zeros(scores.shape, dtype=bool)
     for ts, cam, score, ch in zip(table["timestamp_ns"], table["camera"], table["score"], table["chosen"], strict=True):
         t = stamp_index.get(int(ts))
         if t is not None and cam in col:
             scores[t, col[cam]] = float(score)
             chosen[t, col[cam]] = bool(ch)
+            has_row[t, col[cam]] = True
     if not chosen.any():
         raise SlamError(f"choices file {path} matches no frame set of {sequence!r} by timestamp_ns")
+    present = np.array([[c in fs.frames for c in cameras] for fs in framesets], dtype=bool).reshape(scores.shape)
+    covered = (has_row | ~present).all(axis=1)  # a row for every camera with a frame in the set
+    check_coverage(int(covered.sum()), len(framesets), source=path,
+                   what=f"frame sets of {sequence!r} (a row for each camera with a frame)", error=SlamError,
+                   hint="run 'mucaslam select' on this recording with every camera of its rig")
     return scores, chosen
 
 

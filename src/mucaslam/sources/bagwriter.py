@@ -2,8 +2,10 @@
 
 ROS 1 bags use the ROS 1 Noetic type store, so connection md5sums and message definitions are those of
 Debian's ``sensor_msgs``/``std_msgs``: ``rosbag info``, ``rosbag play`` and every ROS 1 node accept them.
-ROS 2 bags (``sqlite3`` or ``mcap`` storage) use the Humble type store (CDR). Bags are written under a
-temporary name and renamed when complete, so an interrupted run leaves no half bag behind.
+ROS 2 bags (``sqlite3`` or ``mcap`` storage) use the Humble type store (CDR; the message definitions of
+Image, CameraInfo, String, Odometry are those of Jazzy and Kilted, so rclpy deserialises them). A name ending
+in ``.mcap`` gives one MCAP file of that name; other ROS 2 names give a rosbag2 folder. Bags are written under
+a temporary name and renamed when complete, so an interrupted run leaves no half bag behind.
 
 The selected stream (:func:`write_selection_bag`, ``mucaslam select --bag-out``) holds, per frame set,
 the chosen camera's image on ``/mucaslam/image_raw`` (header stamp = that frame's own stamp, ``frame_id``
@@ -98,9 +100,25 @@ class BagSink:
         else:
             self.abort()
 
+    @property
+    def bare_mcap(self) -> bool:
+        """A ROS 2 MCAP bag named ``*.mcap`` is written as that one file (rosbag2 would make a folder
+        ``x.mcap/`` holding ``x.mcap.mcap``); MCAP carries its schemas, so it needs no ``metadata.yaml``
+        (``ros2 bag play x.mcap`` and rosbags read it)."""
+        return self.format is BagFormat.MCAP and self.path.suffix.lower() == ".mcap"
+
     def close(self) -> Path:
         """Finish the bag and move it into place."""
         self._writer.close()
+        if self.bare_mcap:
+            inner = self._tmp / f"{self._tmp.name}.mcap"
+            if not inner.is_file():
+                raise RosError(f"the MCAP writer left no {inner.name} in {self._tmp}")
+            if self.overwrite and self.path.is_dir():
+                shutil.rmtree(self.path)  # a folder bag of an earlier version of this writer
+            os.replace(inner, self.path)
+            shutil.rmtree(self._tmpdir, ignore_errors=True)
+            return self.path
         if self.overwrite and self.path.is_dir() and not self._tmp.is_dir():
             shutil.rmtree(self.path)
         elif self.overwrite and self._tmp.is_dir() and self.path.exists():
@@ -199,6 +217,34 @@ class BagSink:
 
     def string(self, topic: str, bag_time_ns: int, text: str) -> None:
         self.write(topic, "std_msgs/msg/String", bag_time_ns, self.types["std_msgs/msg/String"](data=text))
+
+    def _pose(self, pose: np.ndarray) -> Any:
+        from mucaslam.core.poses import matrix_to_quat
+
+        m = np.asarray(pose, dtype=np.float64).reshape(4, 4)
+        qx, qy, qz, qw = matrix_to_quat(m[:3, :3])
+        point = self.types["geometry_msgs/msg/Point"](x=float(m[0, 3]), y=float(m[1, 3]), z=float(m[2, 3]))
+        quat = self.types["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw)
+        return self.types["geometry_msgs/msg/Pose"](position=point, orientation=quat)
+
+    def pose(self, topic: str, stamp_ns: int, pose: np.ndarray, frame_id: str) -> None:
+        """A ``(4, 4)`` pose as ``geometry_msgs/PoseStamped`` in ``frame_id``."""
+        msg = self.types["geometry_msgs/msg/PoseStamped"](header=self._header(topic, stamp_ns, frame_id),
+                                                          pose=self._pose(pose))
+        self.write(topic, "geometry_msgs/msg/PoseStamped", stamp_ns, msg)
+
+    def odometry(self, topic: str, stamp_ns: int, pose: np.ndarray, frame_id: str, child_frame_id: str) -> None:
+        """A ``(4, 4)`` body pose as ``nav_msgs/Odometry`` (no twist, zero covariances: unknown)."""
+        t = self.types
+        zeros = np.zeros(36, np.float64)
+        vec = t["geometry_msgs/msg/Vector3"]
+        twist = t["geometry_msgs/msg/Twist"](linear=vec(x=0.0, y=0.0, z=0.0), angular=vec(x=0.0, y=0.0, z=0.0))
+        msg = t["nav_msgs/msg/Odometry"](
+            header=self._header(topic, stamp_ns, frame_id), child_frame_id=child_frame_id,
+            pose=t["geometry_msgs/msg/PoseWithCovariance"](pose=self._pose(pose), covariance=zeros),
+            twist=t["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=zeros.copy()),
+        )
+        self.write(topic, "nav_msgs/msg/Odometry", stamp_ns, msg)
 
 
 def _choice_rows(choices: Path) -> Iterator[tuple[str, int, int, list[dict[str, Any]]]]:
