@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mucaslam.core.config import add_arguments, from_namespace
+from mucaslam.core.config import add_arguments, from_namespace, out_from_args
 from mucaslam.core.odometry import drift, read_odometry_file
 from mucaslam.core.poses import read_tum
 from mucaslam.sources.folder import open_folder
@@ -129,7 +129,7 @@ def test_config_and_cli_record_the_turn_style_and_noise() -> None:
     args = parser.parse_args(["out", "--turn-style", "arc", "--arc-radius-m", "0.8", "--odometry-rate-hz", "50",
                               "--odometry-turn-slip", "0.02"])
     noise = from_namespace(OdometryNoise, args)
-    config = from_namespace(SynthConfig, args, out=args.out, odometry=noise)
+    config = from_namespace(SynthConfig, args, out=out_from_args(args), odometry=noise)
     assert config.turn_style is TurnStyle.ARC and config.arc_radius_m == 0.8
     assert config.odometry.rate_hz == 50.0 and config.odometry.turn_slip == 0.02
     assert {s.turn_style for s in resolve(config).sequences} == {TurnStyle.ARC}
