@@ -72,6 +72,6 @@ def test_fit_on_all_black_frames_is_refused_before_training(tmp_path: Path) -> N
             writer.write("seq1", cam, 1_700_000_000 * 10**9 + k * 50_000_000, np.zeros((48, 64), np.uint8))
     cfg = FitConfig(dataset=tmp_path / "black", out=tmp_path / "model", epochs=1, members=1, photo_sets=0,
                     real_sets=0, workers=1)
-    with pytest.raises(TrainError, match=r"0 of \d+ labelled frames are good"):
+    with pytest.raises(TrainError, match=r"all \d+ labelled frames have n_good 0"):
         run(cfg)
     assert not (tmp_path / "model" / "model.onnx").exists()

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from mucaslam.core.atomic import write_text_atomic
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import TrainError
@@ -94,10 +96,14 @@ def train_step(config: FitConfig, labels: Path, data_digest: str) -> Path:
     out = Path(config.out)
     table = read_frame_table(labels)
     good = int((table.n_good >= config.threshold).sum())
-    if good == 0 or good == len(table):  # one class only: a "model" that learns nothing about the frames
+    if len(np.unique(table.n_good)) < 2:  # one count everywhere (all-black frames: 0): nothing to rank frames by
         raise TrainError(
-            f"{labels}: {good} of {len(table)} labelled frames are good (n_good >= {config.threshold}); a selector "
-            "needs good and bad frames to learn from: check the frames (all black, blank or blurred?) or --threshold")
+            f"{labels}: all {len(table)} labelled frames have n_good {int(table.n_good[0])} ({good} good, n_good >= "
+            f"{config.threshold}); a selector needs frames that differ to learn from: check the frames (all black, "
+            "blank, covered?)")
+    if good in (0, len(table)):  # the regression head still learns the counts; the good/bad cut is untested
+        log.warning("%s: %d of %d labelled frames are good (n_good >= %d); the model's good/bad threshold is not "
+                    "checked by any frame on the other side", labels, good, len(table), config.threshold)
     val, tail = _split(config, table.sequences())
     train_cfg = FeatureTrainConfig(
         dataset=Path(config.dataset), labels=labels, out=out, val_sequences=val, val_tail=tail,
