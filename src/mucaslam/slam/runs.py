@@ -34,10 +34,10 @@ from numpy.typing import NDArray
 
 from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import SlamError
-from mucaslam.core.sequence import Dataset, Sequence
+from mucaslam.core.sequence import Dataset, Sequence, SyncConfig
 from mucaslam.core.stamps import Stamp, digest_file
 from mucaslam.core.types import FrameSet
-from mucaslam.select.policy import PolicyConfig
+from mucaslam.select.policy import PolicyConfig, sticky_order
 from mucaslam.slam.config import SlamConfig, Switching, relevant, stream_label
 from mucaslam.slam.evaluation import StreamRow, evaluate_stream
 from mucaslam.slam.fusion_graph import FusionConfig
@@ -130,8 +130,8 @@ def feed(
     current: str | None = None
     for fs, cams in progress_bar(list(zip(framesets, plan, strict=True)), desc="SLAM", unit="set"):
         wanted = cams[:1] if single else cams
-        if sticky and current is not None and fs.frames.get(current) is not None:
-            wanted = (current, *(c for c in cams if c != current))[: max(1, len(cams))]
+        if sticky:
+            wanted = sticky_order(current, cams, [c for c, ref in fs.frames.items() if ref is not None])
         fed = []
         for cam in wanted:
             ref = fs.frames.get(cam)
@@ -194,6 +194,7 @@ def run_stream(
     out: Path,
     policy: PolicyConfig | None = None,
     fusion: FusionConfig | None = None,
+    sync: SyncConfig | None = None,
 ) -> Path:
     """Run one stream into ``out/<label>/`` and merge its metrics into ``out/summary.json``; returns that file.
 
@@ -218,6 +219,8 @@ def run_stream(
         "sequence": sequence.name,
         "dataset": str(dataset.root) if dataset.root else None,
     }
+    if sync is not None and sync != SyncConfig():  # frame sets formed another way are other frames
+        resolved["sync"] = to_jsonable(sync)
     if odometry is not None:
         from mucaslam.slam.fusion_run import odometry_digest
 
@@ -237,7 +240,7 @@ def run_stream(
             f"vocabulary {vocab} not found: pass --vocab (ORBvoc.txt) or build one with "
             f"'mucaslam vocab build DATASET -o voc.txt'"
         )
-    framesets = list(sequence.framesets())
+    framesets = list(sequence.framesets(sync))
     if config.max_frames is not None:
         framesets = framesets[: config.max_frames]
     if not framesets:
@@ -283,6 +286,10 @@ def run_stream(
         plot_stream(stream_dir, streams, gt, label)
     except ImportError as err:  # plots are a convenience; metrics are already written
         log.warning("no plots: %s", err)
+    if "stream" in streams:  # the switched / fixed stream as a ROS 2 bag (not for the per-camera "all" runs)
+        from mucaslam.slam.bags import write_stream_bag
+
+        write_stream_bag(stream_dir, streams["stream"], stream_dir / "trajectory_body.txt")
     write_text_atomic(summary_path, json.dumps(result, indent=2))
     if stamp is not None:
         stamp.write(stream_dir, [summary_path])
