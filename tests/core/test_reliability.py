@@ -89,3 +89,25 @@ def test_rig_numbers_are_validated_naming_the_field(tmp_path: Path, old: str, ne
     path.write_text(text.replace(old, new, 1))
     with pytest.raises(RigError, match=message):
         load_rig(path)
+
+
+def test_euroc_calibration_and_stamps_that_are_not_valid_text_are_one_line(tmp_path: Path) -> None:
+    from mucaslam.sources import open_dataset
+    from source_files import write_euroc
+
+    seq = tmp_path / "MH_01"
+    write_euroc(seq)
+    sensor = seq / "mav0" / "cam1" / "sensor.yaml"
+    good = sensor.read_text()
+    sensor.write_text("%YAML:1.0\n" + good.replace("resolution:", "resolution: [64, 48\nbad:", 1))
+    with pytest.raises(RigError) as err:
+        open_dataset(seq)
+    assert "\n" not in str(err.value) and str(sensor) in str(err.value) and "line " in str(err.value)
+    sensor.write_bytes(good.encode() + b"# \xff\n")
+    with pytest.raises(RigError, match="cannot read EuRoC camera calibration"):
+        open_dataset(seq)
+    sensor.write_text(good)
+    csv = seq / "mav0" / "cam0" / "data.csv"
+    csv.write_bytes(csv.read_bytes() + b"\xff\xfe,x.png\n")
+    with pytest.raises(SourceError, match=r"data.csv: not UTF-8 text"):
+        open_dataset(seq).sequence("MH_01").timestamps("cam0")

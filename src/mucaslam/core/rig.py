@@ -139,7 +139,7 @@ def rig_to_dict(rig: Rig) -> dict[str, Any]:
     return {"name": rig.name, "cameras": cams}
 
 
-def _yaml_problem(err: yaml.YAMLError) -> str:
+def yaml_problem(err: yaml.YAMLError) -> str:
     """A parser error as one line: where (line, column) and what, without the parser's context lines."""
     mark = getattr(err, "problem_mark", None)
     problem = getattr(err, "problem", None) or str(err).splitlines()[0]
@@ -156,7 +156,7 @@ def _load_yaml(path: Path) -> Any:
         raise RigError(f"rig file {path} is not UTF-8 text (byte {err.start}: {bad!r}); "
                        "give a rig.yaml or a Kalibr camchain.yaml") from err
     except yaml.YAMLError as err:
-        raise RigError(f"rig file {path} is not valid YAML ({_yaml_problem(err)}); fix it there") from err
+        raise RigError(f"rig file {path} is not valid YAML ({yaml_problem(err)}); fix it there") from err
 
 
 def load_rig(path: Path) -> Rig:

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from mucaslam.core.errors import RigError, SourceError
 from mucaslam.core.odometry import Odometry, read_odometry_file
-from mucaslam.core.rig import rig_from_dict
+from mucaslam.core.rig import rig_from_dict, yaml_problem
 from mucaslam.core.sequence import Dataset, Sequence, check_increasing
 from mucaslam.core.types import FrameRef, Rig
 from mucaslam.sources.images import read_image
@@ -40,11 +40,14 @@ def _camera_dirs(mav0: Path) -> list[Path]:
 def _read_sensor(cam_dir: Path) -> dict[str, Any]:
     path = cam_dir / "sensor.yaml"
     try:
-        text = path.read_text()
-        # OpenCV-style files start with '%YAML:1.0', which is not a YAML directive PyYAML accepts
-        data = yaml.safe_load(text.split("\n", 1)[1] if text.startswith("%YAML:") else text)
-    except (OSError, yaml.YAMLError) as err:
+        text = path.read_text(encoding="utf-8")
+        # OpenCV-style files start with '%YAML:1.0', which is not a YAML directive PyYAML accepts: made a
+        # comment, so the parser's line numbers stay those of the file
+        data = yaml.safe_load("#" + text if text.startswith("%YAML:") else text)
+    except (OSError, UnicodeDecodeError) as err:
         raise RigError(f"cannot read EuRoC camera calibration {path}: {err}") from err
+    except yaml.YAMLError as err:
+        raise RigError(f"EuRoC camera calibration {path} is not valid YAML ({yaml_problem(err)})") from err
     try:
         T = data["T_BS"]["data"] if isinstance(data["T_BS"], dict) else data["T_BS"]
         return {
@@ -95,8 +98,13 @@ class EurocSequence(Sequence):
             return np.zeros(0, dtype=np.int64), ()
         stamps: list[int] = []
         paths: list[Path] = []
-        with open(csv_path, newline="") as fh:
-            for lineno, row in enumerate(csv.reader(fh), 1):
+        with open(csv_path, newline="", encoding="utf-8") as fh:
+            try:
+                rows = list(csv.reader(fh))
+            except UnicodeDecodeError as err:
+                raise SourceError(f"{csv_path}: not UTF-8 text (byte {err.start}); expected lines "
+                                  "'timestamp_ns,filename'") from err
+            for lineno, row in enumerate(rows, 1):
                 if not row or row[0].lstrip().startswith("#"):
                     continue
                 if len(row) < 2:
