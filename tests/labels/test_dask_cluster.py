@@ -213,5 +213,5 @@ def test_an_address_that_is_not_a_dask_scheduler_is_one_line(tmp_path: Path) -> 
             connect(f"tcp://127.0.0.1:{port}")
     finally:
         server.close()
-    assert "not as a Dask scheduler" in str(err.value) or "cannot reach" in str(err.value)
+    assert "answered, but not as a Dask scheduler" in str(err.value)  # was a raw _ArrayMemoryError
     assert "\n" not in str(err.value)
