@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mucaslam.core.config import add_arguments, from_namespace
+from mucaslam.core.config import add_arguments, from_namespace, out_from_args
 from mucaslam.core.odometry import drift, read_odometry_file
 from mucaslam.core.poses import read_tum
 from mucaslam.sources.folder import open_folder
@@ -123,7 +123,6 @@ def test_arcs_turn_with_forward_speed_and_stay_in_the_building() -> None:
 
 def test_config_and_cli_record_the_turn_style_and_noise() -> None:
     from mucaslam.cli.synth import add_cli
-    from mucaslam.core.config import out_from_args
 
     parser = argparse.ArgumentParser()
     add_cli(parser)
