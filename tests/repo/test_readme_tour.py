@@ -1,7 +1,8 @@
 """The README's usage tour runs as written, in order, on small data in an empty folder.
 
 ``data/`` is the tiny ``test`` synthetic render (the tour's ``synth data/ --preset demo`` renders for minutes, so the
-session's render is copied in its place), the bags are small real ROS 1 / ROS 2 bags (``tests/rosbag_writer.py``).
+session's render is copied in its place), the bags are small real ROS 1 / ROS 2 bags (``tests/rosbag_writer.py``;
+``my_robot.bag`` holds the render's seq2).
 A few steps only have their options parsed (what ``PARSE_ONLY`` says why), and the long steps get options that make
 them small (``FAST``), appended after the README's own so they win. Nothing may appear in the folder that no step
 asked for.
@@ -27,6 +28,7 @@ PARSE_ONLY = {
     "inspect videos/": "needs one video file per camera",
     "synth data/": "renders for minutes; the session's test render stands in for it",
     "ros1": "a live ROS 1 node",
+    "ros2": "a live ROS 2 node",
     "slam": "ORB-SLAM3 runs take minutes (tests/slam runs them)",
     "--rerun spawn": "opens a Rerun viewer",
 }
@@ -81,8 +83,14 @@ def _check_parses(argv: list[str]) -> None:
 
 
 def _fixtures(work: Path, synth: Path) -> None:
+    from mucaslam.sources.bagwriter import write_camera_bag
+    from mucaslam.sources.options import SourceConfig
+
     write_bag(work / "recording.bag", "ros1", six_cameras(), n_frames=12, width=160, height=120)
-    write_bag(work / "my_robot.bag", "ros1", six_cameras(), n_frames=40, width=160, height=120)
+    rendered = SourceConfig().open(synth)  # fit needs frames with texture: the robot's bag is a rendered sequence
+    sets = ({c: (ref.timestamp_ns, ref.load()) if ref is not None else None for c, ref in fs.frames.items()}
+            for fs in rendered.sequence("seq2").framesets())
+    write_camera_bag(work / "my_robot.bag", sets, {c.name: c for c in rendered.rig.cameras}, fmt="ros1")
     write_bag(work / "run.mcap", "mcap", [CamSpec("cam0"), CamSpec("cam3", "jpeg")], n_frames=6)
     shutil.copytree(synth, work / "data")
 
