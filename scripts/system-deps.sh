@@ -139,6 +139,7 @@ py    nav_msgs                  python3-nav-msgs         ros
 py    geometry_msgs             python3-geometry-msgs    ros
 py    tf2_msgs                  python3-tf2-msgs         ros
 py    message_filters           python3-message-filters  ros
+py    genpy                     python3-genpy            dep
 # helpers rospy/rosbag import that link-ros.sh links when the venv lacks them
 py    Cryptodome                python3-pycryptodome     dep
 py    gnupg                     python3-gnupg            dep
@@ -151,4 +152,7 @@ py    distro                    python3-distro           dep
 cmd   torchrun                  torch                    venv
 # --- headless Chromium for the Rerun web-viewer screenshot (experiments/rerun_screenshot.py) ---
 cmd   chromium                  chromium                 opt
+# --- a private network namespace with a veth pair: the ROS 2 test that no discovery leaves loopback ---
+cmd   ip                        iproute2                 opt
+cmd   unshare                   util-linux               opt
 MAP

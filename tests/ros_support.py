@@ -29,7 +29,10 @@ def ros_missing_reason() -> str | None:
     # link-ros.sh's folder first, see ros1_master.ros_env)
     import importlib.util
 
-    missing = [m for m in ("rosbag", "rospy", "genpy") if importlib.util.find_spec(m) is None]
+    # one literal find_spec per module: tests/repo/test_system_deps.py maps what these calls name
+    specs = {"rosbag": importlib.util.find_spec("rosbag"), "rospy": importlib.util.find_spec("rospy"),
+             "genpy": importlib.util.find_spec("genpy")}
+    missing = [name for name, spec in specs.items() if spec is None]
     if missing:
         return f"ROS 1 Python modules {missing} not importable in this venv; run scripts/link-ros.sh .venv/bin/python"
     return None

@@ -237,6 +237,9 @@ def scan_ros_modules() -> dict[str, list[str]]:
                 names = [a.name.split(".")[0] for a in node.names]
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
                 names = [node.module.split(".")[0]]
+            elif (isinstance(node, ast.Call) and ast.unparse(node.func).endswith("find_spec") and node.args
+                  and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)):
+                names = [node.args[0].value.split(".")[0]]  # looked up, not imported: still needed
             for n in names:
                 if ROS_MODULE.match(n) and n not in skip:
                     found.setdefault(n, []).append(f"{path.relative_to(REPO)}:{node.lineno}")
