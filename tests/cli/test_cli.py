@@ -101,8 +101,8 @@ def _verb_parser(verb: str):
     return sub(parser, "build") if verb == "vocab" else parser
 
 
-# ros1 publishes topics and writes no file: it is the one verb without an output option
-WRITING_VERBS = sorted(set(COMMANDS) - {"ros1"})
+# the live nodes publish topics and write no file: the verbs without an output option
+WRITING_VERBS = sorted(set(COMMANDS) - {"ros1", "ros2"})
 
 
 @pytest.mark.parametrize("verb", WRITING_VERBS)
