@@ -149,6 +149,9 @@ py    distro                    python3-distro           dep
 
 # --- not from Debian: commands of the venv's own Python packages (installed by pip, listed so the scan knows) ---
 cmd   torchrun                  torch                    venv
+# --- a private network namespace for tests/ros/test_ros2_loopback.py (it skips without them) ---
+cmd   unshare                   util-linux               opt
+cmd   ip                        iproute2                 opt
 # --- headless Chromium for the Rerun web-viewer screenshot (experiments/rerun_screenshot.py) ---
 cmd   chromium                  chromium                 opt
 MAP

@@ -8,6 +8,7 @@ the network.
 from __future__ import annotations
 
 import contextlib
+import os
 import shutil
 import subprocess
 import sys
@@ -25,14 +26,27 @@ def ros_missing_reason() -> str | None:
     """Why the live ROS tests cannot run here, or None."""
     if shutil.which("roscore") is None:
         return "Debian ROS 1 not installed (apt-get install ros-core python3-rospy ...; scripts/system-deps.sh)"
-    # found, not imported: with the ros2 extra, this process's sensor_msgs is ROS 2's (the children put
-    # link-ros.sh's folder first, see ros1_master.ros_env)
-    import importlib.util
-
-    missing = [m for m in ("rosbag", "rospy", "genpy") if importlib.util.find_spec(m) is None]
-    if missing:
-        return f"ROS 1 Python modules {missing} not importable in this venv; run scripts/link-ros.sh .venv/bin/python"
+    # checked in a child: this process may hold the ros2 extra's sensor_msgs already (same package names)
+    check = subprocess.run([sys.executable, "-c", "import ros_support; ros_support.import_ros1()"],
+                           capture_output=True, text=True, timeout=60,
+                           env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    if check.returncode != 0:
+        last = (check.stderr.strip().splitlines() or ["?"])[-1]
+        return f"ROS 1 Python modules not importable in this venv ({last}); run scripts/link-ros.sh .venv/bin/python"
     return None
+
+
+def import_ros1() -> None:
+    """Import what the ROS 1 tests' children import, as the ROS 1 node does (link-ros.sh's modules first)."""
+    from mucaslam.ros.node import ros1_modules_first
+
+    ros1_modules_first()
+    import rosbag  # noqa: F401
+    import rospy  # noqa: F401
+    import sensor_msgs.msg
+
+    if not hasattr(sensor_msgs.msg.Image, "_md5sum"):
+        raise ImportError(f"sensor_msgs from {sensor_msgs.msg.__file__} is not ROS 1's")
 
 
 @contextlib.contextmanager

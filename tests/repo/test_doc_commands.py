@@ -73,6 +73,8 @@ def problems_of(command: str) -> list[str]:
             flag = "--" + flag[len("--[no-]"):]
         if flag.rstrip(")]") not in known:
             problems.append(f"'mucaslam {verb}' has no option {flag}")
+        elif parser._option_string_actions[flag.rstrip(")]")].nargs == argparse.REMAINDER:
+            break  # what follows is another program's (`ros2 --ros-args -p ...` goes to rclpy)
     return problems
 
 

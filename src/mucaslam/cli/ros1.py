@@ -30,6 +30,9 @@ def cli(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry for ``rosrun``/``roslaunch``: strips ROS remapping args (``__name:=``, ``a:=b``), logs to stderr."""
+    from mucaslam.ros.node import ros1_modules_first
+
+    ros1_modules_first()
     rospy = require("rospy", "ros", "the ROS 1 node (apt-get install python3-rospy; scripts/link-ros.sh)")
     raw = list(sys.argv if argv is None else argv)
     mine = rospy.myargv(raw)[1:]

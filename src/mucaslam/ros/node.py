@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import json
 import logging
+import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from mucaslam.core.config import to_jsonable
@@ -34,7 +36,22 @@ from mucaslam.sources.bagtopics import output_topic
 log = logging.getLogger(__name__)
 
 
+def ros1_modules_first() -> None:
+    """Put Debian's ROS 1 modules (``scripts/link-ros.sh``'s ``<venv>/ros-dist``) before the venv's own packages.
+
+    The ``ros2`` extra installs packages of the same names (``sensor_msgs``, ``std_msgs``, ``rosgraph_msgs``...);
+    link-ros.sh's ``.pth`` adds its folder after them, so ``import rospy`` would find ROS 2's messages. A process
+    runs one ROS, so the ROS 1 node moves the folder to the front before it imports anything of ROS.
+    """
+    links = str(Path(sys.prefix) / "ros-dist")
+    if Path(links).is_dir():
+        if links in sys.path:
+            sys.path.remove(links)
+        sys.path.insert(0, links)
+
+
 def _ros() -> Any:
+    ros1_modules_first()
     return require("rospy", "ros", "the ROS 1 node (apt-get install python3-rospy; scripts/link-ros.sh)")
 
 
