@@ -184,8 +184,11 @@ def split_tail(table: FrameTable, fraction: float) -> tuple[FrameTable, FrameTab
 
 
 def concat_tables(a: FrameTable, b: FrameTable) -> FrameTable:
-    names = ("sequence", "camera", "frame", "timestamp_ns", "n_good")
-    return FrameTable(*(np.concatenate([getattr(a, n), getattr(b, n)]) for n in names))
+    def cat(name: str) -> NDArray[Any]:
+        return np.concatenate([getattr(a, name), getattr(b, name)])
+
+    return FrameTable(cat("sequence"), cat("camera"), cat("frame"), cat("timestamp_ns"), cat("n_good"),
+                      origin=a.origin or b.origin)
 
 
 def real_provenance(real: Path, sequences: tuple[str, ...]) -> dict[str, Any]:
@@ -220,8 +223,6 @@ def _real_table(config: FeatureTrainConfig, train_t: FrameTable) -> FrameTable |
 
 def run(config: FeatureTrainConfig) -> Path:
     """Measure, fit, save and export; returns the run folder (skipped when the same fit exists)."""
-    from mucaslam.sources import open_dataset
-
     if config.members < 1:
         raise TrainError(f"--members {config.members}: fit at least one model")
     out = Path(config.out)
@@ -255,7 +256,7 @@ def run(config: FeatureTrainConfig) -> Path:
         if Path(config.real or "").resolve() == Path(config.dataset).resolve():
             real_content = digest_json({s: seq_digests[s] for s in sorted(set(real_t.sequences()))})
         else:
-            real = open_dataset(Path(str(config.real)))
+            real = SourceConfig().open(Path(str(config.real)))  # another dataset: the source options are not its
             real_content = real.digest(sorted(set(real_t.sequences())))
             inputs["real_labels"] = digest_file(Path(str(config.real)) / "labels.parquet")
             inputs["real_frames"] = real_content

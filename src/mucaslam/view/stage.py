@@ -87,9 +87,15 @@ def run(config: ViewConfig) -> Path:
     names = list(config.sequences) or sorted(dataset.sequences)
     for name in names:
         dataset.sequence(name)  # an unknown name fails before anything is written
+    if sum(len(dataset.sequence(name)) for name in names) == 0:
+        raise RecorderError(f"{config.dataset} holds no frame sets in {names or 'any sequence'}: nothing to record "
+                            "(is it the dataset folder, with rig.yaml and <sequence>/<camera>/<stamp>.png?)")
     stamp = None
     if config.out is not None and target == str(config.out):
         inputs = {"dataset": dataset.digest(names)}
+        if dataset.root is not None:  # the recording shows each sequence's ground truth (log_dataset_context)
+            truths = [Path(dataset.root) / n / "groundtruth_body.txt" for n in names]
+            inputs["ground_truth"] = digest_files([p for p in truths if p.is_file()], Path(dataset.root))
         if config.choices is not None:
             inputs["choices"] = digest_file(config.choices)
         if config.labels is not None:
