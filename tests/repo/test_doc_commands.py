@@ -74,7 +74,7 @@ def problems_of(command: str) -> list[str]:
         if flag.rstrip(")]") not in known:
             problems.append(f"'mucaslam {verb}' has no option {flag}")
         elif parser._option_string_actions[flag.rstrip(")]")].nargs == argparse.REMAINDER:
-            break  # what follows (`--ros-args -p k:=2 -r ...`) is passed on, not parsed here
+            break  # what follows is another program's (`ros2 --ros-args -p ...` goes to rclpy)
     return problems
 
 
