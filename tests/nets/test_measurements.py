@@ -107,8 +107,11 @@ def test_laplacian_level_and_old_sidecars():
     assert features_from_jsonable(features_to_jsonable(fine)) == fine
     assert FeatureConfig().laplacian is Level.MID  # version 6: the Laplacian on the 160 px level
     old = features_to_jsonable(FeatureConfig(laplacian=Level.FINE))  # a version-5 sidecar (the old default)
-    with pytest.raises(ModelError, match="version 5 is not 6; retrain"):
+    with pytest.raises(ModelError, match="version 5 is not 7; retrain"):
         features_from_jsonable({**old, "version": 5})
+    # version 7 added temporal measurements after the single-frame ones, which are version 6's: a
+    # version-6 sidecar (the previous default) still reads
+    assert features_from_jsonable({**old, "version": 6}) == FeatureConfig(laplacian=Level.FINE)
 
 
 def test_threaded_batches_measure_the_same():

@@ -123,19 +123,21 @@ def members_of(net: FeatureModel) -> int:
 
 
 def sidecar(
-    net: FeatureModel, features: FeatureConfig, threshold: float, training: Mapping[str, Any] | None = None
+    net: FeatureModel, features: FeatureConfig, threshold: float, training: Mapping[str, Any] | None = None,
+    frame_period_s: Mapping[str, float] | None = None,
 ) -> dict[str, Any]:
-    """The JSON beside ``model.safetensors`` / ``model.onnx``, in the format of :mod:`mucaslam.nets.sidecar`."""
+    """The JSON beside ``model.safetensors`` / ``model.onnx``, in the format of :mod:`mucaslam.nets.sidecar`;
+    ``frame_period_s``: the frame periods a temporal model was trained at (the selector warns outside them)."""
     architecture = {"n_features": net.n_features, "hidden": list(net.hidden), "prior": net.prior,
                     "members": members_of(net)}
-    return build_sidecar(preset=PRESET, head="regress", threshold=threshold, input_json=features_to_jsonable(features),
+    return build_sidecar(preset=PRESET, head="regress", threshold=threshold, input_json=features_to_jsonable(features, frame_period_s),
                          section=("architecture", architecture), training=training)
 
 
 def save(net: FeatureModel, path: Path, features: FeatureConfig, threshold: float,
-         training: Mapping[str, Any] | None = None) -> Path:
+         training: Mapping[str, Any] | None = None, frame_period_s: Mapping[str, float] | None = None) -> Path:
     """Write ``path`` (.safetensors) and its sidecar atomically; returns the weights path."""
-    return save_weights(net.state_dict(), path, sidecar(net, features, threshold, training))
+    return save_weights(net.state_dict(), path, sidecar(net, features, threshold, training, frame_period_s))
 
 
 def load(path: Path) -> tuple[FeatureModel, FeatureConfig]:

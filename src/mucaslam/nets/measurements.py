@@ -20,6 +20,7 @@ a model is never fed features computed another way.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import itertools
 import threading
@@ -36,14 +37,18 @@ from mucaslam.core.config import build, opt, to_jsonable
 from mucaslam.core.errors import ModelError
 from mucaslam.core.types import Image
 from mucaslam.nets.cheap_scores import inner
+from mucaslam.nets.temporal import TemporalConfig, temporal_from_jsonable, temporal_names, temporal_to_jsonable
 from mucaslam.sources.images import to_gray
 
 FEATURES_KIND = "features"
+# 7: optional temporal measurements (mucaslam.nets.temporal) after the single-frame ones, which are
+# version 6's unchanged, so a version-6 sidecar (no temporal section) is still read.
 # 6: the Laplacian energy is taken on the middle level by default (FeatureConfig.laplacian), one FAST
 # detector per thread, raw values collected per batch and log1p'd once (5: colour frames grey before
 # halving, no corners within fast_border of the edge). A model of another version is refused, never
 # fed these measurements.
-FEATURES_VERSION = 6
+FEATURES_VERSION = 7
+SINGLE_FRAME_VERSIONS = (6, 7)  # versions whose single-frame measurements these functions compute
 
 
 class Level(enum.Enum):
@@ -63,6 +68,8 @@ class FeatureConfig:
     laplacian: Level = opt(Level.MID, "level of the Laplacian energy (mid: width / 2, ~4x cheaper than fine)")
     fast_border: int = opt(16, "pixels at each edge of the fine level where corners are not counted (ORB's edge "
                                "threshold, 31 px at 640, scaled; 0 in models before it)")
+    temporal: TemporalConfig | None = opt(None, "temporal measurements against the camera's previous frame "
+                                                "(mucaslam.nets.temporal), after the single-frame ones; None: none")
 
     def __post_init__(self) -> None:
         if self.width < 32:
@@ -77,14 +84,19 @@ class FeatureConfig:
             )
 
 
-def feature_names(cfg: FeatureConfig) -> tuple[str, ...]:
-    """Names of the ``(F,)`` entries, in order."""
+def single_frame_names(cfg: FeatureConfig) -> tuple[str, ...]:
+    """Names of the single-frame entries, in order (the first ``len(...)`` of :func:`feature_names`)."""
     return (
         *(f"log_fast_fine_ge{s}" for s in cfg.strengths),
         "log_grad_mid",
         f"log_lap_{cfg.laplacian.value}",
         "contrast",
     )
+
+
+def feature_names(cfg: FeatureConfig) -> tuple[str, ...]:
+    """Names of the ``(F,)`` entries, in order: single-frame, then temporal (when ``cfg.temporal``)."""
+    return (*single_frame_names(cfg), *(temporal_names(cfg.temporal) if cfg.temporal is not None else ()))
 
 
 def _levels(image: Image, width: int) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
@@ -157,10 +169,11 @@ def _finish(out: NDArray[np.float32], n_strengths: int) -> NDArray[np.float32]:
 
 
 def frame_features(image: Image, cfg: FeatureConfig | None = None) -> NDArray[np.float32]:
-    """One frame -> ``(F,)`` float32 measurements (see :func:`feature_names`)."""
+    """One frame -> ``(F,)`` float32 measurements (see :func:`feature_names`); temporal entries are the
+    no-history fallback (zeros): :class:`mucaslam.nets.temporal.CameraHistory` fills them in."""
     cfg = cfg or FeatureConfig()
     strengths = np.asarray(cfg.strengths, dtype=np.float32)
-    out = np.empty(len(strengths) + 3, dtype=np.float32)
+    out = np.zeros(len(feature_names(cfg)), dtype=np.float32)  # temporal entries: the no-history fallback
     _measure_into(image, cfg, strengths, out)
     return _finish(out, len(strengths))
 
@@ -186,7 +199,7 @@ def batch_features(images: Sequence[Image], cfg: FeatureConfig | None = None, wo
     """
     cfg = cfg or FeatureConfig()
     strengths = np.asarray(cfg.strengths, dtype=np.float32)
-    out = np.empty((len(images), len(strengths) + 3), dtype=np.float32)
+    out = np.zeros((len(images), len(feature_names(cfg))), dtype=np.float32)  # temporal: no-history fallback
     if not images:
         return out
 
@@ -205,9 +218,13 @@ def batch_features(images: Sequence[Image], cfg: FeatureConfig | None = None, wo
     return _finish(out, len(strengths))
 
 
-def features_to_jsonable(cfg: FeatureConfig) -> dict[str, Any]:
-    """The sidecar's ``"input"`` section of a features model."""
-    data: dict[str, Any] = to_jsonable(cfg)
+def features_to_jsonable(cfg: FeatureConfig, frame_period_s: Mapping[str, float] | None = None) -> dict[str, Any]:
+    """The sidecar's ``"input"`` section of a features model; ``frame_period_s``: the frame periods a
+    temporal model was trained at (``min`` / ``median`` / ``max`` over its training streams)."""
+    data: dict[str, Any] = to_jsonable(dataclasses.replace(cfg, temporal=None))
+    del data["temporal"]
+    if cfg.temporal is not None:
+        data["temporal"] = temporal_to_jsonable(cfg.temporal, frame_period_s)
     data.update(kind=FEATURES_KIND, version=FEATURES_VERSION, names=list(feature_names(cfg)), layout="NF")
     return data
 
@@ -218,12 +235,18 @@ def is_features_input(data: Mapping[str, Any]) -> bool:
 
 def features_from_jsonable(data: Mapping[str, Any]) -> FeatureConfig:
     """Rebuild the config; refuses a sidecar written by another feature version or naming other features."""
-    if int(data.get("version", -1)) != FEATURES_VERSION:
+    version = int(data.get("version", -1))
+    if version not in SINGLE_FRAME_VERSIONS or (version != FEATURES_VERSION and data.get("temporal") is not None):
         raise ModelError(
             f"model features version {data.get('version')} is not {FEATURES_VERSION}; retrain it with this mucaslam"
         )
+    temporal = data.get("temporal")
+    if temporal is not None and not isinstance(temporal, Mapping):
+        raise ModelError(f"model input.temporal is a {type(temporal).__name__}, not an object; retrain it")
     known = {"width", "fast_threshold", "strengths", "laplacian", "fast_border"}
     cfg = build(FeatureConfig, {k: v for k, v in data.items() if k in known})
+    if temporal is not None:
+        cfg = dataclasses.replace(cfg, temporal=temporal_from_jsonable(temporal))
     if "names" in data and tuple(data["names"]) != feature_names(cfg):
         raise ModelError(f"model feature names {data['names']} differ from {list(feature_names(cfg))}; retrain it")
     return cfg

@@ -29,9 +29,16 @@ from mucaslam.core.config import opt
 from mucaslam.core.errors import MucaslamError, SelectorError
 from mucaslam.core.threads import available_cores
 from mucaslam.core.types import Choice, FrameRef, FrameSet, Image, Score
-from mucaslam.nets.measurements import FeatureConfig, batch_features, feature_names, frame_features
+from mucaslam.nets.measurements import (
+    FeatureConfig,
+    batch_features,
+    feature_names,
+    frame_features,
+    single_frame_names,
+)
 from mucaslam.nets.preprocess import normalise, preprocess, resize_frame
 from mucaslam.nets.sidecar import ModelMeta, read_sidecar, sidecar_path
+from mucaslam.select.history import Histories
 from mucaslam.select.policy import Policy, PolicyConfig, make_policy
 
 log = logging.getLogger(__name__)
@@ -151,6 +158,13 @@ class Selector:
         self.model_path = model_path
         self.weights_path = weights_path or model_path  # the file the backend runs
         self.skipped: dict[str, int] = {"stale": 0, "undecodable": 0}  # frames left out, counted
+        cfg = meta.input
+        temporal = cfg.temporal if isinstance(cfg, FeatureConfig) else None
+        section = meta.sidecar.get("input", {}).get("temporal", {}) if temporal is not None else {}
+        # One history per camera for a temporal model (None otherwise): score() fills the temporal columns.
+        self.history = None if temporal is None else Histories(
+            temporal, section.get("frame_period_s") if isinstance(section, Mapping) else None,
+            str(model_path or meta.preset))
 
     def model_files(self) -> dict[str, Path]:
         """The files this selector's scores depend on: the weights the backend runs and the sidecar."""
@@ -206,18 +220,33 @@ class Selector:
         return f"{self.meta.preset}/{self.backend.name}"
 
     def reset(self) -> None:
+        """A new stream: forget the policy state and every camera's history (the counts are kept)."""
         self.policy.reset()
+        if self.history is not None:
+            self.history.reset()
 
     def score_images(self, images: Sequence[Image], cameras: Sequence[str] | None = None) -> FloatArray:
         """``N`` images -> ``(N,)`` scores, in one network batch (empty input -> empty output).
 
         A NaN or infinite score is a model error (raised naming the model and the ``cameras``), never a
         missing camera: a broken model must not look like a rig whose cameras all went dark. A live node
-        that must keep running sets ``non_finite=absent``: the score stays NaN and the policy skips it."""
+        that must keep running sets ``non_finite=absent``: the score stays NaN and the policy skips it.
+
+        The images are unrelated frames: a temporal model scores them on its single-frame cue (no history is
+        read or kept); :meth:`score` and :meth:`choose` keep each camera's history."""
+        return self._score_batch(images, cameras, None)
+
+    def _score_batch(self, images: Sequence[Image], cameras: Sequence[str] | None,
+                     temporal: Mapping[str, NDArray[np.float32]] | None) -> FloatArray:
         if not images:
             return np.zeros(0, dtype=np.float32)
         cfg = self.meta.input
         batch = batch_features(images, cfg) if isinstance(cfg, FeatureConfig) else preprocess(images, cfg)
+        if temporal and isinstance(cfg, FeatureConfig) and cameras is not None:
+            first = len(single_frame_names(cfg))
+            for i, cam in enumerate(cameras):
+                if cam in temporal:
+                    batch[i, first:] = temporal[cam]
         return self._run(batch, len(images), cameras)
 
     def prepare(self, image: Image) -> NDArray[Any]:
@@ -252,8 +281,10 @@ class Selector:
             )
         return out
 
-    def _images(self, frames: Frames) -> tuple[tuple[str, ...], dict[str, Image]]:
-        """Camera order and the decodable, fresh images; gaps, stale and corrupt frames are left out."""
+    def _images(self, frames: Frames, stamps: dict[str, int | None] | None = None,
+                indices: dict[str, int | None] | None = None) -> tuple[tuple[str, ...], dict[str, Image]]:
+        """Camera order and the decodable, fresh images; gaps, stale and corrupt frames are left out.
+        ``stamps`` / ``indices`` receive each present frame's own stamp and stream index (None for an image)."""
         from mucaslam.core.errors import ImageDecodeError
 
         mapping = frames.frames if isinstance(frames, FrameSet) else frames
@@ -263,6 +294,9 @@ class Selector:
         for cam, item in mapping.items():
             if item is None:
                 continue
+            if stamps is not None and indices is not None:
+                stamps[cam] = item.timestamp_ns if isinstance(item, FrameRef) else stamp
+                indices[cam] = item.index if isinstance(item, FrameRef) else None
             if isinstance(item, FrameRef):
                 if stale_ns is not None and stamp is not None and stamp - item.timestamp_ns > stale_ns:
                     log.debug("%s: frame %s is stale at %d", cam, item.origin, stamp)
@@ -278,10 +312,16 @@ class Selector:
         return tuple(mapping), images
 
     def score(self, frames: Frames) -> tuple[Score, ...]:
-        """One Score per camera of ``frames`` in its order; missing ones get ``score=nan``."""
-        cams, images = self._images(frames)
+        """One Score per camera of ``frames`` in its order; missing ones get ``score=nan``.
+
+        A temporal model reads each camera's previous frame from :attr:`history` (frame sets in stream
+        order; a plain mapping of images counts as the next frame of every camera in it)."""
+        stamps: dict[str, int | None] = {}
+        indices: dict[str, int | None] = {}
+        cams, images = self._images(frames, stamps, indices)
         present = list(images)
-        values = self.score_images([images[c] for c in present], present)
+        temporal = self.history.rows(images, stamps, indices, cams) if self.history is not None else None
+        values = self._score_batch([images[c] for c in present], present, temporal)
         got = dict(zip(present, values.tolist(), strict=True))
         out = []
         for cam in cams:

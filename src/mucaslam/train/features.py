@@ -9,7 +9,8 @@ Two steps, both resumable:
    set (listwise by default: the selector picks the best camera; a count error that keeps the order costs
    nothing there).
    Adam, cosine learning rate (:func:`learning_rate`, pure), fixed seed; ``checkpoints/last.pt`` holds
-   model, optimizer, epoch, step and config. The final epoch is kept (no selection on the validation set).
+   model, optimizer, epoch, step and config. By default the epoch with the best validation switch-to-best is
+   kept (``--keep-epoch last``: the final one) and a fall of validation after it is warned about.
 
 Writes ``model.safetensors`` + ``model.json`` (sidecar with the resolved config and per-epoch validation
 metrics), ``model.onnx`` (parity-checked against PyTorch on the validation features) and ``metrics.csv``.
@@ -44,6 +45,13 @@ from mucaslam.train.dataset import FrameTable, read_labels, split_by_sequence
 from mucaslam.train.feature_data import group_ids, measure, photo_sets, real_sets
 
 log = logging.getLogger(__name__)
+
+
+class KeepEpoch(enum.Enum):
+    """Which epoch's weights a fit keeps."""
+
+    BEST = "best"  # the epoch with the best validation switch-to-best (the last one without validation frames)
+    LAST = "last"  # the final epoch (nothing chosen on validation: for reporting on the validation frames)
 
 
 class RankLoss(enum.Enum):
@@ -92,6 +100,8 @@ class FeatureTrainConfig:
     real_tail: float = opt(0.0, "leave the last fraction of every --real stream out of the real sets (unseen frames "
                                 "for a real-frame evaluation)")
     seed: int = opt(0, "seed of initialisation and batch order")
+    keep_epoch: KeepEpoch = opt(KeepEpoch.BEST, "best: keep the epoch with the best validation % of oracle (warns when "
+                                               "validation fell after it); last: the final epoch")
     members: int = opt(1, "models fitted with seeds seed, seed+1, ...; the score is their mean log count (an "
                           "ensemble: no seed is picked by a validation score)")
     workers: int = opt(2, "threads decoding and measuring frames")
@@ -306,7 +316,8 @@ def run(config: FeatureTrainConfig) -> Path:
     training = {"key": key, "data": str(config.data), "labels": str(labels_path), "train_sequences": list(train_seqs),
                 "val_sequences": list(config.val_sequences), "threshold": threshold, "history": history,
                 "validation": final,
-                "members": [{"seed": config.seed + k, "validation": h[-1] if h else {}}
+                "members": [{"seed": config.seed + k, "kept_epoch": kept_epoch(h, config.keep_epoch),
+                             "validation": h[kept_epoch(h, config.keep_epoch) - 1] if h else {}}
                             for k, h in enumerate(histories)],
                 "frames": {"train": len(train_t), "photo_views": 6 * config.photo_sets, "val": len(val_t),
                            "real_views": 6 * config.real_sets if real_t is not None else 0},
@@ -365,12 +376,14 @@ def fit(config: FeatureTrainConfig, train: TrainArrays, x_val: NDArray[np.float3
     cfg_json = json.dumps(to_jsonable(config), sort_keys=True)
     data_key = _digest(x_train, y_train, groups, photo_rows, x_val)  # relabelled data must not resume a fit
     step, start, history = 0, 0, []
+    best: dict[str, torch.Tensor] | None = None
     if ckpt_path.exists() and not config.overwrite:
         ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
         if ckpt.get("config") == cfg_json and ckpt.get("data") == data_key:
             net.load_state_dict(ckpt["model"], strict=True)
             optimizer.load_state_dict(ckpt["optimizer"])
             step, start, history = int(ckpt["step"]), int(ckpt["epoch"]), json.loads(ckpt["history"])
+            best = ckpt.get("best")
             log.info("resuming %s at epoch %d", out, start)
     xv = torch.from_numpy(x_val)
     for epoch in range(start, config.epochs):
@@ -401,15 +414,47 @@ def fit(config: FeatureTrainConfig, train: TrainArrays, x_val: NDArray[np.float3
         row = {"epoch": epoch + 1, "step": step, "fit_loss": sums[0] / n_batches, "rank_loss": sums[1] / n_batches,
                **validation_metrics(val_pred, val_t, threshold)}
         history.append(row)
+        if _best_epoch(history) == len(history) - 1:
+            best = {k: v.detach().clone() for k, v in net.state_dict().items()}
         log.info("epoch %d: fit %.3f rank %.3f | val Spearman %.3f acc %.3f F1 %.3f oracle %.1f%%", row["epoch"],
                  row["fit_loss"], row["rank_loss"], row["spearman"], row["accuracy"], row["f1"], row["pct_of_oracle"])
         ckpt_path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(ckpt_path) as tmp:
             torch.save({"format": "mucaslam-features-checkpoint/1", "model": net.state_dict(),
                         "optimizer": optimizer.state_dict(), "step": step, "epoch": epoch + 1,
-                        "config": cfg_json, "data": data_key, "history": json.dumps(history)}, tmp)
+                        "config": cfg_json, "data": data_key, "history": json.dumps(history),
+                        "best": best}, tmp)
         _write_csv(out / "metrics.csv", history)
-    return net.eval(), history
+    return _keep(net, best, history, config.keep_epoch, out), history
+
+
+def kept_epoch(history: list[dict[str, float]], keep: KeepEpoch) -> int:
+    """The 1-based epoch a fit with ``history`` keeps."""
+    return (_best_epoch(history) if keep is KeepEpoch.BEST else len(history) - 1) + 1
+
+
+def _best_epoch(history: list[dict[str, float]]) -> int:
+    """Position of the epoch with the best validation % of oracle (the first of equals; the last epoch when
+    validation has no score)."""
+    values = [h.get("pct_of_oracle", float("nan")) for h in history]
+    finite = [i for i, v in enumerate(values) if math.isfinite(v)]
+    return max(finite, key=lambda i: (values[i], -i)) if finite else len(history) - 1
+
+
+def _keep(net: FeatureNet, best: dict[str, torch.Tensor] | None, history: list[dict[str, float]],
+          keep: KeepEpoch, out: Path) -> FeatureNet:
+    """The weights to keep, with a warning when validation fell after its best epoch."""
+    if not history:
+        return net.eval()
+    at = _best_epoch(history)
+    peak, last = history[at].get("pct_of_oracle", float("nan")), history[-1].get("pct_of_oracle", float("nan"))
+    if math.isfinite(peak) and peak - last > 1.0:
+        kept = f"keeping epoch {at + 1}" if keep is KeepEpoch.BEST else "keeping the last epoch (--keep-epoch last)"
+        log.warning("%s: validation fell from %.1f %% of the oracle (epoch %d) to %.1f %% (epoch %d); %s", out, peak,
+                    at + 1, last, len(history), kept)
+    if keep is KeepEpoch.BEST and best is not None and at != len(history) - 1:
+        net.load_state_dict(best, strict=True)
+    return net.eval()
 
 
 def _digest(*arrays: NDArray[Any]) -> str:
