@@ -33,8 +33,8 @@ from mucaslam.core.metrics import spearman
 from mucaslam.evaluation.real import pairwise_accuracy, pct_of_oracle, pseudo_rig_sets, source_ids, within_source_sets
 from mucaslam.nets.cheap_scores import fast_count, gradient_energy
 from mucaslam.nets.measurements import FeatureConfig, feature_names, frame_features
-from mucaslam.select.selector import Selector
 from mucaslam.nets.temporal import ALL_INPUTS, CameraHistory, TemporalConfig, temporal_names
+from mucaslam.select.selector import Selector
 from mucaslam.sources import open_dataset
 from mucaslam.train.dataset import FrameTable, read_labels
 from mucaslam.train.feature_data import photo_sets
@@ -99,8 +99,8 @@ def training_rows(table: FrameTable, seed: int) -> tuple[np.ndarray, np.ndarray,
     return rows, groups.astype(np.int64), drop
 
 
-def metrics(scores: np.ndarray, table: FrameTable, seed: int) -> dict[str, float]:
-    within = within_source_sets(table, 6, 200, seed)
+def metrics(scores: np.ndarray, table: FrameTable) -> dict[str, float]:
+    within = within_source_sets(table, 6, 200, 0)  # the same evaluation sets whatever the fit's seed
     acc, pairs = pairwise_accuracy(scores, table.n_good, within)
     return {"spearman": spearman(scores, table.n_good), "pairwise_within": acc, "pairs_within": pairs,
             "pct_of_oracle_within": pct_of_oracle(scores, table.n_good, within)}
@@ -121,7 +121,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     work = args.work or Path(tempfile.mkdtemp(prefix="loso-"))
     work.mkdir(parents=True, exist_ok=True)
     meas = measure_streams(args.data, table, work / "measurements.npz")
-    xp, yp, _ = photo_sets(args.photo_sets, args.seed, 1.0, FeatureConfig(), work / "photos", 2)
+    xp, yp, _ = photo_sets(args.photo_sets, 0, 1.0, FeatureConfig(), work / "photos", 2)
     default = Selector.load(None)
     oof: dict[str, np.ndarray] = {name: np.full(len(table), np.nan) for name in VARIANTS}
     oof["fast-320"], oof["gradient"] = meas["fast-320"].astype(float), meas["gradient"].astype(float)
@@ -156,7 +156,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     x_fb[:, meas["single"].shape[1]:] = 0.0
                     oof[f"{name}, history removed"][test] = net(torch.from_numpy(x_fb)).numpy()
         test_t = table.take(test)
-        folds[held] = {"frames": len(test), "methods": {m: metrics(s[test], test_t, args.seed) for m, s in oof.items()}}
+        folds[held] = {"frames": len(test), "methods": {m: metrics(s[test], test_t) for m, s in oof.items()}}
         print(held, " | ".join(f"{m}: {v['spearman']:.3f}/{v['pairwise_within']:.3f}/{v['pct_of_oracle_within']:.1f}"
                                for m, v in folds[held]["methods"].items()), flush=True)
     rig = pseudo_rig_sets(table)

@@ -37,6 +37,8 @@ def test_fit_end_to_end_resumes_and_selects(tmp_path: Path, caplog: pytest.LogCa
     assert report["held_out"] == {"sequences": [], "tail": 0.2, "frames": 6}
     assert {"fitted", "default", "fast-320", "gradient"} <= set(report["methods"])
     assert "| fitted |" in (out / "report.md").read_text()
+    assert set(report["verdict"]["against"]) == {"default", "fast-320"}
+    assert "Verdict: the fitted model is" in (out / "report.md").read_text()
     sidecar = json.loads((out / "model.json").read_text())
     assert sidecar["training"]["frames"]["train"] == 23 and sidecar["training"]["frames"]["real_views"] == 36
     caplog.clear()
@@ -59,3 +61,15 @@ def test_shipped_default_scores_real_jpeg_frames_of_two_sizes() -> None:
     assert np.isfinite(scores).all()
     # the textured TUM desk (labelled 500-700 good features) above the low-texture corridor (under 150)
     assert scores[1] > scores[0]
+
+
+def test_verdict_names_every_metric_where_the_fit_loses() -> None:
+    from mucaslam.fit.stage import verdict
+
+    base = {"pct_of_oracle_rig": 97.0, "pct_of_oracle_within": 80.0, "pairwise_within": 0.8, "spearman": 0.8}
+    better = verdict({"fitted": {k: v + 1 for k, v in base.items()}, "default": base, "fast-320": base})
+    assert better["better"] and better["against"]["default"]["spearman"] == pytest.approx(1.0)
+    worse = verdict({"fitted": dict(base, pct_of_oracle_rig=float("nan"), spearman=0.7), "default": base,
+                     "fast-320": dict(base, pairwise_within=0.9)})
+    assert not worse["better"] and "pct_of_oracle_rig" not in worse["against"]["default"]
+    assert "spearman 0.7 < default 0.8" in worse["summary"] and "pairwise_within 0.8 < fast-320 0.9" in worse["summary"]

@@ -16,8 +16,12 @@ torch = pytest.importorskip("torch")
 from mucaslam.core.errors import ModelError  # noqa: E402
 from mucaslam.core.types import FrameRef, FrameSet  # noqa: E402
 from mucaslam.nets import features_mlp  # noqa: E402
-from mucaslam.nets.measurements import FeatureConfig, feature_names, features_from_jsonable, \
-    features_to_jsonable  # noqa: E402
+from mucaslam.nets.measurements import (  # noqa: E402
+    FeatureConfig,
+    feature_names,
+    features_from_jsonable,
+    features_to_jsonable,
+)
 from mucaslam.nets.temporal import CameraHistory, Fallback, TemporalConfig, temporal_names  # noqa: E402
 from mucaslam.select.selector import Selector  # noqa: E402
 

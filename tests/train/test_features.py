@@ -209,3 +209,55 @@ def test_export_redoes_a_features_model(fitted, tmp_path):
     from mucaslam.nets.onnx_runtime import OnnxBackend
 
     np.testing.assert_allclose(OnnxBackend(onnx).run(x), OnnxBackend(out / "model.onnx").run(x), atol=1e-6)
+
+
+def test_fit_keeps_the_best_validation_epoch_and_warns_when_validation_falls(tmp_path, caplog):
+    import logging
+
+    from mucaslam.train.dataset import FrameTable
+    from mucaslam.train.features import KeepEpoch, fit, kept_epoch, validation_metrics
+
+    rng = np.random.default_rng(1)
+    n = 240  # 40 frame sets of 6
+    x = rng.normal(size=(n, 3)).astype(np.float32)
+    y = np.exp(4 + x[:, 0]).astype(np.int64)  # training: more is better along x0
+    groups = np.repeat(np.arange(40), 6)
+    y_val = np.exp(4 + 0.3 * x[:, 0] - x[:, 1] ** 2).astype(np.int64)  # validation rewards x0 only a little
+    cams = np.asarray([f"cam{i % 6}" for i in range(n)])
+    val = FrameTable(np.full(n, "s"), cams, groups.astype(np.int64), groups.astype(np.int64) * 50, y_val)
+    names = ("a", "b", "c")
+    cfg = FeatureTrainConfig(epochs=8, batch_sets=8, prior_feature="", lr=3e-2)
+    with caplog.at_level(logging.WARNING):
+        best_net, history = fit(cfg, (x, y, groups, np.zeros(n, bool)), x, val, 350.0, tmp_path / "b", names)
+    last_net, _ = fit(dataclasses.replace(cfg, keep_epoch=KeepEpoch.LAST), (x, y, groups, np.zeros(n, bool)), x,
+                      val, 350.0, tmp_path / "l", names)
+    values = [h["pct_of_oracle"] for h in history]
+    at = kept_epoch(history, KeepEpoch.BEST)
+    assert values[at - 1] == max(values) and kept_epoch(history, KeepEpoch.LAST) == len(history)
+    with torch.inference_mode():
+        kept = validation_metrics(best_net(torch.from_numpy(x)).numpy().astype(np.float64), val, 350.0)
+        final = validation_metrics(last_net(torch.from_numpy(x)).numpy().astype(np.float64), val, 350.0)
+    assert kept["pct_of_oracle"] == pytest.approx(max(values))
+    assert final["pct_of_oracle"] == pytest.approx(values[-1])
+    fell = max(values) - values[-1] > 1.0
+    assert any("validation fell" in r.message for r in caplog.records) == fell
+
+
+def test_temporal_model_trains_and_keeps_history_in_the_selector(tmp_path):
+    data = make_toy_dataset(tmp_path / "data", frames=14, seed=4)
+    cfg = FeatureTrainConfig(data=data, out=tmp_path / "run", feature_width=64, epochs=3, batch_sets=4, workers=1,
+                             temporal=("log_diff", "shift", "overlap"))
+    out = run(cfg)
+    side = json.loads((out / "model.json").read_text())
+    temporal = side["input"]["temporal"]
+    assert temporal["names"] == ["t_has_prev", "t_log_diff", "t_shift", "t_overlap"] and side["input"]["version"] == 7
+    assert temporal["frame_period_s"]["min"] > 0 and side["architecture"]["n_features"] == 11
+    sel = Selector.load(out)
+    assert sel.history is not None
+    from mucaslam.sources import open_dataset
+
+    for fs in list(open_dataset(data).sequence("seq1"))[:5]:
+        sel.choose(fs)
+    assert sel.history.counts["with_history"] > 0 and sel.history.counts["first"] == len(fs.frames)
+    with pytest.raises(TrainError, match="--temporal"):
+        run(dataclasses.replace(cfg, temporal=("optical_flow",), out=tmp_path / "bad"))

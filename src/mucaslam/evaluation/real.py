@@ -169,16 +169,40 @@ Scorer = Callable[[Sequence[Image]], list[float]]
 
 
 def model_scorer(model: str) -> tuple[str, Scorer]:
-    """``(name, score frames)`` of a selector model path or run folder (``default``: the shipped model)."""
+    """``(name, score frames)`` of a selector model path or run folder (``default``: the shipped model);
+    a temporal model's frames are unrelated here, so it scores them on its single-frame cue (see
+    :func:`stream_scores`)."""
     from mucaslam.select.selector import Selector
 
     selector = Selector.load(None if model == "default" else Path(model))
-    name = "default" if model == "default" else f"{model} ({selector.meta.preset})"
+    name = model_name(model, selector.meta.preset)
 
     def score(images: Sequence[Image]) -> list[float]:
         return [float(v) for v in selector.score_images(list(images))]
 
     return name, score
+
+
+def model_name(model: str, preset: str) -> str:
+    return "default" if model == "default" else f"{model} ({preset})"
+
+
+def stream_scores(selector: Any, dataset: Any, table: FrameTable) -> FloatArray:
+    """``(N,)`` scores of the table's rows by a temporal selector fed every frame of each camera stream in
+    order, as ``mucaslam select`` and the live nodes feed it (each stream a fresh history)."""
+    from mucaslam.core.types import FrameSet
+
+    out = np.full(len(table), np.nan)
+    keys = np.char.add(np.char.add(table.sequence.astype(str), "/"), table.camera.astype(str))
+    for key in np.unique(keys):
+        seq, cam = str(key).split("/", 1)
+        rows = {int(table.frame[i]): int(i) for i in np.flatnonzero(keys == key)}
+        selector.reset()
+        for ref in dataset.sequence(seq).frames(cam):
+            score = selector.score(FrameSet(ref.index, ref.timestamp_ns, {cam: ref}))[0].score
+            if (i := rows.get(ref.index)) is not None:
+                out[i] = score
+    return out
 
 
 def baseline_scorers() -> dict[str, Scorer]:
@@ -218,10 +242,19 @@ def run_evaluation(config: RealEvalConfig, table: FrameTable | None = None) -> d
         table = full.only(config.sequences) if config.sequences else full
     if len(table) == 0:
         raise EvaluateError(f"{labels} holds no labelled frames of {list(config.sequences)}")
-    scorers: dict[str, Scorer] = dict(model_scorer(m) for m in config.models)
+    from mucaslam.select.selector import Selector
+
+    dataset = open_dataset(Path(config.data))
+    selectors = {m: Selector.load(None if m == "default" else Path(m)) for m in config.models}
+    temporal = {m: s for m, s in selectors.items() if s.history is not None}
+    scorers: dict[str, Scorer] = dict(model_scorer(m) for m in config.models if m not in temporal)
     scorers.update(baseline_scorers())
-    load = frame_loader(open_dataset(Path(config.data)), table)
+    load = frame_loader(dataset, table)
     scores = score_frames(load, len(table), scorers, config.batch, config.workers)
+    for m, sel in temporal.items():
+        scores[model_name(m, sel.meta.preset)] = stream_scores(sel, dataset, table)
+        if sel.history is not None:
+            log.info("%s: %s", m, ", ".join(f"{k} {v}" for k, v in sel.history.counts.items() if v))
     scores.update(reference_scores(labels, table, full))
     rig = pseudo_rig_sets(table)
     within = within_source_sets(table, config.set_size, config.within_sets, config.seed)

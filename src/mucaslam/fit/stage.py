@@ -51,6 +51,8 @@ class FitConfig:
     real_sets: int = opt(200, "sets of six views cut from the recording's own training frames (reframed, degraded, "
                               "at lower frame rates, relabelled)")
     threshold: int = opt(350, "good-feature count at or above which a frame is good (paper: 350)")
+    temporal: tuple[str, ...] = opt((), "temporal measurements the model also reads (mucaslam.nets.temporal, e.g. "
+                                        "shift response overlap); none: a single-frame model")
     seed: int = opt(0, "seed of training and of the drawn sets")
     workers: int = opt(2, "worker processes / threads")
 
@@ -95,6 +97,7 @@ def train_step(config: FitConfig, labels: Path, data_digest: str) -> Path:
         data=Path(config.data), labels=labels, out=out, val_sequences=val, val_tail=tail,
         threshold=float(config.threshold), epochs=config.epochs, members=config.members,
         photo_sets=config.photo_sets, real=Path(config.data), real_sets=config.real_sets, seed=config.seed,
+        temporal=config.temporal,
         workers=config.workers, overwrite=True)
     model = out / "model.onnx"
     outputs = [out / "model.safetensors", out / "model.json"]
@@ -133,10 +136,39 @@ def evaluate_step(config: FitConfig, labels: Path, model: Path) -> Path:
     result["methods"] = {("fitted" if k.startswith(str(model)) else k): v for k, v in result["methods"].items()}
     result["held_out"] = {"sequences": list(val), "tail": tail, "frames": len(held)}
     result["config"] = to_jsonable(config)
+    result["verdict"] = verdict(result["methods"])
+    log.log(logging.INFO if result["verdict"]["better"] else logging.WARNING, "fit verdict: %s",
+            result["verdict"]["summary"])
     write_text_atomic(report, json.dumps(result, indent=2, sort_keys=True) + "\n")
     write_text_atomic(out / "report.md", report_markdown(result))
     stamp.write(report, [out / "report.md"])
     return report
+
+
+VERDICT_METRICS = ("pct_of_oracle_rig", "pct_of_oracle_within", "pairwise_within", "spearman")
+VERDICT_AGAINST = ("default", "fast-320")
+
+
+def verdict(methods: dict[str, Any]) -> dict[str, Any]:
+    """The fitted model against the shipped default and FAST-320 on the held-out frames: per metric the
+    difference (fitted minus the other; NaN metrics left out) and a one-line summary."""
+    import math
+
+    fitted = methods.get("fitted", {})
+    against: dict[str, dict[str, float]] = {}
+    worse: list[str] = []
+    for other in VERDICT_AGAINST:
+        if other not in methods:
+            continue
+        diffs = {k: float(fitted[k]) - float(methods[other][k]) for k in VERDICT_METRICS
+                 if math.isfinite(float(fitted.get(k, math.nan))) and math.isfinite(float(methods[other].get(k,
+                                                                                                        math.nan)))}
+        against[other] = diffs
+        worse += [f"{k} {fitted[k]:.3g} < {other} {methods[other][k]:.3g}" for k, d in diffs.items() if d < 0]
+    better = bool(against) and not worse
+    summary = ("better than or equal to " + " and ".join(against) + " on every held-out metric" if better else
+               "NOT better: " + "; ".join(worse) if worse else "nothing to compare against")
+    return {"better": better, "against": against, "summary": summary}
 
 
 def report_markdown(result: dict[str, Any]) -> str:
@@ -150,6 +182,8 @@ def report_markdown(result: dict[str, Any]) -> str:
     for name, m in result["methods"].items():
         cells = [f"{m[key]:.1f}" if key.startswith("pct") else f"{m[key]:.3f}" for key, _ in METRICS]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    if "verdict" in result:
+        lines.append(f"\nVerdict: the fitted model is {result['verdict']['summary']}.")
     return "\n".join(lines) + "\n"
 
 

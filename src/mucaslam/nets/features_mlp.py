@@ -130,7 +130,8 @@ def sidecar(
     ``frame_period_s``: the frame periods a temporal model was trained at (the selector warns outside them)."""
     architecture = {"n_features": net.n_features, "hidden": list(net.hidden), "prior": net.prior,
                     "members": members_of(net)}
-    return build_sidecar(preset=PRESET, head="regress", threshold=threshold, input_json=features_to_jsonable(features, frame_period_s),
+    return build_sidecar(preset=PRESET, head="regress", threshold=threshold,
+                         input_json=features_to_jsonable(features, frame_period_s),
                          section=("architecture", architecture), training=training)
 
 

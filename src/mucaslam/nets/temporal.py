@@ -107,7 +107,7 @@ def motion(prev: Thumb, cur: Thumb) -> dict[str, float]:
         (dx, dy), response = cv2.phaseCorrelate(a, b, _window((h, w)))
         if not (np.isfinite(dx) and np.isfinite(dy) and np.isfinite(response)):
             dx = dy = response = 0.0
-    ix, iy = int(round(max(-w + 1, min(w - 1, dx)))), int(round(max(-h + 1, min(h - 1, dy))))
+    ix, iy = round(max(-w + 1, min(w - 1, dx))), round(max(-h + 1, min(h - 1, dy)))
     a_part = a[max(0, -iy):h - max(0, iy), max(0, -ix):w - max(0, ix)]
     b_part = b[max(0, iy):h - max(0, -iy), max(0, ix):w - max(0, -ix)]
     residual = float(np.mean(np.abs(a_part - b_part))) if a_part.size else diff

@@ -23,7 +23,13 @@ from mucaslam.core.config import to_jsonable
 from mucaslam.core.sequence import Dataset
 from mucaslam.core.stamps import Stamp
 from mucaslam.core.threads import opencv_threads
-from mucaslam.nets.measurements import FEATURES_VERSION, FeatureConfig, frame_features
+from mucaslam.nets.measurements import (
+    FEATURES_VERSION,
+    FeatureConfig,
+    feature_names,
+    frame_features,
+    single_frame_names,
+)
 from mucaslam.train.dataset import FrameTable, frame_loader
 
 
@@ -57,15 +63,18 @@ def measure(
                 order.append(rows)
                 continue
         Stamp.clear(path)
-        load = frame_loader(dataset, part)
+        if fcfg.temporal is not None:
+            arr = _measure_streams(dataset, part, fcfg, workers)
+        else:
+            load = frame_loader(dataset, part)
 
-        def work(i: int, load: Any = load) -> NDArray[np.float32]:
-            return frame_features(load(i), fcfg)
+            def work(i: int, load: Any = load) -> NDArray[np.float32]:
+                return frame_features(load(i), fcfg)
 
-        with opencv_threads(1), ThreadPoolExecutor(max(1, workers)) as pool:
-            feats = list(progress_bar(pool.map(work, range(len(part))), total=len(part), desc=f"measure {seq}",
-                                      unit="frame"))
-        arr = np.stack(feats).astype(np.float32)
+            with opencv_threads(1), ThreadPoolExecutor(max(1, workers)) as pool:
+                feats = list(progress_bar(pool.map(work, range(len(part))), total=len(part),
+                                          desc=f"measure {seq}", unit="frame"))
+            arr = np.stack(feats).astype(np.float32)
         cache_dir.mkdir(parents=True, exist_ok=True)
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
             np.savez(fh, features=arr)
@@ -76,6 +85,50 @@ def measure(
     for rows, arr in zip(order, out, strict=True):
         result[rows] = arr
     return result
+
+
+def _measure_streams(dataset: Dataset, part: FrameTable, fcfg: FeatureConfig, workers: int) -> NDArray[np.float32]:
+    """Measurements of one sequence's rows with their temporal entries: every frame of each camera stream,
+    labelled or not, goes through one :class:`~mucaslam.nets.temporal.CameraHistory` in stream order (the
+    selector's history), cameras in parallel."""
+    from mucaslam.nets.temporal import CameraHistory
+
+    if fcfg.temporal is None:
+        raise ValueError("_measure_streams needs a temporal feature config")
+    temporal = fcfg.temporal
+    sequence = dataset.sequence(str(part.sequence[0]))
+    arr = np.zeros((len(part), len(feature_names(fcfg))), dtype=np.float32)
+    first = len(single_frame_names(fcfg))
+
+    def stream(cam: str) -> None:
+        rows = {int(part.frame[i]): i for i in np.flatnonzero(part.camera == cam)}
+        history = CameraHistory(temporal)
+        for ref in sequence.frames(cam):
+            image = ref.load()
+            row, _ = history.update(image, ref.timestamp_ns, ref.index)
+            if (i := rows.get(ref.index)) is not None:
+                arr[i] = frame_features(image, fcfg)
+                arr[i, first:] = row
+
+    with opencv_threads(1), ThreadPoolExecutor(max(1, workers)) as pool:
+        list(pool.map(stream, part.cameras()))
+    return arr
+
+
+def frame_periods(table: FrameTable) -> dict[str, float]:
+    """``min`` / ``median`` / ``max`` over the table's camera streams of their median frame period, seconds
+    (what a temporal model's sidecar records as the rates it was trained at)."""
+    keys = np.char.add(np.char.add(table.sequence.astype(str), "/"), table.camera.astype(str))
+    periods = []
+    for k in np.unique(keys):
+        rows = np.flatnonzero(keys == k)
+        order = rows[np.argsort(table.frame[rows])]
+        steps = np.diff(table.timestamp_ns[order]) / np.maximum(1, np.diff(table.frame[order]))
+        if len(steps):
+            periods.append(float(np.median(steps)) / 1e9)
+    if not periods:
+        return {}
+    return {"min": min(periods), "median": float(np.median(periods)), "max": max(periods)}
 
 
 def photo_sets(n_sets: int, seed: int, strength: float, fcfg: FeatureConfig, cache_dir: Path, workers: int
@@ -137,6 +190,7 @@ def real_sets(dataset: Dataset, table: FrameTable, n_sets: int, seed: int, stren
     """
     from mucaslam.core.progress import progress_bar
     from mucaslam.labels.orb import LabelConfig, count_good
+    from mucaslam.nets.temporal import temporal_row, thumbnail
     from mucaslam.train.degrade import GAPS, degrade, random_framing, random_params, reframe
 
     stamp = Stamp("real-sets", {"sets": n_sets, "seed": seed, "strength": strength, "size": size,
@@ -153,7 +207,7 @@ def real_sets(dataset: Dataset, table: FrameTable, n_sets: int, seed: int, stren
     if not streams:
         raise ValueError(f"real sets need a source with more than {max(GAPS)} labelled frames")
     rng = np.random.default_rng([seed, 23])
-    jobs: list[tuple[int, int, dict[str, float], int]] = []
+    jobs: list[tuple[int, int, dict[str, float], int, int]] = []
     for k in range(n_sets):
         across = k % 2 == 1 and len(streams) > 1
         picks = rng.choice(len(streams), size, replace=len(streams) < size) if across else \
@@ -162,17 +216,23 @@ def real_sets(dataset: Dataset, table: FrameTable, n_sets: int, seed: int, stren
             gap = int(rng.choice(GAPS))
             pos = int(rng.integers(len(streams[s]) - gap))
             params = random_params(rng, 0.0 if rng.random() < 0.2 else strength)
-            jobs.append((int(streams[s][pos]), int(streams[s][pos + gap]), params, int(rng.integers(1 << 30))))
+            jobs.append((int(streams[s][pos]), int(streams[s][pos + gap]), params, int(rng.integers(1 << 30)),
+                         int(streams[s][pos - gap]) if pos >= gap else -1))
     load = frame_loader(dataset, table)
     label_cfg = LabelConfig(workers=1, progress=False)
 
-    def work(job: tuple[int, int, dict[str, float], int]) -> tuple[NDArray[np.float32], int]:
-        first, second, params, noise = job
+    def work(job: tuple[int, int, dict[str, float], int, int]) -> tuple[NDArray[np.float32], int]:
+        first, second, params, noise, before = job
         a0 = load(first)
         framing = random_framing(np.random.default_rng(noise), (a0.shape[1], a0.shape[0]))
         a = degrade(reframe(a0, framing), params, noise)
         b = degrade(reframe(load(second), framing), params, noise + 1)
-        return frame_features(a, fcfg), int(count_good(a, b, label_cfg)[2])
+        feats = frame_features(a, fcfg)
+        if fcfg.temporal is not None and before >= 0:  # the view's previous frame at its (lower) frame rate
+            prev = degrade(reframe(load(before), framing), params, noise - 1)
+            feats[len(single_frame_names(fcfg)):] = temporal_row(thumbnail(prev, fcfg.temporal),
+                                                                 thumbnail(a, fcfg.temporal), fcfg.temporal)
+        return feats, int(count_good(a, b, label_cfg)[2])
 
     with opencv_threads(1), ThreadPoolExecutor(max(1, workers)) as pool:
         done = list(progress_bar(pool.map(work, jobs), total=len(jobs), desc="real sets", unit="view"))

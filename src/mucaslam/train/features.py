@@ -35,14 +35,15 @@ from numpy.typing import NDArray
 
 from mucaslam.core.atomic import atomic_path, write_text_atomic
 from mucaslam.core.config import opt, to_jsonable
-from mucaslam.core.errors import TrainError
+from mucaslam.core.errors import ModelError, TrainError
 from mucaslam.core.metrics import binary_metrics, spearman
 from mucaslam.core.stamps import Stamp, digest_file, digest_json
 from mucaslam.nets.export import parity_check
 from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureModel, FeatureNet, export_onnx, save
-from mucaslam.nets.measurements import FeatureConfig, Level, feature_names
+from mucaslam.nets.measurements import FeatureConfig, Level, feature_names, single_frame_names
+from mucaslam.nets.temporal import TemporalConfig
 from mucaslam.train.dataset import FrameTable, read_labels, split_by_sequence
-from mucaslam.train.feature_data import group_ids, measure, photo_sets, real_sets
+from mucaslam.train.feature_data import frame_periods, group_ids, measure, photo_sets, real_sets
 
 log = logging.getLogger(__name__)
 
@@ -76,6 +77,11 @@ class FeatureTrainConfig:
     feature_width: int = opt(320, "finest level of the measurement pyramid (see mucaslam.nets.measurements)")
     feature_laplacian: Level = opt(Level.MID, "pyramid level of the Laplacian energy (mid or fine)")
     feature_border: int = opt(16, "border of the fine level where FAST corners are not counted (0: none)")
+    temporal: tuple[str, ...] = opt((), "temporal measurements against each camera's previous frame "
+                                        "(mucaslam.nets.temporal: log_diff shift response overlap log_residual); "
+                                        "none: a single-frame model")
+    history_drop: float = opt(0.15, "share of training frames with history whose temporal entries are removed, so "
+                                    "the model learns the single-frame fallback (a camera's first or dropped frame)")
     hidden: tuple[int, ...] = opt((32, 32), "hidden layer widths of the MLP")
     prior_feature: str = opt("log_fast_fine_ge25", "measurement the MLP corrects (a linear skip; '' for none)")
     epochs: int = opt(30, "passes over the training frame sets (the shipped default: 30)")
@@ -178,8 +184,24 @@ def _labels_threshold(path: Path) -> float:
 
 
 def feature_config(config: FeatureTrainConfig) -> FeatureConfig:
+    try:
+        temporal = TemporalConfig(inputs=config.temporal) if config.temporal else None
+    except ModelError as err:
+        raise TrainError(f"--temporal {list(config.temporal)}: {err}") from err
     return FeatureConfig(width=config.feature_width, laplacian=config.feature_laplacian,
-                         fast_border=config.feature_border)
+                         fast_border=config.feature_border, temporal=temporal)
+
+
+def drop_history(x: NDArray[np.float32], fcfg: FeatureConfig, share: float, seed: int) -> NDArray[np.float32]:
+    """``x`` with the temporal entries of a seeded ``share`` of its rows with history set to the fallback (0)."""
+    if fcfg.temporal is None or share <= 0:
+        return x
+    first = len(single_frame_names(fcfg))
+    rows = np.flatnonzero(x[:, first] > 0)
+    picked = rows[np.random.default_rng([seed, 31]).random(len(rows)) < share]
+    out = x.copy()
+    out[picked, first:] = 0.0
+    return out
 
 
 def _outputs(out: Path) -> list[Path]:
@@ -300,6 +322,7 @@ def run(config: FeatureTrainConfig) -> Path:
         y_train = np.concatenate([y_train, yr])
         g_train = np.concatenate([g_train, gr + g_train.max() + 1])
         photo = np.concatenate([photo, np.ones(len(yr), dtype=bool)])  # real texture, drawn like the photo sets
+    x_train = drop_history(x_train, fcfg, config.history_drop, config.seed)
     x_val = measure(dataset, val_t, fcfg, out / "features", config.workers, seq_digests)
     nets, histories = [], []
     for k in range(config.members):  # each member resumes from its own checkpoint folder
@@ -323,7 +346,8 @@ def run(config: FeatureTrainConfig) -> Path:
                            "real_views": 6 * config.real_sets if real_t is not None else 0},
                 "real": None if real_t is None or config.real is None else real_provenance(
                     Path(config.real), real_t.sequences())}
-    weights = save(net, out / "model.safetensors", fcfg, threshold, training)
+    weights = save(net, out / "model.safetensors", fcfg, threshold, training,
+                   frame_periods(train_t) if fcfg.temporal is not None else None)
     onnx_path = export_onnx(net, out / "model.onnx")
     parity = parity_check(net, onnx_path, (net.n_features,), (1, 6), inputs=x_val) if len(x_val) else 0.0
     if parity > 1e-4:
