@@ -19,6 +19,7 @@ are pinned to the cores this process may use. ``--json PATH`` writes the machine
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import platform
@@ -158,6 +159,15 @@ def fast_count(frames: Sequence[Image], width: int = 160, border: int = 0) -> li
     return [cheap_scores.fast_count(img, width, border=border) for img in frames]
 
 
+def stateful_call(selector: Any, prev: Sequence[Image], cur: Sequence[Image]) -> Callable[[], object]:
+    """A call scoring the next frame set of a stream that alternates ``prev`` and ``cur`` (camera ``k`` =
+    frame ``k``) with ``selector.score``, so a temporal model reads each camera's history every time."""
+    names = [f"cam{k}" for k in range(len(cur))]
+    sets = itertools.cycle([dict(zip(names, prev, strict=True)), dict(zip(names, cur, strict=True))])
+    selector.score(next(sets))  # every camera has a previous frame from the first timed call on
+    return lambda: selector.score(next(sets))
+
+
 def time_interleaved(fns: Sequence[Callable[[], object]], repeats: int, warmup: int) -> list[tuple[float, float]]:
     """Median and p90 ms of each function, timed round-robin so that load changes hit every method alike.
 
@@ -295,7 +305,11 @@ def run(config: BenchConfig) -> Path:
     ]
     with tempfile.TemporaryDirectory(prefix="mucaslam-bench-") as tmp:
         for name, sel in _selectors(config, Path(tmp), threads):
-            methods.append((name, partial(sel.score_images, cur), sel.meta.input_note))
+            if sel.history is not None:  # a temporal model: per-camera history, as select and the nodes run it
+                methods.append((f"{name} with history", stateful_call(sel, prev, cur),
+                                f"{sel.meta.input_note} + temporal"))
+            else:
+                methods.append((name, partial(sel.score_images, cur), sel.meta.input_note))
         timed = time_interleaved([fn for _, fn, _ in methods], config.repeats, config.warmup)
     results = [(name, med, p90, note) for (name, _, note), (med, p90) in zip(methods, timed, strict=True)]
     results[0] = (*results[0][:3], f"good features {orb.last_good}")

@@ -1,0 +1,68 @@
+#!/usr/bin/env python
+"""Turn ``experiments/temporal_loso.py`` runs with several seeds into the tables of docs/results/temporal.json
+(``columns`` and ``rows`` of its leave-one-sequence-out tables).
+
+    python experiments/temporal_summary.py loso_s0.json loso_s1.json loso_s2.json --out loso_tables.json
+
+Each cell of a fitted variant is ``mean (min-max)`` over the seeds; the baselines do not depend on a seed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+FIXED = ("fast-320", "gradient", "shipped default (v6)")
+FOLD_METRICS = (("pairwise_within", "pairwise within the sequence", 3), ("pct_of_oracle_within",
+                "% of oracle, 6-frame sets within the sequence", 1), ("spearman", "Spearman", 3))
+
+
+def cell(values: list[float], digits: int, fixed: bool) -> str:
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=float)
+    if not len(v):
+        return "–"
+    if fixed or len(v) == 1 or np.ptp(v) == 0:
+        return f"{v.mean():.{digits}f}"
+    return f"{v.mean():.{digits}f} ({v.min():.{digits}f}-{v.max():.{digits}f})"
+
+
+def tables(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    folds = list(runs[0]["folds"])
+    methods = list(runs[0]["pooled_out_of_fold"])
+    out = []
+    for key, title, digits in FOLD_METRICS:
+        rows = []
+        for m in methods:
+            rows.append([m, *(cell([r["folds"][f]["methods"][m][key] for r in runs], digits, m in FIXED)
+                              for f in folds)])
+        out.append({"title": title, "columns": ["scorer", *(f"{f} ({runs[0]['folds'][f]['frames']} frames)"
+                                                           for f in folds)], "rows": rows})
+    rows = [[m, cell([r["pooled_out_of_fold"][m]["pairwise_across"] for r in runs], 3, m in FIXED),
+             cell([r["pooled_out_of_fold"][m]["pct_of_oracle_rig"] for r in runs], 1, m in FIXED)] for m in methods]
+    out.append({"title": "across sequences (out-of-fold scores pooled)", "columns": [
+        "scorer", "pairwise across sequences", "switch-to-best % of oracle (pseudo-rig)"], "rows": rows})
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs", type=Path, nargs="+")
+    parser.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args(argv)
+    runs = [json.loads(p.read_text()) for p in args.runs]
+    made = tables(runs)
+    for t in made:
+        print(t["title"])
+        for row in t["rows"]:
+            print("  " + " | ".join(row))
+    args.out.write_text(json.dumps({"seeds": len(runs), "tables": made}, indent=1, ensure_ascii=False) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
