@@ -185,3 +185,35 @@ def _rewrite(model: Path, input_json: dict) -> Path:
     side["input"] = dict(input_json, names=list(feature_names(features_from_jsonable(input_json))))
     (folder / "model.json").write_text(json.dumps(side))
     return folder / model.name
+
+
+def test_mucaslam_select_and_a_frame_by_frame_feed_choose_the_same_cameras(temporal_model: Path, tmp_path: Path):
+    from mucaslam.core.rig import default_rig
+    from mucaslam.core.sequence import iter_framesets
+    from mucaslam.select.stage import SelectConfig, read_choices, run
+    from mucaslam.sources import open_dataset
+    from mucaslam.sources.folder import FolderWriter
+
+    rig = default_rig(n_cameras=3, width=320, height=240)
+    writer = FolderWriter(tmp_path / "ds", rig)
+    scenes = [_scene(10 + c) for c in range(3)]
+    for i in range(8):
+        for c, cam in enumerate(rig.names):
+            if c == 1 and i == 4:
+                continue  # a dropped frame
+            writer.write("seq1", cam, 1_000_000_000 + i * PERIOD, _frame(scenes[c], (3 * c + 2) * i))
+    out = run(SelectConfig(dataset=tmp_path / "ds", output=tmp_path / "c.parquet", model=temporal_model,
+                           stream=False))
+    df, meta = read_choices(out)
+    # a folder stream indexes the frames it has, so cam1's missing frame shows as a 2-period gap
+    assert meta["history"]["first"] == 3 and meta["history"]["gap"] == 1
+    offline = [tuple(g[g.chosen].camera) for _, g in df.groupby("timestamp_ns", sort=True)]
+    live = Selector.load(temporal_model)
+    seq = open_dataset(tmp_path / "ds").sequence("seq1")
+    fed = []
+    for fs in iter_framesets(seq):  # as the node builds its sets: fresh FrameRefs of the arriving frames
+        frames = {cam: None if ref is None else FrameRef(cam, ref.timestamp_ns, ref.index, f"live:{cam}",
+                                                         loader=ref.load) for cam, ref in fs.frames.items()}
+        fed.append(live.choose(FrameSet(fs.index, fs.timestamp_ns, frames)).chosen)
+    assert fed == offline and len(fed) == 8
+    assert live.history is not None and live.history.counts["with_history"] > 0

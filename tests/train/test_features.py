@@ -259,5 +259,9 @@ def test_temporal_model_trains_and_keeps_history_in_the_selector(tmp_path):
     for fs in list(open_dataset(data).sequence("seq1"))[:5]:
         sel.choose(fs)
     assert sel.history.counts["with_history"] > 0 and sel.history.counts["first"] == len(fs.frames)
+    # evaluate feeds a temporal model whole camera streams, as select does, not unrelated frames
+    res = json.loads((evaluate(EvaluateConfig(model=out, workers=1, out=tmp_path / "ev")) / "evaluation.json")
+                     .read_text())
+    assert np.isfinite(res["ranking"]["network"]["spearman"])
     with pytest.raises(TrainError, match="--temporal"):
         run(dataclasses.replace(cfg, temporal=("optical_flow",), out=tmp_path / "bad"))

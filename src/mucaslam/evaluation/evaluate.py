@@ -17,6 +17,7 @@ import logging
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -73,14 +74,19 @@ class NetworkScorer:
     score_threshold: float
     prepare: Callable[[Image], NDArray[Any]]
     run_batch: Callable[[NDArray[Any]], NDArray[np.float64]]
+    # a temporal model: (dataset, table) -> (N,) scores from whole camera streams fed through its history
+    streams: Callable[[Dataset, FrameTable], NDArray[np.float64]] | None = None
 
 
 def selector_scorer(selector: Selector) -> NetworkScorer:
     """Any model the Selector opens (features-mlp on numpy, an exported ``.onnx``, an image network on
     PyTorch): frames are prepared in the decoding threads and scored in batches, as ``select`` scores them."""
+    from mucaslam.evaluation.real import stream_scores
+
     meta = selector.meta
+    streams = None if selector.history is None else partial(stream_scores, selector)
     return NetworkScorer(meta.preset, meta.input_note, meta.threshold, meta.score_threshold, selector.prepare,
-                         lambda batch: np.asarray(selector.score_prepared(batch), dtype=np.float64))
+                         lambda batch: np.asarray(selector.score_prepared(batch), dtype=np.float64), streams)
 
 
 def score_frames(
@@ -117,8 +123,11 @@ def score_frames(
                 flush()
         flush()
     rng = np.random.default_rng(cfg.seed)
+    network = np.concatenate(net).astype(np.float64) if net else np.zeros(0)
+    if scorer.streams is not None:  # the temporal model reads each camera's previous frame, as select does
+        network = scorer.streams(dataset, table)
     return {
-        "network": np.concatenate(net).astype(np.float64) if net else np.zeros(0),
+        "network": network,
         "fast": np.asarray(fast, np.float64),
         "fast-fine": np.asarray(fast_fine, np.float64),
         "gradient": np.asarray(grad, np.float64),

@@ -290,6 +290,9 @@ def run(config: SelectConfig) -> Path:
         recorder.close()
     if n_chosen == 0:
         raise _nothing_chosen(config, names, len(set(zip(cols["sequence"], cols["index"], strict=True))), selector)
+    if selector.history is not None:  # a temporal model: how often it had each camera's previous frame
+        meta["history"] = dict(selector.history.counts)
+        log.info("temporal model: %s", ", ".join(f"{k} {v}" for k, v in selector.history.counts.items() if v))
     schema = pa.schema([
         pa.field("sequence", pa.string(), nullable=False),
         pa.field("timestamp_ns", pa.int64(), nullable=False),
