@@ -239,8 +239,8 @@ def test_fit_keeps_the_best_validation_epoch_and_warns_when_validation_falls(tmp
         final = validation_metrics(last_net(torch.from_numpy(x)).numpy().astype(np.float64), val, 350.0)
     assert kept["pct_of_oracle"] == pytest.approx(max(values))
     assert final["pct_of_oracle"] == pytest.approx(values[-1])
-    fell = max(values) - values[-1] > 1.0
-    assert any("validation fell" in r.message for r in caplog.records) == fell
+    assert at < len(history) and max(values) - values[-1] > 1.0  # this data makes validation fall late
+    assert any("validation fell" in r.message and f"keeping epoch {at}" in r.message for r in caplog.records)
 
 
 def test_temporal_model_trains_and_keeps_history_in_the_selector(tmp_path):

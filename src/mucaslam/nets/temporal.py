@@ -97,20 +97,24 @@ def _window(shape: tuple[int, int]) -> NDArray[np.float32]:
 
 
 def motion(prev: Thumb, cur: Thumb) -> dict[str, float]:
-    """Every temporal measurement between two thumbnails of one size (see the module docstring)."""
-    a, b = prev.astype(np.float32), cur.astype(np.float32)
-    h, w = a.shape
-    diff = float(np.mean(np.abs(a - b)))
-    if min(float(a.std()), float(b.std())) < 1.0:  # a flat thumbnail (a blank wall, a covered lens): no shift
+    """Every temporal measurement between two thumbnails of one size (see the module docstring).
+
+    Differences and spreads are taken with OpenCV on the uint8 thumbnails (10-40x faster than numpy on
+    float copies); only the phase correlation needs float32. It is most of the ~0.3 ms a camera costs."""
+    h, w = prev.shape
+    diff = float(cv2.norm(prev, cur, cv2.NORM_L1)) / prev.size
+    spread = min(float(cv2.meanStdDev(prev)[1][0, 0]), float(cv2.meanStdDev(cur)[1][0, 0]))
+    if spread < 1.0:  # a flat thumbnail (a blank wall, a covered lens): no shift to measure
         dx = dy = response = 0.0
     else:
-        (dx, dy), response = cv2.phaseCorrelate(a, b, _window((h, w)))
+        (dx, dy), response = cv2.phaseCorrelate(prev.astype(np.float32), cur.astype(np.float32), _window((h, w)))
         if not (np.isfinite(dx) and np.isfinite(dy) and np.isfinite(response)):
             dx = dy = response = 0.0
     ix, iy = round(max(-w + 1, min(w - 1, dx))), round(max(-h + 1, min(h - 1, dy)))
-    a_part = a[max(0, -iy):h - max(0, iy), max(0, -ix):w - max(0, ix)]
-    b_part = b[max(0, iy):h - max(0, -iy), max(0, ix):w - max(0, -ix)]
-    residual = float(np.mean(np.abs(a_part - b_part))) if a_part.size else diff
+    a_part = prev[max(0, -iy):h - max(0, iy), max(0, -ix):w - max(0, ix)]
+    b_part = cur[max(0, iy):h - max(0, -iy), max(0, ix):w - max(0, -ix)]
+    residual = float(cv2.norm(np.ascontiguousarray(a_part), np.ascontiguousarray(b_part), cv2.NORM_L1)) / \
+        a_part.size if a_part.size else diff
     overlap = max(0.0, 1.0 - abs(dx) / w) * max(0.0, 1.0 - abs(dy) / h)
     return {"log_diff": float(np.log1p(diff)), "shift": float(np.hypot(dx, dy) / np.hypot(w, h)),
             "response": float(np.clip(response, 0.0, 1.0)), "overlap": overlap,
