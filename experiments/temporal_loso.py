@@ -31,12 +31,12 @@ import torch
 from mucaslam.core.config import to_jsonable
 from mucaslam.core.metrics import spearman
 from mucaslam.evaluation.real import pairwise_accuracy, pct_of_oracle, pseudo_rig_sets, source_ids, within_source_sets
+from mucaslam.labels.table import FrameTable, read_frame_table
 from mucaslam.nets.cheap_scores import fast_count, gradient_energy
 from mucaslam.nets.measurements import FeatureConfig, feature_names, frame_features
 from mucaslam.nets.temporal import ALL_INPUTS, CameraHistory, TemporalConfig, temporal_names
 from mucaslam.select.selector import Selector
-from mucaslam.sources import open_dataset
-from mucaslam.train.dataset import FrameTable, read_labels
+from mucaslam.sources.options import SourceConfig
 from mucaslam.train.feature_data import photo_sets
 from mucaslam.train.features import FeatureTrainConfig, KeepEpoch, fit
 
@@ -54,7 +54,7 @@ def measure_streams(data: Path, table: FrameTable, cache: Path) -> dict[str, np.
     if cache.exists():
         with np.load(cache) as z:
             return {k: z[k] for k in z.files}
-    dataset = open_dataset(data)
+    dataset = SourceConfig().open(data)
     fcfg, tcfg = FeatureConfig(), TemporalConfig()
     n = len(table)
     out = {"single": np.zeros((n, len(feature_names(fcfg))), np.float32),
@@ -117,7 +117,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     torch.set_num_threads(1)
-    table = read_labels(args.data / "labels.parquet")
+    table = read_frame_table(args.data / "labels.parquet")
     work = args.work or Path(tempfile.mkdtemp(prefix="loso-"))
     work.mkdir(parents=True, exist_ok=True)
     meas = measure_streams(args.data, table, work / "measurements.npz")

@@ -190,7 +190,8 @@ def _rewrite(model: Path, input_json: dict) -> Path:
 def test_mucaslam_select_and_a_frame_by_frame_feed_choose_the_same_cameras(temporal_model: Path, tmp_path: Path):
     from mucaslam.core.rig import default_rig
     from mucaslam.core.sequence import iter_framesets
-    from mucaslam.select.stage import SelectConfig, read_choices, run
+    from mucaslam.core.choices import read_choices
+    from mucaslam.select.stage import SelectConfig, run
     from mucaslam.sources import open_dataset
     from mucaslam.sources.folder import FolderWriter
 
@@ -202,7 +203,7 @@ def test_mucaslam_select_and_a_frame_by_frame_feed_choose_the_same_cameras(tempo
             if c == 1 and i == 4:
                 continue  # a dropped frame
             writer.write("seq1", cam, 1_000_000_000 + i * PERIOD, _frame(scenes[c], (3 * c + 2) * i))
-    out = run(SelectConfig(dataset=tmp_path / "ds", output=tmp_path / "c.parquet", model=temporal_model,
+    out = run(SelectConfig(dataset=tmp_path / "ds", out=tmp_path / "c.parquet", model=temporal_model,
                            stream=False))
     df, meta = read_choices(out)
     # a folder stream indexes the frames it has, so cam1's missing frame shows as a 2-period gap

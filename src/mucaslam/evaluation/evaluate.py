@@ -32,10 +32,13 @@ from mucaslam.core.stamps import Stamp, digest_file, digest_files, digest_json
 from mucaslam.core.threads import opencv_threads
 from mucaslam.core.types import Image
 from mucaslam.evaluation.references import best_f1, reference_scores
+from mucaslam.labels import labels_file
+from mucaslam.labels.table import FrameTable, read_frame_table
 from mucaslam.nets.cheap_scores import fast_count, gradient_energy
 from mucaslam.select.policy import SwitchStats, switch_stats, switch_to_best
-from mucaslam.select.selector import DEFAULT_MODEL, Selector, SelectorConfig
-from mucaslam.train.dataset import FrameTable, frame_loader, read_labels
+from mucaslam.select.selector import Selector, SelectorConfig, is_default_model, resolve_model
+from mucaslam.sources.options import SourceConfig
+from mucaslam.train.dataset import frame_loader
 
 log = logging.getLogger(__name__)
 
@@ -46,10 +49,12 @@ CHEAP = ("fast", "fast-fine", "gradient")  # the hand-made scores a network must
 @dataclass(frozen=True)
 class EvaluateConfig:
     model: Path = opt(Path("runs/train"), "run folder or model file (.safetensors / .pt)", cli=False)
-    data: Path | None = opt(None, "dataset folder (default: the one the model was trained on)")
+    dataset: Path | None = opt(None, "dataset (default: the one the model was trained on)", flag="--dataset",
+                               aliases=("--data",), was=("data",))
+    source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, ...)", cli=False)
     labels: Path | None = opt(None, "labels Parquet (default <data>/labels.parquet)")
     sequences: tuple[str, ...] = opt((), "sequences to evaluate (default: the model's validation sequences)")
-    out: Path | None = opt(None, "output folder (default <run folder>/eval)")
+    out: Path | None = opt(None, "output folder (default <run folder>/eval)", flag=("-o", "--out"))
     frame_stride: int = opt(1, "evaluate every k-th frame of each camera (frame index % k == 0); 1 = all")
     batch_size: int = opt(64, "frames per network batch")
     device: str = opt("auto", "auto, cpu or cuda")
@@ -182,36 +187,33 @@ def run(config: EvaluateConfig) -> Path:
     """Evaluate and write the report; returns the output folder (skips when already done)."""
     from mucaslam.core.atomic import write_text_atomic
     from mucaslam.evaluation.report import recordings, write_report
-    from mucaslam.nets.sidecar import read_sidecar
-    from mucaslam.sources import open_dataset
-    from mucaslam.train.cnn import resolve_device
+    from mucaslam.nets.cnn import pick_device
+    from mucaslam.nets.sidecar import read_sidecar, sidecar_path
 
     if config.fine_border < 0 or config.cheap_width < 8 or config.fine_width < 8:
         raise EvaluateError(f"--fine-border {config.fine_border} must be >= 0 and --cheap-width {config.cheap_width} / "
                             f"--fine-width {config.fine_width} >= 8 pixels")
-    model_path = Path(config.model)
-    shipped = str(config.model) == "default" and not model_path.exists()
-    if shipped:
-        model_path = DEFAULT_MODEL
+    shipped = is_default_model(config.model)
+    model_path = resolve_model(config.model)
     run_dir = model_path if model_path.is_dir() else model_path.parent
     # the shipped model lives inside the installed package: its report goes to the working directory
     out = Path(config.out) if config.out else (Path("runs/eval_default") if shipped else run_dir / "eval")
     weights = run_dir / "model.safetensors" if model_path.is_dir() else model_path
     training: dict[str, Any] = {}
-    if weights.suffix in (".safetensors", ".onnx") and weights.with_suffix(".json").exists():
+    if weights.suffix in (".safetensors", ".onnx") and sidecar_path(weights).exists():
         training = read_sidecar(weights).get("training", {})
-    data = config.data or (Path(training["data"]) if "data" in training else None)
+    data = config.dataset or (Path(training["data"]) if "data" in training else None)
     if data is None:
-        raise EvaluateError(f"no dataset given and {weights} does not name one; pass --data")
+        raise EvaluateError(f"no dataset given and {weights} does not name one; pass --dataset")
     sequences = config.sequences or tuple(training.get("val_sequences", ()))
     if not sequences:
         raise EvaluateError("no sequences to evaluate; pass --sequences")
-    labels_path = Path(config.labels or Path(data) / "labels.parquet")
+    labels_path = Path(config.labels or labels_file(data))
     if not labels_path.is_file():
         raise EvaluateError(f"no labels file at {labels_path}; run 'mucaslam label {data}' or pass --labels")
-    model_files = [p for p in (weights, weights.with_suffix(".json")) if p.is_file()]
+    model_files = [p for p in (weights, sidecar_path(weights)) if p.is_file()]
     model_files = model_files or sorted(f for f in run_dir.iterdir() if f.is_file())
-    dataset = open_dataset(Path(data))
+    dataset = config.source.open(Path(data))
     # Content digests, never timestamps: a retrained model, relabelled data or replaced frames recompute.
     inputs = {"model": digest_files(model_files), "labels": digest_file(labels_path),
               "frames": dataset.digest(sequences)}
@@ -230,10 +232,10 @@ def run(config: EvaluateConfig) -> Path:
     if out.is_dir():
         Stamp.clear(out)
     selector = Selector.load(weights if weights.exists() else model_path,
-                             config=SelectorConfig(device=str(resolve_device(config.device))))
+                             config=SelectorConfig(device=str(pick_device(config.device))))
     scorer = selector_scorer(selector)
     threshold = float(training.get("threshold", scorer.threshold))
-    every_frame = read_labels(labels_path).only(sequences)
+    every_frame = read_frame_table(labels_path).only(sequences)
     table = every_frame
     if config.frame_stride > 1:
         table = table.take(table.frame % config.frame_stride == 0)

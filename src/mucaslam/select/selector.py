@@ -45,6 +45,17 @@ log = logging.getLogger(__name__)
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 DEFAULT_MODEL = MODELS_DIR / "default.onnx"
+DEFAULT_NAME = "default"  # what --model takes for the shipped model, where the option has a value
+
+
+def is_default_model(model: str | Path | None) -> bool:
+    """Whether a ``--model`` value names the shipped model: none given, or ``default`` (and no such file)."""
+    return model is None or (str(model) == DEFAULT_NAME and not Path(model).exists())
+
+
+def resolve_model(model: str | Path | None) -> Path:
+    """The model path a ``--model`` value names; the one place the shipped default is resolved."""
+    return DEFAULT_MODEL if is_default_model(model) else Path(str(model))
 
 FloatArray = NDArray[np.float32]
 Frames = FrameSet | Mapping[str, Image | FrameRef | None]
@@ -123,7 +134,7 @@ def _open_backend(path: Path, meta: ModelMeta, config: SelectorConfig) -> tuple[
     if backend is Backend.ONNX:
         if not is_onnx:
             raise SelectorError(f"the onnx backend needs an .onnx file, got {path}; run `mucaslam export {path}`")
-        from mucaslam.nets.onnx_runtime import OnnxBackend
+        from mucaslam.select.backend_onnx import OnnxBackend
 
         if features:
             # ~30k multiply-adds: a second thread buys nothing (0.01-0.04 ms slower for 6 frames, timed
@@ -131,7 +142,9 @@ def _open_backend(path: Path, meta: ModelMeta, config: SelectorConfig) -> tuple[
             if threads != 1:
                 log.debug("%s: features model, ONNX Runtime on 1 thread instead of %d", path, threads)
             threads = 1
-        return OnnxBackend(path, threads=threads, device=config.device), path
+        shape = ((len(feature_names(meta.input)),) if isinstance(meta.input, FeatureConfig)
+                 else (meta.input.color.channels, meta.input.height, meta.input.width))
+        return OnnxBackend(path, threads=threads, device=config.device, input_shape=shape), path
     if is_onnx:
         raise SelectorError(f"the torch backend needs a checkpoint or .safetensors file, got {path}; use onnx")
     from mucaslam.select.backend_torch import TorchBackend
@@ -186,7 +199,7 @@ class Selector:
         threads: int | None = None,
     ) -> Selector:
         """Open a model file (``None``: the shipped default) with its sidecar."""
-        model = Path(path) if path is not None else DEFAULT_MODEL
+        model = resolve_model(path)
         if model.is_dir():  # a training run folder: its export, else its weights
             names = ("model.onnx", "model.safetensors", "checkpoints/last.pt")
             found = [model / n for n in names if (model / n).exists()]
@@ -195,7 +208,7 @@ class Selector:
             want_torch = backend in (Backend.TORCH, "torch")
             model = next((f for f in found if f.suffix != ".onnx"), found[0]) if want_torch else found[0]
         if not model.exists():
-            hint = "this build ships no default model; pass --model" if path is None else "check the path"
+            hint = "this build ships no default model; pass --model" if is_default_model(path) else "check the path"
             raise SelectorError(f"model file {model} does not exist ({hint})")
         try:
             chosen = backend if isinstance(backend, Backend) else Backend(backend)

@@ -22,7 +22,6 @@ and rewrites every output, so the Parquet file, the stream and the bag always ag
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import os
@@ -31,19 +30,20 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from mucaslam.core.choices import COLUMNS as CHOICES_COLUMNS
+from mucaslam.core.choices import write_choices
 from mucaslam.core.config import opt, to_jsonable
-from mucaslam.core.errors import SelectorError
+from mucaslam.core.errors import RecorderError, SelectorError
 from mucaslam.core.recorder import Recorder, open_optional
 from mucaslam.core.sequence import Dataset, SyncConfig, iter_framesets
 from mucaslam.core.stamps import Stamp, digest_file
 from mucaslam.core.types import FrameRef
-from mucaslam.select.policy import PolicyConfig, PolicyKind, ranks
-from mucaslam.select.selector import DEFAULT_MODEL, Backend, Selector, SelectorConfig
+from mucaslam.select.policy import PolicyConfig, ranks
+from mucaslam.select.selector import Backend, Selector, SelectorConfig, resolve_model
 from mucaslam.sources.options import SourceConfig
 
 log = logging.getLogger(__name__)
 
-CONFIG_KEY = b"mucaslam.select.config"
 STREAM_CAMERA = "selected"
 STAMP_STAGE = "select"
 _NOT_RESULT = ("threads", "rerun")  # config fields that do not change what select writes
@@ -54,19 +54,15 @@ class SelectConfig:
     """Which data, model and policy; where the choices and the selected stream go."""
 
     dataset: Path = opt(Path("."), "dataset (any source open_dataset reads)", cli=False)
-    output: Path = opt(Path("choices.parquet"), "Parquet file of scores and choices", cli=False)
+    out: Path = opt(Path("choices.parquet"), "Parquet file of scores and choices", cli=False, was=("output",))
     model: Path | None = opt(None, "model: .onnx (+ .json), checkpoint or .safetensors; default the shipped one")
     backend: Backend = opt(Backend.AUTO, "auto (numpy for features models with .safetensors), onnx, torch or numpy")
     threads: int | None = opt(None, "inference threads; default all available cores")
     stale_ms: float | None = opt(None, "treat frames older than their set's stamp by more than this as missing")
     sequences: tuple[str, ...] = opt((), "sequences to process; default all")
-    policy: PolicyKind = opt(PolicyKind.ARGMAX, "argmax (paper), top-k, or hysteresis")
-    k: int = opt(2, "top-k: cameras chosen per frame set")
-    margin: float = opt(0.05, "hysteresis: score margin a challenger must beat the current camera by")
-    confirm_frames: int = opt(3, "hysteresis: consecutive frame sets the challenger must win")
-    min_dwell: int = opt(5, "hysteresis: frame sets to stay on a camera after a switch")
+    policy: PolicyConfig = opt(PolicyConfig(), "switching policy and its knobs (--policy, --k, ...)", cli=False)
     stream: bool = opt(True, "write the selected stream as a folder dataset")
-    stream_dir: Path | None = opt(None, "folder of the selected stream; default <output stem>_stream")
+    stream_dir: Path | None = opt(None, "folder of the selected stream; default <out stem>_stream")
     bag_out: Path | None = opt(None, "also write the selected stream as a bag (NAME.bag: ROS 1; NAME.mcap, DIR: ROS 2)")
     bag_format: str | None = opt(None, "bag format: ros1, sqlite3 or mcap (default: from --bag-out's name)")
     rerun: str | None = opt(None, "log a Rerun recording as it runs: FILE.rrd, spawn, serve or a rerun+http:// URL")
@@ -74,21 +70,14 @@ class SelectConfig:
     sync: SyncConfig = opt(SyncConfig(), "how frame sets are formed (--mode, --tolerance-ms, ...)", cli=False)
 
     @property
-    def policy_config(self) -> PolicyConfig:
-        return PolicyConfig(
-            policy=self.policy, k=self.k, margin=self.margin, confirm_frames=self.confirm_frames,
-            min_dwell=self.min_dwell,
-        )
-
-    @property
     def stream_root(self) -> Path:
-        return self.stream_dir or self.output.with_name(self.output.stem + "_stream")
+        return self.stream_dir or self.out.with_name(self.out.stem + "_stream")
 
 
 def _metadata(config: SelectConfig, selector: Selector, model_digest: str) -> dict[str, Any]:
     return {
         "config": to_jsonable(config),
-        "policy": {"name": config.policy_config.describe(), **to_jsonable(config.policy_config)},
+        "policy": {"name": config.policy.describe(), **to_jsonable(config.policy)},
         "model": {
             "path": str(selector.weights_path),
             "sha256": model_digest,
@@ -97,13 +86,13 @@ def _metadata(config: SelectConfig, selector: Selector, model_digest: str) -> di
             "backend": selector.backend.name,
             "sidecar": dict(selector.meta.sidecar),
         },
-        "columns": "sequence, timestamp_ns, index, camera, present, score, probability, chosen, rank",
+        "columns": ", ".join(CHOICES_COLUMNS),
     }
 
 
 def check_outputs(config: SelectConfig) -> None:
     """Refuse output paths that cannot be written, before any frame is scored."""
-    out = Path(config.output)
+    out = Path(config.out)
     if out.is_dir():
         raise SelectorError(f"output {out} is a folder; -o takes the Parquet file to write "
                             f"(e.g. {out}/choices.parquet)")
@@ -147,7 +136,7 @@ def _write_bags(config: SelectConfig, dataset: Dataset) -> None:
     if config.bag_out is not None:
         from mucaslam.sources.bagwriter import write_selection_bags
 
-        for path in write_selection_bags(dataset, config.output, config.bag_out, config.bag_format,
+        for path in write_selection_bags(dataset, config.out, config.bag_out, config.bag_format,
                                          sync=config.sync, overwrite=True):
             print(path)
 
@@ -252,15 +241,11 @@ def _nothing_chosen(config: SelectConfig, names: list[str], n_sets: int, selecto
 
 def run(config: SelectConfig) -> Path:
     """Score every frame set of every (chosen) sequence, apply the policy, write Parquet (+ the stream, bags)."""
-    import pyarrow as pa
-
-    from mucaslam.labels.table import write_table_atomic
-
     check_outputs(config)
     dataset = config.source.open(config.dataset)
-    model = config.model or DEFAULT_MODEL
+    model = resolve_model(config.model)
     selector = Selector.load(
-        model, backend=config.backend, policy=config.policy_config,
+        model, backend=config.backend, policy=config.policy,
         config=SelectorConfig(backend=config.backend, threads=config.threads, stale_ms=config.stale_ms),
     )
     names = list(config.sequences) or sorted(dataset.sequences)
@@ -270,55 +255,33 @@ def run(config: SelectConfig) -> Path:
     log.info("scoring with %s (%s backend, sha256 %s)%s", selector.weights_path, selector.backend.name,
              model_digest[:12], "" if selector.weights_path == Path(model) else f"; {model} itself does not run")
     outputs = _output_files(config, names)
-    reason = stamp.check(config.output, outputs)
+    reason = stamp.check(config.out, outputs)
     if reason is None and config.rerun is None:
         log.info("%s is up to date: the frames and rig of %s, the model (%s), the config and the outputs are "
-                 "unchanged; delete it to select again", config.output, ", ".join(names), selector.weights_path)
+                 "unchanged; delete it to select again", config.out, ", ".join(names), selector.weights_path)
         for bag in _bag_paths(config, names):
             print(bag)
-        return config.output
-    if config.output.exists():
+        return config.out
+    if config.out.exists():
         log.info("selecting again: %s", reason)
-    Stamp.clear(config.output)
+    recorder = open_optional(config.rerun, names, dataset.rig.names)  # a target that cannot open fails here
+    Stamp.clear(config.out)
     meta = _metadata(config, selector, model_digest)
     cols = _empty_columns()
     if config.stream:
         _stream_rig(dataset, config.stream_root)
-    recorder = open_optional(config.rerun, names, dataset.rig.names)
     n_chosen = sum(_select_sequence(config, dataset, name, selector, cols, recorder) for name in names)
     if recorder is not None:
-        recorder.close()
+        try:
+            recorder.close()
+        except RecorderError as err:  # the choices are computed: keep them, lose only the live view
+            log.warning("%s; the choices are written all the same", err)
     if n_chosen == 0:
         raise _nothing_chosen(config, names, len(set(zip(cols["sequence"], cols["index"], strict=True))), selector)
     if selector.history is not None:  # a temporal model: how often it had each camera's previous frame
         meta["history"] = dict(selector.history.counts)
         log.info("temporal model: %s", ", ".join(f"{k} {v}" for k, v in selector.history.counts.items() if v))
-    schema = pa.schema([
-        pa.field("sequence", pa.string(), nullable=False),
-        pa.field("timestamp_ns", pa.int64(), nullable=False),
-        pa.field("index", pa.int64(), nullable=False),
-        pa.field("camera", pa.string(), nullable=False),
-        pa.field("present", pa.bool_(), nullable=False),
-        pa.field("score", pa.float64(), nullable=False),
-        pa.field("probability", pa.float64(), nullable=True),
-        pa.field("chosen", pa.bool_(), nullable=False),
-        pa.field("rank", pa.int16(), nullable=False),
-    ], metadata={CONFIG_KEY: json.dumps(meta, sort_keys=True).encode()})
-    table = pa.Table.from_pydict(cols, schema=schema)
-    config.output.parent.mkdir(parents=True, exist_ok=True)
-    write_table_atomic(table, config.output)
+    write_choices(cols, meta, config.out)
     _write_bags(config, dataset)
-    stamp.write(config.output, _output_files(config, names))
-    return config.output
-
-
-def read_choices(path: Path) -> tuple[Any, dict[str, Any]]:
-    """The choices table as a pandas DataFrame, and its metadata (config, policy, model)."""
-    import pyarrow.parquet as pq
-
-    try:
-        table = pq.read_table(path)
-    except (OSError, ValueError) as err:
-        raise SelectorError(f"cannot read choices file {path}: {err}") from err
-    meta = json.loads((table.schema.metadata or {}).get(CONFIG_KEY, b"{}"))
-    return table.to_pandas(), meta
+    stamp.write(config.out, _output_files(config, names))
+    return config.out

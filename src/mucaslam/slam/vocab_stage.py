@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from dataclasses import dataclass
@@ -10,14 +9,13 @@ from pathlib import Path
 
 import numpy as np
 
-from mucaslam.core.atomic import write_text_atomic
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import SlamError
 from mucaslam.core.sequence import Dataset
 from mucaslam.core.stamps import Stamp
 from mucaslam.core.types import FrameRef, Image
 from mucaslam.labels import LabelConfig, extract
-from mucaslam.slam.vocab import Descriptors, build_vocabulary
+from mucaslam.slam.vocab import Descriptors, build_vocabulary, meta_path, write_meta
 from mucaslam.sources.options import SourceConfig
 
 log = logging.getLogger(__name__)
@@ -30,7 +28,7 @@ class VocabConfig:
     dataset: Path = opt(Path("."), "dataset (any source open_dataset reads)", cli=False)
     out: Path = opt(Path("voc.txt"), "vocabulary file to write (DBoW2 text); a JSON record goes beside it", cli=False)
     source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, --fps)", cli=False)
-    force: bool = opt(False, "rebuild even when the vocabulary is up to date", cli=False)
+    overwrite: bool = opt(False, "rebuild even when the vocabulary is up to date", cli=False, was=("force",))
 
     k: int = opt(10, "branching factor of the tree (ORBvoc.txt: 10)")
     levels: int = opt(5, "depth L of the tree: k**L words at most (ORBvoc.txt: 6; keep L <= 5 for small data)")
@@ -87,13 +85,13 @@ def run(config: VocabConfig) -> Path:
     """Build the vocabulary into ``config.out``; skipped when its stamp shows the same frames (by content), the
     same sampling and tree options, and an unchanged vocabulary file."""
     out = Path(config.out)
-    sidecar = out.with_name(out.name + ".json")
+    sidecar = meta_path(out)
     dataset = config.source.open(config.dataset)
     wanted = to_jsonable(config)
-    options = {k: v for k, v in wanted.items() if k not in ("dataset", "out", "force")}
+    options = {k: v for k, v in wanted.items() if k not in ("dataset", "out", "overwrite")}
     names = [n for n in dataset.sequences if not config.sequences or n in config.sequences]
     stamp = Stamp("vocab", options, {"frames": dataset.digest(names)})
-    reason = "--force" if config.force else stamp.check(out, [sidecar])
+    reason = "--overwrite" if config.overwrite else stamp.check(out, [sidecar])
     if reason is None:
         log.info("vocabulary %s is up to date (frames, options and the file checked by content)", out)
         return out
@@ -102,6 +100,7 @@ def run(config: VocabConfig) -> Path:
     start = time.perf_counter()
     images = dataset_descriptors(dataset, config)
     vocab = build_vocabulary(images, config.k, config.levels, config.seed, config.max_iter, progress=True)
+    log.info("writing %s (%d nodes)", out, vocab.n_nodes)
     vocab.save(out)
     meta = {
         "config": wanted,
@@ -112,7 +111,7 @@ def run(config: VocabConfig) -> Path:
         "seconds": round(time.perf_counter() - start, 2),
         "dataset": str(dataset.root) if dataset.root else None,
     }
-    write_text_atomic(sidecar, json.dumps(meta, indent=2))
+    write_meta(out, meta)
     stamp.write(out, [sidecar])
     log.info(
         "vocabulary: %d words, %d nodes from %d descriptors of %d frames in %.1f s",

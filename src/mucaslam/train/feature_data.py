@@ -23,6 +23,7 @@ from mucaslam.core.config import to_jsonable
 from mucaslam.core.sequence import Dataset
 from mucaslam.core.stamps import Stamp
 from mucaslam.core.threads import opencv_threads
+from mucaslam.labels.table import FrameTable
 from mucaslam.nets.measurements import (
     FEATURES_VERSION,
     FeatureConfig,
@@ -30,7 +31,7 @@ from mucaslam.nets.measurements import (
     frame_features,
     single_frame_names,
 )
-from mucaslam.train.dataset import FrameTable, frame_loader
+from mucaslam.train.dataset import frame_loader
 
 
 def sequence_stamp(table: FrameTable, fcfg: FeatureConfig, content: str) -> Stamp:
