@@ -188,9 +188,9 @@ def _rewrite(model: Path, input_json: dict) -> Path:
 
 
 def test_mucaslam_select_and_a_frame_by_frame_feed_choose_the_same_cameras(temporal_model: Path, tmp_path: Path):
+    from mucaslam.core.choices import read_choices
     from mucaslam.core.rig import default_rig
     from mucaslam.core.sequence import iter_framesets
-    from mucaslam.core.choices import read_choices
     from mucaslam.select.stage import SelectConfig, run
     from mucaslam.sources import open_dataset
     from mucaslam.sources.folder import FolderWriter
