@@ -265,3 +265,11 @@ def test_temporal_model_trains_and_keeps_history_in_the_selector(tmp_path):
     assert np.isfinite(res["ranking"]["network"]["spearman"])
     with pytest.raises(TrainError, match="--temporal"):
         run(dataclasses.replace(cfg, temporal=("optical_flow",), out=tmp_path / "bad"))
+
+
+def test_best_epoch_ties_on_the_oracle_are_broken_by_spearman():
+    from mucaslam.train.features import KeepEpoch, kept_epoch
+
+    one_frame_sets = [{"pct_of_oracle": 100.0, "spearman": r} for r in (0.70, 0.76, 0.74, 0.71)]
+    assert kept_epoch(one_frame_sets, KeepEpoch.BEST) == 2 and kept_epoch(one_frame_sets, KeepEpoch.LAST) == 4
+    assert kept_epoch([{"pct_of_oracle": float("nan"), "spearman": float("nan")}] * 3, KeepEpoch.BEST) == 3

@@ -454,11 +454,23 @@ def kept_epoch(history: list[dict[str, float]], keep: KeepEpoch) -> int:
 
 
 def _best_epoch(history: list[dict[str, float]]) -> int:
-    """Position of the epoch with the best validation % of oracle (the first of equals; the last epoch when
-    validation has no score)."""
-    values = [h.get("pct_of_oracle", float("nan")) for h in history]
-    finite = [i for i, v in enumerate(values) if math.isfinite(v)]
-    return max(finite, key=lambda i: (values[i], -i)) if finite else len(history) - 1
+    """Position of the epoch with the best validation % of oracle, Spearman breaking ties (the first of equals;
+    the last epoch when validation has no score). A single-camera recording's validation sets hold one frame
+    each, so its % of oracle is 100 every epoch and Spearman decides."""
+    def key(i: int) -> tuple[float, float, int]:
+        pct, rho = history[i].get("pct_of_oracle", math.nan), history[i].get("spearman", math.nan)
+        return (pct if math.isfinite(pct) else -math.inf, rho if math.isfinite(rho) else -math.inf, -i)
+
+    scored = [i for i in range(len(history)) if key(i)[:2] != (-math.inf, -math.inf)]
+    return max(scored, key=key) if scored else len(history) - 1
+
+
+def _fell(best: dict[str, float], last: dict[str, float]) -> bool:
+    """Whether validation fell after its best epoch: > 1 point of % of oracle, or > 0.02 Spearman at equal %."""
+    pct = best.get("pct_of_oracle", math.nan) - last.get("pct_of_oracle", math.nan)
+    rho = best.get("spearman", math.nan) - last.get("spearman", math.nan)
+    return (math.isfinite(pct) and pct > 1.0) or ((not math.isfinite(pct) or pct == 0.0) and math.isfinite(rho)
+                                                   and rho > 0.02)
 
 
 def _keep(net: FeatureNet, best: dict[str, torch.Tensor] | None, history: list[dict[str, float]],
@@ -467,11 +479,12 @@ def _keep(net: FeatureNet, best: dict[str, torch.Tensor] | None, history: list[d
     if not history:
         return net.eval()
     at = _best_epoch(history)
-    peak, last = history[at].get("pct_of_oracle", float("nan")), history[-1].get("pct_of_oracle", float("nan"))
-    if math.isfinite(peak) and peak - last > 1.0:
+    top, last = history[at], history[-1]
+    if _fell(top, last):
         kept = f"keeping epoch {at + 1}" if keep is KeepEpoch.BEST else "keeping the last epoch (--keep-epoch last)"
-        log.warning("%s: validation fell from %.1f %% of the oracle (epoch %d) to %.1f %% (epoch %d); %s", out, peak,
-                    at + 1, last, len(history), kept)
+        log.warning("%s: validation fell from %.1f %% of the oracle, Spearman %.3f (epoch %d) to %.1f %%, %.3f "
+                    "(epoch %d); %s", out, top.get("pct_of_oracle", math.nan), top.get("spearman", math.nan),
+                    at + 1, last.get("pct_of_oracle", math.nan), last.get("spearman", math.nan), len(history), kept)
     if keep is KeepEpoch.BEST and best is not None and at != len(history) - 1:
         net.load_state_dict(best, strict=True)
     return net.eval()
