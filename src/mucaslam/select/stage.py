@@ -278,6 +278,9 @@ def run(config: SelectConfig) -> Path:
             log.warning("%s; the choices are written all the same", err)
     if n_chosen == 0:
         raise _nothing_chosen(config, names, len(set(zip(cols["sequence"], cols["index"], strict=True))), selector)
+    if selector.history is not None:  # a temporal model: how often it had each camera's previous frame
+        meta["history"] = dict(selector.history.counts)
+        log.info("temporal model: %s", ", ".join(f"{k} {v}" for k, v in selector.history.counts.items() if v))
     write_choices(cols, meta, config.out)
     _write_bags(config, dataset)
     stamp.write(config.out, _output_files(config, names))
