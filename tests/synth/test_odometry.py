@@ -130,7 +130,7 @@ def test_config_and_cli_record_the_turn_style_and_noise() -> None:
                               "--odometry-turn-slip", "0.02"])
     noise = from_namespace(OdometryNoise, args)
     config = from_namespace(SynthConfig, args, out=out_from_args(args), odometry=noise)
-    assert config.turn_style is TurnStyle.ARC and config.arc_radius_m == 0.8
+    assert config.out == Path("out") and config.turn_style is TurnStyle.ARC and config.arc_radius_m == 0.8
     assert config.odometry.rate_hz == 50.0 and config.odometry.turn_slip == 0.02
     assert {s.turn_style for s in resolve(config).sequences} == {TurnStyle.ARC}
     plain = argparse.ArgumentParser()
