@@ -26,8 +26,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from mucaslam.fusion.graph import FusionConfig
 from mucaslam.select.policy import PolicyConfig, PolicyKind
-from mucaslam.slam.fusion_graph import FusionConfig
 from mucaslam.slam.runs import SlamConfig, run_stream
 
 HYSTERESIS = PolicyConfig(policy=PolicyKind.HYSTERESIS, margin=0.5, confirm_frames=10, min_dwell=40)

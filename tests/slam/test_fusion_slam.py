@@ -59,7 +59,7 @@ def test_fused_trajectory_has_every_frame_set_and_beats_odometry(
     assert (out / "cam1" / "trajectory_fused.png").stat().st_size > 1000
     assert summary["config"]["fusion"]["config"]["robust"] == "cauchy"
     # the saved SLAM rows fuse again to the same trajectory, and with another config elsewhere
-    from mucaslam.slam.fusion_graph import FusionConfig
+    from mucaslam.fusion.graph import FusionConfig
     from mucaslam.slam.fusion_run import refuse
 
     again = refuse(out / "cam1", FusionConfig(), tmp_path / "again")

@@ -11,8 +11,8 @@ import json
 from pathlib import Path
 
 from mucaslam.core.config import add_arguments, from_namespace
+from mucaslam.fusion.graph import FusionConfig
 from mucaslam.select.policy import PolicyConfig
-from mucaslam.slam.fusion_graph import FusionConfig
 from mucaslam.slam.runs import SlamConfig
 from mucaslam.slam.stage import SlamRun, run
 from mucaslam.sources.options import add_source_arguments, source_from_args

@@ -67,6 +67,10 @@ class SlamError(MucaslamError):
     """The SLAM integration failed (vocabulary, worker, settings)."""
 
 
+class FusionError(SlamError):
+    """The odometry + SLAM fusion cannot run on its inputs (lengths, stamps, unknown cameras, degenerate poses)."""
+
+
 class RosError(MucaslamError):
     """The ROS integration failed (no ROS, no master, bad topic)."""
 

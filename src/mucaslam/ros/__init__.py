@@ -4,7 +4,7 @@
   selection and statistics (shared by the ROS 1 node and the ROS 2 node, testable without ROS).
 * :mod:`mucaslam.ros.node` — the ROS 1 node (``mucaslam ros1``, ``rosrun``/``roslaunch``), needs Debian's
   ``python3-rospy`` linked into the venv (``scripts/link-ros.sh``).
-* :mod:`mucaslam.ros.fusion_live` / :mod:`mucaslam.ros.fusion_node` — wheel odometry + SLAM poses fused live
+* :mod:`mucaslam.fusion.live` / :mod:`mucaslam.ros.fusion_node` — wheel odometry + SLAM poses fused live
   (iSAM2, ROS-free core) and published as ``nav_msgs/Odometry`` + TF when ``~odometry_topic`` is set.
 * :mod:`mucaslam.ros.node_ros2` — an rclpy node behind an import guard (not tested live here).
 
@@ -18,9 +18,9 @@ from typing import TYPE_CHECKING
 from mucaslam.core.lazy import lazy_names
 
 if TYPE_CHECKING:
+    from mucaslam.fusion.live import FusionNodeConfig, LiveFusion
     from mucaslam.ros.config import NodeConfig, resolve
     from mucaslam.ros.core import LiveSyncConfig, LiveSynchronizer
-    from mucaslam.ros.fusion_live import FusionNodeConfig, LiveFusion
     from mucaslam.ros.node import run_node
     from mucaslam.ros.stats import NodeStats
 
@@ -36,7 +36,7 @@ __getattr__ = lazy_names(
             "LiveSyncConfig",
             "LiveSynchronizer",
         ),
-        "mucaslam.ros.fusion_live": (
+        "mucaslam.fusion.live": (
             "FusionNodeConfig",
             "LiveFusion",
         ),

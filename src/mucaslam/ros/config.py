@@ -15,8 +15,8 @@ from typing import Any
 
 from mucaslam.core.config import build, opt
 from mucaslam.core.errors import ConfigError, RosError
+from mucaslam.fusion.live import FusionNodeConfig
 from mucaslam.ros.core import LiveSyncConfig
-from mucaslam.ros.fusion_live import FusionNodeConfig
 from mucaslam.select.policy import PolicyConfig, PolicyKind
 from mucaslam.select.selector import Backend
 from mucaslam.sources.bagtopics import info_topic_for

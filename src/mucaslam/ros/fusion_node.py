@@ -2,7 +2,7 @@
 
 Made by :func:`make_fusion` when ``~odometry_topic`` is set; the selection node calls :meth:`on_frame_set`
 for every published frame set (the chosen camera and its image stamp). The fused pose of a frame set is
-published once :class:`~mucaslam.ros.fusion_live.LiveFusion` releases it, stamped with the image's stamp.
+published once :class:`~mucaslam.fusion.live.LiveFusion` releases it, stamped with the image's stamp.
 
 An odometry or SLAM-pose message with a non-finite value or a zero quaternion is skipped and counted
 (``bad_odometry`` / ``bad_slam_pose`` in the node's stats and ``/diagnostics``): one NaN would otherwise
@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from mucaslam.core.errors import RosError
 from mucaslam.core.poses import matrix_to_quat, pose_matrix
-from mucaslam.ros.fusion_live import FusedPose, FusionNodeConfig, LiveFusion
+from mucaslam.fusion.live import FusedPose, FusionNodeConfig, LiveFusion
 from mucaslam.ros.stats import NodeStats
 
 log = logging.getLogger(__name__)

@@ -1,5 +1,8 @@
 """ORB-SLAM3 in the loop (extra ``slam``): vocabularies, worker subprocesses, stream runs and evaluation.
 
+The odometry fusion of a run (``--odometry``) is :mod:`mucaslam.fusion`; :mod:`mucaslam.slam.fusion_run` feeds it a
+run's streams and writes the fused outputs.
+
 Nothing here imports ``pyorbslam3`` or ``evo`` at import time; the worker process and the evaluation
 import them when they run and raise :class:`~mucaslam.core.errors.MissingExtraError` when they are missing.
 """
@@ -11,8 +14,6 @@ from typing import TYPE_CHECKING
 from mucaslam.core.lazy import lazy_names
 
 if TYPE_CHECKING:
-    from mucaslam.slam.fusion import FusedTrajectory, IncrementalFusion, Observation, fuse
-    from mucaslam.slam.fusion_graph import FusionConfig
     from mucaslam.slam.fusion_run import refuse
     from mucaslam.slam.runs import SlamConfig, run_stream
     from mucaslam.slam.stage import SlamRun, run
@@ -24,8 +25,6 @@ if TYPE_CHECKING:
 __getattr__ = lazy_names(
     __name__,
     {
-        "mucaslam.slam.fusion": ("FusedTrajectory", "IncrementalFusion", "Observation", "fuse"),
-        "mucaslam.slam.fusion_graph": ("FusionConfig",),
         "mucaslam.slam.fusion_run": ("refuse",),
         "mucaslam.slam.runs": ("SlamConfig", "run_stream"),
         "mucaslam.slam.stage": ("SlamRun", "run"),
@@ -39,16 +38,11 @@ __getattr__ = lazy_names(
 )
 
 __all__ = [
-    "FusedTrajectory",
-    "FusionConfig",
-    "IncrementalFusion",
-    "Observation",
     "SlamConfig",
     "SlamRun",
     "SlamWorker",
     "VocabConfig",
     "build_vocabulary",
-    "fuse",
     "load_vocabulary",
     "refuse",
     "run",

@@ -20,9 +20,9 @@ from numpy.typing import NDArray
 from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import SlamError, SourceError
 from mucaslam.core.odometry import Odometry
-from mucaslam.slam.evaluation import StreamRow, ground_truth_at
-from mucaslam.slam.fusion import FusedTrajectory, fuse, observations_from_rows
-from mucaslam.slam.fusion_graph import FusionConfig
+from mucaslam.fusion.core import FusedTrajectory, Observation, fuse
+from mucaslam.fusion.graph import FusionConfig
+from mucaslam.slam.evaluation import StreamRow, ground_truth_at, map_ids
 
 log = logging.getLogger(__name__)
 
@@ -161,7 +161,7 @@ def evaluate_fused(
     label: str,
 ) -> dict[str, Any]:
     """Metrics of the fused trajectory and of odometry alone (one SE(3) alignment each) and the plot."""
-    from mucaslam.slam.fusion_eval import se3_aligned, trajectory_metrics
+    from mucaslam.fusion.metrics import se3_aligned, trajectory_metrics
 
     gt, ok = ground_truth_at(ground_truth[0], ground_truth[1], fused.stamps_ns)
     if ok.sum() < 3:
@@ -208,3 +208,20 @@ def plot_fused(
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def observations_from_rows(streams: Mapping[str, Sequence[StreamRow]]) -> list[list[Observation]]:
+    """Observations per frame set of a run's streams (``stream``, or one per camera for ``all``)."""
+    lengths = {len(rows) for rows in streams.values()}
+    if len(lengths) > 1:
+        raise SlamError(f"streams have different lengths {sorted(lengths)}")
+    n = lengths.pop() if lengths else 0
+    out: list[list[Observation]] = [[] for _ in range(n)]
+    for key, rows in streams.items():
+        ids, _, _ = map_ids(rows)
+        for k, (row, map_id) in enumerate(zip(rows, ids, strict=True)):
+            if map_id is None or row.result.pose_wc is None:
+                continue
+            pose = np.asarray(row.result.pose_wc, dtype=np.float64).reshape(4, 4)
+            out[k].append(Observation(f"{key}/{row.instance}:{map_id}", row.result.camera, pose))
+    return out

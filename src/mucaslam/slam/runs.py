@@ -39,9 +39,9 @@ from mucaslam.core.errors import SlamError
 from mucaslam.core.sequence import Dataset, Sequence
 from mucaslam.core.stamps import Stamp, digest_file
 from mucaslam.core.types import FrameSet
+from mucaslam.fusion.graph import FusionConfig
 from mucaslam.select.policy import PolicyConfig
 from mucaslam.slam.evaluation import StreamRow, evaluate_stream
-from mucaslam.slam.fusion_graph import FusionConfig
 from mucaslam.slam.plans import stream_plan
 from mucaslam.slam.worker import NOT_FED, FrameResult, SlamWorker
 

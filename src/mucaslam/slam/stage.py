@@ -8,9 +8,9 @@ from pathlib import Path
 
 from mucaslam.core.config import opt
 from mucaslam.core.errors import SlamError
+from mucaslam.fusion.graph import FusionConfig
 from mucaslam.select.policy import PolicyConfig
 from mucaslam.slam.compare import write_comparison
-from mucaslam.slam.fusion_graph import FusionConfig
 from mucaslam.slam.runs import SlamConfig, run_stream
 from mucaslam.sources.options import SourceConfig
 

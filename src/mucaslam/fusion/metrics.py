@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from mucaslam.core.errors import SlamError
+from mucaslam.core.errors import FusionError
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,7 @@ def se3_aligned(
     try:
         traj.align(Traj(poses_se3=list(ref), timestamps=t), correct_scale=False)
     except Exception as err:  # evo's GeometryException on a degenerate trajectory
-        raise SlamError(f"cannot align a trajectory of {len(t)} poses: {err}") from err
+        raise FusionError(f"cannot align a trajectory of {len(t)} poses: {err}") from err
     return np.asarray(traj.poses_se3)
 
 
@@ -71,7 +71,7 @@ def trajectory_metrics(
     metrics, Traj = _evo()
     stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
     if len(est) != len(ref) or len(est) != len(stamps_ns) or len(est) < 3:
-        raise SlamError(f"trajectory evaluation needs >= 3 matched poses ({len(est)} est, {len(ref)} ref)")
+        raise FusionError(f"trajectory evaluation needs >= 3 matched poses ({len(est)} est, {len(ref)} ref)")
     t = stamps_ns.astype(np.float64) / 1e9
     aligned = Traj(poses_se3=list(se3_aligned(est, ref, stamps_ns)), timestamps=t)
     reference = Traj(poses_se3=list(ref), timestamps=t)

@@ -5,7 +5,7 @@ node publishes (the chosen camera's image stamp and name) and, optionally, the p
 node computed for that image (``T_map_cam``, ``geometry_msgs/PoseStamped``). A frame set is released in
 order once odometry reaches its stamp and either its SLAM pose has arrived or ``slam_wait_ms`` has passed
 (the SLAM lost track, or there is none); the release adds it to the iSAM2 graph of
-:class:`mucaslam.slam.fusion.IncrementalFusion` (the same factors as the offline fusion) and returns the
+:class:`mucaslam.fusion.core.IncrementalFusion` (the same factors as the offline fusion) and returns the
 fused pose.
 
 The external SLAM does not say which map a pose is in, so a segment is a run of SLAM poses: a gap of more
@@ -25,8 +25,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mucaslam.core.config import opt
-from mucaslam.slam.fusion import IncrementalFusion, Observation
-from mucaslam.slam.fusion_graph import FusionConfig
+from mucaslam.fusion.core import IncrementalFusion, Observation
+from mucaslam.fusion.graph import FusionConfig
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,9 @@
 """Wheel odometry + SLAM map segments fused into one metric body trajectory (extra ``gtsam``).
 
-A *segment* is one SLAM instance's map (see :func:`mucaslam.slam.evaluation.map_ids`). Every frame set gets
-a body pose; odometry links consecutive frame sets and each segment adds relative-pose factors between its
-consecutive observations with one unknown scale (factors: :mod:`mucaslam.slam.fusion_graph`).
+A *segment* is one SLAM instance's map (its caller names them: ``slam/`` by instance and map id, the live path by
+gaps without a pose). Every frame set gets a body pose; odometry links consecutive frame sets and each segment
+adds relative-pose factors between its consecutive observations with one unknown scale
+(factors: :mod:`mucaslam.fusion.graph`).
 
 :class:`FusionCore` consumes the frame sets in time order and decides, causally, what enters the graph, so
 the offline batch (:func:`fuse`, Levenberg-Marquardt) and the live path (:class:`IncrementalFusion`,
@@ -29,8 +30,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from mucaslam.slam.evaluation import StreamRow, map_ids
-from mucaslam.slam.fusion_graph import FactorBuilder, FusionConfig, S, X
+from mucaslam.core.errors import FusionError
+from mucaslam.fusion.graph import FactorBuilder, FusionConfig, S, X
 
 log = logging.getLogger(__name__)
 
@@ -134,9 +135,7 @@ class FusionCore:
     def _camera(self, camera: str) -> NDArray[np.float64]:
         T = self.T_body_cam.get(camera)
         if T is None:
-            from mucaslam.core.errors import SlamError
-
-            raise SlamError(f"camera {camera!r} is not in the rig ({sorted(self.T_body_cam)})")
+            raise FusionError(f"camera {camera!r} is not in the rig ({sorted(self.T_body_cam)})")
         return T
 
     def _observe(self, k: int, obs: Observation, graph: Any, values: Any) -> None:
@@ -221,13 +220,11 @@ def fuse(
     config: FusionConfig | None = None,
 ) -> FusedTrajectory:
     """Batch fusion (Levenberg-Marquardt) of ``(N, 4, 4)`` odometry poses and per-frame-set observations."""
-    from mucaslam.core.errors import SlamError
-
     if len(stamps_ns) != len(odometry) or len(odometry) != len(observations):
-        raise SlamError(f"fusion needs one odometry pose and one observation list per frame set "
+        raise FusionError(f"fusion needs one odometry pose and one observation list per frame set "
                         f"({len(stamps_ns)} stamps, {len(odometry)} poses, {len(observations)} lists)")
     if len(stamps_ns) == 0:
-        raise SlamError("fusion needs at least one frame set")
+        raise FusionError("fusion needs at least one frame set")
     core = FusionCore(config or FusionConfig(), T_body_cam)
     g = core.gtsam
     graph, values = g.NonlinearFactorGraph(), g.Values()
@@ -257,9 +254,7 @@ class IncrementalFusion:
             np.float64]:
         """Add one frame set; returns the fused body pose ``T_odom_body`` now."""
         if self.stamps and stamp_ns <= self.stamps[-1]:
-            from mucaslam.core.errors import SlamError
-
-            raise SlamError(f"fusion stamps must increase: {stamp_ns} after {self.stamps[-1]}")
+            raise FusionError(f"fusion stamps must increase: {stamp_ns} after {self.stamps[-1]}")
         graph, values = self.core.add(odom_pose, observations)
         self.isam.update(graph, values)
         self.estimate = self.isam.calculateEstimate()
@@ -271,22 +266,3 @@ class IncrementalFusion:
 
     def trajectory(self) -> FusedTrajectory:
         return self.core.result(np.asarray(self.stamps, dtype=np.int64), self.estimate)
-
-
-def observations_from_rows(streams: Mapping[str, Sequence[StreamRow]]) -> list[list[Observation]]:
-    """Observations per frame set of a run's streams (``stream``, or one per camera for ``all``)."""
-    lengths = {len(rows) for rows in streams.values()}
-    if len(lengths) > 1:
-        from mucaslam.core.errors import SlamError
-
-        raise SlamError(f"streams have different lengths {sorted(lengths)}")
-    n = lengths.pop() if lengths else 0
-    out: list[list[Observation]] = [[] for _ in range(n)]
-    for key, rows in streams.items():
-        ids, _, _ = map_ids(rows)
-        for k, (row, map_id) in enumerate(zip(rows, ids, strict=True)):
-            if map_id is None or row.result.pose_wc is None:
-                continue
-            pose = np.asarray(row.result.pose_wc, dtype=np.float64).reshape(4, 4)
-            out[k].append(Observation(f"{key}/{row.instance}:{map_id}", row.result.camera, pose))
-    return out

@@ -11,9 +11,9 @@ pytest.importorskip("gtsam", reason="gtsam extra not installed")
 pytest.importorskip("evo", reason="slam extra (evo) not installed")
 
 from mucaslam.core.rig import default_rig
-from mucaslam.slam.fusion import FusedTrajectory, IncrementalFusion, Observation, fuse
-from mucaslam.slam.fusion_eval import trajectory_metrics
-from mucaslam.slam.fusion_graph import FusionConfig, slam_measurement
+from mucaslam.fusion.core import FusedTrajectory, IncrementalFusion, Observation, fuse
+from mucaslam.fusion.graph import FusionConfig, slam_measurement
+from mucaslam.fusion.metrics import trajectory_metrics
 
 RATE_NS = 50_000_000
 DRIFTY = OdometryNoise(wheel_scale=0.01, track_scale=-0.04, slip_per_rad=0.05, heading_drift_per_m=0.03)
@@ -141,7 +141,7 @@ def test_frame_sets_outside_the_odometry_are_a_clear_error() -> None:
 
 
 def test_live_fusion_waits_for_slam_poses_and_bridges_with_odometry() -> None:
-    from mucaslam.ros.fusion_live import FusionNodeConfig, LiveFusion
+    from mucaslam.fusion.live import FusionNodeConfig, LiveFusion
 
     gt = route(480)
     stamps = 1_000_000_000 + np.arange(len(gt), dtype=np.int64) * RATE_NS
