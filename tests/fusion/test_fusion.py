@@ -17,6 +17,8 @@ from mucaslam.fusion.metrics import trajectory_metrics
 
 RATE_NS = 50_000_000
 DRIFTY = OdometryNoise(wheel_scale=0.01, track_scale=-0.04, slip_per_rad=0.05, heading_drift_per_m=0.03)
+# the odometry sigmas of that drifting model (the defaults follow synth's milder one)
+FOR_DRIFTY = FusionConfig(odom_trans_per_m=0.03, odom_rot_per_rad=0.03, odom_rot_per_m=0.02)
 
 
 def route(n: int, leg: int = 60) -> np.ndarray:
@@ -148,7 +150,7 @@ def test_live_fusion_waits_for_slam_poses_and_bridges_with_odometry() -> None:
     odom = simulate_odometry(gt, seed=4, noise=DRIFTY)
     obs = slam_observations(gt, np.full(len(gt), 0.5))
     live = LiveFusion(rig_poses(), FusionNodeConfig(odometry_topic="/odom", slam_pose_topic="/orb/pose",
-                                                    slam_wait_ms=100))
+                                                    slam_wait_ms=100), FOR_DRIFTY)
     released = []
     for k, t in enumerate(stamps):
         now = int(t) + 5_000_000

@@ -20,6 +20,7 @@ iSAM2) build the same factors:
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from collections import deque
@@ -45,6 +46,7 @@ class Observation:
     segment: str
     camera: str
     pose_wc: NDArray[np.float64]
+    map_points: int = 0  # map points the SLAM tracked in this frame (0: unknown)
 
 
 @dataclass
@@ -56,6 +58,17 @@ class _Segment:
     rotations: deque[tuple[NDArray[np.float64], NDArray[np.float64]]] = field(default_factory=deque)
     ref_scale: float | None = None
     pending: list[tuple[int, int, NDArray[np.float64], str, str, float]] = field(default_factory=list)
+
+
+@dataclass
+class SegmentRecord:
+    """What a segment put into the graph: its scale variable, its factors, its local scales and map points."""
+
+    name: str
+    var: int
+    factors: list[tuple[int, int, NDArray[np.float64], str, str]] = field(default_factory=list)
+    scales: list[float] = field(default_factory=list)
+    map_points: list[int] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -80,6 +93,7 @@ class FusedTrajectory:
     breaks: tuple[ScaleBreak, ...]
     segments: int
     segment_scales: tuple[float, ...]
+    gate: Any = None  # the GateReport of the batch fusion (mucaslam.fusion.gate); None on the live path
 
     @property
     def slam_share(self) -> float:
@@ -94,8 +108,19 @@ def _angle(R: NDArray[np.float64]) -> float:
 class FusionCore:
     """Turns frame sets (odometry pose + SLAM observations) into factors and initial values, causally."""
 
-    def __init__(self, config: FusionConfig, T_body_cam: Mapping[str, NDArray[np.float64]]) -> None:
+    def __init__(
+        self,
+        config: FusionConfig,
+        T_body_cam: Mapping[str, NDArray[np.float64]],
+        weights: Mapping[str, float] | None = None,
+        blocked: frozenset[int] = frozenset(),
+    ) -> None:
+        """``weights``: sigma inflation per segment name (``inf``: the segment is dropped); ``blocked``: frame sets
+        no SLAM factor may touch (where the gate fell back to odometry)."""
         self.config = config
+        self.weights = dict(weights or {})
+        self.blocked = blocked
+        self.records: dict[str, SegmentRecord] = {}
         self.T_body_cam = {k: np.asarray(v, dtype=np.float64) for k, v in T_body_cam.items()}
         self.builder = FactorBuilder(config)
         self.gtsam = self.builder.gtsam
@@ -168,18 +193,32 @@ class FusionCore:
             step = float(np.linalg.norm(self.odometry[k][:3, 3] - self.odometry[i][:3, 3]))
             seg.pending.append((i, k, np.linalg.inv(prev_pose) @ pose, prev_cam, obs.camera, step))
         seg.last = (k, pose, obs.camera)
+        weight = self.weights.get(seg.name, 1.0)
         if seg.ref_scale is None and local is not None:
             seg.ref_scale = local
-            seg.var = self.n_scales
-            self.n_scales += 1
-            self.scale_init.append(local)
-            values.insert(S(seg.var), np.array([math.log(local)]))
-            graph.add(self.builder.scale_prior(seg.var, math.log(local)))
-        if seg.var is not None:
+            if math.isfinite(weight):
+                seg.var = self.n_scales
+                self.n_scales += 1
+                self.scale_init.append(local)
+                values.insert(S(seg.var), np.array([math.log(local)]))
+                graph.add(self.builder.scale_prior(seg.var, math.log(local)))
+                self.records[seg.name] = SegmentRecord(seg.name, seg.var)
+            # a dropped segment (weight inf): its scale checks still run, nothing of it enters the graph
+        record = self.records.get(seg.name)
+        if record is not None:
+            if local is not None:
+                record.scales.append(local)
+            record.map_points.append(obs.map_points)
+        if seg.var is not None and record is not None:
             for i, j, dC, cam_i, cam_j, step in seg.pending:
+                record.factors.append((i, j, dC, cam_i, cam_j))
+                if i in self.blocked or j in self.blocked:
+                    continue
                 graph.add(self.builder.slam_factor(i, j, seg.var, dC, self._camera(cam_i), self._camera(cam_j),
-                                                   step))
+                                                   step, weight))
                 self.constrained.update((i, j))
+            seg.pending.clear()
+        elif not math.isfinite(weight):
             seg.pending.clear()
 
     def _rotation_break(self, k: int, seg: _Segment) -> ScaleBreak | None:
@@ -219,13 +258,64 @@ def fuse(
     T_body_cam: Mapping[str, NDArray[np.float64]],
     config: FusionConfig | None = None,
 ) -> FusedTrajectory:
-    """Batch fusion (Levenberg-Marquardt) of ``(N, 4, 4)`` odometry poses and per-frame-set observations."""
+    """Batch fusion (Levenberg-Marquardt) of ``(N, 4, 4)`` odometry poses and per-frame-set observations, then the
+    gate (:mod:`mucaslam.fusion.gate`, unless ``config.gate`` is off)."""
     if len(stamps_ns) != len(odometry) or len(odometry) != len(observations):
         raise FusionError(f"fusion needs one odometry pose and one observation list per frame set "
-                        f"({len(stamps_ns)} stamps, {len(odometry)} poses, {len(observations)} lists)")
+                          f"({len(stamps_ns)} stamps, {len(odometry)} poses, {len(observations)} lists)")
     if len(stamps_ns) == 0:
         raise FusionError("fusion needs at least one frame set")
-    core = FusionCore(config or FusionConfig(), T_body_cam)
+    config = config or FusionConfig()
+    core, estimate = _solve(odometry, observations, T_body_cam, config)
+    if not config.gate:
+        return core.result(stamps_ns, estimate)
+    from mucaslam.fusion import gate
+
+    envelope = gate.OdometryEnvelope(odometry, config)
+    verdicts = []
+    for rec in core.records.values():
+        log_scale = float(estimate.atVector(S(rec.var))[0])
+        factors = [(i, j, dC, core._camera(ci), core._camera(cj)) for i, j, dC, ci, cj in rec.factors]
+        z = gate.segment_windows(envelope, factors, log_scale)
+        weight, verdict = gate.segment_weight(config, z, len(factors), rec.scales, rec.map_points)
+        verdicts.append(gate.SegmentVerdict(rec.name, len(factors), len(z), float(np.median(z)) if z else math.nan,
+                                            max(z) if z else math.nan, round(weight, 3), verdict))
+    weights = {v.segment: v.weight for v in verdicts}
+    blocked: set[int] = set()
+    failed: list[tuple[int, int]] = []
+    solves = 1
+    for _ in range(config.gate_passes + 1):
+        solves += 1
+        core, estimate = _solve(odometry, observations, T_body_cam, config, weights, frozenset(blocked))
+        fused = core.result(stamps_ns, estimate)
+        failed = gate.failing_windows(envelope, fused.poses)
+        if not failed:
+            break
+        log.info("fusion gate: %d window(s) depart from odometry beyond its drift model: odometry bridges them",
+                 len(failed))
+        for i, j in failed:
+            blocked.update(range(i, j + 1))
+    fallback = bool(failed)
+    if fallback:
+        log.warning("fusion gate: SLAM still disagrees with odometry after %d solves: the result is odometry alone",
+                    solves)
+        fused = FusedTrajectory(fused.stamps_ns, np.asarray(odometry, dtype=np.float64).copy(),
+                                ("odometry",) * len(odometry), fused.breaks, fused.segments, fused.segment_scales)
+    report = gate.GateReport(tuple(verdicts), sum(v.verdict == "dropped" for v in verdicts),
+                             sum(v.verdict == "down-weighted" for v in verdicts), solves, len(failed),
+                             len(blocked), fallback)
+    return dataclasses.replace(fused, gate=report)
+
+
+def _solve(
+    odometry: NDArray[np.float64],
+    observations: Sequence[Sequence[Observation]],
+    T_body_cam: Mapping[str, NDArray[np.float64]],
+    config: FusionConfig,
+    weights: Mapping[str, float] | None = None,
+    blocked: frozenset[int] = frozenset(),
+) -> tuple[FusionCore, Any]:
+    core = FusionCore(config, T_body_cam, weights, blocked)
     g = core.gtsam
     graph, values = g.NonlinearFactorGraph(), g.Values()
     for T, obs in zip(odometry, observations, strict=True):
@@ -234,8 +324,7 @@ def fuse(
         values.insert(new_values)
     params = g.LevenbergMarquardtParams()
     params.setMaxIterations(100)
-    estimate = g.LevenbergMarquardtOptimizer(graph, values, params).optimize()
-    return core.result(stamps_ns, estimate)
+    return core, g.LevenbergMarquardtOptimizer(graph, values, params).optimize()
 
 
 class IncrementalFusion:

@@ -38,9 +38,12 @@ class RobustLoss(enum.Enum):
 class FusionConfig:
     """Noise model and scale checks of the odometry + SLAM fusion."""
 
-    odom_trans_per_m: float = opt(0.03, "odometry translation sigma per metre driven")
+    # The odometry defaults follow synth's default drift model (synth/odometry.py: 1-2 % wheel scale, 2 % track
+    # width + 1 % skid on turns, 0.003 rad/sqrt(m) heading walk + a 0.1 % per-wheel yaw bias): set them from
+    # your robot's drift (docs/slam.md), since the gate judges SLAM against them.
+    odom_trans_per_m: float = opt(0.02, "odometry translation sigma per metre driven")
     odom_rot_per_rad: float = opt(0.03, "odometry rotation sigma per radian turned")
-    odom_rot_per_m: float = opt(0.02, "odometry heading sigma (rad) per metre driven")
+    odom_rot_per_m: float = opt(0.006, "odometry heading sigma (rad) per metre driven")
     odom_floor_m: float = opt(0.002, "odometry translation sigma floor per step (m)")
     odom_floor_rad: float = opt(0.002, "odometry rotation sigma floor per step (rad)")
     slam_rot_rad: float = opt(0.002, "SLAM relative rotation sigma per step (rad)")
@@ -57,6 +60,15 @@ class FusionConfig:
         "than this plus --rot-tolerance-rel of odometry's (0: no rotation check)"
     )
     rot_tolerance_rel: float = opt(0.1, "rotation check: share of odometry's rotation over the window allowed")
+    gate: bool = opt(True, "test segments and the result against the odometry drift model (fusion/gate.py)")
+    gate_window_m: float = opt(1.0, "gate windows: this much odometry path ...")
+    gate_window_rad: float = opt(0.5, "... or this much turn")
+    gate_drop_z: float = opt(3.0, "drop a segment whose median window departs from odometry by more sigmas")
+    gate_final_z: float = opt(3.0, "block SLAM where the fused motion departs from odometry by more sigmas")
+    gate_passes: int = opt(3, "solves after the first before the gate falls back to odometry alone")
+    gate_min_factors: int = opt(20, "segments with fewer factors are down-weighted by sqrt(this / factors)")
+    gate_ref_points: int = opt(100, "segments tracking fewer map points are down-weighted by sqrt(this / points)")
+    gate_scale_cv: float = opt(0.1, "segments whose local scales spread more (sd / mean) are down-weighted")
 
 
 def X(k: int) -> int:
@@ -132,12 +144,14 @@ class FactorBuilder:
         T_bc_i: NDArray[np.float64],
         T_bc_j: NDArray[np.float64],
         step_m: float,
+        inflation: float = 1.0,
     ) -> Any:
-        """Relative-pose factor of segment ``n`` between frame sets ``i`` and ``j`` (``step_m``: odometry step)."""
+        """Relative-pose factor of segment ``n`` between frame sets ``i`` and ``j`` (``step_m``: odometry step);
+        ``inflation`` multiplies its sigmas (the gate's weight of the segment)."""
         g = self.gtsam
         c = self.config
         trans = c.slam_trans_m + c.slam_trans_rel * step_m
-        sigmas = np.array([c.slam_rot_rad] * 3 + [trans] * 3)
+        sigmas = inflation * np.array([c.slam_rot_rad] * 3 + [trans] * 3)
         noise = g.noiseModel.Robust.Create(self._robust_est, g.noiseModel.Diagonal.Sigmas(sigmas))
         error = make_slam_error(dC, T_bc_i, T_bc_j)
         return g.CustomFactor(noise, [X(i), X(j), S(n)], error)

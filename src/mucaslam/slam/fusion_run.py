@@ -52,7 +52,8 @@ def write_sources(path: Path, stamps_ns: NDArray[np.int64], sources: Sequence[st
     write_text_atomic(path, "\n".join(lines) + "\n")
 
 
-ROW_HEAD = "stream,index,timestamp_ns,instance,camera,state," + ",".join(f"p{i}{j}" for i in range(4) for j in range(4))
+ROW_HEAD = "stream,index,timestamp_ns,instance,camera,state,n_tracked," + \
+    ",".join(f"p{i}{j}" for i in range(4) for j in range(4))
 
 
 def write_rows(path: Path, streams: Mapping[str, Sequence[StreamRow]]) -> None:
@@ -64,7 +65,7 @@ def write_rows(path: Path, streams: Mapping[str, Sequence[StreamRow]]) -> None:
         for row in rows:
             r = row.result
             pose = ",".join(f"{v:.9g}" for v in r.pose_wc) if r.pose_wc is not None else "," * 15
-            lines.append(f"{key},{r.index},{r.timestamp_ns},{row.instance},{r.camera},{r.state},{pose}")
+            lines.append(f"{key},{r.index},{r.timestamp_ns},{row.instance},{r.camera},{r.state},{r.n_tracked},{pose}")
     write_text_atomic(path, "\n".join(lines) + "\n")
 
 
@@ -78,8 +79,9 @@ def read_rows(path: Path) -> dict[str, list[StreamRow]]:
         for rec in csv.DictReader(fh):
             values = [rec[f"p{i}{j}"] for i in range(4) for j in range(4)]
             pose = tuple(float(v) for v in values) if all(values) else None
-            result = FrameResult(int(rec["index"]), int(rec["timestamp_ns"]), rec["camera"], rec["state"], 0, pose,
-                                 0.0)
+            tracked = int(rec.get("n_tracked") or 0)  # files written before the column carry no count
+            result = FrameResult(int(rec["index"]), int(rec["timestamp_ns"]), rec["camera"], rec["state"], tracked,
+                                 pose, 0.0)
             streams.setdefault(rec["stream"], []).append(StreamRow(rec["instance"], result))
     return streams
 
@@ -147,7 +149,14 @@ def fuse_stream(
         "segment_scales": [round(s, 4) for s in fused.segment_scales],
         "scale_breaks": len(fused.breaks),
         "breaks": [to_jsonable(b) for b in fused.breaks],
+        "gate": to_jsonable(fused.gate) if fused.gate is not None else None,
     }
+    gate = fused.gate
+    if gate is not None and (gate.dropped or gate.fallback):
+        log.warning("%s: the fusion gate dropped %d of %d SLAM segment(s) that disagree with odometry%s", label,
+                    gate.dropped, len(gate.segments), "; the result is odometry alone" if gate.fallback else "")
+    log.info("%s: SLAM constrains %.0f %% of the %d fused frame sets (the rest is odometry alone)", label,
+             100 * fused.slam_share, len(stamps))
     if ground_truth is not None:
         block.update(evaluate_fused(fused, odom, ground_truth, stream_dir, label))
     return block
@@ -223,5 +232,5 @@ def observations_from_rows(streams: Mapping[str, Sequence[StreamRow]]) -> list[l
             if map_id is None or row.result.pose_wc is None:
                 continue
             pose = np.asarray(row.result.pose_wc, dtype=np.float64).reshape(4, 4)
-            out[k].append(Observation(f"{key}/{row.instance}:{map_id}", row.result.camera, pose))
+            out[k].append(Observation(f"{key}/{row.instance}:{map_id}", row.result.camera, pose, row.result.n_tracked))
     return out

@@ -1,0 +1,164 @@
+"""The gate that keeps a fused trajectory from losing to odometry alone: consistency tests, never ground truth.
+
+The batch fusion (:func:`mucaslam.fusion.core.fuse`) first solves with every SLAM segment. Then:
+
+1. **Segment test.** Each segment's metric body motion (its factors composed at its solved scale) is compared with
+   odometry's over windows of about ``gate_window_m`` of odometry path (or ``gate_window_rad`` of turn). The
+   difference is whitened by what the two can disagree by: the odometry drift over that window (the
+   :class:`~mucaslam.fusion.graph.FusionConfig` odometry sigmas summed linearly, since wheel-scale and
+   track-width errors are systematic, plus the lateral error a heading error causes) and SLAM's own sigmas;
+   ``z = max(rotation z, translation z)``.
+2. **Weights.** A segment whose median ``z`` exceeds ``gate_drop_z`` is dropped (it disagrees with odometry). The
+   others keep a sigma inflation: ``max(1, median z)``, times ``sqrt(gate_min_factors / factors)`` for a short
+   segment, ``sqrt(gate_ref_points / map points)`` for a thin map (when the SLAM reported its map points) and
+   ``cv / gate_scale_cv`` for a segment whose local scale wanders (``cv``: the spread of its local scales).
+3. **Final check.** The fused trajectory is compared with odometry over the same windows, whitened by the
+   odometry drift alone: a window where the fused motion departs from odometry's by more than ``gate_final_z``
+   sigmas is one where SLAM pulled the trajectory further than odometry can be wrong. No SLAM factor may touch
+   its frame sets in the next solve (odometry bridges them); after ``gate_passes`` solves with windows still
+   failing, the result is odometry alone.
+
+Every decision is counted in :class:`GateReport` (the ``gate`` block of a run's ``summary.json``).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mucaslam.fusion.graph import FusionConfig, slam_measurement
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SegmentVerdict:
+    """The gate's decision on one segment: ``kept``, ``down-weighted`` (``weight`` > 1) or ``dropped``."""
+
+    segment: str
+    factors: int
+    windows: int
+    z_median: float
+    z_max: float
+    weight: float
+    verdict: str
+
+
+@dataclass(frozen=True)
+class GateReport:
+    segments: tuple[SegmentVerdict, ...]
+    dropped: int
+    down_weighted: int
+    solves: int
+    failed_windows: int  # windows of the last solve still departing from odometry (0 unless fell back)
+    blocked_frames: int  # frame sets no SLAM factor was allowed to touch
+    fallback: bool  # True: the result is odometry alone
+
+
+def _angle(R: F64) -> float:
+    return float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)))
+
+
+class OdometryEnvelope:
+    """Path length and turn along the odometry, and how far odometry can be wrong between two frame sets."""
+
+    def __init__(self, odometry: Sequence[F64] | F64, config: FusionConfig) -> None:
+        odo = np.asarray(odometry, dtype=np.float64)
+        self.odometry = odo
+        self.config = config
+        steps = [np.linalg.inv(a) @ b for a, b in itertools.pairwise(odo)]
+        self.path = np.concatenate([[0.0], np.cumsum([np.linalg.norm(d[:3, 3]) for d in steps])])
+        self.turn = np.concatenate([[0.0], np.cumsum([_angle(d[:3, :3]) for d in steps])])
+
+    def sigmas(self, i: int, j: int) -> tuple[float, float]:
+        """``(rotation rad, translation m)`` sigma of odometry's relative motion from frame set ``i`` to ``j``."""
+        c = self.config
+        length, turn, n = self.path[j] - self.path[i], self.turn[j] - self.turn[i], max(j - i, 1)
+        rot = c.odom_floor_rad * math.sqrt(n) + c.odom_rot_per_rad * turn + c.odom_rot_per_m * length
+        trans = c.odom_floor_m * math.sqrt(n) + c.odom_trans_per_m * length + 0.5 * length * rot
+        return float(rot), float(trans)
+
+    def window_end(self, i: int, last: int) -> int:
+        """The first frame set after ``i`` (up to ``last``) a window's worth of path or turn away."""
+        c = self.config
+        j = i + 1
+        while j < last and self.path[j] - self.path[i] < c.gate_window_m and self.turn[j] - self.turn[i] < \
+                c.gate_window_rad:
+            j += 1
+        return j
+
+    def z(self, i: int, j: int, motion: F64, extra_rot: float = 0.0, extra_trans: float = 0.0) -> float:
+        """How many sigmas a relative motion ``i -> j`` departs from odometry's (``extra_*``: its own sigmas)."""
+        odo = np.linalg.inv(self.odometry[i]) @ self.odometry[j]
+        rot, trans = self.sigmas(i, j)
+        rot, trans = math.hypot(rot, extra_rot), math.hypot(trans, extra_trans)
+        e_rot = _angle(motion[:3, :3].T @ odo[:3, :3])
+        e_trans = float(np.linalg.norm(motion[:3, 3] - odo[:3, 3]))
+        return max(e_rot / rot, e_trans / trans)
+
+
+def segment_windows(
+    envelope: OdometryEnvelope,
+    factors: Sequence[tuple[int, int, F64, F64, F64]],
+    log_scale: float,
+) -> list[float]:
+    """``z`` of each window of a segment's consecutive factors ``(i, j, dC, T_body_cam_i, T_body_cam_j)``."""
+    c = envelope.config
+    out: list[float] = []
+    start = 0
+    while start < len(factors):
+        i = factors[start][0]
+        M, var_rot, var_trans, end = np.eye(4), 0.0, 0.0, start
+        while end < len(factors):
+            fi, fj, dC, T_i, T_j = factors[end]
+            M = M @ slam_measurement(dC, T_i, T_j, log_scale)
+            step = envelope.path[fj] - envelope.path[fi]
+            var_rot += c.slam_rot_rad**2
+            var_trans += (c.slam_trans_m + c.slam_trans_rel * step) ** 2
+            end += 1
+            j = fj
+            if envelope.path[j] - envelope.path[i] >= c.gate_window_m or \
+                    envelope.turn[j] - envelope.turn[i] >= c.gate_window_rad:
+                break
+        out.append(envelope.z(i, j, M, math.sqrt(var_rot), math.sqrt(var_trans)))
+        start = end
+    return out
+
+
+def segment_weight(
+    config: FusionConfig, z: Sequence[float], factors: int, scales: Sequence[float], map_points: Sequence[int]
+) -> tuple[float, str]:
+    """The sigma inflation of a segment (``inf``: dropped) and its verdict, from its window ``z`` and its data."""
+    if not z or factors == 0:
+        return math.inf, "dropped"
+    z_med = float(np.median(z))
+    if z_med > config.gate_drop_z:
+        return math.inf, "dropped"
+    weight = max(1.0, z_med)
+    if factors < config.gate_min_factors:
+        weight *= math.sqrt(config.gate_min_factors / factors)
+    known = [p for p in map_points if p > 0]
+    if known and config.gate_ref_points > 0:
+        weight *= max(1.0, math.sqrt(config.gate_ref_points / max(float(np.median(known)), 1.0)))
+    if len(scales) >= 3 and config.gate_scale_cv > 0:
+        cv = float(np.std(scales)) / max(float(np.mean(scales)), 1e-12)
+        weight *= max(1.0, cv / config.gate_scale_cv)
+    return weight, "kept" if weight <= 1.0 else "down-weighted"
+
+
+def failing_windows(envelope: OdometryEnvelope, poses: F64) -> list[tuple[int, int]]:
+    """Windows ``(i, j)`` where the fused motion departs from odometry's by more than ``gate_final_z`` sigmas."""
+    last = len(poses) - 1
+    out: list[tuple[int, int]] = []
+    i = 0
+    while i < last:
+        j = envelope.window_end(i, last)
+        if envelope.z(i, j, np.linalg.inv(poses[i]) @ poses[j]) > envelope.config.gate_final_z:
+            out.append((i, j))
+        i = j
+    return out

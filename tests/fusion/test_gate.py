@@ -1,0 +1,127 @@
+"""The fusion gate: SLAM segments that disagree with odometry are dropped or down-weighted, never ground truth."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from odometry_sim import OdometryNoise, simulate_odometry
+
+pytest.importorskip("gtsam", reason="gtsam extra not installed")
+pytest.importorskip("evo", reason="slam extra (evo) not installed")
+
+from mucaslam.core.rig import default_rig
+from mucaslam.fusion.core import Observation, fuse
+from mucaslam.fusion.gate import OdometryEnvelope, segment_weight
+from mucaslam.fusion.graph import FusionConfig
+from mucaslam.fusion.metrics import trajectory_metrics
+
+RATE_NS = 50_000_000
+# an odometry close to synth's default drift model (the case where SLAM must earn its place)
+MILD = OdometryNoise(wheel_scale=0.01, track_scale=-0.01, slip_per_rad=0.01, heading_drift_per_m=0.003,
+                     trans_noise_m=0.0005, yaw_noise_rad=0.0003)
+
+
+def route(n: int, leg: int = 60) -> np.ndarray:
+    """3 m straight at 1 m/s (20 Hz), a 90 degree arc, repeated."""
+    poses, x, y, yaw = [], 0.0, 0.0, 0.0
+    for i in range(n):
+        v, w = (0.05, 0.0) if (i // leg) % 2 == 0 else (0.03, np.pi / 2 / leg)
+        x, y, yaw = x + np.cos(yaw) * v, y + np.sin(yaw) * v, yaw + w
+        T = np.eye(4)
+        T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+        T[:2, 3] = [x, y]
+        poses.append(T)
+    return np.array(poses)
+
+
+def rig_poses() -> dict[str, np.ndarray]:
+    return {c.name: c.pose for c in default_rig().cameras}
+
+
+def observations(gt: np.ndarray, spin_per_frame: float = 0.0, start: int = 0, segment: str = "s/cam0:0",
+                 scale: float = 0.4) -> list[list[Observation]]:
+    """A map of camera poses at ``scale``; from ``start`` the map spins about the camera's z (a drifting map)."""
+    T_bc = default_rig().camera("cam0").pose
+    out = []
+    for k, T in enumerate(gt):
+        Tc = T @ T_bc
+        Tc[:3, 3] *= scale
+        if k >= start and spin_per_frame:
+            a = spin_per_frame * (k - start)
+            spin = np.eye(4)
+            spin[:3, :3] = [[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]]
+            Tc = Tc @ spin
+        out.append([Observation(segment, "cam0", Tc, 300)])
+    return out
+
+
+def ate(poses: np.ndarray, gt: np.ndarray, stamps: np.ndarray) -> float:
+    return trajectory_metrics(poses, gt, stamps).ate_rmse_m
+
+
+def test_a_drifting_map_is_dropped_and_the_result_stays_within_5_percent_of_odometry() -> None:
+    gt = route(240)
+    stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS
+    odom = simulate_odometry(gt, seed=2, noise=MILD)
+    obs = observations(gt, spin_per_frame=0.008)  # the whole map rotates away from the truth
+    ungated = fuse(stamps, odom, obs, rig_poses(), FusionConfig(gate=False))
+    gated = fuse(stamps, odom, obs, rig_poses())
+    assert ate(ungated.poses, gt, stamps) > 1.5 * ate(odom, gt, stamps)  # the case the gate exists for
+    assert gated.gate is not None and gated.gate.dropped == 1 and gated.gate.segments[0].verdict == "dropped"
+    assert ate(gated.poses, gt, stamps) <= 1.05 * ate(odom, gt, stamps)
+    assert gated.slam_share == 0.0
+
+
+def test_a_consistent_map_is_kept_and_removes_the_heading_drift() -> None:
+    gt = route(240)
+    stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS
+    odom = simulate_odometry(gt, seed=3, noise=OdometryNoise())
+    fused = fuse(stamps, odom, observations(gt), rig_poses(),
+                 FusionConfig(odom_trans_per_m=0.03, odom_rot_per_rad=0.03, odom_rot_per_m=0.02))
+    assert fused.gate is not None and fused.gate.dropped == 0 and not fused.gate.fallback
+    assert fused.gate.segments[0].verdict == "kept"
+    assert fused.slam_share == 1.0
+    # SLAM takes its scale from odometry, so the wheel-scale error stays (and without the turn error that partly
+    # cancelled it, the ATE moves little); the heading drift goes
+    assert ate(fused.poses, gt, stamps) <= 1.1 * ate(odom, gt, stamps)
+    rot_fused = trajectory_metrics(fused.poses, gt, stamps).rpe_1m_rot_deg
+    rot_odom = trajectory_metrics(odom, gt, stamps).rpe_1m_rot_deg
+    assert rot_fused is not None and rot_odom is not None and rot_fused < 0.5 * rot_odom
+
+
+def test_a_map_that_drifts_half_way_is_judged_by_its_windows() -> None:
+    gt = route(240)
+    stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS
+    odom = simulate_odometry(gt, seed=4, noise=MILD)
+    good = observations(gt[:120], segment="s/cam0:0")
+    bad = observations(gt, spin_per_frame=0.006, start=120, segment="s/cam0:1")[120:]
+    fused = fuse(stamps, odom, good + bad, rig_poses())
+    assert fused.gate is not None
+    verdicts = {v.segment: v.verdict for v in fused.gate.segments}
+    assert verdicts["s/cam0:1"] == "dropped" and verdicts["s/cam0:0"] != "dropped"
+    assert fused.sources[50] == "both" and fused.sources[200] == "odometry"
+    assert ate(fused.poses, gt, stamps) <= 1.05 * ate(odom, gt, stamps)
+
+
+def test_segment_weights_follow_length_map_points_and_scale_spread() -> None:
+    config = FusionConfig()
+    assert segment_weight(config, [0.5] * 10, 100, [1.0] * 10, [300] * 10) == (1.0, "kept")
+    assert segment_weight(config, [5.0], 100, [1.0], [300])[1] == "dropped"
+    short, _ = segment_weight(config, [0.5], 5, [1.0] * 3, [300])
+    assert short == pytest.approx(math.sqrt(config.gate_min_factors / 5))
+    thin, _ = segment_weight(config, [0.5], 100, [1.0] * 3, [25])
+    assert thin == pytest.approx(math.sqrt(config.gate_ref_points / 25))
+    wobbly, verdict = segment_weight(config, [0.5], 100, [0.6, 1.0, 1.4], [0])
+    assert wobbly > 1.0 and verdict == "down-weighted"
+
+
+def test_the_odometry_envelope_grows_with_path_and_turn() -> None:
+    gt = route(240)
+    env = OdometryEnvelope(gt, FusionConfig())
+    rot_a, trans_a = env.sigmas(0, 20)
+    rot_b, trans_b = env.sigmas(0, 200)
+    assert rot_b > rot_a and trans_b > trans_a
+    assert env.z(0, 20, np.linalg.inv(gt[0]) @ gt[20]) == pytest.approx(0.0, abs=1e-6)
