@@ -135,13 +135,17 @@ def test_config_and_cli_record_the_turn_style_and_noise() -> None:
     assert {s.turn_style for s in resolve(config).sequences} == {TurnStyle.ARC}
     plain = argparse.ArgumentParser()
     add_arguments(plain, SynthConfig)
-    assert from_namespace(SynthConfig, plain.parse_args([])).turn_style is TurnStyle.SPOT
+    default = from_namespace(SynthConfig, plain.parse_args([]))
+    assert default.turn_style is None  # the preset's: spot, mixed for the route presets
+    assert {s.turn_style for s in resolve(default).sequences} == {TurnStyle.SPOT}
+    route = dataclasses.replace(default, preset=Preset.ROUTE)
+    assert {s.turn_style for s in resolve(route).sequences} == {TurnStyle.MIXED}
 
 
 def test_synth_writes_odometry_for_every_sequence(synth_test_root: Path) -> None:
     record = json.loads((synth_test_root / "synth.json").read_text())
     assert record["config"]["odometry"]["rate_hz"] == OdometryNoise().rate_hz
-    assert record["config"]["turn_style"] == "spot"
+    assert record["config"]["turn_style"] is None  # the test preset's own: spot
     ds = open_folder(synth_test_root)
     for name, seq in ds.sequences.items():
         odo = seq.odometry()

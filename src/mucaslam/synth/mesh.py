@@ -7,6 +7,7 @@ the surface's radiance scale (see :mod:`mucaslam.synth.world`).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -14,11 +15,23 @@ from numpy.typing import NDArray
 F32 = NDArray[np.float32]
 
 
+@dataclass(frozen=True)
+class Panel:
+    """One wall panel as drawn: from ``a`` to ``b`` on the floor plan, its material and radiance (the route
+    presets' blind stretches are checked on these, without rendering)."""
+
+    a: tuple[float, float]
+    b: tuple[float, float]
+    kind: str
+    light: float
+
+
 class Mesh:
-    """Accumulates textured quads as triangles."""
+    """Accumulates textured quads as triangles (and the wall panels they came from)."""
 
     def __init__(self) -> None:
         self.parts: list[F32] = []
+        self.panels: list[Panel] = []
 
     def quad(self, corners: NDArray[np.float64], uv: NDArray[np.float64], layer: int, light: float) -> None:
         """``corners`` ``(4, 3)`` in order top-left, top-right, bottom-right, bottom-left; ``uv`` ``(4, 2)``."""

@@ -1,4 +1,4 @@
-"""The synth configuration and its presets (``paper``, ``demo``, ``test``).
+"""The synth configuration and its presets (``paper``, ``paper-clean``, ``route``, ``route-hard``, ``demo``, ``test``).
 
 Every preset writes ``seq1``, ``seq2``, ``seq3``. ``seq2`` and ``seq3`` drive through the same building
 (training: they overlap in space); ``seq1`` drives through another building placed 300 m away
@@ -22,6 +22,8 @@ from mucaslam.synth.world import CLASSIC, WorldStyle
 class Preset(enum.Enum):
     PAPER = "paper"
     PAPER_CLEAN = "paper-clean"
+    ROUTE = "route"
+    ROUTE_HARD = "route-hard"
     DEMO = "demo"
     TEST = "test"
 
@@ -32,6 +34,7 @@ class SynthConfig:
 
     out: Path = opt(Path("data/demo"), "output dataset folder", cli=False)
     preset: Preset = opt(Preset.DEMO, "paper: 3 long sequences; paper-clean: paper with freshly painted blank walls; "
+                         "route / route-hard: 150 s drives where every fixed camera is often blind; "
                          "demo: ~2 min to render; test: seconds")
     sequences: tuple[str, ...] = opt((), "render only these sequences (default: all three)")
     seed: int = opt(0, "seed of worlds, routes and sensor noise (same seed, same images)")
@@ -47,8 +50,10 @@ class SynthConfig:
     depth: bool = opt(False, "also write 16-bit depth PNGs in millimetres to <seq>/depth/<cam>/")
     chunk: int = opt(40, "frames per work unit (resume granularity)")
     progress: bool = opt(True, "show a progress bar")
-    turn_style: TurnStyle = opt(TurnStyle.SPOT, "corners: spot (stop and turn in place, the hard case for monocular "
-                                "SLAM) or arc (keep driving along arcs)")
+    turn_style: TurnStyle | None = opt(None, "corners: spot (stop and turn in place, the hard case for monocular "
+                                       "SLAM), arc (keep driving along arcs) or mixed (arcs round the hall, spot "
+                                       "turns at doors and in rooms); default: the preset's (mixed for route "
+                                       "presets, else spot)")
     arc_radius_m: float = opt(0.6, "smallest turn radius with --turn-style arc")
     odometry: OdometryNoise = opt(OdometryNoise(), "wheel odometry model of <seq>/odometry.txt", cli=False)
 
@@ -83,6 +88,8 @@ _DEFAULTS = {
     # frames, rooms per side, start offsets per sequence (s), motion blur, rolling shutter (ms)
     Preset.PAPER: (3000, 5, (3.0, 3.0, 6.0), True, 0.0),
     Preset.PAPER_CLEAN: (3000, 5, (3.0, 3.0, 6.0), True, 0.0),
+    Preset.ROUTE: (3000, 5, (3.0, 3.0, 6.0), True, 0.0),
+    Preset.ROUTE_HARD: (3000, 5, (3.0, 3.0, 6.0), True, 0.0),
     Preset.DEMO: (200, 4, (30.0, 12.0, 40.0), True, 0.0),
     Preset.TEST: (10, 2, (5.0, 5.0, 9.0), False, 0.0),
 }
@@ -97,8 +104,16 @@ PAPER_STYLE = WorldStyle(per_room=False, dark_rooms=0.0, blank_share=0.5, blank_
 # The same worlds with the blank walls freshly painted (no scuffs, no windows or glass): ORB-SLAM3's grid
 # FAST (threshold down to 7) keeps tracking on the scuffed paint of PAPER_STYLE's blank walls, here it cannot.
 PAPER_CLEAN_STYLE = dataclasses.replace(PAPER_STYLE, clean_blank=True)
-_STYLES = {Preset.PAPER: PAPER_STYLE, Preset.PAPER_CLEAN: PAPER_CLEAN_STYLE, Preset.DEMO: CLASSIC,
-           Preset.TEST: CLASSIC}
+# The route presets: the clean style's blank walls in longer runs, more of them blank and more in deep shadow, so
+# every fixed camera faces blank or dark walls for long stretches (synth/visibility.py checks the design on the
+# floor plan; docs/synth.md gives the shares per seed). route-hard has fewer textured walls and darker shadows.
+ROUTE_STYLE = dataclasses.replace(PAPER_CLEAN_STYLE, blank_share=0.6, run_m=(8.0, 16.0), dim_share=0.1,
+                                  dim_light=0.1, rich_walls=2)
+ROUTE_HARD_STYLE = dataclasses.replace(PAPER_CLEAN_STYLE, blank_share=0.7, run_m=(10.0, 20.0), dim_share=0.15,
+                                       dim_light=0.06, rich_walls=1)
+ROUTE_PRESETS = (Preset.ROUTE, Preset.ROUTE_HARD)
+_STYLES = {Preset.PAPER: PAPER_STYLE, Preset.PAPER_CLEAN: PAPER_CLEAN_STYLE, Preset.ROUTE: ROUTE_STYLE,
+           Preset.ROUTE_HARD: ROUTE_HARD_STYLE, Preset.DEMO: CLASSIC, Preset.TEST: CLASSIC}
 
 
 def resolve(config: SynthConfig) -> Resolved:
@@ -111,11 +126,12 @@ def resolve(config: SynthConfig) -> Resolved:
     building_a, building_b = s + 11, s + 23
     # the paper preset's seq3 leaves from the same corridor end as seq2 (another route through other
     # rooms), so even short renders overlap; demo's seq3 drives the building the other way round
-    reverse3 = config.preset not in (Preset.PAPER, Preset.PAPER_CLEAN)
+    reverse3 = config.preset not in (Preset.PAPER, Preset.PAPER_CLEAN, *ROUTE_PRESETS)
     style = _STYLES[config.preset]
     if config.arc_radius_m <= 0:
         raise SynthError(f"--arc-radius-m {config.arc_radius_m}: the turn radius must be positive")
-    turns = (config.turn_style, float(config.arc_radius_m))
+    turn_style = config.turn_style or (TurnStyle.MIXED if config.preset in ROUTE_PRESETS else TurnStyle.SPOT)
+    turns = (turn_style, float(config.arc_radius_m))
     seqs = (
         SequenceSpec("seq1", building_a, (0.0, 300.0), s + 1, False, starts[0], n, rooms, style, *turns),
         SequenceSpec("seq2", building_b, (0.0, 0.0), s + 2, False, starts[1], n, rooms, style, *turns),

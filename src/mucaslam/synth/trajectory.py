@@ -25,6 +25,7 @@ class TurnStyle(enum.Enum):
 
     SPOT = "spot"  # stop, turn in place (camera centres swing around the axis), drive on
     ARC = "arc"  # keep driving: start the turn before the corner, radius at least the arc radius
+    MIXED = "mixed"  # arcs round the hall loop, spot turns at doorways and inside rooms (the route presets)
 
 
 @dataclass(frozen=True)
@@ -33,6 +34,7 @@ class Waypoint:
     y: float
     stop_s: float = 0.0
     speed: float = 0.6
+    open_corner: bool = False  # a corner with room to arc (the hall loop): an arc with TurnStyle.MIXED
 
 
 def _room_visit(world: World, i: int, rng: np.random.Generator, speed: float) -> list[Waypoint]:
@@ -58,7 +60,8 @@ def _hall_loop(world: World, rng: np.random.Generator) -> list[Waypoint]:
         corners = corners[::-1]
     speed = float(rng.uniform(0.5, 1.0))
     pts = [Waypoint(h.x0 - 0.5, oy, speed=speed), Waypoint(x0, oy, speed=speed)]
-    pts += [Waypoint(x, y, float(rng.uniform(1.0, 2.0)) if rng.random() < 0.25 else 0.0, speed) for x, y in corners]
+    pts += [Waypoint(x, y, float(rng.uniform(1.0, 2.0)) if rng.random() < 0.25 else 0.0, speed, open_corner=True)
+            for x, y in corners]
     pts += [Waypoint(x0, oy, speed=speed), Waypoint(h.x0 - 0.5, oy, speed=speed)]
     return pts
 
@@ -157,7 +160,12 @@ def drive(route: list[Waypoint], duration_s: float, dt: float = 0.01, max_yaw_ra
           accel: float = 0.6, yaw_accel: float = 2.5, seed: int = 0, turn_style: TurnStyle = TurnStyle.SPOT,
           arc_radius_m: float = 0.6) -> Trajectory:
     """Follow ``route`` for ``duration_s`` seconds with a unicycle controller (stays put once done)."""
-    arc = turn_style is TurnStyle.ARC
+
+    def arcs_at(i: int) -> bool:
+        if turn_style is TurnStyle.MIXED:
+            return i < len(route) and route[i].open_corner
+        return turn_style is TurnStyle.ARC
+
     n = math.ceil(duration_s / dt) + 2
     t = np.arange(n, dtype=np.float64) * dt
     xs, ys, yaws = np.zeros(n), np.zeros(n), np.zeros(n)
@@ -165,6 +173,7 @@ def drive(route: list[Waypoint], duration_s: float, dt: float = 0.01, max_yaw_ra
     yaw = math.atan2(route[1].y - y, route[1].x - x) if len(route) > 1 else 0.0
     v = w = 0.0
     i, hold = 1, 0.0
+    arc = arcs_at(i)
     switch = _switch_distance(route, i, arc_radius_m) if arc else 0.2
     for k in range(n):
         xs[k], ys[k], yaws[k] = x, y, yaw
@@ -177,6 +186,7 @@ def drive(route: list[Waypoint], duration_s: float, dt: float = 0.01, max_yaw_ra
             if dist < switch:
                 hold = wp.stop_s
                 i += 1
+                arc = arcs_at(i)
                 switch = _switch_distance(route, i, arc_radius_m) if arc else 0.2
                 continue
             err = (math.atan2(wp.y - y, wp.x - x) - yaw + math.pi) % (2 * math.pi) - math.pi

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mucaslam.synth.mesh import F32, Mesh
+from mucaslam.synth.mesh import F32, Mesh, Panel
 from mucaslam.synth.textures import CLEAN_PAINT, N_POSTERS, Tex
 
 WALL_H = 2.6
@@ -77,6 +77,7 @@ class WorldStyle:
     dim_light: float = 0.15
     extra_posters: int = 0  # posters added to each rich panel (more corners on textured walls)
     clean_blank: bool = False  # blank walls, floors, ceilings freshly painted: no scuffs, tiles, windows, skirting
+    rich_walls: int = 0  # rooms and the hall get exactly this many rich walls (0: each wall drawn on its own)
 
 
 CLASSIC = WorldStyle()
@@ -91,6 +92,7 @@ class World:
     corridor: tuple[float, float, float]  # x_start, x_end, half width
     hall: Room
     movers: list[Mover] = field(default_factory=list)
+    panels: list[Panel] = field(default_factory=list)  # the wall panels (floor plan, material, radiance)
 
 
 def panel_material(rng: np.random.Generator, richness: float) -> str:
@@ -149,6 +151,7 @@ def _wall_run(mesh: Mesh, rng: np.random.Generator, a: tuple[float, float], b: t
             if clean and r < 0.0:  # a blank wall of the clean style: fresh paint only
                 kind = "clean"
             _panel(mesh, rng, kind, p0, p1, normal, light)
+            mesh.panels.append(Panel(p0, p1, kind, light))
             if extra_posters and r > 0.5 and w >= 1.0 and kind not in ("window", "books", "door"):
                 _panel(mesh, rng, "poster", p0, p1, normal, light, layer_gap=0.03, count=extra_posters)
             if rng.random() < 0.5 and not (clean and r < 0.0):  # skirting board: a strong edge, few corners
@@ -222,13 +225,23 @@ def _clutter(mesh: Mesh, rng: np.random.Generator, room: Room, n: int) -> None:
             mesh.box(cx, cy, sx * 0.7, sy * 0.7, h * 0.8, Tex.BOX, room.light, z0=h)
 
 
-def _wall_look(style: WorldStyle, srng: np.random.Generator, richness: float, light: float) -> tuple[float, float]:
-    """Richness and radiance of one wall: the room's in the classic style, else blank/rich and maybe dim."""
+def _wall_look(style: WorldStyle, srng: np.random.Generator, richness: float, light: float,
+               rich: bool | None = None) -> tuple[float, float]:
+    """Richness and radiance of one wall: the room's in the classic style, else blank/rich (``rich`` when the
+    room picked its rich walls) and maybe dim."""
     if style.per_room:
         return richness, light
-    blank = srng.random() < style.blank_share
+    blank = srng.random() < style.blank_share if rich is None else not rich
     dim = srng.random() < style.dim_share
     return (style.blank_richness if blank else style.rich_richness), light * (style.dim_light if dim else 1.0)
+
+
+def _rich_walls(style: WorldStyle, srng: np.random.Generator) -> list[bool] | None:
+    """Which of a room's four walls are rich when the style fixes how many (else ``None``: drawn one by one)."""
+    if style.per_room or style.rich_walls <= 0:
+        return None
+    picked = set(srng.choice(4, size=min(style.rich_walls, 4), replace=False).tolist())
+    return [w in picked for w in range(4)]
 
 
 def _ceiling(style: WorldStyle) -> int:
@@ -248,12 +261,14 @@ def _room_shell(mesh: Mesh, rng: np.random.Generator, room: Room, door_w: float,
     x0, y0, x1, y1 = room.x0, room.y0, room.x1, room.y1
     # walls are listed so that the room lies to their left (seen from inside)
     door_wall_y = room.door[1]
-    for a, b in (((x0, y0), (x1, y0)), ((x1, y0), (x1, y1)), ((x1, y1), (x0, y1)), ((x0, y1), (x0, y0))):
+    rich = _rich_walls(style, srng)
+    for side, (a, b) in enumerate((((x0, y0), (x1, y0)), ((x1, y0), (x1, y1)), ((x1, y1), (x0, y1)),
+                                ((x0, y1), (x0, y0)))):
         gaps: list[tuple[float, float]] = []
         if abs(a[1] - b[1]) < 1e-9 and abs(a[1] - door_wall_y) < 1e-9:
             s = abs(room.door[0] - a[0])
             gaps = [(s - door_w / 2, s + door_w / 2)]
-        wall_richness, wall_light = _wall_look(style, srng, richness, room.light)
+        wall_richness, wall_light = _wall_look(style, srng, richness, room.light, rich[side] if rich else None)
         _wall_run(mesh, _panel_rng(style, rng, srng), a, b, wall_light, wall_richness, gaps,
                   extra_posters=style.extra_posters, clean=style.clean_blank)
     floor_layer: int = Tex.FLOOR if rng.random() < 0.8 else Tex.TILES
@@ -348,7 +363,7 @@ def build_world(seed: int, n_rooms_per_side: int = 4, origin: tuple[float, float
     hx = hall.x0 + 0.6
     movers.append(Mover((hx, hall.y0 + 0.6), (hx, hall.y1 - 0.6), 0.9, float(rng.uniform(0, 20)), hall.light))
     movers.append(Mover((hall.x1 - 0.6, hall.y0 + 0.6), (hall.x1 - 0.6, hall.y1 - 0.6), 1.1, 3.0, hall.light))
-    return World(mesh.array(), rooms, (ox, corridor_end, half), hall, movers)
+    return World(mesh.array(), rooms, (ox, corridor_end, half), hall, movers, mesh.panels)
 
 
 def _hall_shell(mesh: Mesh, rng: np.random.Generator, hall: Room, corridor_half: float,
@@ -359,9 +374,10 @@ def _hall_shell(mesh: Mesh, rng: np.random.Generator, hall: Room, corridor_half:
     oy = hall.door[1]
     opening = (y1 - (oy + corridor_half), y1 - (oy - corridor_half))
     # the wall at x0 has the corridor opening
-    for a, b, gaps in (((x0, y0), (x1, y0), []), ((x1, y0), (x1, y1), []), ((x1, y1), (x0, y1), []),
-                       ((x0, y1), (x0, y0), [opening])):
-        wall_richness, wall_light = _wall_look(style, srng, richness, hall.light)
+    rich = _rich_walls(style, srng)
+    for side, (a, b, gaps) in enumerate((((x0, y0), (x1, y0), []), ((x1, y0), (x1, y1), []),
+                                      ((x1, y1), (x0, y1), []), ((x0, y1), (x0, y0), [opening]))):
+        wall_richness, wall_light = _wall_look(style, srng, richness, hall.light, rich[side] if rich else None)
         _wall_run(mesh, _panel_rng(style, rng, srng), a, b, wall_light, wall_richness, gaps,
                   extra_posters=style.extra_posters, clean=style.clean_blank)
     floor_layer, floor_light = (CLEAN_PAINT, 0.6) if style.clean_blank else (Tex.FLOOR, 0.9)
