@@ -1,11 +1,13 @@
-# Two entry points for a fresh machine: `make demo` and `make test` (see README).
+# Entry points for a fresh machine: `make demo` (the product), `make paper` (the paper's CNN) and `make test`.
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 EXTRAS ?= dev,onnx,dask,synth,slam,video,gtsam,rerun
 DEMO_OUT ?= runs/demo
+PAPER_OUT ?= runs/paper
 
-.PHONY: install system-deps demo test lint typecheck unit bench clean
+# the product: render a short drive, select with the shipped default, SLAM + odometry fusion, report
+.PHONY: install system-deps demo paper test lint typecheck unit bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +26,15 @@ install: system-deps $(VENV)/.installed
 
 demo: install
 	$(BIN)/mucaslam demo --out $(DEMO_OUT)
+
+# the paper's pipeline on synthetic data: render, label, train the light CNN, evaluate it against the cheap scores
+# (docs/training.md: on these data it does NOT beat a FAST count; the shipped selector is features-mlp)
+paper: install
+	$(BIN)/mucaslam synth $(PAPER_OUT)/data --preset demo
+	$(BIN)/mucaslam label $(PAPER_OUT)/data
+	$(BIN)/mucaslam train $(PAPER_OUT)/data --preset tiny-cnn --out $(PAPER_OUT)/train --epochs 4 --frame-stride 2 \
+		--suggest-threshold
+	$(BIN)/mucaslam evaluate $(PAPER_OUT)/train --out $(PAPER_OUT)/eval
 
 lint: install
 	$(BIN)/ruff check src tests experiments

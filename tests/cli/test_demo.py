@@ -3,22 +3,55 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from learning_toy import make_toy_dataset
-from mucaslam.demo import DemoConfig, run
+from mucaslam.demo import DemoConfig, run, write_report
 
 
-def test_demo_stages_on_an_existing_dataset(tmp_path):
-    """label -> train -> evaluate wired together (rendering is the synth stage's own test)."""
-    data = make_toy_dataset(tmp_path / "data", frames=8, size=(160, 120))
-    (data / "labels.parquet").unlink()  # the demo labels the frames itself
-    report = run(DemoConfig(out=tmp_path / "demo", data=data, epochs=1, batch_size=16, workers=1))
-    assert report.exists() and report.name == "report.html"
-    result = json.loads((report.parent / "evaluation.json").read_text())
-    assert result["preset"] == "tiny-cnn" and result["sequences"] == ["seq1"]
-    assert (data / "labels.parquet").exists()
+def test_demo_report_shows_selection_slam_and_the_fused_trajectory(tmp_path: Path) -> None:
+    cams = {"cam0": 300.0, "cam1": 250.0}
+    evaluation = {"switch": {"seq1": {
+        "network": {"chosen": 420.0, "oracle": 500.0, "pct_of_oracle": 84.0, "per_camera": cams},
+        "fast": {"chosen": 380.0, "oracle": 500.0, "pct_of_oracle": 76.0, "per_camera": cams},
+        "random": {"chosen": 275.0, "oracle": 500.0, "pct_of_oracle": 55.0, "per_camera": cams},
+    }}}
+    summary = {"runs": {
+        "selected": {"streams": {"stream": {"coverage": 0.9}}, "fusion": {
+            "fused": {"ate_rmse_m": 0.02}, "odometry_alone": {"ate_rmse_m": 0.04}, "slam_constrained": 0.88,
+            "gate": {"dropped": 1, "segments": [{}, {}, {}]}}},
+        "cam1": {"streams": {"stream": {"coverage": 0.0}}, "fusion": {"slam_constrained": 0.0}},
+    }}
+    plot = tmp_path / "trajectory_selected.png"
+    plot.write_bytes(b"png")
+    recording = tmp_path / "demo.rrd"
+    recording.write_bytes(b"rrd")
+    html = write_report(tmp_path, summary, evaluation, [plot], recording)
+    md = (tmp_path / "report.md").read_text()
+    assert html.read_text().startswith("<!doctype html>")
+    assert "| seq1 | shipped selector | 84.0 | 420 |" in md
+    assert "| seq1 | fast | 76.0 | 380 |" in md and "| seq1 | random | 55.0 | 275 |" in md
+    assert "| seq1 | fixed cam0 | 60.0 | 300 |" in md
+    assert "| selected | 90 % | 0.020 | 0.040 | 0.50 | 88 % | 1 of 3 |" in md
+    assert "| cam1 | 0 % | — | — | — | 0 % | 0 of 0 |" in md
+    assert "![trajectory_selected](trajectory_selected.png)" in md and "(demo.rrd)" in md
+    assert 'src="trajectory_selected.png"' in html.read_text()
+
+
+def test_demo_runs_every_stage_in_process(tmp_path: Path, synth_test_root: Path) -> None:
+    """The product on the test render (10 frame sets: too short for ORB-SLAM3 to initialise, so the fused
+    trajectory is odometry alone, and the report says so)."""
+    pytest.importorskip("pyorbslam3", reason="slam extra not installed")
+    pytest.importorskip("gtsam", reason="gtsam extra not installed")
+    data = tmp_path / "data"
+    shutil.copytree(synth_test_root, data)
+    report = run(DemoConfig(out=tmp_path / "demo", data=data, fixed=(), rerun=False, workers=1))
+    md = report.with_suffix(".md").read_text()
+    assert "shipped selector" in md and "fixed cam0" in md and "| selected |" in md
+    summary = json.loads((tmp_path / "demo" / "slam" / "summary.json").read_text())
+    assert summary["runs"]["selected"]["fusion"]["frames"] == 10
 
 
 @pytest.mark.slow

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mucaslam.core.config import to_jsonable
-from mucaslam.core.errors import SlamError, SourceError
+from mucaslam.core.errors import FusionError, SlamError, SourceError
 from mucaslam.core.odometry import Odometry
 from mucaslam.fusion.core import FusedTrajectory, Observation, fuse
 from mucaslam.fusion.graph import FusionConfig
@@ -177,10 +177,14 @@ def evaluate_fused(
         log.warning("ground truth matches %d frame sets: no fusion metrics", int(ok.sum()))
         return {}
     stamps = fused.stamps_ns[ok]
-    out = {
-        "fused": to_jsonable(trajectory_metrics(fused.poses[ok], gt[ok], stamps)),
-        "odometry_alone": to_jsonable(trajectory_metrics(odom[ok], gt[ok], stamps)),
-    }
+    try:
+        out = {
+            "fused": to_jsonable(trajectory_metrics(fused.poses[ok], gt[ok], stamps)),
+            "odometry_alone": to_jsonable(trajectory_metrics(odom[ok], gt[ok], stamps)),
+        }
+    except FusionError as err:  # a drive too short or straight to align (a few frame sets)
+        log.warning("%s: no fusion metrics: %s", label, err)
+        return {}
     try:
         plot_fused(stream_dir / "trajectory_fused.png", se3_aligned(fused.poses[ok], gt[ok], stamps),
                    se3_aligned(odom[ok], gt[ok], stamps), gt[ok], np.array(fused.sources)[ok], label)
