@@ -15,8 +15,8 @@ def pytest_sessionstart(session: pytest.Session) -> None:
 
     With both LLVMs in one process, the one loaded second crashes it: rendering first and then creating an
     Adam optimiser (which imports ``torch._dynamo``) segfaults. The whole suite happened to import torch's
-    first; ``pytest tests/test_synth.py tests/test_train_features.py`` did not. ``mucaslam demo`` avoids the
-    same clash by rendering in a child process.
+    first; ``pytest tests/test_synth.py tests/test_train_features.py`` did not. ``mucaslam demo`` trains nothing,
+    so it renders in its own process; ``make paper`` runs render and training as separate commands.
     """
     with contextlib.suppress(ImportError):  # no torch: nothing to order
         import torch._dynamo  # noqa: F401

@@ -11,8 +11,9 @@ import pytest
 import yaml
 
 from mucaslam.core.errors import RigError
-from mucaslam.core.rig import default_rig, load_rig, orbslam3_settings, save_kalibr, save_rig
+from mucaslam.core.rig import default_rig, load_rig, save_kalibr, save_rig
 from mucaslam.core.types import DistortionModel, Rig
+from mucaslam.slam.settings import orbslam3_settings
 
 
 def _radtan_rig() -> Rig:

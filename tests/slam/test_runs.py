@@ -329,3 +329,23 @@ def test_a_stream_is_rerun_when_its_frames_vocabulary_or_choices_change(tmp_path
     assert inputs("cam0")["frames"] != fixed["frames"]
     vocab.write_text("10 5 0 1\n")
     assert inputs("cam0")["vocabulary"] != fixed["vocabulary"]
+
+
+def test_guessed_intrinsics_are_refused_unless_allowed(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """A folder without rig.yaml gets fx = 0.8 * width: SLAM refuses it, naming the way out."""
+    from PIL import Image
+
+    from mucaslam.core.errors import SlamError
+    from mucaslam.slam.runs import SlamConfig, run_stream
+    from mucaslam.sources.folder import open_folder
+
+    for i in range(3):
+        (tmp_path / "seq1" / "cam0").mkdir(parents=True, exist_ok=True)
+        Image.fromarray(np.full((24, 32), 40 * i, np.uint8)).save(tmp_path / "seq1" / "cam0" / f"{1_000_000 + i}.png")
+    dataset = open_folder(tmp_path)
+    assert dataset.rig.cameras[0].guessed
+    with pytest.raises(SlamError, match="guessed.*--allow-guessed-intrinsics"):
+        run_stream(SlamConfig(stream="cam0", fuse=False), dataset, tmp_path / "out")
+    with pytest.raises(SlamError, match="vocabulary"):  # allowed: it goes on (and stops at the missing vocabulary)
+        run_stream(SlamConfig(stream="cam0", fuse=False, allow_guessed_intrinsics=True), dataset, tmp_path / "out")
+    assert "GUESSED INTRINSICS" in caplog.text

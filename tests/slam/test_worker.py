@@ -12,7 +12,8 @@ import pytest
 pytest.importorskip("pyorbslam3", reason="slam extra (pyorbslam3) not installed")
 
 from mucaslam.core.errors import SlamError
-from mucaslam.core.rig import default_rig, orbslam3_settings
+from mucaslam.core.rig import default_rig
+from mucaslam.slam.settings import orbslam3_settings
 from mucaslam.slam.vocab import build_vocabulary
 from mucaslam.slam.vocab_stage import orb_descriptors
 from mucaslam.slam.worker import CRASHED, SlamWorker

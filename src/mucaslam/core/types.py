@@ -48,6 +48,7 @@ class Camera:
     T_body_cam: tuple[float, ...] = IDENTITY_4X4
     rate_hz: float | None = None
     topic: str | None = None
+    guessed: bool = False  # intrinsics guessed from the image size (no rig file, no CameraInfo), not calibrated
 
     @property
     def K(self) -> NDArray[np.float64]:

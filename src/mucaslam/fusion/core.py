@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+import mucaslam.fusion.gate as gate
 from mucaslam.core.errors import FusionError
 from mucaslam.fusion.graph import FactorBuilder, FusionConfig, S, X
 
@@ -269,8 +270,6 @@ def fuse(
     core, estimate = _solve(odometry, observations, T_body_cam, config)
     if not config.gate:
         return core.result(stamps_ns, estimate)
-    from mucaslam.fusion import gate
-
     envelope = gate.OdometryEnvelope(odometry, config)
     verdicts = []
     for rec in core.records.values():

@@ -90,6 +90,10 @@ class SlamConfig:
         "into one metric body trajectory (extra gtsam); without odometry nothing is fused"
     )
     rerun: str | None = opt(None, "log each stream's poses to Rerun: FILE.rrd, spawn, serve or a rerun+http:// URL")
+    allow_guessed_intrinsics: bool = opt(
+        False, "run even when the cameras' intrinsics are guessed (no rig file or CameraInfo: fx = 0.8 * width, "
+        "identity extrinsics); the poses and the fusion are then unreliable"
+    )
 
 
 def stream_label(config: SlamConfig, policy: PolicyConfig) -> str:
@@ -149,7 +153,7 @@ class _Instances:
             worker.close()
             worker = None
         if worker is None:
-            from mucaslam.core.rig import orbslam3_settings
+            from mucaslam.slam.settings import orbslam3_settings
 
             cam = self.rig.camera(camera)
             worker = SlamWorker(
@@ -281,6 +285,13 @@ def run_stream(
     policy = policy or PolicyConfig()
     fusion = fusion or FusionConfig()
     out = Path(out)
+    guessed = [c.name for c in dataset.rig.cameras if c.guessed]
+    if guessed and not config.allow_guessed_intrinsics:
+        raise SlamError(f"the intrinsics of {', '.join(guessed)} are guessed (fx = 0.8 * width, identity extrinsics): "
+                        "pass --rig rig.yaml or a Kalibr camchain, or --allow-guessed-intrinsics to run anyway")
+    if guessed:
+        log.warning("GUESSED INTRINSICS for %s: SLAM poses, scales and the fused trajectory are unreliable",
+                    ", ".join(guessed))
     sequence = pick_sequence(dataset, config.sequence)
     odometry = sequence.odometry() if config.fuse else None
     label = stream_label(config, policy)

@@ -83,7 +83,7 @@ class WorkerCrash:
 class SlamWorker:
     """A monocular ORB-SLAM3 for one camera, living in a child process.
 
-    ``settings`` is the ORB-SLAM3 YAML text (default: :func:`mucaslam.core.rig.orbslam3_settings`);
+    ``settings`` is the ORB-SLAM3 YAML text (default: :func:`mucaslam.slam.settings.orbslam3_settings`);
     ``pace_ms`` is the least time one frame takes, so local mapping keeps up.
     """
 
@@ -106,7 +106,7 @@ class SlamWorker:
         self.work_dir.mkdir(parents=True, exist_ok=True)
         self.settings_path = self.work_dir / f"orbslam3_{camera.name}.yaml"
         if settings is None:
-            from mucaslam.core.rig import orbslam3_settings
+            from mucaslam.slam.settings import orbslam3_settings
 
             settings = orbslam3_settings(camera)
         self.settings_path.write_text(settings)

@@ -117,7 +117,7 @@ def resolve_topics(
 def guessed_camera(name: str, width: int, height: int, topic: str | None, rate: float | None) -> Camera:
     f = 0.8 * width
     return Camera(name=name, width=width, height=height, fx=f, fy=f, cx=(width - 1) / 2, cy=(height - 1) / 2,
-                  rate_hz=rate, topic=topic)
+                  rate_hz=rate, topic=topic, guessed=True)
 
 
 def _field(msg: Any, upper: str) -> Any:

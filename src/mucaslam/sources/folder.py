@@ -148,7 +148,7 @@ def rig_from_images(root: Path, sequences: list[Path]) -> Rig:
             continue
         h, w = read_image(sample).shape[:2]
         f = 0.8 * w
-        cams.append(Camera(name=name, width=w, height=h, fx=f, fy=f, cx=(w - 1) / 2, cy=(h - 1) / 2))
+        cams.append(Camera(name=name, width=w, height=h, fx=f, fy=f, cx=(w - 1) / 2, cy=(h - 1) / 2, guessed=True))
     if not cams:
         raise SourceError(f"{root}: no camera folders with images found")
     log.warning(
