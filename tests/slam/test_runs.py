@@ -344,7 +344,7 @@ def test_guessed_intrinsics_are_refused_unless_allowed(tmp_path: Path, caplog: p
         Image.fromarray(np.full((24, 32), 40 * i, np.uint8)).save(tmp_path / "seq1" / "cam0" / f"{1_000_000 + i}.png")
     dataset = open_folder(tmp_path)
     assert dataset.rig.cameras[0].guessed
-    with pytest.raises(SlamError, match="guessed.*--allow-guessed-intrinsics"):
+    with pytest.raises(SlamError, match=r"guessed.*--allow-guessed-intrinsics"):
         run_stream(SlamConfig(stream="cam0", fuse=False), dataset, tmp_path / "out")
     with pytest.raises(SlamError, match="vocabulary"):  # allowed: it goes on (and stops at the missing vocabulary)
         run_stream(SlamConfig(stream="cam0", fuse=False, allow_guessed_intrinsics=True), dataset, tmp_path / "out")
