@@ -25,32 +25,33 @@ def ros_missing_reason() -> str | None:
     """Why the live ROS tests cannot run here, or None."""
     if shutil.which("roscore") is None:
         return "Debian ROS 1 not installed (apt-get install ros-core python3-rospy ...; scripts/system-deps.sh)"
-    try:
-        import rosbag  # noqa: F401
-        import rospy  # noqa: F401
-        import sensor_msgs.msg  # noqa: F401
-    except ImportError as err:
-        return f"ROS 1 Python modules not importable in this venv ({err}); run scripts/link-ros.sh .venv/bin/python"
+    # found, not imported: with the ros2 extra, this process's sensor_msgs is ROS 2's (the children put
+    # link-ros.sh's folder first, see ros1_master.ros_env)
+    import importlib.util
+
+    missing = [m for m in ("rosbag", "rospy", "genpy") if importlib.util.find_spec(m) is None]
+    if missing:
+        return f"ROS 1 Python modules {missing} not importable in this venv; run scripts/link-ros.sh .venv/bin/python"
     return None
 
 
 @contextlib.contextmanager
 def roscore(home: Path) -> Iterator[dict[str, str]]:
     """A private master; children also import this module (``~selector_factory:=ros_support:...``)."""
-    from mucaslam.ros.master import private_master
+    from ros1_master import private_master
 
     with private_master(home, extra_pythonpath=(str(REPO / "tests"),)) as env:
         yield env
 
 
 def start(cmd: list[str], env: dict[str, str], log_path: Path) -> subprocess.Popen[bytes]:
-    from mucaslam.ros.master import start_process
+    from ros1_master import start_process
 
     return start_process(cmd, env, log_path)
 
 
 def stop(proc: subprocess.Popen[bytes], timeout: float = 10) -> int:
-    from mucaslam.ros.master import stop_process
+    from ros1_master import stop_process
 
     return stop_process(proc, timeout)
 
@@ -58,6 +59,18 @@ def stop(proc: subprocess.Popen[bytes], timeout: float = 10) -> int:
 def node_cmd(*params: str) -> list[str]:
     """``mucaslam ros1`` with ``_name:=value`` private parameters (rospy puts them on the server)."""
     return [sys.executable, "-m", "mucaslam.cli.main", "ros1", *params]
+
+
+def offline_choices(choices: Path) -> dict[int, list[str]]:
+    """``set stamp -> chosen cameras`` of a ``mucaslam select`` choices file (the reference of the live tests)."""
+    import pyarrow.parquet as pq
+
+    out: dict[int, list[str]] = {}
+    for row in pq.read_table(choices).to_pylist():
+        out.setdefault(int(row["timestamp_ns"]), [])
+        if row["chosen"]:
+            out[int(row["timestamp_ns"])].append(row["camera"])
+    return out
 
 
 def textured_frame(rng: np.random.Generator, contrast: float, h: int = 480, w: int = 640) -> np.ndarray:

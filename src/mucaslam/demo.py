@@ -29,8 +29,10 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class DemoConfig:
-    out: Path = opt(Path("runs/demo"), "demo folder (data, choices, evaluation, SLAM runs, report)")
-    data: Path | None = opt(None, "use this dataset (with odometry) instead of rendering one (default <out>/data)")
+    out: Path = opt(Path("runs/demo"), "demo folder (data, choices, evaluation, SLAM runs, report)",
+                    flag=("-o", "--out"))
+    dataset: Path | None = opt(None, "use this dataset (with odometry) instead of rendering one (default <out>/data)",
+                               aliases=("--data",), was=("data",))
     frames: int = opt(240, "frame sets to render (20 Hz)")
     seed: int = opt(0, "seed of the rendered world and drive")
     fixed: tuple[str, ...] = opt(("cam1",), "fixed cameras to run SLAM on beside the selected stream")
@@ -111,7 +113,7 @@ def run(config: DemoConfig) -> Path:
     from mucaslam.evaluation.evaluate import run as evaluate
     from mucaslam.select.stage import SelectConfig
     from mucaslam.select.stage import run as select
-    from mucaslam.slam.runs import SlamConfig
+    from mucaslam.slam.config import SlamConfig
     from mucaslam.slam.stage import SlamRun
     from mucaslam.slam.stage import run as slam
     from mucaslam.slam.vocab_stage import VocabConfig
@@ -119,8 +121,8 @@ def run(config: DemoConfig) -> Path:
 
     t0 = time.perf_counter()
     out = Path(config.out)
-    data = Path(config.data) if config.data else out / "data"
-    if config.data is None:
+    data = Path(config.dataset) if config.dataset else out / "data"
+    if config.dataset is None:
         from mucaslam.synth import SynthConfig
         from mucaslam.synth import run as synth
         from mucaslam.synth.presets import Preset
@@ -131,9 +133,9 @@ def run(config: DemoConfig) -> Path:
     _stage("2/6 label: good ORB features per frame (the selector's ground truth)", t0)
     labels_path = labels.run(labels.LabelRun(dataset=data, labels=labels.LabelConfig(workers=config.workers)))
     _stage("3/6 select with the shipped default selector", t0)
-    choices = select(SelectConfig(dataset=data, output=out / "choices.parquet", stream=False))
+    choices = select(SelectConfig(dataset=data, out=out / "choices.parquet", stream=False))
     _stage("4/6 evaluate the selector against FAST, random and fixed cameras", t0)
-    eval_dir = evaluate(EvaluateConfig(model=Path("default"), data=data, labels=labels_path, sequences=("seq1",),
+    eval_dir = evaluate(EvaluateConfig(model=Path("default"), dataset=data, labels=labels_path, sequences=("seq1",),
                                        out=out / "eval"))
     vocab = config.vocab
     if vocab is None:

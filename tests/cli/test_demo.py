@@ -47,7 +47,7 @@ def test_demo_runs_every_stage_in_process(tmp_path: Path, synth_test_root: Path)
     pytest.importorskip("gtsam", reason="gtsam extra not installed")
     data = tmp_path / "data"
     shutil.copytree(synth_test_root, data)
-    report = run(DemoConfig(out=tmp_path / "demo", data=data, fixed=(), rerun=False, workers=1))
+    report = run(DemoConfig(out=tmp_path / "demo", dataset=data, fixed=(), rerun=False, workers=1))
     md = report.with_suffix(".md").read_text()
     assert "shipped selector" in md and "fixed cam0" in md and "| selected |" in md
     summary = json.loads((tmp_path / "demo" / "slam" / "summary.json").read_text())
@@ -59,7 +59,7 @@ def test_demo_runs_every_stage_in_process(tmp_path: Path, synth_test_root: Path)
 def test_ddp_two_processes_on_cpu(tmp_path):
     data = make_toy_dataset(tmp_path / "data", frames=10)
     torchrun = shutil.which("torchrun", path=os.path.dirname(sys.executable))
-    cmd = [torchrun, "--nproc-per-node", "2", "-m", "mucaslam.cli.main", "-q", "train", str(data),
+    cmd = [torchrun, "--nproc-per-node", "2", "-m", "mucaslam.cli", "-q", "train", str(data),
            "--preset", "tiny-cnn",
            "--out", str(tmp_path / "run"), "--epochs", "2", "--width", "48", "--height", "36", "--batch-size", "8",
            "--threads", "1"]

@@ -20,11 +20,10 @@ from label_frames import PERIOD_NS, crop, write_dataset
 from label_frames import label_rows_of as _rows
 from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import LabelError, MucaslamError
-from mucaslam.labels import NO_LABEL, LabelConfig, read_labels, read_labels_table
+from mucaslam.labels import NO_LABEL, LabelConfig, read_frame_table, read_labels, read_labels_table
 from mucaslam.labels import chunks as labels_chunks
 from mucaslam.labels.runner import LabelRun, run
 from mucaslam.labels.table import CONFIG_KEY
-from mucaslam.train.dataset import read_labels as read_training_labels
 
 CFG = LabelConfig(workers=1, chunk_frames=4, progress=False)
 
@@ -167,7 +166,7 @@ def _table(n_good: list[object], frames: list[int] | None = None) -> pa.Table:
 
 def test_n_good_stored_as_strings_is_one_line_error_naming_column_and_file(tmp_path: Path) -> None:
     path = _write_rows(tmp_path / "l.parquet", _table(["400", "380"]))
-    for reader in (read_labels_table, read_training_labels):
+    for reader in (read_labels_table, read_frame_table):
         with pytest.raises(MucaslamError, match=r"l\.parquet: column 'n_good' holds string"):
             reader(path)
 
@@ -177,7 +176,7 @@ def test_duplicated_rows_are_dropped_with_a_warning_and_conflicting_ones_refused
 ) -> None:
     path = _write_rows(tmp_path / "dup.parquet", _table([400, 380, 380, 370], frames=[0, 1, 1, 2]))
     with caplog.at_level(logging.WARNING):
-        table = read_training_labels(path)
+        table = read_frame_table(path)
     assert len(table) == 3 and table.n_good.tolist() == [400, 380, 370]
     assert "1 duplicated row" in caplog.text and "dup.parquet" in caplog.text
     bad = _write_rows(tmp_path / "bad.parquet", _table([400, 380, 10, 370], frames=[0, 1, 1, 2]))
@@ -197,3 +196,19 @@ def test_frames_of_different_sizes_in_one_camera_are_not_paired(
     assert cam.loc[1, "n_good"] == NO_LABEL and cam.loc[2, "n_good"] == NO_LABEL
     assert cam.loc[2, "n_keypoints"] > 0 and cam.loc[0, "n_good"] > 150 and cam.loc[3, "n_good"] > 150
     assert "seq2/cam0" in caplog.text and odd.name in caplog.text and "240x180" in caplog.text
+
+
+def test_a_frame_too_small_for_orb_is_counted_not_a_traceback(tmp_path: Path,
+                                                              caplog: pytest.LogCaptureFixture) -> None:
+    from mucaslam.labels.orb import MIN_FRAME_SIDE, extract
+
+    for side in (1, 2, MIN_FRAME_SIDE - 1):
+        assert len(extract(np.full((side, side), 128, np.uint8), CFG)) == 0
+    root = write_dataset(tmp_path / "ds", frames=5)
+    tiny = _frame(root, "seq1", "cam0", 2)
+    cv2.imwrite(str(tiny), np.full((1, 1), 128, np.uint8))
+    with caplog.at_level(logging.WARNING):
+        df = read_labels(run(LabelRun(dataset=root, labels=CFG)))
+    cam = df[(df.sequence == "seq1") & (df.camera == "cam0")].set_index("frame")
+    assert cam.loc[2, "n_good"] == NO_LABEL and cam.loc[1, "n_good"] == NO_LABEL and cam.loc[3, "n_good"] > 150
+    assert tiny.name in caplog.text and "1x1" in caplog.text

@@ -21,9 +21,11 @@ import numpy as np
 import pytest
 
 from ros_support import (
+    REPO,
     dataset_from_synth,
     make_dataset,
     node_cmd,
+    offline_choices,
     ros_missing_reason,
     roscore,
     start,
@@ -73,7 +75,7 @@ def offline(work: Path, dataset: Path, model: Path) -> Path:
     return run(
         SelectConfig(
             dataset=dataset,
-            output=work / "choices.parquet",
+            out=work / "choices.parquet",
             model=model,
             stream=False,
             threads=1,
@@ -85,17 +87,6 @@ def offline(work: Path, dataset: Path, model: Path) -> Path:
 def _read_record(path: Path) -> tuple[dict, list[dict]]:
     lines = [json.loads(x) for x in path.read_text().splitlines()]
     return lines[0], lines[1:]
-
-
-def _offline_choices(choices: Path) -> dict[int, list[str]]:
-    import pyarrow.parquet as pq
-
-    out: dict[int, list[str]] = {}
-    for row in pq.read_table(choices).to_pylist():
-        out.setdefault(int(row["timestamp_ns"]), [])
-        if row["chosen"]:
-            out[int(row["timestamp_ns"])].append(row["camera"])
-    return out
 
 
 def _node_log(work: Path, name: str) -> str:
@@ -120,7 +111,8 @@ def test_live_choices_equal_offline_selection(work, dataset, model, master, offl
     try:
         rec = work / "live1.jsonl"
         player = subprocess.run(
-            [sys.executable, "-m", "mucaslam.ros.player", str(dataset), "--record", str(rec), "--wait", "60"],
+            [sys.executable, str(REPO / "tests" / "ros1_player.py"), str(dataset), "--record", str(rec),
+             "--wait", "60"],
             env=master,
             capture_output=True,
             text=True,
@@ -138,7 +130,7 @@ def test_live_choices_equal_offline_selection(work, dataset, model, master, offl
     assert node_stats["sets"] == node_stats["complete_sets"] == node_stats["selected"] == N_SETS
     assert node_stats["dropped_sets"] == 0
     # the same choices as `mucaslam select` on the same frames
-    ref = _offline_choices(offline)
+    ref = offline_choices(offline)
     assert {x["stamp_ns"]: x["chosen"] for x in live} == {t: ref[t] for t in head["set_stamps_ns"]}
     assert len({tuple(x["chosen"]) for x in live}) > 1  # the choice does move between cameras
     # the chosen camera's own image went out, with its original stamp
@@ -198,8 +190,7 @@ def test_rosbag_play_topk_compressed_and_silent_camera(work, dataset, master):
     listener = start(
         [
             sys.executable,
-            "-m",
-            "mucaslam.ros.player",
+            str(REPO / "tests" / "ros1_player.py"),
             "--listen-only",
             "60",
             "--record",
@@ -260,7 +251,7 @@ def test_selected_stream_bags(work, dataset, offline):
     from mucaslam.sources.folder import open_folder
 
     ds = open_folder(dataset)
-    chosen = _offline_choices(offline)
+    chosen = offline_choices(offline)
     assert (work / "select_cli.bag").is_file()  # `mucaslam select --bag-out` wrote one too
     ros1 = write_selection_bag(ds, offline, work / "selected.bag")
     assert (work / "selected.bag").read_bytes() == (work / "select_cli.bag").read_bytes()
@@ -332,7 +323,7 @@ def test_launch_file_and_rosrun_entry(master):
 
 
 def test_no_master_is_one_line_error(work):
-    from mucaslam.ros.master import free_port, ros_env
+    from ros1_master import free_port, ros_env
 
     env = ros_env(free_port(), work / "nomaster")
     res = subprocess.run(

@@ -18,9 +18,10 @@ from safetensors.numpy import load_file
 
 from learning_toy import make_toy_dataset, toy_frame
 from mucaslam.core.errors import TrainError
+from mucaslam.labels.table import read_frame_table
 from mucaslam.nets.preprocess import PreprocessConfig
 from mucaslam.sources import open_dataset
-from mucaslam.train.dataset import build_cache, read_labels
+from mucaslam.train.dataset import build_cache
 from mucaslam.train.feature_data import measure
 from mucaslam.train.features import FeatureTrainConfig, feature_config
 
@@ -57,9 +58,10 @@ def _replace_pixels(data: Path, seq: str = "seq1", cam: str = "cam0", index: int
 def _child(stage: str, data: Path, out: Path, slow: str) -> subprocess.Popen[bytes]:
     """A training process that sleeps at ``slow`` (so a kill lands there whatever the machine load)."""
     if stage == "train":
-        call = f"from mucaslam.train.cnn import TrainConfig as C, run\nrun(C(data=D, out=O, progress=False, **{CNN!r}))"
+        call = (f"from mucaslam.train.cnn import TrainConfig as C, run\n"
+                f"run(C(dataset=D, out=O, progress=False, **{CNN!r}))")
     else:
-        call = f"from mucaslam.train.features import FeatureTrainConfig as C, run\nrun(C(data=D, out=O, **{FEAT!r}))"
+        call = f"from mucaslam.train.features import FeatureTrainConfig as C, run\nrun(C(dataset=D, out=O, **{FEAT!r}))"
     code = (
         "import time, importlib, torch\nfrom pathlib import Path\ntorch.set_num_threads(1)\n"
         f"mod, name = {slow!r}.rsplit('.', 1)\nm = importlib.import_module(mod)\nreal = getattr(m, name)\n"
@@ -102,23 +104,23 @@ def test_train_killed_at_several_points_resumes_to_the_same_bytes(toy: Path, tmp
                                                                   point: str) -> None:
     from mucaslam.train.cnn import TrainConfig, run
 
-    clean = run(TrainConfig(data=toy, out=tmp_path / "clean", progress=False, **CNN))  # type: ignore[arg-type]
+    clean = run(TrainConfig(dataset=toy, out=tmp_path / "clean", progress=False, **CNN))  # type: ignore[arg-type]
     out = tmp_path / "killed"
     _kill_when(_child("train", toy, out, slow), lambda: (out / point).exists())
     assert not (out / "model.safetensors").exists()
-    resumed = run(TrainConfig(data=toy, out=out, progress=False, **CNN))  # type: ignore[arg-type]
+    resumed = run(TrainConfig(dataset=toy, out=out, progress=False, **CNN))  # type: ignore[arg-type]
     _same_model(clean / "model.safetensors", resumed / "model.safetensors")
 
 
 def test_train_features_killed_after_a_checkpoint_resumes_to_the_same_bytes(toy: Path, tmp_path: Path) -> None:
     from mucaslam.train.features import run
 
-    clean = run(FeatureTrainConfig(data=toy, out=tmp_path / "clean", **FEAT))  # type: ignore[arg-type]
+    clean = run(FeatureTrainConfig(dataset=toy, out=tmp_path / "clean", **FEAT))  # type: ignore[arg-type]
     out = tmp_path / "killed"
     _kill_when(_child("features", toy, out, "mucaslam.train.features._write_csv"),
                lambda: (out / "metrics.csv").exists())
     assert not (out / "model.safetensors").exists()
-    resumed = run(FeatureTrainConfig(data=toy, out=out, **FEAT))  # type: ignore[arg-type]
+    resumed = run(FeatureTrainConfig(dataset=toy, out=out, **FEAT))  # type: ignore[arg-type]
     _same_model(clean / "model.safetensors", resumed / "model.safetensors")
 
 
@@ -126,7 +128,7 @@ def test_a_finished_training_is_not_kept_when_its_frames_change(tmp_path: Path) 
     from mucaslam.train.cnn import TrainConfig, run
 
     data = make_toy_dataset(tmp_path / "data", frames=6)
-    cfg = TrainConfig(data=data, out=tmp_path / "run", **{**CNN, "epochs": 1})  # type: ignore[arg-type]
+    cfg = TrainConfig(dataset=data, out=tmp_path / "run", **{**CNN, "epochs": 1})  # type: ignore[arg-type]
     run(replace(cfg, progress=False))
     _replace_pixels(data)
     with pytest.raises(TrainError, match="other frames or labels"):
@@ -135,7 +137,7 @@ def test_a_finished_training_is_not_kept_when_its_frames_change(tmp_path: Path) 
 
 def test_the_frame_cache_is_rebuilt_when_pixels_change(tmp_path: Path) -> None:
     data = make_toy_dataset(tmp_path / "data", frames=6)
-    table = read_labels(data / "labels.parquet").only(["seq1"])
+    table = read_frame_table(data / "labels.parquet").only(["seq1"])
     pre = PreprocessConfig(width=48, height=36)
     first = np.array(build_cache(open_dataset(data), table, pre, tmp_path / "c.npy", 1))
     _replace_pixels(data)
@@ -146,7 +148,7 @@ def test_the_frame_cache_is_rebuilt_when_pixels_change(tmp_path: Path) -> None:
 
 def test_the_measurement_cache_is_recomputed_when_pixels_change(tmp_path: Path) -> None:
     data = make_toy_dataset(tmp_path / "data", frames=6)
-    table = read_labels(data / "labels.parquet").only(["seq1"])
+    table = read_frame_table(data / "labels.parquet").only(["seq1"])
     fcfg = feature_config(FeatureTrainConfig(**FEAT))  # type: ignore[arg-type]
     first = measure(open_dataset(data), table, fcfg, tmp_path / "features", 1)
     _replace_pixels(data)
@@ -159,7 +161,7 @@ def test_a_finished_feature_fit_is_refit_when_its_frames_change(tmp_path: Path) 
     from mucaslam.train.features import run
 
     data = make_toy_dataset(tmp_path / "data", frames=6)
-    cfg = FeatureTrainConfig(data=data, out=tmp_path / "run", **{**FEAT, "epochs": 1})  # type: ignore[arg-type]
+    cfg = FeatureTrainConfig(dataset=data, out=tmp_path / "run", **{**FEAT, "epochs": 1})  # type: ignore[arg-type]
     out = run(cfg)
     before = (out / "model.safetensors").read_bytes()
     _replace_pixels(data, seq="seq2")  # a training sequence

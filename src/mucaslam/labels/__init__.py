@@ -15,9 +15,8 @@ from mucaslam.labels.orb import (
     extract,
     labels_config,
 )
-from mucaslam.labels.runner import LabelRun, run
-from mucaslam.labels.summary import percentile_lines, suggest_threshold
-from mucaslam.labels.table import NO_LABEL, SCHEMA, read_labels, read_labels_table
+from mucaslam.labels.runner import LabelRun, labels_file, run
+from mucaslam.labels.table import NO_LABEL, SCHEMA, read_frame_table, read_labels, read_labels_table
 
 __all__ = [
     "NO_LABEL",
@@ -31,9 +30,9 @@ __all__ = [
     "count_pair",
     "extract",
     "labels_config",
-    "percentile_lines",
+    "labels_file",
+    "read_frame_table",
     "read_labels",
     "read_labels_table",
     "run",
-    "suggest_threshold",
 ]

@@ -21,12 +21,17 @@ from typing import Any
 from mucaslam.core.atomic import atomic_path, write_text_atomic
 from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import ModelError, MucaslamError
+from mucaslam.core.sidecar import sidecar_path as beside
 from mucaslam.nets.measurements import FeatureConfig, feature_names, features_from_jsonable, is_features_input
 from mucaslam.nets.preprocess import PreprocessConfig, input_from_jsonable
 
 SIDECAR_FORMAT = "mucaslam-model/1"
 FEATURES_PRESET = "features-mlp"
 HEADS = ("classify", "regress")
+KEYS = ("format", "preset", "head", "score", "score_threshold", "threshold", "input", "training")
+"""The keys every sidecar has (written by :func:`build_sidecar`); plus one of :data:`SECTIONS`, and ``export``
+once the model is exported."""
+SECTIONS = ("model_config", "architecture")
 
 
 def build_sidecar(
@@ -41,6 +46,8 @@ def build_sidecar(
     """The sidecar of any model kind; ``section`` is its kind-specific ``(name, content)``."""
     if head not in HEADS:
         raise ModelError(f"head {head!r} is not one of {HEADS}")
+    if section[0] not in SECTIONS:
+        raise ModelError(f"sidecar section {section[0]!r} is not one of {SECTIONS}")
     classify = head == "classify"
     return {
         "format": SIDECAR_FORMAT,
@@ -63,7 +70,17 @@ def save_weights(state: Mapping[str, Any], path: Path, sidecar_data: Mapping[str
     tensors = {k: v.detach().cpu().contiguous() for k, v in state.items()}
     with atomic_path(path) as tmp:
         save_file(tensors, str(tmp), metadata={"format": SIDECAR_FORMAT, "preset": str(sidecar_data["preset"])})
-    write_text_atomic(path.with_suffix(".json"), json.dumps(dict(sidecar_data), indent=2, sort_keys=True))
+    write_sidecar(path, sidecar_data)
+    return path
+
+
+def write_sidecar(model_path: Path, sidecar_data: Mapping[str, Any]) -> Path:
+    """Write the sidecar of ``model_path`` (at :func:`sidecar_path`) atomically; returns the sidecar's path."""
+    if sidecar_data.get("format") != SIDECAR_FORMAT:
+        raise ModelError(f"sidecar of {model_path}: format {sidecar_data.get('format')!r} is not {SIDECAR_FORMAT}; "
+                         "build it with build_sidecar")
+    path = sidecar_path(model_path)
+    write_text_atomic(path, json.dumps(to_jsonable(dict(sidecar_data)), indent=2, sort_keys=True) + "\n")
     return path
 
 
@@ -76,9 +93,7 @@ def is_feature_model(sidecar_data: Mapping[str, Any]) -> bool:
 
 def read_sidecar(path: Path) -> dict[str, Any]:
     """The model's JSON sidecar (``model.json`` beside ``model.safetensors`` / ``model.onnx``)."""
-    path = Path(path)
-    if path.suffix != ".json":
-        path = path.with_suffix(".json")
+    path = sidecar_path(path)
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError, UnicodeDecodeError) as err:
@@ -91,8 +106,9 @@ def read_sidecar(path: Path) -> dict[str, Any]:
 
 
 def sidecar_path(model_path: Path) -> Path:
-    """``model.onnx`` / ``model.safetensors`` / ``model.pt`` -> ``model.json``."""
-    return Path(model_path).with_suffix(".json")
+    """``model.onnx`` / ``model.safetensors`` / ``model.pt`` -> ``model.json`` (the rule of
+    :func:`mucaslam.core.sidecar.sidecar_path`; a path ending in ``.json`` is the sidecar itself)."""
+    return beside(model_path)
 
 
 @dataclass(frozen=True)
@@ -151,9 +167,32 @@ class ModelMeta:
             )
             if isinstance(meta.input, FeatureConfig):
                 _check_n_features(meta.input, data.get("architecture", {}))
+            else:
+                _check_model_config(meta, data.get("model_config"))
             return meta
         except (KeyError, TypeError, ValueError, AttributeError, MucaslamError) as err:
             raise ModelError(f"{origin}: malformed model sidecar ({err}); re-run `mucaslam export`") from err
+
+
+def _check_model_config(meta: ModelMeta, model_config: Any) -> None:
+    """An image network's ``preset`` and ``input`` must be the ones of the ``model_config`` it was built from
+    (a sidecar claiming another preset or input size is refused rather than recorded as-is)."""
+    if model_config is None:
+        return
+    if not isinstance(model_config, Mapping):
+        raise ModelError(f"model_config is a {type(model_config).__name__}, not an object")
+    built = model_config.get("preset", meta.preset)
+    if built != meta.preset:
+        raise ModelError(f"preset is {meta.preset!r} but model_config.preset is {built!r}")
+    if isinstance(meta.input, FeatureConfig):
+        return
+    for name in ("width", "height"):
+        want = model_config.get(name, getattr(meta.input, name))
+        if want != getattr(meta.input, name):
+            raise ModelError(f"input.{name} is {getattr(meta.input, name)} but model_config.{name} is {want!r}")
+    color = model_config.get("color", meta.input.color.value)
+    if color != meta.input.color.value:
+        raise ModelError(f"input.color is {meta.input.color.value!r} but model_config.color is {color!r}")
 
 
 def _check_n_features(features: FeatureConfig, architecture: Any) -> None:

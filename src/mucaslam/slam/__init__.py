@@ -14,8 +14,9 @@ from typing import TYPE_CHECKING
 from mucaslam.core.lazy import lazy_names
 
 if TYPE_CHECKING:
+    from mucaslam.slam.config import SlamConfig
     from mucaslam.slam.fusion_run import refuse
-    from mucaslam.slam.runs import SlamConfig, run_stream
+    from mucaslam.slam.runs import run_stream
     from mucaslam.slam.stage import SlamRun, run
     from mucaslam.slam.vocab import build_vocabulary, load_vocabulary
     from mucaslam.slam.vocab_stage import VocabConfig
@@ -25,8 +26,9 @@ if TYPE_CHECKING:
 __getattr__ = lazy_names(
     __name__,
     {
+        "mucaslam.slam.config": ("SlamConfig",),
         "mucaslam.slam.fusion_run": ("refuse",),
-        "mucaslam.slam.runs": ("SlamConfig", "run_stream"),
+        "mucaslam.slam.runs": ("run_stream",),
         "mucaslam.slam.stage": ("SlamRun", "run"),
         "mucaslam.slam.vocab": (
             "build_vocabulary",

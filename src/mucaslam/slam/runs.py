@@ -22,108 +22,29 @@ A run is not resumable mid-way (ORB-SLAM3's state lives in memory); a finished s
 from __future__ import annotations
 
 import dataclasses
-import enum
 import json
 import logging
 import time
 from collections.abc import Sequence as Seq
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from mucaslam.core.config import opt, to_jsonable
+from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import SlamError
-from mucaslam.core.sequence import Dataset, Sequence
+from mucaslam.core.sequence import Dataset, Sequence, SyncConfig
 from mucaslam.core.stamps import Stamp, digest_file
 from mucaslam.core.types import FrameSet
 from mucaslam.fusion.graph import FusionConfig
-from mucaslam.select.policy import PolicyConfig
+from mucaslam.select.policy import PolicyConfig, sticky_order
+from mucaslam.slam.config import SlamConfig, Switching, relevant, stream_label
 from mucaslam.slam.evaluation import StreamRow, evaluate_stream
 from mucaslam.slam.plans import stream_plan
 from mucaslam.slam.worker import NOT_FED, FrameResult, SlamWorker
 
 log = logging.getLogger(__name__)
-
-
-class Switching(enum.Enum):
-    PER_CAMERA = "per-camera"
-    SINGLE = "single"
-
-
-@dataclass(frozen=True)
-class SlamConfig:
-    """What to run ORB-SLAM3 on and how."""
-
-    stream: str = opt("cam0", "camN (fixed camera), selected, oracle or all")
-    sequence: str | None = opt(None, "sequence to run (default: seq1 if present, else the first)")
-    switching: Switching = opt(
-        Switching.PER_CAMERA, "per-camera: one SLAM per camera fed while selected; single: one SLAM"
-    )
-    vocab: Path | None = opt(
-        None, "DBoW2 text vocabulary (ORBvoc.txt or 'mucaslam vocab build'); default DATASET/voc.txt"
-    )
-    choices: Path | None = opt(None, "selected stream: choices.parquet from 'mucaslam select'")
-    rescore: bool = opt(False, "selected stream: apply --policy to the choices file's scores instead of its 'chosen'")
-    model: Path | None = opt(None, "selected stream: score frames with this model (ONNX / checkpoint) here")
-    labels: Path | None = opt(None, "oracle stream: labels.parquet (default DATASET/labels.parquet)")
-    oracle_log: bool = opt(False, "oracle stream: score log1p(n_good), so hysteresis margins are relative")
-    pace_ms: float = opt(40.0, "least time per frame and instance, so ORB-SLAM3's local mapping keeps up")
-    max_frames: int | None = opt(None, "only the first N frame sets")
-    n_features: int = opt(1000, "ORB-SLAM3 ORBextractor.nFeatures")
-    ini_th_fast: int = opt(20, "ORB-SLAM3 ORBextractor.iniThFAST (lower finds corners on weak texture)")
-    min_th_fast: int = opt(7, "ORB-SLAM3 ORBextractor.minThFAST (fallback threshold per grid cell)")
-    min_segment: int = opt(10, "map segments shorter than this are left out of ATE/RPE")
-    lost_reset_frames: int | None = opt(
-        10, "reset an instance's map after this many RECENTLY_LOST frames in a row (none: ORB-SLAM3's 5 s)"
-    )
-    standby: int = opt(0, "selected/oracle: also feed this many next-best cameras (warm standby SLAM instances)")
-    standby_hold: int = opt(20, "keep a standby camera at least this many frame sets")
-    sticky: bool = opt(
-        False, "selected/oracle: stay on the camera whose SLAM tracks (the plan's cameras become its standby); "
-        "switch when it stops tracking, to a tracking standby if there is one"
-    )
-    fuse: bool = opt(
-        True, "fuse the sequence's wheel odometry (its odometry.txt, a bag topic or --odometry FILE) with the SLAM "
-        "into one metric body trajectory (extra gtsam); without odometry nothing is fused"
-    )
-    rerun: str | None = opt(None, "log each stream's poses to Rerun: FILE.rrd, spawn, serve or a rerun+http:// URL")
-    allow_guessed_intrinsics: bool = opt(
-        False, "run even when the cameras' intrinsics are guessed (no rig file or CameraInfo: fx = 0.8 * width, "
-        "identity extrinsics); the poses and the fusion are then unreliable"
-    )
-
-
-def stream_label(config: SlamConfig, policy: PolicyConfig) -> str:
-    """Folder name of a stream: ``cam0``, ``all``, ``oracle``, ``oracle-hysteresis``, ``selected-top-k-single`` ..."""
-    label = config.stream
-    if config.stream == "selected":
-        if config.choices is None:
-            label = f"model-{policy.policy.value}"  # scored here with --model
-        else:
-            label = "selected" if not config.rescore else f"selected-{policy.policy.value}"
-    elif config.stream == "oracle" and policy.policy.value != "argmax":
-        label = f"oracle-{policy.policy.value}" + ("-log" if config.oracle_log else "")
-    switched = config.stream in ("selected", "oracle")
-    if switched and config.standby > 0:
-        label = f"{label}-standby{config.standby}"
-    if switched and config.sticky:
-        label = f"{label}-sticky"
-    return f"{label}-single" if switched and config.switching is Switching.SINGLE else label
-
-
-def relevant(config: SlamConfig, policy: PolicyConfig) -> tuple[SlamConfig, PolicyConfig | None]:
-    """The config with options that cannot change this stream's result cleared (so reruns are skipped)."""
-    config = dataclasses.replace(config, rerun=None)  # where it is logged never changes a result
-    if config.stream not in ("selected", "oracle"):
-        return dataclasses.replace(config, choices=None, rescore=False, model=None, labels=None, standby=0,
-                                   standby_hold=20, sticky=False, oracle_log=False), None
-    if config.stream == "oracle":
-        return dataclasses.replace(config, choices=None, rescore=False, model=None), policy
-    uses_policy = config.choices is None or config.rescore
-    return dataclasses.replace(config, labels=None, oracle_log=False), (policy if uses_policy else None)
 
 
 def pick_sequence(dataset: Dataset, name: str | None) -> Sequence:
@@ -209,8 +130,8 @@ def feed(
     current: str | None = None
     for fs, cams in progress_bar(list(zip(framesets, plan, strict=True)), desc="SLAM", unit="set"):
         wanted = cams[:1] if single else cams
-        if sticky and current is not None and fs.frames.get(current) is not None:
-            wanted = (current, *(c for c in cams if c != current))[: max(1, len(cams))]
+        if sticky:
+            wanted = sticky_order(current, cams, [c for c, ref in fs.frames.items() if ref is not None])
         fed = []
         for cam in wanted:
             ref = fs.frames.get(cam)
@@ -273,11 +194,13 @@ def run_stream(
     out: Path,
     policy: PolicyConfig | None = None,
     fusion: FusionConfig | None = None,
+    sync: SyncConfig | None = None,
 ) -> Path:
     """Run one stream into ``out/<label>/`` and merge its metrics into ``out/summary.json``; returns that file.
 
-    Skipped when the stream folder's stamp shows the same options, the same frames, vocabulary, choices, model,
-    labels and odometry (by content) and unchanged outputs. With ``config.fuse`` and odometry on the sequence,
+    Skipped when the stream folder's stamp shows the same options, the same frames and rig, vocabulary, choices,
+    model, labels (the default ``DATASET/labels.parquet`` too), ground truth and odometry (by content) and
+    unchanged outputs. With ``config.fuse`` and odometry on the sequence,
     the stream is fused with it (:mod:`mucaslam.slam.fusion_run`).
     """
     from mucaslam.core.atomic import write_text_atomic
@@ -303,6 +226,8 @@ def run_stream(
         "sequence": sequence.name,
         "dataset": str(dataset.root) if dataset.root else None,
     }
+    if sync is not None and sync != SyncConfig():  # frame sets formed another way are other frames
+        resolved["sync"] = to_jsonable(sync)
     if odometry is not None:
         from mucaslam.slam.fusion_run import odometry_digest
 
@@ -322,12 +247,13 @@ def run_stream(
             f"vocabulary {vocab} not found: pass --vocab (ORBvoc.txt) or build one with "
             f"'mucaslam vocab build DATASET -o voc.txt'"
         )
-    framesets = list(sequence.framesets())
+    framesets = list(sequence.framesets(sync))
     if config.max_frames is not None:
         framesets = framesets[: config.max_frames]
     if not framesets:
         raise SlamError(f"sequence {sequence.name!r} has no frame sets")
     plan = stream_plan(config, policy, dataset, sequence, framesets)
+    gt = _ground_truth(dataset, sequence, framesets)  # checked against the frame sets before any SLAM runs
     instances = _Instances(dataset, Path(vocab), stream_dir / "work", config)
     start = time.perf_counter()
     try:
@@ -337,7 +263,6 @@ def run_stream(
         instances.close(save_to=stream_dir / "trajectories")
     elapsed = time.perf_counter() - start
     T_body_cam = {c.name: c.pose for c in dataset.rig.cameras}
-    gt = _ground_truth(dataset, sequence)
     result: dict[str, Any] = {
         "config": resolved,
         "label": label,
@@ -368,6 +293,10 @@ def run_stream(
         plot_stream(stream_dir, streams, gt, label)
     except ImportError as err:  # plots are a convenience; metrics are already written
         log.warning("no plots: %s", err)
+    if "stream" in streams:  # the switched / fixed stream as a ROS 2 bag (not for the per-camera "all" runs)
+        from mucaslam.slam.bags import write_stream_bag
+
+        write_stream_bag(stream_dir, streams["stream"], stream_dir / "trajectory_body.txt")
     write_text_atomic(summary_path, json.dumps(result, indent=2))
     if stamp is not None:
         stamp.write(stream_dir, [summary_path])
@@ -382,23 +311,42 @@ def stream_stamp(resolved: dict[str, Any], dataset: Dataset, sequence: Sequence,
     if vocab is None or not Path(vocab).is_file():
         return None
     inputs = {"frames": dataset.digest([sequence.name]), "vocabulary": digest_file(Path(vocab))}
-    for name, path in (("choices", config.choices), ("model", config.model), ("labels", config.labels)):
+    labels = config.labels
+    if config.stream == "oracle" and labels is None and dataset.root is not None:
+        labels = Path(dataset.root) / "labels.parquet"  # the default the oracle plan reads
+    for name, path in (("choices", config.choices), ("model", config.model), ("labels", labels),
+                       ("ground_truth", ground_truth_path(dataset, sequence))):
         if path is not None and Path(path).is_file():
             inputs[name] = digest_file(Path(path))
     options = {k: v for k, v in resolved.items() if k != "dataset"}
     return Stamp("slam", options, inputs)
 
 
-def _ground_truth(dataset: Dataset, sequence: Sequence) -> tuple[NDArray[np.int64], NDArray[np.float64]] | None:
-    if dataset.root is None:
+def ground_truth_path(dataset: Dataset, sequence: Sequence) -> Path | None:
+    """The sequence's ``groundtruth_body.txt`` (the metrics depend on it), or None without a dataset folder."""
+    return None if dataset.root is None else Path(dataset.root) / sequence.name / "groundtruth_body.txt"
+
+
+def _ground_truth(dataset: Dataset, sequence: Sequence, framesets: list[FrameSet],
+                 ) -> tuple[NDArray[np.int64], NDArray[np.float64]] | None:
+    """The sequence's ground truth; refused when it has no pose near most frame sets (another recording)."""
+    path = ground_truth_path(dataset, sequence)
+    if path is None:
         return None
-    path = Path(dataset.root) / sequence.name / "groundtruth_body.txt"
     if not path.exists():
         log.warning("no ground truth at %s: ATE/RPE are left out", path)
         return None
+    from mucaslam.core.coverage import check_coverage
     from mucaslam.core.poses import read_tum
 
-    return read_tum(path)
+    stamps, poses = read_tum(path)
+    sets = np.array([fs.timestamp_ns for fs in framesets], dtype=np.int64)
+    slack = 20_000_000  # the association tolerance of the metrics (slam/evaluation.py)
+    inside = (len(stamps) > 0) & (sets >= stamps.min(initial=0) - slack) & (sets <= stamps.max(initial=0) + slack)
+    check_coverage(int(np.sum(inside)), len(framesets), source=path,
+                   what=f"frame sets of {sequence.name!r} (inside the ground truth's time span)", error=SlamError,
+                   hint="give this recording's ground truth, in TUM seconds on the frames' clock")
+    return stamps, poses
 
 
 def _merge_summary(out: Path, label: str, result: dict[str, Any]) -> Path:

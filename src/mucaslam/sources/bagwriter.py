@@ -2,8 +2,10 @@
 
 ROS 1 bags use the ROS 1 Noetic type store, so connection md5sums and message definitions are those of
 Debian's ``sensor_msgs``/``std_msgs``: ``rosbag info``, ``rosbag play`` and every ROS 1 node accept them.
-ROS 2 bags (``sqlite3`` or ``mcap`` storage) use the Humble type store (CDR). Bags are written under a
-temporary name and renamed when complete, so an interrupted run leaves no half bag behind.
+ROS 2 bags (``sqlite3`` or ``mcap`` storage) use the Humble type store (CDR; the message definitions of
+Image, CameraInfo, String, Odometry are those of Jazzy and Kilted, so rclpy deserialises them). A name ending
+in ``.mcap`` gives one MCAP file of that name; other ROS 2 names give a rosbag2 folder. Bags are written under
+a temporary name and renamed when complete, so an interrupted run leaves no half bag behind.
 
 The selected stream (:func:`write_selection_bag`, ``mucaslam select --bag-out``) holds, per frame set,
 the chosen camera's image on ``/mucaslam/image_raw`` (header stamp = that frame's own stamp, ``frame_id``
@@ -28,7 +30,8 @@ from typing import Any
 import numpy as np
 
 from mucaslam.core.atomic import make_temp_dir
-from mucaslam.core.errors import RosError
+from mucaslam.core.choices import policy_name, read_choices_table, read_metadata
+from mucaslam.core.errors import ChoicesError, RosError
 from mucaslam.core.sequence import Dataset, SyncConfig
 from mucaslam.core.types import Camera, Image
 from mucaslam.sources.bagtopics import output_topic
@@ -97,9 +100,25 @@ class BagSink:
         else:
             self.abort()
 
+    @property
+    def bare_mcap(self) -> bool:
+        """A ROS 2 MCAP bag named ``*.mcap`` is written as that one file (rosbag2 would make a folder
+        ``x.mcap/`` holding ``x.mcap.mcap``); MCAP carries its schemas, so it needs no ``metadata.yaml``
+        (``ros2 bag play x.mcap`` and rosbags read it)."""
+        return self.format is BagFormat.MCAP and self.path.suffix.lower() == ".mcap"
+
     def close(self) -> Path:
         """Finish the bag and move it into place."""
         self._writer.close()
+        if self.bare_mcap:
+            inner = self._tmp / f"{self._tmp.name}.mcap"
+            if not inner.is_file():
+                raise RosError(f"the MCAP writer left no {inner.name} in {self._tmp}")
+            if self.overwrite and self.path.is_dir():
+                shutil.rmtree(self.path)  # a folder bag of an earlier version of this writer
+            os.replace(inner, self.path)
+            shutil.rmtree(self._tmpdir, ignore_errors=True)
+            return self.path
         if self.overwrite and self.path.is_dir() and not self._tmp.is_dir():
             shutil.rmtree(self.path)
         elif self.overwrite and self._tmp.is_dir() and self.path.exists():
@@ -199,15 +218,39 @@ class BagSink:
     def string(self, topic: str, bag_time_ns: int, text: str) -> None:
         self.write(topic, "std_msgs/msg/String", bag_time_ns, self.types["std_msgs/msg/String"](data=text))
 
+    def _pose(self, pose: np.ndarray) -> Any:
+        from mucaslam.core.poses import matrix_to_quat
+
+        m = np.asarray(pose, dtype=np.float64).reshape(4, 4)
+        qx, qy, qz, qw = matrix_to_quat(m[:3, :3])
+        point = self.types["geometry_msgs/msg/Point"](x=float(m[0, 3]), y=float(m[1, 3]), z=float(m[2, 3]))
+        quat = self.types["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw)
+        return self.types["geometry_msgs/msg/Pose"](position=point, orientation=quat)
+
+    def pose(self, topic: str, stamp_ns: int, pose: np.ndarray, frame_id: str) -> None:
+        """A ``(4, 4)`` pose as ``geometry_msgs/PoseStamped`` in ``frame_id``."""
+        msg = self.types["geometry_msgs/msg/PoseStamped"](header=self._header(topic, stamp_ns, frame_id),
+                                                          pose=self._pose(pose))
+        self.write(topic, "geometry_msgs/msg/PoseStamped", stamp_ns, msg)
+
+    def odometry(self, topic: str, stamp_ns: int, pose: np.ndarray, frame_id: str, child_frame_id: str) -> None:
+        """A ``(4, 4)`` body pose as ``nav_msgs/Odometry`` (no twist, zero covariances: unknown)."""
+        t = self.types
+        zeros = np.zeros(36, np.float64)
+        vec = t["geometry_msgs/msg/Vector3"]
+        twist = t["geometry_msgs/msg/Twist"](linear=vec(x=0.0, y=0.0, z=0.0), angular=vec(x=0.0, y=0.0, z=0.0))
+        msg = t["nav_msgs/msg/Odometry"](
+            header=self._header(topic, stamp_ns, frame_id), child_frame_id=child_frame_id,
+            pose=t["geometry_msgs/msg/PoseWithCovariance"](pose=self._pose(pose), covariance=zeros),
+            twist=t["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=zeros.copy()),
+        )
+        self.write(topic, "nav_msgs/msg/Odometry", stamp_ns, msg)
+
 
 def _choice_rows(choices: Path) -> Iterator[tuple[str, int, int, list[dict[str, Any]]]]:
     """``(sequence, index, timestamp_ns, rows)`` per frame set of a ``mucaslam select`` Parquet file."""
-    import pyarrow.parquet as pq
-
-    try:
-        table = pq.read_table(choices)
-    except (OSError, ValueError) as err:
-        raise RosError(f"cannot read choices file {choices}: {err}") from err
+    table = read_choices_table(choices, ("sequence", "index", "timestamp_ns", "camera", "present", "score",
+                                         "probability", "chosen", "rank"))
     groups: dict[tuple[str, int], list[dict[str, Any]]] = {}
     for row in table.to_pylist():
         groups.setdefault((str(row["sequence"]), int(row["index"])), []).append(row)
@@ -250,12 +293,8 @@ def write_selection_bag(
     the synchronisation the choices were made with; ``overwrite`` replaces an existing bag (atomically)."""
     policy = ""
     try:
-        import pyarrow.parquet as pq
-
-        meta = json.loads((pq.read_schema(choices).metadata or {}).get(b"mucaslam.select.config", b"{}"))
-        named = meta.get("policy", "")
-        policy = str(named.get("name", "")) if isinstance(named, dict) else str(named)
-    except (OSError, ValueError) as err:
+        policy = policy_name(read_metadata(choices))
+    except ChoicesError as err:
         log.warning("%s: policy name not readable from the file metadata (%s); bag selection messages leave it empty",
                     choices, err)
     rows_by_set = [r for r in _choice_rows(Path(choices)) if sequence is None or r[0] == sequence]
@@ -306,12 +345,7 @@ def write_selection_bags(
 ) -> list[Path]:
     """One bag per sequence of the choices file (see :func:`selection_bag_paths`). Bags that already exist are
     kept unless ``overwrite``: the caller (``mucaslam select``) knows whether they still match the choices."""
-    import pyarrow.parquet as pq
-
-    try:
-        names = sorted(set(pq.read_table(choices, columns=["sequence"]).column("sequence").to_pylist()))
-    except (OSError, ValueError, KeyError) as err:
-        raise RosError(f"cannot read the sequences of choices file {choices}: {err}") from err
+    names = sorted(set(read_choices_table(choices, ["sequence"]).column("sequence").to_pylist()))
     paths = []
     for name, path in zip(names, selection_bag_paths(Path(out), names), strict=True):
         if path.exists() and not overwrite:
