@@ -1,0 +1,67 @@
+"""The short-route check of the fusion: fused vs synth's own odometry, before and after the gate.
+
+Each RUN is a ``mucaslam slam --stream selected --odometry seq1/odometry.txt --out RUN`` folder of a fresh
+``paper`` render. Its ``selected`` stream is fused again (``mucaslam.slam.fusion_run.refuse``) three ways:
+``before`` (the fusion as it was: odometry sigmas of ``tests/odometry_sim.py``'s noisier model, no gate), ``no gate``
+(the drift-model odometry sigmas, no gate) and ``gated`` (the defaults). ATE of ``trajectory_body.txt`` and of the
+odometry, one SE(3) alignment each to the ground truth; the ratio is fused / odometry::
+
+    python experiments/short_route_check.py runs/s23_n240 runs/s31_n240 ... --json docs/results/fusion.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from mucaslam.fusion.graph import FusionConfig
+
+TITLE = "Short-route check: fused vs synth's own odometry (the fusion gate)"
+COLUMNS = ["run", "odometry ATE [m]", "before: ATE [m] (x odometry)", "no gate: ATE [m] (x odometry)",
+           "gated: ATE [m] (x odometry)", "constrained by SLAM (gated)", "segments dropped / down-weighted"]
+BEFORE = FusionConfig(odom_trans_per_m=0.03, odom_rot_per_rad=0.03, odom_rot_per_m=0.02, gate=False)
+VARIANTS = {"before": BEFORE, "no gate": FusionConfig(gate=False), "gated": FusionConfig()}
+
+
+def row(name: str, blocks: dict[str, dict[str, Any]]) -> list[str]:
+    """One table row from the ``fusion`` blocks of each variant (every block has the same odometry)."""
+    odom = float(blocks["gated"]["odometry_alone"]["ate_rmse_m"])
+    cells = [name, f"{odom:.4f}"]
+    for variant in VARIANTS:
+        ate = float(blocks[variant]["fused"]["ate_rmse_m"])
+        cells.append(f"{ate:.4f} ({ate / odom:.2f})")
+    gate = blocks["gated"]["gate"]
+    cells += [f"{100 * float(blocks['gated']['slam_constrained']):.0f} %",
+              f"{gate['dropped']} / {gate['down_weighted']} of {len(gate['segments'])}"]
+    return cells
+
+
+def main() -> int:
+    from mucaslam.slam.fusion_run import refuse
+
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs", nargs="+", type=Path)
+    parser.add_argument("--json", type=Path, required=True)
+    parser.add_argument("--command", default="python experiments/short_route_check.py RUN ...")
+    parser.add_argument("--date", default="2026-01-01")
+    parser.add_argument("--machine", default="2-core Intel Xeon CPU, no GPU, shared with other jobs")
+    parser.add_argument("--note", action="append")
+    args = parser.parse_args()
+    rows = []
+    for run in args.runs:
+        stream = run / "selected"
+        blocks = {v: refuse(stream, cfg, out_dir=run / "refused" / v.replace(" ", "_")) for v, cfg in VARIANTS.items()}
+        rows.append(row(run.name, blocks))
+        print(" | ".join(rows[-1]), flush=True)
+    results: dict[str, Any] = json.loads(args.json.read_text())
+    entry = {"title": TITLE, "command": args.command, "date": args.date, "machine": args.machine,
+             "columns": COLUMNS, "rows": rows, "notes": args.note or []}
+    results["tables"] = [*(t for t in results.get("tables", []) if t.get("title") != TITLE), entry]
+    args.json.write_text(json.dumps(results, indent=2, ensure_ascii=False) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
