@@ -336,3 +336,19 @@ def test_guessed_intrinsics_are_refused_unless_allowed(tmp_path: Path, caplog: p
     with pytest.raises(SlamError, match="vocabulary"):  # allowed: it goes on (and stops at the missing vocabulary)
         run_stream(SlamConfig(stream="cam0", fuse=False, allow_guessed_intrinsics=True), dataset, tmp_path / "out")
     assert "GUESSED INTRINSICS" in caplog.text
+
+
+def test_outputs_without_ground_truth_are_in_seconds_and_cover_every_tracked_frame(tmp_path: Path) -> None:
+    from mucaslam.core.poses import read_tum
+    from mucaslam.slam.runs import keyframes_in_seconds, write_camera_poses
+
+    rows = [row(0, "OK", pose=np.eye(4)), row(1, "LOST"), row(2, "OK", pose=np.eye(4))]
+    write_camera_poses(tmp_path / "camera_poses_stream.txt", rows)
+    stamps, poses = read_tum(tmp_path / "camera_poses_stream.txt")
+    assert list(stamps) == [rows[0].result.timestamp_ns, rows[2].result.timestamp_ns] and poses.shape == (2, 4, 4)
+    folder = tmp_path / "trajectories" / "cam0"
+    folder.mkdir(parents=True)
+    (folder / "keyframes_euroc.txt").write_text("1000000000050000000 0.1 0.2 0.3 0 0 0 1\n")
+    keyframes_in_seconds(tmp_path / "trajectories")
+    line = (folder / "keyframes_tum.txt").read_text().splitlines()[1]
+    assert line == "1000000000.050000000 0.1 0.2 0.3 0 0 0 1"

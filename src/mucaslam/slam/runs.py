@@ -280,6 +280,15 @@ def run_stream(
         result["streams"][key] = to_jsonable(metrics)
         name = "stream" if key == "stream" else key
         write_text_atomic(stream_dir / f"frames_{name}.csv", _frames_table(rows, aligned))
+        write_camera_poses(stream_dir / f"camera_poses_{name}.txt", rows)
+        if metrics.coverage == 0.0:
+            log.warning("%s / %s: ORB-SLAM3 never tracked in %d frame sets (a monocular map needs a few seconds of "
+                        "motion with parallax, texture, and true intrinsics: check the rig)", sequence.name, label,
+                        len(rows))
+        else:
+            log.info("%s / %s: SLAM tracked %.0f %% of %d frame sets", sequence.name, label, 100 * metrics.coverage,
+                     len(rows))
+    keyframes_in_seconds(stream_dir / "trajectories")
     if odometry is not None:
         from mucaslam.slam.fusion_run import fuse_stream
 
@@ -302,6 +311,33 @@ def run_stream(
         stamp.write(stream_dir, [summary_path])
     _record(config.rerun, dataset, sequence.name, label, streams, aligned_by_key, stream_dir)
     return _merge_summary(out, label, result)
+
+
+def write_camera_poses(path: Path, rows: Seq[StreamRow]) -> None:
+    """TUM file (seconds) of the raw map-frame camera pose ``T_map_cam`` of every tracked frame (each instance and
+    map has its own frame and scale: the ``frames_*.csv`` rows say which)."""
+    from mucaslam.core.poses import write_tum
+
+    tracked = [r.result for r in rows if r.result.tracked and r.result.pose_wc is not None]
+    stamps = np.array([r.timestamp_ns for r in tracked], dtype=np.int64)
+    poses = np.array([np.asarray(r.pose_wc, dtype=np.float64).reshape(4, 4) for r in tracked]).reshape(-1, 4, 4)
+    write_tum(path, stamps, poses)
+
+
+def keyframes_in_seconds(folder: Path) -> None:
+    """Beside each ORB-SLAM3 ``keyframes_euroc.txt`` (nanosecond stamps, which evo would read as seconds), the
+    same keyframes as ``keyframes_tum.txt`` in TUM seconds."""
+    from mucaslam.core.atomic import write_text_atomic
+
+    for path in sorted(Path(folder).rglob("keyframes_euroc.txt")):
+        lines = []
+        for line in path.read_text().splitlines():
+            parts = line.split()
+            if len(parts) == 8 and not line.startswith("#"):
+                ns = int(float(parts[0]))
+                lines.append(f"{ns // 1_000_000_000}.{ns % 1_000_000_000:09d} " + " ".join(parts[1:]))
+        write_text_atomic(path.with_name("keyframes_tum.txt"), "# timestamp tx ty tz qx qy qz qw\n" +
+                          "".join(f"{x}\n" for x in lines))
 
 
 def stream_stamp(resolved: dict[str, Any], dataset: Dataset, sequence: Sequence, config: SlamConfig,
