@@ -56,8 +56,11 @@ def main() -> int:
         rows.append(row(run.name, blocks))
         print(" | ".join(rows[-1]), flush=True)
     results: dict[str, Any] = json.loads(args.json.read_text())
+    old = next((t for t in results.get("tables", []) if t.get("title") == TITLE), {})
+    done = {r[0] for r in rows}  # rows of runs not given this time stay
+    rows = sorted([*(r for r in old.get("rows", []) if r[0] not in done), *rows])
     entry = {"title": TITLE, "command": args.command, "date": args.date, "machine": args.machine,
-             "columns": COLUMNS, "rows": rows, "notes": args.note or []}
+             "columns": COLUMNS, "rows": rows, "notes": args.note or old.get("notes", [])}
     results["tables"] = [*(t for t in results.get("tables", []) if t.get("title") != TITLE), entry]
     args.json.write_text(json.dumps(results, indent=2, ensure_ascii=False) + "\n")
     return 0
