@@ -36,7 +36,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "ros1": ("mucaslam.cli.ros1", "live ROS 1 node: camera topics in, best camera out"),
     "ros2": ("mucaslam.cli.ros2", "live ROS 2 node (rclpy): camera topics in, best camera out"),
     "augment": ("mucaslam.cli.augment", "write degraded, relabelled copies of labelled sequences (augmentation)"),
-    "demo": ("mucaslam.cli.demo", "synthetic data -> labels -> train -> evaluate, end to end"),
+    "demo": ("mucaslam.cli.demo", "the product on a short synthetic drive: select, SLAM + odometry fusion, report"),
 }
 
 log = logging.getLogger("mucaslam")
