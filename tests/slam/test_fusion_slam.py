@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 from pathlib import Path
 
@@ -13,6 +14,8 @@ from odometry_sim import OdometryNoise, write_odometry
 
 # heading drift large enough to matter over the room's few metres
 DRIFTY = OdometryNoise(wheel_scale=0.01, track_scale=-0.3, slip_per_rad=0.2, heading_drift_per_m=0.3)
+# the fusion is told that drift (its defaults are synth's milder model, and its gate judges SLAM against them)
+DRIFT_ARGS = ["--odom-trans-per-m", "0.03", "--odom-rot-per-rad", "0.5", "--odom-rot-per-m", "0.3"]
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +42,7 @@ def test_fused_trajectory_has_every_frame_set_and_beats_odometry(
     root, out = room_with_odometry, tmp_path / "runs"
     monkeypatch.chdir(root)  # --odometry seq1/odometry.txt as written, relative to where it is run
     code = main(["slam", str(root), "--stream", "cam1", "--vocab", "voc.txt", "--odometry", "seq1/odometry.txt",
-                 "--out", str(out), "--pace-ms", "30"])
+                 "--out", str(out), "--pace-ms", "30", *DRIFT_ARGS])
     assert code == 0
     summary = json.loads((out / "cam1" / "summary.json").read_text())
     fusion = summary["fusion"]
@@ -62,7 +65,8 @@ def test_fused_trajectory_has_every_frame_set_and_beats_odometry(
     from mucaslam.fusion.graph import FusionConfig
     from mucaslam.slam.fusion_run import refuse
 
-    again = refuse(out / "cam1", FusionConfig(), tmp_path / "again")
+    drift = FusionConfig(odom_trans_per_m=0.03, odom_rot_per_rad=0.5, odom_rot_per_m=0.3)
+    again = refuse(out / "cam1", drift, tmp_path / "again")
     assert again["fused"]["ate_rmse_m"] == pytest.approx(fused["ate_rmse_m"], rel=1e-6)
-    other = refuse(out / "cam1", FusionConfig(slam_trans_rel=0.5), tmp_path / "other")
+    other = refuse(out / "cam1", dataclasses.replace(drift, slam_trans_rel=0.5), tmp_path / "other")
     assert other["config"]["slam_trans_rel"] == 0.5 and (tmp_path / "other" / "trajectory_body.txt").exists()
