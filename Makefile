@@ -1,15 +1,16 @@
-# Two entry points for a fresh machine: `make demo` and `make test` (see README).
-# Both install from requirements/lock.txt (every package of every extra pinned with hashes); `make lock` refreshes it.
+# Entry points for a fresh machine: `make demo` (the product), `make paper` (the paper's CNN) and `make test`.
+# They install from requirements/lock.txt (every package of every extra pinned with hashes); `make lock` refreshes it.
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 DEMO_OUT ?= runs/demo
+PAPER_OUT ?= runs/paper
 # the tools that write and install the lock are pinned too, so a new machine resolves nothing on its own
 PIP_VERSION       := 25.3
 PIP_TOOLS_VERSION := 7.5.2
 LOCK_VENV         ?= .venv-lock
 
-.PHONY: install system-deps demo test lint typecheck unit lock clean
+.PHONY: install system-deps demo paper test lint typecheck unit lock clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -35,8 +36,18 @@ lock:
 	$(LOCK_VENV)/bin/pip install -q pip==$(PIP_VERSION) pip-tools==$(PIP_TOOLS_VERSION)
 	$(PYTHON) scripts/lockfile.py refresh $(LOCK_VENV)/bin/pip-compile
 
+# the product: render a short drive, select with the shipped default, SLAM + odometry fusion, report
 demo: install
 	$(BIN)/mucaslam demo --out $(DEMO_OUT)
+
+# the paper's pipeline on synthetic data: render, label, train the light CNN, evaluate it against the cheap scores
+# (docs/training.md: on these data it does NOT beat a FAST count; the shipped selector is features-mlp)
+paper: install
+	$(BIN)/mucaslam synth $(PAPER_OUT)/data --preset demo
+	$(BIN)/mucaslam label $(PAPER_OUT)/data
+	$(BIN)/mucaslam train $(PAPER_OUT)/data --preset tiny-cnn --out $(PAPER_OUT)/train --epochs 4 --frame-stride 2 \
+		--suggest-threshold
+	$(BIN)/mucaslam evaluate $(PAPER_OUT)/train --out $(PAPER_OUT)/eval
 
 lint: install
 	$(BIN)/ruff check src tests experiments scripts

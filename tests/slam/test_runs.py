@@ -315,3 +315,40 @@ def test_a_stream_is_rerun_when_its_frames_vocabulary_or_choices_change(tmp_path
     assert inputs("cam0")["frames"] != fixed["frames"]
     vocab.write_text("10 5 0 1\n")
     assert inputs("cam0")["vocabulary"] != fixed["vocabulary"]
+
+
+def test_guessed_intrinsics_are_refused_unless_allowed(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """A folder without rig.yaml gets fx = 0.8 * width: SLAM refuses it, naming the way out."""
+    from PIL import Image
+
+    from mucaslam.core.errors import SlamError
+    from mucaslam.slam.config import SlamConfig
+    from mucaslam.slam.runs import run_stream
+    from mucaslam.sources.folder import open_folder
+
+    for i in range(3):
+        (tmp_path / "seq1" / "cam0").mkdir(parents=True, exist_ok=True)
+        Image.fromarray(np.full((24, 32), 40 * i, np.uint8)).save(tmp_path / "seq1" / "cam0" / f"{1_000_000 + i}.png")
+    dataset = open_folder(tmp_path)
+    assert dataset.rig.cameras[0].guessed
+    with pytest.raises(SlamError, match=r"guessed.*--allow-guessed-intrinsics"):
+        run_stream(SlamConfig(stream="cam0", fuse=False), dataset, tmp_path / "out")
+    with pytest.raises(SlamError, match="vocabulary"):  # allowed: it goes on (and stops at the missing vocabulary)
+        run_stream(SlamConfig(stream="cam0", fuse=False, allow_guessed_intrinsics=True), dataset, tmp_path / "out")
+    assert "GUESSED INTRINSICS" in caplog.text
+
+
+def test_outputs_without_ground_truth_are_in_seconds_and_cover_every_tracked_frame(tmp_path: Path) -> None:
+    from mucaslam.core.poses import read_tum
+    from mucaslam.slam.runs import keyframes_in_seconds, write_camera_poses
+
+    rows = [row(0, "OK", pose=np.eye(4)), row(1, "LOST"), row(2, "OK", pose=np.eye(4))]
+    write_camera_poses(tmp_path / "camera_poses_stream.txt", rows)
+    stamps, poses = read_tum(tmp_path / "camera_poses_stream.txt")
+    assert list(stamps) == [rows[0].result.timestamp_ns, rows[2].result.timestamp_ns] and poses.shape == (2, 4, 4)
+    folder = tmp_path / "trajectories" / "cam0"
+    folder.mkdir(parents=True)
+    (folder / "keyframes_euroc.txt").write_text("1000000000050000000 0.1 0.2 0.3 0 0 0 1\n")
+    keyframes_in_seconds(tmp_path / "trajectories")
+    line = (folder / "keyframes_tum.txt").read_text().splitlines()[1]
+    assert line == "1000000000.050000000 0.1 0.2 0.3 0 0 0 1"

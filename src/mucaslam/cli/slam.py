@@ -11,9 +11,9 @@ import json
 from pathlib import Path
 
 from mucaslam.core.config import add_arguments, add_out_argument, from_namespace
+from mucaslam.fusion.graph import FusionConfig
 from mucaslam.select.policy import PolicyConfig
 from mucaslam.slam.config import SlamConfig
-from mucaslam.slam.fusion_graph import FusionConfig
 from mucaslam.slam.stage import SlamRun, run
 from mucaslam.sources.options import add_source_arguments, source_from_args
 

@@ -18,11 +18,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mucaslam.core.config import to_jsonable
-from mucaslam.core.errors import SlamError, SourceError
+from mucaslam.core.errors import FusionError, SlamError, SourceError
 from mucaslam.core.odometry import Odometry
-from mucaslam.slam.evaluation import StreamRow, ground_truth_at
-from mucaslam.slam.fusion import FusedTrajectory, fuse, observations_from_rows
-from mucaslam.slam.fusion_graph import FusionConfig
+from mucaslam.fusion.core import FusedTrajectory, Observation, fuse
+from mucaslam.fusion.graph import FusionConfig
+from mucaslam.slam.evaluation import StreamRow, ground_truth_at, map_ids
 
 log = logging.getLogger(__name__)
 
@@ -52,7 +52,8 @@ def write_sources(path: Path, stamps_ns: NDArray[np.int64], sources: Sequence[st
     write_text_atomic(path, "\n".join(lines) + "\n")
 
 
-ROW_HEAD = "stream,index,timestamp_ns,instance,camera,state," + ",".join(f"p{i}{j}" for i in range(4) for j in range(4))
+ROW_HEAD = "stream,index,timestamp_ns,instance,camera,state,n_tracked," + \
+    ",".join(f"p{i}{j}" for i in range(4) for j in range(4))
 
 
 def write_rows(path: Path, streams: Mapping[str, Sequence[StreamRow]]) -> None:
@@ -64,7 +65,7 @@ def write_rows(path: Path, streams: Mapping[str, Sequence[StreamRow]]) -> None:
         for row in rows:
             r = row.result
             pose = ",".join(f"{v:.9g}" for v in r.pose_wc) if r.pose_wc is not None else "," * 15
-            lines.append(f"{key},{r.index},{r.timestamp_ns},{row.instance},{r.camera},{r.state},{pose}")
+            lines.append(f"{key},{r.index},{r.timestamp_ns},{row.instance},{r.camera},{r.state},{r.n_tracked},{pose}")
     write_text_atomic(path, "\n".join(lines) + "\n")
 
 
@@ -78,8 +79,9 @@ def read_rows(path: Path) -> dict[str, list[StreamRow]]:
         for rec in csv.DictReader(fh):
             values = [rec[f"p{i}{j}"] for i in range(4) for j in range(4)]
             pose = tuple(float(v) for v in values) if all(values) else None
-            result = FrameResult(int(rec["index"]), int(rec["timestamp_ns"]), rec["camera"], rec["state"], 0, pose,
-                                 0.0)
+            tracked = int(rec.get("n_tracked") or 0)  # files written before the column carry no count
+            result = FrameResult(int(rec["index"]), int(rec["timestamp_ns"]), rec["camera"], rec["state"], tracked,
+                                 pose, 0.0)
             streams.setdefault(rec["stream"], []).append(StreamRow(rec["instance"], result))
     return streams
 
@@ -147,7 +149,14 @@ def fuse_stream(
         "segment_scales": [round(s, 4) for s in fused.segment_scales],
         "scale_breaks": len(fused.breaks),
         "breaks": [to_jsonable(b) for b in fused.breaks],
+        "gate": to_jsonable(fused.gate) if fused.gate is not None else None,
     }
+    gate = fused.gate
+    if gate is not None and (gate.dropped or gate.fallback):
+        log.warning("%s: the fusion gate dropped %d of %d SLAM segment(s) that disagree with odometry%s", label,
+                    gate.dropped, len(gate.segments), "; the result is odometry alone" if gate.fallback else "")
+    log.info("%s: SLAM constrains %.0f %% of the %d fused frame sets (the rest is odometry alone)", label,
+             100 * fused.slam_share, len(stamps))
     if ground_truth is not None:
         block.update(evaluate_fused(fused, odom, ground_truth, stream_dir, label))
     return block
@@ -161,17 +170,21 @@ def evaluate_fused(
     label: str,
 ) -> dict[str, Any]:
     """Metrics of the fused trajectory and of odometry alone (one SE(3) alignment each) and the plot."""
-    from mucaslam.slam.fusion_eval import se3_aligned, trajectory_metrics
+    from mucaslam.fusion.metrics import se3_aligned, trajectory_metrics
 
     gt, ok = ground_truth_at(ground_truth[0], ground_truth[1], fused.stamps_ns)
     if ok.sum() < 3:
         log.warning("ground truth matches %d frame sets: no fusion metrics", int(ok.sum()))
         return {}
     stamps = fused.stamps_ns[ok]
-    out = {
-        "fused": to_jsonable(trajectory_metrics(fused.poses[ok], gt[ok], stamps)),
-        "odometry_alone": to_jsonable(trajectory_metrics(odom[ok], gt[ok], stamps)),
-    }
+    try:
+        out = {
+            "fused": to_jsonable(trajectory_metrics(fused.poses[ok], gt[ok], stamps)),
+            "odometry_alone": to_jsonable(trajectory_metrics(odom[ok], gt[ok], stamps)),
+        }
+    except FusionError as err:  # a drive too short or straight to align (a few frame sets)
+        log.warning("%s: no fusion metrics: %s", label, err)
+        return {}
     try:
         plot_fused(stream_dir / "trajectory_fused.png", se3_aligned(fused.poses[ok], gt[ok], stamps),
                    se3_aligned(odom[ok], gt[ok], stamps), gt[ok], np.array(fused.sources)[ok], label)
@@ -208,3 +221,20 @@ def plot_fused(
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def observations_from_rows(streams: Mapping[str, Sequence[StreamRow]]) -> list[list[Observation]]:
+    """Observations per frame set of a run's streams (``stream``, or one per camera for ``all``)."""
+    lengths = {len(rows) for rows in streams.values()}
+    if len(lengths) > 1:
+        raise SlamError(f"streams have different lengths {sorted(lengths)}")
+    n = lengths.pop() if lengths else 0
+    out: list[list[Observation]] = [[] for _ in range(n)]
+    for key, rows in streams.items():
+        ids, _, _ = map_ids(rows)
+        for k, (row, map_id) in enumerate(zip(rows, ids, strict=True)):
+            if map_id is None or row.result.pose_wc is None:
+                continue
+            pose = np.asarray(row.result.pose_wc, dtype=np.float64).reshape(4, 4)
+            out[k].append(Observation(f"{key}/{row.instance}:{map_id}", row.result.camera, pose, row.result.n_tracked))
+    return out

@@ -1,8 +1,9 @@
 """Wheel odometry + SLAM map segments fused into one metric body trajectory (extra ``gtsam``).
 
-A *segment* is one SLAM instance's map (see :func:`mucaslam.slam.evaluation.map_ids`). Every frame set gets
-a body pose; odometry links consecutive frame sets and each segment adds relative-pose factors between its
-consecutive observations with one unknown scale (factors: :mod:`mucaslam.slam.fusion_graph`).
+A *segment* is one SLAM instance's map (its caller names them: ``slam/`` by instance and map id, the live path by
+gaps without a pose). Every frame set gets a body pose; odometry links consecutive frame sets and each segment
+adds relative-pose factors between its consecutive observations with one unknown scale
+(factors: :mod:`mucaslam.fusion.graph`).
 
 :class:`FusionCore` consumes the frame sets in time order and decides, causally, what enters the graph, so
 the offline batch (:func:`fuse`, Levenberg-Marquardt) and the live path (:class:`IncrementalFusion`,
@@ -19,6 +20,7 @@ iSAM2) build the same factors:
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from collections import deque
@@ -29,8 +31,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from mucaslam.slam.evaluation import StreamRow, map_ids
-from mucaslam.slam.fusion_graph import FactorBuilder, FusionConfig, S, X
+import mucaslam.fusion.gate as gate
+from mucaslam.core.errors import FusionError
+from mucaslam.fusion.graph import FactorBuilder, FusionConfig, S, X
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +47,7 @@ class Observation:
     segment: str
     camera: str
     pose_wc: NDArray[np.float64]
+    map_points: int = 0  # map points the SLAM tracked in this frame (0: unknown)
 
 
 @dataclass
@@ -55,6 +59,17 @@ class _Segment:
     rotations: deque[tuple[NDArray[np.float64], NDArray[np.float64]]] = field(default_factory=deque)
     ref_scale: float | None = None
     pending: list[tuple[int, int, NDArray[np.float64], str, str, float]] = field(default_factory=list)
+
+
+@dataclass
+class SegmentRecord:
+    """What a segment put into the graph: its scale variable, its factors, its local scales and map points."""
+
+    name: str
+    var: int
+    factors: list[tuple[int, int, NDArray[np.float64], str, str]] = field(default_factory=list)
+    scales: list[float] = field(default_factory=list)
+    map_points: list[int] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -79,6 +94,7 @@ class FusedTrajectory:
     breaks: tuple[ScaleBreak, ...]
     segments: int
     segment_scales: tuple[float, ...]
+    gate: Any = None  # the GateReport of the batch fusion (mucaslam.fusion.gate); None on the live path
 
     @property
     def slam_share(self) -> float:
@@ -93,8 +109,19 @@ def _angle(R: NDArray[np.float64]) -> float:
 class FusionCore:
     """Turns frame sets (odometry pose + SLAM observations) into factors and initial values, causally."""
 
-    def __init__(self, config: FusionConfig, T_body_cam: Mapping[str, NDArray[np.float64]]) -> None:
+    def __init__(
+        self,
+        config: FusionConfig,
+        T_body_cam: Mapping[str, NDArray[np.float64]],
+        weights: Mapping[str, float] | None = None,
+        blocked: frozenset[int] = frozenset(),
+    ) -> None:
+        """``weights``: sigma inflation per segment name (``inf``: the segment is dropped); ``blocked``: frame sets
+        no SLAM factor may touch (where the gate fell back to odometry)."""
         self.config = config
+        self.weights = dict(weights or {})
+        self.blocked = blocked
+        self.records: dict[str, SegmentRecord] = {}
         self.T_body_cam = {k: np.asarray(v, dtype=np.float64) for k, v in T_body_cam.items()}
         self.builder = FactorBuilder(config)
         self.gtsam = self.builder.gtsam
@@ -134,9 +161,7 @@ class FusionCore:
     def _camera(self, camera: str) -> NDArray[np.float64]:
         T = self.T_body_cam.get(camera)
         if T is None:
-            from mucaslam.core.errors import SlamError
-
-            raise SlamError(f"camera {camera!r} is not in the rig ({sorted(self.T_body_cam)})")
+            raise FusionError(f"camera {camera!r} is not in the rig ({sorted(self.T_body_cam)})")
         return T
 
     def _observe(self, k: int, obs: Observation, graph: Any, values: Any) -> None:
@@ -169,18 +194,32 @@ class FusionCore:
             step = float(np.linalg.norm(self.odometry[k][:3, 3] - self.odometry[i][:3, 3]))
             seg.pending.append((i, k, np.linalg.inv(prev_pose) @ pose, prev_cam, obs.camera, step))
         seg.last = (k, pose, obs.camera)
+        weight = self.weights.get(seg.name, 1.0)
         if seg.ref_scale is None and local is not None:
             seg.ref_scale = local
-            seg.var = self.n_scales
-            self.n_scales += 1
-            self.scale_init.append(local)
-            values.insert(S(seg.var), np.array([math.log(local)]))
-            graph.add(self.builder.scale_prior(seg.var, math.log(local)))
-        if seg.var is not None:
+            if math.isfinite(weight):
+                seg.var = self.n_scales
+                self.n_scales += 1
+                self.scale_init.append(local)
+                values.insert(S(seg.var), np.array([math.log(local)]))
+                graph.add(self.builder.scale_prior(seg.var, math.log(local)))
+                self.records[seg.name] = SegmentRecord(seg.name, seg.var)
+            # a dropped segment (weight inf): its scale checks still run, nothing of it enters the graph
+        record = self.records.get(seg.name)
+        if record is not None:
+            if local is not None:
+                record.scales.append(local)
+            record.map_points.append(obs.map_points)
+        if seg.var is not None and record is not None:
             for i, j, dC, cam_i, cam_j, step in seg.pending:
+                record.factors.append((i, j, dC, cam_i, cam_j))
+                if i in self.blocked or j in self.blocked:
+                    continue
                 graph.add(self.builder.slam_factor(i, j, seg.var, dC, self._camera(cam_i), self._camera(cam_j),
-                                                   step))
+                                                   step, weight))
                 self.constrained.update((i, j))
+            seg.pending.clear()
+        elif not math.isfinite(weight):
             seg.pending.clear()
 
     def _rotation_break(self, k: int, seg: _Segment) -> ScaleBreak | None:
@@ -220,15 +259,62 @@ def fuse(
     T_body_cam: Mapping[str, NDArray[np.float64]],
     config: FusionConfig | None = None,
 ) -> FusedTrajectory:
-    """Batch fusion (Levenberg-Marquardt) of ``(N, 4, 4)`` odometry poses and per-frame-set observations."""
-    from mucaslam.core.errors import SlamError
-
+    """Batch fusion (Levenberg-Marquardt) of ``(N, 4, 4)`` odometry poses and per-frame-set observations, then the
+    gate (:mod:`mucaslam.fusion.gate`, unless ``config.gate`` is off)."""
     if len(stamps_ns) != len(odometry) or len(odometry) != len(observations):
-        raise SlamError(f"fusion needs one odometry pose and one observation list per frame set "
-                        f"({len(stamps_ns)} stamps, {len(odometry)} poses, {len(observations)} lists)")
+        raise FusionError(f"fusion needs one odometry pose and one observation list per frame set "
+                          f"({len(stamps_ns)} stamps, {len(odometry)} poses, {len(observations)} lists)")
     if len(stamps_ns) == 0:
-        raise SlamError("fusion needs at least one frame set")
-    core = FusionCore(config or FusionConfig(), T_body_cam)
+        raise FusionError("fusion needs at least one frame set")
+    config = config or FusionConfig()
+    core, estimate = _solve(odometry, observations, T_body_cam, config)
+    if not config.gate:
+        return core.result(stamps_ns, estimate)
+    envelope = gate.OdometryEnvelope(odometry, config)
+    verdicts = []
+    for rec in core.records.values():
+        log_scale = float(estimate.atVector(S(rec.var))[0])
+        factors = [(i, j, dC, core._camera(ci), core._camera(cj)) for i, j, dC, ci, cj in rec.factors]
+        z = gate.segment_windows(envelope, factors, log_scale)
+        weight, verdict = gate.segment_weight(config, z, len(factors), rec.scales, rec.map_points)
+        verdicts.append(gate.SegmentVerdict(rec.name, len(factors), len(z), float(np.median(z)) if z else math.nan,
+                                            max(z) if z else math.nan, round(weight, 3), verdict))
+    weights = {v.segment: v.weight for v in verdicts}
+    blocked: set[int] = set()
+    failed: list[tuple[int, int]] = []
+    solves = 1
+    for _ in range(config.gate_passes + 1):
+        solves += 1
+        core, estimate = _solve(odometry, observations, T_body_cam, config, weights, frozenset(blocked))
+        fused = core.result(stamps_ns, estimate)
+        failed = gate.failing_windows(envelope, fused.poses)
+        if not failed:
+            break
+        log.info("fusion gate: %d window(s) depart from odometry beyond its drift model: odometry bridges them",
+                 len(failed))
+        for i, j in failed:
+            blocked.update(range(i, j + 1))
+    fallback = bool(failed)
+    if fallback:
+        log.warning("fusion gate: SLAM still disagrees with odometry after %d solves: the result is odometry alone",
+                    solves)
+        fused = FusedTrajectory(fused.stamps_ns, np.asarray(odometry, dtype=np.float64).copy(),
+                                ("odometry",) * len(odometry), fused.breaks, fused.segments, fused.segment_scales)
+    report = gate.GateReport(tuple(verdicts), sum(v.verdict == "dropped" for v in verdicts),
+                             sum(v.verdict == "down-weighted" for v in verdicts), solves, len(failed),
+                             len(blocked), fallback)
+    return dataclasses.replace(fused, gate=report)
+
+
+def _solve(
+    odometry: NDArray[np.float64],
+    observations: Sequence[Sequence[Observation]],
+    T_body_cam: Mapping[str, NDArray[np.float64]],
+    config: FusionConfig,
+    weights: Mapping[str, float] | None = None,
+    blocked: frozenset[int] = frozenset(),
+) -> tuple[FusionCore, Any]:
+    core = FusionCore(config, T_body_cam, weights, blocked)
     g = core.gtsam
     graph, values = g.NonlinearFactorGraph(), g.Values()
     for T, obs in zip(odometry, observations, strict=True):
@@ -237,8 +323,7 @@ def fuse(
         values.insert(new_values)
     params = g.LevenbergMarquardtParams()
     params.setMaxIterations(100)
-    estimate = g.LevenbergMarquardtOptimizer(graph, values, params).optimize()
-    return core.result(stamps_ns, estimate)
+    return core, g.LevenbergMarquardtOptimizer(graph, values, params).optimize()
 
 
 class IncrementalFusion:
@@ -257,9 +342,7 @@ class IncrementalFusion:
             np.float64]:
         """Add one frame set; returns the fused body pose ``T_odom_body`` now."""
         if self.stamps and stamp_ns <= self.stamps[-1]:
-            from mucaslam.core.errors import SlamError
-
-            raise SlamError(f"fusion stamps must increase: {stamp_ns} after {self.stamps[-1]}")
+            raise FusionError(f"fusion stamps must increase: {stamp_ns} after {self.stamps[-1]}")
         graph, values = self.core.add(odom_pose, observations)
         self.isam.update(graph, values)
         self.estimate = self.isam.calculateEstimate()
@@ -271,22 +354,3 @@ class IncrementalFusion:
 
     def trajectory(self) -> FusedTrajectory:
         return self.core.result(np.asarray(self.stamps, dtype=np.int64), self.estimate)
-
-
-def observations_from_rows(streams: Mapping[str, Sequence[StreamRow]]) -> list[list[Observation]]:
-    """Observations per frame set of a run's streams (``stream``, or one per camera for ``all``)."""
-    lengths = {len(rows) for rows in streams.values()}
-    if len(lengths) > 1:
-        from mucaslam.core.errors import SlamError
-
-        raise SlamError(f"streams have different lengths {sorted(lengths)}")
-    n = lengths.pop() if lengths else 0
-    out: list[list[Observation]] = [[] for _ in range(n)]
-    for key, rows in streams.items():
-        ids, _, _ = map_ids(rows)
-        for k, (row, map_id) in enumerate(zip(rows, ids, strict=True)):
-            if map_id is None or row.result.pose_wc is None:
-                continue
-            pose = np.asarray(row.result.pose_wc, dtype=np.float64).reshape(4, 4)
-            out[k].append(Observation(f"{key}/{row.instance}:{map_id}", row.result.camera, pose))
-    return out
