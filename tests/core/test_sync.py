@@ -117,3 +117,24 @@ def test_stream_missing_a_planned_frame_raises() -> None:
     seq = _ListSequence({"a": grid(3), "b": grid(3)}, lose=("b", 1))
     with pytest.raises(SyncError, match="stream ended before frame set 1 of 3"):
         list(iter_framesets(seq))
+
+
+EPOCH_NS = 1_700_000_000 * 10**9  # real recordings: float64 seconds or ns lose up to 128 ns here
+
+
+@pytest.mark.parametrize("mode", [SyncMode.AUTO, SyncMode.REFERENCE, SyncMode.RATE])
+def test_epoch_stamps_stay_exact_integers(mode: SyncMode) -> None:
+    period = 50_000_000
+    stamps = {
+        "cam0": EPOCH_NS + np.arange(8, dtype=np.int64) * period,
+        "cam1": EPOCH_NS + np.arange(8, dtype=np.int64) * period,
+        "cam2": EPOCH_NS + 1 + np.arange(8, dtype=np.int64) * period,  # 1 ns skew: the median is still cam0's stamp
+    }
+    plan = synchronise(stamps, SyncConfig(mode=mode, rate_hz=20.0 if mode is SyncMode.RATE else None))
+    assert plan.timestamps.dtype == np.int64
+    assert [int(t) for t in plan.timestamps] == [EPOCH_NS + i * period for i in range(8)]
+
+
+def test_set_stamp_of_two_cameras_is_the_integer_midpoint() -> None:
+    plan = synchronise({"a": np.array([EPOCH_NS + 50_000_001]), "b": np.array([EPOCH_NS + 50_000_004])})
+    assert int(plan.timestamps[0]) == EPOCH_NS + 50_000_002  # floor of the mean of the two middle stamps

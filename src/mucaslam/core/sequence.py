@@ -237,8 +237,21 @@ def _cluster(stamps: Mapping[str, IntArray], tol: int) -> tuple[IntArray, IntArr
     for s, group in enumerate(sets):
         for c, (_, i) in group.items():
             idx[s, c] = i
-        ts[s] = int(np.median([t for t, _ in group.values()]))
+        ts[s] = median_ns([t for t, _ in group.values()])
     return ts, idx
+
+
+def median_ns(stamps: Iterable[int]) -> int:
+    """Median of integer ns stamps in integer arithmetic (``np.median`` goes through float64, which at epoch
+    times such as 1.7e9 s rounds to a multiple of 256 ns); for an even count, the floor of the middle two's mean."""
+    ordered = sorted(int(t) for t in stamps)
+    if not ordered:
+        raise SyncError("no stamps to take the median of")
+    mid = len(ordered) // 2
+    if len(ordered) % 2:
+        return ordered[mid]
+    low, high = ordered[mid - 1], ordered[mid]
+    return low + (high - low) // 2
 
 
 def synchronise(stamps: Mapping[str, IntArray], config: SyncConfig | None = None) -> SyncResult:
@@ -295,7 +308,7 @@ def synchronise(stamps: Mapping[str, IntArray], config: SyncConfig | None = None
         unmatched={c: len(arrays[c]) - len(used[c]) for c in cams},
         dropped_sets=dropped,
         max_skew_ns=int(max(skews)) if skews else 0,
-        median_skew_ns=int(np.median(skews)) if skews else 0,
+        median_skew_ns=median_ns(skews) if skews else 0,
         tolerance_ns=int(tol),
     )
     return SyncResult(cameras=cams, timestamps=ts, indices=idx, report=report)

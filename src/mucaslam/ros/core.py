@@ -29,10 +29,9 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Generic, Protocol, TypeVar
 
-import numpy as np
-
 from mucaslam.core.config import opt
 from mucaslam.core.errors import ImageDecodeError, RosError
+from mucaslam.core.sequence import median_ns
 from mucaslam.core.types import Choice, FrameRef, FrameSet, Image
 from mucaslam.ros.stats import NodeStats
 
@@ -211,12 +210,8 @@ class LiveSynchronizer(Generic[P]):
         index = self._next_index
         self._next_index += 1
         self.stats.on_set(len(p.frames) == len(self.cameras), excluded)
-        return SyncedSet(index, _median_stamp([r.stamp_ns for r in p.frames.values()]), frames, excluded, now_ns)
-
-
-def _median_stamp(stamps: list[int]) -> int:
-    """The set's stamp exactly as the offline sync computes it (``int(np.median(...))``)."""
-    return int(np.median(np.asarray(stamps, dtype=np.int64)))
+        # the set's stamp exactly as the offline sync computes it (an integer median, never through float64)
+        return SyncedSet(index, median_ns([r.stamp_ns for r in p.frames.values()]), frames, excluded, now_ns)
 
 
 class DropOldestQueue(Generic[T]):

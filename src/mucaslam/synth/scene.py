@@ -25,7 +25,7 @@ from mucaslam.synth.world import World, build_world
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
-T0_NS = 1_000_000_000_000  # 1000 s: clear of zero, exact in float seconds for TUM files
+T0_NS = 1_700_000_000 * 10**9  # epoch-like, as real recordings: float64 seconds or ns would lose up to 128 ns
 RS_BANDS = 8
 BLUR_PX_PER_SUB = 1.5
 
