@@ -123,6 +123,40 @@ def write_bytes_atomic(path: Path, data: bytes, clean: bool = True) -> None:
             tmp.unlink()
 
 
+_FICLONE = 0x40049409  # Linux ioctl: share the source's blocks copy-on-write (btrfs, XFS, bcachefs)
+
+
+def _clone_or_copy(src: IO[bytes], dst: IO[bytes]) -> None:
+    """A reflink where the filesystem offers one (instant, and a write to either file never reaches the
+    other), else a byte copy."""
+    import fcntl
+
+    try:
+        fcntl.ioctl(dst.fileno(), _FICLONE, src.fileno())
+    except OSError:
+        shutil.copyfileobj(src, dst, 1 << 20)
+
+
+def copy_file_atomic(src: Path, path: Path, clean: bool = True) -> None:
+    """Copy ``src`` to ``path`` atomically: an independent file (a reflink or a copy, never a hard link, so a
+    tool editing the copy in place cannot reach the source), that appears only complete (a full disk leaves
+    the old file or none, never a truncated one). ``clean`` as for :func:`write_bytes_atomic`."""
+    path = Path(path)
+    if clean:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        clean_stale_temps(path.parent, path.name)
+    tmp = temp_name(path)
+    try:
+        with open(src, "rb") as fin, open(tmp, "xb") as fout:
+            _clone_or_copy(fin, fout)
+            fout.flush()
+            os.fsync(fout.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
 def write_text_atomic(path: Path, text: str) -> None:
     write_bytes_atomic(path, text.encode("utf-8"))
 

@@ -75,6 +75,11 @@ class RecorderError(MucaslamError):
     """A Rerun recording target cannot be opened or written, or its inputs cannot be read."""
 
 
+class OutputError(MucaslamError):
+    """An output cannot be written safely: another run holds it, it aliases an input, it resolves outside its
+    folder, or another stage owns it."""
+
+
 class MissingExtraError(MucaslamError):
     """An optional dependency is not installed; the message names the extra to install."""
 
