@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from mucaslam import __version__
 from mucaslam.core.errors import MucaslamError
 from mucaslam.core.logs import configure_logging
+from mucaslam.core.outputs import describe_command
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "inspect": ("mucaslam.cli.inspect", "summarise a source: cameras, frame sets, rates, sync report, contact sheet"),
@@ -80,6 +81,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser = build_parser(args_list)
         args = parser.parse_args(args_list)
         configure_logging(args.debug, args.quiet)
+        describe_command(["mucaslam", *args_list])
         if not getattr(args, "_run", None):
             parser.print_help()
             return 0 if args.command is None else 2

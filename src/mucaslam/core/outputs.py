@@ -31,6 +31,12 @@ LOCK_WAIT_S = 2.0  # how long a second run waits for the first before refusing
 OWNER_FILE = "owner.json"
 _POLL_S = 0.05
 _held: dict[str, tuple[int, int]] = {}  # lock file -> (fd, depth) held by this process
+_command: list[str] = []  # what this process runs, as a lock's holder describes it (set by the CLI)
+
+
+def describe_command(argv: Iterable[str]) -> None:
+    """Name this process's command in the locks it takes (the CLI passes ``mucaslam VERB ...``)."""
+    _command[:] = list(argv)
 
 
 def lock_path(output: Path) -> Path:
@@ -69,7 +75,8 @@ def _acquire(path: Path, wait_s: float) -> int:
                     f"(or stop it; a rerun resumes), or choose another output (lock {path})"
                 ) from err
             time.sleep(_POLL_S)
-    record = json.dumps({"pid": os.getpid(), "command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]])})
+    command = _command or [Path(sys.argv[0]).name, *sys.argv[1:]]
+    record = json.dumps({"pid": os.getpid(), "command": " ".join(command)})
     os.ftruncate(fd, 0)
     os.pwrite(fd, record.encode("utf-8"), 0)
     return fd
@@ -93,6 +100,7 @@ def output_lock(*outputs: Path | None, wait_s: float = LOCK_WAIT_S) -> Iterator[
             fd, depth = _held[key]
             if depth == 1:
                 del _held[key]
+                os.ftruncate(fd, 0)  # no holder any more (a finished run leaves the same empty file as any other)
                 os.close(fd)  # releases the flock; the file stays (unlinking it would race a waiting run)
             else:
                 _held[key] = (fd, depth - 1)

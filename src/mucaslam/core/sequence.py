@@ -97,6 +97,11 @@ class Sequence(ABC):
         files = {Path(f.origin) for cam in self.rig.names for f in self.frames(cam)}
         return tuple(sorted(f for f in files if regular_file(f)))
 
+    def input_folders(self) -> tuple[Path, ...]:
+        """Folders whose content this sequence reads as input (a folder sequence's own folder and its camera
+        folders): no output may be written into them. Containers (bags, videos) have none."""
+        return ()
+
     def __iter__(self) -> Iterator[FrameSet]:
         return self.framesets()
 
@@ -120,6 +125,23 @@ class Dataset:
         files = [f for name in names for f in self.sequence(name).source_files()]
         rig = digest_json(to_jsonable(self.rig))
         return digest_json({"rig": rig, "sequences": names, "files": digest_files(files, self.root)})
+
+    def inputs(self, sequences: Iterable[str] | None = None) -> tuple[list[Path], list[Path]]:
+        """What a stage reading ``sequences`` (default all) reads: the files (frames, containers, the root's
+        rig file, given odometry files) and the folders read as input; for
+        :func:`mucaslam.core.outputs.refuse_aliases`."""
+        names = sorted(self.sequences) if sequences is None else sorted(sequences)
+        files: list[Path] = []
+        folders: list[Path] = []
+        for name in names:
+            seq = self.sequence(name)
+            files += seq.source_files()
+            folders += seq.input_folders()
+            if seq.odometry_file is not None:
+                files.append(Path(seq.odometry_file))
+        if self.root is not None and (Path(self.root) / "rig.yaml").is_file():
+            files.append(Path(self.root) / "rig.yaml")
+        return files, folders
 
     def sequence(self, name: str) -> Sequence:
         if name not in self.sequences:

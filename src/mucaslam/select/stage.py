@@ -22,6 +22,7 @@ and rewrites every output, so the Parquet file, the stream and the bag always ag
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -33,6 +34,7 @@ from typing import Any
 
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import SelectorError
+from mucaslam.core.outputs import inside, output_lock, refuse_aliases
 from mucaslam.core.recorder import Recorder, open_optional
 from mucaslam.core.sequence import Dataset, SyncConfig, iter_framesets
 from mucaslam.core.stamps import Stamp, digest_file
@@ -135,9 +137,11 @@ def _bag_paths(config: SelectConfig, names: list[str]) -> list[Path]:
 def _output_files(config: SelectConfig, names: list[str]) -> list[Path]:
     """Every output beside the Parquet file that the stamp fingerprints (a ROS 2 bag folder by its files)."""
     files: list[Path] = []
-    if config.stream:
+    if config.stream:  # every stream frame too: a deleted or truncated one is noticed
         files.append(config.stream_root / "rig.yaml")
-        files += [config.stream_root / name / "selected.csv" for name in names]
+        for name in names:
+            files.append(config.stream_root / name / "selected.csv")
+            files += sorted((config.stream_root / name / STREAM_CAMERA).glob("*.png"))
     for bag in _bag_paths(config, names):
         files += sorted(p for p in bag.rglob("*") if p.is_file()) if bag.is_dir() else [bag]
     return files
@@ -153,18 +157,70 @@ def _write_bags(config: SelectConfig, dataset: Dataset) -> None:
 
 
 def _write_frame(ref: FrameRef, path: Path) -> None:
-    """Link or copy the source PNG when there is one (no re-encoding), else decode and write a PNG."""
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Copy the source PNG when there is one (no re-encoding), else decode and write a PNG; atomically either
+    way. A copy (a reflink where the filesystem offers one), never a hard link: a tool that edits a stream
+    frame in place, or a second run writing the same name, must not reach the source frame."""
+    from mucaslam.core.atomic import copy_file_atomic
+
     src = Path(ref.origin)
     if src.suffix.lower() == ".png" and src.is_file():
-        try:
-            os.link(src, path)
-        except OSError:
-            shutil.copyfile(src, path)
+        copy_file_atomic(src, path, clean=False)  # the folder was scanned for stale temporaries once
         return
     from mucaslam.sources.images import write_png
 
     write_png(path, ref.load())
+
+
+def _fresh_stream_folder(root: Path, name: str) -> Path:
+    """Empty ``<root>/<name>/selected`` for a new stream, refusing a sequence folder that resolves outside
+    ``root``; a ``selected`` that is a symlink is removed (the link, never what it points to)."""
+    from mucaslam.core.atomic import clean_stale_temps
+
+    seq_dir = inside(root, root / name)
+    folder = seq_dir / STREAM_CAMERA
+    if folder.is_symlink() or folder.is_file():
+        folder.unlink()
+    elif folder.is_dir():
+        shutil.rmtree(folder)  # a stale stream from another model or policy must not survive in part
+    clean_stale_temps(seq_dir)
+    folder.mkdir(parents=True)
+    return inside(root, folder)
+
+
+def _refuse_aliases(config: SelectConfig, dataset: Dataset, names: list[str]) -> None:
+    """No output may be an input, hold one, or lie in a folder read as input (a stream dir on the dataset
+    would replace its rig.yaml; ``-o DATA/rig.yaml`` would overwrite the rig with Parquet)."""
+    files, folders = dataset.inputs(names)
+    if config.source.rig is not None:
+        files.append(Path(config.source.rig))
+    if config.model is not None:
+        files.append(Path(config.model))
+    outputs = {"output": config.output, "--bag-out": config.bag_out}
+    if config.stream:
+        outputs["--stream-dir"] = config.stream_root
+    refuse_aliases(outputs, files, folders)
+
+
+def _drop_old_outputs(config: SelectConfig, dataset: Dataset, old: dict[str, Any] | None, names: list[str]) -> None:
+    """Remove what the previous run wrote that this one does not (its stream after ``--no-stream``, a bag no
+    longer asked for), so no output disagrees with the new choices. Only files the old stamp lists are
+    touched, then their folders if that left them empty."""
+    if old is None or not isinstance(old.get("outputs"), dict):
+        return
+    base = config.output.parent
+    keep = {os.path.realpath(p) for p in (config.output, *_output_files(config, names))}
+    inputs = {os.path.realpath(p) for p in dataset.inputs(names)[0]}
+    folders: set[Path] = set()
+    for rel in old["outputs"]:
+        path = Path(rel) if Path(rel).is_absolute() else base / rel
+        real = os.path.realpath(path)
+        if real in keep or real in inputs or not path.is_file() or path.is_symlink():
+            continue
+        path.unlink()
+        folders.update(p for p in path.parents if p != base and base in p.parents)
+    for folder in sorted(folders, key=lambda p: len(p.parts), reverse=True):
+        with contextlib.suppress(OSError):
+            folder.rmdir()  # only when empty
 
 
 def _stream_rig(dataset: Dataset, root: Path) -> None:
@@ -195,15 +251,13 @@ def _empty_columns() -> dict[str, list[Any]]:
 def _select_sequence(config: SelectConfig, dataset: Dataset, name: str, selector: Selector,
                      cols: dict[str, list[Any]], recorder: Recorder | None = None) -> int:
     """Score and choose one sequence into ``cols`` (and its stream); returns the frame sets with a choice."""
-    from mucaslam.core.atomic import clean_stale_temps, write_text_atomic
+    from mucaslam.core.atomic import write_text_atomic
     from mucaslam.core.progress import progress_bar
 
     seq = dataset.sequence(name)
     plan = seq.sync(config.sync)
     selector.reset()
-    if config.stream:  # a stale stream from another model or policy must not survive in part
-        shutil.rmtree(config.stream_root / name / STREAM_CAMERA, ignore_errors=True)
-        clean_stale_temps(config.stream_root / name)
+    folder = _fresh_stream_folder(config.stream_root, name) if config.stream else None
     picked: list[str] = []
     n_chosen = 0
     if recorder is not None:
@@ -227,11 +281,11 @@ def _select_sequence(config: SelectConfig, dataset: Dataset, name: str, selector
         n_chosen += bool(choice.chosen)
         best = choice.best
         ref = fs.frames.get(best) if best is not None else None
-        if config.stream and ref is not None:
-            _write_frame(ref, config.stream_root / name / STREAM_CAMERA / f"{fs.timestamp_ns}.png")
+        if folder is not None and ref is not None:
+            _write_frame(ref, folder / f"{fs.timestamp_ns}.png")
             picked.append(f"{fs.timestamp_ns},{best}")
-    if config.stream:
-        write_text_atomic(config.stream_root / name / "selected.csv", "timestamp_ns,camera\n" + "".join(
+    if folder is not None:
+        write_text_atomic(folder.parent / "selected.csv", "timestamp_ns,camera\n" + "".join(
             line + "\n" for line in picked))
     log.info("%s: %d frame sets, %d with a chosen camera, %d frames in the selected stream", name,
              len(plan.timestamps), n_chosen, len(picked))
@@ -251,21 +305,28 @@ def _nothing_chosen(config: SelectConfig, names: list[str], n_sets: int, selecto
 
 
 def run(config: SelectConfig) -> Path:
-    """Score every frame set of every (chosen) sequence, apply the policy, write Parquet (+ the stream, bags)."""
+    """Score every frame set of every (chosen) sequence, apply the policy, write Parquet (+ the stream, bags).
+    One run at a time writes these outputs (a second waits briefly, then refuses naming the first)."""
+    check_outputs(config)
+    dataset = config.source.open(config.dataset)
+    names = list(config.sequences) or sorted(dataset.sequences)
+    if not names:
+        raise SelectorError(f"{config.dataset}: the dataset holds no sequences; nothing to select from")
+    _refuse_aliases(config, dataset, names)  # before the lock: nothing at all is written beside an input
+    with output_lock(config.output, config.stream_root if config.stream else None, config.bag_out):
+        return _run(config, dataset, names)
+
+
+def _run(config: SelectConfig, dataset: Dataset, names: list[str]) -> Path:
     import pyarrow as pa
 
     from mucaslam.labels.table import write_table_atomic
 
-    check_outputs(config)
-    dataset = config.source.open(config.dataset)
     model = config.model or DEFAULT_MODEL
     selector = Selector.load(
         model, backend=config.backend, policy=config.policy_config,
         config=SelectorConfig(backend=config.backend, threads=config.threads, stale_ms=config.stale_ms),
     )
-    names = list(config.sequences) or sorted(dataset.sequences)
-    if not names:
-        raise SelectorError(f"{config.dataset}: the dataset holds no sequences; nothing to select from")
     stamp, model_digest = _stamp(config, dataset, names, selector)
     log.info("scoring with %s (%s backend, sha256 %s)%s", selector.weights_path, selector.backend.name,
              model_digest[:12], "" if selector.weights_path == Path(model) else f"; {model} itself does not run")
@@ -279,6 +340,7 @@ def run(config: SelectConfig) -> Path:
         return config.output
     if config.output.exists():
         log.info("selecting again: %s", reason)
+    old = Stamp.read(config.output)
     Stamp.clear(config.output)
     meta = _metadata(config, selector, model_digest)
     cols = _empty_columns()
@@ -305,6 +367,7 @@ def run(config: SelectConfig) -> Path:
     config.output.parent.mkdir(parents=True, exist_ok=True)
     write_table_atomic(table, config.output)
     _write_bags(config, dataset)
+    _drop_old_outputs(config, dataset, old, names)
     stamp.write(config.output, _output_files(config, names))
     return config.output
 

@@ -117,6 +117,9 @@ class FolderSequence(Sequence):
         for i in range(len(self._listing(camera)[1])):
             yield self.frame(camera, i)
 
+    def input_folders(self) -> tuple[Path, ...]:
+        return (self.root, *(self.root / cam for cam in self.rig.names))
+
     def own_odometry(self) -> Odometry | None:
         """``<sequence>/odometry.txt`` (TUM ``T_odom_body``) when present."""
         path = self.root / ODOMETRY_FILE
