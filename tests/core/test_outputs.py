@@ -37,7 +37,7 @@ def test_a_second_writer_is_refused_naming_the_holder(tmp_path: Path) -> None:
     child = _holder(out, 30)
     try:
         start = time.monotonic()
-        refused = rf"c\.parquet is being written by pid {child.pid} \(-c .*c\.parquet\)"
+        refused = rf"c\.parquet is being written by pid {child.pid} \(-c .*c\.parquet 30\)"
         with pytest.raises(OutputError, match=refused), output_lock(out, wait_s=0.3):
             pass
         assert time.monotonic() - start >= 0.3  # it waited briefly first
