@@ -165,3 +165,19 @@ def test_a_finished_feature_fit_is_refit_when_its_frames_change(tmp_path: Path) 
     _replace_pixels(data, seq="seq2")  # a training sequence
     run(cfg)
     assert (out / "model.safetensors").read_bytes() != before
+
+
+def test_another_stage_never_replaces_a_train_run_without_overwrite(toy: Path, tmp_path: Path,
+                                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    from mucaslam.cli.main import main
+    from mucaslam.train.cnn import TrainConfig
+    from mucaslam.train.cnn import run as train
+
+    run = train(TrainConfig(data=toy, out=tmp_path / "run", progress=False, **{**CNN, "epochs": 1}))  # type: ignore[arg-type]
+    before = {p.name: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    for argv in (["train-features", str(toy), "--out", str(run)], ["fit", str(toy), "-o", str(run)]):
+        assert main(argv) == 1
+        err = capsys.readouterr().err
+        assert f"{run} holds a 'train' run; 'mucaslam {argv[0]}' would replace it" in err and "--overwrite" in err
+    assert {p.name: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before  # model, checkpoint kept
+    train(TrainConfig(data=toy, out=run, progress=False, **{**CNN, "epochs": 1}))  # type: ignore[arg-type]  # its own

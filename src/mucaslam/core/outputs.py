@@ -144,6 +144,27 @@ def inside(root: Path, path: Path) -> Path:
     return path
 
 
+_owned: dict[str, str] = {}  # run folders this process holds -> the stage that claimed them
+
+
+@contextlib.contextmanager
+def run_folder(folder: Path, stage: str, overwrite: bool) -> Iterator[Path]:
+    """Hold ``folder`` as ``stage``'s run for the block: its write lock, and its owner record
+    (:func:`claim_folder`). A stage run inside another on the same folder (``fit`` training into its own
+    folder) works under the outer stage's claim."""
+    key = os.path.realpath(folder)
+    with output_lock(folder):
+        if key in _owned:
+            yield Path(folder)
+            return
+        claim_folder(folder, stage, overwrite)
+        _owned[key] = stage
+        try:
+            yield Path(folder)
+        finally:
+            del _owned[key]
+
+
 def claim_folder(folder: Path, stage: str, overwrite: bool) -> None:
     """Record that ``stage`` owns the run folder ``folder``; refuse a folder another stage owns unless
     ``overwrite``. A folder without a record is claimed (it holds no stage's run, or one made before records)."""

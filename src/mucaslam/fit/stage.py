@@ -53,6 +53,7 @@ class FitConfig:
     threshold: int = opt(350, "good-feature count at or above which a frame is good (paper: 350)")
     seed: int = opt(0, "seed of training and of the drawn sets")
     workers: int = opt(2, "worker processes / threads")
+    overwrite: bool = opt(False, "replace another stage's run (e.g. a 'train' run) in the model folder")
 
 
 def _split(config: FitConfig, sequences: tuple[str, ...]) -> tuple[tuple[str, ...], float]:
@@ -155,15 +156,16 @@ def report_markdown(result: dict[str, Any]) -> str:
 
 def run(config: FitConfig) -> Path:
     """Label, train and evaluate; returns the model folder (``select --model`` takes it)."""
+    from mucaslam.core.outputs import run_folder
     from mucaslam.sources import open_dataset
 
     data = Path(config.data)
     if not data.exists():
         raise TrainError(f"recording {data} does not exist; pass a folder dataset, EuRoC folder or bag")
-    Path(config.out).mkdir(parents=True, exist_ok=True)
-    digest = open_dataset(data).digest()
-    labels = label_step(config, digest)
-    model = train_step(config, labels, digest)
-    report = evaluate_step(config, labels, model)
+    with run_folder(Path(config.out), "fit", config.overwrite):
+        digest = open_dataset(data).digest()
+        labels = label_step(config, digest)
+        model = train_step(config, labels, digest)
+        report = evaluate_step(config, labels, model)
     log.info("fitted model %s; report %s", model, report.with_suffix(".md"))
     return Path(config.out)

@@ -156,7 +156,17 @@ def _write_metrics_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 
 
 def run(config: TrainConfig) -> Path:
-    """Train (or resume, or skip a finished identical run) and return the run folder."""
+    """Train (or resume, or skip a finished identical run) and return the run folder; the folder is locked
+    for the run and refused when another stage's run is there (unless ``overwrite``)."""
+    from mucaslam.core.outputs import run_folder
+
+    if int(os.environ.get("RANK", "0")) != 0:  # a distributed run's other ranks train under rank 0's lock
+        return _run(config)
+    with run_folder(Path(config.out), "train", config.overwrite):
+        return _run(config)
+
+
+def _run(config: TrainConfig) -> Path:
     from mucaslam.core.atomic import write_text_atomic
     from mucaslam.core.progress import progress_bar
     from mucaslam.sources import open_dataset

@@ -225,7 +225,15 @@ def _real_table(config: FeatureTrainConfig, train_t: FrameTable) -> FrameTable |
 
 
 def run(config: FeatureTrainConfig) -> Path:
-    """Measure, fit, save and export; returns the run folder (skipped when the same fit exists)."""
+    """Measure, fit, save and export; returns the run folder (skipped when the same fit exists). The folder is
+    locked for the run and refused when another stage's run is there (unless ``overwrite``)."""
+    from mucaslam.core.outputs import run_folder
+
+    with run_folder(Path(config.out), "train-features", config.overwrite):
+        return _run(config)
+
+
+def _run(config: FeatureTrainConfig) -> Path:
     from mucaslam.sources import open_dataset
 
     if config.members < 1:
