@@ -98,8 +98,12 @@ class Sequence(ABC):
         return tuple(sorted(f for f in files if regular_file(f)))
 
     def input_folders(self) -> tuple[Path, ...]:
-        """Folders whose content this sequence reads as input (a folder sequence's own folder and its camera
-        folders): no output may be written into them. Containers (bags, videos) have none."""
+        """Folders whose content this sequence reads as input (a folder sequence's camera folders): no output
+        may be written into them. Containers (bags, videos) have none."""
+        return ()
+
+    def side_files(self) -> tuple[Path, ...]:
+        """Files beside the frames that stages read (a folder sequence's ground truth and odometry)."""
         return ()
 
     def __iter__(self) -> Iterator[FrameSet]:
@@ -137,6 +141,7 @@ class Dataset:
             seq = self.sequence(name)
             files += seq.source_files()
             folders += seq.input_folders()
+            files += seq.side_files()
             if seq.odometry_file is not None:
                 files.append(Path(seq.odometry_file))
         if self.root is not None and (Path(self.root) / "rig.yaml").is_file():

@@ -24,6 +24,7 @@ import numpy as np
 
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import LabelError
+from mucaslam.core.outputs import output_lock, refuse_aliases
 from mucaslam.core.progress import progress_bar
 from mucaslam.core.stamps import Stamp
 from mucaslam.labels.chunks import ChunkJob, Mapper, map_local, open_source, plan_chunks
@@ -82,8 +83,9 @@ def run(run_config: LabelRun) -> Path:
     jobs = plan_chunks(dataset, config)
     if not jobs:
         raise LabelError(f"{dataset_path} holds no frames of cameras {list(dataset.rig.names)}: nothing to label")
+    refuse_aliases({"labels file": out, "part folder": out.with_name(out.name + ".parts")}, *dataset.inputs())
     parts = out.with_name(out.name + ".parts")
-    with _exclusive(parts, out):
+    with output_lock(out), _exclusive(parts, out):
         check_config(out, config, overwrite)
         jobs = with_content(dataset, jobs)
         stamp = label_stamp(config, dataset, jobs)

@@ -103,6 +103,15 @@ def export_onnx(net: Any, path: Path, shape: tuple[int, int, int], opset: int = 
 
 
 def run(config: ExportConfig) -> Path:
+    """As :func:`_run`, holding the output's write lock (:func:`mucaslam.core.outputs.output_lock`): one run
+    at a time writes it; a second waits briefly, then refuses naming the first."""
+    from mucaslam.core.outputs import output_lock
+
+    with output_lock(config.output):
+        return _run(config)
+
+
+def _run(config: ExportConfig) -> Path:
     """Export ``config.checkpoint`` to ``config.output`` (+ sidecar); skipped when its stamp says the
     weights, their sidecar, the options and the exported files are all unchanged."""
     from mucaslam.core.extras import require

@@ -29,6 +29,15 @@ class SlamRun:
 
 
 def run(config: SlamRun) -> Path:
+    """As :func:`_run`, holding the output's write lock (:func:`mucaslam.core.outputs.output_lock`): one run
+    at a time writes it; a second waits briefly, then refuses naming the first."""
+    from mucaslam.core.outputs import output_lock
+
+    with output_lock(Path(config.out)):
+        return _run(config)
+
+
+def _run(config: SlamRun) -> Path:
     """Run every stream (each skipped when up to date), write ``comparison.md`` / ``tracking.png``;
     returns ``summary.json``."""
     if not config.streams:

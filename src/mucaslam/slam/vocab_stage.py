@@ -84,6 +84,15 @@ def dataset_descriptors(dataset: Dataset, config: VocabConfig, progress: bool = 
 
 
 def run(config: VocabConfig) -> Path:
+    """As :func:`_run`, holding the output's write lock (:func:`mucaslam.core.outputs.output_lock`): one run
+    at a time writes it; a second waits briefly, then refuses naming the first."""
+    from mucaslam.core.outputs import output_lock
+
+    with output_lock(Path(config.out)):
+        return _run(config)
+
+
+def _run(config: VocabConfig) -> Path:
     """Build the vocabulary into ``config.out``; skipped when its stamp shows the same frames (by content), the
     same sampling and tree options, and an unchanged vocabulary file."""
     out = Path(config.out)

@@ -21,6 +21,7 @@ import numpy as np
 from mucaslam.core.atomic import clean_stale_temps, write_text_atomic
 from mucaslam.core.config import opt
 from mucaslam.core.errors import ImageDecodeError, SourceError
+from mucaslam.core.outputs import output_lock, refuse_aliases
 from mucaslam.core.progress import progress_bar
 from mucaslam.core.sequence import Dataset, all_frames
 from mucaslam.core.stamps import Stamp
@@ -83,8 +84,17 @@ class ConvertConfig:
 
 
 def run(config: ConvertConfig) -> Path:
+    """As :func:`_run`, holding the output's write lock (:func:`mucaslam.core.outputs.output_lock`): one run
+    at a time writes it; a second waits briefly, then refuses naming the first."""
+    dataset = config.options.open(config.source)
+    refuse_aliases({"output": Path(config.out)}, *dataset.inputs())  # before the lock: nothing beside an input
+    with output_lock(Path(config.out)):
+        return _run(config, dataset)
+
+
+def _run(config: ConvertConfig, dataset: Dataset) -> Path:
     """Write every frame of every sequence as ``out/<seq>/<cam>/<timestamp_ns>.png`` (see the module notes)."""
-    dataset, out, progress = config.options.open(config.source), Path(config.out), config.progress
+    out, progress = Path(config.out), config.progress
     if out.exists() and not out.is_dir():
         raise SourceError(f"output {out} is a file; convert writes a folder: choose another output")
     origin = str(dataset.root) if dataset.root is not None else "unknown"

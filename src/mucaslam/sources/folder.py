@@ -118,7 +118,11 @@ class FolderSequence(Sequence):
             yield self.frame(camera, i)
 
     def input_folders(self) -> tuple[Path, ...]:
-        return (self.root, *(self.root / cam for cam in self.rig.names))
+        return tuple(self.root / cam for cam in self.rig.names)
+
+    def side_files(self) -> tuple[Path, ...]:
+        return tuple(sorted(p for p in self.root.glob("groundtruth_*.txt") if p.is_file())) + tuple(
+            p for p in (self.root / ODOMETRY_FILE,) if p.is_file())
 
     def own_odometry(self) -> Odometry | None:
         """``<sequence>/odometry.txt`` (TUM ``T_odom_body``) when present."""

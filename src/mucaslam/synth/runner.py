@@ -225,6 +225,15 @@ def _rig(config: SynthConfig) -> Rig:
 
 
 def run(config: SynthConfig) -> Path:
+    """As :func:`_run`, holding the output's write lock (:func:`mucaslam.core.outputs.output_lock`): one run
+    at a time writes it; a second waits briefly, then refuses naming the first."""
+    from mucaslam.core.outputs import output_lock
+
+    with output_lock(Path(config.out)):
+        return _run(config)
+
+
+def _run(config: SynthConfig) -> Path:
     """Render ``config`` into ``config.out``; frames already on disk are kept (a rerun resumes)."""
     config = dataclasses.replace(config, out=Path(config.out))
     rig = _rig(config)

@@ -77,6 +77,15 @@ def record_sequence(recorder: Recorder, dataset: Dataset, name: str, config: Vie
 
 
 def run(config: ViewConfig) -> Path:
+    """As :func:`_run`, holding the output's write lock (:func:`mucaslam.core.outputs.output_lock`): one run
+    at a time writes it; a second waits briefly, then refuses naming the first."""
+    from mucaslam.core.outputs import output_lock
+
+    with output_lock(config.output):
+        return _run(config)
+
+
+def _run(config: ViewConfig) -> Path:
     """Write (or stream) the recording; returns the file (or ``spawn`` / ``serve`` as a path)."""
     from mucaslam.core.stamps import Stamp, digest_file, digest_files
     from mucaslam.sources import open_dataset
