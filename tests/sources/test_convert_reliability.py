@@ -92,3 +92,41 @@ def test_kill_9_half_way_then_rerun_is_bit_identical(tmp_path: Path) -> None:
     convert.run(ConvertConfig(source=a, out=out, progress=False))
     assert _files(out) == _files(reference)
     assert not list(out.rglob(".*.tmp")) and not (out / convert.IN_PROGRESS).exists()
+
+
+@pytest.mark.parametrize("rel", ["a", "a/drive", "a/drive/cam0/sub", "."])
+def test_converting_onto_or_into_the_source_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                       rel: str) -> None:
+    a = _source(tmp_path / "a", seed=1, n=3)
+    before = _files(a)
+    assert main(["convert", str(a), str(tmp_path / rel)]) == 1
+    err = capsys.readouterr().err
+    assert "contains the input" in err or "lies inside the input folder" in err
+    assert _files(a) == before
+
+
+def test_two_converts_into_one_folder_one_writes_the_other_refuses(tmp_path: Path,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    import os
+    import subprocess
+    import sys
+    import time
+
+    a = _source(tmp_path / "a", seed=1, n=20)
+    reference = _files(convert.run(ConvertConfig(source=a, out=tmp_path / "ref", progress=False)))
+    source = _files(a)
+    out = tmp_path / "out"
+    code = ("import time\nfrom mucaslam.sources.folder import FolderWriter\nreal = FolderWriter.write\n"
+            "FolderWriter.write = lambda *a: (time.sleep(0.05), real(*a))[1]\n"
+            f"from mucaslam.cli.main import main\nraise SystemExit(main(['convert', {str(a)!r}, {str(out)!r}]))\n")
+    first = subprocess.Popen([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    try:
+        deadline = time.monotonic() + 60
+        while not list(out.glob("drive/*/*.png")) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        capsys.readouterr()
+        assert main(["convert", str(a), str(out)]) == 1
+        assert f"is being written by pid {first.pid} (mucaslam convert {a} {out})" in capsys.readouterr().err
+    finally:
+        assert first.wait(120) == 0
+    assert _files(out) == reference and _files(a) == source

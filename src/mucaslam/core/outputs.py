@@ -135,6 +135,18 @@ def refuse_aliases(outputs: Mapping[str, Path | None], input_files: Iterable[Pat
                               "input: choose a path outside it")
 
 
+def refuse_folder_aliases(what: str, folder: Path, written: Iterable[str], input_files: Iterable[Path],
+                          input_dirs: Iterable[Path]) -> None:
+    """:func:`refuse_aliases` for an output folder a stage writes the entries ``written`` into (its own names):
+    the folder may hold an input file it never writes (a bag beside its conversion), but no input folder, and
+    no entry it writes may be or hold an input."""
+    dirs = list(input_dirs)
+    refuse_aliases({what: folder}, [], dirs)
+    files = list(input_files)
+    for name in written:
+        refuse_aliases({what: Path(folder) / name}, files, dirs)
+
+
 def inside(root: Path, path: Path) -> Path:
     """``path`` when it resolves (symlinks and ``..`` followed) inside ``root``; else :class:`OutputError`."""
     real_root, real = _real(root), _real(path)

@@ -34,7 +34,7 @@ from typing import Any
 
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import SelectorError
-from mucaslam.core.outputs import inside, output_lock, refuse_aliases
+from mucaslam.core.outputs import inside, output_lock, refuse_aliases, refuse_folder_aliases
 from mucaslam.core.recorder import Recorder, open_optional
 from mucaslam.core.sequence import Dataset, SyncConfig, iter_framesets
 from mucaslam.core.stamps import Stamp, digest_file
@@ -195,10 +195,9 @@ def _refuse_aliases(config: SelectConfig, dataset: Dataset, names: list[str]) ->
         files.append(Path(config.source.rig))
     if config.model is not None:
         files.append(Path(config.model))
-    outputs = {"output": config.output, "--bag-out": config.bag_out}
+    refuse_aliases({"output": config.output, "--bag-out": config.bag_out}, files, folders)
     if config.stream:
-        outputs["--stream-dir"] = config.stream_root
-    refuse_aliases(outputs, files, folders)
+        refuse_folder_aliases("--stream-dir", config.stream_root, ["rig.yaml", *names], files, folders)
 
 
 def _drop_old_outputs(config: SelectConfig, dataset: Dataset, old: dict[str, Any] | None, names: list[str]) -> None:

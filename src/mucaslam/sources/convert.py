@@ -21,7 +21,7 @@ import numpy as np
 from mucaslam.core.atomic import clean_stale_temps, write_text_atomic
 from mucaslam.core.config import opt
 from mucaslam.core.errors import ImageDecodeError, SourceError
-from mucaslam.core.outputs import output_lock, refuse_aliases
+from mucaslam.core.outputs import output_lock, refuse_folder_aliases
 from mucaslam.core.progress import progress_bar
 from mucaslam.core.sequence import Dataset, all_frames
 from mucaslam.core.stamps import Stamp
@@ -87,7 +87,8 @@ def run(config: ConvertConfig) -> Path:
     """As :func:`_run`, holding the output's write lock (:func:`mucaslam.core.outputs.output_lock`): one run
     at a time writes it; a second waits briefly, then refuses naming the first."""
     dataset = config.options.open(config.source)
-    refuse_aliases({"output": Path(config.out)}, *dataset.inputs())  # before the lock: nothing beside an input
+    # before the lock: nothing is written beside an input; converting beside a bag is fine, over its frames not
+    refuse_folder_aliases("output", Path(config.out), [RIG_FILE, *dataset.sequences], *dataset.inputs())
     with output_lock(Path(config.out)):
         return _run(config, dataset)
 
