@@ -6,17 +6,16 @@ camera's imaging chain (exposure gain, gamma, sensor noise, motion blur, defocus
 segments of consecutive frames, written as new sequences ``<seq>_d<k>`` of a folder dataset, and labelled
 with the labelling code, so every degraded frame carries its own good-feature count.
 
-``run(DegradeConfig(data=..., out=...)) -> Path`` writes ``<out>/`` with the original sequences (hard links)
-plus the degraded ones, and ``<out>/labels.parquet`` = the original labels + labels of the degraded
-frames (computed in ``<out>.degraded/``, whose files ``<out>`` links to). Windows of ``window`` frames
-every ``period`` frames keep the copy small; each window's last frame has no successor and no label.
-Rerunning resumes: existing frames and label parts are kept.
+``run(DegradeConfig(data=..., out=...)) -> Path`` writes ``<out>/`` with the original sequences (copies,
+reflinks where the filesystem offers them) plus the degraded ones, and ``<out>/labels.parquet`` = the
+original labels + labels of the degraded frames (computed in ``<out>.degraded/``, copied into ``<out>``).
+Windows of ``window`` frames every ``period`` frames keep the copy small; each window's last frame has no
+successor and no label. Rerunning resumes: existing frames and label parts are kept.
 """
 
 from __future__ import annotations
 
 import logging
-import os
 import shutil
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -83,7 +82,7 @@ class DegradeConfig:
     """Which sequences to degrade and how much."""
 
     data: Path = opt(Path("data/paper"), "source dataset (folder layout, labelled)", cli=False)
-    out: Path = opt(Path("data/paper_degraded"), "dataset to write (originals linked + degraded copies)")
+    out: Path = opt(Path("data/paper_degraded"), "dataset to write (copies of the originals + degraded ones)")
     sequences: tuple[str, ...] = opt(("seq2", "seq3"), "sequences to degrade (the training ones)")
     copies: int = opt(1, "degraded copies per sequence")
     window: int = opt(40, "consecutive frames per degraded window")
@@ -159,20 +158,19 @@ def write_photo_pairs(config: DegradeConfig, root: Path, cameras: tuple[str, ...
     return [rows_table(PHOTO_SEQUENCE, cam, *cols[:5]) for cam, cols in rows.items() if cols[0]]
 
 
-def _link(src: Path, dst: Path) -> None:
-    if dst.exists():
-        return
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        os.link(src, dst)
-    except OSError:
-        shutil.copyfile(src, dst)
+def _copy(src: Path, dst: Path) -> None:
+    """An independent copy (a reflink where the filesystem offers one), never a hard link: a tool editing a
+    frame of ``<out>`` in place must not reach the original dataset."""
+    from mucaslam.core.atomic import copy_file_atomic
+
+    if not dst.exists():
+        copy_file_atomic(src, dst)
 
 
-def _link_tree(src: Path, dst: Path) -> None:
+def _copy_tree(src: Path, dst: Path) -> None:
     for path in src.rglob("*"):
         if path.is_file():
-            _link(path, dst / path.relative_to(src))
+            _copy(path, dst / path.relative_to(src))
 
 
 def write_degraded(config: DegradeConfig, stage: Path) -> list[str]:
@@ -244,9 +242,9 @@ def _run(config: DegradeConfig) -> Path:
     label_cfg = labels.labels_config(src_labels)
     stage_labels = labels.run(labels.LabelRun(dataset=stage, labels=label_cfg))
     for path in sorted(p for p in config.data.iterdir() if p.is_dir() and not p.name.startswith(".")):
-        _link_tree(path, out / path.name)
+        _copy_tree(path, out / path.name)
     for name in names:
-        _link_tree(stage / name, out / name)
+        _copy_tree(stage / name, out / name)
     shutil.copyfile(config.data / "rig.yaml", out / "rig.yaml")
     tables = [read_labels_table(src_labels), read_labels_table(stage_labels)]
     if config.photo_pairs > 0:
