@@ -202,6 +202,7 @@ def test_kill_9_part_way_then_rerun_is_bit_identical(tmp_path: Path) -> None:
         return ["select", str(ds), "-o", str(folder / "c.parquet"), *[a.format(out=folder) for a in args]]
 
     out = tmp_path / "run"
+    source = _tree(ds)
     assert main(argv(out)) == 0  # the clean run, into the same paths (the config and the stamp name them)
     reference = _tree(out)
     shutil.rmtree(out)
@@ -213,6 +214,7 @@ def test_kill_9_part_way_then_rerun_is_bit_identical(tmp_path: Path) -> None:
     assert not (out / "c.parquet").exists() and 5 <= len(list(out.glob("c_stream/seq1/selected/*.png"))) < 30
     assert main(argv(out)) == 0
     assert _tree(out) == reference
+    assert _tree(ds) == source  # the killed run never reached the source frames
 
 
 def test_live_selectors_treat_a_nan_score_as_an_absent_camera(tmp_path: Path) -> None:
