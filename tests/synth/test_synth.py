@@ -48,7 +48,8 @@ def test_layout_shapes_and_groundtruth(synth_test_root: Path) -> None:
         for cam in ds.rig.cameras:
             stamps = seq.timestamps(cam.name)
             assert len(stamps) == n
-            assert np.array_equal(stamps, stamps_body)
+            assert np.array_equal(stamps, stamps_body)  # exact integers, though epoch-like (float64 rounds there)
+            assert int(stamps[0]) >= 1_700_000_000 * 10**9 and int(stamps[1]) % 256 != 0
             assert np.all(np.diff(stamps) == 50_000_000)  # 20 FPS
             img = seq.frame(cam.name, 0).load()
             assert img.shape == (cam.height, cam.width) and img.dtype == np.uint8

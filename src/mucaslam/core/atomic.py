@@ -99,28 +99,35 @@ def atomic_path(path: Path) -> Iterator[Path]:
             tmp.unlink()
 
 
-def write_bytes_atomic(path: Path, data: bytes, clean: bool = True) -> None:
-    """Write ``data`` to ``path`` atomically; ``clean=False`` skips the scan for stale temporary files (a caller
-    writing many files into one folder scans it once with :func:`clean_stale_temps`)."""
+@contextlib.contextmanager
+def _replacing(path: Path, clean: bool) -> Iterator[IO[bytes]]:
+    """A binary file to fill; when the block succeeds it is flushed to disk and renamed onto ``path``."""
     path = Path(path)
     if clean:
         path.parent.mkdir(parents=True, exist_ok=True)
         clean_stale_temps(path.parent, path.name)
     tmp = temp_name(path)
     try:
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    except FileNotFoundError:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        except FileNotFoundError:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
         with open(fd, "wb") as fh:
-            fh.write(data)
+            yield fh
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def write_bytes_atomic(path: Path, data: bytes, clean: bool = True) -> None:
+    """Write ``data`` to ``path`` atomically; ``clean=False`` skips the scan for stale temporary files (a caller
+    writing many files into one folder scans it once with :func:`clean_stale_temps`)."""
+    with _replacing(path, clean) as fh:
+        fh.write(data)
 
 
 _FICLONE = 0x40049409  # Linux ioctl: share the source's blocks copy-on-write (btrfs, XFS, bcachefs)
@@ -141,20 +148,8 @@ def copy_file_atomic(src: Path, path: Path, clean: bool = True) -> None:
     """Copy ``src`` to ``path`` atomically: an independent file (a reflink or a copy, never a hard link, so a
     tool editing the copy in place cannot reach the source), that appears only complete (a full disk leaves
     the old file or none, never a truncated one). ``clean`` as for :func:`write_bytes_atomic`."""
-    path = Path(path)
-    if clean:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        clean_stale_temps(path.parent, path.name)
-    tmp = temp_name(path)
-    try:
-        with open(src, "rb") as fin, open(tmp, "xb") as fout:
-            _clone_or_copy(fin, fout)
-            fout.flush()
-            os.fsync(fout.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with open(src, "rb") as fin, _replacing(path, clean) as fout:
+        _clone_or_copy(fin, fout)
 
 
 def write_text_atomic(path: Path, text: str) -> None:
