@@ -31,16 +31,17 @@ import torch
 from heldout import rank_stats  # experiments/heldout.py, next to this script
 
 from mucaslam.core.config import build, to_jsonable
-from mucaslam.core.metrics import spearman
+from mucaslam.core.metrics import grouped_pct_of_oracle, spearman
 from mucaslam.core.stamps import stamp_path
 from mucaslam.labels import LabelConfig, count_good
+from mucaslam.labels.table import FrameTable, read_frame_table
 from mucaslam.nets.measurements import FeatureConfig, feature_names, features_from_jsonable, frame_features
 from mucaslam.sources import open_dataset
 from mucaslam.synth.photos import PHOTOS_UNSEEN, photo_pairs
-from mucaslam.train.dataset import FrameTable, read_labels, split_by_sequence
+from mucaslam.train.dataset import split_by_sequence
 from mucaslam.train.degrade import photo_pair_jobs
 from mucaslam.train.feature_data import group_ids, sequence_stamp
-from mucaslam.train.features import FeatureTrainConfig, RankLoss, fit, switch_pct_of_oracle
+from mucaslam.train.features import FeatureTrainConfig, RankLoss, fit
 
 
 def photo_check_sets(n_sets: int, unseen: bool, seed: int, features: FeatureConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -79,7 +80,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     base = build(FeatureTrainConfig, side["training"]["key"]["config"])
     if args.epochs:
         base = dataclasses.replace(base, epochs=args.epochs)
-    table = read_labels(Path(side["training"]["labels"]))
+    table = read_frame_table(Path(side["training"]["labels"]))
     train_t, val_t = split_by_sequence(table, tuple(side["training"]["train_sequences"]), base.val_sequences)
     cache = args.run / "features"
     features = features_from_jsonable(side["input"])  # the run's measurements, not today's defaults
@@ -111,7 +112,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             g_parts.append(ph["groups"] + offset)
             p_parts.append(np.ones(len(ph["n_good"]), bool))
             offset = int(g_parts[-1].max()) + 1
-    x_all, y_all, g_all, p_all = (np.concatenate(v) for v in (x_parts, y_parts, g_parts, p_parts))
+    # typed one by one: a generator over the four would give all of them one dtype (mypy >= 2.5 says so)
+    x_all = np.concatenate(x_parts).astype(np.float32, copy=False)
+    y_all = np.concatenate(y_parts).astype(np.int64, copy=False)
+    g_all = np.concatenate(g_parts).astype(np.int64, copy=False)
+    p_all = np.concatenate(p_parts).astype(bool, copy=False)
     x_val = np.zeros((len(val_t), len(feature_names(features))), np.float32)
     for seq in val_t.sequences():  # the cache holds each sequence's rows in table order
         x_val[np.flatnonzero(val_t.sequence == seq)] = cached(seq, val_t.only([seq]))
@@ -145,7 +150,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     def row_of(label: str, val_pred: np.ndarray, check_preds: list[np.ndarray]) -> str:
         row = [f"{spearman(val_pred, val_t.n_good):.3f} / "
-               f"{switch_pct_of_oracle(val_pred, val_t.n_good, group_ids(val_t)):.1f}"]
+               f"{grouped_pct_of_oracle(val_pred, val_t.n_good, group_ids(val_t)):.1f}"]
         for pred, (_, y) in zip(check_preds, checks.values(), strict=True):
             st = rank_stats(pred.reshape(-1, 6), y.reshape(-1, 6))
             row.append(f"{st.spearman:.3f} / {st.pairwise_accuracy:.3f} / {st.pct_of_oracle:.1f}")

@@ -15,9 +15,11 @@ import numpy as np
 import pytest
 
 from mucaslam.cli.main import main
+from mucaslam.core.choices import read_choices
 from mucaslam.core.errors import OutputError
 from mucaslam.core.rig import default_rig
-from mucaslam.select.stage import SelectConfig, read_choices, run
+from mucaslam.select.policy import PolicyConfig, PolicyKind
+from mucaslam.select.stage import SelectConfig, run
 from mucaslam.sources.folder import FolderWriter
 
 PERIOD = 50_000_000
@@ -50,7 +52,7 @@ def test_epoch_stamps_are_exact_in_choices_stream_and_labels(tmp_path: Path) -> 
 
     ds = _dataset(tmp_path / "ds")
     out = tmp_path / "c.parquet"
-    run(SelectConfig(dataset=ds, output=out))
+    run(SelectConfig(dataset=ds, out=out))
     df, _ = read_choices(out)
     assert sorted(set(df.timestamp_ns)) == [T0 + i * PERIOD + 1 for i in range(6)]  # the median of 0, 1, 3 ns
     stream = tmp_path / "c_stream" / "seq1"
@@ -73,7 +75,7 @@ def test_epoch_stamps_are_exact_in_choices_stream_and_labels(tmp_path: Path) -> 
 def test_stream_frames_are_copies_a_writer_cannot_reach_the_source_through(tmp_path: Path) -> None:
     ds = _dataset(tmp_path / "ds")
     before = _hashes(ds)
-    run(SelectConfig(dataset=ds, output=tmp_path / "c.parquet"))
+    run(SelectConfig(dataset=ds, out=tmp_path / "c.parquet"))
     frames = sorted((tmp_path / "c_stream" / "seq1" / "selected").glob("*.png"))
     assert len(frames) == 6
     for frame in frames:
@@ -137,14 +139,13 @@ def test_a_symlinked_stream_folder_never_leads_writes_outside_out(tmp_path: Path
     elsewhere.mkdir()
     (tmp_path / "c_stream" / "seq1").mkdir(parents=True)
     (tmp_path / "c_stream" / "seq1" / "selected").symlink_to(elsewhere)
-    run(SelectConfig(dataset=ds, output=tmp_path / "c.parquet"))
+    run(SelectConfig(dataset=ds, out=tmp_path / "c.parquet"))
     assert list(elsewhere.iterdir()) == []  # the link was replaced by a real folder, its target untouched
     assert len(list((tmp_path / "c_stream" / "seq1" / "selected").glob("*.png"))) == 4
     shutil.rmtree(tmp_path / "c_stream" / "seq1")
     (tmp_path / "c_stream" / "seq1").symlink_to(elsewhere)  # a sequence folder of the stream pointing out
     with pytest.raises(OutputError, match="outside the output folder"):
-        run(SelectConfig(dataset=ds, output=tmp_path / "c.parquet", policy=__import__(
-            "mucaslam.select.policy", fromlist=["PolicyKind"]).PolicyKind.HYSTERESIS))
+        run(SelectConfig(dataset=ds, out=tmp_path / "c.parquet", policy=PolicyConfig(policy=PolicyKind.HYSTERESIS)))
     assert list(elsewhere.iterdir()) == []
 
 
@@ -166,7 +167,7 @@ def test_a_full_disk_leaves_no_truncated_frame_in_the_stream(tmp_path: Path, mon
     monkeypatch.setattr(atomic, "_FICLONE", 0)  # no reflink: the byte copy runs (and fills the disk)
     monkeypatch.setattr(shutil, "copyfileobj", fills_up)
     with pytest.raises(OSError, match="No space left"):
-        run(SelectConfig(dataset=ds, output=tmp_path / "c.parquet"))
+        run(SelectConfig(dataset=ds, out=tmp_path / "c.parquet"))
     written = list((tmp_path / "c_stream" / "seq1").rglob("*"))
     pngs = [p for p in written if p.suffix == ".png"]
     assert len(pngs) == 3 and not [p for p in written if p.name.endswith(".tmp")]
@@ -178,7 +179,7 @@ def test_a_full_disk_leaves_no_truncated_frame_in_the_stream(tmp_path: Path, mon
 def test_a_damaged_stream_frame_is_noticed_and_rewritten(tmp_path: Path, caplog: pytest.LogCaptureFixture,
                                                          damage: str) -> None:
     ds = _dataset(tmp_path / "ds", n=4)
-    cfg = SelectConfig(dataset=ds, output=tmp_path / "c.parquet")
+    cfg = SelectConfig(dataset=ds, out=tmp_path / "c.parquet")
     run(cfg)
     reference = _tree(tmp_path / "c_stream")
     frame = sorted((tmp_path / "c_stream" / "seq1" / "selected").glob("*.png"))[2]

@@ -35,8 +35,10 @@ import numpy as np
 
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import ConfigError, DatasetError, MucaslamError
+from mucaslam.core.sequence import SyncConfig
 from mucaslam.core.types import Image
 from mucaslam.nets import cheap_scores
+from mucaslam.sources.options import SourceConfig
 
 log = logging.getLogger(__name__)
 
@@ -48,7 +50,10 @@ FRAME_SIZE = (640, 480)
 class BenchConfig:
     """What to time and how often."""
 
-    data: Path | None = opt(None, "dataset to take the 6 frames from; default data/demo, else built-in photos")
+    dataset: Path | None = opt(None, "dataset to take the 6 frames from; default data/demo, else built-in photos",
+                               aliases=("--data",), was=("data",))
+    source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, ...)", cli=False)
+    sync: SyncConfig = opt(SyncConfig(), "how frame sets are formed (--mode, --tolerance-ms, ...)", cli=False)
     builtin: bool = opt(False, "use the built-in photos even when data/demo exists")
     presets: tuple[str, ...] = opt((), "model presets to time (random weights); default all; 'none' for none")
     backends: tuple[str, ...] = opt(("onnx", "torch"), "selector backends to time (onnx, torch)")
@@ -58,9 +63,9 @@ class BenchConfig:
     warmup: int = opt(5, "untimed iterations before timing")
     threads: int | None = opt(None, "threads for OpenCV, torch and ONNX Runtime; default all available cores")
     cameras: int = opt(6, "frames per iteration (the paper's rig: 6)")
-    json_path: Path = opt(Path("runs/bench.json"), "the results as JSON (machine, per method median/p90 ms and the "
-                                                   "ratio to ORB); the Markdown table goes beside it (.md)",
-                          flag="--json")
+    out: Path = opt(Path("runs/bench.json"), "the results as JSON (machine, per method median/p90 ms and the "
+                                             "ratio to ORB); the Markdown table goes beside it (.md)",
+                    flag=("-o", "--out"), aliases=("--json",), was=("json_path",))
 
 
 @dataclass(frozen=True)
@@ -98,15 +103,15 @@ def builtin_frames(n: int = 6) -> tuple[list[Image], list[Image]]:
     return prev, cur
 
 
-def dataset_frames(path: Path, n: int = 6) -> tuple[list[Image], list[Image]]:
+def dataset_frames(
+    path: Path, n: int = 6, source: SourceConfig | None = None, sync: SyncConfig | None = None,
+) -> tuple[list[Image], list[Image]]:
     """Two consecutive complete frame sets of the first sequence with ``n`` cameras, resized to 640x480."""
-    from mucaslam.sources import open_dataset
-
-    ds = open_dataset(path)
+    ds = (source or SourceConfig()).open(path)
     for name in sorted(ds.sequences):
         seq = ds.sequences[name]
         sets = []
-        for fs in seq.framesets():
+        for fs in seq.framesets(sync):
             if len(fs.present) >= n:
                 sets.append(fs)
             if len(sets) == 2:
@@ -148,14 +153,9 @@ class OrbIteration:
         self.last_good = good
 
 
-def gradient_energy(frames: Sequence[Image]) -> list[float]:
-    """:func:`mucaslam.nets.cheap_scores.gradient_energy` of every frame."""
-    return [cheap_scores.gradient_energy(img) for img in frames]
-
-
-def fast_count(frames: Sequence[Image], width: int = 160, border: int = 0) -> list[float]:
-    """:func:`mucaslam.nets.cheap_scores.fast_count` of every frame."""
-    return [cheap_scores.fast_count(img, width, border=border) for img in frames]
+def per_frame(score: Callable[..., float], frames: Sequence[Image], *args: Any) -> list[float]:
+    """``score(frame, *args)`` of every frame (a hand-made score of :mod:`mucaslam.nets.cheap_scores`)."""
+    return [score(img, *args) for img in frames]
 
 
 def time_interleaved(fns: Sequence[Callable[[], object]], repeats: int, warmup: int) -> list[tuple[float, float]]:
@@ -232,10 +232,10 @@ def _selectors(config: BenchConfig, tmp: Path, threads: int) -> list[tuple[str, 
         out.append((f"{Path(path).parent.name}/{Path(path).name} ({sel.meta.preset}) {sel.backend.name}", sel))
     import torch
 
-    from mucaslam.core.atomic import write_text_atomic
     from mucaslam.nets.checkpoint import save_safetensors, sidecar
     from mucaslam.nets.cnn import PRESETS, ScoringNet, build_model
     from mucaslam.nets.export import export_onnx
+    from mucaslam.nets.sidecar import write_sidecar
 
     devices = ["cpu", "cuda"] if torch.cuda.is_available() else ["cpu"]
     for preset in config.presets or tuple(PRESETS):
@@ -245,7 +245,7 @@ def _selectors(config: BenchConfig, tmp: Path, threads: int) -> list[tuple[str, 
         for backend in config.backends:
             if backend == "onnx":
                 onnx = export_onnx(ScoringNet(net).eval(), tmp / f"{preset}.onnx", net.config.preprocess.shape)
-                write_text_atomic(onnx.with_suffix(".json"), json.dumps(sidecar(net.config)))
+                write_sidecar(onnx, sidecar(net.config))
                 sel = Selector.load(onnx, threads=threads)
                 out.append((f"{preset} {sel.backend.name}", sel))
             elif backend == "torch":
@@ -272,13 +272,16 @@ def run(config: BenchConfig) -> Path:
         torch.set_num_threads(threads)
     except ImportError:
         pass
-    data = config.data if config.data is not None else (DEFAULT_DATA if DEFAULT_DATA.exists() else None)
+    data = config.dataset if config.dataset is not None else (DEFAULT_DATA if DEFAULT_DATA.exists() else None)
     if config.builtin:
         data = None
     try:
-        prev, cur = dataset_frames(data, config.cameras) if data is not None else builtin_frames(config.cameras)
+        if data is not None:
+            prev, cur = dataset_frames(data, config.cameras, config.source, config.sync)
+        else:
+            prev, cur = builtin_frames(config.cameras)
     except MucaslamError as err:
-        if config.data is not None:
+        if config.dataset is not None:
             raise
         log.warning("%s; using the built-in photos instead", err)
         data = None
@@ -289,9 +292,9 @@ def run(config: BenchConfig) -> Path:
     orb = OrbIteration(prev)
     methods: list[tuple[str, Callable[[], object], str]] = [
         ("ORB extract+match+F-RANSAC", partial(orb, cur), ""),
-        ("gradient energy", partial(gradient_energy, cur), "hand-made score"),
-        ("FAST count", partial(fast_count, cur), "hand-made score"),
-        ("FAST count 320 px", partial(fast_count, cur, 320, 16), "hand-made score"),
+        ("gradient energy", partial(per_frame, cheap_scores.gradient_energy, cur), "hand-made score"),
+        ("FAST count", partial(per_frame, cheap_scores.fast_count, cur), "hand-made score"),
+        ("FAST count 320 px", partial(per_frame, cheap_scores.fast_count, cur, 320, 20, 16), "hand-made score"),
     ]
     with tempfile.TemporaryDirectory(prefix="mucaslam-bench-") as tmp:
         for name, sel in _selectors(config, Path(tmp), threads):
@@ -312,7 +315,7 @@ def run(config: BenchConfig) -> Path:
                                "note": r.note} for r in rows},
         "config": to_jsonable(config),
     }
-    out = Path(config.json_path)
+    out = Path(config.out)
     write_text_atomic(out, json.dumps(payload, indent=2) + "\n")
     write_text_atomic(out.with_suffix(".md"), table(rows) + "\n")
     return out

@@ -19,7 +19,7 @@ from mucaslam.core.types import FrameSet
 from mucaslam.select.policy import PolicyConfig, apply_policy, make_policy
 
 if TYPE_CHECKING:
-    from mucaslam.slam.runs import SlamConfig
+    from mucaslam.slam.config import SlamConfig
 
 SPECIAL_STREAMS = ("selected", "oracle", "all")
 
@@ -85,15 +85,9 @@ def choice_scores(
     path: Path, sequence: str, framesets: Seq[FrameSet], cameras: Seq[str]
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """``(T, C)`` scores and chosen mask of a choices file, matched to frame sets by timestamp."""
-    import pyarrow.parquet as pq
+    from mucaslam.core.choices import read_choices
 
-    try:
-        table = pq.read_table(Path(path)).to_pandas()
-    except (OSError, ValueError) as err:
-        raise SlamError(f"cannot read choices file {path}: {err}") from err
-    missing = {"timestamp_ns", "camera", "score", "chosen"} - set(table.columns)
-    if missing:
-        raise SlamError(f"choices file {path} lacks columns {sorted(missing)} (expected 'mucaslam select' output)")
+    table, _ = read_choices(Path(path), ("timestamp_ns", "camera", "score", "chosen"), optional=("sequence",))
     if "sequence" in table.columns:
         table = table[table["sequence"] == sequence]
     stamp_index = {fs.timestamp_ns: t for t, fs in enumerate(framesets)}
@@ -142,7 +136,9 @@ def _policy_plan(
     if config.stream in cameras:
         return [(config.stream,)] * len(framesets), None
     if config.stream == "oracle":
-        labels = config.labels or (Path(dataset.root) / "labels.parquet" if dataset.root else None)
+        from mucaslam.labels import labels_file
+
+        labels = config.labels or (labels_file(dataset.root) if dataset.root else None)
         if labels is None:
             raise SlamError("oracle stream needs --labels (the dataset has no root folder)")
         scores = oracle_scores(labels, sequence.name, framesets, cameras)

@@ -77,16 +77,18 @@ def _same_pixels(path: Path, image: np.ndarray) -> bool:
 class ConvertConfig:
     """Which source to convert, how to open it, and the folder to write."""
 
-    source: Path = opt(Path("."), "bag, bag folder, .mcap, EuRoC, video folder or folder dataset", cli=False)
+    dataset: Path = opt(Path("."), "bag, bag folder, .mcap, EuRoC, video folder or folder dataset", cli=False,
+                        was=("source",))
     out: Path = opt(Path("data"), "output folder (<out>/<sequence>/<camera>/<timestamp_ns>.png + rig.yaml)", cli=False)
-    options: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, --fps)", cli=False)
+    source: SourceConfig = opt(SourceConfig(), "how the source is opened (--rig, --topics, --fps)", cli=False,
+                               was=("options",))
     progress: bool = opt(True, "show a progress bar (on a terminal)", cli=False)
 
 
 def run(config: ConvertConfig) -> Path:
     """As :func:`_run`, holding the output's write lock (:func:`mucaslam.core.outputs.output_lock`): one run
     at a time writes it; a second waits briefly, then refuses naming the first."""
-    dataset = config.options.open(config.source)
+    dataset = config.source.open(config.dataset)
     # before the lock: nothing is written beside an input; converting beside a bag is fine, over its frames not
     refuse_folder_aliases("output", Path(config.out), [RIG_FILE, *dataset.sequences], *dataset.inputs())
     with output_lock(Path(config.out)):
