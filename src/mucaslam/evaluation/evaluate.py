@@ -174,7 +174,26 @@ def _nanmean(values: list[float]) -> float:
     return float(np.mean(finite)) if finite else float("nan")
 
 
+def out_folder(config: EvaluateConfig) -> Path:
+    """Where the report goes: ``--out``, else ``<run folder>/eval`` (the shipped model lives inside the installed
+    package: its report goes to ``runs/eval_default`` in the working directory)."""
+    if config.out:
+        return Path(config.out)
+    model_path = resolve_model(config.model)
+    run_dir = model_path if model_path.is_dir() else model_path.parent
+    return Path("runs/eval_default") if is_default_model(config.model) else run_dir / "eval"
+
+
 def run(config: EvaluateConfig) -> Path:
+    """As :func:`_run`, holding the report folder's write lock (:func:`mucaslam.core.outputs.output_lock`): one
+    run at a time writes it; a second waits briefly, then refuses naming the first."""
+    from mucaslam.core.outputs import output_lock
+
+    with output_lock(out_folder(config)):
+        return _run(config)
+
+
+def _run(config: EvaluateConfig) -> Path:
     """Evaluate and write the report; returns the output folder (skips when already done)."""
     from mucaslam.core.atomic import write_text_atomic
     from mucaslam.evaluation.report import recordings, write_report
@@ -184,11 +203,9 @@ def run(config: EvaluateConfig) -> Path:
     if config.fine_border < 0 or config.cheap_width < 8 or config.fine_width < 8:
         raise EvaluateError(f"--fine-border {config.fine_border} must be >= 0 and --cheap-width {config.cheap_width} / "
                             f"--fine-width {config.fine_width} >= 8 pixels")
-    shipped = is_default_model(config.model)
     model_path = resolve_model(config.model)
     run_dir = model_path if model_path.is_dir() else model_path.parent
-    # the shipped model lives inside the installed package: its report goes to the working directory
-    out = Path(config.out) if config.out else (Path("runs/eval_default") if shipped else run_dir / "eval")
+    out = out_folder(config)
     weights = run_dir / "model.safetensors" if model_path.is_dir() else model_path
     training: dict[str, Any] = {}
     if weights.suffix in (".safetensors", ".onnx") and sidecar_path(weights).exists():
