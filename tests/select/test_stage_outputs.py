@@ -6,14 +6,12 @@ import hashlib
 import logging
 import os
 import shutil
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from kill_support import cli_running
 from mucaslam.cli.main import main
 from mucaslam.core.choices import read_choices
 from mucaslam.core.errors import OutputError
@@ -99,18 +97,11 @@ def test_two_selects_into_one_output_one_writes_the_other_refuses(tmp_path: Path
     reference = _tree(out)
     shutil.rmtree(out)
     source = _hashes(ds)
-    code = f"import time\n{SLOW}\nfrom mucaslam.cli.main import main\nraise SystemExit(main({argv!r}))\n"
-    first = subprocess.Popen([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
-    try:
-        deadline = time.monotonic() + 60
-        while not list(out.glob("c_stream/seq1/selected/*.png")) and time.monotonic() < deadline:
-            time.sleep(0.01)
+    with cli_running(SLOW, argv, lambda: bool(list(out.glob("c_stream/seq1/selected/*.png")))) as first:
         capsys.readouterr()
         assert main([*argv, "--rig", str(tmp_path / "one.yaml")]) == 1  # the second run: one camera
         error = [line for line in capsys.readouterr().err.splitlines() if line.startswith("mucaslam: error:")]
         assert len(error) == 1 and f"c.parquet is being written by pid {first.pid} (mucaslam select {ds}" in error[0]
-    finally:
-        assert first.wait(120) == 0
     assert _tree(out) == reference  # the first run's outputs, byte for byte those of a clean run
     assert _hashes(ds) == source  # and the source frames untouched
 

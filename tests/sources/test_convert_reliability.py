@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kill_support import kill_cli_part_way
+from kill_support import cli_running, kill_cli_part_way
 from mucaslam.cli.main import main
 from mucaslam.core.errors import SourceError
 from mucaslam.core.rig import default_rig
@@ -107,26 +107,15 @@ def test_converting_onto_or_into_the_source_is_refused(tmp_path: Path, capsys: p
 
 def test_two_converts_into_one_folder_one_writes_the_other_refuses(tmp_path: Path,
                                                                    capsys: pytest.CaptureFixture[str]) -> None:
-    import os
-    import subprocess
-    import sys
-    import time
-
     a = _source(tmp_path / "a", seed=1, n=20)
     reference = _files(convert.run(ConvertConfig(dataset=a, out=tmp_path / "ref", progress=False)))
     source = _files(a)
     out = tmp_path / "out"
-    code = ("import time\nfrom mucaslam.sources.folder import FolderWriter\nreal = FolderWriter.write\n"
-            "FolderWriter.write = lambda *a: (time.sleep(0.05), real(*a))[1]\n"
-            f"from mucaslam.cli.main import main\nraise SystemExit(main(['convert', {str(a)!r}, {str(out)!r}]))\n")
-    first = subprocess.Popen([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
-    try:
-        deadline = time.monotonic() + 60
-        while not list(out.glob("drive/*/*.png")) and time.monotonic() < deadline:
-            time.sleep(0.01)
+    slowed = ("from mucaslam.sources.folder import FolderWriter\nreal = FolderWriter.write\n"
+              "FolderWriter.write = lambda *a: (time.sleep(0.05), real(*a))[1]")
+    argv = ["convert", str(a), str(out)]
+    with cli_running(slowed, argv, lambda: bool(list(out.glob("drive/*/*.png")))) as first:
         capsys.readouterr()
-        assert main(["convert", str(a), str(out)]) == 1
+        assert main(argv) == 1
         assert f"is being written by pid {first.pid} (mucaslam convert {a} {out})" in capsys.readouterr().err
-    finally:
-        assert first.wait(120) == 0
     assert _files(out) == reference and _files(a) == source
