@@ -253,13 +253,14 @@ class FrameTable:
     frame: NDArray[np.int64]
     timestamp_ns: NDArray[np.int64]
     n_good: NDArray[np.int64]
+    origin: str = ""  # the labels file the rows were read from, for messages
 
     def __len__(self) -> int:
         return len(self.frame)
 
     def take(self, mask_or_index: NDArray[Any]) -> FrameTable:
-        names = ("sequence", "camera", "frame", "timestamp_ns", "n_good")
-        return FrameTable(*(getattr(self, n)[mask_or_index] for n in names))
+        return FrameTable(self.sequence[mask_or_index], self.camera[mask_or_index], self.frame[mask_or_index],
+                          self.timestamp_ns[mask_or_index], self.n_good[mask_or_index], origin=self.origin)
 
     def sequences(self) -> tuple[str, ...]:
         return tuple(sorted(set(self.sequence.tolist())))
@@ -275,7 +276,7 @@ class FrameTable:
         h = hashlib.sha256()
         for col in (self.sequence, self.camera):
             h.update("\n".join(col.tolist()).encode())
-        for arr in (self.frame, self.n_good):
+        for arr in (self.frame, self.timestamp_ns, self.n_good):  # stamps too: rows of a shifted clock differ
             h.update(np.ascontiguousarray(arr, dtype=np.int64).tobytes())
         return h.hexdigest()[:16]
 
@@ -298,6 +299,7 @@ def read_frame_table(path: Path) -> FrameTable:
         frame=np.asarray(cols["frame"], dtype=np.int64)[keep],
         timestamp_ns=np.asarray(cols["timestamp_ns"], dtype=np.int64)[keep],
         n_good=n_good[keep],
+        origin=str(path),
     )
     if len(out) == 0:
         raise LabelError(f"{path} holds no labelled frames; label the dataset again ('mucaslam label')")

@@ -77,7 +77,12 @@ def balance_lines(name: str, balance: dict[str, dict[str, float]]) -> list[str]:
 
 
 def frame_loader(dataset: Dataset, table: FrameTable) -> Callable[[int], Image]:
-    """``load(i)`` decodes row ``i`` of the table, by random access when the source offers it."""
+    """``load(i)`` decodes row ``i`` of the table, by random access when the source offers it. The rows join
+    the frames by index; their stamps are checked first (labels of another recording are refused)."""
+    from mucaslam.core.coverage import check_frames
+
+    check_frames(dataset, zip(table.sequence, table.camera, table.frame, table.timestamp_ns, strict=True),
+                 source=table.origin or "the labels", error=DatasetError)
     refs: dict[tuple[str, str], dict[int, Any]] = {}
     lock = threading.Lock()
 
