@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kill_support import kill_cli_part_way
+from kill_support import cli_running, kill_cli_part_way
 from mucaslam.cli.main import main
 from mucaslam.core.errors import SourceError
 from mucaslam.core.rig import default_rig
@@ -92,3 +92,30 @@ def test_kill_9_half_way_then_rerun_is_bit_identical(tmp_path: Path) -> None:
     convert.run(ConvertConfig(dataset=a, out=out, progress=False))
     assert _files(out) == _files(reference)
     assert not list(out.rglob(".*.tmp")) and not (out / convert.IN_PROGRESS).exists()
+
+
+@pytest.mark.parametrize("rel", ["a", "a/drive", "a/drive/cam0/sub", "."])
+def test_converting_onto_or_into_the_source_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                       rel: str) -> None:
+    a = _source(tmp_path / "a", seed=1, n=3)
+    before = _files(a)
+    assert main(["convert", str(a), str(tmp_path / rel)]) == 1
+    err = capsys.readouterr().err
+    assert "contains the input" in err or "lies inside the input folder" in err
+    assert _files(a) == before
+
+
+def test_two_converts_into_one_folder_one_writes_the_other_refuses(tmp_path: Path,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    a = _source(tmp_path / "a", seed=1, n=20)
+    reference = _files(convert.run(ConvertConfig(dataset=a, out=tmp_path / "ref", progress=False)))
+    source = _files(a)
+    out = tmp_path / "out"
+    slowed = ("from mucaslam.sources.folder import FolderWriter\nreal = FolderWriter.write\n"
+              "FolderWriter.write = lambda *a: (time.sleep(0.05), real(*a))[1]")
+    argv = ["convert", str(a), str(out)]
+    with cli_running(slowed, argv, lambda: bool(list(out.glob("drive/*/*.png")))) as first:
+        capsys.readouterr()
+        assert main(argv) == 1
+        assert f"is being written by pid {first.pid} (mucaslam convert {a} {out})" in capsys.readouterr().err
+    assert _files(out) == reference and _files(a) == source
