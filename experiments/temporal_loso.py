@@ -57,7 +57,7 @@ def measure_streams(data: Path, table: FrameTable, cache: Path) -> dict[str, np.
     dataset = SourceConfig().open(data)
     fcfg, tcfg = FeatureConfig(), TemporalConfig()
     n = len(table)
-    out = {"single": np.zeros((n, len(feature_names(fcfg))), np.float32),
+    out: dict[str, np.ndarray] = {"single": np.zeros((n, len(feature_names(fcfg))), np.float32),
            "temporal": np.zeros((n, len(temporal_names(tcfg))), np.float32),
            "fast-320": np.zeros(n), "gradient": np.zeros(n)}
     row_of = {(str(s), str(c), int(f)): i for i, (s, c, f) in enumerate(zip(table.sequence, table.camera,
@@ -76,7 +76,7 @@ def measure_streams(data: Path, table: FrameTable, cache: Path) -> dict[str, np.
                 out["temporal"][i] = trow
                 out["fast-320"][i] = fast_count(image, 320, border=16)
                 out["gradient"][i] = gradient_energy(image)
-    np.savez(cache, **out)
+    np.savez(cache, **out)  # type: ignore[arg-type]  # numpy's stub reads any key as allow_pickle
     return out
 
 
