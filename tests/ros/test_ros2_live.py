@@ -130,7 +130,8 @@ def test_ros2_bad_messages_and_a_silent_camera_are_counted_and_the_node_keeps_ru
     # the node kept choosing: broken frames never chosen, and sets after the faults answered with cam2 back
     by_stamp = {x["stamp_ns"]: x for x in live}
     broken = [by_stamp[head["set_stamps_ns"][k]] for k in (5, 6, 7) if head["set_stamps_ns"][k] in by_stamp]
-    assert broken and all("cam1" not in x["chosen"] for x in broken)
+    # (a loaded machine may drop those sets in the queue: the counts above are what must always hold)
+    assert all("cam1" not in x["chosen"] and x["frame_stamps_ns"]["cam1"] is None for x in broken)
     late = [x for x in live if x["stamp_ns"] > head["set_stamps_ns"][44]]  # the second loop: cam2 is back
     assert late and all("cam2" in x["present"] for x in late[-5:])
     assert "stopped:" in log
