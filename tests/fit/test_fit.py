@@ -31,12 +31,16 @@ def _subset(tmp: Path, name: str, frames: int) -> Path:
 
 def test_fit_end_to_end_resumes_and_selects(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     data = _subset(tmp_path, "corridor_sparse", 30)
-    cfg = FitConfig(dataset=data, out=tmp_path / "model", epochs=2, members=1, photo_sets=0, real_sets=6, workers=1)
+    # threshold 100: every corridor frame has fewer than 350 good features, and a one-class fit is refused
+    cfg = FitConfig(dataset=data, out=tmp_path / "model", epochs=2, members=1, photo_sets=0, real_sets=6, workers=1,
+                    threshold=100)
     out = run(cfg)
     report = json.loads((out / "report.json").read_text())
     assert report["held_out"] == {"sequences": [], "tail": 0.2, "frames": 6}
     assert {"fitted", "default", "fast-320", "gradient"} <= set(report["methods"])
     assert "| fitted |" in (out / "report.md").read_text()
+    assert set(report["verdict"]["against"]) == {"default", "fast-320"}
+    assert "Verdict: the fitted model is" in (out / "report.md").read_text()
     sidecar = json.loads((out / "model.json").read_text())
     assert sidecar["training"]["frames"]["train"] == 23 and sidecar["training"]["frames"]["real_views"] == 36
     caplog.clear()
@@ -72,6 +76,18 @@ def test_fit_on_all_black_frames_is_refused_before_training(tmp_path: Path) -> N
             writer.write("seq1", cam, 1_700_000_000 * 10**9 + k * 50_000_000, np.zeros((48, 64), np.uint8))
     cfg = FitConfig(dataset=tmp_path / "black", out=tmp_path / "model", epochs=1, members=1, photo_sets=0,
                     real_sets=0, workers=1)
-    with pytest.raises(TrainError, match=r"0 of \d+ labelled frames are good"):
+    with pytest.raises(TrainError, match=r"all \d+ labelled frames have n_good 0"):
         run(cfg)
     assert not (tmp_path / "model" / "model.onnx").exists()
+
+
+def test_verdict_names_every_metric_where_the_fit_loses() -> None:
+    from mucaslam.fit.stage import verdict
+
+    base = {"pct_of_oracle_rig": 97.0, "pct_of_oracle_within": 80.0, "pairwise_within": 0.8, "spearman": 0.8}
+    better = verdict({"fitted": {k: v + 1 for k, v in base.items()}, "default": base, "fast-320": base})
+    assert better["better"] and better["against"]["default"]["spearman"] == pytest.approx(1.0)
+    worse = verdict({"fitted": dict(base, pct_of_oracle_rig=float("nan"), spearman=0.7), "default": base,
+                     "fast-320": dict(base, pairwise_within=0.9)})
+    assert not worse["better"] and "pct_of_oracle_rig" not in worse["against"]["default"]
+    assert "spearman 0.7 < default 0.8" in worse["summary"] and "pairwise_within 0.8 < fast-320 0.9" in worse["summary"]

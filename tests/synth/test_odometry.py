@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mucaslam.core.config import add_arguments, from_namespace
+from mucaslam.core.config import add_arguments, from_namespace, out_from_args
 from mucaslam.core.odometry import drift, read_odometry_file
 from mucaslam.core.poses import read_tum
 from mucaslam.sources.folder import open_folder
@@ -129,19 +129,23 @@ def test_config_and_cli_record_the_turn_style_and_noise() -> None:
     args = parser.parse_args(["out", "--turn-style", "arc", "--arc-radius-m", "0.8", "--odometry-rate-hz", "50",
                               "--odometry-turn-slip", "0.02"])
     noise = from_namespace(OdometryNoise, args)
-    config = from_namespace(SynthConfig, args, out=args.out, odometry=noise)
-    assert config.turn_style is TurnStyle.ARC and config.arc_radius_m == 0.8
+    config = from_namespace(SynthConfig, args, out=out_from_args(args), odometry=noise)
+    assert config.out == Path("out") and config.turn_style is TurnStyle.ARC and config.arc_radius_m == 0.8
     assert config.odometry.rate_hz == 50.0 and config.odometry.turn_slip == 0.02
     assert {s.turn_style for s in resolve(config).sequences} == {TurnStyle.ARC}
     plain = argparse.ArgumentParser()
     add_arguments(plain, SynthConfig)
-    assert from_namespace(SynthConfig, plain.parse_args([])).turn_style is TurnStyle.SPOT
+    default = from_namespace(SynthConfig, plain.parse_args([]))
+    assert default.turn_style is None  # the preset's: spot, mixed for the route presets
+    assert {s.turn_style for s in resolve(default).sequences} == {TurnStyle.SPOT}
+    route = dataclasses.replace(default, preset=Preset.ROUTE)
+    assert {s.turn_style for s in resolve(route).sequences} == {TurnStyle.MIXED}
 
 
 def test_synth_writes_odometry_for_every_sequence(synth_test_root: Path) -> None:
     record = json.loads((synth_test_root / "synth.json").read_text())
     assert record["config"]["odometry"]["rate_hz"] == OdometryNoise().rate_hz
-    assert record["config"]["turn_style"] == "spot"
+    assert record["config"]["turn_style"] is None  # the test preset's own: spot
     ds = open_folder(synth_test_root)
     for name, seq in ds.sequences.items():
         odo = seq.odometry()

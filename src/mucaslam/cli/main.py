@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from mucaslam import __version__
 from mucaslam.core.errors import MucaslamError
 from mucaslam.core.logs import configure_logging
+from mucaslam.core.outputs import describe_command
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "inspect": ("mucaslam.cli.inspect", "summarise a source: cameras, frame sets, rates, sync report, contact sheet"),
@@ -36,7 +37,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "ros1": ("mucaslam.cli.ros1", "live ROS 1 node: camera topics in, best camera out"),
     "ros2": ("mucaslam.cli.ros2", "live ROS 2 node (rclpy): camera topics in, best camera out"),
     "augment": ("mucaslam.cli.augment", "write degraded, relabelled copies of labelled sequences (augmentation)"),
-    "demo": ("mucaslam.cli.demo", "synthetic data -> labels -> train -> evaluate, end to end"),
+    "demo": ("mucaslam.cli.demo", "the product on a short synthetic drive: select, SLAM + odometry fusion, report"),
 }
 
 log = logging.getLogger("mucaslam")
@@ -81,6 +82,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser = build_parser(args_list)
         args = parser.parse_args(args_list)
         configure_logging(args.debug, args.quiet)
+        describe_command(["mucaslam", *args_list])
         if not getattr(args, "_run", None):
             parser.print_help()
             return 0 if args.command is None else 2

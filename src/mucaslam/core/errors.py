@@ -71,12 +71,21 @@ class SlamError(MucaslamError):
     """The SLAM integration failed (vocabulary, worker, settings)."""
 
 
+class FusionError(SlamError):
+    """The odometry + SLAM fusion cannot run on its inputs (lengths, stamps, unknown cameras, degenerate poses)."""
+
+
 class RosError(MucaslamError):
     """The ROS integration failed (no ROS, no master, bad topic)."""
 
 
 class RecorderError(MucaslamError):
     """A Rerun recording target cannot be opened or written, or its inputs cannot be read."""
+
+
+class OutputError(MucaslamError):
+    """An output cannot be written safely: another run holds it, it aliases an input, it resolves outside its
+    folder, or another stage owns it."""
 
 
 class MissingExtraError(MucaslamError):

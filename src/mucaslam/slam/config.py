@@ -57,6 +57,10 @@ class SlamConfig:
         "into one metric body trajectory (extra gtsam); without odometry nothing is fused"
     )
     rerun: str | None = opt(None, "log each stream's poses to Rerun: FILE.rrd, spawn, serve or a rerun+http:// URL")
+    allow_guessed_intrinsics: bool = opt(
+        False, "run even when the cameras' intrinsics are guessed (no rig file or CameraInfo: fx = 0.8 * width, "
+        "identity extrinsics); the poses and the fusion are then unreliable"
+    )
 
 
 def stream_label(config: SlamConfig, policy: PolicyConfig) -> str:

@@ -9,7 +9,8 @@ Two steps, both resumable:
    set (listwise by default: the selector picks the best camera; a count error that keeps the order costs
    nothing there).
    Adam, cosine learning rate (:func:`learning_rate`, pure), fixed seed; ``checkpoints/last.pt`` holds
-   model, optimizer, epoch, step and config. The final epoch is kept (no selection on the validation set).
+   model, optimizer, epoch, step and config. By default the epoch with the best validation switch-to-best is
+   kept (``--keep-epoch last``: the final one) and a fall of validation after it is warned about.
 
 Writes ``model.safetensors`` + ``model.json`` (sidecar with the resolved config and per-epoch validation
 metrics), ``model.onnx`` (parity-checked against PyTorch on the validation features) and ``metrics.csv``.
@@ -34,20 +35,28 @@ from numpy.typing import NDArray
 
 from mucaslam.core.atomic import atomic_path
 from mucaslam.core.config import opt, to_jsonable
-from mucaslam.core.errors import TrainError
+from mucaslam.core.errors import ModelError, TrainError
 from mucaslam.core.metrics import binary_metrics, grouped_pct_of_oracle, spearman
 from mucaslam.core.stamps import Stamp, digest_file, digest_json
 from mucaslam.labels import labels_file
 from mucaslam.labels.table import FrameTable, read_frame_table
 from mucaslam.nets.export import parity_check
 from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureModel, FeatureNet, export_onnx, save
-from mucaslam.nets.measurements import FeatureConfig, Level, feature_names
+from mucaslam.nets.measurements import FeatureConfig, Level, feature_names, single_frame_names
 from mucaslam.nets.sidecar import read_sidecar, write_sidecar
+from mucaslam.nets.temporal import TemporalConfig
 from mucaslam.sources.options import SourceConfig
 from mucaslam.train.dataset import split_by_sequence
-from mucaslam.train.feature_data import group_ids, measure, photo_sets, real_sets
+from mucaslam.train.feature_data import frame_periods, group_ids, measure, photo_sets, real_sets
 
 log = logging.getLogger(__name__)
+
+
+class KeepEpoch(enum.Enum):
+    """Which epoch's weights a fit keeps."""
+
+    BEST = "best"  # the epoch with the best validation switch-to-best (the last one without validation frames)
+    LAST = "last"  # the final epoch (nothing chosen on validation: for reporting on the validation frames)
 
 
 class RankLoss(enum.Enum):
@@ -73,6 +82,11 @@ class FeatureTrainConfig:
     feature_width: int = opt(320, "finest level of the measurement pyramid (see mucaslam.nets.measurements)")
     feature_laplacian: Level = opt(Level.MID, "pyramid level of the Laplacian energy (mid or fine)")
     feature_border: int = opt(16, "border of the fine level where FAST corners are not counted (0: none)")
+    temporal: tuple[str, ...] = opt((), "temporal measurements against each camera's previous frame "
+                                        "(mucaslam.nets.temporal: log_diff shift response overlap log_residual); "
+                                        "none: a single-frame model")
+    history_drop: float = opt(0.15, "share of training frames with history whose temporal entries are removed, so "
+                                    "the model learns the single-frame fallback (a camera's first or dropped frame)")
     hidden: tuple[int, ...] = opt((32, 32), "hidden layer widths of the MLP")
     prior_feature: str = opt("log_fast_fine_ge25", "measurement the MLP corrects (a linear skip; '' for none)")
     epochs: int = opt(30, "passes over the training frame sets (the shipped default: 30)")
@@ -97,6 +111,8 @@ class FeatureTrainConfig:
     real_tail: float = opt(0.0, "leave the last fraction of every --real stream out of the real sets (unseen frames "
                                 "for a real-frame evaluation)")
     seed: int = opt(0, "seed of initialisation and batch order")
+    keep_epoch: KeepEpoch = opt(KeepEpoch.BEST, "best: keep the epoch with the best validation % of oracle (warns when "
+                                               "validation fell after it); last: the final epoch")
     members: int = opt(1, "models fitted with seeds seed, seed+1, ...; the score is their mean log count (an "
                           "ensemble: no seed is picked by a validation score)")
     workers: int = opt(2, "threads decoding and measuring frames")
@@ -162,8 +178,24 @@ def _labels_threshold(path: Path) -> float:
 
 
 def feature_config(config: FeatureTrainConfig) -> FeatureConfig:
+    try:
+        temporal = TemporalConfig(inputs=config.temporal) if config.temporal else None
+    except ModelError as err:
+        raise TrainError(f"--temporal {list(config.temporal)}: {err}") from err
     return FeatureConfig(width=config.feature_width, laplacian=config.feature_laplacian,
-                         fast_border=config.feature_border)
+                         fast_border=config.feature_border, temporal=temporal)
+
+
+def drop_history(x: NDArray[np.float32], fcfg: FeatureConfig, share: float, seed: int) -> NDArray[np.float32]:
+    """``x`` with the temporal entries of a seeded ``share`` of its rows with history set to the fallback (0)."""
+    if fcfg.temporal is None or share <= 0:
+        return x
+    first = len(single_frame_names(fcfg))
+    rows = np.flatnonzero(x[:, first] > 0)
+    picked = rows[np.random.default_rng([seed, 31]).random(len(rows)) < share]
+    out = x.copy()
+    out[picked, first:] = 0.0
+    return out
 
 
 def _outputs(out: Path) -> list[Path]:
@@ -222,7 +254,15 @@ def _real_table(config: FeatureTrainConfig, train_t: FrameTable) -> FrameTable |
 
 
 def run(config: FeatureTrainConfig) -> Path:
-    """Measure, fit, save and export; returns the run folder (skipped when the same fit exists)."""
+    """Measure, fit, save and export; returns the run folder (skipped when the same fit exists). The folder is
+    locked for the run and refused when another stage's run is there (unless ``overwrite``)."""
+    from mucaslam.core.outputs import run_folder
+
+    with run_folder(Path(config.out), "train-features", config.overwrite):
+        return _run(config)
+
+
+def _run(config: FeatureTrainConfig) -> Path:
     if config.members < 1:
         raise TrainError(f"--members {config.members}: fit at least one model")
     out = Path(config.out)
@@ -285,6 +325,7 @@ def run(config: FeatureTrainConfig) -> Path:
         y_train = np.concatenate([y_train, yr])
         g_train = np.concatenate([g_train, gr + g_train.max() + 1])
         photo = np.concatenate([photo, np.ones(len(yr), dtype=bool)])  # real texture, drawn like the photo sets
+    x_train = drop_history(x_train, fcfg, config.history_drop, config.seed)
     x_val = measure(dataset, val_t, fcfg, out / "features", config.workers, seq_digests)
     nets, histories = [], []
     for k in range(config.members):  # each member resumes from its own checkpoint folder
@@ -302,13 +343,15 @@ def run(config: FeatureTrainConfig) -> Path:
                 "train_sequences": list(train_seqs),
                 "val_sequences": list(config.val_sequences), "threshold": threshold, "history": history,
                 "validation": final,
-                "members": [{"seed": config.seed + k, "validation": h[-1] if h else {}}
+                "members": [{"seed": config.seed + k, "kept_epoch": kept_epoch(h, config.keep_epoch),
+                             "validation": h[kept_epoch(h, config.keep_epoch) - 1] if h else {}}
                             for k, h in enumerate(histories)],
                 "frames": {"train": len(train_t), "photo_views": 6 * config.photo_sets, "val": len(val_t),
                            "real_views": 6 * config.real_sets if real_t is not None else 0},
                 "real": None if real_t is None or config.real is None else real_provenance(
                     Path(config.real), real_t.sequences())}
-    weights = save(net, out / "model.safetensors", fcfg, threshold, training)
+    weights = save(net, out / "model.safetensors", fcfg, threshold, training,
+                   frame_periods(train_t) if fcfg.temporal is not None else None)
     onnx_path = export_onnx(net, out / "model.onnx")
     parity = parity_check(net, onnx_path, (net.n_features,), (1, 6), inputs=x_val) if len(x_val) else 0.0
     if parity > 1e-4:
@@ -361,12 +404,14 @@ def fit(config: FeatureTrainConfig, train: TrainArrays, x_val: NDArray[np.float3
     cfg_json = json.dumps(to_jsonable(config), sort_keys=True)
     data_key = _digest(x_train, y_train, groups, photo_rows, x_val)  # relabelled data must not resume a fit
     step, start, history = 0, 0, []
+    best: dict[str, torch.Tensor] | None = None
     if ckpt_path.exists() and not config.overwrite:
         ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
         if ckpt.get("config") == cfg_json and ckpt.get("data") == data_key:
             net.load_state_dict(ckpt["model"], strict=True)
             optimizer.load_state_dict(ckpt["optimizer"])
             step, start, history = int(ckpt["step"]), int(ckpt["epoch"]), json.loads(ckpt["history"])
+            best = ckpt.get("best")
             log.info("resuming %s at epoch %d", out, start)
     xv = torch.from_numpy(x_val)
     for epoch in range(start, config.epochs):
@@ -397,15 +442,60 @@ def fit(config: FeatureTrainConfig, train: TrainArrays, x_val: NDArray[np.float3
         row = {"epoch": epoch + 1, "step": step, "fit_loss": sums[0] / n_batches, "rank_loss": sums[1] / n_batches,
                **validation_metrics(val_pred, val_t, threshold)}
         history.append(row)
+        if _best_epoch(history) == len(history) - 1:
+            best = {k: v.detach().clone() for k, v in net.state_dict().items()}
         log.info("epoch %d: fit %.3f rank %.3f | val Spearman %.3f acc %.3f F1 %.3f oracle %.1f%%", row["epoch"],
                  row["fit_loss"], row["rank_loss"], row["spearman"], row["accuracy"], row["f1"], row["pct_of_oracle"])
         ckpt_path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(ckpt_path) as tmp:
             torch.save({"format": "mucaslam-features-checkpoint/1", "model": net.state_dict(),
                         "optimizer": optimizer.state_dict(), "step": step, "epoch": epoch + 1,
-                        "config": cfg_json, "data": data_key, "history": json.dumps(history)}, tmp)
+                        "config": cfg_json, "data": data_key, "history": json.dumps(history),
+                        "best": best}, tmp)
         _write_csv(out / "metrics.csv", history)
-    return net.eval(), history
+    return _keep(net, best, history, config.keep_epoch, out), history
+
+
+def kept_epoch(history: list[dict[str, float]], keep: KeepEpoch) -> int:
+    """The 1-based epoch a fit with ``history`` keeps."""
+    return (_best_epoch(history) if keep is KeepEpoch.BEST else len(history) - 1) + 1
+
+
+def _best_epoch(history: list[dict[str, float]]) -> int:
+    """Position of the epoch with the best validation % of oracle, Spearman breaking ties (the first of equals;
+    the last epoch when validation has no score). A single-camera recording's validation sets hold one frame
+    each, so its % of oracle is 100 every epoch and Spearman decides."""
+    def key(i: int) -> tuple[float, float, int]:
+        pct, rho = history[i].get("pct_of_oracle", math.nan), history[i].get("spearman", math.nan)
+        return (pct if math.isfinite(pct) else -math.inf, rho if math.isfinite(rho) else -math.inf, -i)
+
+    scored = [i for i in range(len(history)) if key(i)[:2] != (-math.inf, -math.inf)]
+    return max(scored, key=key) if scored else len(history) - 1
+
+
+def _fell(best: dict[str, float], last: dict[str, float]) -> bool:
+    """Whether validation fell after its best epoch: > 1 point of % of oracle, or > 0.02 Spearman at equal %."""
+    pct = best.get("pct_of_oracle", math.nan) - last.get("pct_of_oracle", math.nan)
+    rho = best.get("spearman", math.nan) - last.get("spearman", math.nan)
+    return (math.isfinite(pct) and pct > 1.0) or ((not math.isfinite(pct) or pct == 0.0) and math.isfinite(rho)
+                                                   and rho > 0.02)
+
+
+def _keep(net: FeatureNet, best: dict[str, torch.Tensor] | None, history: list[dict[str, float]],
+          keep: KeepEpoch, out: Path) -> FeatureNet:
+    """The weights to keep, with a warning when validation fell after its best epoch."""
+    if not history:
+        return net.eval()
+    at = _best_epoch(history)
+    top, last = history[at], history[-1]
+    if _fell(top, last):
+        kept = f"keeping epoch {at + 1}" if keep is KeepEpoch.BEST else "keeping the last epoch (--keep-epoch last)"
+        log.warning("%s: validation fell from %.1f %% of the oracle, Spearman %.3f (epoch %d) to %.1f %%, %.3f "
+                    "(epoch %d); %s", out, top.get("pct_of_oracle", math.nan), top.get("spearman", math.nan),
+                    at + 1, last.get("pct_of_oracle", math.nan), last.get("spearman", math.nan), len(history), kept)
+    if keep is KeepEpoch.BEST and best is not None and at != len(history) - 1:
+        net.load_state_dict(best, strict=True)
+    return net.eval()
 
 
 def _digest(*arrays: NDArray[Any]) -> str:
