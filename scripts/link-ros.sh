@@ -59,10 +59,13 @@ done
 
 # Appended after the venv's own site-packages, so the venv's numpy/yaml win.
 echo "$LINKS" > "$SITE/mucaslam-ros.pth"
-if "$PY" -c "import rospy, rosbag, sensor_msgs.msg, std_msgs.msg" 2>/dev/null; then
+# The ros2 extra's wheels hold packages of the same names (sensor_msgs, rosgraph_msgs, ...), so a ROS 1 process
+# puts this folder first (mucaslam.ros.node.ros1_modules_first); the check imports the same way.
+check="import sys; sys.path.insert(0, '$LINKS'); import rospy, rosbag, sensor_msgs.msg, std_msgs.msg"
+if "$PY" -c "$check" 2>/dev/null; then
   echo "link-ros: ROS 1 modules linked into $LINKS ($(ls "$LINKS" | wc -l) entries)"
 else
   echo "link-ros: linked $LINKS but 'import rospy, rosbag' still fails in $PY:" >&2
-  "$PY" -c "import rospy, rosbag, sensor_msgs.msg, std_msgs.msg" >&2 || true
+  "$PY" -c "$check" >&2 || true
   exit 1
 fi
