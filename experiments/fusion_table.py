@@ -26,9 +26,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from mucaslam.fusion.graph import FusionConfig
 from mucaslam.select.policy import PolicyConfig, PolicyKind
 from mucaslam.slam.config import SlamConfig
-from mucaslam.slam.fusion_graph import FusionConfig
 from mucaslam.slam.runs import run_stream
 
 HYSTERESIS = PolicyConfig(policy=PolicyKind.HYSTERESIS, margin=0.5, confirm_frames=10, min_dwell=40)

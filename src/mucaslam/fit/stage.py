@@ -55,8 +55,11 @@ class FitConfig:
     real_sets: int = opt(200, "sets of six views cut from the recording's own training frames (reframed, degraded, "
                               "at lower frame rates, relabelled)")
     threshold: int = opt(350, "good-feature count at or above which a frame is good (paper: 350)")
+    temporal: tuple[str, ...] = opt((), "temporal measurements the model also reads (mucaslam.nets.temporal, e.g. "
+                                        "shift response overlap); none: a single-frame model")
     seed: int = opt(0, "seed of training and of the drawn sets")
     workers: int = opt(2, "worker processes / threads")
+    overwrite: bool = opt(False, "replace another stage's run (e.g. a 'train' run) in the model folder")
 
 
 def _split(config: FitConfig, sequences: tuple[str, ...]) -> tuple[tuple[str, ...], float]:
@@ -109,7 +112,7 @@ def train_step(config: FitConfig, labels: Path, data_digest: str) -> Path:
         dataset=Path(config.dataset), labels=labels, out=out, val_sequences=val, val_tail=tail,
         threshold=float(config.threshold), epochs=config.epochs, members=config.members,
         photo_sets=config.photo_sets, real=Path(config.dataset), real_sets=config.real_sets, seed=config.seed,
-        workers=config.workers, overwrite=True, source=config.source)
+        temporal=config.temporal, workers=config.workers, overwrite=True, source=config.source)
     model = out / "model.onnx"
     outputs = [out / "model.safetensors", out / "model.json"]
     stamp = Stamp("fit-train", to_jsonable(train_cfg), {"labels": digest_file(labels), "data": data_digest})
@@ -147,10 +150,39 @@ def evaluate_step(config: FitConfig, labels: Path, model: Path) -> Path:
     result["methods"] = {("fitted" if k.startswith(str(model)) else k): v for k, v in result["methods"].items()}
     result["held_out"] = {"sequences": list(val), "tail": tail, "frames": len(held)}
     result["config"] = to_jsonable(config)
+    result["verdict"] = verdict(result["methods"])
+    log.log(logging.INFO if result["verdict"]["better"] else logging.WARNING, "fit verdict: %s",
+            result["verdict"]["summary"])
     write_text_atomic(report, json.dumps(result, indent=2, sort_keys=True) + "\n")
     write_text_atomic(out / "report.md", report_markdown(result))
     stamp.write(report, [out / "report.md"])
     return report
+
+
+VERDICT_METRICS = ("pct_of_oracle_rig", "pct_of_oracle_within", "pairwise_within", "spearman")
+VERDICT_AGAINST = ("default", "fast-320")
+
+
+def verdict(methods: dict[str, Any]) -> dict[str, Any]:
+    """The fitted model against the shipped default and FAST-320 on the held-out frames: per metric the
+    difference (fitted minus the other; NaN metrics left out) and a one-line summary."""
+    import math
+
+    fitted = methods.get("fitted", {})
+    against: dict[str, dict[str, float]] = {}
+    worse: list[str] = []
+    for other in VERDICT_AGAINST:
+        if other not in methods:
+            continue
+        diffs = {k: float(fitted[k]) - float(methods[other][k]) for k in VERDICT_METRICS
+                 if math.isfinite(float(fitted.get(k, math.nan))) and math.isfinite(float(methods[other].get(k,
+                                                                                                        math.nan)))}
+        against[other] = diffs
+        worse += [f"{k} {fitted[k]:.3g} < {other} {methods[other][k]:.3g}" for k, d in diffs.items() if d < 0]
+    better = bool(against) and not worse
+    summary = ("better than or equal to " + " and ".join(against) + " on every held-out metric" if better else
+               "NOT better: " + "; ".join(worse) if worse else "nothing to compare against")
+    return {"better": better, "against": against, "summary": summary}
 
 
 def report_markdown(result: dict[str, Any]) -> str:
@@ -164,18 +196,22 @@ def report_markdown(result: dict[str, Any]) -> str:
     for name, m in result["methods"].items():
         cells = [f"{m[key]:.1f}" if key.startswith("pct") else f"{m[key]:.3f}" for key, _ in METRICS]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    if "verdict" in result:
+        lines.append(f"\nVerdict: the fitted model is {result['verdict']['summary']}.")
     return "\n".join(lines) + "\n"
 
 
 def run(config: FitConfig) -> Path:
     """Label, train and evaluate; returns the model folder (``select --model`` takes it)."""
+    from mucaslam.core.outputs import run_folder
+
     data = Path(config.dataset)
     if not data.exists():
         raise TrainError(f"recording {data} does not exist; pass a folder dataset, EuRoC folder or bag")
-    Path(config.out).mkdir(parents=True, exist_ok=True)
-    digest = config.source.open(data).digest()
-    labels = label_step(config, digest)
-    model = train_step(config, labels, digest)
-    report = evaluate_step(config, labels, model)
+    with run_folder(Path(config.out), "fit", config.overwrite):
+        digest = config.source.open(data).digest()
+        labels = label_step(config, digest)
+        model = train_step(config, labels, digest)
+        report = evaluate_step(config, labels, model)
     log.info("fitted model %s; report %s", model, report.with_suffix(".md"))
     return Path(config.out)

@@ -9,10 +9,10 @@ from pathlib import Path
 from mucaslam.core.config import opt
 from mucaslam.core.errors import SlamError
 from mucaslam.core.sequence import SyncConfig
+from mucaslam.fusion.graph import FusionConfig
 from mucaslam.select.policy import PolicyConfig
 from mucaslam.slam.compare import write_comparison
 from mucaslam.slam.config import SlamConfig
-from mucaslam.slam.fusion_graph import FusionConfig
 from mucaslam.slam.runs import run_stream
 from mucaslam.sources.options import SourceConfig
 
@@ -32,6 +32,15 @@ class SlamRun:
 
 
 def run(config: SlamRun) -> Path:
+    """As :func:`_run`, holding the output's write lock (:func:`mucaslam.core.outputs.output_lock`): one run
+    at a time writes it; a second waits briefly, then refuses naming the first."""
+    from mucaslam.core.outputs import output_lock
+
+    with output_lock(Path(config.out)):
+        return _run(config)
+
+
+def _run(config: SlamRun) -> Path:
     """Run every stream (each skipped when up to date), write ``comparison.md`` / ``tracking.png``;
     returns ``summary.json``."""
     if not config.streams:

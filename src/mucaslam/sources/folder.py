@@ -117,6 +117,13 @@ class FolderSequence(Sequence):
         for i in range(len(self._listing(camera)[1])):
             yield self.frame(camera, i)
 
+    def input_folders(self) -> tuple[Path, ...]:
+        return tuple(self.root / cam for cam in self.rig.names)
+
+    def side_files(self) -> tuple[Path, ...]:
+        return tuple(sorted(p for p in self.root.glob("groundtruth_*.txt") if p.is_file())) + tuple(
+            p for p in (self.root / ODOMETRY_FILE,) if p.is_file())
+
     def own_odometry(self) -> Odometry | None:
         """``<sequence>/odometry.txt`` (TUM ``T_odom_body``) when present."""
         path = self.root / ODOMETRY_FILE
@@ -148,7 +155,7 @@ def rig_from_images(root: Path, sequences: list[Path]) -> Rig:
             continue
         h, w = read_image(sample).shape[:2]
         f = 0.8 * w
-        cams.append(Camera(name=name, width=w, height=h, fx=f, fy=f, cx=(w - 1) / 2, cy=(h - 1) / 2))
+        cams.append(Camera(name=name, width=w, height=h, fx=f, fy=f, cx=(w - 1) / 2, cy=(h - 1) / 2, guessed=True))
     if not cams:
         raise SourceError(f"{root}: no camera folders with images found")
     log.warning(

@@ -11,12 +11,14 @@ pytest.importorskip("gtsam", reason="gtsam extra not installed")
 pytest.importorskip("evo", reason="slam extra (evo) not installed")
 
 from mucaslam.core.rig import default_rig
-from mucaslam.slam.fusion import FusedTrajectory, IncrementalFusion, Observation, fuse
-from mucaslam.slam.fusion_eval import trajectory_metrics
-from mucaslam.slam.fusion_graph import FusionConfig, slam_measurement
+from mucaslam.fusion.core import FusedTrajectory, IncrementalFusion, Observation, fuse
+from mucaslam.fusion.graph import FusionConfig, slam_measurement
+from mucaslam.fusion.metrics import trajectory_metrics
 
 RATE_NS = 50_000_000
 DRIFTY = OdometryNoise(wheel_scale=0.01, track_scale=-0.04, slip_per_rad=0.05, heading_drift_per_m=0.03)
+# the odometry sigmas of that drifting model (the defaults follow synth's milder one)
+FOR_DRIFTY = FusionConfig(odom_trans_per_m=0.03, odom_rot_per_rad=0.03, odom_rot_per_m=0.02)
 
 
 def route(n: int, leg: int = 60) -> np.ndarray:
@@ -141,14 +143,14 @@ def test_frame_sets_outside_the_odometry_are_a_clear_error() -> None:
 
 
 def test_live_fusion_waits_for_slam_poses_and_bridges_with_odometry() -> None:
-    from mucaslam.ros.fusion_live import FusionNodeConfig, LiveFusion
+    from mucaslam.fusion.live import FusionNodeConfig, LiveFusion
 
     gt = route(480)
     stamps = 1_000_000_000 + np.arange(len(gt), dtype=np.int64) * RATE_NS
     odom = simulate_odometry(gt, seed=4, noise=DRIFTY)
     obs = slam_observations(gt, np.full(len(gt), 0.5))
     live = LiveFusion(rig_poses(), FusionNodeConfig(odometry_topic="/odom", slam_pose_topic="/orb/pose",
-                                                    slam_wait_ms=100))
+                                                    slam_wait_ms=100), FOR_DRIFTY)
     released = []
     for k, t in enumerate(stamps):
         now = int(t) + 5_000_000
