@@ -65,8 +65,6 @@ def problems_of(command: str) -> list[str]:
         parser, rest = nested, rest[1:]
     known = set(parser._option_string_actions)
     problems = []
-    if "--ros-args" in rest:  # what follows goes to rclpy, not to argparse
-        rest = rest[: rest.index("--ros-args")]
     for token in rest:
         if not token.startswith("-") or re.match(r"^-\d", token) or token in ("-", "--", "..."):
             continue
