@@ -129,7 +129,14 @@ def test_the_readme_tour_runs_as_written(synth_test_root: Path, tmp_path: Path, 
     assert (work / "runs" / "paper" / "eval" / "report.html").is_file()
     assert (work / "choices.parquet").is_file() and (work / "run.rrd").is_file() and (work / "data/voc.txt").is_file()
     # the stream of the selected cameras goes beside the choices file, named after it
-    unasked = {p.name for p in work.iterdir()} - before - asked - {"choices_stream"}
-    unasked -= {p for p in unasked if p.startswith("selected")}  # --bag-out selected.bag: one bag per sequence
-    unasked -= {p for p in unasked if p.removesuffix(".stamp.json") in asked}  # an output's up-to-date stamp
+    def companion_of_output(name: str) -> bool:
+        """An output's up-to-date stamp (OUT.stamp.json) or write lock (.OUT.lock) is part of the output."""
+        name = name.removesuffix(".stamp.json")
+        if name.startswith(".") and name.endswith(".lock"):
+            name = name[1:-len(".lock")]
+        # select writes its stream beside the choices file and, for --bag-out selected.bag, one bag per sequence
+        return name in asked or name == "choices_stream" or name.startswith("selected")
+
+    unasked = {p.name for p in work.iterdir()} - before
+    unasked = {name for name in unasked if not companion_of_output(name)}
     assert not unasked, f"the tour wrote files nobody asked for: {sorted(unasked)}"
