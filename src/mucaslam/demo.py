@@ -139,8 +139,9 @@ def run(config: DemoConfig) -> Path:
                                        out=out / "eval"))
     vocab = config.vocab
     if vocab is None:
-        _stage("5/6 build a small ORB vocabulary (k=10, L=4)", t0)
-        vocab = build_vocab(VocabConfig(dataset=data, out=out / "voc.txt", levels=4, max_descriptors=40_000))
+        _stage("5/6 build a small ORB vocabulary (k=10, L=3)", t0)
+        # small: at L=4 from 40 000 descriptors it was the demo's longest step (415 s on a loaded 2-core machine)
+        vocab = build_vocab(VocabConfig(dataset=data, out=out / "voc.txt", levels=3, max_descriptors=20_000))
     _stage("6/6 ORB-SLAM3 on the selected stream and fixed cameras, fused with the wheel odometry", t0)
     recording = out / "demo.rrd" if config.rerun else None
     slam_config = SlamConfig(vocab=vocab, choices=choices, rerun=str(recording) if recording else None)
