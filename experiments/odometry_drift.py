@@ -51,7 +51,7 @@ def measure(out: Path, config: SynthConfig, rig: Rig, evo: bool) -> list[dict[st
         odometry_path = write_odometry(out, scene, config.odometry)
         gt_path = out / spec.name / "groundtruth_body.txt"
         d = drift(read_odometry_file(odometry_path), *read_tum(gt_path))
-        row: dict[str, object] = {"seed": config.seed, "turn_style": config.turn_style.value, "sequence": spec.name,
+        row: dict[str, object] = {"seed": config.seed, "turn_style": spec.turn_style.value, "sequence": spec.name,
                                   **d.__dict__, "duration_s": spec.frames / rig_rate(rig)}
         if evo:
             row["evo_ate_rmse_m"] = _evo_ate(odometry_path, gt_path)

@@ -56,7 +56,7 @@ def main() -> int:
         rows.append(row(run.name, blocks))
         print(" | ".join(rows[-1]), flush=True)
     results: dict[str, Any] = json.loads(args.json.read_text())
-    old = next((t for t in results.get("tables", []) if t.get("title") == TITLE), {})
+    old: dict[str, Any] = next((t for t in results.get("tables", []) if t.get("title") == TITLE), {})
     done = {r[0] for r in rows}  # rows of runs not given this time stay
     rows = sorted([*(r for r in old.get("rows", []) if r[0] not in done), *rows])
     entry = {"title": TITLE, "command": args.command, "date": args.date, "machine": args.machine,
