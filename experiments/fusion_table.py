@@ -26,7 +26,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from mucaslam.fusion.graph import FusionConfig
+from mucaslam.fusion import FusionConfig
 from mucaslam.select.policy import PolicyConfig, PolicyKind
 from mucaslam.slam.config import SlamConfig
 from mucaslam.slam.runs import run_stream

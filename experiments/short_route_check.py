@@ -16,7 +16,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from mucaslam.fusion.graph import FusionConfig
+from mucaslam.fusion import FusionConfig
 
 TITLE = "Short-route check: fused vs synth's own odometry (the fusion gate)"
 COLUMNS = ["run", "odometry ATE [m]", "before: ATE [m] (x odometry)", "no gate: ATE [m] (x odometry)",

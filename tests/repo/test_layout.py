@@ -10,7 +10,8 @@ SRC = Path(__file__).resolve().parents[2] / "src"
 PKG = SRC / "mucaslam"
 # The data flow, top to bottom: a package may import only the packages before it (and itself).
 ORDER = (
-    "core", "sources", "synth", "labels", "nets", "train", "select", "evaluation", "fit", "slam", "ros", "view", "cli",
+    "core", "sources", "synth", "labels", "nets", "train", "select", "evaluation", "fit", "fusion", "slam", "ros",
+    "view", "cli",
 )
 # Top-level modules may import anything but the CLI (the package root and the end-to-end demo).
 TOP = {"__init__", "demo"}

@@ -11,7 +11,7 @@ import json
 from pathlib import Path
 
 from mucaslam.core.config import add_arguments, add_out_argument, from_namespace
-from mucaslam.fusion.graph import FusionConfig
+from mucaslam.fusion import FusionConfig
 from mucaslam.select.policy import PolicyConfig
 from mucaslam.slam.config import SlamConfig
 from mucaslam.slam.stage import SlamRun, run

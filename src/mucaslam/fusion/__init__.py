@@ -18,19 +18,19 @@ from typing import TYPE_CHECKING
 from mucaslam.core.lazy import lazy_names
 
 if TYPE_CHECKING:
-    from mucaslam.fusion.core import FusedTrajectory, FusionCore, IncrementalFusion, Observation, fuse
+    from mucaslam.fusion.core import FusedTrajectory, Observation, fuse
     from mucaslam.fusion.graph import FusionConfig
     from mucaslam.fusion.live import FusedPose, FusionNodeConfig, LiveFusion
-    from mucaslam.fusion.metrics import TrajectoryMetrics, se3_aligned, trajectory_metrics
+    from mucaslam.fusion.metrics import se3_aligned, trajectory_metrics
 
 # The modules load on first use of one of their names: importing the package imports no extra.
 __getattr__ = lazy_names(
     __name__,
     {
-        "mucaslam.fusion.core": ("FusedTrajectory", "FusionCore", "IncrementalFusion", "Observation", "fuse"),
+        "mucaslam.fusion.core": ("FusedTrajectory", "Observation", "fuse"),
         "mucaslam.fusion.graph": ("FusionConfig",),
         "mucaslam.fusion.live": ("FusedPose", "FusionNodeConfig", "LiveFusion"),
-        "mucaslam.fusion.metrics": ("TrajectoryMetrics", "se3_aligned", "trajectory_metrics"),
+        "mucaslam.fusion.metrics": ("se3_aligned", "trajectory_metrics"),
     },
 )
 
@@ -38,12 +38,9 @@ __all__ = [
     "FusedPose",
     "FusedTrajectory",
     "FusionConfig",
-    "FusionCore",
     "FusionNodeConfig",
-    "IncrementalFusion",
     "LiveFusion",
     "Observation",
-    "TrajectoryMetrics",
     "fuse",
     "se3_aligned",
     "trajectory_metrics",

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from mucaslam.core.poses import matrix_to_quat, pose_matrix
 
 # The one import of the live fusion core (it moves with the fusion package; change it here only).
-from mucaslam.fusion.live import FusedPose, FusionNodeConfig, LiveFusion
+from mucaslam.fusion import FusedPose, FusionNodeConfig, LiveFusion
 from mucaslam.ros.stats import NodeStats
 
 __all__ = ["FusedPose", "FusionBridge", "FusionNodeConfig", "LiveFusion", "fill_odometry", "fill_transform", "pose_of"]

@@ -20,8 +20,7 @@ from numpy.typing import NDArray
 from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import FusionError, SlamError, SourceError
 from mucaslam.core.odometry import Odometry
-from mucaslam.fusion.core import FusedTrajectory, Observation, fuse
-from mucaslam.fusion.graph import FusionConfig
+from mucaslam.fusion import FusedTrajectory, FusionConfig, Observation, fuse
 from mucaslam.slam.evaluation import StreamRow, ground_truth_at, map_ids
 
 log = logging.getLogger(__name__)
@@ -170,7 +169,7 @@ def evaluate_fused(
     label: str,
 ) -> dict[str, Any]:
     """Metrics of the fused trajectory and of odometry alone (one SE(3) alignment each) and the plot."""
-    from mucaslam.fusion.metrics import se3_aligned, trajectory_metrics
+    from mucaslam.fusion import se3_aligned, trajectory_metrics
 
     gt, ok = ground_truth_at(ground_truth[0], ground_truth[1], fused.stamps_ns)
     if ok.sum() < 3:

@@ -37,7 +37,7 @@ from mucaslam.core.errors import SlamError
 from mucaslam.core.sequence import Dataset, Sequence, SyncConfig
 from mucaslam.core.stamps import Stamp, digest_file
 from mucaslam.core.types import FrameSet
-from mucaslam.fusion.graph import FusionConfig
+from mucaslam.fusion import FusionConfig
 from mucaslam.select.policy import PolicyConfig, sticky_order
 from mucaslam.slam.config import SlamConfig, Switching, relevant, stream_label
 from mucaslam.slam.evaluation import StreamRow, evaluate_stream

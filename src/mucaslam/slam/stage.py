@@ -9,7 +9,7 @@ from pathlib import Path
 from mucaslam.core.config import opt
 from mucaslam.core.errors import SlamError
 from mucaslam.core.sequence import SyncConfig
-from mucaslam.fusion.graph import FusionConfig
+from mucaslam.fusion import FusionConfig
 from mucaslam.select.policy import PolicyConfig
 from mucaslam.slam.compare import write_comparison
 from mucaslam.slam.config import SlamConfig
