@@ -97,6 +97,15 @@ class Sequence(ABC):
         files = {Path(f.origin) for cam in self.rig.names for f in self.frames(cam)}
         return tuple(sorted(f for f in files if regular_file(f)))
 
+    def input_folders(self) -> tuple[Path, ...]:
+        """Folders whose content this sequence reads as input (a folder sequence's camera folders): no output
+        may be written into them. Containers (bags, videos) have none."""
+        return ()
+
+    def side_files(self) -> tuple[Path, ...]:
+        """Files beside the frames that stages read (a folder sequence's ground truth and odometry)."""
+        return ()
+
     def __iter__(self) -> Iterator[FrameSet]:
         return self.framesets()
 
@@ -120,6 +129,24 @@ class Dataset:
         files = [f for name in names for f in self.sequence(name).source_files()]
         rig = digest_json(to_jsonable(self.rig))
         return digest_json({"rig": rig, "sequences": names, "files": digest_files(files, self.root)})
+
+    def inputs(self, sequences: Iterable[str] | None = None) -> tuple[list[Path], list[Path]]:
+        """What a stage reading ``sequences`` (default all) reads: the files (frames, containers, the root's
+        rig file, given odometry files) and the folders read as input; for
+        :func:`mucaslam.core.outputs.refuse_aliases`."""
+        names = sorted(self.sequences) if sequences is None else sorted(sequences)
+        files: list[Path] = []
+        folders: list[Path] = []
+        for name in names:
+            seq = self.sequence(name)
+            files += seq.source_files()
+            folders += seq.input_folders()
+            files += seq.side_files()
+            if seq.odometry_file is not None:
+                files.append(Path(seq.odometry_file))
+        if self.root is not None and (Path(self.root) / "rig.yaml").is_file():
+            files.append(Path(self.root) / "rig.yaml")
+        return files, folders
 
     def sequence(self, name: str) -> Sequence:
         if name not in self.sequences:
@@ -237,8 +264,21 @@ def _cluster(stamps: Mapping[str, IntArray], tol: int) -> tuple[IntArray, IntArr
     for s, group in enumerate(sets):
         for c, (_, i) in group.items():
             idx[s, c] = i
-        ts[s] = int(np.median([t for t, _ in group.values()]))
+        ts[s] = median_ns([t for t, _ in group.values()])
     return ts, idx
+
+
+def median_ns(stamps: Iterable[int]) -> int:
+    """Median of integer ns stamps in integer arithmetic (``np.median`` goes through float64, which at epoch
+    times such as 1.7e9 s rounds to a multiple of 256 ns); for an even count, the floor of the middle two's mean."""
+    ordered = sorted(int(t) for t in stamps)
+    if not ordered:
+        raise SyncError("no stamps to take the median of")
+    mid = len(ordered) // 2
+    if len(ordered) % 2:
+        return ordered[mid]
+    low, high = ordered[mid - 1], ordered[mid]
+    return low + (high - low) // 2
 
 
 def synchronise(stamps: Mapping[str, IntArray], config: SyncConfig | None = None) -> SyncResult:
@@ -295,7 +335,7 @@ def synchronise(stamps: Mapping[str, IntArray], config: SyncConfig | None = None
         unmatched={c: len(arrays[c]) - len(used[c]) for c in cams},
         dropped_sets=dropped,
         max_skew_ns=int(max(skews)) if skews else 0,
-        median_skew_ns=int(np.median(skews)) if skews else 0,
+        median_skew_ns=median_ns(skews) if skews else 0,
         tolerance_ns=int(tol),
     )
     return SyncResult(cameras=cams, timestamps=ts, indices=idx, report=report)
