@@ -26,6 +26,7 @@ import contextlib
 import dataclasses
 import enum
 import os
+import sys
 from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
@@ -42,7 +43,19 @@ from mucaslam.sources.bagtopics import output_topic
 PROFILE_ENV = "FASTDDS_DEFAULT_PROFILES_FILE"
 
 
+def ros1_modules_out() -> None:
+    """Take Debian's ROS 1 modules (``scripts/link-ros.sh``'s ``<venv>/ros-dist``) off this process's path.
+
+    A process runs one ROS. The link folder holds ROS 1 packages the ROS 2 wheels lack (``tf2_msgs``): found
+    there, a ROS 1 message class would reach rclpy, which refuses it. The ROS 1 node does the opposite
+    (:func:`mucaslam.ros.node.ros1_modules_first`).
+    """
+    links = str(Path(sys.prefix) / "ros-dist")
+    sys.path[:] = [p for p in sys.path if p != links]
+
+
 def _rclpy() -> Any:
+    ros1_modules_out()
     return require("rclpy", "ros2", "the ROS 2 node (pip install 'mucaslam[ros2]', or source a ROS 2 install)")
 
 
