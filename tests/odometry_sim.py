@@ -64,3 +64,19 @@ def write_odometry(sequence_dir: Path, seed: int = 0, noise: OdometryNoise | Non
     path = Path(sequence_dir) / "odometry.txt"
     write_tum(path, stamps, simulate_odometry(gt, seed, noise))
     return path
+
+
+def legged_route(n: int, leg: int = 60, turn_speed: float = 0.0) -> NDArray[np.float64]:
+    """``n`` body poses at 20 Hz: 3 m straight at 1 m/s, then a 90 degree turn over ``leg`` frames, repeated.
+
+    ``turn_speed`` 0 turns on the spot (the hard case for monocular scale); above 0 (metres per frame) the
+    turn is an arc."""
+    poses, x, y, yaw = [], 0.0, 0.0, 0.0
+    for i in range(n):
+        v, w = (0.05, 0.0) if (i // leg) % 2 == 0 else (turn_speed, np.pi / 2 / leg)
+        x, y, yaw = x + np.cos(yaw) * v, y + np.sin(yaw) * v, yaw + w
+        T = np.eye(4)
+        T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+        T[:2, 3] = [x, y]
+        poses.append(T)
+    return np.array(poses)

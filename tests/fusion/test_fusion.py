@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from odometry_sim import OdometryNoise, simulate_odometry
+from odometry_sim import OdometryNoise, legged_route, simulate_odometry
 
 pytest.importorskip("gtsam", reason="gtsam extra not installed")
 pytest.importorskip("evo", reason="slam extra (evo) not installed")
@@ -23,15 +23,7 @@ FOR_DRIFTY = FusionConfig(odom_trans_per_m=0.03, odom_rot_per_rad=0.03, odom_rot
 
 def route(n: int, leg: int = 60) -> np.ndarray:
     """Drive 3 m straight (1 m/s at 20 Hz), turn 90° on the spot, repeat: the hard case for monocular scale."""
-    poses, x, y, yaw = [], 0.0, 0.0, 0.0
-    for i in range(n):
-        v, w = (0.05, 0.0) if (i // leg) % 2 == 0 else (0.0, np.pi / 2 / leg)
-        x, y, yaw = x + np.cos(yaw) * v, y + np.sin(yaw) * v, yaw + w
-        T = np.eye(4)
-        T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
-        T[:2, 3] = [x, y]
-        poses.append(T)
-    return np.array(poses)
+    return legged_route(n, leg)
 
 
 def map_frame() -> np.ndarray:

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from odometry_sim import OdometryNoise, simulate_odometry
+from odometry_sim import OdometryNoise, legged_route, simulate_odometry
 
 pytest.importorskip("gtsam", reason="gtsam extra not installed")
 pytest.importorskip("evo", reason="slam extra (evo) not installed")
@@ -26,15 +26,7 @@ MILD = OdometryNoise(wheel_scale=0.01, track_scale=-0.01, slip_per_rad=0.01, hea
 
 def route(n: int, leg: int = 60) -> np.ndarray:
     """3 m straight at 1 m/s (20 Hz), a 90 degree arc, repeated."""
-    poses, x, y, yaw = [], 0.0, 0.0, 0.0
-    for i in range(n):
-        v, w = (0.05, 0.0) if (i // leg) % 2 == 0 else (0.03, np.pi / 2 / leg)
-        x, y, yaw = x + np.cos(yaw) * v, y + np.sin(yaw) * v, yaw + w
-        T = np.eye(4)
-        T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
-        T[:2, 3] = [x, y]
-        poses.append(T)
-    return np.array(poses)
+    return legged_route(n, leg, turn_speed=0.03)
 
 
 def rig_poses() -> dict[str, np.ndarray]:
