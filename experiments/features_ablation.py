@@ -41,7 +41,8 @@ from mucaslam.synth.photos import PHOTOS_UNSEEN, photo_pairs
 from mucaslam.train.dataset import split_by_sequence
 from mucaslam.train.degrade import photo_pair_jobs
 from mucaslam.train.feature_data import group_ids, sequence_stamp
-from mucaslam.train.features import FeatureTrainConfig, RankLoss, fit
+from mucaslam.train.feature_loss import RankLoss
+from mucaslam.train.features import FeatureTrainConfig, fit
 
 
 def photo_check_sets(n_sets: int, unseen: bool, seed: int, features: FeatureConfig) -> tuple[np.ndarray, np.ndarray]:

@@ -14,14 +14,8 @@ from mucaslam.evaluation.evaluate import run as evaluate
 from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureNet, fuse, load
 from mucaslam.select.selector import Selector
 from mucaslam.train.feature_data import photo_sets
-from mucaslam.train.features import (
-    FeatureTrainConfig,
-    RankLoss,
-    learning_rate,
-    loss_terms,
-    run,
-    set_probabilities,
-)
+from mucaslam.train.feature_loss import RankLoss, learning_rate, loss_terms
+from mucaslam.train.features import FeatureTrainConfig, run, set_probabilities
 
 
 @pytest.fixture(scope="module")
