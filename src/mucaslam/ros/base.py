@@ -244,7 +244,8 @@ class LiveNode(ABC):
         for rank, cam in enumerate(order[: self.cfg.n_outputs]):
             msg = sel.payload(cam)
             if self.compressed[cam]:
-                msg = self.raw_image(msg, decoded.get(cam) or self._decode_compressed(msg))
+                image = decoded.get(cam)  # an array: `or` would ask for its truth value
+                msg = self.raw_image(msg, image if image is not None else self._decode_compressed(msg))
             self.publish_image(rank, msg)
             info = self.infos.get(cam)
             if info is None:
