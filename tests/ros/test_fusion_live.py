@@ -54,6 +54,8 @@ def drive_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, dict]:
         node = start(node_cmd(
             "_image_topics:=[/cam0/image_raw,/cam1/image_raw]", "_selector_factory:=ros_support:standin_selector",
             "_odometry_topic:=/odom", f"_slam_pose_topic:={SLAM_TOPIC}", "_diagnostics_period_s:=0.3",
+            # the drive's odometry drifts far more than the defaults assume: the node is told so, as a robot is
+            "_odom_trans_per_m:=0.03", "_odom_rot_per_rad:=0.03", "_odom_rot_per_m:=0.02",
             f"_stats_path:={stats}",
         ), master, work / "node.log")
         try:

@@ -44,6 +44,10 @@ class FusionNodeConfig:
     publish_tf: bool = opt(True, "also broadcast TF odom_frame -> base_frame")
     slam_wait_ms: float = opt(300.0, "how long a frame set waits for its SLAM pose before odometry bridges it")
     slam_gap_frames: int = opt(10, "frame sets without a SLAM pose after which the next pose starts a new segment")
+    # the robot's own odometry noise: the defaults follow synth's drift model; a drifting base needs larger ones
+    odom_trans_per_m: float = opt(FusionConfig.odom_trans_per_m, "odometry translation sigma per metre driven")
+    odom_rot_per_rad: float = opt(FusionConfig.odom_rot_per_rad, "odometry rotation sigma per radian turned")
+    odom_rot_per_m: float = opt(FusionConfig.odom_rot_per_m, "odometry heading sigma (rad) per metre driven")
 
 
 @dataclass(frozen=True)
@@ -65,6 +69,10 @@ class LiveFusion:
         stamp_tolerance_ns: int = 1_000_000,
     ) -> None:
         self.config = config or FusionNodeConfig()
+        if fusion is None:
+            cfg = self.config
+            fusion = FusionConfig(odom_trans_per_m=cfg.odom_trans_per_m, odom_rot_per_rad=cfg.odom_rot_per_rad,
+                                  odom_rot_per_m=cfg.odom_rot_per_m)
         self.fusion = IncrementalFusion(T_body_cam, fusion)
         self.odom_stamps: deque[int] = deque(maxlen=max_odometry)
         self.odom_poses: deque[NDArray[np.float64]] = deque(maxlen=max_odometry)
