@@ -230,7 +230,7 @@ class LiveNode(ABC):
 
     def streams(self, sel: Selection[Any]) -> tuple[tuple[str, ...], tuple[str, ...]]:
         """(standby cameras, the cameras published in rank order): the policy's, then standby, with the camera
-        whose SLAM tracks in the lead when sticky."""
+        whose SLAM tracks first when sticky."""
         present = [c for c in sel.synced.present]
         scores = {s.camera: s.score for s in sel.choice.scores}
         standby = self.standby.update(sel.chosen, scores, present)

@@ -3,7 +3,7 @@
 Made by the node when ``odometry_topic`` is set. The node subscribes the odometry (``nav_msgs/Odometry``)
 and, with ``slam_pose_topic``, the SLAM's camera poses (``geometry_msgs/PoseStamped``) and hands them to
 :meth:`FusionBridge.on_odometry` / :meth:`FusionBridge.on_slam_pose`; it calls
-:meth:`FusionBridge.on_frame_set` for every published frame set (the lead camera and its image stamp).
+:meth:`FusionBridge.on_frame_set` for every published frame set (the first-ranked camera and its image stamp).
 The fused pose of a frame set goes to the node's ``publish`` callback once
 :class:`~mucaslam.fusion.live.LiveFusion` releases it, stamped with the image's stamp. Pose fields have
 the same names in ROS 1 and ROS 2, so :func:`fill_odometry` / :func:`fill_transform` serve both.
@@ -13,7 +13,7 @@ An odometry or SLAM-pose message with a non-finite value or a zero quaternion is
 enter the iSAM2 graph and spoil every later estimate.
 
 The SLAM poses also say which camera tracks: :meth:`FusionBridge.tracking_camera` (the camera of the
-latest frame set that got a SLAM pose, while it is recent) is what sticky switching keeps in the lead.
+latest frame set that got a SLAM pose, while it is recent) is what sticky switching keeps first in line.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ score is never chosen. With no camera present a policy returns ``()``.
 
 Two rules sit on top of any policy, for consumers that run one SLAM instance per camera (``mucaslam slam``
 and the live nodes): :class:`Standby` adds warm-standby cameras (the best-scored cameras not chosen, held
-for a while), and :func:`sticky_order` keeps the camera whose SLAM still tracks in the lead.
+for a while), and :func:`sticky_order` keeps the camera whose SLAM still tracks first in line.
 
 Ties are broken by camera order (the order of the ``scores`` mapping, i.e. rig order), so runs are
 reproducible. :func:`apply_policy` runs a policy over a ``(T, C)`` score array; :func:`switch_to_best`,
