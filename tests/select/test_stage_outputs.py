@@ -15,6 +15,7 @@ from kill_support import cli_running
 from mucaslam.cli.main import main
 from mucaslam.core.choices import read_choices
 from mucaslam.core.errors import OutputError
+from mucaslam.core.outputs import LOCK_WAIT_S
 from mucaslam.core.rig import default_rig
 from mucaslam.select.policy import PolicyConfig, PolicyKind
 from mucaslam.select.stage import SelectConfig, run
@@ -83,8 +84,9 @@ def test_stream_frames_are_copies_a_writer_cannot_reach_the_source_through(tmp_p
     assert _hashes(ds) == before
 
 
+# 20 frame sets that take 3 lock waits in all: the second run always meets the first still writing
 SLOW = ("from mucaslam.select.selector import Selector\nreal = Selector.choose\n"
-        "Selector.choose = lambda self, *a, **k: (time.sleep(0.1), real(self, *a, **k))[1]")
+        f"Selector.choose = lambda self, *a, **k: (time.sleep({3 * LOCK_WAIT_S / 20}), real(self, *a, **k))[1]")
 
 
 def test_two_selects_into_one_output_one_writes_the_other_refuses(tmp_path: Path,

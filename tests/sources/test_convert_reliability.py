@@ -11,6 +11,7 @@ import pytest
 from kill_support import cli_running, kill_cli_part_way
 from mucaslam.cli.main import main
 from mucaslam.core.errors import SourceError
+from mucaslam.core.outputs import LOCK_WAIT_S
 from mucaslam.core.rig import default_rig
 from mucaslam.sources import convert, open_dataset
 from mucaslam.sources.convert import ConvertConfig
@@ -111,8 +112,9 @@ def test_two_converts_into_one_folder_one_writes_the_other_refuses(tmp_path: Pat
     reference = _files(convert.run(ConvertConfig(dataset=a, out=tmp_path / "ref", progress=False)))
     source = _files(a)
     out = tmp_path / "out"
+    # 40 frames that take 3 lock waits in all: the second run always meets the first still writing
     slowed = ("from mucaslam.sources.folder import FolderWriter\nreal = FolderWriter.write\n"
-              "FolderWriter.write = lambda *a: (time.sleep(0.05), real(*a))[1]")
+              f"FolderWriter.write = lambda *a: (time.sleep({3 * LOCK_WAIT_S / 40}), real(*a))[1]")
     argv = ["convert", str(a), str(out)]
     with cli_running(slowed, argv, lambda: bool(list(out.glob("drive/*/*.png")))) as first:
         capsys.readouterr()
