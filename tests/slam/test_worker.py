@@ -16,7 +16,7 @@ from mucaslam.core.rig import default_rig
 from mucaslam.slam.settings import orbslam3_settings
 from mucaslam.slam.vocab import build_vocabulary
 from mucaslam.slam.vocab_stage import orb_descriptors
-from mucaslam.slam.worker import CRASHED, SlamWorker
+from mucaslam.slam.worker import CRASHED, SlamWorker, process_cpu_seconds
 from slam_scene import circle_poses, render, textures
 
 CAMERA = default_rig().camera("cam1")
@@ -59,6 +59,16 @@ def test_textured_sequence_initialises_and_tracks(
     assert all(r.wall_ms > 0 for r in results)
     assert saved and saved[0].read_text().strip(), "keyframe trajectory written"
     assert "Vocabulary loaded" in worker.log_path.read_text(), "C++ output went to the worker's log"
+    # the child's own CPU (tracking + local mapping threads), read before it exits; pacing sleeps are not counted
+    assert worker.cpu_seconds is not None
+    assert 0.0 < worker.cpu_seconds < 60.0
+
+
+def test_process_cpu_seconds_reads_this_process() -> None:
+    busy = sum(i * i for i in range(200_000))  # some CPU of our own
+    cpu = process_cpu_seconds(os.getpid())
+    assert busy > 0 and cpu is not None and cpu > 0.0
+    assert process_cpu_seconds(2**22 + 12345) is None  # no such process
 
 
 def test_bad_settings_are_a_reported_crash(room_vocab: Path, tmp_path: Path, room_frames: list[np.ndarray]) -> None:

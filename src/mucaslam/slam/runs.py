@@ -66,12 +66,15 @@ class _Instances:
         self.workers: dict[str, SlamWorker] = {}
         self.crashes: list[str] = []
         self.resets = 0
+        self.cpu_seconds = 0.0  # of the workers closed so far (a restarted instance adds its new worker)
+        self.cpu_unknown = 0  # workers whose CPU time could not be read
 
     def get(self, instance: str, camera: str) -> SlamWorker:
         worker = self.workers.get(instance)
         if worker is not None and worker.crash is not None:
             self.crashes.append(worker.crash.describe())
             worker.close()
+            self._count_cpu(worker)
             worker = None
         if worker is None:
             from mucaslam.slam.settings import orbslam3_settings
@@ -99,8 +102,15 @@ class _Instances:
             if save_to is not None and worker.alive:
                 worker.save(save_to / name)
             worker.close()
+            self._count_cpu(worker)
             if worker.crash is not None and worker.crash.describe() not in self.crashes:
                 self.crashes.append(worker.crash.describe())
+
+    def _count_cpu(self, worker: SlamWorker) -> None:
+        if worker.cpu_seconds is None:
+            self.cpu_unknown += 1
+        else:
+            self.cpu_seconds += worker.cpu_seconds
 
 
 def feed(
@@ -268,6 +278,9 @@ def run_stream(
         "label": label,
         "frames": len(framesets),
         "seconds": round(elapsed, 2),
+        # the ORB-SLAM3 processes' own CPU (every thread; pacing sleeps cost none): the cost of a stream
+        "slam_cpu_s": round(instances.cpu_seconds, 2),
+        "slam_cpu_unknown_workers": instances.cpu_unknown,
         "crashes": instances.crashes,
         "map_resets": instances.resets,
         "ground_truth": gt is not None,

@@ -120,6 +120,8 @@ class SlamWorker:
         self._process: Any = None
         self._conn: Connection | None = None
         self._socket_dir: str | None = None
+        self._cpu_s: float | None = None
+        self._frames_seen = 0
 
     # -- lifecycle ------------------------------------------------------------------------------------
 
@@ -173,6 +175,7 @@ class SlamWorker:
         """Stop the child (gracefully when it still answers)."""
         if self._process is None:
             return
+        self._sample_cpu()
         if self.crash is None and self._process.poll() is None and self._conn is not None:
             try:
                 self._conn.send(("stop",))
@@ -190,6 +193,12 @@ class SlamWorker:
     @property
     def pid(self) -> int | None:
         return self._process.pid if self._process is not None else None
+
+    @property
+    def cpu_seconds(self) -> float | None:
+        """CPU time (user + system, every thread) the child used, read from ``/proc`` on :meth:`close` and every
+        200 frames; for a child that crashed, the last reading (a lower bound). None where ``/proc`` is missing."""
+        return self._cpu_s
 
     @property
     def alive(self) -> bool:
@@ -222,6 +231,9 @@ class SlamWorker:
             raise SlamError(f"worker {self.camera.name}: nothing submitted")
         index, ts = self._pending
         self._pending = None
+        self._frames_seen += 1
+        if self._frames_seen % 200 == 0:
+            self._sample_cpu()
         reply = self._receive(f"frame {index}", self.frame_timeout_s) if self.alive else None
         if reply is not None and reply[0] == "error":
             self._record_crash(f"frame {index}", reply[1])
@@ -263,6 +275,12 @@ class SlamWorker:
         return [Path(p) for p in reply[1]]
 
     # -- internals ------------------------------------------------------------------------------------
+
+    def _sample_cpu(self) -> None:
+        if self._process is not None and self._process.poll() is None:
+            cpu = process_cpu_seconds(self._process.pid)
+            if cpu is not None:
+                self._cpu_s = cpu
 
     def _receive(self, during: str, timeout_s: float) -> tuple[Any, ...] | None:
         if self._conn is None or self._process is None:
@@ -317,6 +335,18 @@ class SlamWorker:
         if self._socket_dir is not None:
             shutil.rmtree(self._socket_dir, ignore_errors=True)
             self._socket_dir = None
+
+
+def process_cpu_seconds(pid: int) -> float | None:
+    """User + system CPU seconds of a live process (all its threads) from ``/proc/PID/stat``; None off Linux."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    # the command name (field 2) may hold spaces and parentheses: the fields after the last ')' are plain
+    fields = stat[stat.rindex(")") + 2:].split()
+    utime, stime = int(fields[11]), int(fields[12])  # fields 14 and 15 of proc(5), counted from 'state' (3)
+    return (utime + stime) / os.sysconf("SC_CLK_TCK")
 
 
 def _wait(proc: subprocess.Popen[bytes], timeout_s: float) -> bool:
