@@ -179,3 +179,15 @@ def test_a_map_whose_rotation_drifts_from_odometry_is_cut_when_the_rotation_chec
     checked = fuse(stamps, odom, obs, rig_poses(), FusionConfig(rot_tolerance_rad=0.1))
     assert checked.breaks and all(b.kind == "rotation" for b in checked.breaks)
     assert 100 < checked.breaks[0].frame <= 130  # within about one window (15) of the start of the drift
+
+
+def test_rpe_over_10_s_needs_10_s_of_trajectory_and_grows_with_drift() -> None:
+    gt = route(480)  # 24 s at 20 Hz
+    stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS
+    exact = trajectory_metrics(gt, gt, stamps)
+    assert exact.rpe_10s_rmse_m is not None and exact.rpe_10s_rmse_m < 1e-9
+    assert trajectory_metrics(gt[:150], gt[:150], stamps[:150]).rpe_10s_rmse_m is None  # 7.5 s: no 10 s pair
+    drifting = simulate_odometry(gt, seed=1, noise=DRIFTY)
+    m = trajectory_metrics(drifting, gt, stamps)
+    assert m.rpe_5s_rmse_m is not None and m.rpe_10s_rmse_m is not None
+    assert m.rpe_10s_rmse_m > m.rpe_5s_rmse_m > 0.0  # drift accumulates with the interval

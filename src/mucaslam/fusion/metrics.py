@@ -28,6 +28,7 @@ class TrajectoryMetrics:
     rpe_1m_rot_deg: float | None
     rpe_5s_rmse_m: float | None
     path_m: float
+    rpe_10s_rmse_m: float | None = None  # over 10 s pairs: the drift a long route accumulates between SLAM segments
 
 
 def _evo() -> tuple[Any, Any]:
@@ -67,7 +68,7 @@ def _rpe(metrics: Any, ref: Any, est: Any, relation: Any, delta: float, unit: An
 def trajectory_metrics(
     est: NDArray[np.float64], ref: NDArray[np.float64], stamps_ns: NDArray[np.int64], rate_hz: float | None = None
 ) -> TrajectoryMetrics:
-    """ATE after one SE(3) alignment and RPE per metre and per 5 s of ``(N, 4, 4)`` body poses."""
+    """ATE after one SE(3) alignment and RPE per metre, per 5 s and per 10 s of ``(N, 4, 4)`` body poses."""
     metrics, Traj = _evo()
     stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
     if len(est) != len(ref) or len(est) != len(stamps_ns) or len(est) < 3:
@@ -79,9 +80,11 @@ def trajectory_metrics(
     ape.process_data((reference, aligned))
     ate = np.asarray(ape.error, dtype=np.float64)
     rate = rate_hz or (len(t) - 1) / max(t[-1] - t[0], 1e-9)
-    frames_5s = max(1, round(5.0 * rate))
-    rpe_5s = (_rpe(metrics, reference, aligned, metrics.PoseRelation.translation_part, frames_5s,
-                   metrics.Unit.frames) if len(t) > frames_5s else None)
+    def rpe_over(seconds: float) -> float | None:
+        frames = max(1, round(seconds * rate))
+        return (_rpe(metrics, reference, aligned, metrics.PoseRelation.translation_part, frames, metrics.Unit.frames)
+                if len(t) > frames else None)
+
     return TrajectoryMetrics(
         frames=len(t),
         ate_rmse_m=float(math.sqrt(float(np.mean(ate**2)))),
@@ -90,6 +93,7 @@ def trajectory_metrics(
                            metrics.Unit.meters),
         rpe_1m_rot_deg=_rpe(metrics, reference, aligned, metrics.PoseRelation.rotation_angle_deg, 1.0,
                             metrics.Unit.meters),
-        rpe_5s_rmse_m=rpe_5s,
+        rpe_5s_rmse_m=rpe_over(5.0),
         path_m=float(reference.path_length),
+        rpe_10s_rmse_m=rpe_over(10.0),
     )
