@@ -191,3 +191,23 @@ def test_rpe_over_10_s_needs_10_s_of_trajectory_and_grows_with_drift() -> None:
     m = trajectory_metrics(drifting, gt, stamps)
     assert m.rpe_5s_rmse_m is not None and m.rpe_10s_rmse_m is not None
     assert m.rpe_10s_rmse_m > m.rpe_5s_rmse_m > 0.0  # drift accumulates with the interval
+
+
+def test_the_slam_factor_error_is_the_measured_body_motion_against_the_poses() -> None:
+    pytest.importorskip("gtsam", reason="gtsam extra")
+    import gtsam
+
+    from mucaslam.fusion.graph import make_slam_error
+
+    T_bc_i, T_bc_j = default_rig().camera("cam1").pose, default_rig().camera("cam4").pose
+    dC = map_frame()
+    log_scale = np.log(2.5)
+    body = slam_measurement(dC, T_bc_i, T_bc_j, log_scale)
+    values = gtsam.Values()
+    values.insert(1, gtsam.Pose3(np.eye(4)))
+    values.insert(2, gtsam.Pose3(body))
+    values.insert(3, np.array([log_scale]))
+    factor = gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(6), [1, 2, 3], make_slam_error(dC, T_bc_i, T_bc_j))
+    assert np.allclose(factor.unwhitenedError(values), 0.0, atol=1e-9)  # poses that match the measurement: no error
+    values.update(3, np.array([log_scale + 0.1]))
+    assert np.linalg.norm(factor.unwhitenedError(values)) > 1e-3  # another scale: an error

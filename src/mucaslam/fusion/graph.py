@@ -163,9 +163,19 @@ def make_slam_error(
     """The error function of a SLAM factor, with analytic pose Jacobians and a central difference in scale."""
     g = _gtsam()
     Pose3 = g.Pose3
+    # T_bc_i D(s) T_bc_j^-1 is linear in the scale s = exp(log_scale), since D(s) = [R, s t; 0 1]: split it once
+    # into its rotation and translation parts, so each evaluation (the optimiser calls it thousands of times on
+    # a long route) is one 4x4 sum instead of products and an inverse
+    inv_j = np.linalg.inv(T_bc_j)
+    rotation_part = np.eye(4)
+    rotation_part[:3, :3] = dC[:3, :3]
+    translation_part = np.zeros((4, 4))
+    translation_part[:3, 3] = dC[:3, 3]
+    fixed = T_bc_i @ rotation_part @ inv_j
+    per_scale = T_bc_i @ translation_part @ inv_j
 
     def measured(log_scale: float) -> Any:
-        return pose3(slam_measurement(dC, T_bc_i, T_bc_j, log_scale))
+        return Pose3(fixed + math.exp(log_scale) * per_scale)
 
     def error(this: Any, values: Any, H: Any) -> NDArray[np.float64]:
         ki, kj, ks = this.keys()

@@ -1,0 +1,296 @@
+"""The route benchmark: camera selection + ORB-SLAM3 + wheel-odometry fusion on long ``route`` drives.
+
+One table per render (a 150 s ``mucaslam synth --preset route`` drive, seq1), every row fused with the render's own
+wheel odometry and judged after ONE SE(3) alignment to ground truth::
+
+    python experiments/route_table.py prepare data/route_s23 --out runs/route_s23
+    python experiments/route_table.py run data/route_s23 --vocab data/route_s7/voc.txt --out runs/route_s23
+    python experiments/route_table.py table runs/route_s23 runs/route_s31 --json docs/results/route.json \\
+        --plot docs/img/route_top_view.png
+
+``prepare`` writes two choices files into OUT: ``choices_default.parquet`` (``mucaslam select`` with the shipped
+default selector) and ``choices_fast320.parquet`` (a FAST corner count at 320 px, the cheap baseline, argmax).
+``run`` runs the rows into ``OUT/rep<r>/`` (repeats outermost, so an interrupted run keeps whole repeats, and a
+finished stream is skipped on a rerun by its content stamp): the switched rows of the default selector
+``--selected-repeats`` times, every other row ``--other-repeats`` times. The 6xSLAM row is composed from the six
+fixed-camera runs of the same repeat: it is the same six independent ORB-SLAM3 instances, each fed its own camera's
+every frame, fused together (and its SLAM CPU is their sum). ``table`` writes one table per OUT into the results JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import shutil
+import statistics
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from mucaslam.fusion import FusionConfig
+from mucaslam.select.policy import PolicyConfig, PolicyKind
+from mucaslam.slam.config import SlamConfig
+
+# smooth switching: a camera must beat the current one by 0.5 score units for 10 frame sets; stay 2 s after a switch
+HYSTERESIS = PolicyConfig(policy=PolicyKind.HYSTERESIS, margin=0.5, confirm_frames=10, min_dwell=40)
+CAMERAS = tuple(f"cam{i}" for i in range(6))
+TITLE = "Route benchmark: {name}, one SE(3) alignment of the whole fused trajectory"
+COLUMNS = ["row", "runs", "ATE [m] (SE(3))", "x odometry", "RPE 1 m [m]", "RPE 10 s [m]", "constrained by SLAM",
+           "SLAM tracked", "scale segments", "SLAM CPU [s]"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Row:
+    """One benchmark row: its name, folder under ``rep<r>/``, SLAM config, policy and repeats."""
+
+    name: str
+    folder: str
+    config: SlamConfig
+    policy: PolicyConfig
+    repeats: int
+
+
+def rows(base: SlamConfig, out: Path, selected_repeats: int, other_repeats: int) -> list[Row]:
+    """The rows that run ORB-SLAM3 (6xSLAM is composed from the fixed cameras), the switched ones first."""
+    sel = dataclasses.replace(base, stream="selected", choices=out / "choices_default.parquet", rescore=True)
+    fast = dataclasses.replace(base, stream="selected", choices=out / "choices_fast320.parquet")
+    oracle = dataclasses.replace(base, stream="oracle", oracle_log=True)
+    return [
+        Row("default selector, hysteresis + odometry", "default", sel, HYSTERESIS, selected_repeats),
+        Row("default selector, hysteresis, 1 standby + odometry", "default", dataclasses.replace(sel, standby=1),
+            HYSTERESIS, selected_repeats),
+        Row("FAST-320 argmax + odometry", "fast320", fast, PolicyConfig(), other_repeats),
+        Row("label oracle, hysteresis + odometry", "oracle", oracle, HYSTERESIS, other_repeats),
+        *(Row(f"{cam} + odometry", "fixed", dataclasses.replace(base, stream=cam), PolicyConfig(), other_repeats)
+          for cam in CAMERAS),
+    ]
+
+
+def cmd_prepare(args: argparse.Namespace) -> int:
+    """The default selector's and FAST-320's choices files for the render."""
+    from mucaslam.select.stage import SelectConfig
+    from mucaslam.select.stage import run as select
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    select(SelectConfig(dataset=args.data, out=args.out / "choices_default.parquet", stream=False,
+                        sequences=(args.sequence,)))
+    write_fast_choices(args.data, args.sequence, args.out / "choices_fast320.parquet")
+    return 0
+
+
+def write_fast_choices(data: Path, sequence: str, path: Path) -> Path:
+    """A choices file whose score is the FAST corner count at 320 px (the cheap baseline) and whose choice is argmax."""
+    import numpy as np
+
+    from mucaslam.core.choices import write_choices
+    from mucaslam.core.progress import progress_bar
+    from mucaslam.nets.cheap_scores import fast_count
+    from mucaslam.sources.folder import open_folder
+
+    if path.is_file():
+        return path
+    seq = open_folder(data).sequences[sequence]
+    cameras = list(seq.rig.names)
+    cols: dict[str, list[Any]] = {c: [] for c in ("sequence", "timestamp_ns", "index", "camera", "present", "score",
+                                                  "probability", "chosen", "rank")}
+    for fs in progress_bar(list(seq.framesets()), desc="FAST-320", unit="set"):
+        scores = np.array([fast_count(fs.frames[c].load(), 320, border=16) if fs.frames.get(c) is not None
+                           else np.nan for c in cameras])
+        order = np.argsort(-np.nan_to_num(scores, nan=-1.0))
+        rank = np.empty(len(cameras), dtype=int)
+        rank[order] = np.arange(1, len(cameras) + 1)
+        for j, cam in enumerate(cameras):
+            present = bool(np.isfinite(scores[j]))
+            cols["sequence"].append(sequence)
+            cols["timestamp_ns"].append(fs.timestamp_ns)
+            cols["index"].append(fs.index)
+            cols["camera"].append(cam)
+            cols["present"].append(present)
+            cols["score"].append(float(scores[j]))
+            cols["probability"].append(None)
+            cols["chosen"].append(present and j == int(order[0]))
+            cols["rank"].append(int(rank[j]) if present else 0)
+    meta = {"config": {"dataset": str(data), "sequences": [sequence]}, "policy": {"name": "argmax"},
+            "model": {"name": "fast-320", "what": "FAST corner count at 320 px width, threshold 20, border 16"}}
+    return write_choices(cols, meta, path)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from mucaslam.slam.runs import run_stream
+    from mucaslam.sources.folder import open_folder
+
+    dataset = open_folder(args.data)
+    base = SlamConfig(sequence=args.sequence, vocab=args.vocab, pace_ms=args.pace_ms, max_frames=args.max_frames)
+    plan = rows(base, args.out, args.selected_repeats, args.other_repeats)
+    for r in range(max(row.repeats for row in plan)):
+        for row in plan:
+            if r >= row.repeats or (args.only and not any(o in row.name for o in args.only)):
+                continue
+            print(f"repeat {r}: {row.name}", flush=True)
+            run_stream(row.config, dataset, args.out / f"rep{r}" / row.folder, row.policy, FusionConfig())
+        compose_all(args.out / f"rep{r}")
+    return 0
+
+
+def compose_all(rep: Path) -> Path | None:
+    """``rep/all/summary.json``: the six fixed-camera runs of this repeat fused together (6xSLAM + odometry)."""
+    from mucaslam.core.poses import read_tum
+    from mucaslam.core.rig import load_rig
+    from mucaslam.core.odometry import read_odometry_file
+    from mucaslam.slam.fusion_run import fuse_stream, read_rows
+
+    runs = {cam: rep / "fixed" / cam for cam in CAMERAS}
+    if not all((d / "summary.json").is_file() and (d / "slam_rows.csv").is_file() for d in runs.values()):
+        return None
+    summaries = {cam: json.loads((d / "summary.json").read_text()) for cam, d in runs.items()}
+    first = summaries[CAMERAS[0]]
+    dataset = Path(first["config"]["dataset"])
+    sequence = first["config"]["sequence"]
+    streams = {cam: read_rows(d / "slam_rows.csv")["stream"] for cam, d in runs.items()}
+    odometry = read_odometry_file(Path(first["fusion"]["odometry"]))
+    rig = load_rig(dataset / "rig.yaml")
+    gt = read_tum(dataset / sequence / "groundtruth_body.txt")
+    out = rep / "all"
+    out.mkdir(parents=True, exist_ok=True)
+    fusion = fuse_stream(streams, odometry, {c.name: c.pose for c in rig.cameras}, gt, FusionConfig(), out, "all")
+    tracked = [[r.result.tracked for r in rows] for rows in streams.values()]
+    any_tracked = [any(col) for col in zip(*tracked, strict=True)]
+    summary = {
+        "label": "all", "composed_from": [str(d) for d in runs.values()], "frames": len(any_tracked),
+        "streams": {cam: s["streams"]["stream"] for cam, s in summaries.items()},
+        "slam_cpu_s": round(sum(float(s.get("slam_cpu_s", 0.0)) for s in summaries.values()), 2),
+        "any_camera_coverage": sum(any_tracked) / len(any_tracked), "fusion": fusion,
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return out / "summary.json"
+
+
+def _stat(values: list[float], spec: str) -> str:
+    if not values:
+        return "—"
+    if len(values) == 1:
+        return format(values[0], spec)
+    return f"{statistics.fmean(values):{spec}} ± {statistics.stdev(values):{spec}} ({min(values):{spec}}–" \
+           f"{max(values):{spec}})"
+
+
+# row name -> (folder, stream label) under rep<r>/
+LABELS = {
+    "default selector, hysteresis + odometry": ("default", "selected-hysteresis"),
+    "default selector, hysteresis, 1 standby + odometry": ("default", "selected-hysteresis-standby1"),
+    "FAST-320 argmax + odometry": ("fast320", "selected"),
+    "label oracle, hysteresis + odometry": ("oracle", "oracle-hysteresis-log"),
+    **{f"{cam} + odometry": ("fixed", cam) for cam in CAMERAS},
+    "6xSLAM (all six cameras) + odometry": (".", "all"),
+}
+
+
+def collect(out: Path) -> dict[str, list[dict[str, Any]]]:
+    """Stream summaries by row name, one per repeat that finished."""
+    found: dict[str, list[dict[str, Any]]] = {}
+    for name, (folder, label) in LABELS.items():
+        for path in sorted(out.glob(f"rep*/{folder}/{label}/summary.json")):
+            summary = json.loads(path.read_text())
+            if summary.get("fusion", {}).get("fused"):
+                summary["_dir"] = str(path.parent)
+                found.setdefault(name, []).append(summary)
+    return found
+
+
+def table_rows(found: dict[str, list[dict[str, Any]]]) -> tuple[list[list[str]], dict[str, list[float]]]:
+    """Rendered rows and the fused ATE of every repeat per row name (``odometry alone`` too)."""
+    def pick(runs: list[dict[str, Any]], get: Callable[[dict[str, Any]], Any]) -> list[float]:
+        return [float(v) for v in (get(r) for r in runs) if v is not None]
+
+    odo = next(iter(found.values()))[0]["fusion"]["odometry_alone"]
+    table = [["odometry alone", "deterministic", f"{odo['ate_rmse_m']:.3f}", "1.00", f"{odo['rpe_1m_rmse_m']:.3f}",
+              _stat(pick([odo], lambda m: m.get("rpe_10s_rmse_m")), ".3f"), "0 %", "—", "—", "0"]]
+    ates = {"odometry alone": [float(odo["ate_rmse_m"])]}
+    for name in LABELS:
+        runs = found.get(name)
+        if not runs:
+            continue
+        ate = pick(runs, lambda r: r["fusion"]["fused"]["ate_rmse_m"])
+        ates[name] = ate
+        if name.startswith("6xSLAM"):
+            tracked = pick(runs, lambda r: r.get("any_camera_coverage"))
+        else:
+            tracked = pick(runs, lambda r: r["streams"]["stream"]["coverage"])
+        table.append([
+            name, str(len(runs)), _stat(ate, ".3f"), f"{statistics.fmean(ate) / float(odo['ate_rmse_m']):.2f}",
+            _stat(pick(runs, lambda r: r["fusion"]["fused"]["rpe_1m_rmse_m"]), ".3f"),
+            _stat(pick(runs, lambda r: r["fusion"]["fused"].get("rpe_10s_rmse_m")), ".3f"),
+            _stat([100 * v for v in pick(runs, lambda r: r["fusion"]["slam_constrained"])], ".1f") + " %",
+            _stat([100 * v for v in tracked], ".1f") + " %" + (" (any camera)" if name.startswith("6x") else ""),
+            _stat(pick(runs, lambda r: r["fusion"]["segments"]), ".1f"),
+            _stat(pick(runs, lambda r: r.get("slam_cpu_s")), ".0f"),
+        ])
+    return table, ates
+
+
+def cmd_table(args: argparse.Namespace) -> int:
+    results: dict[str, Any] = (json.loads(args.json.read_text()) if args.json.exists()
+                               else {"title": "Route benchmark", "tables": []})
+    kept = results.get("tables", [])
+    for out in args.outs:
+        found = collect(out)
+        if not found:
+            raise SystemExit(f"no fused stream summaries under {out}/rep*/")
+        table, ates = table_rows(found)
+        for r in table:
+            print(" | ".join(r))
+        entry: dict[str, Any] = {"title": TITLE.format(name=out.name), "command": args.command, "date": args.date,
+                                 "machine": args.machine, "columns": COLUMNS, "rows": table,
+                                 "notes": args.note or [], "ate": ates}
+        if args.plot is not None and "default selector, hysteresis, 1 standby + odometry" in found:
+            runs = sorted(found["default selector, hysteresis, 1 standby + odometry"],
+                          key=lambda r: r["fusion"]["fused"]["ate_rmse_m"])
+            src = Path(runs[len(runs) // 2]["_dir"]) / "trajectory_fused.png"  # the median repeat
+            plot = args.plot.with_name(f"{args.plot.stem}_{out.name}{args.plot.suffix}")
+            if src.is_file():
+                plot.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(src, plot)
+                entry["images"] = [{"path": f"../img/{plot.name}",
+                                    "caption": f"{out.name}: default selector, hysteresis, 1 standby + odometry, "
+                                               "median repeat: fused, odometry alone and ground truth, top view"}]
+        kept = [t for t in kept if t.get("title") != entry["title"]] + [entry]
+    results["tables"] = kept
+    args.json.write_text(json.dumps(results, indent=2, ensure_ascii=False) + "\n")
+    return 0
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command_name", required=True)
+    p = sub.add_parser("prepare", help="choices of the default selector and of FAST-320")
+    p.add_argument("data", type=Path)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--sequence", default="seq1")
+    p.set_defaults(func=cmd_prepare)
+    r = sub.add_parser("run", help="run every row, repeated")
+    r.add_argument("data", type=Path)
+    r.add_argument("--out", type=Path, required=True)
+    r.add_argument("--vocab", type=Path, required=True)
+    r.add_argument("--sequence", default="seq1")
+    r.add_argument("--selected-repeats", type=int, default=3)
+    r.add_argument("--other-repeats", type=int, default=1)
+    r.add_argument("--pace-ms", type=float, default=40.0)
+    r.add_argument("--max-frames", type=int, default=None)
+    r.add_argument("--only", nargs="*", default=[], help="run only rows whose name contains one of these")
+    r.set_defaults(func=cmd_run)
+    t = sub.add_parser("table", help="write one table per OUT into the results JSON")
+    t.add_argument("outs", nargs="+", type=Path)
+    t.add_argument("--json", type=Path, required=True)
+    t.add_argument("--plot", type=Path, default=None, help="PATH.png: copies PATH_<out>.png per OUT")
+    t.add_argument("--command", default="python experiments/route_table.py run ...")
+    t.add_argument("--date", default="2026-01-01")
+    t.add_argument("--machine", default="2-core Intel Xeon CPU, no GPU, shared with other jobs")
+    t.add_argument("--note", action="append")
+    t.set_defaults(func=cmd_table)
+    args = parser.parse_args()
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
