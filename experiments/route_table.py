@@ -135,9 +135,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def compose_all(rep: Path) -> Path | None:
     """``rep/all/summary.json``: the six fixed-camera runs of this repeat fused together (6xSLAM + odometry)."""
+    from mucaslam.core.odometry import read_odometry_file
     from mucaslam.core.poses import read_tum
     from mucaslam.core.rig import load_rig
-    from mucaslam.core.odometry import read_odometry_file
     from mucaslam.slam.fusion_run import fuse_stream, read_rows
 
     runs = {cam: rep / "fixed" / cam for cam in CAMERAS}

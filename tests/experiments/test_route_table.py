@@ -1,4 +1,4 @@
-"""experiments/route_table.py: the FAST-320 choices, the rows' folders, 6xSLAM composed from fixed cameras, the table."""
+"""experiments/route_table.py: FAST-320 choices, where rows land, 6xSLAM composed from fixed cameras, the table."""
 
 from __future__ import annotations
 
