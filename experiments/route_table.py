@@ -122,14 +122,17 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     dataset = open_folder(args.data)
     base = SlamConfig(sequence=args.sequence, vocab=args.vocab, pace_ms=args.pace_ms, max_frames=args.max_frames)
-    plan = rows(base, args.out, args.selected_repeats, args.other_repeats)
-    for r in range(max(row.repeats for row in plan)):
+    plan = [row for row in rows(base, args.out, args.selected_repeats, args.other_repeats)
+            if not args.only or any(o in row.name for o in args.only)]
+    # 6xSLAM is composed by the run that ran the fixed cameras (two runs side by side never write it both)
+    compose = any(row.folder == "fixed" for row in plan)
+    for r in range(max((row.repeats for row in plan), default=0)):
         for row in plan:
-            if r >= row.repeats or (args.only and not any(o in row.name for o in args.only)):
-                continue
-            print(f"repeat {r}: {row.name}", flush=True)
-            run_stream(row.config, dataset, args.out / f"rep{r}" / row.folder, row.policy, FusionConfig())
-        compose_all(args.out / f"rep{r}")
+            if r < row.repeats:
+                print(f"repeat {r}: {row.name}", flush=True)
+                run_stream(row.config, dataset, args.out / f"rep{r}" / row.folder, row.policy, FusionConfig())
+        if compose:
+            compose_all(args.out / f"rep{r}")
     return 0
 
 
@@ -229,6 +232,56 @@ def table_rows(found: dict[str, list[dict[str, Any]]]) -> tuple[list[list[str]],
     return table, ates
 
 
+SELECTED = ("default selector, hysteresis + odometry", "default selector, hysteresis, 1 standby + odometry")
+
+
+def goal_notes(found: dict[str, list[dict[str, Any]]], ates: dict[str, list[float]]) -> list[str]:
+    """The issue's goals checked on one render's rows (means over repeats; 'every repeat' where it says so)."""
+    def mean(name: str) -> float | None:
+        return statistics.fmean(ates[name]) if ates.get(name) else None
+
+    def cpu(name: str) -> float | None:
+        values = [float(r["slam_cpu_s"]) for r in found.get(name, []) if r.get("slam_cpu_s") is not None]
+        return statistics.fmean(values) if values else None
+
+    def verdict(ok: bool) -> str:
+        return "**met**" if ok else "**not met**"
+
+    odo = ates["odometry alone"][0]
+    fixed = {n: mean(n) for n in LABELS if n.startswith("cam") and mean(n) is not None}
+    best_fixed = min(fixed, key=lambda n: fixed[n] or 0.0) if fixed else None
+    six = mean("6xSLAM (all six cameras) + odometry")
+    notes = []
+    for name in SELECTED:
+        m = mean(name)
+        if m is None:
+            continue
+        parts = [f"{name}: ATE {m:.3f} m = {m / odo:.2f} x odometry alone (goal <= 0.5: {verdict(m <= 0.5 * odo)})"]
+        if best_fixed is not None and fixed[best_fixed]:
+            bf = float(fixed[best_fixed])
+            parts.append(f"{m / bf:.2f} x the best fixed camera, {best_fixed.split()[0]} {bf:.3f} m "
+                         f"(goal <= 0.8: {verdict(m <= 0.8 * bf)})")
+        if six is not None:
+            c_sel, c_six = cpu(name), cpu("6xSLAM (all six cameras) + odometry")
+            share = f", at {c_sel / c_six:.2f} of its SLAM CPU" if c_sel and c_six else ""
+            parts.append(f"{m / six:.2f} x 6xSLAM{share} (goal <= 1.1 at <= 1/3: "
+                         f"{verdict(m <= 1.1 * six and bool(c_sel and c_six and c_sel <= c_six / 3))})")
+        constrained = [float(r["fusion"]["slam_constrained"]) for r in found[name]]
+        parts.append(f"constrained by SLAM {100 * statistics.fmean(constrained):.1f} % "
+                     f"(goal >= 90 %: {verdict(min(constrained) >= 0.9)})")
+        notes.append("; ".join(parts) + ".")
+    worst = max((a / odo, n) for n, values in ates.items() if n != "odometry alone" for a in values)
+    notes.append(f"Never worse than odometry (every repeat of every row <= 1.05 x odometry alone): "
+                 f"{verdict(worst[0] <= 1.05)}; the worst repeat is {worst[1]} at {worst[0]:.2f} x.")
+    tracked = {n.split()[0]: 100 * statistics.fmean(float(r["streams"]["stream"]["coverage"]) for r in found[n])
+               for n in LABELS if n.startswith("cam") and n in found}
+    if tracked:
+        notes.append("Fixed cameras, share of frame sets ORB-SLAM3 tracks: " + ", ".join(
+            f"{c} {v:.0f} %" for c, v in tracked.items()) + f" (design: every one < 60 %: "
+            f"{verdict(max(tracked.values()) < 60)}).")
+    return notes
+
+
 def cmd_table(args: argparse.Namespace) -> int:
     results: dict[str, Any] = (json.loads(args.json.read_text()) if args.json.exists()
                                else {"title": "Route benchmark", "tables": []})
@@ -242,7 +295,7 @@ def cmd_table(args: argparse.Namespace) -> int:
             print(" | ".join(r))
         entry: dict[str, Any] = {"title": TITLE.format(name=out.name), "command": args.command, "date": args.date,
                                  "machine": args.machine, "columns": COLUMNS, "rows": table,
-                                 "notes": args.note or [], "ate": ates}
+                                 "notes": [*(args.note or []), *goal_notes(found, ates)]}
         if args.plot is not None and "default selector, hysteresis, 1 standby + odometry" in found:
             runs = sorted(found["default selector, hysteresis, 1 standby + odometry"],
                           key=lambda r: r["fusion"]["fused"]["ate_rmse_m"])
