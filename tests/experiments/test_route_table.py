@@ -137,16 +137,17 @@ def test_goal_notes_say_met_and_not_met_from_the_numbers(script: Callable[[str],
         return {"slam_cpu_s": cpu, "streams": {"stream": {"coverage": coverage}},
                 "fusion": {"slam_constrained": constrained, "fused": {"ate_rmse_m": ate}}}
 
-    found = {"default selector, hysteresis + odometry": [summary(0.1, 100.0, 0.95, 0.9), summary(0.12, 100.0, 0.92, 0.9)],
+    selected = [summary(0.1, 100.0, 0.95, 0.9), summary(0.12, 100.0, 0.92, 0.9)]
+    found = {"default selector, hysteresis + odometry": selected,
              "cam0 + odometry": [summary(0.3, 100.0, 0.5, 0.5)], "cam1 + odometry": [summary(0.2, 100.0, 0.7, 0.7)],
              "6xSLAM (all six cameras) + odometry": [summary(0.105, 600.0, 0.97, 0.99)]}
     ates = {"odometry alone": [0.4]} | {n: [float(r["fusion"]["fused"]["ate_rmse_m"]) for r in runs]  # type: ignore[index]
                                         for n, runs in found.items()}
     notes = route.goal_notes(found, ates)
-    selected = notes[0]
-    assert "ATE 0.110 m = 0.27 x odometry alone (goal <= 0.5: **met**)" in selected
-    assert "0.55 x the best fixed camera, cam1 0.200 m (goal <= 0.8: **met**)" in selected
-    assert "at 0.17 of its SLAM CPU (goal <= 1.1 at <= 1/3: **met**)" in selected
-    assert "constrained by SLAM 93.5 % (goal >= 90 %: **met**)" in selected
+    first = notes[0]
+    assert "ATE 0.110 m = 0.27 x odometry alone (goal <= 0.5: **met**)" in first
+    assert "0.55 x the best fixed camera, cam1 0.200 m (goal <= 0.8: **met**)" in first
+    assert "at 0.17 of its SLAM CPU (goal <= 1.1 at <= 1/3: **met**)" in first
+    assert "constrained by SLAM 93.5 % (goal >= 90 %: **met**)" in first
     assert "**met**; the worst repeat is cam0 + odometry at 0.75 x" in notes[1]
     assert "cam0 50 %, cam1 70 % (design: every one < 60 %: **not met**)" in notes[2]
