@@ -248,8 +248,8 @@ def goal_notes(found: dict[str, list[dict[str, Any]]], ates: dict[str, list[floa
         return "**met**" if ok else "**not met**"
 
     odo = ates["odometry alone"][0]
-    fixed = {n: mean(n) for n in LABELS if n.startswith("cam") and mean(n) is not None}
-    best_fixed = min(fixed, key=lambda n: fixed[n] or 0.0) if fixed else None
+    fixed = {n: float(statistics.fmean(ates[n])) for n in LABELS if n.startswith("cam") and ates.get(n)}
+    best_fixed = min(fixed, key=lambda n: fixed[n]) if fixed else None
     six = mean("6xSLAM (all six cameras) + odometry")
     notes = []
     for name in SELECTED:
@@ -257,8 +257,8 @@ def goal_notes(found: dict[str, list[dict[str, Any]]], ates: dict[str, list[floa
         if m is None:
             continue
         parts = [f"{name}: ATE {m:.3f} m = {m / odo:.2f} x odometry alone (goal <= 0.5: {verdict(m <= 0.5 * odo)})"]
-        if best_fixed is not None and fixed[best_fixed]:
-            bf = float(fixed[best_fixed])
+        if best_fixed is not None:
+            bf = fixed[best_fixed]
             parts.append(f"{m / bf:.2f} x the best fixed camera, {best_fixed.split()[0]} {bf:.3f} m "
                          f"(goal <= 0.8: {verdict(m <= 0.8 * bf)})")
         if six is not None:
