@@ -115,7 +115,8 @@ def refuse(
     out = Path(out_dir or stream_dir)
     out.mkdir(parents=True, exist_ok=True)
     streams = read_rows(Path(stream_dir) / "slam_rows.csv")
-    return fuse_stream(streams, odometry, {c.name: c.pose for c in rig.cameras}, gt, config, out, summary["label"])
+    return fuse_stream(streams, odometry, {c.name: c.pose for c in rig.cameras}, gt, config, out, summary["label"],
+                       sequence=summary["config"].get("sequence"))
 
 
 def fuse_stream(
@@ -126,8 +127,11 @@ def fuse_stream(
     config: FusionConfig,
     stream_dir: Path,
     label: str,
+    sequence: str | None = None,
 ) -> dict[str, Any]:
-    """Fuse the stream(s) of one run with the odometry; write the outputs; the summary's ``fusion`` block."""
+    """Fuse the stream(s) of one run with the odometry; write the outputs; the summary's ``fusion`` block.
+
+    ``sequence`` only names the run in the log lines (``seq1 / selected``)."""
     from mucaslam.core.poses import write_tum
 
     write_rows(stream_dir / "slam_rows.csv", streams)
@@ -151,11 +155,20 @@ def fuse_stream(
         "gate": to_jsonable(fused.gate) if fused.gate is not None else None,
     }
     gate = fused.gate
+    where = label if sequence is None else f"{sequence} / {label}"
     if gate is not None and (gate.dropped or gate.fallback):
-        log.warning("%s: the fusion gate dropped %d of %d SLAM segment(s) that disagree with odometry%s", label,
+        log.warning("%s: the fusion gate dropped %d of %d SLAM segment(s) that disagree with odometry%s", where,
                     gate.dropped, len(gate.segments), "; the result is odometry alone" if gate.fallback else "")
-    log.info("%s: SLAM constrains %.0f %% of the %d fused frame sets (the rest is odometry alone)", label,
-             100 * fused.slam_share, len(stamps))
+    if fused.slam_share == 0.0:
+        tracked = any(r.result.tracked for rows in streams.values() for r in rows)
+        log.warning("%s: SLAM CONSTRAINS 0 %% OF THE FUSED TRAJECTORY: %s is wheel odometry alone (%s)", where,
+                    stream_dir / "trajectory_body.txt",
+                    "every SLAM segment was dropped" if gate is not None and gate.dropped else
+                    "no SLAM segment moved far enough to enter the fusion" if tracked
+                    else "ORB-SLAM3 never tracked")
+    else:
+        log.info("%s: SLAM constrains %.0f %% of the %d fused frame sets (the rest is odometry alone)", where,
+                 100 * fused.slam_share, len(stamps))
     if ground_truth is not None:
         block.update(evaluate_fused(fused, odom, ground_truth, stream_dir, label))
     return block

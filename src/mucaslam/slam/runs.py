@@ -25,6 +25,7 @@ import dataclasses
 import json
 import logging
 import time
+from collections.abc import Callable
 from collections.abc import Sequence as Seq
 from pathlib import Path
 from typing import Any
@@ -36,11 +37,13 @@ from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import SlamError
 from mucaslam.core.sequence import Dataset, Sequence, SyncConfig
 from mucaslam.core.stamps import Stamp, digest_file
-from mucaslam.core.types import FrameSet
+from mucaslam.core.types import FrameSet, Image
 from mucaslam.fusion import FusionConfig
 from mucaslam.select.policy import PolicyConfig, sticky_order
 from mucaslam.slam.config import SlamConfig, Switching, relevant, stream_label
+from mucaslam.slam.diagnose import ExtractorOptions, body_poses_at, explain_initialisation
 from mucaslam.slam.evaluation import StreamRow, evaluate_stream
+from mucaslam.slam.outputs import convert_keyframes, frames_table, write_camera_poses
 from mucaslam.slam.plans import stream_plan
 from mucaslam.slam.worker import NOT_FED, FrameResult, SlamWorker
 
@@ -167,25 +170,13 @@ def _not_fed(fs: FrameSet, camera: str) -> StreamRow:
     return StreamRow("", FrameResult(fs.index, fs.timestamp_ns, camera, NOT_FED, 0, None, 0.0))
 
 
-def _frames_table(rows: Seq[StreamRow], aligned: dict[int, NDArray[np.float64]]) -> str:
-    from mucaslam.core.poses import matrix_to_quat
+def _fed_image(rows: Seq[StreamRow], framesets: Seq[FrameSet]) -> Callable[[int], Image | None]:
+    """Loads the frame row ``k`` of a stream was fed (rows and frame sets share positions)."""
+    def load(k: int) -> Image | None:
+        ref = framesets[k].frames.get(rows[k].result.camera)
+        return None if ref is None else ref.load()
 
-    head = "index,timestamp_ns,camera,instance,state,n_tracked,wall_ms,map_changed,x,y,z,qx,qy,qz,qw"
-    lines = [head]
-    for k, row in enumerate(rows):
-        r = row.result
-        pose = ""
-        if k in aligned:
-            T = aligned[k]
-            q = matrix_to_quat(T[:3, :3])
-            pose = ",".join(f"{v:.6f}" for v in (*T[:3, 3], *q))
-        else:
-            pose = ",,,,,,"
-        lines.append(
-            f"{r.index},{r.timestamp_ns},{r.camera},{row.instance},{r.state},{r.n_tracked},"
-            f"{r.wall_ms:.2f},{int(r.map_changed)},{pose}"
-        )
-    return "\n".join(lines) + "\n"
+    return load
 
 
 def run_stream(
@@ -274,25 +265,43 @@ def run_stream(
         "streams": {},
     }
     aligned_by_key: dict[str, dict[int, NDArray[np.float64]]] = {}
+    warnings: list[str] = result.setdefault("warnings", [])  # what the log warned about, in the summary too
+    if guessed:
+        warnings.append(f"guessed intrinsics for {', '.join(guessed)}: SLAM poses, scales and the fused trajectory "
+                        "are unreliable")
+    if instances.crashes:
+        warnings.append(f"{len(instances.crashes)} ORB-SLAM3 worker crash(es): see 'crashes'")
+    result["initialisation"] = {}
+    body = body_poses_at(np.array([fs.timestamp_ns for fs in framesets], dtype=np.int64), odometry, gt)
     for key, rows in streams.items():
         metrics, aligned = evaluate_stream(rows, T_body_cam, gt, config.min_segment)
         aligned_by_key[key] = aligned
         result["streams"][key] = to_jsonable(metrics)
         name = "stream" if key == "stream" else key
-        write_text_atomic(stream_dir / f"frames_{name}.csv", _frames_table(rows, aligned))
+        write_text_atomic(stream_dir / f"frames_{name}.csv", frames_table(rows, aligned))
         write_camera_poses(stream_dir / f"camera_poses_{name}.txt", rows)
-        if metrics.coverage == 0.0:
-            log.warning("%s / %s: ORB-SLAM3 never tracked in %d frame sets (a monocular map needs a few seconds of "
-                        "motion with parallax, texture, and true intrinsics: check the rig)", sequence.name, label,
-                        len(rows))
+        where = f"{sequence.name} / {label}" + ("" if key == "stream" else f" / {key}")
+        init = explain_initialisation(rows, _fed_image(rows, framesets), guessed=guessed, body_poses=body,
+                                      T_body_cam=T_body_cam, extractor=ExtractorOptions(
+                                          config.n_features, config.ini_th_fast, config.min_th_fast))
+        result["initialisation"][key] = to_jsonable(init)
+        if init.initialised:
+            log.info("%s: SLAM tracked %.0f %% of %d frame sets", where, 100 * metrics.coverage, len(rows))
         else:
-            log.info("%s / %s: SLAM tracked %.0f %% of %d frame sets", sequence.name, label, 100 * metrics.coverage,
-                     len(rows))
-    keyframes_in_seconds(stream_dir / "trajectories")
+            warnings.append(f"{where}: ORB-SLAM3 {init.describe()}")
+            log.warning("%s: ORB-SLAM3 %s", where, init.describe())
+    convert_keyframes(stream_dir / "trajectories", np.array([fs.timestamp_ns for fs in framesets], dtype=np.int64))
     if odometry is not None:
         from mucaslam.slam.fusion_run import fuse_stream
 
-        result["fusion"] = fuse_stream(streams, odometry, T_body_cam, gt, fusion, stream_dir, label)
+        result["fusion"] = fuse_stream(streams, odometry, T_body_cam, gt, fusion, stream_dir, label,
+                                       sequence=sequence.name)
+        if result["fusion"]["slam_constrained"] == 0.0:
+            warnings.append(f"{sequence.name} / {label}: SLAM constrains 0 % of the fused trajectory: "
+                                      "trajectory_body.txt is wheel odometry alone")
+    elif config.fuse:
+        log.info("%s / %s: no wheel odometry on the sequence: nothing fused (pass --odometry FILE)", sequence.name,
+                 label)
     if config.stream == "all":
         tracked = np.array([[r.result.tracked for r in rows] for rows in streams.values()])
         result["any_camera_coverage"] = float(tracked.any(axis=0).mean())
@@ -311,33 +320,6 @@ def run_stream(
         stamp.write(stream_dir, [summary_path])
     _record(config.rerun, dataset, sequence.name, label, streams, aligned_by_key, stream_dir)
     return _merge_summary(out, label, result)
-
-
-def write_camera_poses(path: Path, rows: Seq[StreamRow]) -> None:
-    """TUM file (seconds) of the raw map-frame camera pose ``T_map_cam`` of every tracked frame (each instance and
-    map has its own frame and scale: the ``frames_*.csv`` rows say which)."""
-    from mucaslam.core.poses import write_tum
-
-    tracked = [r.result for r in rows if r.result.tracked and r.result.pose_wc is not None]
-    stamps = np.array([r.timestamp_ns for r in tracked], dtype=np.int64)
-    poses = np.array([np.asarray(r.pose_wc, dtype=np.float64).reshape(4, 4) for r in tracked]).reshape(-1, 4, 4)
-    write_tum(path, stamps, poses)
-
-
-def keyframes_in_seconds(folder: Path) -> None:
-    """Beside each ORB-SLAM3 ``keyframes_euroc.txt`` (nanosecond stamps, which evo would read as seconds), the
-    same keyframes as ``keyframes_tum.txt`` in TUM seconds."""
-    from mucaslam.core.atomic import write_text_atomic
-
-    for path in sorted(Path(folder).rglob("keyframes_euroc.txt")):
-        lines = []
-        for line in path.read_text().splitlines():
-            parts = line.split()
-            if len(parts) == 8 and not line.startswith("#"):
-                ns = int(float(parts[0]))
-                lines.append(f"{ns // 1_000_000_000}.{ns % 1_000_000_000:09d} " + " ".join(parts[1:]))
-        write_text_atomic(path.with_name("keyframes_tum.txt"), "# timestamp tx ty tz qx qy qz qw\n" +
-                          "".join(f"{x}\n" for x in lines))
 
 
 def stream_stamp(resolved: dict[str, Any], dataset: Dataset, sequence: Sequence, config: SlamConfig,
