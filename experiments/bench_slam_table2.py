@@ -1,7 +1,7 @@
 """The paper's Table II on this machine: time per iteration of SLAM with and without camera selection.
 
     .venv/bin/python experiments/bench_slam_table2.py data/demo --sequence seq2 --frames 80 \
-        --vocab data/demo/voc.txt [--model model.onnx] --json docs/bench_slam_table2.json
+        --vocab data/demo/voc.txt [--model model.onnx | --paper-cnn] --json docs/bench_slam_table2.json
 
 Methods, each over the same frame sets, one after another (so they see the same load):
 
@@ -9,13 +9,16 @@ Methods, each over the same frame sets, one after another (so they see the same 
 * ``6xSLAM`` — one ORB-SLAM3 per camera, all six fed in parallel;
 * ``1xSLAM + 6x ORB matcher`` — ORB extract + match + F-RANSAC on the six new frames against the previous
   ones (what labelling computes), then SLAM on the camera with the most good matches;
-* ``1xSLAM + 6x selector`` — the CNN scores the six frames (one batch), SLAM on the best;
+* ``1xSLAM + 6x selector`` — the selector scores the six frames (one batch), SLAM on the best;
 * ``2xSLAM + 6x selector`` — the same, the two best cameras each feeding their own SLAM in parallel.
 
 An iteration is everything from "six frames arrived" to "SLAM returned" (frames are decoded beforehand).
 The SLAM workers are not paced here (``pace_ms=0``): the time is what tracking costs, not a frame rate.
-Without ``--model`` the paper's ``resnet18-paper`` is exported to ONNX with random weights (timing does not
-depend on the weights). Prints ratios measured side by side; write JSON with ``--json``.
+The selector is the shipped default model (``mucaslam.select.selector.resolve_model``, as ``mucaslam select``
+runs it) unless ``--model`` names another; ``--paper-cnn`` times the paper's ``resnet18-paper`` instead, exported
+to ONNX with random weights (its timing does not depend on the weights). The model timed (path, preset, backend,
+SHA-256 of the file the backend runs) is printed and written into the JSON. Prints ratios measured side by side;
+write JSON with ``--json``.
 """
 
 from __future__ import annotations
@@ -52,11 +55,12 @@ def load_frames(
     return ds.rig, stamps, frames
 
 
-def selector_for(model: Path | None, tmp: Path) -> Any:
-    from mucaslam.select.selector import Selector
+def selector_for(model: Path | None, tmp: Path, paper_cnn: bool = False) -> Any:
+    """The selector to time: ``model``, else the shipped default; ``paper_cnn``: resnet18-paper, random weights."""
+    from mucaslam.select.selector import Selector, resolve_model
 
-    if model is not None:
-        return Selector.load(model)
+    if not paper_cnn:
+        return Selector.load(resolve_model(model))
     from mucaslam.core.atomic import write_text_atomic
     from mucaslam.nets.checkpoint import sidecar
     from mucaslam.nets.cnn import ScoringNet, build_model
@@ -66,6 +70,23 @@ def selector_for(model: Path | None, tmp: Path) -> Any:
     path = export_onnx(ScoringNet(net).eval(), tmp / "resnet18-paper.onnx", net.config.preprocess.shape)
     write_text_atomic(path.with_suffix(".json"), json.dumps(sidecar(net.config)))
     return Selector.load(path)
+
+
+def describe_selector(selector: Any, model: Path | None, paper_cnn: bool) -> dict[str, Any]:
+    """Which model was timed: the shipped default, a given file, or the paper's CNN with random weights."""
+    from mucaslam.core.stamps import digest_file
+    from mucaslam.select.selector import is_default_model
+
+    weights = selector.weights_path
+    source = "paper-cnn (random weights)" if paper_cnn else ("shipped default" if is_default_model(model) else "--model")
+    return {
+        "source": source,
+        "name": selector.name,
+        "preset": selector.meta.preset,
+        "model": None if paper_cnn else str(selector.model_path),
+        "runs": None if paper_cnn else str(weights),
+        "sha256": None if paper_cnn or weights is None else digest_file(Path(weights))[:16],
+    }
 
 
 class Workers:
@@ -115,7 +136,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=80)
     parser.add_argument("--start", type=int, default=0, help="first frame set (skip a stretch SLAM cannot start on)")
     parser.add_argument("--vocab", type=Path, required=True)
-    parser.add_argument("--model", type=Path, default=None)
+    parser.add_argument("--model", type=Path, default=None, help="selector model (default: the shipped default)")
+    parser.add_argument("--paper-cnn", action="store_true",
+                        help="time the paper's resnet18 (random weights, ONNX) instead of a trained model")
     parser.add_argument("--camera", default=None, help="camera of 1xSLAM (default: the rig's first)")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
@@ -132,7 +155,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     rows = []
     with tempfile.TemporaryDirectory(prefix="table2-") as tmp_name:
         tmp = Path(tmp_name)
-        selector = selector_for(args.model, tmp)
+        selector = selector_for(args.model, tmp, args.paper_cnn)
+        timed = describe_selector(selector, args.model, args.paper_cnn)
+        print(f"selector timed: {timed['source']} {timed['name']} ({timed['runs'] or 'exported here'})",
+              file=sys.stderr)
 
         def fresh(cams_needed: Sequence[str], tag: str) -> Workers:
             return Workers(rig, args.vocab, cams_needed, tmp / tag)
@@ -180,6 +206,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for r in rows:
         r["ratio_to_1xslam"] = r["median_ms"] / base if base else None
         r["ratio_to_orb"] = r["median_ms"] / orb_ms if orb_ms else None
+    print(f"selector: {timed['source']}, {timed['name']}, {timed['runs'] or 'exported here'}"
+          + (f", sha256 {timed['sha256']}" if timed["sha256"] else ""))
     print("| method | median ms / iteration | p90 ms | x 1xSLAM | frames tracked |")
     print("|---|---|---|---|---|")
     for r in rows:
@@ -196,7 +224,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "start": args.start,
             "load_average": list(os.getloadavg()),
             "iterations": n,
-            "selector": getattr(selector, "name", None),
+            "selector": timed,
             "methods": rows,
         }
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import itertools
 import json
 from pathlib import Path
@@ -172,6 +173,14 @@ def test_slam_cli_fixed_and_selected_streams(
     for label in ("cam1", "selected"):
         assert (out / label / "tracking.png").stat().st_size > 1000
         assert (out / label / "frames_stream.csv").read_text().count("\n") == 31
+        with (out / label / "frames_stream.csv").open() as fh:
+            frames = list(csv.DictReader(fh))
+        assert all(f["map_x"] and f["map_qw"] for f in frames if f["state"] in ("OK", "OK_KLT"))  # every tracked one
+        assert runs[label]["initialisation"]["stream"]["initialised"]
+        keyframes = [p.name for p in (out / label / "trajectories").rglob("keyframes_*")]  # of each live map
+        assert set(keyframes) <= {"keyframes_euroc.csv", "keyframes_tum.txt"}
+        assert keyframes.count("keyframes_euroc.csv") == keyframes.count("keyframes_tum.txt")
+    assert list((out / "selected" / "trajectories").rglob("keyframes_tum.txt")), "cam4 tracks to the end"
     assert (out / "comparison.md").exists() and (out / "tracking.png").exists()
     # a second run with the same config is skipped (the stream's summary is reused)
     before = (out / "cam1" / "summary.json").stat().st_mtime_ns
@@ -338,17 +347,14 @@ def test_guessed_intrinsics_are_refused_unless_allowed(tmp_path: Path, caplog: p
     assert "GUESSED INTRINSICS" in caplog.text
 
 
-def test_outputs_without_ground_truth_are_in_seconds_and_cover_every_tracked_frame(tmp_path: Path) -> None:
-    from mucaslam.core.poses import read_tum
-    from mucaslam.slam.runs import keyframes_in_seconds, write_camera_poses
+def test_the_cli_refuses_guessed_intrinsics_naming_the_flag(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from PIL import Image
 
-    rows = [row(0, "OK", pose=np.eye(4)), row(1, "LOST"), row(2, "OK", pose=np.eye(4))]
-    write_camera_poses(tmp_path / "camera_poses_stream.txt", rows)
-    stamps, poses = read_tum(tmp_path / "camera_poses_stream.txt")
-    assert list(stamps) == [rows[0].result.timestamp_ns, rows[2].result.timestamp_ns] and poses.shape == (2, 4, 4)
-    folder = tmp_path / "trajectories" / "cam0"
-    folder.mkdir(parents=True)
-    (folder / "keyframes_euroc.txt").write_text("1000000000050000000 0.1 0.2 0.3 0 0 0 1\n")
-    keyframes_in_seconds(tmp_path / "trajectories")
-    line = (folder / "keyframes_tum.txt").read_text().splitlines()[1]
-    assert line == "1000000000.050000000 0.1 0.2 0.3 0 0 0 1"
+    from mucaslam.cli.main import main
+
+    (tmp_path / "seq1" / "cam0").mkdir(parents=True)
+    for i in range(3):
+        Image.fromarray(np.full((24, 32), 40 * i, np.uint8)).save(tmp_path / "seq1" / "cam0" / f"{1_000_000 + i}.png")
+    assert main(["slam", str(tmp_path), "--stream", "cam0", "--out", str(tmp_path / "out")]) != 0
+    assert "--allow-guessed-intrinsics" in capsys.readouterr().err
+    assert not (tmp_path / "out" / "cam0" / "summary.json").exists()
