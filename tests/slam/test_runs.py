@@ -358,3 +358,70 @@ def test_the_cli_refuses_guessed_intrinsics_naming_the_flag(tmp_path: Path, caps
     assert main(["slam", str(tmp_path), "--stream", "cam0", "--out", str(tmp_path / "out")]) != 0
     assert "--allow-guessed-intrinsics" in capsys.readouterr().err
     assert not (tmp_path / "out" / "cam0" / "summary.json").exists()
+
+
+class _ReturningWorker:
+    """Tracks when fed in a row; a return after a switch away is RECENTLY_LOST for ``lost`` fed frames, then it
+    relocalises (OK) unless its map was reset, after which it is NOT_INITIALIZED for two frames."""
+
+    def __init__(self, lost: int) -> None:
+        self.lost, self.last, self.left, self.resets, self.fresh = lost, None, 0, 0, 0
+        self._result: FrameResult | None = None
+
+    def submit(self, image: object, timestamp_ns: int, index: int) -> None:
+        if self.last is not None and index > self.last + 1 and not self.fresh:
+            self.left = self.lost
+        self.last = index
+        if self.fresh:
+            self.fresh -= 1
+            state = "NOT_INITIALIZED"
+        elif self.left:
+            self.left -= 1
+            state = "RECENTLY_LOST"
+        else:
+            state = "OK"
+        self._result = FrameResult(index, 1_000_000_000 + index * 50_000_000, "cam0", state, 100,
+                                   tuple(np.eye(4).ravel()) if state != "NOT_INITIALIZED" else None, 1.0)
+
+    def collect(self) -> FrameResult:
+        assert self._result is not None
+        return self._result
+
+    def reset_map(self) -> bool:
+        self.resets, self.left, self.fresh = self.resets + 1, 0, 2
+        return True
+
+
+def test_a_returning_camera_gets_a_grace_to_relocalise_in_its_own_map() -> None:
+    """cam0 away for 10 frame sets, then RECENTLY_LOST for 15 fed frames: the lost reset (10) drops its map; a
+    grace of 20 lets it relocalise, so its rows stay one map (one fusion segment) with one relocalisation."""
+    from mucaslam.core.types import FrameRef, FrameSet
+    from mucaslam.slam.runs import Switching, feed
+
+    plan = [("cam0",)] * 20 + [("cam1",)] * 10 + [("cam0",)] * 30
+    sets = [FrameSet(i, 1_000_000_000 + i * 50_000_000, {c: FrameRef(c, i, i, "x", lambda: np.zeros((2, 2), np.uint8))
+                                                         for c in ("cam0", "cam1")}) for i in range(60)]
+
+    def run(grace: int | None) -> tuple[list[StreamRow], _ReturningWorker]:
+        workers = {"cam0": _ReturningWorker(15), "cam1": _ReturningWorker(15)}
+
+        class Instances:
+            resets = 0
+
+            def get(self, instance: str, camera: str) -> _ReturningWorker:
+                return workers[instance]
+
+        rows = feed(plan, sets, Instances(), False, Switching.PER_CAMERA, 10,  # type: ignore[arg-type]
+                    return_grace=grace)["stream"]
+        return rows, workers["cam0"]
+
+    reset_rows, reset_worker = run(0)
+    assert reset_worker.resets == 1
+    kept_rows, kept_worker = run(20)
+    assert kept_worker.resets == 0
+    cam0 = [r for r in kept_rows if r.result.camera == "cam0"]
+    ids, started, relocalised = map_ids(cam0)
+    assert started == {"cam0": 1} and relocalised == 1 and {i for i in ids if i is not None} == {0}
+    _, started, _ = map_ids([r for r in reset_rows if r.result.camera == "cam0"])
+    assert started == {"cam0": 2}  # the reset map is a second map: a second scale segment
+    assert run(None)[1].resets == 0

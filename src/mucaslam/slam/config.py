@@ -46,6 +46,11 @@ class SlamConfig:
     lost_reset_frames: int | None = opt(
         10, "reset an instance's map after this many RECENTLY_LOST frames in a row (none: ORB-SLAM3's 5 s)"
     )
+    return_grace_frames: int | None = opt(
+        0, "per-camera switching: a camera that comes back after a switch away is not reset by "
+        "--lost-reset-frames for this many fed frames, so it can relocalise in its own map (none: never; ORB-SLAM3 "
+        "then starts a new map itself after its timeout and keeps the old one in its atlas)"
+    )
     standby: int = opt(0, "selected/oracle: also feed this many next-best cameras (warm standby SLAM instances)")
     standby_hold: int = opt(20, "keep a standby camera at least this many frame sets")
     sticky: bool = opt(
@@ -86,7 +91,7 @@ def relevant(config: SlamConfig, policy: PolicyConfig) -> tuple[SlamConfig, Poli
     config = dataclasses.replace(config, rerun=None)  # where it is logged never changes a result
     if config.stream not in ("selected", "oracle"):
         return dataclasses.replace(config, choices=None, rescore=False, model=None, labels=None, standby=0,
-                                   standby_hold=20, sticky=False, oracle_log=False), None
+                                   standby_hold=20, sticky=False, oracle_log=False, return_grace_frames=0), None
     if config.stream == "oracle":
         return dataclasses.replace(config, choices=None, rescore=False, model=None), policy
     uses_policy = config.choices is None or config.rescore

@@ -12,12 +12,15 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from mucaslam.core.sequence import Dataset
 from mucaslam.slam.evaluation import StreamRow, map_ids
 
 FRAMES_HEAD = ("index,timestamp_ns,camera,instance,state,n_tracked,wall_ms,map_changed,"
@@ -89,3 +92,42 @@ def convert_keyframes(folder: Path, frame_stamps_ns: NDArray[np.int64] | None = 
             written.append(path.with_name(name))
         path.unlink()  # its nanosecond stamps in a TUM layout are what evo misreads
     return written
+
+
+def merge_summary(out: Path, label: str, result: dict[str, Any]) -> Path:
+    """Add one stream's result to ``out/summary.json`` (the runs made into one output folder); returns that file."""
+    from mucaslam.core.atomic import write_text_atomic
+
+    path = out / "summary.json"
+    merged: dict[str, Any] = {}
+    if path.exists():
+        try:
+            merged = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError):
+            merged = {}
+    merged.setdefault("runs", {})[label] = result
+    write_text_atomic(path, json.dumps(merged, indent=2))
+    return path
+
+
+def record_stream(target: str | None, dataset: Dataset, sequence: str, label: str, streams: dict[str, list[StreamRow]],
+            aligned: dict[str, dict[int, NDArray[np.float64]]], stream_dir: Path) -> None:
+    """``--rerun``: the rig, ground truth, each stream's aligned body poses and the fused trajectory."""
+    from mucaslam.core.recorder import open_optional
+
+    recorder = open_optional(target, (sequence,), dataset.rig.names)
+    if recorder is None:
+        return
+    with recorder:
+        recorder.log_dataset_context(dataset, sequence)
+        for key, rows in streams.items():
+            done = sorted(aligned.get(key, {}))
+            name = f"slam/{label}" if key == "stream" else f"slam/{label}/{key}"
+            recorder.log_poses(sequence, name, [rows[k].result.timestamp_ns for k in done],
+                               [aligned[key][k] for k in done])
+        fused = stream_dir / "trajectory_body.txt"
+        if fused.is_file():
+            from mucaslam.core.poses import read_tum
+
+            stamps, poses = read_tum(fused)
+            recorder.log_trajectory(sequence, f"fused/{label}", poses, stamps)

@@ -43,7 +43,7 @@ from mucaslam.select.policy import PolicyConfig, sticky_order
 from mucaslam.slam.config import SlamConfig, Switching, relevant, stream_label
 from mucaslam.slam.diagnose import ExtractorOptions, body_poses_at, explain_initialisation
 from mucaslam.slam.evaluation import StreamRow, evaluate_stream
-from mucaslam.slam.outputs import convert_keyframes, frames_table, write_camera_poses
+from mucaslam.slam.outputs import convert_keyframes, frames_table, merge_summary, record_stream, write_camera_poses
 from mucaslam.slam.plans import stream_plan
 from mucaslam.slam.worker import NOT_FED, FrameResult, SlamWorker
 
@@ -114,6 +114,7 @@ def feed(
     switching: Switching,
     lost_reset_frames: int | None = None,
     sticky: bool = False,
+    return_grace: int | None = 0,
 ) -> dict[str, list[StreamRow]]:
     """Run the SLAM instances over the frame sets; one list of rows per stream (per camera for ``all``).
 
@@ -123,15 +124,19 @@ def feed(
     again at once instead of after ORB-SLAM3's fixed 5 s. ``sticky``: the camera that gave the last
     tracked row leads the next frame set (the plan's cameras fill the remaining slots as standby), so
     the stream leaves a camera only when its SLAM stops tracking, and then for a standby that tracks.
+    ``return_grace``: an instance fed again after frame sets without its camera is not reset for that many fed
+    frames (None: never, until it tracks or starts a new map itself), so that it can relocalise in its own map.
     """
     from mucaslam.core.progress import progress_bar
 
     streams: dict[str, list[StreamRow]] = {}
     lost_run: dict[str, int] = {}
+    last_fed: dict[str, int] = {}  # frame-set position each instance was last fed at
+    grace: dict[str, float] = {}  # fed frames left in which a returning instance is not reset
     single = switching is Switching.SINGLE and not all_cameras
     sticky = sticky and not single and not all_cameras
     current: str | None = None
-    for fs, cams in progress_bar(list(zip(framesets, plan, strict=True)), desc="SLAM", unit="set"):
+    for k, (fs, cams) in enumerate(progress_bar(list(zip(framesets, plan, strict=True)), desc="SLAM", unit="set")):
         wanted = cams[:1] if single else cams
         if sticky:
             wanted = sticky_order(current, cams, [c for c, ref in fs.frames.items() if ref is not None])
@@ -149,7 +154,15 @@ def feed(
             # one "single" instance sees several cameras: record the camera that was fed
             result = dataclasses.replace(worker.collect(), camera=cam)
             results[cam] = StreamRow(instance, result)
+            if last_fed.get(instance, k - 1) < k - 1 and return_grace != 0:  # it comes back after a switch away
+                grace[instance] = float("inf") if return_grace is None else float(return_grace)
+            last_fed[instance] = k
+            if result.state != "RECENTLY_LOST":  # tracking again, or a new map: the return is over
+                grace.pop(instance, None)
             lost_run[instance] = lost_run.get(instance, 0) + 1 if result.state == "RECENTLY_LOST" else 0
+            if grace.get(instance, 0.0) > 0:
+                grace[instance] -= 1
+                continue
             if lost_reset_frames is not None and lost_run[instance] >= lost_reset_frames:
                 worker.reset_map()
                 instances.resets += 1
@@ -230,7 +243,7 @@ def run_stream(
     if stamp is not None and stamp.check(stream_dir, [summary_path]) is None:
         log.info("stream %s is up to date (options, frames, vocabulary and inputs checked by content): %s "
                  "(record it with 'mucaslam view --slam')", label, summary_path)
-        return _merge_summary(out, label, json.loads(summary_path.read_text()))
+        return merge_summary(out, label, json.loads(summary_path.read_text()))
     if stream_dir.exists():
         Stamp.clear(stream_dir)
     if vocab is None or not Path(vocab).is_file():
@@ -249,7 +262,7 @@ def run_stream(
     start = time.perf_counter()
     try:
         streams = feed(plan, framesets, instances, config.stream == "all", config.switching, config.lost_reset_frames,
-                       config.sticky)
+                       config.sticky, config.return_grace_frames)
     finally:
         instances.close(save_to=stream_dir / "trajectories")
     elapsed = time.perf_counter() - start
@@ -318,8 +331,8 @@ def run_stream(
     write_text_atomic(summary_path, json.dumps(result, indent=2))
     if stamp is not None:
         stamp.write(stream_dir, [summary_path])
-    _record(config.rerun, dataset, sequence.name, label, streams, aligned_by_key, stream_dir)
-    return _merge_summary(out, label, result)
+    record_stream(config.rerun, dataset, sequence.name, label, streams, aligned_by_key, stream_dir)
+    return merge_summary(out, label, result)
 
 
 def stream_stamp(resolved: dict[str, Any], dataset: Dataset, sequence: Sequence, config: SlamConfig,
@@ -365,41 +378,3 @@ def _ground_truth(dataset: Dataset, sequence: Sequence, framesets: list[FrameSet
                    what=f"frame sets of {sequence.name!r} (inside the ground truth's time span)", error=SlamError,
                    hint="give this recording's ground truth, in TUM seconds on the frames' clock")
     return stamps, poses
-
-
-def _merge_summary(out: Path, label: str, result: dict[str, Any]) -> Path:
-    from mucaslam.core.atomic import write_text_atomic
-
-    path = out / "summary.json"
-    merged: dict[str, Any] = {}
-    if path.exists():
-        try:
-            merged = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError):
-            merged = {}
-    merged.setdefault("runs", {})[label] = result
-    write_text_atomic(path, json.dumps(merged, indent=2))
-    return path
-
-
-def _record(target: str | None, dataset: Dataset, sequence: str, label: str, streams: dict[str, list[StreamRow]],
-            aligned: dict[str, dict[int, NDArray[np.float64]]], stream_dir: Path) -> None:
-    """``--rerun``: the rig, ground truth, each stream's aligned body poses and the fused trajectory."""
-    from mucaslam.core.recorder import open_optional
-
-    recorder = open_optional(target, (sequence,), dataset.rig.names)
-    if recorder is None:
-        return
-    with recorder:
-        recorder.log_dataset_context(dataset, sequence)
-        for key, rows in streams.items():
-            done = sorted(aligned.get(key, {}))
-            name = f"slam/{label}" if key == "stream" else f"slam/{label}/{key}"
-            recorder.log_poses(sequence, name, [rows[k].result.timestamp_ns for k in done],
-                               [aligned[key][k] for k in done])
-        fused = stream_dir / "trajectory_body.txt"
-        if fused.is_file():
-            from mucaslam.core.poses import read_tum
-
-            stamps, poses = read_tum(fused)
-            recorder.log_trajectory(sequence, f"fused/{label}", poses, stamps)
