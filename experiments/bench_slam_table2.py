@@ -78,7 +78,9 @@ def describe_selector(selector: Any, model: Path | None, paper_cnn: bool) -> dic
     from mucaslam.select.selector import is_default_model
 
     weights = selector.weights_path
-    source = "paper-cnn (random weights)" if paper_cnn else ("shipped default" if is_default_model(model) else "--model")
+    source = "shipped default" if is_default_model(model) else "--model"
+    if paper_cnn:
+        source = "paper-cnn (random weights)"
     return {
         "source": source,
         "name": selector.name,

@@ -40,18 +40,24 @@ def test_demo_report_shows_selection_slam_and_the_fused_trajectory(tmp_path: Pat
     assert 'src="trajectory_selected.png"' in html.read_text()
 
 
-def test_demo_runs_every_stage_in_process(tmp_path: Path, synth_test_root: Path) -> None:
+def test_demo_runs_every_stage_in_process(tmp_path: Path, synth_test_root: Path,
+                                          caplog: pytest.LogCaptureFixture) -> None:
     """The product on the test render (10 frame sets: too short for ORB-SLAM3 to initialise, so the fused
-    trajectory is odometry alone, and the report says so)."""
+    trajectory is odometry alone, and the report, the log and the summary say so)."""
     pytest.importorskip("pyorbslam3", reason="slam extra not installed")
     pytest.importorskip("gtsam", reason="gtsam extra not installed")
     data = tmp_path / "data"
     shutil.copytree(synth_test_root, data)
     report = run(DemoConfig(out=tmp_path / "demo", dataset=data, fixed=(), rerun=False, workers=1))
     md = report.with_suffix(".md").read_text()
-    assert "shipped selector" in md and "fixed cam0" in md and "| selected |" in md
+    assert "shipped selector" in md and "fixed cam0" in md and "| selected | 0 % |" in md
     summary = json.loads((tmp_path / "demo" / "slam" / "summary.json").read_text())
-    assert summary["runs"]["selected"]["fusion"]["frames"] == 10
+    selected = summary["runs"]["selected"]
+    assert selected["fusion"]["frames"] == 10 and selected["fusion"]["slam_constrained"] == 0.0
+    assert selected["initialisation"]["stream"]["reasons"][0] == "too-short"
+    assert any("0 % of the fused trajectory" in w for w in selected["warnings"])
+    assert "seq1 / selected: ORB-SLAM3 never initialised in 10 fed frames" in caplog.text
+    assert "SLAM CONSTRAINS 0 % OF THE FUSED TRAJECTORY" in caplog.text
 
 
 @pytest.mark.slow
