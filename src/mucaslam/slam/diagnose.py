@@ -52,13 +52,13 @@ class InitReason(enum.Enum):
 class Initialisation:
     """What a stream's SLAM was fed and, when it never tracked, why (the ``initialisation`` block of a summary)."""
 
-    initialised: bool
-    fed_frames: int
-    fed_seconds: float
+    initialised: bool  # some row tracked
+    fed_frames: int  # rows whose camera was fed to the SLAM (not NOT_FED, not CRASHED)
+    fed_seconds: float  # time from the first fed frame to the last
     median_keypoints: int | None  # strong ORB-SLAM3 keypoints per sampled fed frame; None: none fed
     camera_path_m: float | None  # path of the fed cameras; None without odometry or ground truth
-    camera_turn_deg: float | None
-    reasons: tuple[InitReason, ...]
+    camera_turn_deg: float | None  # their summed rotation; None without odometry or ground truth
+    reasons: tuple[InitReason, ...]  # why it never tracked; empty when it did
 
     def describe(self) -> str:
         """One line for the log: what the stream was fed and each reason it did not initialise."""

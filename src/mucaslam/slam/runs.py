@@ -251,8 +251,8 @@ def run_stream(
     vocab = config.vocab or (Path(dataset.root) / "voc.txt" if dataset.root else None)
     stamp = stream_stamp(resolved, dataset, sequence, kept, vocab)
     if stamp is not None and stamp.check(stream_dir, [summary_path]) is None:
-        log.info("stream %s is up to date (options, frames, vocabulary and inputs checked by content): %s "
-                 "(record it with 'mucaslam view --slam')", label, summary_path)
+        log.info("%s / %s is up to date (options, frames, vocabulary and inputs checked by content): %s "
+                 "(record it with 'mucaslam view --slam')", sequence.name, label, summary_path)
         return merge_summary(out, label, json.loads(summary_path.read_text()))
     if stream_dir.exists():
         Stamp.clear(stream_dir)
