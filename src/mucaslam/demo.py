@@ -105,6 +105,9 @@ def write_report(out: Path, summary: dict[str, Any], evaluation: dict[str, Any],
         ("table", ["stream", "SLAM tracked", "fused ATE [m]", "odometry ATE [m]", "fused / odometry",
                    "constrained by SLAM", "segments dropped by the gate"], slam_rows(summary)),
     ]
+    warned = [[label, w] for label, stream in summary.get("runs", {}).items() for w in stream.get("warnings", [])]
+    if warned:  # what the SLAM log warned about: a stream that never initialised, a fusion SLAM did not constrain
+        content += [("h", 2, "What the SLAM runs warned about"), ("table", ["stream", "warning"], warned)]
     content += [("img", str(p.relative_to(out)), p.stem) for p in plots]
     content += recording_blocks(out, [recording] if recording is not None and recording.is_file() else [])
     write_text_atomic(out / "report.md", to_markdown(content))

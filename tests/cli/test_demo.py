@@ -22,7 +22,8 @@ def test_demo_report_shows_selection_slam_and_the_fused_trajectory(tmp_path: Pat
         "selected": {"streams": {"stream": {"coverage": 0.9}}, "fusion": {
             "fused": {"ate_rmse_m": 0.02}, "odometry_alone": {"ate_rmse_m": 0.04}, "slam_constrained": 0.88,
             "gate": {"dropped": 1, "segments": [{}, {}, {}]}}},
-        "cam1": {"streams": {"stream": {"coverage": 0.0}}, "fusion": {"slam_constrained": 0.0}},
+        "cam1": {"streams": {"stream": {"coverage": 0.0}}, "fusion": {"slam_constrained": 0.0},
+                 "warnings": ["seq1 / cam1: ORB-SLAM3 never initialised in 10 fed frames (0.5 s): too short"]},
     }}
     plot = tmp_path / "trajectory_selected.png"
     plot.write_bytes(b"png")
@@ -36,6 +37,7 @@ def test_demo_report_shows_selection_slam_and_the_fused_trajectory(tmp_path: Pat
     assert "| seq1 | fixed cam0 | 60.0 | 300 |" in md
     assert "| selected | 90 % | 0.020 | 0.040 | 0.50 | 88 % | 1 of 3 |" in md
     assert "| cam1 | 0 % | — | — | — | 0 % | 0 of 0 |" in md
+    assert "| cam1 | seq1 / cam1: ORB-SLAM3 never initialised in 10 fed frames (0.5 s): too short |" in md
     assert "![trajectory_selected](trajectory_selected.png)" in md and "(demo.rrd)" in md
     assert 'src="trajectory_selected.png"' in html.read_text()
 
