@@ -1,17 +1,23 @@
 #!/usr/bin/env python
-"""Leave-one-sequence-out ablation of the temporal measurements (:mod:`mucaslam.nets.temporal`) on real frames.
+"""Leave-one-sequence-out ablation of the temporal measurements (:mod:`mucaslam.nets.temporal`) on real and
+synthetic sequences, and the fit of the chosen variant on all of them (``--final``).
 
-    python experiments/temporal_loso.py data/real --photo-sets 200 --epochs 30 --json loso.json
+    python experiments/temporal_loso.py data/real data/synth41 --photo-sets 200 --epochs 30 --json loso.json
+    python experiments/temporal_loso.py data/real data/synth41 --final runs/temporal-final --variant "+ diff"
 
-Every labelled real stream is walked in frame order through :class:`mucaslam.nets.temporal.CameraHistory`
-(the class the selector uses), so each frame gets its single-frame measurements (version 6) and its
-temporal row. Per fold one sequence is held out whole; each variant (a subset of the temporal inputs, or
-none) is fitted with :func:`mucaslam.train.features.fit` on the other sequences' frames (6-frame sets
-within a source and pseudo-rig sets across sources; 15 % of the rows have their history removed, so the
-model also learns the single-frame fallback) plus labelled photo sets (no history: all fallback rows),
-and scored on the held-out sequence, which no fit and no choice saw (the last epoch is kept). Across-source
-pairwise and pseudo-rig % of oracle pool the out-of-fold scores (every frame scored by the model of the
-fold that held its sequence out). Baselines: FAST at 320 px, gradient energy, the shipped v6 default.
+Every labelled stream of every dataset is walked in frame order through
+:class:`mucaslam.nets.temporal.CameraHistory` (the class the selector uses), so each frame gets its single-frame
+measurements (version 6) and its temporal row. Each sequence is one fold, held out whole: a real recording (one
+camera: scored on 6-frame sets drawn within it) or a synthetic one (six cameras: scored on its own frame sets).
+Each variant (a subset of the temporal inputs, or none; optionally without real training frames) is fitted with
+:func:`mucaslam.train.features.fit` on the other sequences: real ones as 6-frame sets within a sequence and
+pseudo-rig sets across them, synthetic ones as their rig frame sets (15 % of the rows with their history removed,
+so the model also learns the single-frame fallback) plus labelled photo sets (no history: fallback rows). The
+last epoch is kept: the held-out fold chooses nothing. Across-sequence pairwise and pseudo-rig % of oracle pool
+the out-of-fold scores of the real sequences. Baselines: FAST at 320 px, gradient energy, the shipped model.
+
+``--final`` fits one variant on every sequence with the same recipe (``--members`` seeds on the same training
+rows, so they fuse into one MLP) and writes ``model.safetensors`` + ``model.onnx`` + sidecars into the folder.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ import argparse
 import dataclasses
 import json
 import logging
+import sys
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -37,16 +44,21 @@ from mucaslam.nets.measurements import FeatureConfig, feature_names, frame_featu
 from mucaslam.nets.temporal import ALL_INPUTS, CameraHistory, TemporalConfig, temporal_names
 from mucaslam.select.selector import Selector
 from mucaslam.sources.options import SourceConfig
-from mucaslam.train.feature_data import photo_sets
-from mucaslam.train.features import FeatureTrainConfig, KeepEpoch, fit
+from mucaslam.train.feature_data import frame_periods, group_ids, photo_sets
+from mucaslam.train.features import FeatureTrainConfig, KeepEpoch, concat_tables, fit, real_provenance
 
-VARIANTS: dict[str, tuple[str, ...]] = {
-    "single-frame (v6 measurements)": (),
-    "+ diff": ("log_diff",),
-    "+ phase (shift, response, overlap)": ("shift", "response", "overlap"),
-    "+ diff + phase": ("log_diff", "shift", "response", "overlap"),
-    "+ all temporal": ALL_INPUTS,
+# name -> (temporal inputs, whether real frames are trained on)
+VARIANTS: dict[str, tuple[tuple[str, ...], bool]] = {
+    "single-frame (v6 measurements)": ((), True),
+    "+ diff": (("log_diff",), True),
+    "+ phase (shift, response, overlap)": (("shift", "response", "overlap"), True),
+    "+ diff + phase": (("log_diff", "shift", "response", "overlap"), True),
+    "+ all temporal": (ALL_INPUTS, True),
+    "single-frame, no real training frames": ((), False),
+    "+ diff, no real training frames": (("log_diff",), False),
 }
+BASELINES = ("fast-320", "gradient", "shipped default")
+HISTORY_DROP = 0.15
 
 
 def measure_streams(data: Path, table: FrameTable, cache: Path) -> dict[str, np.ndarray]:
@@ -76,100 +88,221 @@ def measure_streams(data: Path, table: FrameTable, cache: Path) -> dict[str, np.
                 out["temporal"][i] = trow
                 out["fast-320"][i] = fast_count(image, 320, border=16)
                 out["gradient"][i] = gradient_energy(image)
+    cache.parent.mkdir(parents=True, exist_ok=True)
     np.savez(cache, **out)  # type: ignore[arg-type]  # numpy's stub reads any key as allow_pickle
     return out
 
 
-def columns(variant: tuple[str, ...]) -> list[int]:
+def load_all(datasets: Sequence[Path], work: Path) -> tuple[FrameTable, dict[str, np.ndarray], dict[str, Path]]:
+    """One table over every dataset (sequences of the second and later datasets named ``<dataset>/<seq>``),
+    its measurements, and the dataset each sequence came from."""
+    table: FrameTable | None = None
+    meas: dict[str, list[np.ndarray]] = {}
+    origin: dict[str, Path] = {}
+    for k, data in enumerate(datasets):
+        part = read_frame_table(data / "labels.parquet")
+        got = measure_streams(data, part, work / f"measurements_{k}_{data.name}.npz")
+        names = part.sequence.astype(str) if k == 0 else np.char.add(f"{data.name}/", part.sequence.astype(str))
+        origin.update({str(q): data for q in np.unique(names)})
+        part = FrameTable(np.asarray(names, dtype=str), part.camera, part.frame, part.timestamp_ns, part.n_good,
+                          origin=part.origin)
+        table = part if table is None else concat_tables(table, part)
+        for key, value in got.items():
+            meas.setdefault(key, []).append(value)
+    if table is None:
+        raise SystemExit("give at least one labelled dataset")
+    return table, {k: np.concatenate(v) for k, v in meas.items()}, origin
+
+
+def is_rig(table: FrameTable, seq: str) -> bool:
+    """A sequence with several cameras (synthetic): its frame sets are the rig's."""
+    return len(set(table.camera[table.sequence == seq].tolist())) > 1
+
+
+def columns(inputs: tuple[str, ...]) -> list[int]:
     """Temporal columns of a variant (t_has_prev first when any)."""
     names = temporal_names(TemporalConfig())
-    return [0, *(names.index(f"t_{v}") for v in variant)] if variant else []
+    return [0, *(names.index(f"t_{v}") for v in inputs)] if inputs else []
 
 
-def build_x(meas: dict[str, np.ndarray], variant: tuple[str, ...]) -> np.ndarray:
-    return np.concatenate([meas["single"], meas["temporal"][:, columns(variant)]], axis=1).astype(np.float32)
+def build_x(meas: dict[str, np.ndarray], inputs: tuple[str, ...]) -> np.ndarray:
+    return np.concatenate([meas["single"], meas["temporal"][:, columns(inputs)]], axis=1).astype(np.float32)
 
 
-def training_rows(table: FrameTable, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Row indices, set ids and a history-drop mask of the training sets (within-source and pseudo-rig)."""
-    sets = within_source_sets(table, 6, 200, seed) + pseudo_rig_sets(table)
+def sets_of(table: FrameTable, rows: np.ndarray, seed: int) -> list[np.ndarray]:
+    """Training sets over ``rows`` of ``table`` (global indices): rig frame sets of multi-camera sequences,
+    6-frame sets within and pseudo-rig sets across the single-camera ones."""
+    sub = table.take(rows)
+    rig = np.asarray([is_rig(table, str(q)) for q in sub.sequence])
+    out: list[np.ndarray] = []
+    if rig.any():
+        ids = group_ids(sub.take(rig))
+        local = np.flatnonzero(rig)
+        out += [rows[local[ids == g]] for g in np.unique(ids)]
+    if (~rig).any():
+        local = np.flatnonzero(~rig)
+        stream = sub.take(~rig)
+        out += [rows[local[s]] for s in within_source_sets(stream, 6, 200, seed) + pseudo_rig_sets(stream)]
+    return out
+
+
+def training_arrays(table: FrameTable, meas: dict[str, np.ndarray], train: np.ndarray, inputs: tuple[str, ...],
+                    photos: tuple[np.ndarray, np.ndarray], seed: int
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(x, n_good, set ids, photo flags)`` of the training sets over global rows ``train`` + the photo sets."""
+    sets = sets_of(table, train, seed)
     rows = np.concatenate(sets)
-    groups = np.concatenate([np.full(len(s), k) for k, s in enumerate(sets)])
-    drop = np.random.default_rng([seed, 5]).random(len(rows)) < 0.15
-    return rows, groups.astype(np.int64), drop
+    groups = np.concatenate([np.full(len(s), k) for k, s in enumerate(sets)]).astype(np.int64)
+    x_all = build_x(meas, inputs)
+    x = x_all[rows].copy()
+    if inputs:
+        drop = np.random.default_rng([seed, 5]).random(len(rows)) < HISTORY_DROP
+        x[drop, meas["single"].shape[1]:] = 0.0
+    xp, yp = photos
+    xph = np.concatenate([xp, np.zeros((len(xp), x.shape[1] - xp.shape[1]), np.float32)], axis=1)
+    n_photo_sets = len(yp) // 6
+    g = np.concatenate([groups, np.repeat(np.arange(n_photo_sets), 6) + groups.max() + 1])
+    photo = np.concatenate([np.zeros(len(rows), bool), np.ones(len(yp), bool)])
+    return np.concatenate([x, xph]), np.concatenate([table.n_good[rows], yp]), g, photo
 
 
-def metrics(scores: np.ndarray, table: FrameTable) -> dict[str, float]:
-    within = within_source_sets(table, 6, 200, 0)  # the same evaluation sets whatever the fit's seed
-    acc, pairs = pairwise_accuracy(scores, table.n_good, within)
-    return {"spearman": spearman(scores, table.n_good), "pairwise_within": acc, "pairs_within": pairs,
-            "pct_of_oracle_within": pct_of_oracle(scores, table.n_good, within)}
+def eval_sets(table: FrameTable, seq: str) -> list[np.ndarray]:
+    """Evaluation sets of one held-out sequence (indices into ``table.only([seq])`` order)."""
+    test_t = table.only([seq])
+    if is_rig(table, seq):
+        ids = group_ids(test_t)
+        return [np.flatnonzero(ids == g) for g in np.unique(ids) if (ids == g).sum() > 1]
+    return within_source_sets(test_t, 6, 200, 0)  # the same sets whatever the fit's seed
+
+
+def metrics(scores: np.ndarray, test_t: FrameTable, sets: list[np.ndarray]) -> dict[str, float]:
+    acc, pairs = pairwise_accuracy(scores, test_t.n_good, sets)
+    return {"spearman": spearman(scores, test_t.n_good), "pairwise": acc, "pairs": pairs,
+            "pct_of_oracle": pct_of_oracle(scores, test_t.n_good, sets)}
+
+
+def fit_variant(x: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], inputs: tuple[str, ...], seed: int,
+                epochs: int, work: Path) -> torch.nn.Module:
+    names = (*feature_names(FeatureConfig()), *[temporal_names(TemporalConfig())[c] for c in columns(inputs)])
+    cfg = FeatureTrainConfig(epochs=epochs, seed=seed, photo_share=0.0, out=work, keep_epoch=KeepEpoch.LAST,
+                             overwrite=True)
+    empty = FrameTable(np.zeros(0, str), np.zeros(0, str), np.zeros(0, np.int64), np.zeros(0, np.int64),
+                       np.zeros(0, np.int64))
+    net, _ = fit(cfg, x, np.zeros((0, x[0].shape[1]), np.float32), empty, 350.0, work, names)
+    return net
+
+
+def loso(table: FrameTable, meas: dict[str, np.ndarray], photos: tuple[np.ndarray, np.ndarray], args: Any,
+         work: Path) -> dict[str, Any]:
+    oof: dict[str, np.ndarray] = {m: np.full(len(table), np.nan) for m in VARIANTS}
+    oof["fast-320"], oof["gradient"] = meas["fast-320"].astype(float), meas["gradient"].astype(float)
+    oof["shipped default"] = Selector.load(args.shipped).score_prepared(meas["single"]).astype(float)
+    oof.update({f"{m}, history removed": np.full(len(table), np.nan) for m, (v, _) in VARIANTS.items() if v})
+    stream = np.asarray([not is_rig(table, str(q)) for q in table.sequence])
+    folds: dict[str, dict[str, Any]] = {}
+    for held in table.sequences():
+        test = np.flatnonzero(table.sequence == held)
+        for name, (inputs, real) in VARIANTS.items():
+            train = np.flatnonzero((table.sequence != held) & (stream <= real))  # real=False: rig sequences only
+            arrays = training_arrays(table, meas, train, inputs, photos, args.seed)
+            net = fit_variant(arrays, inputs, args.seed, args.epochs, work / "fit")
+            x_test = build_x(meas, inputs)[test]
+            with torch.inference_mode():
+                oof[name][test] = net(torch.from_numpy(x_test)).numpy()
+                if inputs:
+                    x_test[:, meas["single"].shape[1]:] = 0.0
+                    oof[f"{name}, history removed"][test] = net(torch.from_numpy(x_test)).numpy()
+        test_t, sets = table.take(test), eval_sets(table, held)
+        folds[held] = {"frames": len(test), "sets": len(sets), "kind": "rig" if is_rig(table, held) else "stream",
+                       "methods": {m: metrics(s[test], test_t, sets) for m, s in oof.items()}}
+        print(held, " | ".join(f"{m}: {v['spearman']:.3f}/{v['pairwise']:.3f}/{v['pct_of_oracle']:.1f}"
+                               for m, v in folds[held]["methods"].items()), flush=True)
+    real_t = table.take(stream)
+    rig = pseudo_rig_sets(real_t)
+    _, ids = source_ids(real_t)
+    pooled = {}
+    for m, s in oof.items():
+        across, n_across = pairwise_accuracy(s[stream], real_t.n_good, rig, ids, across=True)
+        pooled[m] = {"pairwise_across": across, "pairs_across": n_across,
+                     "pct_of_oracle_rig": pct_of_oracle(s[stream], real_t.n_good, rig),
+                     **{f"mean_{k}": float(np.mean([f["methods"][m][k] for f in folds.values()]))
+                        for k in ("spearman", "pairwise", "pct_of_oracle")}}
+        print(f"{m:45s} across {across:.3f} rig {pooled[m]['pct_of_oracle_rig']:.1f} "
+              f"mean {pooled[m]['mean_pairwise']:.3f} / {pooled[m]['mean_pct_of_oracle']:.1f}")
+    return {"folds": folds, "pooled_out_of_fold": pooled, "pseudo_rig_sets": len(rig)}
+
+
+def final_fit(table: FrameTable, meas: dict[str, np.ndarray], photos: tuple[np.ndarray, np.ndarray], args: Any,
+              origin: dict[str, Path]) -> Path:
+    """The chosen variant fitted on every sequence (``--members`` seeds, the same rows), exported."""
+    from mucaslam.nets.export import parity_check
+    from mucaslam.nets.features_mlp import FeatureEnsemble, export_onnx, save
+    from mucaslam.nets.sidecar import read_sidecar, write_sidecar
+
+    if args.variant not in VARIANTS:
+        raise SystemExit(f"--variant {args.variant!r}: choose one of {list(VARIANTS)}")
+    inputs, real = VARIANTS[args.variant]
+    stream = np.asarray([not is_rig(table, str(q)) for q in table.sequence])
+    train = np.flatnonzero(stream <= real)
+    arrays = training_arrays(table, meas, train, inputs, photos, 0)
+    out = Path(args.final)
+    nets = [fit_variant(arrays, inputs, args.seed + k, args.epochs, out / f"member{k}") for k in range(args.members)]
+    net = nets[0] if len(nets) == 1 else FeatureEnsemble(nets).eval()
+    fcfg = FeatureConfig(temporal=TemporalConfig(inputs=inputs) if inputs else None)
+    used = table.take(train)
+    seqs = used.sequences()
+    real_seqs = [q for q in seqs if not is_rig(table, q)]
+    training = {
+        "data": sorted({str(origin[q]) for q in seqs}), "sequences": list(seqs),
+        "recipe": {"variant": args.variant, "epochs": args.epochs, "photo_sets": args.photo_sets,
+                   "history_drop": HISTORY_DROP, "members": args.members, "seeds": list(range(args.seed,
+                   args.seed + args.members)), "kept_epoch": "last (leave-one-sequence-out chose the variant)"},
+        "command": "python experiments/temporal_loso.py " + " ".join(sys.argv[1:]),
+        "held_out": "docs/results/temporal.md (leave-one-sequence-out: every sequence held out whole in turn)",
+        "frames": {"train": int(len(train)), "photo_views": 6 * args.photo_sets},
+        "threshold": 350.0,
+        "real": real_provenance(origin[real_seqs[0]], tuple(real_seqs)) if real_seqs else None,
+    }
+    weights = save(net, out / "model.safetensors", fcfg, 350.0, training,
+                   frame_periods(used) if fcfg.temporal is not None else None)
+    onnx_path = export_onnx(net, out / "model.onnx")
+    parity = parity_check(net, onnx_path, (arrays[0].shape[1],), (1, 6), inputs=arrays[0])
+    if parity > 1e-4:
+        raise SystemExit(f"ONNX Runtime and PyTorch differ by {parity:.2e} on {onnx_path}")
+    sidecar = read_sidecar(weights)
+    sidecar["export"] = {"opset": 17, "parity_max_abs_diff": parity, "tolerance": 1e-4, "passed": True,
+                         "checked_on": "training features"}
+    write_sidecar(onnx_path, sidecar)
+    print(onnx_path)
+    return onnx_path
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("data", type=Path)
+    parser.add_argument("data", type=Path, nargs="+", help="labelled datasets (the first: real recordings)")
     parser.add_argument("--photo-sets", type=int, default=200)
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--work", type=Path, default=None, help="folder of the measurement caches and fits")
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--shipped", default=None, help="the model of the 'shipped default' row (default: shipped)")
+    parser.add_argument("--final", type=Path, default=None, help="fit --variant on every sequence into this folder")
+    parser.add_argument("--variant", default="+ diff", help="the variant --final fits")
+    parser.add_argument("--members", type=int, default=3, help="seeds --final averages")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     torch.set_num_threads(1)
-    table = read_frame_table(args.data / "labels.parquet")
     work = args.work or Path(tempfile.mkdtemp(prefix="loso-"))
     work.mkdir(parents=True, exist_ok=True)
-    meas = measure_streams(args.data, table, work / "measurements.npz")
+    table, meas, origin = load_all(args.data, work)
     xp, yp, _ = photo_sets(args.photo_sets, 0, 1.0, FeatureConfig(), work / "photos", 2)
-    default = Selector.load(None)
-    oof: dict[str, np.ndarray] = {name: np.full(len(table), np.nan) for name in VARIANTS}
-    oof["fast-320"], oof["gradient"] = meas["fast-320"].astype(float), meas["gradient"].astype(float)
-    oof["shipped default (v6)"] = default.score_prepared(meas["single"]).astype(float)
-    oof.update({f"{name}, history removed": np.full(len(table), np.nan) for name in VARIANTS if VARIANTS[name]})
-    folds: dict[str, dict[str, Any]] = {}
-    for held in table.sequences():
-        test = np.flatnonzero(table.sequence == held)
-        train_idx = np.flatnonzero(table.sequence != held)
-        train_t = table.take(train_idx)
-        rows, groups, drop = training_rows(train_t, args.seed)
-        for name, variant in VARIANTS.items():
-            x_all = build_x(meas, variant)
-            x_train = x_all[train_idx][rows].copy()
-            if variant:
-                x_train[drop, meas["single"].shape[1]:] = 0.0
-            xph = np.concatenate([xp, np.zeros((len(xp), x_all.shape[1] - xp.shape[1]), np.float32)], axis=1)
-            x = np.concatenate([x_train, xph])
-            y = np.concatenate([train_t.n_good[rows], yp])
-            g = np.concatenate([groups, np.repeat(np.arange(args.photo_sets), 6) + groups.max() + 1])
-            photo = np.concatenate([np.zeros(len(rows), bool), np.ones(len(yp), bool)])
-            names = (*feature_names(FeatureConfig()), *[temporal_names(TemporalConfig())[c] for c in columns(variant)])
-            cfg = FeatureTrainConfig(epochs=args.epochs, seed=args.seed, photo_share=0.0, out=work / "fit",
-                                     keep_epoch=KeepEpoch.LAST)  # the held-out fold chooses nothing
-            test_t = table.take(test)
-            net, _ = fit(dataclasses.replace(cfg, overwrite=True), (x, y, g, photo), x_all[test], test_t, 350.0,
-                         work / f"{held}-{len(variant)}-{hash(variant) & 0xffff}", names)
-            with torch.inference_mode():
-                oof[name][test] = net(torch.from_numpy(x_all[test])).numpy()
-                if variant:
-                    x_fb = x_all[test].copy()
-                    x_fb[:, meas["single"].shape[1]:] = 0.0
-                    oof[f"{name}, history removed"][test] = net(torch.from_numpy(x_fb)).numpy()
-        test_t = table.take(test)
-        folds[held] = {"frames": len(test), "methods": {m: metrics(s[test], test_t) for m, s in oof.items()}}
-        print(held, " | ".join(f"{m}: {v['spearman']:.3f}/{v['pairwise_within']:.3f}/{v['pct_of_oracle_within']:.1f}"
-                               for m, v in folds[held]["methods"].items()), flush=True)
-    rig = pseudo_rig_sets(table)
-    _, ids = source_ids(table)
-    pooled = {}
-    for m, s in oof.items():
-        across, n_across = pairwise_accuracy(s, table.n_good, rig, ids, across=True)
-        pooled[m] = {"pairwise_across": across, "pairs_across": n_across,
-                     "pct_of_oracle_rig": pct_of_oracle(s, table.n_good, rig)}
-        print(f"{m:45s} across {across:.3f} rig {pooled[m]['pct_of_oracle_rig']:.1f}")
-    result = {"folds": folds, "pooled_out_of_fold": pooled, "pseudo_rig_sets": len(rig),
-              "config": {"photo_sets": args.photo_sets, "epochs": args.epochs, "seed": args.seed,
-                         "temporal": to_jsonable(TemporalConfig()), "history_drop": 0.15}}
+    if args.final is not None:
+        final_fit(table, meas, photos=(xp, yp), args=args, origin=origin)
+        return 0
+    result = loso(table, meas, (xp, yp), args, work)
+    result["config"] = {"photo_sets": args.photo_sets, "epochs": args.epochs, "seed": args.seed,
+                        "data": [str(d) for d in args.data], "temporal": to_jsonable(TemporalConfig()),
+                        "history_drop": HISTORY_DROP}
     if args.json:
         args.json.write_text(json.dumps(result, indent=2, sort_keys=True) + "\n")
     return 0

@@ -17,9 +17,10 @@ from typing import Any
 
 import numpy as np
 
-FIXED = ("fast-320", "gradient", "shipped default (v6)")
-FOLD_METRICS = (("pairwise_within", "pairwise within the sequence", 3), ("pct_of_oracle_within",
-                "% of oracle, 6-frame sets within the sequence", 1), ("spearman", "Spearman", 3))
+FIXED = ("fast-320", "gradient", "shipped default")
+FOLD_METRICS = (("pairwise", "pairwise ranking within the held-out sequence's sets", 3),
+                ("pct_of_oracle", "switch-to-best % of oracle on the held-out sequence's sets", 1),
+                ("spearman", "Spearman with n_good on the held-out sequence", 3))
 
 
 def cell(values: list[float], digits: int, fixed: bool) -> str:
@@ -32,6 +33,7 @@ def cell(values: list[float], digits: int, fixed: bool) -> str:
 
 
 def tables(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per metric one table (a column per fold and the mean over folds), then the pooled real-sequence table."""
     folds = list(runs[0]["folds"])
     methods = list(runs[0]["pooled_out_of_fold"])
     out = []
@@ -39,12 +41,13 @@ def tables(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
         rows = []
         for m in methods:
             rows.append([m, *(cell([r["folds"][f]["methods"][m][key] for r in runs], digits, m in FIXED)
-                              for f in folds)])
-        out.append({"title": title, "columns": ["scorer", *(f"{f} ({runs[0]['folds'][f]['frames']} frames)"
-                                                           for f in folds)], "rows": rows})
+                              for f in folds),
+                         cell([r["pooled_out_of_fold"][m][f"mean_{key}"] for r in runs], digits, m in FIXED)])
+        heads = [f"{f} ({runs[0]['folds'][f]['frames']} frames)" for f in folds]
+        out.append({"title": title, "columns": ["scorer", *heads, "mean over folds"], "rows": rows})
     rows = [[m, cell([r["pooled_out_of_fold"][m]["pairwise_across"] for r in runs], 3, m in FIXED),
              cell([r["pooled_out_of_fold"][m]["pct_of_oracle_rig"] for r in runs], 1, m in FIXED)] for m in methods]
-    out.append({"title": "across sequences (out-of-fold scores pooled)", "columns": [
+    out.append({"title": "across the real sequences (out-of-fold scores pooled)", "columns": [
         "scorer", "pairwise across sequences", "switch-to-best % of oracle (pseudo-rig)"], "rows": rows})
     return out
 

@@ -96,13 +96,19 @@ def _window(shape: tuple[int, int]) -> NDArray[np.float32]:
     return _WINDOWS[shape]
 
 
-def motion(prev: Thumb, cur: Thumb) -> dict[str, float]:
-    """Every temporal measurement between two thumbnails of one size (see the module docstring).
+PHASE_INPUTS = frozenset(ALL_INPUTS) - {"log_diff"}  # the inputs that need the phase correlation
+
+
+def motion(prev: Thumb, cur: Thumb, inputs: tuple[str, ...] = ALL_INPUTS) -> dict[str, float]:
+    """The temporal measurements ``inputs`` between two thumbnails of one size (see the module docstring).
 
     Differences and spreads are taken with OpenCV on the uint8 thumbnails (10-40x faster than numpy on
-    float copies); only the phase correlation needs float32. It is most of the ~0.3 ms a camera costs."""
+    float copies); only the phase correlation needs float32. It is most of the ~0.3 ms a camera costs, so it
+    runs only when an input needs it (``log_diff`` alone costs one ``cv2.norm``)."""
     h, w = prev.shape
     diff = float(cv2.norm(prev, cur, cv2.NORM_L1)) / prev.size
+    if PHASE_INPUTS.isdisjoint(inputs):
+        return {"log_diff": float(np.log1p(diff))}
     spread = min(float(cv2.meanStdDev(prev)[1][0, 0]), float(cv2.meanStdDev(cur)[1][0, 0]))
     if spread < 1.0:  # a flat thumbnail (a blank wall, a covered lens): no shift to measure
         dx = dy = response = 0.0
@@ -126,7 +132,7 @@ def temporal_row(prev: Thumb | None, cur: Thumb, cfg: TemporalConfig) -> NDArray
     row = np.zeros(len(cfg.inputs) + 1, dtype=np.float32)
     if prev is None:
         return row
-    values = motion(prev, cur)
+    values = motion(prev, cur, cfg.inputs)
     row[0] = 1.0
     row[1:] = [values[name] for name in ALL_INPUTS if name in cfg.inputs]
     return row
