@@ -57,7 +57,6 @@ VARIANTS: dict[str, tuple[tuple[str, ...], bool]] = {
     "single-frame, no real training frames": ((), False),
     "+ diff, no real training frames": (("log_diff",), False),
 }
-BASELINES = ("fast-320", "gradient", "shipped default")
 HISTORY_DROP = 0.15
 
 
@@ -192,14 +191,23 @@ def fit_variant(x: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], inputs
     return net
 
 
+def shipped_scores(selector: Selector, meas: dict[str, np.ndarray]) -> np.ndarray:
+    """A shipped model's scores of every row (a temporal one reads the rows' temporal columns it was trained on)."""
+    fcfg = selector.meta.input
+    temporal = fcfg.temporal if isinstance(fcfg, FeatureConfig) else None
+    inputs = tuple(temporal.inputs) if temporal is not None else ()
+    return selector.score_prepared(build_x(meas, inputs)).astype(float)
+
+
 def loso(table: FrameTable, meas: dict[str, np.ndarray], photos: tuple[np.ndarray, np.ndarray], args: Any,
          work: Path) -> dict[str, Any]:
     oof: dict[str, np.ndarray] = {m: np.full(len(table), np.nan) for m in VARIANTS}
     oof["fast-320"], oof["gradient"] = meas["fast-320"].astype(float), meas["gradient"].astype(float)
-    oof["shipped default"] = Selector.load(args.shipped).score_prepared(meas["single"]).astype(float)
+    oof[args.shipped_label] = shipped_scores(Selector.load(args.shipped), meas)
     oof.update({f"{m}, history removed": np.full(len(table), np.nan) for m, (v, _) in VARIANTS.items() if v})
     stream = np.asarray([not is_rig(table, str(q)) for q in table.sequence])
     folds: dict[str, dict[str, Any]] = {}
+    every_set: list[np.ndarray] = []  # the held-out sets of every fold, as rows of the whole table
     for held in table.sequences():
         test = np.flatnonzero(table.sequence == held)
         for name, (inputs, real) in VARIANTS.items():
@@ -213,6 +221,7 @@ def loso(table: FrameTable, meas: dict[str, np.ndarray], photos: tuple[np.ndarra
                     x_test[:, meas["single"].shape[1]:] = 0.0
                     oof[f"{name}, history removed"][test] = net(torch.from_numpy(x_test)).numpy()
         test_t, sets = table.take(test), eval_sets(table, held)
+        every_set += [test[s] for s in sets]
         folds[held] = {"frames": len(test), "sets": len(sets), "kind": "rig" if is_rig(table, held) else "stream",
                        "methods": {m: metrics(s[test], test_t, sets) for m, s in oof.items()}}
         print(held, " | ".join(f"{m}: {v['spearman']:.3f}/{v['pairwise']:.3f}/{v['pct_of_oracle']:.1f}"
@@ -223,8 +232,11 @@ def loso(table: FrameTable, meas: dict[str, np.ndarray], photos: tuple[np.ndarra
     pooled = {}
     for m, s in oof.items():
         across, n_across = pairwise_accuracy(s[stream], real_t.n_good, rig, ids, across=True)
+        within, n_within = pairwise_accuracy(s, table.n_good, every_set)
         pooled[m] = {"pairwise_across": across, "pairs_across": n_across,
                      "pct_of_oracle_rig": pct_of_oracle(s[stream], real_t.n_good, rig),
+                     "pooled_pairwise": within, "pooled_pairs": n_within,
+                     "pooled_pct_of_oracle": pct_of_oracle(s, table.n_good, every_set),
                      **{f"mean_{k}": float(np.mean([f["methods"][m][k] for f in folds.values()]))
                         for k in ("spearman", "pairwise", "pct_of_oracle")}}
         print(f"{m:45s} across {across:.3f} rig {pooled[m]['pct_of_oracle_rig']:.1f} "
@@ -285,7 +297,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--work", type=Path, default=None, help="folder of the measurement caches and fits")
     parser.add_argument("--json", type=Path, default=None)
-    parser.add_argument("--shipped", default=None, help="the model of the 'shipped default' row (default: shipped)")
+    parser.add_argument("--shipped", default=None, help="the model of the shipped-model row (default: shipped)")
+    parser.add_argument("--shipped-label", default="shipped default", help="that row's name")
     parser.add_argument("--final", type=Path, default=None, help="fit --variant on every sequence into this folder")
     parser.add_argument("--variant", default="+ diff", help="the variant --final fits")
     parser.add_argument("--members", type=int, default=3, help="seeds --final averages")

@@ -17,17 +17,21 @@ from typing import Any
 
 import numpy as np
 
-FIXED = ("fast-320", "gradient", "shipped default")
+FIXED = ("fast-320", "gradient")  # and every row named "... default ...": none depends on a seed
 FOLD_METRICS = (("pairwise", "pairwise ranking within the held-out sequence's sets", 3),
                 ("pct_of_oracle", "switch-to-best % of oracle on the held-out sequence's sets", 1),
                 ("spearman", "Spearman with n_good on the held-out sequence", 3))
 
 
-def cell(values: list[float], digits: int, fixed: bool) -> str:
+def fixed(method: str) -> bool:
+    return method in FIXED or "default" in method
+
+
+def cell(values: list[float], digits: int, constant: bool) -> str:
     v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=float)
     if not len(v):
         return "–"
-    if fixed or len(v) == 1 or np.ptp(v) == 0:
+    if constant or len(v) == 1 or np.ptp(v) == 0:
         return f"{v.mean():.{digits}f}"
     return f"{v.mean():.{digits}f} ({v.min():.{digits}f}-{v.max():.{digits}f})"
 
@@ -40,13 +44,16 @@ def tables(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for key, title, digits in FOLD_METRICS:
         rows = []
         for m in methods:
-            rows.append([m, *(cell([r["folds"][f]["methods"][m][key] for r in runs], digits, m in FIXED)
+            rows.append([m, *(cell([r["folds"][f]["methods"][m][key] for r in runs], digits, fixed(m))
                               for f in folds),
-                         cell([r["pooled_out_of_fold"][m][f"mean_{key}"] for r in runs], digits, m in FIXED)])
+                         cell([r["pooled_out_of_fold"][m][f"mean_{key}"] for r in runs], digits, fixed(m)),
+                         *([cell([r["pooled_out_of_fold"][m][f"pooled_{key}"] for r in runs], digits, fixed(m))]
+                           if key != "spearman" else [])])
         heads = [f"{f} ({runs[0]['folds'][f]['frames']} frames)" for f in folds]
-        out.append({"title": title, "columns": ["scorer", *heads, "mean over folds"], "rows": rows})
-    rows = [[m, cell([r["pooled_out_of_fold"][m]["pairwise_across"] for r in runs], 3, m in FIXED),
-             cell([r["pooled_out_of_fold"][m]["pct_of_oracle_rig"] for r in runs], 1, m in FIXED)] for m in methods]
+        pooled = ["every fold's sets pooled"] if key != "spearman" else []
+        out.append({"title": title, "columns": ["scorer", *heads, "mean over folds", *pooled], "rows": rows})
+    rows = [[m, cell([r["pooled_out_of_fold"][m]["pairwise_across"] for r in runs], 3, fixed(m)),
+             cell([r["pooled_out_of_fold"][m]["pct_of_oracle_rig"] for r in runs], 1, fixed(m))] for m in methods]
     out.append({"title": "across the real sequences (out-of-fold scores pooled)", "columns": [
         "scorer", "pairwise across sequences", "switch-to-best % of oracle (pseudo-rig)"], "rows": rows})
     return out

@@ -7,6 +7,7 @@ import torch
 from mucaslam.core.errors import SelectorError
 from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureNet
 from mucaslam.nets.fused_mlp import fused_state, split_members
+from mucaslam.nets.measurements import feature_names
 from mucaslam.select.backend_numpy import NumpyMlpBackend
 from mucaslam.select.selector import DEFAULT_MODEL, Selector
 
@@ -55,7 +56,9 @@ def test_shipped_default_runs_on_numpy_by_default_and_agrees_with_onnx():
     pytest.importorskip("onnxruntime")
     auto, onnx = Selector.load(None), Selector.load(None, backend="onnx")
     assert auto.backend.name == "numpy" and onnx.backend.name == "onnx-cpu"
-    x = (np.random.default_rng(0).random((32, 7)) * [7, 7, 6, 6, 11, 4, 0.5]).astype(np.float32)
+    names = feature_names(auto.meta.input)  # single-frame measurements, then any temporal ones
+    scale = [{"contrast": 0.5, "t_has_prev": 1.0}.get(n, 4.0 if n.startswith("t_") else 7.0) for n in names]
+    x = (np.random.default_rng(0).random((32, len(names))) * scale).astype(np.float32)
     np.testing.assert_allclose(auto.backend.run(x), onnx.backend.run(x), atol=1e-5)
 
 
