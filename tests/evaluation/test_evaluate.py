@@ -74,3 +74,26 @@ def test_evaluate_writes_report_and_consistent_numbers(trained):
     stamp = (out / "evaluation.json").stat().st_mtime_ns
     run(EvaluateConfig(model=run_dir))
     assert (out / "evaluation.json").stat().st_mtime_ns == stamp  # skipped: same inputs
+
+
+def test_temporal_network_is_reported_beside_its_single_frame_cue_and_a_compared_model(tmp_path):
+    """One table: the temporal model with its history, the same model with its history removed, a compared
+    single-frame model (a previous default), FAST and gradient, on the same frames and frame sets."""
+    pytest.importorskip("onnxruntime")
+    from mucaslam.train.features import FeatureTrainConfig
+    from mucaslam.train.features import run as train_features
+
+    data = make_toy_dataset(tmp_path / "data", frames=12, seed=5)
+    common = {"dataset": data, "feature_width": 64, "epochs": 2, "batch_sets": 4, "workers": 1}
+    single = train_features(FeatureTrainConfig(out=tmp_path / "single", **common))
+    temporal = train_features(FeatureTrainConfig(out=tmp_path / "temporal", temporal=("log_diff",), **common))
+    out = run(EvaluateConfig(model=temporal, compare=(str(single / "model.onnx"),), out=tmp_path / "eval"))
+    res = json.loads((out / "evaluation.json").read_text())
+    rows = ("network", "network, history removed", "compare: single/model.onnx", "fast-fine", "gradient")
+    assert set(rows) <= set(res["ranking"]) and set(rows) <= set(res["switch"]["seq1"])
+    for m in rows:
+        assert 0 < res["switch"]["seq1"][m]["pct_of_oracle"] <= 100
+    md = (out / "report.md").read_text()
+    assert "| network, history removed |" in md and "chosen by compare: single/model.onnx" in md
+    with pytest.raises(Exception, match="does not exist"):
+        run(EvaluateConfig(model=temporal, compare=(str(tmp_path / "nope.onnx"),), out=tmp_path / "eval2"))

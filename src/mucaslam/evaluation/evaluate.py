@@ -42,7 +42,8 @@ from mucaslam.train.dataset import frame_loader
 
 log = logging.getLogger(__name__)
 
-METHODS = ("network", "fast", "fast-fine", "gradient", "random")
+METHODS = ("network", "fast", "fast-fine", "gradient", "random")  # always there; a temporal network adds SINGLE
+SINGLE = "network, history removed"  # a temporal network on its single-frame cue (a camera's first or dropped frame)
 CHEAP = ("fast", "fast-fine", "gradient")  # the hand-made scores a network must beat
 
 
@@ -66,6 +67,8 @@ class EvaluateConfig:
     workers: int = opt(2, "threads decoding frames")
     overwrite: bool = opt(False, "recompute even if results with the same inputs exist")
     recording: Path | None = opt(None, "link this Rerun recording from the report (default: any .rrd in the output)")
+    compare: tuple[str, ...] = opt((), "other models scored beside the network, each as select runs it (with its "
+                                       "history when temporal; 'default': the shipped one), e.g. a previous default")
 
 
 @dataclass(frozen=True)
@@ -129,15 +132,40 @@ def score_frames(
         flush()
     rng = np.random.default_rng(cfg.seed)
     network = np.concatenate(net).astype(np.float64) if net else np.zeros(0)
+    single: dict[str, NDArray[np.float64]] = {}
     if scorer.streams is not None:  # the temporal model reads each camera's previous frame, as select does
+        single = {SINGLE: network}  # the batch above had no history: every frame on its single-frame cue
         network = scorer.streams(dataset, table)
     return {
         "network": network,
+        **single,
         "fast": np.asarray(fast, np.float64),
         "fast-fine": np.asarray(fast_fine, np.float64),
         "gradient": np.asarray(grad, np.float64),
         "random": rng.random(len(table)),
     }
+
+
+def compare_name(model: str) -> str:
+    """A compared model's row name: ``default`` for the shipped one, else its folder and file name."""
+    return "compare: shipped default" if is_default_model(model) else f"compare: {Path(model).parent.name}/" \
+        f"{Path(model).name}"
+
+
+def compare_scores(model: str, dataset: Dataset, table: FrameTable, cfg: EvaluateConfig) -> NDArray[np.float64]:
+    """``(N,)`` scores of another model, as ``select`` runs it: a temporal one over whole camera streams through
+    its history, a single-frame one frame by frame in batches."""
+    from mucaslam.evaluation.real import stream_scores
+
+    selector = Selector.load(resolve_model(model))
+    if selector.history is not None:
+        return np.asarray(stream_scores(selector, dataset, table), dtype=np.float64)
+    load = frame_loader(dataset, table)
+    with opencv_threads(1), ThreadPoolExecutor(max(1, cfg.workers)) as pool:
+        prepared = list(pool.map(lambda i: selector.prepare(load(i)), range(len(table))))
+    out = [selector.score_prepared(np.stack(prepared[k:k + cfg.batch_size]))
+           for k in range(0, len(prepared), cfg.batch_size)]
+    return np.concatenate(out).astype(np.float64) if out else np.zeros(0)
 
 
 def grids(
@@ -234,6 +262,13 @@ def _run(config: EvaluateConfig) -> Path:
     # Content digests, never timestamps: a retrained model, relabelled data or replaced frames recompute.
     inputs = {"model": digest_files(model_files), "labels": digest_file(labels_path),
               "frames": dataset.digest(sequences)}
+    for other in config.compare:  # a retrained compared model recomputes too
+        path = resolve_model(other)
+        if not path.exists():
+            raise EvaluateError(f"--compare {other}: {path} does not exist; pass a model file or 'default'")
+        files = sorted(f for f in path.iterdir() if f.is_file()) if path.is_dir() else \
+            [p for p in (path, sidecar_path(path), path.with_suffix(".safetensors")) if p.is_file()]
+        inputs[f"compare {other}"] = digest_files(files)
     key = {"config": to_jsonable(config), "weights": str(weights), "sequences": list(sequences),
            "labels": str(labels_path), "inputs": inputs}
     settings = {k: v for k, v in key["config"].items() if k not in ("out", "overwrite", "device", "recording")}
@@ -259,6 +294,8 @@ def _run(config: EvaluateConfig) -> Path:
     if len(table) == 0:
         raise EvaluateError(f"no labelled frames in sequences {list(sequences)}")
     values = score_frames(scorer, dataset, table, config)
+    for other in config.compare:
+        values[compare_name(other)] = compare_scores(other, dataset, table, config)
     _write_frame_scores(out / "frame_scores.parquet", table, values, key)
     labels = table.n_good >= threshold
     result: dict[str, Any] = {
@@ -266,7 +303,7 @@ def _run(config: EvaluateConfig) -> Path:
         "threshold": threshold, "sequences": list(sequences), "frames": len(table), "training": training,
         "frame_stride": config.frame_stride,
         "table1": table_one(table, values["network"], threshold, scorer.score_threshold),
-        "ranking": {m: ranking_entry(values[m], table.n_good, labels) for m in METHODS},
+        "ranking": {m: ranking_entry(values[m], table.n_good, labels) for m in values},
         "switch": {},
     }
     refs = reference_scores(labels_path, table, every_frame)
@@ -279,7 +316,7 @@ def _run(config: EvaluateConfig) -> Path:
                                         seq_name)
         per_method: dict[str, SwitchStats] = {}
         chosen_net = switch_to_best(grid["network"], present)
-        for m in (*METHODS, *refs):
+        for m in (*values, *refs):
             per_method[m] = switch_stats(switch_to_best(grid[m], present), grid["n_good"], present, ts, cams)
         result["switch"][seq_name] = {m: asdict(s) for m, s in per_method.items()}
         title = f"{seq_name}: good features per camera, mean and switch-to-best ({scorer.preset})"
