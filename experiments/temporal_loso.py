@@ -23,7 +23,6 @@ rows, so they fuse into one MLP) and writes ``model.safetensors`` + ``model.onnx
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import logging
 import sys
@@ -40,6 +39,7 @@ from mucaslam.core.metrics import spearman
 from mucaslam.evaluation.real import pairwise_accuracy, pct_of_oracle, pseudo_rig_sets, source_ids, within_source_sets
 from mucaslam.labels.table import FrameTable, read_frame_table
 from mucaslam.nets.cheap_scores import fast_count, gradient_energy
+from mucaslam.nets.features_mlp import FeatureNet
 from mucaslam.nets.measurements import FeatureConfig, feature_names, frame_features
 from mucaslam.nets.temporal import ALL_INPUTS, CameraHistory, TemporalConfig, temporal_names
 from mucaslam.select.selector import Selector
@@ -181,7 +181,7 @@ def metrics(scores: np.ndarray, test_t: FrameTable, sets: list[np.ndarray]) -> d
 
 
 def fit_variant(x: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], inputs: tuple[str, ...], seed: int,
-                epochs: int, work: Path) -> torch.nn.Module:
+                epochs: int, work: Path) -> FeatureNet:
     names = (*feature_names(FeatureConfig()), *[temporal_names(TemporalConfig())[c] for c in columns(inputs)])
     cfg = FeatureTrainConfig(epochs=epochs, seed=seed, photo_share=0.0, out=work, keep_epoch=KeepEpoch.LAST,
                              overwrite=True)
@@ -248,7 +248,7 @@ def final_fit(table: FrameTable, meas: dict[str, np.ndarray], photos: tuple[np.n
               origin: dict[str, Path]) -> Path:
     """The chosen variant fitted on every sequence (``--members`` seeds, the same rows), exported."""
     from mucaslam.nets.export import parity_check
-    from mucaslam.nets.features_mlp import FeatureEnsemble, export_onnx, save
+    from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureModel, export_onnx, save
     from mucaslam.nets.sidecar import read_sidecar, write_sidecar
 
     if args.variant not in VARIANTS:
@@ -259,21 +259,25 @@ def final_fit(table: FrameTable, meas: dict[str, np.ndarray], photos: tuple[np.n
     arrays = training_arrays(table, meas, train, inputs, photos, 0)
     out = Path(args.final)
     nets = [fit_variant(arrays, inputs, args.seed + k, args.epochs, out / f"member{k}") for k in range(args.members)]
-    net = nets[0] if len(nets) == 1 else FeatureEnsemble(nets).eval()
+    net: FeatureModel = nets[0] if len(nets) == 1 else FeatureEnsemble(nets).eval()
     fcfg = FeatureConfig(temporal=TemporalConfig(inputs=inputs) if inputs else None)
     used = table.take(train)
     seqs = used.sequences()
     real_seqs = [q for q in seqs if not is_rig(table, q)]
     training = {
-        "data": sorted({str(origin[q]) for q in seqs}), "sequences": list(seqs),
+        "data": str(origin[seqs[0]]), "datasets": sorted({str(origin[q]) for q in seqs}), "sequences": list(seqs),
+        "train_sequences": list(seqs), "val_sequences": [],
         "recipe": {"variant": args.variant, "epochs": args.epochs, "photo_sets": args.photo_sets,
                    "history_drop": HISTORY_DROP, "members": args.members, "seeds": list(range(args.seed,
                    args.seed + args.members)), "kept_epoch": "last (leave-one-sequence-out chose the variant)"},
         "command": "python experiments/temporal_loso.py " + " ".join(sys.argv[1:]),
         "held_out": "docs/results/temporal.md (leave-one-sequence-out: every sequence held out whole in turn)",
-        "frames": {"train": int(len(train)), "photo_views": 6 * args.photo_sets},
+        "frames": {"train": len(train), "photo_views": 6 * args.photo_sets},
         "threshold": 350.0,
         "real": real_provenance(origin[real_seqs[0]], tuple(real_seqs)) if real_seqs else None,
+        "synthetic": {str(d): {k: c.get(k) for k in ("preset", "seed", "frames")}
+                      for d in sorted({origin[q] for q in seqs if is_rig(table, q)})
+                      if (c := synth_config(d)) is not None},
     }
     weights = save(net, out / "model.safetensors", fcfg, 350.0, training,
                    frame_periods(used) if fcfg.temporal is not None else None)
@@ -287,6 +291,12 @@ def final_fit(table: FrameTable, meas: dict[str, np.ndarray], photos: tuple[np.n
     write_sidecar(onnx_path, sidecar)
     print(onnx_path)
     return onnx_path
+
+
+def synth_config(data: Path) -> dict[str, Any] | None:
+    """The ``mucaslam synth`` config a dataset was rendered with (None for a dataset not rendered here)."""
+    path = data / "synth.json"
+    return json.loads(path.read_text()).get("config") if path.is_file() else None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
