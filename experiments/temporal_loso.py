@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import shlex
 import sys
 import tempfile
 from collections.abc import Sequence
@@ -270,7 +271,7 @@ def final_fit(table: FrameTable, meas: dict[str, np.ndarray], photos: tuple[np.n
         "recipe": {"variant": args.variant, "epochs": args.epochs, "photo_sets": args.photo_sets,
                    "history_drop": HISTORY_DROP, "members": args.members, "seeds": list(range(args.seed,
                    args.seed + args.members)), "kept_epoch": "last (leave-one-sequence-out chose the variant)"},
-        "command": "python experiments/temporal_loso.py " + " ".join(sys.argv[1:]),
+        "command": "python experiments/temporal_loso.py " + shlex.join(sys.argv[1:]),
         "held_out": "docs/results/temporal.md (leave-one-sequence-out: every sequence held out whole in turn)",
         "frames": {"train": len(train), "photo_views": 6 * args.photo_sets},
         "threshold": 350.0,

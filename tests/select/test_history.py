@@ -188,6 +188,17 @@ def _rewrite(model: Path, input_json: dict) -> Path:
 
 
 def test_mucaslam_select_and_a_frame_by_frame_feed_choose_the_same_cameras(temporal_model: Path, tmp_path: Path):
+    _select_and_feed(temporal_model, tmp_path)
+
+
+def test_mucaslam_select_without_a_model_runs_the_shipped_temporal_default_with_history(tmp_path: Path):
+    """`mucaslam select DATA` with no flag: the shipped default keeps every camera's history, offline and fed
+    frame set by frame set, and both choose the same cameras."""
+    assert Selector.load(None).history is not None, "the shipped default is a temporal model"
+    _select_and_feed(None, tmp_path)
+
+
+def _select_and_feed(model: Path | None, tmp_path: Path) -> None:
     from mucaslam.core.choices import read_choices
     from mucaslam.core.rig import default_rig
     from mucaslam.core.sequence import iter_framesets
@@ -203,13 +214,12 @@ def test_mucaslam_select_and_a_frame_by_frame_feed_choose_the_same_cameras(tempo
             if c == 1 and i == 4:
                 continue  # a dropped frame
             writer.write("seq1", cam, 1_000_000_000 + i * PERIOD, _frame(scenes[c], (3 * c + 2) * i))
-    out = run(SelectConfig(dataset=tmp_path / "ds", out=tmp_path / "c.parquet", model=temporal_model,
-                           stream=False))
+    out = run(SelectConfig(dataset=tmp_path / "ds", out=tmp_path / "c.parquet", model=model, stream=False))
     df, meta = read_choices(out)
     # a folder stream indexes the frames it has, so cam1's missing frame shows as a 2-period gap
     assert meta["history"]["first"] == 3 and meta["history"]["gap"] == 1
     offline = [tuple(g[g.chosen].camera) for _, g in df.groupby("timestamp_ns", sort=True)]
-    live = Selector.load(temporal_model)
+    live = Selector.load(model)
     seq = open_dataset(tmp_path / "ds").sequence("seq1")
     fed = []
     for fs in iter_framesets(seq):  # as the node builds its sets: fresh FrameRefs of the arriving frames
