@@ -36,10 +36,24 @@ def cell(values: list[float], digits: int, constant: bool) -> str:
     return f"{v.mean():.{digits}f} ({v.min():.{digits}f}-{v.max():.{digits}f})"
 
 
+def ordered(methods: list[str]) -> list[str]:
+    """Baselines and shipped models first, then the fitted variants in the harness's order, then their
+    history-removed rows (the JSON holds them sorted by name)."""
+    from temporal_loso import VARIANTS
+
+    rank = {name: k for k, name in enumerate(VARIANTS)}
+
+    def key(m: str) -> tuple[int, int, str]:
+        base = m.removesuffix(", history removed")
+        return (0 if fixed(m) else 2 if base != m else 1, rank.get(base, len(rank)), m)
+
+    return sorted(methods, key=key)
+
+
 def tables(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Per metric one table (a column per fold and the mean over folds), then the pooled real-sequence table."""
     folds = list(runs[0]["folds"])
-    methods = list(runs[0]["pooled_out_of_fold"])
+    methods = ordered(list(runs[0]["pooled_out_of_fold"]))
     out = []
     for key, title, digits in FOLD_METRICS:
         rows = []

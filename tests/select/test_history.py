@@ -21,6 +21,7 @@ from mucaslam.nets.measurements import (  # noqa: E402
     feature_names,
     features_from_jsonable,
     features_to_jsonable,
+    frame_features,
 )
 from mucaslam.nets.temporal import CameraHistory, Fallback, TemporalConfig, temporal_names  # noqa: E402
 from mucaslam.select.selector import Selector  # noqa: E402
@@ -228,3 +229,24 @@ def _select_and_feed(model: Path | None, tmp_path: Path) -> None:
         fed.append(live.choose(FrameSet(fs.index, fs.timestamp_ns, frames)).chosen)
     assert fed == offline and len(fed) == 8
     assert live.history is not None and live.history.counts["with_history"] > 0
+
+
+def test_selector_scores_equal_a_history_fed_frame_by_frame_from_full_frames(temporal_model: Path):
+    """The selector's thumbnails come from the measurement pyramid where that is exact; its scores are those of
+    a CameraHistory fed the full frames (the way training measures them), for frame sizes of both kinds."""
+    fcfg = Selector.load(temporal_model).meta.input
+    assert isinstance(fcfg, FeatureConfig) and fcfg.temporal is not None
+    for size in ((640, 480), (512, 384)):
+        scene = cv2.resize(_scene(7), (size[0] + 200, size[1] + 200))
+        frames = [np.ascontiguousarray(scene[20:20 + size[1], 10 * k:10 * k + size[0]]) for k in range(4)]
+        sel = Selector.load(temporal_model)
+        got = [sel.score({"a": f})[0].score for f in frames]
+        history = CameraHistory(fcfg.temporal)
+        net, _ = features_mlp.load(temporal_model)
+        want = []
+        for f in frames:
+            row, _ = history.update(f)
+            x = np.concatenate([frame_features(f, fcfg)[:-len(row)], row])[None].astype(np.float32)
+            with torch.inference_mode():
+                want.append(float(net(torch.from_numpy(x))[0]))
+        np.testing.assert_allclose(got, want, atol=1e-5)

@@ -99,8 +99,10 @@ def feature_names(cfg: FeatureConfig) -> tuple[str, ...]:
     return (*single_frame_names(cfg), *(temporal_names(cfg.temporal) if cfg.temporal is not None else ()))
 
 
-def _levels(image: Image, width: int) -> tuple[NDArray[np.uint8], NDArray[np.uint8]]:
-    """Fine (``width``) and middle (``width / 2``) grey levels."""
+def _levels(image: Image, width: int) -> tuple[NDArray[np.uint8], NDArray[np.uint8], bool]:
+    """Fine (``width``) and middle (``width / 2``) grey levels, and whether the fine one came from INTER_AREA
+    halvings alone (then the middle one is a step of any such halving chain, which the temporal thumbnail
+    reuses: :func:`mucaslam.nets.temporal.thumbnail_from_level`)."""
     h0, w0 = image.shape[:2]
     h = max(4, round(h0 * width / w0))
     # Grey first, at full size: OpenCV's BGR->grey and single-channel halving are vectorised, colour
@@ -111,10 +113,11 @@ def _levels(image: Image, width: int) -> tuple[NDArray[np.uint8], NDArray[np.uin
     fine: NDArray[np.uint8] = to_gray(np.asarray(image))
     while fine.shape[1] >= 2 * width:
         fine = np.asarray(cv2.resize(fine, (fine.shape[1] // 2, fine.shape[0] // 2), interpolation=cv2.INTER_AREA))
-    if fine.shape[1] != width:
+    halved = fine.shape[1] == width
+    if not halved:
         fine = np.asarray(cv2.resize(fine, (width, h), interpolation=cv2.INTER_LINEAR))
     mid: NDArray[np.uint8] = np.asarray(cv2.resize(fine, (width // 2, h // 2), interpolation=cv2.INTER_AREA))
-    return fine, mid
+    return fine, mid, halved
 
 
 def _grad_energy(img: NDArray[np.uint8]) -> float:
@@ -133,10 +136,12 @@ def _check(image: Image) -> None:
         raise ModelError(f"expected a non-empty uint8 grey or BGR image, got {image.dtype} {image.shape}")
 
 
-def _measure_into(image: Image, cfg: FeatureConfig, strengths: NDArray[np.float32], row: NDArray[np.float32]) -> None:
-    """Raw (not yet log1p) measurements of one frame into ``row``."""
+def _measure_into(image: Image, cfg: FeatureConfig, strengths: NDArray[np.float32], row: NDArray[np.float32]
+                  ) -> NDArray[np.uint8] | None:
+    """Raw (not yet log1p) measurements of one frame into ``row``; returns the middle level when it came from
+    halvings alone (else None)."""
     _check(image)
-    fine, mid = _levels(image, cfg.width)
+    fine, mid, halved = _levels(image, cfg.width)
     # ORB never keeps a corner within its edge threshold of a level's border (its descriptor patch would
     # leave the image); leaving the border out also ranks frames better (seq1 Spearman 0.937 vs 0.912).
     # FAST needs 3 px of context, so corners within fast_border + 3 px of the edge go uncounted.
@@ -149,6 +154,7 @@ def _measure_into(image: Image, cfg: FeatureConfig, strengths: NDArray[np.float3
     row[n] = _grad_energy(mid)
     row[n + 1] = _laplacian(fine if cfg.laplacian is Level.FINE else mid)
     row[n + 2] = float(cv2.meanStdDev(mid)[1][0, 0]) / 255.0
+    return mid if halved else None
 
 
 def _finish(out: NDArray[np.float32], n_strengths: int) -> NDArray[np.float32]:
@@ -180,11 +186,14 @@ _POOLS: dict[int, ThreadPoolExecutor] = {}
 _POOL_LOCK = threading.Lock()
 
 
-def batch_features(images: Sequence[Image], cfg: FeatureConfig | None = None, workers: int = 1) -> NDArray[np.float32]:
+def batch_features(images: Sequence[Image], cfg: FeatureConfig | None = None, workers: int = 1,
+                   levels: list[NDArray[np.uint8] | None] | None = None) -> NDArray[np.float32]:
     """``N`` frames -> ``(N, F)`` float32; ``N = 0`` gives ``(0, F)``.
 
     ``workers > 1`` measures contiguous slices of the batch on that many threads (the numbers are the
-    same; whether it is faster depends on free cores: see docs/results/selector-speed.md).
+    same; whether it is faster depends on free cores: see docs/results/selector-speed.md). ``levels`` (a
+    list of ``N``) receives each frame's middle grey level where it came from halvings alone, else None:
+    a temporal selector makes its thumbnails from them instead of converting every frame again.
     """
     cfg = cfg or FeatureConfig()
     strengths = np.asarray(cfg.strengths, dtype=np.float32)
@@ -194,7 +203,9 @@ def batch_features(images: Sequence[Image], cfg: FeatureConfig | None = None, wo
 
     def measure(lo: int, hi: int) -> None:
         for i in range(lo, hi):
-            _measure_into(images[i], cfg, strengths, out[i])
+            mid = _measure_into(images[i], cfg, strengths, out[i])
+            if levels is not None:
+                levels[i] = mid
 
     workers = max(1, min(workers, len(images) // 2))
     if workers == 1:

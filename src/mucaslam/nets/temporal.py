@@ -87,6 +87,22 @@ def thumbnail(image: Image, cfg: TemporalConfig) -> Thumb:
     return np.asarray(cv2.resize(grey, (cfg.thumb_width, cfg.thumb_height), interpolation=cv2.INTER_AREA))
 
 
+def thumbnail_from_level(level: Thumb, shape: tuple[int, ...], cfg: TemporalConfig) -> Thumb | None:
+    """:func:`thumbnail` of a frame of ``shape`` from ``level``, a grey copy of it made by INTER_AREA halvings
+    alone (the measurement pyramid's middle level), when ``level`` is a step of the thumbnail's own halving
+    chain: the same pixels without converting and halving the full frame again (~0.2 ms a 640x480 colour
+    frame). None when it is not such a step (then :func:`thumbnail` is the only way)."""
+    h, w = int(shape[0]), int(shape[1])
+    while w >= 4 * cfg.thumb_width and (h, w) != level.shape:
+        h, w = h // 2, w // 2
+    if (h, w) != level.shape or (h, w) == (int(shape[0]), int(shape[1])):
+        return None
+    grey = level
+    while grey.shape[1] >= 4 * cfg.thumb_width:
+        grey = np.asarray(cv2.resize(grey, (grey.shape[1] // 2, grey.shape[0] // 2), interpolation=cv2.INTER_AREA))
+    return np.asarray(cv2.resize(grey, (cfg.thumb_width, cfg.thumb_height), interpolation=cv2.INTER_AREA))
+
+
 _WINDOWS: dict[tuple[int, int], NDArray[np.float32]] = {}
 
 
@@ -174,10 +190,11 @@ class CameraHistory:
                 return Fallback.GAP
         return None
 
-    def update(self, image: Image, timestamp_ns: int | None = None, index: int | None = None
-               ) -> tuple[NDArray[np.float32], Fallback | None]:
-        """The temporal row of ``image`` (and why it fell back, or None); the frame becomes the previous one."""
-        thumb = thumbnail(image, self.cfg)
+    def update(self, image: Image, timestamp_ns: int | None = None, index: int | None = None,
+               thumb: Thumb | None = None) -> tuple[NDArray[np.float32], Fallback | None]:
+        """The temporal row of ``image`` (and why it fell back, or None); the frame becomes the previous one.
+        ``thumb``: its :func:`thumbnail` when the caller has it already (:func:`thumbnail_from_level`)."""
+        thumb = thumbnail(image, self.cfg) if thumb is None else thumb
         size = tuple(np.asarray(image).shape[:2])
         reason = self.check(size, timestamp_ns, index)
         row = temporal_row(None if reason is not None else self._thumb, thumb, self.cfg)

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mucaslam.core.types import Image
-from mucaslam.nets.temporal import CameraHistory, Fallback, TemporalConfig
+from mucaslam.nets.temporal import CameraHistory, Fallback, TemporalConfig, Thumb
 
 log = logging.getLogger(__name__)
 
@@ -49,12 +49,14 @@ class Histories:
         return sum(v for k, v in self.counts.items() if k != "with_history")
 
     def rows(self, images: Mapping[str, Image], stamps: Mapping[str, int | None],
-             indices: Mapping[str, int | None], cameras: tuple[str, ...]) -> dict[str, NDArray[np.float32]]:
-        """The temporal row of every present camera; the cameras of ``cameras`` not in ``images`` are absent."""
+             indices: Mapping[str, int | None], cameras: tuple[str, ...],
+             thumbs: Mapping[str, Thumb] | None = None) -> dict[str, NDArray[np.float32]]:
+        """The temporal row of every present camera; the cameras of ``cameras`` not in ``images`` are absent.
+        ``thumbs``: thumbnails the caller made already (from the measurement pyramid), by camera."""
         out: dict[str, NDArray[np.float32]] = {}
         for cam, image in images.items():
             history = self.cameras.setdefault(cam, CameraHistory(self.cfg))
-            row, reason = history.update(image, stamps.get(cam), indices.get(cam))
+            row, reason = history.update(image, stamps.get(cam), indices.get(cam), (thumbs or {}).get(cam))
             if reason is None and cam in self.absent:  # its previous frame is older than the last set: not used
                 row[:] = 0.0
                 self.counts[ABSENT] += 1

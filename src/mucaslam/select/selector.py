@@ -38,6 +38,7 @@ from mucaslam.nets.measurements import (
 )
 from mucaslam.nets.preprocess import normalise, preprocess, resize_frame
 from mucaslam.nets.sidecar import ModelMeta, read_sidecar, sidecar_path
+from mucaslam.nets.temporal import thumbnail_from_level
 from mucaslam.select.history import Histories
 from mucaslam.select.policy import Policy, PolicyConfig, make_policy
 
@@ -247,20 +248,36 @@ class Selector:
 
         The images are unrelated frames: a temporal model scores them on its single-frame cue (no history is
         read or kept); :meth:`score` and :meth:`choose` keep each camera's history."""
-        return self._score_batch(images, cameras, None)
+        return self._score_batch(images, cameras)
 
-    def _score_batch(self, images: Sequence[Image], cameras: Sequence[str] | None,
-                     temporal: Mapping[str, NDArray[np.float32]] | None) -> FloatArray:
+    def _score_batch(self, images: Sequence[Image], cameras: Sequence[str] | None) -> FloatArray:
         if not images:
             return np.zeros(0, dtype=np.float32)
         cfg = self.meta.input
         batch = batch_features(images, cfg) if isinstance(cfg, FeatureConfig) else preprocess(images, cfg)
-        if temporal and isinstance(cfg, FeatureConfig) and cameras is not None:
-            first = len(single_frame_names(cfg))
-            for i, cam in enumerate(cameras):
-                if cam in temporal:
-                    batch[i, first:] = temporal[cam]
         return self._run(batch, len(images), cameras)
+
+    def _score_with_history(self, images: dict[str, Image], stamps: dict[str, int | None],
+                            indices: dict[str, int | None], cams: tuple[str, ...]) -> FloatArray:
+        """A temporal features model: measure, then fill each camera's temporal entries from its history, the
+        thumbnails made from the measurement pyramid where that gives the same pixels (one grey conversion
+        and halving of each frame, not two)."""
+        cfg = self.meta.input
+        if not isinstance(cfg, FeatureConfig) or cfg.temporal is None or self.history is None:
+            raise SelectorError(f"{self.name}: not a temporal features model")
+        present = list(images)
+        levels: list[NDArray[np.uint8] | None] = [None] * len(present)
+        batch = batch_features([images[c] for c in present], cfg, levels=levels)
+        thumbs = {}
+        for cam, level in zip(present, levels, strict=True):
+            thumb = None if level is None else thumbnail_from_level(level, images[cam].shape, cfg.temporal)
+            if thumb is not None:
+                thumbs[cam] = thumb
+        temporal = self.history.rows(images, stamps, indices, cams, thumbs)
+        first = len(single_frame_names(cfg))
+        for i, cam in enumerate(present):
+            batch[i, first:] = temporal[cam]
+        return self._run(batch, len(present), present)
 
     def prepare(self, image: Image) -> NDArray[Any]:
         """One frame -> what the model reads: its measurements (features-mlp) or the resized uint8 frame.
@@ -333,8 +350,10 @@ class Selector:
         indices: dict[str, int | None] = {}
         cams, images = self._images(frames, stamps, indices)
         present = list(images)
-        temporal = self.history.rows(images, stamps, indices, cams) if self.history is not None else None
-        values = self._score_batch([images[c] for c in present], present, temporal)
+        if self.history is not None and isinstance(self.meta.input, FeatureConfig) and present:
+            values = self._score_with_history(images, stamps, indices, cams)
+        else:
+            values = self._score_batch([images[c] for c in present], present)
         got = dict(zip(present, values.tolist(), strict=True))
         out = []
         for cam in cams:
