@@ -73,13 +73,40 @@ def tables(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+def summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """One row per scorer over the folds: the real folds' and the synthetic folds' means, across the real
+    sequences, the mean over every fold and the pooled held-out sets (each cell mean (min-max) over seeds)."""
+    folds = list(runs[0]["folds"])
+    kinds = {k: [f for f in folds if runs[0]["folds"][f]["kind"] == k] for k in ("stream", "rig")}
+
+    def over(m: str, kind: str, key: str) -> list[float]:
+        return [float(np.mean([r["folds"][f]["methods"][m][key] for f in kinds[kind]])) for r in runs]
+
+    def pooled(m: str, key: str) -> list[float]:
+        return [r["pooled_out_of_fold"][m][key] for r in runs]
+
+    rows = []
+    for m in ordered(list(runs[0]["pooled_out_of_fold"])):
+        c = fixed(m)
+        rows.append([m, cell(over(m, "stream", "pairwise"), 3, c), cell(over(m, "stream", "pct_of_oracle"), 1, c),
+                     cell(over(m, "stream", "spearman"), 3, c), cell(pooled(m, "pairwise_across"), 3, c),
+                     cell(pooled(m, "pct_of_oracle_rig"), 1, c), cell(over(m, "rig", "pairwise"), 3, c),
+                     cell(over(m, "rig", "pct_of_oracle"), 1, c), cell(pooled(m, "mean_pct_of_oracle"), 1, c),
+                     cell(pooled(m, "pooled_pct_of_oracle"), 1, c)])
+    return {"title": "summary over the folds", "columns": [
+        "scorer", f"real folds ({len(kinds['stream'])}): pairwise within", "real folds: % of oracle",
+        "real folds: Spearman", "real, across sequences: pairwise", "real, pseudo-rig: % of oracle",
+        f"synthetic folds ({len(kinds['rig'])}): pairwise", "synthetic folds: % of oracle",
+        "all folds: mean % of oracle", "all folds' sets pooled: % of oracle"], "rows": rows}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", type=Path, nargs="+")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
     runs = [json.loads(p.read_text()) for p in args.runs]
-    made = tables(runs)
+    made = [summary(runs), *tables(runs)]
     for t in made:
         print(t["title"])
         for row in t["rows"]:

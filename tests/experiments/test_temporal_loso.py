@@ -39,8 +39,9 @@ def test_every_sequence_is_a_fold_and_the_summary_tables_them(two_datasets, scri
     tables = tmp_path / "tables.json"
     assert script("temporal_summary").main([str(out), str(out), "--out", str(tables)]) == 0
     made = json.loads(tables.read_text())["tables"]
-    assert made[0]["columns"][-2:] == ["mean over folds", "every fold's sets pooled"] and len(made[0]["columns"]) == 7
-    assert made[-1]["columns"][1] == "pairwise across sequences"
+    assert made[1]["columns"][-2:] == ["mean over folds", "every fold's sets pooled"] and len(made[1]["columns"]) == 7
+    assert made[-1]["columns"][1] == "pairwise across sequences" and made[0]["title"] == "summary over the folds"
+    assert made[0]["columns"][1] == "real folds (2): pairwise within"
 
 
 def test_final_fit_is_a_temporal_model_the_selector_runs_with_history(two_datasets, script, tmp_path: Path) -> None:
