@@ -45,6 +45,7 @@ def _reshaped(state: dict[str, np.ndarray], suffix: str) -> dict[str, np.ndarray
     return {k: (v[:, :-1] if k.endswith(suffix) else v) for k, v in state.items()}
 
 
+_N = len(json.loads((MODELS_DIR / "default.json").read_text())["input"]["names"])  # the shipped model's inputs
 CASES: dict[str, tuple[str, Callable[[Path], None], str]] = {
     "sidecar is a list": ("sidecar", lambda m: _sidecar(m, lambda d: [d]), "JSON object, not list"),
     "architecture is a list": ("sidecar", lambda m: _sidecar(m, lambda d: {**d, "architecture": [1, 2]}),
@@ -52,7 +53,8 @@ CASES: dict[str, tuple[str, Callable[[Path], None], str]] = {
     "input is a list": ("sidecar", lambda m: _sidecar(m, lambda d: {**d, "input": [1]}), "input is a list"),
     "head banana": ("sidecar", lambda m: _sidecar(m, lambda d: {**d, "head": "banana"}), "head 'banana'"),
     "wrong n_features": ("sidecar", lambda m: _sidecar(m, lambda d: {**d, "architecture": {
-        **d["architecture"], "n_features": 9}}), "n_features is 9 but the input names 7"),
+        **d["architecture"], "n_features": len(d["input"]["names"]) + 2}}), f"n_features is {_N + 2} but the input "
+        f"names {_N}"),
     "missing key": ("weights", lambda m: _weights(m, lambda s: _without(s, "prior_shift")), "lack prior_shift"),
     "missing std": ("weights", lambda m: _weights(m, lambda s: _without(s, ".std")), "lack std"),
     "wrong shape": ("weights", lambda m: _weights(m, lambda s: _reshaped(s, "body.2.weight")), "body.2 has weight"),
