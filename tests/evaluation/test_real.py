@@ -56,3 +56,12 @@ def test_image_network_is_scored_like_the_selector_scores_it(toy: tuple[Path, Pa
 def test_missing_labels_name_the_command(tmp_path: Path) -> None:
     with pytest.raises(EvaluateError, match="mucaslam label"):
         run_evaluation(RealEvalConfig(dataset=tmp_path))
+
+
+def test_the_temporal_default_is_reported_with_and_without_its_history(toy: tuple[Path, Path]) -> None:
+    """The shipped temporal default: stream scores through its history, and its single-frame cue beside them."""
+    data, _ = toy
+    result = run_evaluation(RealEvalConfig(dataset=data, models=("default",), within_sets=4, workers=1, batch=5))
+    assert {"default", "default, history removed", "fast-320", "gradient"} <= set(result["methods"])
+    assert result["methods"]["default"]["pairs_across"] == result["methods"]["default, history removed"]["pairs_across"]
+    assert result["methods"]["default"]["spearman"] != result["methods"]["default, history removed"]["spearman"]

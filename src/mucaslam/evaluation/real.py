@@ -46,6 +46,7 @@ log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 Sets = list[NDArray[np.int64]]
 BASELINES = ("fast-320", "gradient")
+HISTORY_REMOVED = "history removed"  # a temporal model scored on its single-frame cue (every frame a first frame)
 MIN_DIFF, MIN_REL = 20, 0.1
 
 
@@ -248,7 +249,10 @@ def run_evaluation(config: RealEvalConfig, table: FrameTable | None = None) -> d
     dataset = config.source.open(config.dataset)
     selectors = {m: Selector.load(m) for m in config.models}
     temporal = {m: s for m, s in selectors.items() if s.history is not None}
-    scorers: dict[str, Scorer] = dict(model_scorer(m) for m in config.models if m not in temporal)
+    scorers: dict[str, Scorer] = {}
+    for m in config.models:  # a temporal model's unrelated frames: its single-frame cue, beside its stream scores
+        name, fn = model_scorer(m)
+        scorers[f"{name}, {HISTORY_REMOVED}" if m in temporal else name] = fn
     scorers.update(baseline_scorers())
     load = frame_loader(dataset, table)
     scores = score_frames(load, len(table), scorers, config.batch, config.workers)
