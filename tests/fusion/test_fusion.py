@@ -179,3 +179,35 @@ def test_a_map_whose_rotation_drifts_from_odometry_is_cut_when_the_rotation_chec
     checked = fuse(stamps, odom, obs, rig_poses(), FusionConfig(rot_tolerance_rad=0.1))
     assert checked.breaks and all(b.kind == "rotation" for b in checked.breaks)
     assert 100 < checked.breaks[0].frame <= 130  # within about one window (15) of the start of the drift
+
+
+def test_rpe_over_10_s_needs_10_s_of_trajectory_and_grows_with_drift() -> None:
+    gt = route(480)  # 24 s at 20 Hz
+    stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS
+    exact = trajectory_metrics(gt, gt, stamps)
+    assert exact.rpe_10s_rmse_m is not None and exact.rpe_10s_rmse_m < 1e-9
+    assert trajectory_metrics(gt[:150], gt[:150], stamps[:150]).rpe_10s_rmse_m is None  # 7.5 s: no 10 s pair
+    drifting = simulate_odometry(gt, seed=1, noise=DRIFTY)
+    m = trajectory_metrics(drifting, gt, stamps)
+    assert m.rpe_5s_rmse_m is not None and m.rpe_10s_rmse_m is not None
+    assert m.rpe_10s_rmse_m > m.rpe_5s_rmse_m > 0.0  # drift accumulates with the interval
+
+
+def test_the_slam_factor_error_is_the_measured_body_motion_against_the_poses() -> None:
+    pytest.importorskip("gtsam", reason="gtsam extra")
+    import gtsam
+
+    from mucaslam.fusion.graph import make_slam_error
+
+    T_bc_i, T_bc_j = default_rig().camera("cam1").pose, default_rig().camera("cam4").pose
+    dC = map_frame()
+    log_scale = np.log(2.5)
+    body = slam_measurement(dC, T_bc_i, T_bc_j, log_scale)
+    values = gtsam.Values()
+    values.insert(1, gtsam.Pose3(np.eye(4)))
+    values.insert(2, gtsam.Pose3(body))
+    values.insert(3, np.array([log_scale]))
+    factor = gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(6), [1, 2, 3], make_slam_error(dC, T_bc_i, T_bc_j))
+    assert np.allclose(factor.unwhitenedError(values), 0.0, atol=1e-9)  # poses that match the measurement: no error
+    values.update(3, np.array([log_scale + 0.1]))
+    assert np.linalg.norm(factor.unwhitenedError(values)) > 1e-3  # another scale: an error

@@ -25,6 +25,7 @@ import dataclasses
 import json
 import logging
 import time
+from collections.abc import Callable
 from collections.abc import Sequence as Seq
 from pathlib import Path
 from typing import Any
@@ -36,11 +37,13 @@ from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import SlamError
 from mucaslam.core.sequence import Dataset, Sequence, SyncConfig
 from mucaslam.core.stamps import Stamp, digest_file
-from mucaslam.core.types import FrameSet
+from mucaslam.core.types import FrameSet, Image
 from mucaslam.fusion import FusionConfig
 from mucaslam.select.policy import PolicyConfig, sticky_order
 from mucaslam.slam.config import SlamConfig, Switching, relevant, stream_label
+from mucaslam.slam.diagnose import ExtractorOptions, body_poses_at, explain_initialisation
 from mucaslam.slam.evaluation import StreamRow, evaluate_stream
+from mucaslam.slam.outputs import convert_keyframes, frames_table, merge_summary, record_stream, write_camera_poses
 from mucaslam.slam.plans import stream_plan
 from mucaslam.slam.worker import NOT_FED, FrameResult, SlamWorker
 
@@ -66,12 +69,15 @@ class _Instances:
         self.workers: dict[str, SlamWorker] = {}
         self.crashes: list[str] = []
         self.resets = 0
+        self.cpu_seconds = 0.0  # of the workers closed so far (a restarted instance adds its new worker)
+        self.cpu_unknown = 0  # workers whose CPU time could not be read
 
     def get(self, instance: str, camera: str) -> SlamWorker:
         worker = self.workers.get(instance)
         if worker is not None and worker.crash is not None:
             self.crashes.append(worker.crash.describe())
             worker.close()
+            self._count_cpu(worker)
             worker = None
         if worker is None:
             from mucaslam.slam.settings import orbslam3_settings
@@ -99,8 +105,15 @@ class _Instances:
             if save_to is not None and worker.alive:
                 worker.save(save_to / name)
             worker.close()
+            self._count_cpu(worker)
             if worker.crash is not None and worker.crash.describe() not in self.crashes:
                 self.crashes.append(worker.crash.describe())
+
+    def _count_cpu(self, worker: SlamWorker) -> None:
+        if worker.cpu_seconds is None:
+            self.cpu_unknown += 1
+        else:
+            self.cpu_seconds += worker.cpu_seconds
 
 
 def feed(
@@ -111,6 +124,7 @@ def feed(
     switching: Switching,
     lost_reset_frames: int | None = None,
     sticky: bool = False,
+    return_grace: int | None = 0,
 ) -> dict[str, list[StreamRow]]:
     """Run the SLAM instances over the frame sets; one list of rows per stream (per camera for ``all``).
 
@@ -120,15 +134,19 @@ def feed(
     again at once instead of after ORB-SLAM3's fixed 5 s. ``sticky``: the camera that gave the last
     tracked row leads the next frame set (the plan's cameras fill the remaining slots as standby), so
     the stream leaves a camera only when its SLAM stops tracking, and then for a standby that tracks.
+    ``return_grace``: an instance fed again after frame sets without its camera is not reset for that many fed
+    frames (None: never, until it tracks or starts a new map itself), so that it can relocalise in its own map.
     """
     from mucaslam.core.progress import progress_bar
 
     streams: dict[str, list[StreamRow]] = {}
     lost_run: dict[str, int] = {}
+    last_fed: dict[str, int] = {}  # frame-set position each instance was last fed at
+    grace: dict[str, float] = {}  # fed frames left in which a returning instance is not reset
     single = switching is Switching.SINGLE and not all_cameras
     sticky = sticky and not single and not all_cameras
     current: str | None = None
-    for fs, cams in progress_bar(list(zip(framesets, plan, strict=True)), desc="SLAM", unit="set"):
+    for k, (fs, cams) in enumerate(progress_bar(list(zip(framesets, plan, strict=True)), desc="SLAM", unit="set")):
         wanted = cams[:1] if single else cams
         if sticky:
             wanted = sticky_order(current, cams, [c for c, ref in fs.frames.items() if ref is not None])
@@ -146,7 +164,15 @@ def feed(
             # one "single" instance sees several cameras: record the camera that was fed
             result = dataclasses.replace(worker.collect(), camera=cam)
             results[cam] = StreamRow(instance, result)
+            if last_fed.get(instance, k - 1) < k - 1 and return_grace != 0:  # it comes back after a switch away
+                grace[instance] = float("inf") if return_grace is None else float(return_grace)
+            last_fed[instance] = k
+            if result.state != "RECENTLY_LOST":  # tracking again, or a new map: the return is over
+                grace.pop(instance, None)
             lost_run[instance] = lost_run.get(instance, 0) + 1 if result.state == "RECENTLY_LOST" else 0
+            if grace.get(instance, 0.0) > 0:
+                grace[instance] -= 1
+                continue
             if lost_reset_frames is not None and lost_run[instance] >= lost_reset_frames:
                 worker.reset_map()
                 instances.resets += 1
@@ -167,25 +193,13 @@ def _not_fed(fs: FrameSet, camera: str) -> StreamRow:
     return StreamRow("", FrameResult(fs.index, fs.timestamp_ns, camera, NOT_FED, 0, None, 0.0))
 
 
-def _frames_table(rows: Seq[StreamRow], aligned: dict[int, NDArray[np.float64]]) -> str:
-    from mucaslam.core.poses import matrix_to_quat
+def _fed_image(rows: Seq[StreamRow], framesets: Seq[FrameSet]) -> Callable[[int], Image | None]:
+    """Loads the frame row ``k`` of a stream was fed (rows and frame sets share positions)."""
+    def load(k: int) -> Image | None:
+        ref = framesets[k].frames.get(rows[k].result.camera)
+        return None if ref is None else ref.load()
 
-    head = "index,timestamp_ns,camera,instance,state,n_tracked,wall_ms,map_changed,x,y,z,qx,qy,qz,qw"
-    lines = [head]
-    for k, row in enumerate(rows):
-        r = row.result
-        pose = ""
-        if k in aligned:
-            T = aligned[k]
-            q = matrix_to_quat(T[:3, :3])
-            pose = ",".join(f"{v:.6f}" for v in (*T[:3, 3], *q))
-        else:
-            pose = ",,,,,,"
-        lines.append(
-            f"{r.index},{r.timestamp_ns},{r.camera},{row.instance},{r.state},{r.n_tracked},"
-            f"{r.wall_ms:.2f},{int(r.map_changed)},{pose}"
-        )
-    return "\n".join(lines) + "\n"
+    return load
 
 
 def run_stream(
@@ -237,9 +251,9 @@ def run_stream(
     vocab = config.vocab or (Path(dataset.root) / "voc.txt" if dataset.root else None)
     stamp = stream_stamp(resolved, dataset, sequence, kept, vocab)
     if stamp is not None and stamp.check(stream_dir, [summary_path]) is None:
-        log.info("stream %s is up to date (options, frames, vocabulary and inputs checked by content): %s "
-                 "(record it with 'mucaslam view --slam')", label, summary_path)
-        return _merge_summary(out, label, json.loads(summary_path.read_text()))
+        log.info("%s / %s is up to date (options, frames, vocabulary and inputs checked by content): %s "
+                 "(record it with 'mucaslam view --slam')", sequence.name, label, summary_path)
+        return merge_summary(out, label, json.loads(summary_path.read_text()))
     if stream_dir.exists():
         Stamp.clear(stream_dir)
     if vocab is None or not Path(vocab).is_file():
@@ -258,7 +272,7 @@ def run_stream(
     start = time.perf_counter()
     try:
         streams = feed(plan, framesets, instances, config.stream == "all", config.switching, config.lost_reset_frames,
-                       config.sticky)
+                       config.sticky, config.return_grace_frames)
     finally:
         instances.close(save_to=stream_dir / "trajectories")
     elapsed = time.perf_counter() - start
@@ -268,31 +282,52 @@ def run_stream(
         "label": label,
         "frames": len(framesets),
         "seconds": round(elapsed, 2),
+        # the ORB-SLAM3 processes' own CPU (every thread; pacing sleeps cost none): the cost of a stream
+        "slam_cpu_s": round(instances.cpu_seconds, 2),
+        "slam_cpu_unknown_workers": instances.cpu_unknown,
         "crashes": instances.crashes,
         "map_resets": instances.resets,
         "ground_truth": gt is not None,
         "streams": {},
     }
     aligned_by_key: dict[str, dict[int, NDArray[np.float64]]] = {}
+    warnings: list[str] = result.setdefault("warnings", [])  # what the log warned about, in the summary too
+    if guessed:
+        warnings.append(f"guessed intrinsics for {', '.join(guessed)}: SLAM poses, scales and the fused trajectory "
+                        "are unreliable")
+    if instances.crashes:
+        warnings.append(f"{len(instances.crashes)} ORB-SLAM3 worker crash(es): see 'crashes'")
+    result["initialisation"] = {}
+    body = body_poses_at(np.array([fs.timestamp_ns for fs in framesets], dtype=np.int64), odometry, gt)
     for key, rows in streams.items():
         metrics, aligned = evaluate_stream(rows, T_body_cam, gt, config.min_segment)
         aligned_by_key[key] = aligned
         result["streams"][key] = to_jsonable(metrics)
         name = "stream" if key == "stream" else key
-        write_text_atomic(stream_dir / f"frames_{name}.csv", _frames_table(rows, aligned))
+        write_text_atomic(stream_dir / f"frames_{name}.csv", frames_table(rows, aligned))
         write_camera_poses(stream_dir / f"camera_poses_{name}.txt", rows)
-        if metrics.coverage == 0.0:
-            log.warning("%s / %s: ORB-SLAM3 never tracked in %d frame sets (a monocular map needs a few seconds of "
-                        "motion with parallax, texture, and true intrinsics: check the rig)", sequence.name, label,
-                        len(rows))
+        where = f"{sequence.name} / {label}" + ("" if key == "stream" else f" / {key}")
+        init = explain_initialisation(rows, _fed_image(rows, framesets), guessed=guessed, body_poses=body,
+                                      T_body_cam=T_body_cam, extractor=ExtractorOptions(
+                                          config.n_features, config.ini_th_fast, config.min_th_fast))
+        result["initialisation"][key] = to_jsonable(init)
+        if init.initialised:
+            log.info("%s: SLAM tracked %.0f %% of %d frame sets", where, 100 * metrics.coverage, len(rows))
         else:
-            log.info("%s / %s: SLAM tracked %.0f %% of %d frame sets", sequence.name, label, 100 * metrics.coverage,
-                     len(rows))
-    keyframes_in_seconds(stream_dir / "trajectories")
+            warnings.append(f"{where}: ORB-SLAM3 {init.describe()}")
+            log.warning("%s: ORB-SLAM3 %s", where, init.describe())
+    convert_keyframes(stream_dir / "trajectories", np.array([fs.timestamp_ns for fs in framesets], dtype=np.int64))
     if odometry is not None:
         from mucaslam.slam.fusion_run import fuse_stream
 
-        result["fusion"] = fuse_stream(streams, odometry, T_body_cam, gt, fusion, stream_dir, label)
+        result["fusion"] = fuse_stream(streams, odometry, T_body_cam, gt, fusion, stream_dir, label,
+                                       sequence=sequence.name)
+        if result["fusion"]["slam_constrained"] == 0.0:
+            warnings.append(f"{sequence.name} / {label}: SLAM constrains 0 % of the fused trajectory: "
+                                      "trajectory_body.txt is wheel odometry alone")
+    elif config.fuse:
+        log.info("%s / %s: no wheel odometry on the sequence: nothing fused (pass --odometry FILE)", sequence.name,
+                 label)
     if config.stream == "all":
         tracked = np.array([[r.result.tracked for r in rows] for rows in streams.values()])
         result["any_camera_coverage"] = float(tracked.any(axis=0).mean())
@@ -309,35 +344,8 @@ def run_stream(
     write_text_atomic(summary_path, json.dumps(result, indent=2))
     if stamp is not None:
         stamp.write(stream_dir, [summary_path])
-    _record(config.rerun, dataset, sequence.name, label, streams, aligned_by_key, stream_dir)
-    return _merge_summary(out, label, result)
-
-
-def write_camera_poses(path: Path, rows: Seq[StreamRow]) -> None:
-    """TUM file (seconds) of the raw map-frame camera pose ``T_map_cam`` of every tracked frame (each instance and
-    map has its own frame and scale: the ``frames_*.csv`` rows say which)."""
-    from mucaslam.core.poses import write_tum
-
-    tracked = [r.result for r in rows if r.result.tracked and r.result.pose_wc is not None]
-    stamps = np.array([r.timestamp_ns for r in tracked], dtype=np.int64)
-    poses = np.array([np.asarray(r.pose_wc, dtype=np.float64).reshape(4, 4) for r in tracked]).reshape(-1, 4, 4)
-    write_tum(path, stamps, poses)
-
-
-def keyframes_in_seconds(folder: Path) -> None:
-    """Beside each ORB-SLAM3 ``keyframes_euroc.txt`` (nanosecond stamps, which evo would read as seconds), the
-    same keyframes as ``keyframes_tum.txt`` in TUM seconds."""
-    from mucaslam.core.atomic import write_text_atomic
-
-    for path in sorted(Path(folder).rglob("keyframes_euroc.txt")):
-        lines = []
-        for line in path.read_text().splitlines():
-            parts = line.split()
-            if len(parts) == 8 and not line.startswith("#"):
-                ns = int(float(parts[0]))
-                lines.append(f"{ns // 1_000_000_000}.{ns % 1_000_000_000:09d} " + " ".join(parts[1:]))
-        write_text_atomic(path.with_name("keyframes_tum.txt"), "# timestamp tx ty tz qx qy qz qw\n" +
-                          "".join(f"{x}\n" for x in lines))
+    record_stream(config.rerun, dataset, sequence.name, label, streams, aligned_by_key, stream_dir)
+    return merge_summary(out, label, result)
 
 
 def stream_stamp(resolved: dict[str, Any], dataset: Dataset, sequence: Sequence, config: SlamConfig,
@@ -383,41 +391,3 @@ def _ground_truth(dataset: Dataset, sequence: Sequence, framesets: list[FrameSet
                    what=f"frame sets of {sequence.name!r} (inside the ground truth's time span)", error=SlamError,
                    hint="give this recording's ground truth, in TUM seconds on the frames' clock")
     return stamps, poses
-
-
-def _merge_summary(out: Path, label: str, result: dict[str, Any]) -> Path:
-    from mucaslam.core.atomic import write_text_atomic
-
-    path = out / "summary.json"
-    merged: dict[str, Any] = {}
-    if path.exists():
-        try:
-            merged = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError):
-            merged = {}
-    merged.setdefault("runs", {})[label] = result
-    write_text_atomic(path, json.dumps(merged, indent=2))
-    return path
-
-
-def _record(target: str | None, dataset: Dataset, sequence: str, label: str, streams: dict[str, list[StreamRow]],
-            aligned: dict[str, dict[int, NDArray[np.float64]]], stream_dir: Path) -> None:
-    """``--rerun``: the rig, ground truth, each stream's aligned body poses and the fused trajectory."""
-    from mucaslam.core.recorder import open_optional
-
-    recorder = open_optional(target, (sequence,), dataset.rig.names)
-    if recorder is None:
-        return
-    with recorder:
-        recorder.log_dataset_context(dataset, sequence)
-        for key, rows in streams.items():
-            done = sorted(aligned.get(key, {}))
-            name = f"slam/{label}" if key == "stream" else f"slam/{label}/{key}"
-            recorder.log_poses(sequence, name, [rows[k].result.timestamp_ns for k in done],
-                               [aligned[key][k] for k in done])
-        fused = stream_dir / "trajectory_body.txt"
-        if fused.is_file():
-            from mucaslam.core.poses import read_tum
-
-            stamps, poses = read_tum(fused)
-            recorder.log_trajectory(sequence, f"fused/{label}", poses, stamps)
