@@ -21,6 +21,7 @@ from mucaslam.nets.measurements import (  # noqa: E402
     feature_names,
     features_from_jsonable,
     features_to_jsonable,
+    frame_features,
 )
 from mucaslam.nets.temporal import CameraHistory, Fallback, TemporalConfig, temporal_names  # noqa: E402
 from mucaslam.select.selector import Selector  # noqa: E402
@@ -188,6 +189,17 @@ def _rewrite(model: Path, input_json: dict) -> Path:
 
 
 def test_mucaslam_select_and_a_frame_by_frame_feed_choose_the_same_cameras(temporal_model: Path, tmp_path: Path):
+    _select_and_feed(temporal_model, tmp_path)
+
+
+def test_mucaslam_select_without_a_model_runs_the_shipped_temporal_default_with_history(tmp_path: Path):
+    """`mucaslam select DATA` with no flag: the shipped default keeps every camera's history, offline and fed
+    frame set by frame set, and both choose the same cameras."""
+    assert Selector.load(None).history is not None, "the shipped default is a temporal model"
+    _select_and_feed(None, tmp_path)
+
+
+def _select_and_feed(model: Path | None, tmp_path: Path) -> None:
     from mucaslam.core.choices import read_choices
     from mucaslam.core.rig import default_rig
     from mucaslam.core.sequence import iter_framesets
@@ -203,13 +215,12 @@ def test_mucaslam_select_and_a_frame_by_frame_feed_choose_the_same_cameras(tempo
             if c == 1 and i == 4:
                 continue  # a dropped frame
             writer.write("seq1", cam, 1_000_000_000 + i * PERIOD, _frame(scenes[c], (3 * c + 2) * i))
-    out = run(SelectConfig(dataset=tmp_path / "ds", out=tmp_path / "c.parquet", model=temporal_model,
-                           stream=False))
+    out = run(SelectConfig(dataset=tmp_path / "ds", out=tmp_path / "c.parquet", model=model, stream=False))
     df, meta = read_choices(out)
     # a folder stream indexes the frames it has, so cam1's missing frame shows as a 2-period gap
     assert meta["history"]["first"] == 3 and meta["history"]["gap"] == 1
     offline = [tuple(g[g.chosen].camera) for _, g in df.groupby("timestamp_ns", sort=True)]
-    live = Selector.load(temporal_model)
+    live = Selector.load(model)
     seq = open_dataset(tmp_path / "ds").sequence("seq1")
     fed = []
     for fs in iter_framesets(seq):  # as the node builds its sets: fresh FrameRefs of the arriving frames
@@ -218,3 +229,24 @@ def test_mucaslam_select_and_a_frame_by_frame_feed_choose_the_same_cameras(tempo
         fed.append(live.choose(FrameSet(fs.index, fs.timestamp_ns, frames)).chosen)
     assert fed == offline and len(fed) == 8
     assert live.history is not None and live.history.counts["with_history"] > 0
+
+
+def test_selector_scores_equal_a_history_fed_frame_by_frame_from_full_frames(temporal_model: Path):
+    """The selector's thumbnails come from the measurement pyramid where that is exact; its scores are those of
+    a CameraHistory fed the full frames (the way training measures them), for frame sizes of both kinds."""
+    fcfg = Selector.load(temporal_model).meta.input
+    assert isinstance(fcfg, FeatureConfig) and fcfg.temporal is not None
+    for size in ((640, 480), (512, 384)):
+        scene = cv2.resize(_scene(7), (size[0] + 200, size[1] + 200))
+        frames = [np.ascontiguousarray(scene[20:20 + size[1], 10 * k:10 * k + size[0]]) for k in range(4)]
+        sel = Selector.load(temporal_model)
+        got = [sel.score({"a": f})[0].score for f in frames]
+        history = CameraHistory(fcfg.temporal)
+        net, _ = features_mlp.load(temporal_model)
+        want = []
+        for f in frames:
+            row, _ = history.update(f)
+            x = np.concatenate([frame_features(f, fcfg)[:-len(row)], row])[None].astype(np.float32)
+            with torch.inference_mode():
+                want.append(float(net(torch.from_numpy(x))[0]))
+        np.testing.assert_allclose(got, want, atol=1e-5)

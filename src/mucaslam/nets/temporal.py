@@ -87,6 +87,22 @@ def thumbnail(image: Image, cfg: TemporalConfig) -> Thumb:
     return np.asarray(cv2.resize(grey, (cfg.thumb_width, cfg.thumb_height), interpolation=cv2.INTER_AREA))
 
 
+def thumbnail_from_level(level: Thumb, shape: tuple[int, ...], cfg: TemporalConfig) -> Thumb | None:
+    """:func:`thumbnail` of a frame of ``shape`` from ``level``, a grey copy of it made by INTER_AREA halvings
+    alone (the measurement pyramid's middle level), when ``level`` is a step of the thumbnail's own halving
+    chain: the same pixels without converting and halving the full frame again (~0.2 ms a 640x480 colour
+    frame). None when it is not such a step (then :func:`thumbnail` is the only way)."""
+    h, w = int(shape[0]), int(shape[1])
+    while w >= 4 * cfg.thumb_width and (h, w) != level.shape:
+        h, w = h // 2, w // 2
+    if (h, w) != level.shape or (h, w) == (int(shape[0]), int(shape[1])):
+        return None
+    grey = level
+    while grey.shape[1] >= 4 * cfg.thumb_width:
+        grey = np.asarray(cv2.resize(grey, (grey.shape[1] // 2, grey.shape[0] // 2), interpolation=cv2.INTER_AREA))
+    return np.asarray(cv2.resize(grey, (cfg.thumb_width, cfg.thumb_height), interpolation=cv2.INTER_AREA))
+
+
 _WINDOWS: dict[tuple[int, int], NDArray[np.float32]] = {}
 
 
@@ -96,13 +112,19 @@ def _window(shape: tuple[int, int]) -> NDArray[np.float32]:
     return _WINDOWS[shape]
 
 
-def motion(prev: Thumb, cur: Thumb) -> dict[str, float]:
-    """Every temporal measurement between two thumbnails of one size (see the module docstring).
+PHASE_INPUTS = frozenset(ALL_INPUTS) - {"log_diff"}  # the inputs that need the phase correlation
+
+
+def motion(prev: Thumb, cur: Thumb, inputs: tuple[str, ...] = ALL_INPUTS) -> dict[str, float]:
+    """The temporal measurements ``inputs`` between two thumbnails of one size (see the module docstring).
 
     Differences and spreads are taken with OpenCV on the uint8 thumbnails (10-40x faster than numpy on
-    float copies); only the phase correlation needs float32. It is most of the ~0.3 ms a camera costs."""
+    float copies); only the phase correlation needs float32. It is most of the ~0.3 ms a camera costs, so it
+    runs only when an input needs it (``log_diff`` alone costs one ``cv2.norm``)."""
     h, w = prev.shape
     diff = float(cv2.norm(prev, cur, cv2.NORM_L1)) / prev.size
+    if PHASE_INPUTS.isdisjoint(inputs):
+        return {"log_diff": float(np.log1p(diff))}
     spread = min(float(cv2.meanStdDev(prev)[1][0, 0]), float(cv2.meanStdDev(cur)[1][0, 0]))
     if spread < 1.0:  # a flat thumbnail (a blank wall, a covered lens): no shift to measure
         dx = dy = response = 0.0
@@ -126,7 +148,7 @@ def temporal_row(prev: Thumb | None, cur: Thumb, cfg: TemporalConfig) -> NDArray
     row = np.zeros(len(cfg.inputs) + 1, dtype=np.float32)
     if prev is None:
         return row
-    values = motion(prev, cur)
+    values = motion(prev, cur, cfg.inputs)
     row[0] = 1.0
     row[1:] = [values[name] for name in ALL_INPUTS if name in cfg.inputs]
     return row
@@ -168,10 +190,11 @@ class CameraHistory:
                 return Fallback.GAP
         return None
 
-    def update(self, image: Image, timestamp_ns: int | None = None, index: int | None = None
-               ) -> tuple[NDArray[np.float32], Fallback | None]:
-        """The temporal row of ``image`` (and why it fell back, or None); the frame becomes the previous one."""
-        thumb = thumbnail(image, self.cfg)
+    def update(self, image: Image, timestamp_ns: int | None = None, index: int | None = None,
+               thumb: Thumb | None = None) -> tuple[NDArray[np.float32], Fallback | None]:
+        """The temporal row of ``image`` (and why it fell back, or None); the frame becomes the previous one.
+        ``thumb``: its :func:`thumbnail` when the caller has it already (:func:`thumbnail_from_level`)."""
+        thumb = thumbnail(image, self.cfg) if thumb is None else thumb
         size = tuple(np.asarray(image).shape[:2])
         reason = self.check(size, timestamp_ns, index)
         row = temporal_row(None if reason is not None else self._thumb, thumb, self.cfg)
