@@ -67,3 +67,15 @@ def test_frames_not_fed_do_not_count_and_a_tracking_stream_has_no_reasons() -> N
     assert explain_initialisation(stream, textured).fed_frames == 5
     ok = explain_initialisation(rows(30, "OK"), textured)
     assert ok.initialised and ok.reasons == () and ok.describe().startswith("initialised")
+
+
+def test_exactly_the_initialisers_minimum_is_too_little_texture(monkeypatch: pytest.MonkeyPatch) -> None:
+    from mucaslam.slam import diagnose
+
+    # ORB-SLAM3's monocular initialiser wants MORE than 100 keypoints: 100 is not enough, 101 is
+    monkeypatch.setattr(diagnose, "count_keypoints", lambda image, options: diagnose.MIN_KEYPOINTS)
+    at = explain_initialisation(rows(60), textured, body_poses=driving(60, 0.05), T_body_cam=T)
+    assert at.reasons == (InitReason.TOO_LITTLE_TEXTURE,) and "at most 100" in at.describe()
+    monkeypatch.setattr(diagnose, "count_keypoints", lambda image, options: diagnose.MIN_KEYPOINTS + 1)
+    above = explain_initialisation(rows(60), textured, body_poses=driving(60, 0.05), T_body_cam=T)
+    assert above.reasons == (InitReason.UNEXPLAINED,)

@@ -5,9 +5,8 @@ tracks is explained from its inputs: how many frames (and seconds) the stream's 
 those frames hold (of the keypoints ORB-SLAM3's extractor picks with the run's ``--n-features``, ``--ini-th-fast``
 and ``--min-th-fast``, :class:`mucaslam.labels.orbslam_extractor.OrbSlamExtractor`, those with a FAST score of
 at least ``--ini-th-fast``, on a sample of them: the ``--min-th-fast`` fallback fills blank walls with noise
-corners that never match), how
-far the fed cameras moved (from the wheel odometry or the ground truth, when there is either) and whether the
-intrinsics were guessed. The thresholds are what a monocular ORB-SLAM3 initialisation needs at the least: its
+corners that never match), how far the fed cameras moved (from the wheel odometry or the ground truth, when
+there is either) and whether the intrinsics were guessed. The thresholds are what a monocular ORB-SLAM3 initialisation needs at the least: its
 initialiser starts only on frames with more than 100 keypoints, and the triangulation needs translation (a turn on
 the spot gives no parallax).
 """
@@ -71,8 +70,8 @@ class Initialisation:
                 why.append(f"too short (a monocular map needs >= {MIN_FRAMES} frames and {MIN_SECONDS:.0f} s "
                            "of motion)")
             elif reason is InitReason.TOO_LITTLE_TEXTURE:
-                why.append(f"too little texture (median {self.median_keypoints} strong ORB keypoints per frame, below "
-                           f"{MIN_KEYPOINTS}: blank, dark or blurred views)")
+                why.append(f"too little texture (median {self.median_keypoints} strong ORB keypoints per frame, at "
+                           f"most {MIN_KEYPOINTS}: blank, dark or blurred views)")
             elif reason is InitReason.TOO_LITTLE_MOTION:
                 why.append(f"too little motion (the camera moved {self.camera_path_m:.2f} m and turned "
                            f"{self.camera_turn_deg:.0f} deg: a monocular map needs translation, a turn on the "
@@ -153,7 +152,7 @@ def explain_initialisation(
     if not initialised:
         if len(fed) < MIN_FRAMES or seconds < MIN_SECONDS:
             reasons.append(InitReason.TOO_SHORT)
-        if median is not None and median < MIN_KEYPOINTS:
+        if median is not None and median <= MIN_KEYPOINTS:  # the initialiser wants more than MIN_KEYPOINTS
             reasons.append(InitReason.TOO_LITTLE_TEXTURE)
         if path is not None and path < MIN_PATH_M:
             reasons.append(InitReason.TOO_LITTLE_MOTION)
