@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import datetime
 import json
 import shutil
 import statistics
@@ -138,6 +139,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def compose_all(rep: Path) -> Path | None:
     """``rep/all/summary.json``: the six fixed-camera runs of this repeat fused together (6xSLAM + odometry)."""
+    from mucaslam.core.atomic import write_text_atomic
     from mucaslam.core.odometry import read_odometry_file
     from mucaslam.core.poses import read_tum
     from mucaslam.core.rig import load_rig
@@ -165,7 +167,7 @@ def compose_all(rep: Path) -> Path | None:
         "slam_cpu_s": round(sum(float(s.get("slam_cpu_s", 0.0)) for s in summaries.values()), 2),
         "any_camera_coverage": sum(any_tracked) / len(any_tracked), "fusion": fusion,
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_text_atomic(out / "summary.json", json.dumps(summary, indent=2))
     return out / "summary.json"
 
 
@@ -283,6 +285,8 @@ def goal_notes(found: dict[str, list[dict[str, Any]]], ates: dict[str, list[floa
 
 
 def cmd_table(args: argparse.Namespace) -> int:
+    from mucaslam.core.atomic import write_text_atomic
+
     results: dict[str, Any] = (json.loads(args.json.read_text()) if args.json.exists()
                                else {"title": "Route benchmark", "tables": []})
     kept = results.get("tables", [])
@@ -309,7 +313,7 @@ def cmd_table(args: argparse.Namespace) -> int:
                                                "median repeat: fused, odometry alone and ground truth, top view"}]
         kept = [t for t in kept if t.get("title") != entry["title"]] + [entry]
     results["tables"] = kept
-    args.json.write_text(json.dumps(results, indent=2, ensure_ascii=False) + "\n")
+    write_text_atomic(args.json, json.dumps(results, indent=2, ensure_ascii=False) + "\n")
     return 0
 
 
@@ -337,7 +341,7 @@ def main() -> int:
     t.add_argument("--json", type=Path, required=True)
     t.add_argument("--plot", type=Path, default=None, help="PATH.png: copies PATH_<out>.png per OUT")
     t.add_argument("--command", default="python experiments/route_table.py run ...")
-    t.add_argument("--date", default="2026-01-01")
+    t.add_argument("--date", default=datetime.date.today().isoformat(), help="the table's date (default: today)")
     t.add_argument("--machine", default="2-core Intel Xeon CPU, no GPU, shared with other jobs")
     t.add_argument("--note", action="append")
     t.set_defaults(func=cmd_table)
