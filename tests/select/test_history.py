@@ -127,6 +127,20 @@ def test_absent_camera_with_plain_images_comes_back_without_history(temporal_mod
     assert sel.history is not None and sel.history.counts["absent"] == 1 and sel.history.counts["with_history"] == 2
 
 
+def test_a_frame_set_with_no_camera_present_makes_every_camera_absent(temporal_model: Path):
+    """A set where every frame is missing still counts: the cameras come back without history, not against the
+    frame before the empty set."""
+    sel = Selector.load(temporal_model)
+    scene = _scene(3)
+    sel.score({"a": _frame(scene, 0), "b": _frame(scene, 0)})
+    empty = sel.score({"a": None, "b": None})
+    assert all(math.isnan(s.score) for s in empty)
+    back = sel.score({"a": _frame(scene, 8), "b": _frame(scene, 8)})
+    assert sel.history is not None and sel.history.counts["absent"] == 2 and sel.history.counts["with_history"] == 0
+    fresh = Selector.load(temporal_model).score({"a": _frame(scene, 8), "b": _frame(scene, 8)})
+    assert [s.score for s in back] == pytest.approx([s.score for s in fresh])  # their single-frame cue
+
+
 def test_offline_and_live_feeds_choose_the_same_cameras(temporal_model: Path):
     """One Selector object, fed whole (as `mucaslam select` does) or set by set with fresh FrameRefs (as the
     ROS node's to_frameset does), gives the same scores and choices; score_images is the single-frame cue."""

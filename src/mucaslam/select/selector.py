@@ -353,6 +353,8 @@ class Selector:
         if self.history is not None and isinstance(self.meta.input, FeatureConfig) and present:
             values = self._score_with_history(images, stamps, indices, cams)
         else:
+            if self.history is not None:  # a set without a frame still makes its cameras absent
+                self.history.rows(images, stamps, indices, cams)
             values = self._score_batch([images[c] for c in present], present)
         got = dict(zip(present, values.tolist(), strict=True))
         out = []
