@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from learning_toy import make_toy_dataset
+from mucaslam.core.errors import EvaluateError
 from mucaslam.core.metrics import binary_metrics
 from mucaslam.evaluation.evaluate import EvaluateConfig, run, table_one
 from mucaslam.labels.table import read_frame_table
@@ -95,5 +96,10 @@ def test_temporal_network_is_reported_beside_its_single_frame_cue_and_a_compared
         assert 0 < res["switch"]["seq1"][m]["pct_of_oracle"] <= 100
     md = (out / "report.md").read_text()
     assert "| network, history removed |" in md and "chosen by compare: single/model.onnx" in md
-    with pytest.raises(Exception, match="does not exist"):
+    with pytest.raises(EvaluateError, match="does not exist"):
         run(EvaluateConfig(model=temporal, compare=(str(tmp_path / "nope.onnx"),), out=tmp_path / "eval2"))
+    (tmp_path / "other" / "single").mkdir(parents=True)
+    twin = tmp_path / "other" / "single" / "model.onnx"
+    twin.write_bytes((single / "model.onnx").read_bytes())
+    with pytest.raises(EvaluateError, match="two models get the row 'compare: single/model.onnx'"):
+        run(EvaluateConfig(model=temporal, compare=(str(single / "model.onnx"), str(twin)), out=tmp_path / "eval3"))

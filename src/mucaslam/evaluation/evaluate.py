@@ -262,6 +262,11 @@ def _run(config: EvaluateConfig) -> Path:
     # Content digests, never timestamps: a retrained model, relabelled data or replaced frames recompute.
     inputs = {"model": digest_files(model_files), "labels": digest_file(labels_path),
               "frames": dataset.digest(sequences)}
+    names = [compare_name(other) for other in config.compare]
+    if len(set(names)) < len(names):  # one row per name: a second model of that name would replace the first
+        same = next(n for n in names if names.count(n) > 1)
+        raise EvaluateError(f"--compare {' '.join(config.compare)}: two models get the row {same!r}; copy one "
+                            "into a folder of another name")
     for other in config.compare:  # a retrained compared model recomputes too
         path = resolve_model(other)
         if not path.exists():
