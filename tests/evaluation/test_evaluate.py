@@ -1,4 +1,5 @@
 import json
+import re
 
 import numpy as np
 import pytest
@@ -101,5 +102,5 @@ def test_temporal_network_is_reported_beside_its_single_frame_cue_and_a_compared
     (tmp_path / "other" / "single").mkdir(parents=True)
     twin = tmp_path / "other" / "single" / "model.onnx"
     twin.write_bytes((single / "model.onnx").read_bytes())
-    with pytest.raises(EvaluateError, match="two models get the row 'compare: single/model.onnx'"):
+    with pytest.raises(EvaluateError, match=re.escape("two models get the row 'compare: single/model.onnx'")):
         run(EvaluateConfig(model=temporal, compare=(str(single / "model.onnx"), str(twin)), out=tmp_path / "eval3"))

@@ -6,9 +6,9 @@ those frames hold (of the keypoints ORB-SLAM3's extractor picks with the run's `
 and ``--min-th-fast``, :class:`mucaslam.labels.orbslam_extractor.OrbSlamExtractor`, those with a FAST score of
 at least ``--ini-th-fast``, on a sample of them: the ``--min-th-fast`` fallback fills blank walls with noise
 corners that never match), how far the fed cameras moved (from the wheel odometry or the ground truth, when
-there is either) and whether the intrinsics were guessed. The thresholds are what a monocular ORB-SLAM3 initialisation needs at the least: its
-initialiser starts only on frames with more than 100 keypoints, and the triangulation needs translation (a turn on
-the spot gives no parallax).
+there is either) and whether the intrinsics were guessed. The thresholds are what a monocular ORB-SLAM3
+initialisation needs at the least: its initialiser starts only on frames with more than 100 keypoints, and the
+triangulation needs translation (a turn on the spot gives no parallax).
 """
 
 from __future__ import annotations
