@@ -51,14 +51,18 @@ class Row:
     repeats: int
 
 
-def rows(base: SlamConfig, out: Path, selected_repeats: int, other_repeats: int) -> list[Row]:
-    """The rows that run ORB-SLAM3 (6xSLAM is composed from the fixed cameras), the switched ones first."""
-    sel = dataclasses.replace(base, stream="selected", choices=out / "choices_default.parquet", rescore=True)
+def rows(base: SlamConfig, out: Path, selected_repeats: int, other_repeats: int, selector: str = "default"
+         ) -> list[Row]:
+    """The rows that run ORB-SLAM3 (6xSLAM is composed from the fixed cameras), the switched ones first.
+
+    ``selector`` names the choices file ``choices_<selector>.parquet`` (``prepare --selector``) and the folder of
+    the selector's rows; every other row is the same whatever the selector."""
+    sel = dataclasses.replace(base, stream="selected", choices=out / f"choices_{selector}.parquet", rescore=True)
     fast = dataclasses.replace(base, stream="selected", choices=out / "choices_fast320.parquet")
     oracle = dataclasses.replace(base, stream="oracle", oracle_log=True)
     return [
-        Row("default selector, hysteresis + odometry", "default", sel, HYSTERESIS, selected_repeats),
-        Row("default selector, hysteresis, 1 standby + odometry", "default", dataclasses.replace(sel, standby=1),
+        Row("default selector, hysteresis + odometry", selector, sel, HYSTERESIS, selected_repeats),
+        Row("default selector, hysteresis, 1 standby + odometry", selector, dataclasses.replace(sel, standby=1),
             HYSTERESIS, selected_repeats),
         Row("FAST-320 argmax + odometry", "fast320", fast, PolicyConfig(), other_repeats),
         Row("label oracle, hysteresis + odometry", "oracle", oracle, HYSTERESIS, other_repeats),
@@ -73,10 +77,24 @@ def cmd_prepare(args: argparse.Namespace) -> int:
     from mucaslam.select.stage import run as select
 
     args.out.mkdir(parents=True, exist_ok=True)
-    select(SelectConfig(dataset=args.data, out=args.out / "choices_default.parquet", stream=False,
+    select(SelectConfig(dataset=args.data, out=args.out / f"choices_{args.selector}.parquet", stream=False,
                         sequences=(args.sequence,)))
     write_fast_choices(args.data, args.sequence, args.out / "choices_fast320.parquet")
     return 0
+
+
+def selector_name(out: Path, selector: str) -> str:
+    """How the table names a selector: the shipped model's measurement version, from its choices file."""
+    from mucaslam.core.choices import read_metadata
+
+    path = out / f"choices_{selector}.parquet"
+    if not path.is_file():
+        return f"selector {selector!r}"
+    model = read_metadata(path).get("model", {})
+    sidecar = model.get("sidecar", {})
+    version = sidecar.get("input", {}).get("version")
+    temporal = "temporal" if sidecar.get("temporal") else "single-frame"
+    return f"{model.get('preset', 'selector')} v{version} ({temporal})" if version else str(model.get("path", selector))
 
 
 def write_fast_choices(data: Path, sequence: str, path: Path) -> Path:
@@ -122,7 +140,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     dataset = open_folder(args.data)
     base = SlamConfig(sequence=args.sequence, vocab=args.vocab, pace_ms=args.pace_ms, max_frames=args.max_frames)
-    plan = [row for row in rows(base, args.out, args.selected_repeats, args.other_repeats)
+    plan = [row for row in rows(base, args.out, args.selected_repeats, args.other_repeats, args.selector)
             if not args.only or any(o in row.name for o in args.only)]
     # 6xSLAM is composed by the run that ran the fixed cameras (two runs side by side never write it both)
     compose = any(row.folder == "fixed" for row in plan)
@@ -189,15 +207,23 @@ LABELS = {
 }
 
 
-def collect(out: Path) -> dict[str, list[dict[str, Any]]]:
-    """Stream summaries by row name, one per repeat that finished."""
+def collect(out: Path, selectors: list[str] | None = None) -> dict[str, list[dict[str, Any]]]:
+    """Stream summaries by row name, one per repeat that finished; each selector's rows (default: every
+    ``choices_<selector>.parquet`` in OUT but FAST-320's) are named by its model (:func:`selector_name`)."""
+    if selectors is None:
+        selectors = sorted(p.stem.removeprefix("choices_") for p in out.glob("choices_*.parquet")
+                           if p.stem != "choices_fast320")
     found: dict[str, list[dict[str, Any]]] = {}
     for name, (folder, label) in LABELS.items():
-        for path in sorted(out.glob(f"rep*/{folder}/{label}/summary.json")):
-            summary = json.loads(path.read_text())
-            if summary.get("fusion", {}).get("fused"):
-                summary["_dir"] = str(path.parent)
-                found.setdefault(name, []).append(summary)
+        variants = [(name, folder)]
+        if folder == "default":
+            variants = [(name.replace("default selector", selector_name(out, sel)), sel) for sel in selectors]
+        for row_name, row_folder in variants:
+            for path in sorted(out.glob(f"rep*/{row_folder}/{label}/summary.json")):
+                summary = json.loads(path.read_text())
+                if summary.get("fusion", {}).get("fused"):
+                    summary["_dir"] = str(path.parent)
+                    found.setdefault(row_name, []).append(summary)
     return found
 
 
@@ -210,10 +236,8 @@ def table_rows(found: dict[str, list[dict[str, Any]]]) -> tuple[list[list[str]],
     table = [["odometry alone", "deterministic", f"{odo['ate_rmse_m']:.3f}", "1.00", f"{odo['rpe_1m_rmse_m']:.3f}",
               _stat(pick([odo], lambda m: m.get("rpe_10s_rmse_m")), ".3f"), "0 %", "—", "—", "0"]]
     ates = {"odometry alone": [float(odo["ate_rmse_m"])]}
-    for name in LABELS:
-        runs = found.get(name)
-        if not runs:
-            continue
+    for name in found:
+        runs = found[name]
         ate = pick(runs, lambda r: r["fusion"]["fused"]["ate_rmse_m"])
         ates[name] = ate
         if name.startswith("6xSLAM"):
@@ -232,7 +256,9 @@ def table_rows(found: dict[str, list[dict[str, Any]]]) -> tuple[list[list[str]],
     return table, ates
 
 
-SELECTED = ("default selector, hysteresis + odometry", "default selector, hysteresis, 1 standby + odometry")
+def is_selected(name: str) -> bool:
+    """A row of a selector (the shipped default or another model), not of the oracle or a baseline."""
+    return "hysteresis" in name and not name.startswith("label oracle")
 
 
 def goal_notes(found: dict[str, list[dict[str, Any]]], ates: dict[str, list[float]]) -> list[str]:
@@ -252,7 +278,7 @@ def goal_notes(found: dict[str, list[dict[str, Any]]], ates: dict[str, list[floa
     best_fixed = min(fixed, key=lambda n: fixed[n]) if fixed else None
     six = mean("6xSLAM (all six cameras) + odometry")
     notes = []
-    for name in SELECTED:
+    for name in [n for n in found if is_selected(n)]:
         m = mean(name)
         if m is None:
             continue
@@ -287,7 +313,7 @@ def cmd_table(args: argparse.Namespace) -> int:
                                else {"title": "Route benchmark", "tables": []})
     kept = results.get("tables", [])
     for out in args.outs:
-        found = collect(out)
+        found = collect(out, args.selectors or None)
         if not found:
             raise SystemExit(f"no fused stream summaries under {out}/rep*/")
         table, ates = table_rows(found)
@@ -296,17 +322,17 @@ def cmd_table(args: argparse.Namespace) -> int:
         entry: dict[str, Any] = {"title": TITLE.format(name=out.name), "command": args.command, "date": args.date,
                                  "machine": args.machine, "columns": COLUMNS, "rows": table,
                                  "notes": [*(args.note or []), *goal_notes(found, ates)]}
-        if args.plot is not None and "default selector, hysteresis, 1 standby + odometry" in found:
-            runs = sorted(found["default selector, hysteresis, 1 standby + odometry"],
-                          key=lambda r: r["fusion"]["fused"]["ate_rmse_m"])
+        standby = [n for n in found if is_selected(n) and "standby" in n]
+        if args.plot is not None and standby:
+            runs = sorted(found[standby[0]], key=lambda r: r["fusion"]["fused"]["ate_rmse_m"])
             src = Path(runs[len(runs) // 2]["_dir"]) / "trajectory_fused.png"  # the median repeat
             plot = args.plot.with_name(f"{args.plot.stem}_{out.name}{args.plot.suffix}")
             if src.is_file():
                 plot.parent.mkdir(parents=True, exist_ok=True)
                 shutil.copyfile(src, plot)
                 entry["images"] = [{"path": f"../img/{plot.name}",
-                                    "caption": f"{out.name}: default selector, hysteresis, 1 standby + odometry, "
-                                               "median repeat: fused, odometry alone and ground truth, top view"}]
+                                    "caption": f"{out.name}: {standby[0]}, median repeat: fused, odometry alone "
+                                               "and ground truth, top view"}]
         kept = [t for t in kept if t.get("title") != entry["title"]] + [entry]
     results["tables"] = kept
     args.json.write_text(json.dumps(results, indent=2, ensure_ascii=False) + "\n")
@@ -320,6 +346,7 @@ def main() -> int:
     p.add_argument("data", type=Path)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--sequence", default="seq1")
+    p.add_argument("--selector", default="default", help="name of the shipped selector's choices file and rows")
     p.set_defaults(func=cmd_prepare)
     r = sub.add_parser("run", help="run every row, repeated")
     r.add_argument("data", type=Path)
@@ -331,11 +358,13 @@ def main() -> int:
     r.add_argument("--pace-ms", type=float, default=40.0)
     r.add_argument("--max-frames", type=int, default=None)
     r.add_argument("--only", nargs="*", default=[], help="run only rows whose name contains one of these")
+    r.add_argument("--selector", default="default", help="the selector's rows read choices_<SELECTOR>.parquet")
     r.set_defaults(func=cmd_run)
     t = sub.add_parser("table", help="write one table per OUT into the results JSON")
     t.add_argument("outs", nargs="+", type=Path)
     t.add_argument("--json", type=Path, required=True)
     t.add_argument("--plot", type=Path, default=None, help="PATH.png: copies PATH_<out>.png per OUT")
+    t.add_argument("--selectors", nargs="*", default=[], help="selector names, the main one first (default: all)")
     t.add_argument("--command", default="python experiments/route_table.py run ...")
     t.add_argument("--date", default="2026-01-01")
     t.add_argument("--machine", default="2-core Intel Xeon CPU, no GPU, shared with other jobs")
