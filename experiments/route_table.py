@@ -93,7 +93,7 @@ def selector_name(out: Path, selector: str) -> str:
     model = read_metadata(path).get("model", {})
     sidecar = model.get("sidecar", {})
     version = sidecar.get("input", {}).get("version")
-    temporal = "temporal" if sidecar.get("temporal") else "single-frame"
+    temporal = "temporal" if sidecar.get("input", {}).get("temporal") else "single-frame"
     return f"{model.get('preset', 'selector')} v{version} ({temporal})" if version else str(model.get("path", selector))
 
 
