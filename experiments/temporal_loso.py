@@ -248,9 +248,8 @@ def loso(table: FrameTable, meas: dict[str, np.ndarray], photos: tuple[np.ndarra
 def final_fit(table: FrameTable, meas: dict[str, np.ndarray], photos: tuple[np.ndarray, np.ndarray], args: Any,
               origin: dict[str, Path]) -> Path:
     """The chosen variant fitted on every sequence (``--members`` seeds, the same rows), exported."""
-    from mucaslam.nets.export import parity_check
-    from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureModel, export_onnx, save
-    from mucaslam.nets.sidecar import read_sidecar, write_sidecar
+    from mucaslam.nets.export import save_feature_model
+    from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureModel
 
     if args.variant not in VARIANTS:
         raise SystemExit(f"--variant {args.variant!r}: choose one of {list(VARIANTS)}")
@@ -280,16 +279,9 @@ def final_fit(table: FrameTable, meas: dict[str, np.ndarray], photos: tuple[np.n
                       for d in sorted({origin[q] for q in seqs if is_rig(table, q)})
                       if (c := synth_config(d)) is not None},
     }
-    weights = save(net, out / "model.safetensors", fcfg, 350.0, training,
-                   frame_periods(used) if fcfg.temporal is not None else None)
-    onnx_path = export_onnx(net, out / "model.onnx")
-    parity = parity_check(net, onnx_path, (arrays[0].shape[1],), (1, 6), inputs=arrays[0])
-    if parity > 1e-4:
-        raise SystemExit(f"ONNX Runtime and PyTorch differ by {parity:.2e} on {onnx_path}")
-    sidecar = read_sidecar(weights)
-    sidecar["export"] = {"opset": 17, "parity_max_abs_diff": parity, "tolerance": 1e-4, "passed": True,
-                         "checked_on": "training features"}
-    write_sidecar(onnx_path, sidecar)
+    onnx_path = save_feature_model(net, out, fcfg, 350.0, training,
+                                   frame_periods(used) if fcfg.temporal is not None else None, arrays[0],
+                                   "training features")
     print(onnx_path)
     return onnx_path
 

@@ -229,3 +229,26 @@ def _run_features(config: ExportConfig, source: Path, sha: str) -> Path:
         raise ExportError(f"ONNX Runtime and PyTorch disagree on {config.out}: max abs diff {diff:.3g} > "
                           f"tolerance {config.tolerance:g}")
     return config.out
+
+
+def save_feature_model(
+    net: Any, out: Path, features: Any, threshold: float, training: dict[str, Any] | None,
+    frame_periods: dict[str, float] | None, inputs: np.ndarray, checked_on: str, tolerance: float = 1e-4,
+) -> Path:
+    """``out/model.safetensors`` + ``out/model.onnx`` of a features model, each with its sidecar; the ONNX graph is
+    checked against PyTorch on ``inputs`` (real feature rows; random ones when empty) and the check recorded in the
+    ONNX sidecar's ``export``. Returns the ONNX path; :class:`ExportError` when the two differ by over ``tolerance``."""
+    from mucaslam.nets.features_mlp import export_onnx, save
+
+    weights = save(net, Path(out) / "model.safetensors", features, threshold, training, frame_periods)
+    onnx_path = export_onnx(net, Path(out) / "model.onnx")
+    parity = parity_check(net, onnx_path, (net.n_features,), (1, 6), inputs=inputs if len(inputs) else None)
+    if parity > tolerance:
+        raise ExportError(f"ONNX Runtime and PyTorch scores differ by {parity:.2e} (> {tolerance:g}) on {onnx_path}: "
+                          "the export is wrong; report it with the model's sidecar")
+    sidecar = read_sidecar(weights)
+    sidecar["export"] = {"opset": 17, "parity_max_abs_diff": parity, "tolerance": tolerance, "passed": True,
+                         "checked_on": checked_on}
+    write_sidecar(onnx_path, sidecar)
+    return onnx_path
+

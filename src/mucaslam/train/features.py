@@ -40,10 +40,9 @@ from mucaslam.core.metrics import binary_metrics, grouped_pct_of_oracle, spearma
 from mucaslam.core.stamps import Stamp, digest_file, digest_json
 from mucaslam.labels import labels_file
 from mucaslam.labels.table import FrameTable, read_frame_table
-from mucaslam.nets.export import parity_check
-from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureModel, FeatureNet, export_onnx, save
+from mucaslam.nets.export import save_feature_model
+from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureModel, FeatureNet
 from mucaslam.nets.measurements import FeatureConfig, Level, feature_names, single_frame_names
-from mucaslam.nets.sidecar import read_sidecar, write_sidecar
 from mucaslam.nets.temporal import TemporalConfig
 from mucaslam.sources.options import SourceConfig
 from mucaslam.train.dataset import split_by_sequence
@@ -304,16 +303,8 @@ def _run(config: FeatureTrainConfig) -> Path:
                            "real_views": 6 * config.real_sets if real_t is not None else 0},
                 "real": None if real_t is None or config.real is None else real_provenance(
                     Path(config.real), real_t.sequences())}
-    weights = save(net, out / "model.safetensors", fcfg, threshold, training,
-                   frame_periods(train_t) if fcfg.temporal is not None else None)
-    onnx_path = export_onnx(net, out / "model.onnx")
-    parity = parity_check(net, onnx_path, (net.n_features,), (1, 6), inputs=x_val) if len(x_val) else 0.0
-    if parity > 1e-4:
-        raise TrainError(f"ONNX Runtime and PyTorch scores differ by {parity:.2e} (> 1e-4) on {onnx_path}")
-    sidecar = read_sidecar(weights)
-    sidecar["export"] = {"opset": 17, "parity_max_abs_diff": parity, "tolerance": 1e-4, "passed": True,
-                         "checked_on": "validation features"}
-    write_sidecar(onnx_path, sidecar)
+    save_feature_model(net, out, fcfg, threshold, training,
+                       frame_periods(train_t) if fcfg.temporal is not None else None, x_val, "validation features")
     stamp.write(out, _outputs(out))
     nan = float("nan")
     log.info("features-mlp (%d member(s)): val Spearman %.3f, accuracy %.3f, F1 %.3f, switch-to-best %.1f%% of oracle",
