@@ -125,6 +125,7 @@ def run(config: DemoConfig) -> Path:
     from mucaslam.slam.config import SlamConfig
     from mucaslam.slam.stage import SlamRun
     from mucaslam.slam.stage import run as slam
+    from mucaslam.slam.summary import read_summary
     from mucaslam.slam.vocab_stage import VocabConfig
     from mucaslam.slam.vocab_stage import run as build_vocab
 
@@ -156,7 +157,7 @@ def run(config: DemoConfig) -> Path:
     slam_config = SlamConfig(vocab=vocab, choices=choices, rerun=str(recording) if recording else None)
     summary_path = slam(SlamRun(dataset=data, out=out / "slam", streams=("selected", *config.fixed),
                                 slam=slam_config))
-    summary = json.loads(summary_path.read_text())
+    summary = read_summary(summary_path)
     evaluation = json.loads((eval_dir / "evaluation.json").read_text())
     plots = []
     for label in summary.get("runs", {}):

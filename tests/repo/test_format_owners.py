@@ -2,7 +2,8 @@
 
 The formats: choices (``core/choices.py``), labels (``labels/table.py``), the per-frame evaluation table
 (``evaluation/evaluate.py``), the model sidecar (``nets/sidecar.py``), the vocabulary's build record
-(``slam/vocab.py``), up-to-date stamps (``core/stamps.py``) and TUM trajectories (``core/poses.py``); the one
+(``slam/vocab.py``), the SLAM run summaries (``slam/summary.py``), up-to-date stamps (``core/stamps.py``) and TUM
+trajectories (``core/poses.py``); the one
 naming rule of a JSON file beside another file is ``core/sidecar.py``. The scan is of the AST, so docstrings
 and comments do not count.
 """
@@ -135,3 +136,23 @@ def test_the_scan_catches_the_raw_reads_it_replaced() -> None:
     for code, n in cases.items():
         assert len(violations("slam/example.py", ast.parse(code))) == n, code
     assert violations("core/choices.py", ast.parse("import pyarrow.parquet as pq\n")) == []
+
+
+# the packages that read or write a SLAM run's summary.json (train/cnn.py's own training summary is another format)
+SLAM_SUMMARY_READERS = ("slam/", "demo.py", "cli/slam.py", "view/")
+SLAM_SUMMARY_OWNER = "slam/summary.py"
+
+
+def test_slam_summaries_go_through_their_owner() -> None:
+    found = []
+    for rel, tree in _files():
+        if not rel.startswith(SLAM_SUMMARY_READERS) or rel == SLAM_SUMMARY_OWNER:
+            continue
+        for stmt, node in _statements(tree):
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                    and isinstance(node.func.value, ast.Name) and node.func.value.id == "json"
+                    and node.func.attr in JSON_CALLS and "summary" in ast.unparse(stmt)):
+                found.append(f"{rel}:{node.lineno}: raw json.{node.func.attr} of a summary; use {SLAM_SUMMARY_OWNER}")
+    assert (PKG / SLAM_SUMMARY_OWNER).is_file()
+    assert not found, "\n".join(found)
+

@@ -86,7 +86,7 @@ def test_owner_table_names_modules_and_error_classes_that_exist() -> None:
     text = DOC.read_text(encoding="utf-8")
     owners = text[text.index("## One owner per format"):]
     rows = [line for line in owners.splitlines() if line.startswith("| ") and "`mucaslam." in line]
-    assert len(rows) == 6
+    assert len(rows) == 7
     for row in rows:
         cells = [c.strip() for c in row.strip("|").split("|")]
         modules = [importlib.import_module(m) for m in re.findall(r"`(mucaslam\.[\w.]+)`", cells[1])]

@@ -7,7 +7,6 @@ every run made into ``DIR`` and ``DIR/comparison.md`` / ``DIR/tracking.png`` com
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from mucaslam.core.config import add_arguments, add_out_argument, from_namespace
@@ -41,7 +40,9 @@ def cli(args: argparse.Namespace) -> int:
     summary_path = run(config)
     table = (Path(args.out) / "comparison.md").read_text()
     print(table, end="")
-    for label, r in json.loads(summary_path.read_text())["runs"].items():
+    from mucaslam.slam.summary import read_runs
+
+    for label, r in read_runs(summary_path).items():
         for crash in r.get("crashes", []):
             print(f"{label}: {crash}")
     print(f"summary written to {summary_path}")

@@ -18,6 +18,7 @@ if TYPE_CHECKING:
     from mucaslam.slam.fusion_run import refuse
     from mucaslam.slam.runs import run_stream
     from mucaslam.slam.stage import SlamRun, run
+    from mucaslam.slam.summary import read_runs, read_summary
     from mucaslam.slam.vocab import build_vocabulary, load_vocabulary
     from mucaslam.slam.vocab_stage import VocabConfig
     from mucaslam.slam.worker import SlamWorker
@@ -30,6 +31,7 @@ __getattr__ = lazy_names(
         "mucaslam.slam.fusion_run": ("refuse",),
         "mucaslam.slam.runs": ("run_stream",),
         "mucaslam.slam.stage": ("SlamRun", "run"),
+        "mucaslam.slam.summary": ("read_runs", "read_summary"),
         "mucaslam.slam.vocab": (
             "build_vocabulary",
             "load_vocabulary",
@@ -46,6 +48,8 @@ __all__ = [
     "VocabConfig",
     "build_vocabulary",
     "load_vocabulary",
+    "read_runs",
+    "read_summary",
     "refuse",
     "run",
     "run_stream",

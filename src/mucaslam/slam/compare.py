@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import logging
 from collections.abc import Mapping
 from pathlib import Path
@@ -53,7 +52,9 @@ def markdown_table(rows: list[list[str]]) -> str:
 
 def write_comparison(summary_path: Path, out: Path) -> tuple[str, Mapping[str, Any]]:
     """Write ``out/comparison.md`` and ``out/tracking.png`` from ``summary.json``; the table and the runs."""
-    runs = json.loads(Path(summary_path).read_text())["runs"]
+    from mucaslam.slam.summary import read_runs
+
+    runs = read_runs(Path(summary_path))
     table = markdown_table(comparison_rows(runs))
     write_text_atomic(Path(out) / "comparison.md", table)
     try:

@@ -92,11 +92,11 @@ def refuse(
 
     ``odometry`` defaults to the TUM file the run used (a bag topic's odometry must be passed).
     """
-    import json
 
     from mucaslam.core.odometry import read_odometry_file
+    from mucaslam.slam.summary import read_summary, summary_path
 
-    summary = json.loads((Path(stream_dir) / "summary.json").read_text())
+    summary = read_summary(summary_path(Path(stream_dir)))
     if odometry is None:
         origin = Path(summary["fusion"]["odometry"])
         if not origin.is_file():

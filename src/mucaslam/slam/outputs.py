@@ -12,10 +12,8 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -92,22 +90,6 @@ def convert_keyframes(folder: Path, frame_stamps_ns: NDArray[np.int64] | None = 
             written.append(path.with_name(name))
         path.unlink()  # its nanosecond stamps in a TUM layout are what evo misreads
     return written
-
-
-def merge_summary(out: Path, label: str, result: dict[str, Any]) -> Path:
-    """Add one stream's result to ``out/summary.json`` (the runs made into one output folder); returns that file."""
-    from mucaslam.core.atomic import write_text_atomic
-
-    path = out / "summary.json"
-    merged: dict[str, Any] = {}
-    if path.exists():
-        try:
-            merged = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError):
-            merged = {}
-    merged.setdefault("runs", {})[label] = result
-    write_text_atomic(path, json.dumps(merged, indent=2))
-    return path
 
 
 def record_stream(target: str | None, dataset: Dataset, sequence: str, label: str, streams: dict[str, list[StreamRow]],

@@ -22,7 +22,6 @@ A run is not resumable mid-way (ORB-SLAM3's state lives in memory); a finished s
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import time
 from collections.abc import Callable
@@ -43,8 +42,9 @@ from mucaslam.select.policy import PolicyConfig, sticky_order
 from mucaslam.slam.config import SlamConfig, Switching, relevant, stream_label
 from mucaslam.slam.diagnose import ExtractorOptions, body_poses_at, explain_initialisation
 from mucaslam.slam.evaluation import StreamRow, evaluate_stream
-from mucaslam.slam.outputs import convert_keyframes, frames_table, merge_summary, record_stream, write_camera_poses
+from mucaslam.slam.outputs import convert_keyframes, frames_table, record_stream, write_camera_poses
 from mucaslam.slam.plans import stream_plan
+from mucaslam.slam.summary import merge_summary, read_summary, summary_path, write_summary
 from mucaslam.slam.worker import NOT_FED, FrameResult, SlamWorker
 
 log = logging.getLogger(__name__)
@@ -247,13 +247,13 @@ def run_stream(
 
         resolved["fusion"] = {"config": to_jsonable(fusion), "odometry": odometry.origin,
                               "odometry_digest": odometry_digest(odometry)}
-    summary_path = stream_dir / "summary.json"
+    summary_file = summary_path(stream_dir)
     vocab = config.vocab or (Path(dataset.root) / "voc.txt" if dataset.root else None)
     stamp = stream_stamp(resolved, dataset, sequence, kept, vocab)
-    if stamp is not None and stamp.check(stream_dir, [summary_path]) is None:
+    if stamp is not None and stamp.check(stream_dir, [summary_file]) is None:
         log.info("%s / %s is up to date (options, frames, vocabulary and inputs checked by content): %s "
-                 "(record it with 'mucaslam view --slam')", sequence.name, label, summary_path)
-        return merge_summary(out, label, json.loads(summary_path.read_text()))
+                 "(record it with 'mucaslam view --slam')", sequence.name, label, summary_file)
+        return merge_summary(out, label, read_summary(summary_file))
     if stream_dir.exists():
         Stamp.clear(stream_dir)
     if vocab is None or not Path(vocab).is_file():
@@ -341,9 +341,9 @@ def run_stream(
         from mucaslam.slam.bags import write_stream_bag
 
         write_stream_bag(stream_dir, streams["stream"], stream_dir / "trajectory_body.txt")
-    write_text_atomic(summary_path, json.dumps(result, indent=2))
+    write_summary(summary_file, result)
     if stamp is not None:
-        stamp.write(stream_dir, [summary_path])
+        stamp.write(stream_dir, [summary_file])
     record_stream(config.rerun, dataset, sequence.name, label, streams, aligned_by_key, stream_dir)
     return merge_summary(out, label, result)
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import logging
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -76,12 +75,15 @@ def read_slam_runs(root: Path, sequence: str) -> dict[str, Trajectory]:
     if not root.is_dir():
         raise RecorderError(f"--slam {root}: not a folder; give the --out folder of 'mucaslam slam'")
     out: dict[str, Trajectory] = {}
-    for summary in sorted(root.glob("*/summary.json")):
+    from mucaslam.core.errors import SlamError
+    from mucaslam.slam.summary import SUMMARY_NAME, read_summary
+
+    for summary in sorted(root.glob(f"*/{SUMMARY_NAME}")):
         stream_dir = summary.parent
         try:
-            meta: dict[str, Any] = json.loads(summary.read_text())
-        except (OSError, ValueError) as err:
-            log.warning("skipping %s: unreadable summary (%s)", stream_dir, err)
+            meta: dict[str, Any] = read_summary(summary)
+        except SlamError as err:
+            log.warning("skipping %s: %s", stream_dir, err)
             continue
         if meta.get("config", {}).get("sequence") not in (None, sequence):
             continue
