@@ -84,7 +84,8 @@ def cmd_refuse(args: argparse.Namespace) -> int:
     return 0
 
 
-def _stat(values: list[float], spec: str) -> str:
+def mean_spread(values: list[float], spec: str) -> str:
+    """``mean ± sd (min–max)`` of repeated runs in ``spec`` format; one value as it is; none as a dash."""
     if not values:
         return "—"
     if len(values) == 1:
@@ -138,13 +139,13 @@ def table_rows(found: dict[str, list[dict[str, Any]]]) -> tuple[list[list[str]],
         table.append([
             name,
             str(len(runs)),
-            _stat(ate, ".3f"),
-            _stat(pick(runs, lambda r: r["fusion"]["fused"]["rpe_1m_rmse_m"]), ".3f"),
-            _stat(pick(runs, lambda r: r["fusion"]["fused"]["rpe_5s_rmse_m"]), ".3f"),
-            _stat([100 * v for v in pick(runs, lambda r: r["fusion"]["slam_constrained"])], ".1f") + " %",
-            _stat([100 * v for v in coverage], ".1f") + " %" + (" (any camera)" if label == "all" else ""),
-            _stat(pick(runs, lambda r: r["fusion"]["scale_breaks"]), ".1f"),
-            _stat(per_segment, ".3f"),
+            mean_spread(ate, ".3f"),
+            mean_spread(pick(runs, lambda r: r["fusion"]["fused"]["rpe_1m_rmse_m"]), ".3f"),
+            mean_spread(pick(runs, lambda r: r["fusion"]["fused"]["rpe_5s_rmse_m"]), ".3f"),
+            mean_spread([100 * v for v in pick(runs, lambda r: r["fusion"]["slam_constrained"])], ".1f") + " %",
+            mean_spread([100 * v for v in coverage], ".1f") + " %" + (" (any camera)" if label == "all" else ""),
+            mean_spread(pick(runs, lambda r: r["fusion"]["scale_breaks"]), ".1f"),
+            mean_spread(per_segment, ".3f"),
         ])
     return table, means
 

@@ -29,6 +29,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from fusion_table import mean_spread  # experiments/fusion_table.py, next to this script
+
 from mucaslam.fusion import FusionConfig
 from mucaslam.select.policy import PolicyConfig, PolicyKind
 from mucaslam.slam.config import SlamConfig
@@ -157,16 +159,16 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def compose_all(rep: Path) -> Path | None:
     """``rep/all/summary.json``: the six fixed-camera runs of this repeat fused together (6xSLAM + odometry)."""
-    from mucaslam.core.atomic import write_text_atomic
     from mucaslam.core.odometry import read_odometry_file
     from mucaslam.core.poses import read_tum
     from mucaslam.core.rig import load_rig
     from mucaslam.slam.fusion_run import fuse_stream, read_rows
+    from mucaslam.slam.summary import read_summary, summary_path, write_summary
 
     runs = {cam: rep / "fixed" / cam for cam in CAMERAS}
-    if not all((d / "summary.json").is_file() and (d / "slam_rows.csv").is_file() for d in runs.values()):
+    if not all(summary_path(d).is_file() and (d / "slam_rows.csv").is_file() for d in runs.values()):
         return None
-    summaries = {cam: json.loads((d / "summary.json").read_text()) for cam, d in runs.items()}
+    summaries = {cam: read_summary(summary_path(d)) for cam, d in runs.items()}
     first = summaries[CAMERAS[0]]
     dataset = Path(first["config"]["dataset"])
     sequence = first["config"]["sequence"]
@@ -185,17 +187,7 @@ def compose_all(rep: Path) -> Path | None:
         "slam_cpu_s": round(sum(float(s.get("slam_cpu_s", 0.0)) for s in summaries.values()), 2),
         "any_camera_coverage": sum(any_tracked) / len(any_tracked), "fusion": fusion,
     }
-    write_text_atomic(out / "summary.json", json.dumps(summary, indent=2))
-    return out / "summary.json"
-
-
-def _stat(values: list[float], spec: str) -> str:
-    if not values:
-        return "—"
-    if len(values) == 1:
-        return format(values[0], spec)
-    return f"{statistics.fmean(values):{spec}} ± {statistics.stdev(values):{spec}} ({min(values):{spec}}–" \
-           f"{max(values):{spec}})"
+    return write_summary(summary_path(out), summary)
 
 
 # row name -> (folder, stream label) under rep<r>/
@@ -212,6 +204,8 @@ LABELS = {
 def collect(out: Path, selectors: list[str] | None = None) -> dict[str, list[dict[str, Any]]]:
     """Stream summaries by row name, one per repeat that finished; each selector's rows (default: every
     ``choices_<selector>.parquet`` in OUT but FAST-320's) are named by its model (:func:`selector_name`)."""
+    from mucaslam.slam.summary import SUMMARY_NAME, read_summary
+
     if selectors is None:
         selectors = sorted(p.stem.removeprefix("choices_") for p in out.glob("choices_*.parquet")
                            if p.stem != "choices_fast320")
@@ -221,8 +215,8 @@ def collect(out: Path, selectors: list[str] | None = None) -> dict[str, list[dic
         if folder == "default":
             variants = [(name.replace("default selector", selector_name(out, sel)), sel) for sel in selectors]
         for row_name, row_folder in variants:
-            for path in sorted(out.glob(f"rep*/{row_folder}/{label}/summary.json")):
-                summary = json.loads(path.read_text())
+            for path in sorted(out.glob(f"rep*/{row_folder}/{label}/{SUMMARY_NAME}")):
+                summary = read_summary(path)
                 if summary.get("fusion", {}).get("fused"):
                     summary["_dir"] = str(path.parent)
                     found.setdefault(row_name, []).append(summary)
@@ -236,7 +230,7 @@ def table_rows(found: dict[str, list[dict[str, Any]]]) -> tuple[list[list[str]],
 
     odo = next(iter(found.values()))[0]["fusion"]["odometry_alone"]
     table = [["odometry alone", "deterministic", f"{odo['ate_rmse_m']:.3f}", "1.00", f"{odo['rpe_1m_rmse_m']:.3f}",
-              _stat(pick([odo], lambda m: m.get("rpe_10s_rmse_m")), ".3f"), "0 %", "—", "—", "0"]]
+              mean_spread(pick([odo], lambda m: m.get("rpe_10s_rmse_m")), ".3f"), "0 %", "—", "—", "0"]]
     ates = {"odometry alone": [float(odo["ate_rmse_m"])]}
     for name in found:
         runs = found[name]
@@ -247,13 +241,13 @@ def table_rows(found: dict[str, list[dict[str, Any]]]) -> tuple[list[list[str]],
         else:
             tracked = pick(runs, lambda r: r["streams"]["stream"]["coverage"])
         table.append([
-            name, str(len(runs)), _stat(ate, ".3f"), f"{statistics.fmean(ate) / float(odo['ate_rmse_m']):.2f}",
-            _stat(pick(runs, lambda r: r["fusion"]["fused"]["rpe_1m_rmse_m"]), ".3f"),
-            _stat(pick(runs, lambda r: r["fusion"]["fused"].get("rpe_10s_rmse_m")), ".3f"),
-            _stat([100 * v for v in pick(runs, lambda r: r["fusion"]["slam_constrained"])], ".1f") + " %",
-            _stat([100 * v for v in tracked], ".1f") + " %" + (" (any camera)" if name.startswith("6x") else ""),
-            _stat(pick(runs, lambda r: r["fusion"]["segments"]), ".1f"),
-            _stat(pick(runs, lambda r: r.get("slam_cpu_s")), ".0f"),
+            name, str(len(runs)), mean_spread(ate, ".3f"), f"{statistics.fmean(ate) / float(odo['ate_rmse_m']):.2f}",
+            mean_spread(pick(runs, lambda r: r["fusion"]["fused"]["rpe_1m_rmse_m"]), ".3f"),
+            mean_spread(pick(runs, lambda r: r["fusion"]["fused"].get("rpe_10s_rmse_m")), ".3f"),
+            mean_spread([100 * v for v in pick(runs, lambda r: r["fusion"]["slam_constrained"])], ".1f") + " %",
+            mean_spread([100 * v for v in tracked], ".1f") + " %" + (" (any camera)" if name.startswith("6x") else ""),
+            mean_spread(pick(runs, lambda r: r["fusion"]["segments"]), ".1f"),
+            mean_spread(pick(runs, lambda r: r.get("slam_cpu_s")), ".0f"),
         ])
     return table, ates
 

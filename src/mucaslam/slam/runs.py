@@ -298,7 +298,8 @@ def run_stream(
     if instances.crashes:
         warnings.append(f"{len(instances.crashes)} ORB-SLAM3 worker crash(es): see 'crashes'")
     result["initialisation"] = {}
-    body = body_poses_at(np.array([fs.timestamp_ns for fs in framesets], dtype=np.int64), odometry, gt)
+    stamps_ns = np.array([fs.timestamp_ns for fs in framesets], dtype=np.int64)
+    body = body_poses_at(stamps_ns, odometry, gt)
     for key, rows in streams.items():
         metrics, aligned = evaluate_stream(rows, T_body_cam, gt, config.min_segment)
         aligned_by_key[key] = aligned
@@ -316,7 +317,7 @@ def run_stream(
         else:
             warnings.append(f"{where}: ORB-SLAM3 {init.describe()}")
             log.warning("%s: ORB-SLAM3 %s", where, init.describe())
-    convert_keyframes(stream_dir / "trajectories", np.array([fs.timestamp_ns for fs in framesets], dtype=np.int64))
+    convert_keyframes(stream_dir / "trajectories", stamps_ns)
     if odometry is not None:
         from mucaslam.slam.fusion_run import fuse_stream
 
@@ -324,7 +325,7 @@ def run_stream(
                                        sequence=sequence.name)
         if result["fusion"]["slam_constrained"] == 0.0:
             warnings.append(f"{sequence.name} / {label}: SLAM constrains 0 % of the fused trajectory: "
-                                      "trajectory_body.txt is wheel odometry alone")
+                            "trajectory_body.txt is wheel odometry alone")
     elif config.fuse:
         log.info("%s / %s: no wheel odometry on the sequence: nothing fused (pass --odometry FILE)", sequence.name,
                  label)
