@@ -1,0 +1,112 @@
+"""Fusion tuning on renders that are NOT the benchmark's: FusionConfig variants fused from saved SLAM rows.
+
+Each STREAM is a finished ``slam`` stream folder (``summary.json`` + ``slam_rows.csv``) of a tuning render. Every
+variant fuses it again in memory (no ORB-SLAM3 rerun, nothing written next to the stream) and is judged like the
+benchmark: ATE after one SE(3) alignment, as a ratio to odometry alone, and the share constrained by SLAM::
+
+    python experiments/fusion_tune.py runs/route_s11/rep0/fixed/cam* runs/route_s11/rep0/v7/* \\
+        --json docs/results/fusion-tuning.json
+
+A variant is ``name:field=value,field=value`` over FusionConfig fields (``--variant``, repeatable); ``defaults``
+is always run. The JSON keeps every (stream, variant) cell, so the choice of the defaults can be read back.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mucaslam.fusion import FusionConfig
+
+
+def parse_variant(text: str) -> tuple[str, FusionConfig]:
+    """``name:field=value,...`` -> (name, FusionConfig with those fields replaced)."""
+    name, _, body = text.partition(":")
+    fields = {f.name: f for f in dataclasses.fields(FusionConfig)}
+    changes: dict[str, Any] = {}
+    for item in filter(None, body.split(",")):
+        key, _, value = item.partition("=")
+        if key not in fields:
+            raise SystemExit(f"--variant {text!r}: {key!r} is not a FusionConfig field ({', '.join(fields)})")
+        default = getattr(FusionConfig(), key)
+        changes[key] = (value.lower() in ("1", "true", "yes")) if isinstance(default, bool) else type(default)(value)
+    return name, dataclasses.replace(FusionConfig(), **changes)
+
+
+def load_stream(stream: Path) -> dict[str, Any]:
+    """Everything one fusion of a saved stream needs, read once."""
+    from mucaslam.core.odometry import read_odometry_file
+    from mucaslam.core.poses import read_tum
+    from mucaslam.core.rig import load_rig
+    from mucaslam.slam.evaluation import ground_truth_at
+    from mucaslam.slam.fusion_run import observations_from_rows, odometry_at_frames, read_rows
+    from mucaslam.slam.summary import read_summary, summary_path
+
+    summary = read_summary(summary_path(stream))
+    dataset = Path(summary["config"]["dataset"])
+    streams = read_rows(stream / "slam_rows.csv")
+    rows = next(iter(streams.values()))
+    stamps = np.array([r.result.timestamp_ns for r in rows], dtype=np.int64)
+    odometry = odometry_at_frames(read_odometry_file(Path(summary["fusion"]["odometry"])), stamps)
+    gt_stamps, gt_poses = read_tum(dataset / summary["config"]["sequence"] / "groundtruth_body.txt")
+    gt, ok = ground_truth_at(gt_stamps, gt_poses, stamps)
+    rig = load_rig(dataset / "rig.yaml")
+    return {"stamps": stamps, "odometry": odometry, "observations": observations_from_rows(streams), "gt": gt,
+            "ok": ok, "T_body_cam": {c.name: c.pose for c in rig.cameras}}
+
+
+def fuse_and_judge(data: dict[str, Any], config: FusionConfig) -> dict[str, Any]:
+    from mucaslam.fusion import fuse, trajectory_metrics
+
+    start = time.process_time()
+    fused = fuse(data["stamps"], data["odometry"], data["observations"], data["T_body_cam"], config)
+    ok, stamps = data["ok"], data["stamps"][data["ok"]]
+    ate = trajectory_metrics(fused.poses[ok], data["gt"][ok], stamps).ate_rmse_m
+    gate = fused.gate
+    return {"ate_m": round(ate, 4), "constrained": round(fused.slam_share, 4),
+            "dropped": gate.dropped if gate else 0, "segments": len(gate.segments) if gate else fused.segments,
+            "fallback": bool(gate.fallback) if gate else False, "cpu_s": round(time.process_time() - start, 1)}
+
+
+def main() -> int:
+    from mucaslam.fusion import trajectory_metrics
+
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("streams", nargs="+", type=Path)
+    parser.add_argument("--variant", action="append", default=[], help="name:field=value,... (repeatable)")
+    parser.add_argument("--json", type=Path, help="write every cell here")
+    args = parser.parse_args()
+    variants = dict([("defaults", FusionConfig()), *(parse_variant(v) for v in args.variant)])
+    cells: list[dict[str, Any]] = []
+    for stream in args.streams:
+        data = load_stream(stream)
+        ok = data["ok"]
+        odo = trajectory_metrics(data["odometry"][ok], data["gt"][ok], data["stamps"][ok]).ate_rmse_m
+        for name, config in variants.items():
+            cell = {"stream": str(stream), "variant": name, "odometry_ate_m": round(odo, 4),
+                    **fuse_and_judge(data, config)}
+            cell["ratio"] = round(cell["ate_m"] / odo, 3)
+            cells.append(cell)
+            print(f"{stream}  {name:>14}: x{cell['ratio']:.2f} ({cell['ate_m']:.3f} / {odo:.3f} m), "
+                  f"constrained {100 * cell['constrained']:.0f} %, dropped {cell['dropped']}/{cell['segments']}"
+                  f"{', FALLBACK' if cell['fallback'] else ''}, {cell['cpu_s']} s", flush=True)
+    print("\nworst ratio / mean constrained per variant:")
+    for name in variants:
+        mine = [c for c in cells if c["variant"] == name]
+        constrained = 100 * np.mean([c["constrained"] for c in mine])
+        print(f"  {name:>14}: worst x{max(c['ratio'] for c in mine):.2f}, mean x"
+              f"{np.mean([c['ratio'] for c in mine]):.2f}, constrained {constrained:.0f} %")
+    if args.json:
+        args.json.write_text(json.dumps({"variants": {n: dataclasses.asdict(c) for n, c in variants.items()},
+                                         "cells": cells}, indent=1, default=str) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
