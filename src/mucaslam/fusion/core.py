@@ -31,7 +31,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-import mucaslam.fusion.calibration as calibration
 import mucaslam.fusion.gate as gate
 from mucaslam.core.errors import FusionError
 from mucaslam.fusion.graph import FactorBuilder, FusionConfig, S, X
@@ -96,7 +95,6 @@ class FusedTrajectory:
     segments: int
     segment_scales: tuple[float, ...]
     gate: Any = None  # the GateReport of the batch fusion (mucaslam.fusion.gate); None on the live path
-    calibration: Any = None  # the OdometryCalibration the batch fusion applied (mucaslam.fusion.calibration)
 
     @property
     def slam_share(self) -> float:
@@ -273,24 +271,21 @@ def fuse(
     if not config.gate:
         return core.result(stamps_ns, estimate)
     envelope = gate.OdometryEnvelope(odometry, config)
-    verdicts = _judge(core, estimate, envelope)
-    graph_odometry = np.asarray(odometry, dtype=np.float64)
-    calib = None
-    if config.calibrate:
-        calib = calibration.estimate(_yaw_windows(core, estimate, envelope, verdicts), config)
-        if calib.applied:
-            # judge the segments again against the corrected odometry: a good map where odometry had drifted
-            # systematically is no longer taken for a bad one
-            graph_odometry = calibration.corrected(odometry, calib)
-            core, estimate = _solve(graph_odometry, observations, T_body_cam, config)
-            verdicts = _judge(core, estimate, gate.OdometryEnvelope(graph_odometry, config))
+    verdicts = []
+    for rec in core.records.values():
+        log_scale = float(estimate.atVector(S(rec.var))[0])
+        factors = [(i, j, dC, core._camera(ci), core._camera(cj)) for i, j, dC, ci, cj in rec.factors]
+        z = gate.segment_windows(envelope, factors, log_scale)
+        weight, verdict = gate.segment_weight(config, z, len(factors), rec.scales, rec.map_points)
+        verdicts.append(gate.SegmentVerdict(rec.name, len(factors), len(z), float(np.median(z)) if z else math.nan,
+                                            max(z) if z else math.nan, round(weight, 3), verdict))
     weights = {v.segment: v.weight for v in verdicts}
     blocked: set[int] = set()
     failed: list[tuple[int, int]] = []
-    solves = 2 if calib is not None and calib.applied else 1
+    solves = 1
     for _ in range(config.gate_passes + 1):
         solves += 1
-        core, estimate = _solve(graph_odometry, observations, T_body_cam, config, weights, frozenset(blocked))
+        core, estimate = _solve(odometry, observations, T_body_cam, config, weights, frozenset(blocked))
         fused = core.result(stamps_ns, estimate)
         failed = gate.failing_windows(envelope, fused.poses)
         if not failed:
@@ -308,38 +303,7 @@ def fuse(
     report = gate.GateReport(tuple(verdicts), sum(v.verdict == "dropped" for v in verdicts),
                              sum(v.verdict == "down-weighted" for v in verdicts), solves, len(failed),
                              len(blocked), fallback)
-    return dataclasses.replace(fused, gate=report, calibration=calib if not fallback else None)
-
-
-def _judge(core: FusionCore, estimate: Any, envelope: gate.OdometryEnvelope) -> list[gate.SegmentVerdict]:
-    """The gate's verdict on every segment of a solve (its windows against the envelope's odometry)."""
-    config = core.config
-    verdicts = []
-    for rec in core.records.values():
-        log_scale = float(estimate.atVector(S(rec.var))[0])
-        factors = [(i, j, dC, core._camera(ci), core._camera(cj)) for i, j, dC, ci, cj in rec.factors]
-        z = gate.segment_windows(envelope, factors, log_scale)
-        weight, verdict = gate.segment_weight(config, z, len(factors), rec.scales, rec.map_points)
-        verdicts.append(gate.SegmentVerdict(rec.name, len(factors), len(z), float(np.median(z)) if z else math.nan,
-                                            max(z) if z else math.nan, round(weight, 3), verdict))
-    return verdicts
-
-
-def _yaw_windows(core: FusionCore, estimate: Any, envelope: gate.OdometryEnvelope,
-                 verdicts: Sequence[gate.SegmentVerdict]) -> list[calibration.YawWindow]:
-    """The gate windows of the segments the gate did not drop: odometry's and the map's body yaw change."""
-    kept = {v.segment for v in verdicts if v.verdict != "dropped"}
-    out = []
-    for rec in core.records.values():
-        if rec.name not in kept:
-            continue
-        log_scale = float(estimate.atVector(S(rec.var))[0])
-        factors = [(i, j, dC, core._camera(ci), core._camera(cj)) for i, j, dC, ci, cj in rec.factors]
-        for i, j, M, _, _, n in gate.windows(envelope, factors, log_scale):
-            odo = np.linalg.inv(envelope.odometry[i]) @ envelope.odometry[j]
-            out.append(calibration.YawWindow(calibration.body_yaw(odo), calibration.body_yaw(M),
-                                             float(envelope.path[j] - envelope.path[i]), j - i, n))
-    return out
+    return dataclasses.replace(fused, gate=report)
 
 
 def _solve(

@@ -102,15 +102,14 @@ class OdometryEnvelope:
         return max(e_rot / rot, e_trans / trans)
 
 
-def windows(
+def segment_windows(
     envelope: OdometryEnvelope,
     factors: Sequence[tuple[int, int, F64, F64, F64]],
     log_scale: float,
-) -> list[tuple[int, int, F64, float, float, int]]:
-    """The windows of a segment's consecutive factors ``(i, j, dC, T_body_cam_i, T_body_cam_j)``: each
-    ``(i, j, metric body motion, SLAM rotation sigma, SLAM translation sigma, factors)``."""
+) -> list[float]:
+    """``z`` of each window of a segment's consecutive factors ``(i, j, dC, T_body_cam_i, T_body_cam_j)``."""
     c = envelope.config
-    out: list[tuple[int, int, F64, float, float, int]] = []
+    out: list[float] = []
     start = 0
     while start < len(factors):
         i = factors[start][0]
@@ -126,18 +125,9 @@ def windows(
             if envelope.path[j] - envelope.path[i] >= c.gate_window_m or \
                     envelope.turn[j] - envelope.turn[i] >= c.gate_window_rad:
                 break
-        out.append((i, j, M, math.sqrt(var_rot), math.sqrt(var_trans), end - start))
+        out.append(envelope.z(i, j, M, math.sqrt(var_rot), math.sqrt(var_trans)))
         start = end
     return out
-
-
-def segment_windows(
-    envelope: OdometryEnvelope,
-    factors: Sequence[tuple[int, int, F64, F64, F64]],
-    log_scale: float,
-) -> list[float]:
-    """``z`` of each window of a segment's consecutive factors ``(i, j, dC, T_body_cam_i, T_body_cam_j)``."""
-    return [envelope.z(i, j, M, rot, trans) for i, j, M, rot, trans, _ in windows(envelope, factors, log_scale)]
 
 
 def segment_weight(

@@ -69,10 +69,6 @@ class FusionConfig:
     gate_min_factors: int = opt(20, "segments with fewer factors are down-weighted by sqrt(this / factors)")
     gate_ref_points: int = opt(100, "segments tracking fewer map points are down-weighted by sqrt(this / points)")
     gate_scale_cv: float = opt(0.1, "segments whose local scales spread more (sd / mean) are down-weighted")
-    calibrate: bool = opt(True, "estimate odometry's yaw scale and yaw bias from the kept segments' rotations "
-                          "and fuse the corrected odometry (fusion/calibration.py; needs the gate)")
-    calib_min_windows: int = opt(20, "gate windows of kept segments needed before the odometry is corrected")
-    calib_reject_z: float = opt(3.0, "calibration: reject windows beyond this many robust sigmas and refit")
 
 
 def X(k: int) -> int:
