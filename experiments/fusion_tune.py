@@ -49,6 +49,8 @@ def load_stream(stream: Path) -> dict[str, Any]:
     from mucaslam.slam.summary import read_summary, summary_path
 
     summary = read_summary(summary_path(stream))
+    if "config" not in summary:  # 6xSLAM, composed from the fixed-camera runs: their dataset and sequence
+        summary = {**summary, "config": read_summary(summary_path(Path(summary["composed_from"][0])))["config"]}
     dataset = Path(summary["config"]["dataset"])
     streams = read_rows(stream / "slam_rows.csv")
     rows = next(iter(streams.values()))

@@ -14,7 +14,9 @@ default selector) and ``choices_fast320.parquet`` (a FAST corner count at 320 px
 finished stream is skipped on a rerun by its content stamp): the switched rows of the default selector
 ``--selected-repeats`` times, every other row ``--other-repeats`` times. The 6xSLAM row is composed from the six
 fixed-camera runs of the same repeat: it is the same six independent ORB-SLAM3 instances, each fed its own camera's
-every frame, fused together (and its SLAM CPU is their sum). ``table`` writes one table per OUT into the results JSON.
+every frame, fused together (and its SLAM CPU is their sum). ``table`` writes one table per OUT into the results
+JSON. ``refuse OUT...`` fuses every finished stream again with today's FusionConfig defaults from its saved SLAM
+rows (no ORB-SLAM3 rerun) and composes each 6xSLAM row again.
 """
 
 from __future__ import annotations
@@ -154,6 +156,37 @@ def cmd_run(args: argparse.Namespace) -> int:
                 run_stream(row.config, dataset, args.out / f"rep{r}" / row.folder, row.policy, FusionConfig())
         if compose:
             compose_all(args.out / f"rep{r}")
+    return 0
+
+
+def refuse_stream(stream_dir: Path) -> str:
+    """Fuse one finished stream again with today's FusionConfig defaults (its SLAM rows are kept)."""
+    from mucaslam.core.config import to_jsonable
+    from mucaslam.slam.fusion_run import refuse
+    from mucaslam.slam.summary import read_summary, summary_path, write_summary
+
+    config = FusionConfig()
+    summary = read_summary(summary_path(stream_dir))
+    summary["fusion"] = refuse(stream_dir, config)
+    summary["config"]["fusion"]["config"] = to_jsonable(config)
+    write_summary(summary_path(stream_dir), summary)
+    return f"{stream_dir}: fused ATE {summary['fusion']['fused']['ate_rmse_m']:.3f} m"
+
+
+def cmd_refuse(args: argparse.Namespace) -> int:
+    """Every finished stream of every OUT fused again (``--jobs`` at once), then each repeat's 6xSLAM composed."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from mucaslam.slam.summary import SUMMARY_NAME
+
+    streams = [p.parent for out in args.outs for p in sorted(out.glob(f"rep*/*/*/{SUMMARY_NAME}"))
+               if (p.parent / "slam_rows.csv").is_file() and p.parent.parent.name != "all"]
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        for line in pool.map(refuse_stream, streams):
+            print(line, flush=True)
+    for rep in sorted(r for out in args.outs for r in out.glob("rep*")):
+        if compose_all(rep) is not None:
+            print(f"{rep}/all: composed again", flush=True)
     return 0
 
 
@@ -358,6 +391,10 @@ def main() -> int:
     r.add_argument("--only", nargs="*", default=[], help="run only rows whose name contains one of these")
     r.add_argument("--selector", default="default", help="the selector's rows read choices_<SELECTOR>.parquet")
     r.set_defaults(func=cmd_run)
+    f = sub.add_parser("refuse", help="fuse every finished stream again with today's FusionConfig defaults")
+    f.add_argument("outs", nargs="+", type=Path)
+    f.add_argument("--jobs", type=int, default=2, help="streams fused at once")
+    f.set_defaults(func=cmd_refuse)
     t = sub.add_parser("table", help="write one table per OUT into the results JSON")
     t.add_argument("outs", nargs="+", type=Path)
     t.add_argument("--json", type=Path, required=True)

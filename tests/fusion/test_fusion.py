@@ -18,7 +18,8 @@ from mucaslam.fusion.metrics import trajectory_metrics
 RATE_NS = 50_000_000
 DRIFTY = OdometryNoise(wheel_scale=0.01, track_scale=-0.04, slip_per_rad=0.05, heading_drift_per_m=0.03)
 # the odometry sigmas of that drifting model (the defaults follow synth's milder one)
-FOR_DRIFTY = FusionConfig(odom_trans_per_m=0.03, odom_rot_per_rad=0.03, odom_rot_per_m=0.02)
+# tests/odometry_sim.py's noisier odometry, and exact SLAM observations (the old, tight SLAM sigma)
+FOR_DRIFTY = FusionConfig(odom_trans_per_m=0.03, odom_rot_per_rad=0.03, odom_rot_per_m=0.02, slam_rot_rad=0.002)
 
 
 def route(n: int, leg: int = 60) -> np.ndarray:
@@ -105,8 +106,8 @@ def test_incremental_isam2_matches_the_batch() -> None:
     odom = simulate_odometry(gt, seed=3, noise=DRIFTY)
     obs = slam_observations(gt, np.full(len(gt), 0.5))
     obs[80:110] = [[] for _ in range(30)]  # SLAM lost: odometry bridges the gap
-    batch = fuse(stamps, odom, obs, rig_poses())
-    live = IncrementalFusion(rig_poses())
+    batch = fuse(stamps, odom, obs, rig_poses(), FOR_DRIFTY)
+    live = IncrementalFusion(rig_poses(), FOR_DRIFTY)
     for t, T, o in zip(stamps, odom, obs, strict=True):
         live.step(int(t), T, o)
     inc: FusedTrajectory = live.trajectory()

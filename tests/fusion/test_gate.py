@@ -19,6 +19,8 @@ from mucaslam.fusion.graph import FusionConfig
 from mucaslam.fusion.metrics import trajectory_metrics
 
 RATE_NS = 50_000_000
+# the observations below are exact (or drift by design): a SLAM this precise earns the old, tight sigma
+PRECISE = FusionConfig(slam_rot_rad=0.002)
 # an odometry close to synth's default drift model (the case where SLAM must earn its place)
 MILD = OdometryNoise(wheel_scale=0.01, track_scale=-0.01, slip_per_rad=0.01, heading_drift_per_m=0.003,
                      trans_noise_m=0.0005, yaw_noise_rad=0.0003)
@@ -59,8 +61,8 @@ def test_a_drifting_map_is_dropped_and_the_result_stays_within_5_percent_of_odom
     stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS
     odom = simulate_odometry(gt, seed=2, noise=MILD)
     obs = observations(gt, spin_per_frame=0.008)  # the whole map rotates away from the truth
-    ungated = fuse(stamps, odom, obs, rig_poses(), FusionConfig(gate=False))
-    gated = fuse(stamps, odom, obs, rig_poses())
+    ungated = fuse(stamps, odom, obs, rig_poses(), FusionConfig(gate=False, slam_rot_rad=0.002))
+    gated = fuse(stamps, odom, obs, rig_poses(), PRECISE)
     assert ate(ungated.poses, gt, stamps) > 1.5 * ate(odom, gt, stamps)  # the case the gate exists for
     assert gated.gate is not None and gated.gate.dropped == 1 and gated.gate.segments[0].verdict == "dropped"
     assert ate(gated.poses, gt, stamps) <= 1.05 * ate(odom, gt, stamps)
@@ -72,7 +74,7 @@ def test_a_consistent_map_is_kept_and_removes_the_heading_drift() -> None:
     stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS
     odom = simulate_odometry(gt, seed=3, noise=OdometryNoise())
     fused = fuse(stamps, odom, observations(gt), rig_poses(),
-                 FusionConfig(odom_trans_per_m=0.03, odom_rot_per_rad=0.03, odom_rot_per_m=0.02))
+                 FusionConfig(odom_trans_per_m=0.03, odom_rot_per_rad=0.03, odom_rot_per_m=0.02, slam_rot_rad=0.002))
     assert fused.gate is not None and fused.gate.dropped == 0 and not fused.gate.fallback
     assert fused.gate.segments[0].verdict == "kept"
     assert fused.slam_share == 1.0
@@ -90,7 +92,7 @@ def test_a_map_that_drifts_half_way_is_judged_by_its_windows() -> None:
     odom = simulate_odometry(gt, seed=4, noise=MILD)
     good = observations(gt[:120], segment="s/cam0:0")
     bad = observations(gt, spin_per_frame=0.006, start=120, segment="s/cam0:1")[120:]
-    fused = fuse(stamps, odom, good + bad, rig_poses())
+    fused = fuse(stamps, odom, good + bad, rig_poses(), PRECISE)
     assert fused.gate is not None
     verdicts = {v.segment: v.verdict for v in fused.gate.segments}
     assert verdicts["s/cam0:1"] == "dropped" and verdicts["s/cam0:0"] != "dropped"
@@ -117,3 +119,28 @@ def test_the_odometry_envelope_grows_with_path_and_turn() -> None:
     rot_b, trans_b = env.sigmas(0, 200)
     assert rot_b > rot_a and trans_b > trans_a
     assert env.z(0, 20, np.linalg.inv(gt[0]) @ gt[20]) == pytest.approx(0.0, abs=1e-6)
+
+
+def wandering_observations(gt: np.ndarray, seed: int, sd_rad: float) -> list[list[Observation]]:
+    """A map whose heading wanders as a random walk of ``sd_rad`` per frame set about the camera's z (what a
+    monocular map does: the route renders measured about 0.013 rad per sqrt(step) on long segments)."""
+    rng = np.random.default_rng(seed)
+    walk = np.cumsum(rng.normal(0.0, sd_rad, len(gt)))
+    out = []
+    for (obs,), a in zip(observations(gt), walk, strict=True):
+        T = obs.pose_wc.copy()
+        T[:3, :3] = T[:3, :3] @ np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+        out.append([Observation(obs.segment, obs.camera, T, obs.map_points)])
+    return out
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_a_wandering_map_does_not_make_the_default_fusion_worse_than_odometry(seed: int) -> None:
+    """The default SLAM rotation sigma is the measured one: trusting the map as a precise one bends the result."""
+    gt = route(400)
+    stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS
+    odom = simulate_odometry(gt, seed=seed, noise=MILD)
+    obs = wandering_observations(gt, seed, 0.006)
+    alone = ate(odom, gt, stamps)
+    assert ate(fuse(stamps, odom, obs, rig_poses(), PRECISE).poses, gt, stamps) > 1.3 * alone
+    assert ate(fuse(stamps, odom, obs, rig_poses()).poses, gt, stamps) <= 1.05 * alone

@@ -56,6 +56,7 @@ def drive_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, dict]:
             "_odometry_topic:=/odom", f"_slam_pose_topic:={SLAM_TOPIC}", "_diagnostics_period_s:=0.3",
             # the drive's odometry drifts far more than the defaults assume: the node is told so, as a robot is
             "_odom_trans_per_m:=0.03", "_odom_rot_per_rad:=0.03", "_odom_rot_per_m:=0.02",
+            "_slam_rot_rad:=0.002",  # and its SLAM poses are exact
             f"_stats_path:={stats}",
         ), master, work / "node.log")
         try:

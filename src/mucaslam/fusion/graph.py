@@ -46,7 +46,9 @@ class FusionConfig:
     odom_rot_per_m: float = opt(0.006, "odometry heading sigma (rad) per metre driven")
     odom_floor_m: float = opt(0.002, "odometry translation sigma floor per step (m)")
     odom_floor_rad: float = opt(0.002, "odometry rotation sigma floor per step (rad)")
-    slam_rot_rad: float = opt(0.002, "SLAM relative rotation sigma per step (rad)")
+    # measured on a tuning render (route seed 11, monocular ORB-SLAM3 against ground truth): 0.013 rad per
+    # sqrt(step) on segments of >= 150 factors, 0.06 and more on shorter ones; synth's odometry 0.003
+    slam_rot_rad: float = opt(0.01, "SLAM relative rotation sigma per step (rad)")
     slam_trans_m: float = opt(0.01, "SLAM relative translation sigma floor per step (m)")
     slam_trans_rel: float = opt(0.05, "SLAM relative translation sigma as a share of the step length")
     robust: RobustLoss = opt(RobustLoss.CAUCHY, "robust loss on the SLAM factors")
