@@ -167,6 +167,9 @@ def refuse_stream(stream_dir: Path) -> str:
 
     config = FusionConfig()
     summary = read_summary(summary_path(stream_dir))
+    if summary.get("fusion", {}).get("config") == to_jsonable(config):
+        # the SLAM rows of a finished stream never change: the same fusion config gives the same fusion
+        return f"{stream_dir}: up to date (fused with today's FusionConfig)"
     summary["fusion"] = refuse(stream_dir, config)
     summary["config"]["fusion"]["config"] = to_jsonable(config)
     write_summary(summary_path(stream_dir), summary)
