@@ -151,14 +151,14 @@ def table_rows(found: dict[str, list[dict[str, Any]]]) -> tuple[list[list[str]],
 
 
 def cmd_table(args: argparse.Namespace) -> int:
+    from render_results import put_table  # experiments/render_results.py, next to this script
+
     found = _collect(args.out)
     if not found:
         raise SystemExit(f"no fused stream summaries under {args.out}/rep*/")
     table, means = table_rows(found)
     for r in table:
         print(" | ".join(r))
-    results: dict[str, Any] = (json.loads(args.json.read_text()) if args.json.exists()
-                               else {"title": "Odometry + SLAM fusion", "tables": []})
     entry: dict[str, Any] = {"title": args.title or TITLE, "command": args.command, "date": args.date,
                              "machine": args.machine, "columns": COLUMNS, "rows": table, "notes": args.note or []}
     if args.plot is not None:
@@ -172,9 +172,7 @@ def cmd_table(args: argparse.Namespace) -> int:
             entry["images"] = [{"path": f"../img/{args.plot.name}",
                                 "caption": f"{LABELS.get(label, label)}, median repeat: fused, odometry alone and "
                                            "ground truth, top view, one SE(3) alignment each"}]
-    kept: list[dict[str, Any]] = [t for t in results.get("tables", []) if t.get("title") != entry["title"]]
-    results["tables"] = [*kept, entry]
-    args.json.write_text(json.dumps(results, indent=2, ensure_ascii=False) + "\n")
+    put_table(args.json, entry, "Odometry + SLAM fusion")
     print(json.dumps({k: round(v, 3) for k, v in means.items()}, indent=1))
     return 0
 

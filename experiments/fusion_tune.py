@@ -8,14 +8,15 @@ benchmark: ATE after one SE(3) alignment, as a ratio to odometry alone, and the 
         --json docs/results/fusion-tuning.json
 
 A variant is ``name:field=value,field=value`` over FusionConfig fields (``--variant``, repeatable); ``defaults``
-is always run. The JSON keeps every (stream, variant) cell, so the choice of the defaults can be read back.
+is always run. ``--json`` puts every (stream, variant) cell into a results page as one table, so the choice of
+the defaults can be read back.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
+import datetime
 import time
 from pathlib import Path
 from typing import Any
@@ -76,13 +77,42 @@ def fuse_and_judge(data: dict[str, Any], config: FusionConfig) -> dict[str, Any]
             "fallback": bool(gate.fallback) if gate else False, "cpu_s": round(time.process_time() - start, 1)}
 
 
+TITLE = "Fusion tuning render: FusionConfig variants fused from the same SLAM rows"
+COLUMNS = ["stream", "variant", "odometry ATE [m]", "fused ATE [m]", "x odometry", "constrained by SLAM",
+           "segments dropped"]
+
+
+def write_table(args: argparse.Namespace, variants: dict[str, FusionConfig], cells: list[dict[str, Any]]) -> Path:
+    """The cells as one table of a results page (docs/results/*.json, rendered by render_results.py)."""
+    from render_results import put_table  # experiments/render_results.py, next to this script
+
+    defaults = FusionConfig()
+    changed = {name: {f.name: getattr(c, f.name) for f in dataclasses.fields(c)
+                      if getattr(c, f.name) != getattr(defaults, f.name)} for name, c in variants.items()}
+    rows = [[c["stream"], c["variant"], f"{c['odometry_ate_m']:.3f}", f"{c['ate_m']:.3f}", f"{c['ratio']:.2f}",
+             f"{100 * c['constrained']:.0f} %", f"{c['dropped']} of {c['segments']}"] for c in cells]
+    summary = []
+    for name in variants:
+        mine = [c["ratio"] for c in cells if c["variant"] == name]
+        summary.append(f"{name} ({', '.join(f'{k}={v}' for k, v in changed[name].items()) or 'the defaults'}): "
+                       f"worst {max(mine):.2f} x odometry, mean {float(np.mean(mine)):.2f} x over {len(mine)} streams.")
+    entry = {"title": args.title or TITLE, "command": args.command, "date": args.date, "machine": args.machine,
+             "columns": COLUMNS, "rows": rows, "notes": [*(args.note or []), *summary]}
+    return put_table(args.json, entry, "Fusion tuning")
+
+
 def main() -> int:
     from mucaslam.fusion import trajectory_metrics
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("streams", nargs="+", type=Path)
     parser.add_argument("--variant", action="append", default=[], help="name:field=value,... (repeatable)")
-    parser.add_argument("--json", type=Path, help="write every cell here")
+    parser.add_argument("--json", type=Path, help="a results page (docs/results/*.json): the cells as one table")
+    parser.add_argument("--title", default=None, help="the table's title (default: %(prog)s's)")
+    parser.add_argument("--command", default="python experiments/fusion_tune.py STREAM ... --variant ...")
+    parser.add_argument("--date", default=datetime.date.today().isoformat(), help="the table's date (default: today)")
+    parser.add_argument("--machine", default="2-core Intel Xeon CPU, no GPU, shared with other jobs")
+    parser.add_argument("--note", action="append")
     args = parser.parse_args()
     variants = dict([("defaults", FusionConfig()), *(parse_variant(v) for v in args.variant)])
     cells: list[dict[str, Any]] = []
@@ -105,8 +135,7 @@ def main() -> int:
         print(f"  {name:>14}: worst x{max(c['ratio'] for c in mine):.2f}, mean x"
               f"{np.mean([c['ratio'] for c in mine]):.2f}, constrained {constrained:.0f} %")
     if args.json:
-        args.json.write_text(json.dumps({"variants": {n: dataclasses.asdict(c) for n, c in variants.items()},
-                                         "cells": cells}, indent=1, default=str) + "\n")
+        write_table(args, variants, cells)
     return 0
 
 

@@ -217,6 +217,16 @@ def _write_atomic(path: Path, text: str) -> None:
         raise
 
 
+def put_table(path: Path, entry: dict[str, Any], page_title: str) -> Path:
+    """Put one table into a topic's JSON (atomically): it replaces the table of the same title, or is appended; a
+    new page gets ``page_title``. The experiments' ``--json`` writers all go through here."""
+    page: dict[str, Any] = (json.loads(path.read_text(encoding="utf-8")) if path.exists()
+                            else {"title": page_title, "tables": []})
+    page["tables"] = [*(t for t in page.get("tables", []) if t.get("title") != entry["title"]), entry]
+    _write_atomic(path, json.dumps(page, indent=2, ensure_ascii=False) + "\n")
+    return path
+
+
 def write(results: Path) -> list[Path]:
     """Rewrite the pages that differ from their JSON; returns the ones written."""
     written = []

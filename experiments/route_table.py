@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime
-import json
 import shutil
 import statistics
 from collections.abc import Callable
@@ -341,11 +340,8 @@ def goal_notes(found: dict[str, list[dict[str, Any]]], ates: dict[str, list[floa
 
 
 def cmd_table(args: argparse.Namespace) -> int:
-    from mucaslam.core.atomic import write_text_atomic
+    from render_results import put_table  # experiments/render_results.py, next to this script
 
-    results: dict[str, Any] = (json.loads(args.json.read_text()) if args.json.exists()
-                               else {"title": "Route benchmark", "tables": []})
-    kept = results.get("tables", [])
     for out in args.outs:
         found = collect(out, args.selectors or None)
         if not found:
@@ -367,9 +363,7 @@ def cmd_table(args: argparse.Namespace) -> int:
                 entry["images"] = [{"path": f"../img/{plot.name}",
                                     "caption": f"{out.name}: {standby[0]}, median repeat: fused, odometry alone "
                                                "and ground truth, top view"}]
-        kept = [t for t in kept if t.get("title") != entry["title"]] + [entry]
-    results["tables"] = kept
-    write_text_atomic(args.json, json.dumps(results, indent=2, ensure_ascii=False) + "\n")
+        put_table(args.json, entry, "Route benchmark")
     return 0
 
 

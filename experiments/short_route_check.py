@@ -55,14 +55,15 @@ def main() -> int:
         blocks = {v: refuse(stream, cfg, out_dir=run / "refused" / v.replace(" ", "_")) for v, cfg in VARIANTS.items()}
         rows.append(row(run.name, blocks))
         print(" | ".join(rows[-1]), flush=True)
-    results: dict[str, Any] = json.loads(args.json.read_text())
-    old: dict[str, Any] = next((t for t in results.get("tables", []) if t.get("title") == TITLE), {})
+    from render_results import put_table  # experiments/render_results.py, next to this script
+
+    page: dict[str, Any] = json.loads(args.json.read_text()) if args.json.exists() else {}
+    old: dict[str, Any] = next((t for t in page.get("tables", []) if t.get("title") == TITLE), {})
     done = {r[0] for r in rows}  # rows of runs not given this time stay
     rows = sorted([*(r for r in old.get("rows", []) if r[0] not in done), *rows])
     entry = {"title": TITLE, "command": args.command, "date": args.date, "machine": args.machine,
              "columns": COLUMNS, "rows": rows, "notes": args.note or old.get("notes", [])}
-    results["tables"] = [*(t for t in results.get("tables", []) if t.get("title") != TITLE), entry]
-    args.json.write_text(json.dumps(results, indent=2, ensure_ascii=False) + "\n")
+    put_table(args.json, entry, "Odometry + SLAM fusion")
     return 0
 
 
