@@ -1,0 +1,43 @@
+"""experiments/fusion_tune.py: variants over FusionConfig fields, and the cells as one results-page table."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+from mucaslam.fusion import FusionConfig
+
+
+def test_a_variant_replaces_the_named_fields_with_their_types(script: Callable[[str], ModuleType]) -> None:
+    tune = script("fusion_tune")
+    name, config = tune.parse_variant("tight:slam_rot_rad=0.002,gate=false,gate_passes=1")
+    assert name == "tight"
+    assert config == FusionConfig(slam_rot_rad=0.002, gate=False, gate_passes=1)
+    with pytest.raises(SystemExit, match="'slam_rot' is not a FusionConfig field"):
+        tune.parse_variant("bad:slam_rot=1")
+
+
+def test_the_table_names_what_each_variant_changed_and_its_worst_ratio(script: Callable[[str], ModuleType],
+                                                                      tmp_path: Path) -> None:
+    tune = script("fusion_tune")
+    variants = {"defaults": FusionConfig(), "previous": FusionConfig(slam_rot_rad=0.002)}
+    cells = [{"stream": s, "variant": v, "odometry_ate_m": 0.2, "ate_m": 0.2 * r, "ratio": r, "constrained": 0.5,
+              "dropped": 1, "segments": 4} for s, v, r in
+             [("a", "defaults", 0.98), ("a", "previous", 1.3), ("b", "defaults", 1.02), ("b", "previous", 0.9)]]
+    page = tmp_path / "tuning.json"
+    args = argparse.Namespace(json=page, title=None, command="python experiments/fusion_tune.py ...",
+                              date="2026-12-22", machine="test", note=["tuning renders only"])
+    tune.write_table(args, variants, cells)
+    table = json.loads(page.read_text())["tables"][0]
+    assert table["title"] == tune.TITLE and len(table["rows"]) == 4
+    assert table["rows"][1] == ["a", "previous", "0.200", "0.260", "1.30", "50 %", "1 of 4"]
+    assert table["notes"][0] == "tuning renders only"
+    assert "defaults (the defaults): worst 1.02 x odometry, mean 1.00 x over 2 streams." in table["notes"]
+    assert "previous (slam_rot_rad=0.002): worst 1.30 x odometry, mean 1.10 x over 2 streams." in table["notes"]
+    tune.write_table(args, variants, cells[:2])  # the same title again: replaced, not appended
+    assert len(json.loads(page.read_text())["tables"]) == 1
