@@ -1,10 +1,11 @@
 """The short-route check of the fusion: fused vs synth's own odometry, before and after the gate.
 
-Each RUN is a ``mucaslam slam --stream selected --odometry seq1/odometry.txt --out RUN`` folder of a fresh
-``paper`` render. Its ``selected`` stream is fused again (``mucaslam.slam.fusion_run.refuse``) three ways:
-``before`` (the fusion as it was: odometry sigmas of ``tests/odometry_sim.py``'s noisier model, no gate), ``no gate``
-(the drift-model odometry sigmas, no gate) and ``gated`` (the defaults). ATE of ``trajectory_body.txt`` and of the
-odometry, one SE(3) alignment each to the ground truth; the ratio is fused / odometry::
+Each RUN is a ``mucaslam slam --stream selected --odometry seq1/odometry.txt --out RUN`` folder of a fresh ``paper``
+render. Its ``selected`` stream is fused again (``mucaslam.slam.fusion_run.refuse``) four ways: ``before`` (the
+fusion before the gate: odometry sigmas of ``tests/odometry_sim.py``'s noisier model, SLAM rotation sigma 0.002, no
+gate), ``no gate`` (the drift-model odometry sigmas, SLAM 0.002, no gate), ``gated, SLAM 0.002`` (the gate with the
+previous SLAM rotation sigma) and ``defaults`` (gate, SLAM rotation sigma 0.01). ATE of ``trajectory_body.txt`` and
+of the odometry, one SE(3) alignment each to the ground truth; the ratio is fused / odometry::
 
     python experiments/short_route_check.py runs/s23_n240 runs/s31_n240 ... --json docs/results/fusion.json
 """
@@ -20,20 +21,22 @@ from mucaslam.fusion import FusionConfig
 
 TITLE = "Short-route check: fused vs synth's own odometry (the fusion gate)"
 COLUMNS = ["run", "odometry ATE [m]", "before: ATE [m] (x odometry)", "no gate: ATE [m] (x odometry)",
-           "gated: ATE [m] (x odometry)", "constrained by SLAM (gated)", "segments dropped / down-weighted"]
-BEFORE = FusionConfig(odom_trans_per_m=0.03, odom_rot_per_rad=0.03, odom_rot_per_m=0.02, gate=False)
-VARIANTS = {"before": BEFORE, "no gate": FusionConfig(gate=False), "gated": FusionConfig()}
+           "gated, SLAM 0.002: ATE [m] (x odometry)", "defaults: ATE [m] (x odometry)",
+           "constrained by SLAM (defaults)", "segments dropped / down-weighted (defaults)"]
+BEFORE = FusionConfig(odom_trans_per_m=0.03, odom_rot_per_rad=0.03, odom_rot_per_m=0.02, gate=False, slam_rot_rad=0.002)
+VARIANTS = {"before": BEFORE, "no gate": FusionConfig(gate=False, slam_rot_rad=0.002),
+            "gated, SLAM 0.002": FusionConfig(slam_rot_rad=0.002), "defaults": FusionConfig()}
 
 
 def row(name: str, blocks: dict[str, dict[str, Any]]) -> list[str]:
     """One table row from the ``fusion`` blocks of each variant (every block has the same odometry)."""
-    odom = float(blocks["gated"]["odometry_alone"]["ate_rmse_m"])
+    odom = float(blocks["defaults"]["odometry_alone"]["ate_rmse_m"])
     cells = [name, f"{odom:.4f}"]
     for variant in VARIANTS:
         ate = float(blocks[variant]["fused"]["ate_rmse_m"])
         cells.append(f"{ate:.4f} ({ate / odom:.2f})")
-    gate = blocks["gated"]["gate"]
-    cells += [f"{100 * float(blocks['gated']['slam_constrained']):.0f} %",
+    gate = blocks["defaults"]["gate"]
+    cells += [f"{100 * float(blocks['defaults']['slam_constrained']):.0f} %",
               f"{gate['dropped']} / {gate['down_weighted']} of {len(gate['segments'])}"]
     return cells
 

@@ -1,4 +1,4 @@
-"""experiments/short_route_check.py: one row per run from the fused blocks of its three fusion variants."""
+"""experiments/short_route_check.py: one row per run from the fused blocks of its four fusion variants."""
 
 from __future__ import annotations
 
@@ -12,9 +12,11 @@ def test_row_gives_each_variant_as_a_ratio_of_odometry(script: Callable[[str], M
     blocks = {
         "before": {"fused": {"ate_rmse_m": 0.08}, "odometry_alone": {"ate_rmse_m": 0.04}},
         "no gate": {"fused": {"ate_rmse_m": 0.05}, "odometry_alone": {"ate_rmse_m": 0.04}},
-        "gated": {"fused": {"ate_rmse_m": 0.038}, "odometry_alone": {"ate_rmse_m": 0.04}, "slam_constrained": 0.5,
-                  "gate": gate},
+        "gated, SLAM 0.002": {"fused": {"ate_rmse_m": 0.042}, "odometry_alone": {"ate_rmse_m": 0.04}},
+        "defaults": {"fused": {"ate_rmse_m": 0.038}, "odometry_alone": {"ate_rmse_m": 0.04}, "slam_constrained": 0.5,
+                     "gate": gate},
     }
     assert check.row("s23_n240", blocks) == ["s23_n240", "0.0400", "0.0800 (2.00)", "0.0500 (1.25)",
-                                             "0.0380 (0.95)", "50 %", "2 / 1 of 4"]
-    assert len(check.COLUMNS) == 7 and not check.VARIANTS["before"].gate and check.VARIANTS["gated"].gate
+                                             "0.0420 (1.05)", "0.0380 (0.95)", "50 %", "2 / 1 of 4"]
+    assert len(check.COLUMNS) == 8 and not check.VARIANTS["before"].gate and check.VARIANTS["defaults"].gate
+    assert check.VARIANTS["gated, SLAM 0.002"].slam_rot_rad == 0.002
