@@ -17,8 +17,8 @@ from mucaslam.fusion.metrics import trajectory_metrics
 
 RATE_NS = 50_000_000
 DRIFTY = OdometryNoise(wheel_scale=0.01, track_scale=-0.04, slip_per_rad=0.05, heading_drift_per_m=0.03)
-# the odometry sigmas of that drifting model (the defaults follow synth's milder one)
-# tests/odometry_sim.py's noisier odometry, and exact SLAM observations (the old, tight SLAM sigma)
+# the odometry sigmas of that drifting model (the defaults follow synth's milder one); the SLAM observations are
+# exact, so they earn a tight SLAM sigma (the default is what monocular ORB-SLAM3 measured on the route renders)
 FOR_DRIFTY = FusionConfig(odom_trans_per_m=0.03, odom_rot_per_rad=0.03, odom_rot_per_m=0.02, slam_rot_rad=0.002)
 
 
