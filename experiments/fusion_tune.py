@@ -42,26 +42,23 @@ def parse_variant(text: str) -> tuple[str, FusionConfig]:
 
 def load_stream(stream: Path) -> dict[str, Any]:
     """Everything one fusion of a saved stream needs, read once."""
-    from mucaslam.core.odometry import read_odometry_file
-    from mucaslam.core.poses import read_tum
-    from mucaslam.core.rig import load_rig
     from mucaslam.slam.evaluation import ground_truth_at
-    from mucaslam.slam.fusion_run import observations_from_rows, odometry_at_frames, read_rows
+    from mucaslam.slam.fusion_run import fusion_inputs, observations_from_rows, odometry_at_frames
     from mucaslam.slam.summary import read_summary, summary_path
 
     summary = read_summary(summary_path(stream))
+    run_config = None
     if "config" not in summary:  # 6xSLAM, composed from the fixed-camera runs: their dataset and sequence
-        summary = {**summary, "config": read_summary(summary_path(Path(summary["composed_from"][0])))["config"]}
-    dataset = Path(summary["config"]["dataset"])
-    streams = read_rows(stream / "slam_rows.csv")
-    rows = next(iter(streams.values()))
+        run_config = read_summary(summary_path(Path(summary["composed_from"][0])))["config"]
+    inputs = fusion_inputs(stream, run_config=run_config)
+    if inputs.ground_truth is None:
+        raise SystemExit(f"{stream}: its sequence has no groundtruth_body.txt; tuning needs ground truth")
+    rows = next(iter(inputs.streams.values()))
     stamps = np.array([r.result.timestamp_ns for r in rows], dtype=np.int64)
-    odometry = odometry_at_frames(read_odometry_file(Path(summary["fusion"]["odometry"])), stamps)
-    gt_stamps, gt_poses = read_tum(dataset / summary["config"]["sequence"] / "groundtruth_body.txt")
-    gt, ok = ground_truth_at(gt_stamps, gt_poses, stamps)
-    rig = load_rig(dataset / "rig.yaml")
-    return {"stamps": stamps, "odometry": odometry, "observations": observations_from_rows(streams), "gt": gt,
-            "ok": ok, "T_body_cam": {c.name: c.pose for c in rig.cameras}}
+    gt, ok = ground_truth_at(*inputs.ground_truth, stamps)
+    return {"stamps": stamps, "odometry": odometry_at_frames(inputs.odometry, stamps),
+            "observations": observations_from_rows(inputs.streams), "gt": gt, "ok": ok,
+            "T_body_cam": inputs.T_body_cam}
 
 
 def fuse_and_judge(data: dict[str, Any], config: FusionConfig) -> dict[str, Any]:

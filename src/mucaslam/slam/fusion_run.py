@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -85,15 +86,27 @@ def read_rows(path: Path) -> dict[str, list[StreamRow]]:
     return streams
 
 
-def refuse(
-    stream_dir: Path, config: FusionConfig, out_dir: Path | None = None, odometry: Odometry | None = None
-) -> dict[str, Any]:
-    """Fuse a finished stream again (another noise model or scale check) from its ``slam_rows.csv``.
+@dataclass(frozen=True)
+class FusionInputs:
+    """What fusing a finished stream again needs, read from its folder."""
 
-    ``odometry`` defaults to the TUM file the run used (a bag topic's odometry must be passed).
-    """
+    streams: dict[str, list[StreamRow]]  # the SLAM rows by stream (one, or one per camera for ``all``)
+    odometry: Odometry
+    T_body_cam: dict[str, NDArray[np.float64]]
+    ground_truth: tuple[NDArray[np.int64], NDArray[np.float64]] | None  # None: the sequence has none
+    label: str
+    sequence: str | None
 
+
+def fusion_inputs(
+    stream_dir: Path, odometry: Odometry | None = None, run_config: Mapping[str, Any] | None = None
+) -> FusionInputs:
+    """The SLAM rows, odometry, rig and ground truth of a finished stream (``slam_rows.csv`` + ``summary.json``).
+
+    ``odometry`` defaults to the TUM file the run used (a bag topic's odometry must be passed); ``run_config``
+    (its ``dataset`` and ``sequence``) to the summary's ``config``."""
     from mucaslam.core.odometry import read_odometry_file
+    from mucaslam.core.rig import load_rig
     from mucaslam.slam.summary import read_summary, summary_path
 
     summary = read_summary(summary_path(Path(stream_dir)))
@@ -102,21 +115,31 @@ def refuse(
         if not origin.is_file():
             raise SlamError(f"the run's odometry {origin} is not a file: pass odometry= to refuse()")
         odometry = read_odometry_file(origin)
-    dataset = summary["config"]["dataset"]
+    config = summary["config"] if run_config is None else run_config
+    dataset = config["dataset"]
     gt = None
-    gt_path = Path(dataset) / summary["config"]["sequence"] / "groundtruth_body.txt" if dataset else None
+    gt_path = Path(dataset) / config["sequence"] / "groundtruth_body.txt" if dataset else None
     if gt_path is not None and gt_path.exists():
         from mucaslam.core.poses import read_tum
 
         gt = read_tum(gt_path)
-    from mucaslam.core.rig import load_rig
-
     rig = load_rig(Path(dataset) / "rig.yaml")
+    return FusionInputs(read_rows(Path(stream_dir) / "slam_rows.csv"), odometry,
+                        {c.name: c.pose for c in rig.cameras}, gt, summary["label"], config.get("sequence"))
+
+
+def refuse(
+    stream_dir: Path, config: FusionConfig, out_dir: Path | None = None, odometry: Odometry | None = None
+) -> dict[str, Any]:
+    """Fuse a finished stream again (another noise model or scale check) from its ``slam_rows.csv``.
+
+    ``odometry`` defaults to the TUM file the run used (a bag topic's odometry must be passed).
+    """
+    inputs = fusion_inputs(stream_dir, odometry)
     out = Path(out_dir or stream_dir)
     out.mkdir(parents=True, exist_ok=True)
-    streams = read_rows(Path(stream_dir) / "slam_rows.csv")
-    return fuse_stream(streams, odometry, {c.name: c.pose for c in rig.cameras}, gt, config, out, summary["label"],
-                       sequence=summary["config"].get("sequence"))
+    return fuse_stream(inputs.streams, inputs.odometry, inputs.T_body_cam, inputs.ground_truth, config, out,
+                       inputs.label, sequence=inputs.sequence)
 
 
 def fuse_stream(
