@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import shutil
 import statistics
 from collections.abc import Callable
 from pathlib import Path
@@ -67,20 +66,30 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_refuse(args: argparse.Namespace) -> int:
-    """Fuse every finished stream again with today's FusionConfig defaults (the SLAM rows are kept)."""
+def refuse_stream(stream_dir: Path) -> str:
+    """Fuse one finished stream again with today's FusionConfig defaults (its SLAM rows are kept)."""
     from mucaslam.core.config import to_jsonable
     from mucaslam.slam.fusion_run import refuse
+    from mucaslam.slam.summary import read_summary, summary_path, write_summary
 
     config = FusionConfig()
-    for path in sorted(args.out.glob("rep*/*/summary.json")):
-        summary = json.loads(path.read_text())
-        if "fusion" not in summary or not (path.parent / "slam_rows.csv").exists():
-            continue
-        summary["fusion"] = refuse(path.parent, config)
-        summary["config"]["fusion"]["config"] = to_jsonable(config)
-        path.write_text(json.dumps(summary, indent=2))
-        print(f"{path.parent}: fused ATE {summary['fusion']['fused']['ate_rmse_m']:.3f} m", flush=True)
+    summary = read_summary(summary_path(stream_dir))
+    if summary.get("fusion", {}).get("config") == to_jsonable(config):
+        # the SLAM rows of a finished stream never change: the same fusion config gives the same fusion
+        return f"{stream_dir}: up to date (fused with today's FusionConfig)"
+    summary["fusion"] = refuse(stream_dir, config)
+    summary["config"]["fusion"]["config"] = to_jsonable(config)
+    write_summary(summary_path(stream_dir), summary)
+    return f"{stream_dir}: fused ATE {summary['fusion']['fused']['ate_rmse_m']:.3f} m"
+
+
+def cmd_refuse(args: argparse.Namespace) -> int:
+    """Fuse every finished stream again with today's FusionConfig defaults (the SLAM rows are kept)."""
+    from mucaslam.slam.summary import SUMMARY_NAME, read_summary
+
+    for path in sorted(args.out.glob(f"rep*/*/{SUMMARY_NAME}")):
+        if "fusion" in read_summary(path) and (path.parent / "slam_rows.csv").exists():
+            print(refuse_stream(path.parent), flush=True)
     return 0
 
 
@@ -97,9 +106,12 @@ def mean_spread(values: list[float], spec: str) -> str:
 def _collect(out: Path) -> dict[str, list[dict[str, Any]]]:
     """Stream summaries by label, one per repeat."""
     found: dict[str, list[dict[str, Any]]] = {}
-    for path in sorted(out.glob("rep*/*/summary.json")):
-        summary = json.loads(path.read_text())
+    from mucaslam.slam.summary import SUMMARY_NAME, read_summary
+
+    for path in sorted(out.glob(f"rep*/*/{SUMMARY_NAME}")):
+        summary = read_summary(path)
         if "fusion" in summary:
+            summary["_dir"] = str(path.parent)
             found.setdefault(summary["label"], []).append(summary)
     return found
 
@@ -151,7 +163,7 @@ def table_rows(found: dict[str, list[dict[str, Any]]]) -> tuple[list[list[str]],
 
 
 def cmd_table(args: argparse.Namespace) -> int:
-    from render_results import put_table  # experiments/render_results.py, next to this script
+    from render_results import copy_image, put_table  # experiments/render_results.py, next to this script
 
     found = _collect(args.out)
     if not found:
@@ -163,15 +175,12 @@ def cmd_table(args: argparse.Namespace) -> int:
                              "machine": args.machine, "columns": COLUMNS, "rows": table, "notes": args.note or []}
     if args.plot is not None:
         label = "selected-hysteresis-standby1" if "selected-hysteresis-standby1" in found else next(iter(found))
-        folders = sorted(args.out.glob(f"rep*/{label}/summary.json"),
-                         key=lambda p: json.loads(p.read_text())["fusion"]["fused"]["ate_rmse_m"])
-        src = folders[len(folders) // 2].parent / "trajectory_fused.png"  # the median repeat
-        if src.exists():
-            args.plot.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(src, args.plot)
-            entry["images"] = [{"path": f"../img/{args.plot.name}",
-                                "caption": f"{LABELS.get(label, label)}, median repeat: fused, odometry alone and "
-                                           "ground truth, top view, one SE(3) alignment each"}]
+        runs = sorted(found[label], key=lambda r: r["fusion"]["fused"]["ate_rmse_m"])
+        src = Path(runs[len(runs) // 2]["_dir"]) / "trajectory_fused.png"  # the median repeat
+        images = copy_image(src, args.plot, f"{LABELS.get(label, label)}, median repeat: fused, odometry alone and "
+                                            "ground truth, top view, one SE(3) alignment each")
+        if images:
+            entry["images"] = images
     put_table(args.json, entry, "Odometry + SLAM fusion")
     print(json.dumps({k: round(v, 3) for k, v in means.items()}, indent=1))
     return 0

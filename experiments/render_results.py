@@ -34,6 +34,7 @@ import argparse
 import json
 import os
 import re
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -225,6 +226,16 @@ def put_table(path: Path, entry: dict[str, Any], page_title: str) -> Path:
     page["tables"] = [*(t for t in page.get("tables", []) if t.get("title") != entry["title"]), entry]
     _write_atomic(path, json.dumps(page, indent=2, ensure_ascii=False) + "\n")
     return path
+
+
+def copy_image(src: Path, dest: Path, caption: str) -> list[dict[str, str]]:
+    """Copy a plot into the image folder beside the results (``docs/img``); the ``images`` list of a table that
+    shows it (empty when ``src`` is missing)."""
+    if not src.is_file():
+        return []
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(src, dest)
+    return [{"path": f"../img/{dest.name}", "caption": caption}]
 
 
 def write(results: Path) -> list[Path]:

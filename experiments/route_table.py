@@ -24,13 +24,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime
-import shutil
 import statistics
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from fusion_table import mean_spread  # experiments/fusion_table.py, next to this script
+from fusion_table import mean_spread, refuse_stream  # experiments/fusion_table.py, next to this script
 
 from mucaslam.fusion import FusionConfig
 from mucaslam.select.policy import PolicyConfig, PolicyKind
@@ -156,23 +155,6 @@ def cmd_run(args: argparse.Namespace) -> int:
         if compose:
             compose_all(args.out / f"rep{r}")
     return 0
-
-
-def refuse_stream(stream_dir: Path) -> str:
-    """Fuse one finished stream again with today's FusionConfig defaults (its SLAM rows are kept)."""
-    from mucaslam.core.config import to_jsonable
-    from mucaslam.slam.fusion_run import refuse
-    from mucaslam.slam.summary import read_summary, summary_path, write_summary
-
-    config = FusionConfig()
-    summary = read_summary(summary_path(stream_dir))
-    if summary.get("fusion", {}).get("config") == to_jsonable(config):
-        # the SLAM rows of a finished stream never change: the same fusion config gives the same fusion
-        return f"{stream_dir}: up to date (fused with today's FusionConfig)"
-    summary["fusion"] = refuse(stream_dir, config)
-    summary["config"]["fusion"]["config"] = to_jsonable(config)
-    write_summary(summary_path(stream_dir), summary)
-    return f"{stream_dir}: fused ATE {summary['fusion']['fused']['ate_rmse_m']:.3f} m"
 
 
 def cmd_refuse(args: argparse.Namespace) -> int:
@@ -340,7 +322,7 @@ def goal_notes(found: dict[str, list[dict[str, Any]]], ates: dict[str, list[floa
 
 
 def cmd_table(args: argparse.Namespace) -> int:
-    from render_results import put_table  # experiments/render_results.py, next to this script
+    from render_results import copy_image, put_table  # experiments/render_results.py, next to this script
 
     for out in args.outs:
         found = collect(out, args.selectors or None)
@@ -357,12 +339,10 @@ def cmd_table(args: argparse.Namespace) -> int:
             runs = sorted(found[standby[0]], key=lambda r: r["fusion"]["fused"]["ate_rmse_m"])
             src = Path(runs[len(runs) // 2]["_dir"]) / "trajectory_fused.png"  # the median repeat
             plot = args.plot.with_name(f"{args.plot.stem}_{out.name}{args.plot.suffix}")
-            if src.is_file():
-                plot.parent.mkdir(parents=True, exist_ok=True)
-                shutil.copyfile(src, plot)
-                entry["images"] = [{"path": f"../img/{plot.name}",
-                                    "caption": f"{out.name}: {standby[0]}, median repeat: fused, odometry alone "
-                                               "and ground truth, top view"}]
+            images = copy_image(src, plot, f"{out.name}: {standby[0]}, median repeat: fused, odometry alone and "
+                                           "ground truth, top view")
+            if images:
+                entry["images"] = images
         put_table(args.json, entry, "Route benchmark")
     return 0
 
