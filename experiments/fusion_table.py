@@ -187,6 +187,8 @@ def cmd_table(args: argparse.Namespace) -> int:
 
 
 def main() -> int:
+    from render_results import add_table_arguments  # experiments/render_results.py, next to this script
+
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command_name", required=True)
     p = sub.add_parser("run", help="run every row, repeated")
@@ -209,10 +211,7 @@ def main() -> int:
     t.add_argument("--json", type=Path, required=True)
     t.add_argument("--plot", type=Path, default=None)
     t.add_argument("--title", default=None)
-    t.add_argument("--command", default="python experiments/fusion_table.py run ...")
-    t.add_argument("--date", default="2026-01-01")
-    t.add_argument("--machine", default="2-core Intel Xeon CPU, no GPU, shared with other jobs")
-    t.add_argument("--note", action="append")
+    add_table_arguments(t, "python experiments/fusion_table.py run ...", date="2026-01-01")
     t.set_defaults(func=cmd_table)
     args = parser.parse_args()
     return int(args.func(args))

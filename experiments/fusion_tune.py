@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import datetime
 import time
 from pathlib import Path
 from typing import Any
@@ -99,6 +98,8 @@ def write_table(args: argparse.Namespace, variants: dict[str, FusionConfig], cel
 
 
 def main() -> int:
+    from render_results import add_table_arguments  # experiments/render_results.py, next to this script
+
     from mucaslam.fusion import trajectory_metrics
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -106,10 +107,7 @@ def main() -> int:
     parser.add_argument("--variant", action="append", default=[], help="name:field=value,... (repeatable)")
     parser.add_argument("--json", type=Path, help="a results page (docs/results/*.json): the cells as one table")
     parser.add_argument("--title", default=None, help="the table's title (default: %(prog)s's)")
-    parser.add_argument("--command", default="python experiments/fusion_tune.py STREAM ... --variant ...")
-    parser.add_argument("--date", default=datetime.date.today().isoformat(), help="the table's date (default: today)")
-    parser.add_argument("--machine", default="2-core Intel Xeon CPU, no GPU, shared with other jobs")
-    parser.add_argument("--note", action="append")
+    add_table_arguments(parser, "python experiments/fusion_tune.py STREAM ... --variant ...")
     args = parser.parse_args()
     variants = dict([("defaults", FusionConfig()), *(parse_variant(v) for v in args.variant)])
     cells: list[dict[str, Any]] = []

@@ -228,6 +228,18 @@ def put_table(path: Path, entry: dict[str, Any], page_title: str) -> Path:
     return path
 
 
+def add_table_arguments(parser: argparse.ArgumentParser, command: str, date: str | None = None) -> None:
+    """The options every table writer takes: the table's ``--command``, ``--date`` (default ``date``, else
+    today), ``--machine`` and ``--note`` (repeatable)."""
+    import datetime
+
+    parser.add_argument("--command", default=command, help="the table's command (default: %(default)s)")
+    parser.add_argument("--date", default=date or datetime.date.today().isoformat(),
+                        help="the table's date (default: %(default)s)")
+    parser.add_argument("--machine", default="2-core Intel Xeon CPU, no GPU, shared with other jobs")
+    parser.add_argument("--note", action="append")
+
+
 def copy_image(src: Path, dest: Path, caption: str) -> list[dict[str, str]]:
     """Copy a plot into the image folder beside the results (``docs/img``); the ``images`` list of a table that
     shows it (empty when ``src`` is missing)."""

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import datetime
 import statistics
 from collections.abc import Callable
 from pathlib import Path
@@ -348,6 +347,8 @@ def cmd_table(args: argparse.Namespace) -> int:
 
 
 def main() -> int:
+    from render_results import add_table_arguments  # experiments/render_results.py, next to this script
+
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command_name", required=True)
     p = sub.add_parser("prepare", help="choices of the default selector and of FAST-320")
@@ -377,10 +378,7 @@ def main() -> int:
     t.add_argument("--json", type=Path, required=True)
     t.add_argument("--plot", type=Path, default=None, help="PATH.png: copies PATH_<out>.png per OUT")
     t.add_argument("--selectors", nargs="*", default=[], help="selector names, the main one first (default: all)")
-    t.add_argument("--command", default="python experiments/route_table.py run ...")
-    t.add_argument("--date", default=datetime.date.today().isoformat(), help="the table's date (default: today)")
-    t.add_argument("--machine", default="2-core Intel Xeon CPU, no GPU, shared with other jobs")
-    t.add_argument("--note", action="append")
+    add_table_arguments(t, "python experiments/route_table.py run ...")
     t.set_defaults(func=cmd_table)
     args = parser.parse_args()
     return int(args.func(args))

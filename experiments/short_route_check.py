@@ -42,15 +42,14 @@ def row(name: str, blocks: dict[str, dict[str, Any]]) -> list[str]:
 
 
 def main() -> int:
+    from render_results import add_table_arguments  # experiments/render_results.py, next to this script
+
     from mucaslam.slam.fusion_run import refuse
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", type=Path)
     parser.add_argument("--json", type=Path, required=True)
-    parser.add_argument("--command", default="python experiments/short_route_check.py RUN ...")
-    parser.add_argument("--date", default="2026-01-01")
-    parser.add_argument("--machine", default="2-core Intel Xeon CPU, no GPU, shared with other jobs")
-    parser.add_argument("--note", action="append")
+    add_table_arguments(parser, "python experiments/short_route_check.py RUN ...", date="2026-01-01")
     args = parser.parse_args()
     rows = []
     for run in args.runs:
