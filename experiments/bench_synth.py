@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from mucaslam.synth.presets import Preset, SynthConfig, resolve
-from mucaslam.synth.runner import run
+from mucaslam.synth.stage import run
 
 
 def _variants(workers: list[int]) -> list[tuple[str, dict[str, object]]]:

@@ -24,8 +24,8 @@ from mucaslam.core.poses import read_tum
 from mucaslam.core.rig import default_rig
 from mucaslam.core.types import Rig
 from mucaslam.synth.presets import Preset, SynthConfig, resolve
-from mucaslam.synth.runner import write_groundtruth, write_odometry
 from mucaslam.synth.scene import build_scene, rig_rate
+from mucaslam.synth.stage import write_groundtruth, write_odometry
 from mucaslam.synth.trajectory import TurnStyle
 
 

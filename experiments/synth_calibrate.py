@@ -23,8 +23,8 @@ from numpy.typing import NDArray
 from mucaslam.core.rig import default_rig
 from mucaslam.labels import Extractor, LabelConfig, count_good
 from mucaslam.synth.presets import Preset, SynthConfig, resolve
-from mucaslam.synth.runner import Job, Task, frame_path, render_task
 from mucaslam.synth.scene import build_scene, rig_rate
+from mucaslam.synth.stage import Job, Task, frame_path, render_task
 
 
 def read_grey(path: Path) -> NDArray[np.uint8]:

@@ -44,7 +44,7 @@ def synth_test_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     pytest.importorskip("skimage", reason="synth extra (scikit-image) not installed")
     from mucaslam.synth.presets import Preset, SynthConfig
     from mucaslam.synth.render import egl_available
-    from mucaslam.synth.runner import run
+    from mucaslam.synth.stage import run
 
     reason = egl_available()
     if reason is not None:

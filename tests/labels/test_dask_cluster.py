@@ -24,7 +24,7 @@ import mucaslam
 from label_frames import write_dataset
 from mucaslam.core.errors import LabelError
 from mucaslam.labels import LabelConfig
-from mucaslam.labels.runner import LabelRun, run
+from mucaslam.labels.stage import LabelRun, run
 
 pytest.importorskip("distributed", reason="dask extra not installed")
 DASK = Path(sys.executable).with_name("dask")

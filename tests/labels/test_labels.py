@@ -35,7 +35,7 @@ from mucaslam.labels import (
 )
 from mucaslam.labels import chunks as labels_run
 from mucaslam.labels.orbslam_extractor import OrbSlamExtractor, distribute_quadtree, features_per_level
-from mucaslam.labels.runner import LabelRun, run
+from mucaslam.labels.stage import LabelRun, run
 from mucaslam.labels.table import CONFIG_KEY
 
 # ---- counts on pairs with known motion ---------------------------------------------------------------

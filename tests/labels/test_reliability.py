@@ -22,7 +22,7 @@ from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import LabelError, MucaslamError
 from mucaslam.labels import NO_LABEL, LabelConfig, read_frame_table, read_labels, read_labels_table
 from mucaslam.labels import chunks as labels_chunks
-from mucaslam.labels.runner import LabelRun, run
+from mucaslam.labels.stage import LabelRun, run
 from mucaslam.labels.table import CONFIG_KEY
 
 CFG = LabelConfig(workers=1, chunk_frames=4, progress=False)

@@ -46,8 +46,8 @@ def _tree(root: Path) -> dict[str, bytes]:
 
 
 def test_epoch_stamps_are_exact_in_choices_stream_and_labels(tmp_path: Path) -> None:
-    from mucaslam.labels.runner import LabelRun
-    from mucaslam.labels.runner import run as label
+    from mucaslam.labels.stage import LabelRun
+    from mucaslam.labels.stage import run as label
 
     ds = _dataset(tmp_path / "ds")
     out = tmp_path / "c.parquet"

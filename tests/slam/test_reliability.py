@@ -96,8 +96,8 @@ def test_choices_missing_cameras_rows_are_refused_with_counts(tmp_path: Path) ->
 def test_oracle_labels_of_another_recording_are_refused(tmp_path: Path) -> None:
     from mucaslam.core.errors import SlamError
     from mucaslam.labels import LabelConfig
-    from mucaslam.labels.runner import LabelRun
-    from mucaslam.labels.runner import run as label
+    from mucaslam.labels.stage import LabelRun
+    from mucaslam.labels.stage import run as label
     from mucaslam.slam.plans import oracle_scores
 
     root = _dataset(tmp_path / "ds", cams=2, n=6)

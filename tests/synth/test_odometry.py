@@ -17,8 +17,8 @@ from mucaslam.core.poses import read_tum
 from mucaslam.sources.folder import open_folder
 from mucaslam.synth.odometry import OdometryNoise, draw_errors, odometry_rng
 from mucaslam.synth.presets import Preset, SynthConfig, resolve
-from mucaslam.synth.runner import write_odometry
 from mucaslam.synth.scene import Scene, build_scene
+from mucaslam.synth.stage import write_odometry
 from mucaslam.synth.trajectory import TurnStyle, drive, plan_route
 from mucaslam.synth.world import build_world
 

@@ -128,7 +128,7 @@ def test_projection_maps_opencv_pixels_to_gl_rows_without_flip() -> None:
 
 
 def test_same_seed_same_images_and_resume(synth_test_root: Path, tmp_path: Path) -> None:
-    from mucaslam.synth.runner import run
+    from mucaslam.synth.stage import run
 
     cfg = SynthConfig(out=tmp_path / "again", preset=Preset.TEST, frames=3, workers=1, chunk=2, progress=False)
     run(cfg)
@@ -153,7 +153,7 @@ def test_same_seed_same_images_and_resume(synth_test_root: Path, tmp_path: Path)
 def test_any_rig_yaml(tmp_path: Path) -> None:
     from mucaslam.core.rig import save_rig
     from mucaslam.core.types import Rig
-    from mucaslam.synth.runner import run
+    from mucaslam.synth.stage import run
 
     small = default_rig(width=320, height=240)
     rig = Rig(cameras=(small.cameras[1], small.cameras[4]), name="two")
@@ -170,7 +170,7 @@ def test_depth_output_reprojects_onto_the_next_frame(tmp_path: Path) -> None:
     """Depth + ground truth warp frame 0 onto frame 1 of the same camera with a small photometric error."""
     from mucaslam.core.rig import save_rig
     from mucaslam.core.types import Rig
-    from mucaslam.synth.runner import run
+    from mucaslam.synth.stage import run
 
     rig = Rig(cameras=(default_rig().cameras[2],), name="one")
     save_rig(rig, tmp_path / "one.yaml")
@@ -257,7 +257,7 @@ def test_rerun_checks_the_render_by_content_and_refuses_other_options(tmp_path: 
     import os
 
     from mucaslam.core.errors import SynthError
-    from mucaslam.synth.runner import run
+    from mucaslam.synth.stage import run
 
     cfg = SynthConfig(out=tmp_path / "r", preset=Preset.TEST, frames=2, sequences=("seq1",), workers=1,
                       progress=False)

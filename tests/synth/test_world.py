@@ -97,7 +97,7 @@ def test_clean_style_paints_blank_walls_without_corners() -> None:
 def test_sequences_option_renders_a_subset_with_the_same_seeds() -> None:
     from mucaslam.core.errors import SynthError
     from mucaslam.core.rig import default_rig
-    from mucaslam.synth.runner import Job, plan_tasks
+    from mucaslam.synth.stage import Job, plan_tasks
 
     config = SynthConfig(preset=Preset.PAPER_CLEAN, frames=40, sequences=("seq1",))
     tasks = plan_tasks(Job(config, resolve(config), default_rig()))

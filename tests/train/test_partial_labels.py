@@ -13,8 +13,8 @@ from label_frames import PERIOD_NS, write_dataset
 from mucaslam.core.coverage import MAX_UNMATCHED_SHARE
 from mucaslam.core.errors import DatasetError
 from mucaslam.labels import LabelConfig
-from mucaslam.labels.runner import LabelRun
-from mucaslam.labels.runner import run as label
+from mucaslam.labels.stage import LabelRun
+from mucaslam.labels.stage import run as label
 from mucaslam.labels.table import read_frame_table as read_labels
 from mucaslam.sources import open_dataset
 from mucaslam.train.dataset import frame_loader

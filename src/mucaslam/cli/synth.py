@@ -17,7 +17,7 @@ def add_cli(parser: argparse.ArgumentParser) -> None:
 
 
 def cli(args: argparse.Namespace) -> int:
-    from mucaslam.synth.runner import run
+    from mucaslam.synth.stage import run
 
     out = run(from_namespace(SynthConfig, args, out=out_from_args(args), odometry=from_namespace(OdometryNoise, args)))
     print(out)

@@ -3,7 +3,7 @@
 Three steps, each skipped when its stamp (:class:`mucaslam.core.stamps.Stamp`: config + content digests of
 its inputs and outputs) says it is up to date, each resumable on its own after a kill:
 
-1. **label** every frame with the labelling code (:mod:`mucaslam.labels.runner`, its part files resume)
+1. **label** every frame with the labelling code (:mod:`mucaslam.labels.stage`, its part files resume)
    into ``MODEL_DIR/labels.parquet``;
 2. **measure and train** the features-mlp selector (:mod:`mucaslam.train.features`: the recording's frame
    sets, sets of reframed/degraded/relabelled views cut from its own training frames, and photo sets),
@@ -76,8 +76,8 @@ def _split(config: FitConfig, sequences: tuple[str, ...]) -> tuple[tuple[str, ..
 
 def label_step(config: FitConfig, data_digest: str) -> Path:
     from mucaslam.labels.orb import LabelConfig
-    from mucaslam.labels.runner import LabelRun
-    from mucaslam.labels.runner import run as label
+    from mucaslam.labels.stage import LabelRun
+    from mucaslam.labels.stage import run as label
 
     labels = Path(config.out) / "labels.parquet"
     label_cfg = LabelConfig(threshold=config.threshold, workers=config.workers)  # its progress shows: labelling is long

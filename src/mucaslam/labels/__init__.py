@@ -15,7 +15,7 @@ from mucaslam.labels.orb import (
     extract,
     labels_config,
 )
-from mucaslam.labels.runner import LabelRun, labels_file, run
+from mucaslam.labels.stage import LabelRun, labels_file, run
 from mucaslam.labels.table import NO_LABEL, SCHEMA, read_frame_table, read_labels, read_labels_table
 
 __all__ = [

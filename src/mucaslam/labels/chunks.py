@@ -1,7 +1,7 @@
 """Chunks of frames to label, the labelling of one chunk, and the local process pool that maps them.
 
 A chunk is a run of consecutive frames of one camera; its last frame is paired with the first frame of
-the next chunk, so chunks are independent. :mod:`mucaslam.labels.runner` plans and resumes them;
+the next chunk, so chunks are independent. :mod:`mucaslam.labels.stage` plans and resumes them;
 :mod:`mucaslam.labels.dask_map` maps the same chunks on a Dask cluster.
 """
 

@@ -15,7 +15,7 @@ Defined cases (every frame gets a row, see :mod:`mucaslam.labels.table`):
 
 RANSAC is reseeded (``cv2.setRNGSeed(seed)``) before every pair, so counts do not depend on chunking,
 worker count or scheduler. :func:`run` labels a whole dataset in parallel and resumably
-(:mod:`mucaslam.labels.runner`).
+(:mod:`mucaslam.labels.stage`).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Synthetic multi-camera indoor datasets with ground truth (headless OpenGL on the CPU).
 
 ``run(SynthConfig(out=..., preset=Preset.DEMO))`` renders ``seq1..seq3`` into the folder layout;
-see :mod:`mucaslam.synth.runner`. moderngl and scikit-image (the ``synth`` extra) are imported lazily.
+see :mod:`mucaslam.synth.stage`. moderngl and scikit-image (the ``synth`` extra) are imported lazily.
 """
 
 from pathlib import Path
@@ -10,8 +10,8 @@ from mucaslam.synth.presets import Preset, SynthConfig
 
 
 def run(config: SynthConfig) -> Path:
-    """Render ``config``; see :func:`mucaslam.synth.runner.run`."""
-    from mucaslam.synth.runner import run as _run
+    """Render ``config``; see :func:`mucaslam.synth.stage.run`."""
+    from mucaslam.synth.stage import run as _run
 
     return _run(config)
 
