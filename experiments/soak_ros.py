@@ -31,6 +31,8 @@ import contextlib
 import json
 import os
 import platform
+import signal
+import subprocess
 import sys
 import tempfile
 import threading
@@ -41,6 +43,24 @@ from typing import Any
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def stop_node(node: subprocess.Popen[bytes], timeout_s: float) -> tuple[int, float]:
+    """SIGINT, then (the node runs with PYTHONFAULTHANDLER) SIGABRT so that node.log holds every thread's stack
+    when it hangs, then SIGKILL. Returns the exit code and the seconds from SIGINT to exit."""
+    start = time.monotonic()
+    if node.poll() is None:
+        node.send_signal(signal.SIGINT)
+        try:
+            node.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            node.send_signal(signal.SIGABRT)
+            try:
+                node.wait(10)
+            except subprocess.TimeoutExpired:
+                node.kill()
+                node.wait()
+    return int(node.returncode), time.monotonic() - start
 
 
 def _rss_mb(pid: int) -> float | None:
@@ -217,18 +237,18 @@ def main(argv: list[str] | None = None) -> int:
             env = stack.enter_context(private_master(work / "ros_home"))
             params = {"image_topics": "[" + ",".join(image_topics) + "]", "model": model, "backend": args.backend,
                       "threads": args.threads, "policy": args.policy, "stats_path": node_stats_path}
-            node_cmd = [sys.executable, "-m", "mucaslam.cli.main", "ros1", *(f"_{k}:={v}" for k, v in params.items()),
+            node_cmd = [sys.executable, "-m", "mucaslam.cli", "ros1", *(f"_{k}:={v}" for k, v in params.items()),
                         *(f"_{x}" for x in args.param)]
         else:
             from ros2_support import ros2_env
 
             env = ros2_env(work / "ros_home")
-            node_cmd = [sys.executable, "-m", "mucaslam.cli.main", "ros2", "--image-topics", *image_topics,
+            node_cmd = [sys.executable, "-m", "mucaslam.cli", "ros2", "--image-topics", *image_topics,
                         "--model", model, "--backend", args.backend, "--threads", str(args.threads),
                         "--policy", args.policy, "--stats-path", str(node_stats_path)]
             if args.param:
                 node_cmd += ["--ros-args", *(a for x in args.param for a in ("-p", x))]
-        node = start_process(node_cmd, env, work / "node.log")
+        node = start_process(node_cmd, {**env, "PYTHONFAULTHANDLER": "1"}, work / "node.log")
         stop = threading.Event()
 
         def sample() -> None:
@@ -260,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
             stop_process(player_proc)
             stop.set()
             sampler.join()
-            node_rc = stop_process(node, 30)
+            node_rc, node_stop_s = stop_node(node, 30)
     if player_rc != 0:
         print((work / "player.log").read_text()[-3000:], (work / "node.log").read_text()[-3000:], file=sys.stderr)
         return 1
@@ -309,6 +329,7 @@ def main(argv: list[str] | None = None) -> int:
         else {},
         "node_cpu_percent": round(100 * (cpu[-1] - cpu[0]) / span_s, 1) if len(cpu) > 1 and span_s else None,
         "node_exit_code": node_rc,
+        "node_stop_s": round(node_stop_s, 2),
         "machine": {
             "cpu": cpu_model(),
             "cores": os.cpu_count(),

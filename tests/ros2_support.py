@@ -45,7 +45,7 @@ def ros2_env(home: Path, extra_pythonpath: tuple[str, ...] = ()) -> dict[str, st
 
 def node2_cmd(*options: str) -> list[str]:
     """``mucaslam ros2`` with options (and ``--ros-args ...`` last, if any)."""
-    return [sys.executable, "-m", "mucaslam.cli.main", "ros2", *options]
+    return [sys.executable, "-m", "mucaslam.cli", "ros2", *options]
 
 
 def player2_cmd(dataset: Path, *options: str) -> list[str]:

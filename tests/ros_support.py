@@ -72,7 +72,7 @@ def stop(proc: subprocess.Popen[bytes], timeout: float = 10) -> int:
 
 def node_cmd(*params: str) -> list[str]:
     """``mucaslam ros1`` with ``_name:=value`` private parameters (rospy puts them on the server)."""
-    return [sys.executable, "-m", "mucaslam.cli.main", "ros1", *params]
+    return [sys.executable, "-m", "mucaslam.cli", "ros1", *params]
 
 
 def offline_choices(choices: Path) -> dict[int, list[str]]:

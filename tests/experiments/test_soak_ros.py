@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -34,6 +37,7 @@ def test_soak_report_accounts_for_every_set(script, tmp_path: Path, ros: int) ->
     assert set(report["latency_e2e_ms"]) == {"p50", "p95", "p99"} and report["latency_in_node_ms"]["p50"] > 0
     assert report["memory_samples"] and report["rss_mb"]["max"] >= report["rss_mb"]["start"]
     assert plot.stat().st_size > 1000
+    assert report["node_exit_code"] == 0 and 0 <= report["node_stop_s"] < 30
 
 
 def test_account_puts_each_lost_set_where_it_went(script) -> None:
@@ -50,3 +54,18 @@ def test_account_puts_each_lost_set_where_it_went(script) -> None:
     where = out["lost_sets_where"]
     assert where["never formed in the node (frames lost on the way in)"] == 1
     assert where["dropped by the node's queue (selector behind)"] == 1
+
+
+def test_a_node_that_ignores_sigint_leaves_its_stacks_in_the_log(script, tmp_path: Path) -> None:
+    soak = script("soak_ros")
+    log = tmp_path / "node.log"
+    code = "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); print('up', flush=True); time.sleep(60)"
+    with log.open("w") as out:
+        node = subprocess.Popen([sys.executable, "-c", code], stdout=out, stderr=subprocess.STDOUT,
+                                env={"PYTHONFAULTHANDLER": "1"})
+    while "up" not in log.read_text():
+        if node.poll() is not None:
+            pytest.fail(f"the child exited early: {log.read_text()}")
+    rc, stop_s = soak.stop_node(node, 0.5)
+    assert rc == -signal.SIGABRT and 0.5 <= stop_s < 20
+    assert "time.sleep" in log.read_text() or "<string>" in log.read_text()  # faulthandler's stack of the hang

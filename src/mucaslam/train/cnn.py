@@ -5,7 +5,7 @@ trained together, threshold 350, train on seq2+seq3, validate on seq1. One run f
 everything: ``train.json`` (resolved config, class balance, final metrics), ``metrics.csv`` (one row
 per epoch), ``checkpoints/last.pt`` (written every epoch, resumed from), ``model.safetensors`` +
 ``model.json`` (the finished model), ``cache/`` (decoded frames). Several GPUs: ``torchrun
---nproc-per-node N -m mucaslam.cli.main train ...`` (DDP; rank 0 writes).
+--nproc-per-node N -m mucaslam.cli train ...`` (DDP; rank 0 writes).
 """
 
 from __future__ import annotations

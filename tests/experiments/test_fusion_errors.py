@@ -1,0 +1,60 @@
+"""experiments/fusion_errors.py: relative errors of a map and of the odometry over frame-set pairs, against truth."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+import pytest
+
+from mucaslam.fusion import Observation
+
+
+def _pose(yaw: float, x: float, y: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:2, 3] = [x, y]
+    return T
+
+
+def _drive(n: int = 120) -> dict:
+    """An arc driven for ``n`` frame sets; the odometry's yaw drifts, the map is exact up to its scale (0.5)."""
+    t = np.arange(n) * 0.05
+    gt = np.array([_pose(0.3 * s, 2 * np.sin(0.3 * s), 2 * (1 - np.cos(0.3 * s))) for s in t])
+    odo = np.array([_pose(0.3 * s + 0.002 * k, *g[:2, 3]) for k, (s, g) in enumerate(zip(t, gt, strict=True))])
+    T_bc = np.eye(4)
+    T_bc[:3, :3] = [[0, 0, 1], [-1, 0, 0], [0, -1, 0]]  # camera looking forward
+    T_bc[:3, 3] = [0.1, 0.0, 0.3]
+    observations = []
+    for k, g in enumerate(gt):
+        pose = g @ T_bc
+        pose[:3, 3] *= 0.5  # a monocular map's scale
+        observations.append([Observation("cam0/0:1", "cam0", pose)] if k < 100 else [])  # lost after 100
+    return {"odometry": odo, "gt": gt, "ok": np.ones(n, dtype=bool), "observations": observations,
+            "T_body_cam": {"cam0": T_bc}}
+
+
+def test_an_exact_map_beats_a_drifting_odometry_in_every_pair(script: Callable[[str], ModuleType]) -> None:
+    errors = script("fusion_errors").pair_errors(_drive(), 10)
+    assert len(errors["rot_slam"]) == 90  # pairs (k, k + 10) with both ends in the map: k < 90
+    assert np.max(errors["rot_slam"]) < 1e-5 and np.max(errors["dir_slam"]) < 1e-5  # scale-free direction
+    assert np.allclose(errors["rot_odo"], np.degrees(0.002 * 10), atol=1e-6)
+
+
+def test_the_table_has_one_row_per_stream_and_separation(script: Callable[[str], ModuleType], tmp_path: Path,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    errors = script("fusion_errors")
+    fusion_tune = script("fusion_tune")
+    monkeypatch.setattr(fusion_tune, "load_stream", lambda stream: _drive())
+    page = tmp_path / "tuning.json"
+    assert errors.main(["runs/a", "--separations", "10", "200", "--json", str(page), "--date", "2026-12-22"]) == 0
+    table = json.loads(page.read_text())["tables"][0]
+    assert table["columns"] == errors.COLUMNS
+    assert [r[:3] for r in table["rows"]] == [["runs/a", "10", "90"], ["runs/a", "200", "0"]]
+    assert table["rows"][0][4] == "100 %" and table["rows"][1][3] == "—"
+    with pytest.raises(SystemExit):
+        errors.main(["runs/a", "--separations", "0"])
