@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import threading
 import time
 from collections.abc import Sequence
 from types import SimpleNamespace
@@ -11,7 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from mucaslam.ros.base import LiveNode
+from mucaslam.ros.base import LiveNode, shutdown_watchdog
 from mucaslam.ros.config import resolve
 from mucaslam.ros.stats import DiagStatus
 from ros_support import standin_selector
@@ -137,3 +138,23 @@ def test_sticky_keeps_the_tracking_camera_in_the_lead_while_it_has_a_frame() -> 
     assert [s["chosen"] for s in sel] == [["cam0"]] * 3  # the policy itself is unchanged
     assert [s["published"] for s in sel] == [["cam2", "cam0"], ["cam0", "cam1"], ["cam2", "cam0"]]
     assert [cam for _, cam in tracking.sets] == ["cam2", "cam0", "cam2"]  # the fusion follows the lead camera
+
+
+def test_a_shutdown_that_hangs_prints_the_stacks_and_exits_1(capfd: pytest.CaptureFixture[str]) -> None:
+    exits: list[int] = []
+    hung = threading.Event()
+    with shutdown_watchdog("mucaslam test", timeout_s=0.2,
+                           exit_process=lambda code: (exits.append(code), hung.set())):
+        assert hung.wait(5)  # the stuck shutdown step: the watchdog fires while the block still runs
+    assert exits == [1]
+    err = capfd.readouterr().err
+    assert "mucaslam test: shutdown still running after 0.2 s" in err and "exiting with 1" in err
+    assert "test_a_shutdown_that_hangs" in err  # this thread's stack, from faulthandler
+
+
+def test_a_shutdown_that_finishes_in_time_exits_normally() -> None:
+    exits: list[int] = []
+    with shutdown_watchdog("mucaslam test", timeout_s=0.2, exit_process=exits.append):
+        pass
+    time.sleep(0.4)  # past the timeout: the cancelled watchdog never fires
+    assert exits == []

@@ -16,12 +16,15 @@ is decoded and published as a raw ``sensor_msgs/Image``.
 
 from __future__ import annotations
 
+import contextlib
+import faulthandler
 import json
+import os
 import sys
 import threading
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -329,3 +332,32 @@ def warm_up(selector: SetSelector, cameras: tuple[str, ...], size: tuple[int, in
     for _ in range(3):
         selector.choose(FrameSet(0, 0, frames), timestamp_ns=0, index=0)
     selector.reset()
+
+
+SHUTDOWN_TIMEOUT_S = 20.0  # what a launch file or service manager waits for after Ctrl-C is usually 10-30 s
+
+
+@contextlib.contextmanager
+def shutdown_watchdog(
+    name: str, timeout_s: float = SHUTDOWN_TIMEOUT_S, exit_process: Callable[[int], Any] = os._exit
+) -> Iterator[None]:
+    """Bound the node's shutdown (stop the worker, destroy the node, shut ROS down).
+
+    If the block is still running ``timeout_s`` after it began, every thread's stack goes to stderr (so a hang
+    can be read off the log) and the process exits 1: a node that does not exit on Ctrl-C holds up whoever
+    stops it."""
+
+    def hung() -> None:
+        print(f"{name}: shutdown still running after {timeout_s:g} s; the threads' stacks follow; exiting with 1",
+              file=sys.stderr, flush=True)
+        with contextlib.suppress(Exception):  # no usable stderr file descriptor: exit all the same
+            faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        exit_process(1)
+
+    timer = threading.Timer(timeout_s, hung)
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()

@@ -26,7 +26,7 @@ from typing import Any
 from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import RosError
 from mucaslam.core.extras import require
-from mucaslam.ros.base import LiveNode, make_selector, warm_up
+from mucaslam.ros.base import LiveNode, make_selector, shutdown_watchdog, warm_up
 from mucaslam.ros.config import ResolvedConfig, parameter_names, resolve
 from mucaslam.ros.core import SetSelector
 from mucaslam.ros.fusion_node import FusedPose, FusionBridge, fill_odometry, fill_transform
@@ -188,10 +188,15 @@ def run_node(overrides: dict[str, Any], argv: Sequence[str] | None = None, node_
     selector = make_selector(cfg, cameras)
     warm_up(selector, cameras)
     node = Ros1Node(cfg, selector)
-    rospy.on_shutdown(node.stop)
+
+    def stop() -> None:
+        with shutdown_watchdog("mucaslam ros1"):
+            node.stop()
+
+    rospy.on_shutdown(stop)  # Ctrl-C, rosnode kill: rospy runs the hook while it shuts down
     node.start()
     rospy.spin()
-    node.stop()
+    stop()
     return 0
 
 

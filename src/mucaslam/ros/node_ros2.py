@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from mucaslam.core.extras import require
-from mucaslam.ros.base import LiveNode, make_selector, warm_up
+from mucaslam.ros.base import LiveNode, make_selector, shutdown_watchdog, warm_up
 from mucaslam.ros.config import CONFIG_CLASSES, ResolvedConfig, resolve
 from mucaslam.ros.core import SetSelector
 from mucaslam.ros.fusion_node import FusedPose, FusionBridge, fill_odometry, fill_transform
@@ -236,9 +236,10 @@ def run_node(overrides: dict[str, Any], ros_args: Sequence[str] = (), node_name:
         with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
             executor.spin()  # until Ctrl-C / SIGTERM (rclpy's handlers shut the context down)
     finally:
-        if wrapper is not None:
-            wrapper.stop()
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        with shutdown_watchdog("mucaslam ros2"):
+            if wrapper is not None:
+                wrapper.stop()
+            node.destroy_node()
+            if rclpy.ok():
+                rclpy.shutdown()
     return 0
