@@ -13,7 +13,7 @@ import pytest
 
 from mucaslam.core.atomic import copy_file_atomic
 from mucaslam.core.errors import OutputError
-from mucaslam.core.outputs import claim_folder, inside, lock_path, output_lock, refuse_aliases
+from mucaslam.core.outputs import claim_folder, holds_output_lock, inside, lock_path, output_lock, refuse_aliases
 
 HOLD = """
 import sys, time
@@ -64,6 +64,29 @@ def test_the_lock_is_reentrant_in_one_process_and_released_after(tmp_path: Path)
     with output_lock(out, None), output_lock(out, wait_s=0):  # a stage running another stage on the same output
         pass
     child = _holder(out, 0)  # released: another process takes it at once
+    child.wait()
+    assert child.returncode == 0
+
+
+def test_a_stage_run_holds_its_outputs_lock_while_it_runs(tmp_path: Path) -> None:
+    from types import SimpleNamespace
+
+    seen: list[bool] = []
+
+    @holds_output_lock
+    def run(config: SimpleNamespace) -> Path:
+        """Write OUT."""
+        child = subprocess.run([sys.executable, "-c", HOLD, str(config.out), "0"], capture_output=True, text=True,
+                               env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}, timeout=60)
+        seen.append(child.returncode != 0 and "is being written by pid" in child.stderr)
+        return Path(config.out)
+
+    out = tmp_path / "run"
+    assert run(SimpleNamespace(out=str(out))) == out
+    assert seen == [True]  # a second process was refused while run() ran
+    assert run.__name__ == "run" and run.__doc__ is not None and "Write OUT." in run.__doc__
+    assert "write lock" in run.__doc__
+    child = _holder(out, 0)  # released after run() returned
     child.wait()
     assert child.returncode == 0
 

@@ -17,12 +17,14 @@ from __future__ import annotations
 import contextlib
 import errno
 import fcntl
+import functools
 import json
 import os
 import sys
 import time
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
+from typing import Protocol, TypeVar
 
 from mucaslam.core.atomic import write_text_atomic
 from mucaslam.core.errors import OutputError
@@ -104,6 +106,28 @@ def output_lock(*outputs: Path | None, wait_s: float = LOCK_WAIT_S) -> Iterator[
                 os.close(fd)  # releases the flock; the file stays (unlinking it would race a waiting run)
             else:
                 _held[key] = (fd, depth - 1)
+
+
+class _WritesOut(Protocol):
+    @property
+    def out(self) -> Path | str: ...
+
+
+_Config = TypeVar("_Config", bound=_WritesOut)
+
+
+def holds_output_lock(run: Callable[[_Config], Path]) -> Callable[[_Config], Path]:
+    """A stage's ``run(config)`` that holds the write lock of ``config.out`` (:func:`output_lock`) for the whole
+    run: one run at a time writes it; a second waits briefly, then refuses naming the first."""
+
+    @functools.wraps(run)
+    def locked(config: _Config) -> Path:
+        with output_lock(Path(config.out)):
+            return run(config)
+
+    locked.__doc__ = (f"{run.__doc__ or ''}\n\nHolds the write lock of ``config.out`` for the whole run "
+                      "(:func:`mucaslam.core.outputs.holds_output_lock`).")
+    return locked
 
 
 def _real(path: Path) -> Path:

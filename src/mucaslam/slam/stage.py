@@ -8,6 +8,7 @@ from pathlib import Path
 
 from mucaslam.core.config import opt
 from mucaslam.core.errors import SlamError
+from mucaslam.core.outputs import holds_output_lock
 from mucaslam.core.sequence import SyncConfig
 from mucaslam.fusion import FusionConfig
 from mucaslam.select.policy import PolicyConfig
@@ -31,16 +32,8 @@ class SlamRun:
     sync: SyncConfig = opt(SyncConfig(), "how frame sets are formed (as for the choices: --mode, ...)", cli=False)
 
 
+@holds_output_lock
 def run(config: SlamRun) -> Path:
-    """As :func:`_run`, holding the output's write lock (:func:`mucaslam.core.outputs.output_lock`): one run
-    at a time writes it; a second waits briefly, then refuses naming the first."""
-    from mucaslam.core.outputs import output_lock
-
-    with output_lock(Path(config.out)):
-        return _run(config)
-
-
-def _run(config: SlamRun) -> Path:
     """Run every stream (each skipped when up to date), write ``comparison.md`` / ``tracking.png``;
     returns ``summary.json``."""
     if not config.streams:

@@ -11,6 +11,7 @@ import numpy as np
 
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import SlamError
+from mucaslam.core.outputs import holds_output_lock
 from mucaslam.core.sequence import Dataset
 from mucaslam.core.stamps import Stamp
 from mucaslam.core.types import FrameRef, Image
@@ -81,16 +82,8 @@ def dataset_descriptors(dataset: Dataset, config: VocabConfig, progress: bool = 
     return out
 
 
+@holds_output_lock
 def run(config: VocabConfig) -> Path:
-    """As :func:`_run`, holding the output's write lock (:func:`mucaslam.core.outputs.output_lock`): one run
-    at a time writes it; a second waits briefly, then refuses naming the first."""
-    from mucaslam.core.outputs import output_lock
-
-    with output_lock(Path(config.out)):
-        return _run(config)
-
-
-def _run(config: VocabConfig) -> Path:
     """Build the vocabulary into ``config.out``; skipped when its stamp shows the same frames (by content), the
     same sampling and tree options, and an unchanged vocabulary file."""
     out = Path(config.out)

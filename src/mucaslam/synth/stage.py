@@ -34,6 +34,7 @@ from mucaslam.core.atomic import write_text_atomic
 from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import MucaslamError, SynthError
 from mucaslam.core.extras import require
+from mucaslam.core.outputs import holds_output_lock
 from mucaslam.core.poses import write_tum
 from mucaslam.core.progress import progress_bar
 from mucaslam.core.rig import default_rig, load_rig
@@ -225,16 +226,8 @@ def _rig(config: SynthConfig) -> Rig:
     return rig
 
 
+@holds_output_lock
 def run(config: SynthConfig) -> Path:
-    """As :func:`_run`, holding the output's write lock (:func:`mucaslam.core.outputs.output_lock`): one run
-    at a time writes it; a second waits briefly, then refuses naming the first."""
-    from mucaslam.core.outputs import output_lock
-
-    with output_lock(Path(config.out)):
-        return _run(config)
-
-
-def _run(config: SynthConfig) -> Path:
     """Render ``config`` into ``config.out``; frames already on disk are kept (a rerun resumes)."""
     config = dataclasses.replace(config, out=Path(config.out))
     rig = _rig(config)

@@ -27,6 +27,7 @@ import numpy as np
 
 from mucaslam.core.config import opt, to_jsonable
 from mucaslam.core.errors import DatasetError
+from mucaslam.core.outputs import holds_output_lock
 from mucaslam.core.types import Image
 
 log = logging.getLogger(__name__)
@@ -217,16 +218,8 @@ def write_degraded(config: DegradeConfig, stage: Path) -> list[str]:
     return names
 
 
+@holds_output_lock
 def run(config: DegradeConfig) -> Path:
-    """As :func:`_run`, holding the output's write lock (:func:`mucaslam.core.outputs.output_lock`): one run
-    at a time writes it; a second waits briefly, then refuses naming the first."""
-    from mucaslam.core.outputs import output_lock
-
-    with output_lock(Path(config.out)):
-        return _run(config)
-
-
-def _run(config: DegradeConfig) -> Path:
     """Degrade, label and merge; returns ``config.out`` (a labelled folder dataset)."""
     import pyarrow as pa
 
