@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 COLUMNS = ["stream", "separation [frame sets]", "pairs", "rotation error SLAM / odometry [deg]",
-           "SLAM rotation closer", "camera travel direction error SLAM / odometry [deg]"]
+           "SLAM rotation closer", "pairs that moved >= 5 cm", "camera travel direction error SLAM / odometry [deg]"]
 MIN_TRAVEL_M = 0.05  # pairs that moved less have no direction of travel to compare
 
 
@@ -65,7 +65,8 @@ def pair_errors(data: dict[str, Any], separation: int) -> dict[str, NDArray[np.f
             d_gt = np.linalg.inv(gt[i] @ T_bc[cam_i]) @ gt[j] @ T_bc[cam_j]
             rot_slam.append(_angle_deg(d_slam[:3, :3].T @ d_gt[:3, :3]))
             rot_odo.append(_angle_deg(d_odo[:3, :3].T @ d_gt[:3, :3]))
-            if np.linalg.norm(d_gt[:3, 3]) >= MIN_TRAVEL_M and np.linalg.norm(d_slam[:3, 3]) > 0:
+            moved = min(np.linalg.norm(d_slam[:3, 3]), np.linalg.norm(d_odo[:3, 3])) > 0
+            if np.linalg.norm(d_gt[:3, 3]) >= MIN_TRAVEL_M and moved:
                 dir_slam.append(_direction_error_deg(d_slam[:3, 3], d_gt[:3, 3]))
                 dir_odo.append(_direction_error_deg(d_odo[:3, 3], d_gt[:3, 3]))
     return {"rot_slam": np.array(rot_slam), "rot_odo": np.array(rot_odo), "dir_slam": np.array(dir_slam),
@@ -75,13 +76,13 @@ def pair_errors(data: dict[str, Any], separation: int) -> dict[str, NDArray[np.f
 def row(stream: str, separation: int, errors: dict[str, NDArray[np.float64]]) -> list[str]:
     n = len(errors["rot_slam"])
     if n == 0:
-        return [stream, str(separation), "0", "—", "—", "—"]
+        return [stream, str(separation), "0", "—", "—", "0", "—"]
     closer = float(np.mean(errors["rot_slam"] < errors["rot_odo"]))
     direction = (f"{np.median(errors['dir_slam']):.2f} / {np.median(errors['dir_odo']):.2f}"
                  if len(errors["dir_slam"]) else "—")
     return [stream, str(separation), str(n),
             f"{np.median(errors['rot_slam']):.2f} / {np.median(errors['rot_odo']):.2f}", f"{100 * closer:.0f} %",
-            direction]
+            str(len(errors["dir_slam"])), direction]
 
 
 def main(argv: list[str] | None = None) -> int:

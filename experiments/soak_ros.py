@@ -31,6 +31,7 @@ import contextlib
 import json
 import os
 import platform
+import resource
 import signal
 import subprocess
 import sys
@@ -54,6 +55,8 @@ def stop_node(node: subprocess.Popen[bytes], timeout_s: float) -> tuple[int, flo
         try:
             node.wait(timeout_s)
         except subprocess.TimeoutExpired:
+            with contextlib.suppress(OSError):  # the stacks are wanted, not a core file in the working folder
+                resource.prlimit(node.pid, resource.RLIMIT_CORE, (0, 0))
             node.send_signal(signal.SIGABRT)
             try:
                 node.wait(10)

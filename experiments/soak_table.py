@@ -8,7 +8,7 @@ Usage::
 
 One row per soak run (the file's stem names it), in the columns of the other soak tables, plus how the node
 stopped: its exit code and the seconds from SIGINT to exit. A summary note against the goals (0 sets lost on a
-quiet machine, p95 end to end <= 30 ms, RSS flat) is computed from the rows.
+quiet machine, p95 end to end <= 30 ms, RSS flat, the node out with 0 after SIGINT) is computed from the rows.
 """
 
 from __future__ import annotations
@@ -49,34 +49,39 @@ def row(name: str, soak: dict[str, Any]) -> list[str]:
     received = soak["frames_received_per_camera"]
     slope = rss.get("slope_mb_per_min_after_30s")
     stop_s = soak.get("node_stop_s")
+    cpu = soak["node_cpu_percent"]
     return [
         name,
         f"{soak['published_sets']} / {soak['answered_sets']} ({soak['answered_complete']} complete, "
         f"{soak['answered_with_gaps']} with gaps) / **{soak['lost_sets']}**",
         f"{_where(soak['lost_sets_where'])}, {soak['unexplained']} unexplained",
-        f"{min(received.values())} of {soak['frames_sent_per_camera']}",
+        f"{min(received.values(), default=0)} of {soak['frames_sent_per_camera']}",
         f"{e2e['p50']:.1f} / {e2e['p95']:.1f} / {e2e['p99']:.1f} ms",
         f"{node['p95']:.1f} ms",
         f"{sel['p50']:.1f} / {sel['p95']:.1f} ms",
         f"{rss['start']:.0f} -> {rss['max']:.0f} -> {rss['end']:.0f} MB"
-        + ("" if slope is None else f" ({slope:+.2f} MB/min)"),
-        f"{soak['node_cpu_percent']:.0f} %",
+        + (" (no slope: under 40 s)" if slope is None else f" ({slope:+.2f} MB/min)"),
+        "—" if cpu is None else f"{cpu:.0f} %",
         f"{soak['machine']['load1_median_during']:.2f}",
         f"{soak['node_exit_code']}" + ("" if stop_s is None else f" ({stop_s:.1f} s)"),
     ]
 
 
 def summary(soaks: dict[str, dict[str, Any]]) -> str:
-    """One line against the goals, computed from the runs."""
+    """One line against the goals, computed from the runs: a run without an RSS slope (under 40 s) or whose node
+    did not exit 0 after SIGINT does not meet them."""
     lost = [s["lost_sets"] for s in soaks.values()]
     p95 = [s["latency_e2e_ms"]["p95"] for s in soaks.values()]
-    slopes = [abs(s["rss_mb"].get("slope_mb_per_min_after_30s") or 0.0) for s in soaks.values()]
+    slopes = [s["rss_mb"].get("slope_mb_per_min_after_30s") for s in soaks.values()]
     exits = [s["node_exit_code"] for s in soaks.values()]
-    verdict = "met" if max(lost) == 0 and max(p95) <= P95_BUDGET_MS and max(slopes) < FLAT_MB_PER_MIN else "NOT met"
-    return (f"Against the goals (0 sets lost, p95 end to end <= {P95_BUDGET_MS:.0f} ms, RSS flat) over "
-            f"{len(soaks)} run(s) of {max(s['duration_s'] for s in soaks.values()):.0f} s: **{verdict}**: lost "
-            f"{', '.join(map(str, lost))} sets, p95 {', '.join(f'{v:.1f}' for v in p95)} ms, RSS slope at most "
-            f"{max(slopes):.2f} MB/min; node exit codes after SIGINT {', '.join(map(str, exits))}.")
+    flat = all(v is not None and abs(v) < FLAT_MB_PER_MIN for v in slopes)
+    met = max(lost) == 0 and max(p95) <= P95_BUDGET_MS and flat and all(code == 0 for code in exits)
+    worst_slope = "unknown" if any(v is None for v in slopes) else f"at most {max(abs(v) for v in slopes):.2f} MB/min"
+    return (f"Against the goals (0 sets lost, p95 end to end <= {P95_BUDGET_MS:.0f} ms, RSS flat, the node out "
+            f"with 0 after SIGINT) over {len(soaks)} run(s) of {max(s['duration_s'] for s in soaks.values()):.0f} s: "
+            f"**{'met' if met else 'NOT met'}**: lost {', '.join(map(str, lost))} sets, p95 "
+            f"{', '.join(f'{v:.1f}' for v in p95)} ms, RSS slope {worst_slope}; node exit codes after SIGINT "
+            f"{', '.join(map(str, exits))}.")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -98,8 +103,9 @@ def main(argv: list[str] | None = None) -> int:
             return 1
     try:
         rows = [row(name, soak) for name, soak in soaks.items()]
-    except KeyError as err:
-        print(f"soak_table: a soak result lacks {err}; rerun experiments/soak_ros.py to write it", file=sys.stderr)
+    except (KeyError, TypeError) as err:
+        print(f"soak_table: a soak result lacks {err} or has it empty; rerun experiments/soak_ros.py to write it",
+              file=sys.stderr)
         return 1
     entry = {"title": args.title, "command": args.command, "date": args.date, "machine": args.machine,
              "columns": COLUMNS, "rows": rows, "notes": [*(args.note or []), summary(soaks)]}

@@ -26,16 +26,19 @@ def _drive(n: int = 120) -> dict:
     t = np.arange(n) * 0.05
     gt = np.array([_pose(0.3 * s, 2 * np.sin(0.3 * s), 2 * (1 - np.cos(0.3 * s))) for s in t])
     odo = np.array([_pose(0.3 * s + 0.002 * k, *g[:2, 3]) for k, (s, g) in enumerate(zip(t, gt, strict=True))])
-    T_bc = np.eye(4)
-    T_bc[:3, :3] = [[0, 0, 1], [-1, 0, 0], [0, -1, 0]]  # camera looking forward
-    T_bc[:3, 3] = [0.1, 0.0, 0.3]
+    front = np.eye(4)
+    front[:3, :3] = [[0, 0, 1], [-1, 0, 0], [0, -1, 0]]  # camera looking forward
+    front[:3, 3] = [0.1, 0.0, 0.3]
+    left = _pose(np.pi / 2, 0.0, 0.1) @ front  # camera looking left
+    rig = {"cam0": front, "cam1": left}
     observations = []
     for k, g in enumerate(gt):
-        pose = g @ T_bc
+        camera = "cam0" if (k // 7) % 2 == 0 else "cam1"  # one map fed two cameras: pairs across cameras too
+        pose = g @ rig[camera]
         pose[:3, 3] *= 0.5  # a monocular map's scale
-        observations.append([Observation("cam0/0:1", "cam0", pose)] if k < 100 else [])  # lost after 100
+        observations.append([Observation("stream/0:1", camera, pose)] if k < 100 else [])  # lost after 100
     return {"odometry": odo, "gt": gt, "ok": np.ones(n, dtype=bool), "observations": observations,
-            "T_body_cam": {"cam0": T_bc}}
+            "T_body_cam": rig}
 
 
 def test_an_exact_map_beats_a_drifting_odometry_in_every_pair(script: Callable[[str], ModuleType]) -> None:
@@ -43,6 +46,8 @@ def test_an_exact_map_beats_a_drifting_odometry_in_every_pair(script: Callable[[
     assert len(errors["rot_slam"]) == 90  # pairs (k, k + 10) with both ends in the map: k < 90
     assert np.max(errors["rot_slam"]) < 1e-5 and np.max(errors["dir_slam"]) < 1e-5  # scale-free direction
     assert np.allclose(errors["rot_odo"], np.degrees(0.002 * 10), atol=1e-6)
+    assert len(errors["dir_odo"]) == len(errors["dir_slam"]) == 90  # 10 frame sets of the arc move ~0.1 m
+    assert 0.05 < np.median(errors["dir_odo"]) < 5  # the drifted heading turns the camera's view of the path
 
 
 def test_the_table_has_one_row_per_stream_and_separation(script: Callable[[str], ModuleType], tmp_path: Path,
@@ -55,6 +60,6 @@ def test_the_table_has_one_row_per_stream_and_separation(script: Callable[[str],
     table = json.loads(page.read_text())["tables"][0]
     assert table["columns"] == errors.COLUMNS
     assert [r[:3] for r in table["rows"]] == [["runs/a", "10", "90"], ["runs/a", "200", "0"]]
-    assert table["rows"][0][4] == "100 %" and table["rows"][1][3] == "—"
+    assert table["rows"][0][4] == "100 %" and table["rows"][0][5] == "90" and table["rows"][1][3] == "—"
     with pytest.raises(SystemExit):
         errors.main(["runs/a", "--separations", "0"])

@@ -6,6 +6,7 @@ import json
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -61,11 +62,15 @@ def test_a_node_that_ignores_sigint_leaves_its_stacks_in_the_log(script, tmp_pat
     log = tmp_path / "node.log"
     code = "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); print('up', flush=True); time.sleep(60)"
     with log.open("w") as out:
-        node = subprocess.Popen([sys.executable, "-c", code], stdout=out, stderr=subprocess.STDOUT,
+        node = subprocess.Popen([sys.executable, "-c", code], stdout=out, stderr=subprocess.STDOUT, cwd=tmp_path,
                                 env={"PYTHONFAULTHANDLER": "1"})
+    deadline = time.monotonic() + 30
     while "up" not in log.read_text():
-        if node.poll() is not None:
-            pytest.fail(f"the child exited early: {log.read_text()}")
+        if node.poll() is not None or time.monotonic() > deadline:
+            node.kill()
+            pytest.fail(f"the child exited early or never started: {log.read_text()}")
+        time.sleep(0.01)
     rc, stop_s = soak.stop_node(node, 0.5)
     assert rc == -signal.SIGABRT and 0.5 <= stop_s < 20
     assert "time.sleep" in log.read_text() or "<string>" in log.read_text()  # faulthandler's stack of the hang
+    assert not list(tmp_path.glob("core*"))  # stacks, not a core file

@@ -52,3 +52,16 @@ def test_a_file_that_is_not_a_soak_result_is_refused_in_one_line(script: Callabl
     assert table.main([str(broken), "--title", "t", "--json", str(tmp_path / "ros.json")]) == 1
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "lacks" in err and "soak_ros.py" in err
+
+
+def test_a_short_run_or_a_node_that_did_not_exit_cleanly_does_not_meet_the_goals(script: Callable[[str], ModuleType]
+                                                                                 ) -> None:
+    table = script("soak_table")
+    short = soak_result(0, 10.0)
+    short["rss_mb"]["slope_mb_per_min_after_30s"] = None
+    short["node_cpu_percent"] = None
+    assert table.row("short", short)[7].endswith("(no slope: under 40 s)") and table.row("short", short)[8] == "—"
+    assert "**NOT met**" in table.summary({"short": short}) and "unknown" in table.summary({"short": short})
+    killed = soak_result(0, 10.0, exit_code=-9)
+    assert "**NOT met**" in table.summary({"killed": killed})
+    assert "**met**" in table.summary({"clean": soak_result(0, 10.0)})

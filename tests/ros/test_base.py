@@ -158,3 +158,17 @@ def test_a_shutdown_that_finishes_in_time_exits_normally() -> None:
         pass
     time.sleep(0.4)  # past the timeout: the cancelled watchdog never fires
     assert exits == []
+
+
+def test_a_node_process_whose_shutdown_hangs_exits_1_with_the_stacks() -> None:
+    import subprocess
+    import sys
+
+    code = ("import time; from mucaslam.ros.base import shutdown_watchdog\n"
+            "with shutdown_watchdog('mucaslam test', timeout_s=0.3):\n"
+            "    time.sleep(30)  # the stuck step\n")
+    start = time.monotonic()
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 1 and time.monotonic() - start < 20
+    assert "mucaslam test: shutdown still running after 0.3 s" in done.stderr
+    assert 'File "<string>", line 3' in done.stderr  # the main thread's stack: where it hung

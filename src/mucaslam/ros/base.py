@@ -71,6 +71,7 @@ class LiveNode(ABC):
         self._warned: set[str] = set()
         self._stop = threading.Event()
         self._stopped = False
+        self._stop_lock = threading.Lock()
         self.worker = threading.Thread(target=self._work, name="mucaslam-select", daemon=True)
         self._last_diag = 0
         self._started_ns = time.monotonic_ns()
@@ -180,21 +181,24 @@ class LiveNode(ABC):
         self.worker.start()
 
     def stop(self) -> None:
-        if self._stopped:
-            return
-        self._stopped = True
-        self._stop.set()
-        self.queue.close()
-        self.worker.join(timeout=5)
-        self.write_stats()
-        if self.recorder is not None:
-            self.recorder.close()
-        snap = self.stats.snapshot(time.monotonic_ns())
-        self.say(f"stopped: {snap['selected']} sets selected, {snap['dropped_sets']} dropped, "
-                 f"p95 latency {snap['latency_ms']['p95']:.1f} ms")
-        silent = self.silent_topics()
-        if silent:
-            self.say(f"never published: {', '.join(silent)}")
+        # rospy runs its shutdown hook on another thread while the main thread stops too: the second caller waits
+        # for the first, so the process never exits half-way through writing the stats
+        with self._stop_lock:
+            if self._stopped:
+                return
+            self._stopped = True
+            self._stop.set()
+            self.queue.close()
+            self.worker.join(timeout=5)
+            self.write_stats()
+            if self.recorder is not None:
+                self.recorder.close()
+            snap = self.stats.snapshot(time.monotonic_ns())
+            self.say(f"stopped: {snap['selected']} sets selected, {snap['dropped_sets']} dropped, "
+                     f"p95 latency {snap['latency_ms']['p95']:.1f} ms")
+            silent = self.silent_topics()
+            if silent:
+                self.say(f"never published: {', '.join(silent)}")
 
     def _work(self) -> None:
         while not self._stop.is_set():
@@ -339,21 +343,27 @@ SHUTDOWN_TIMEOUT_S = 20.0  # what a launch file or service manager waits for aft
 
 @contextlib.contextmanager
 def shutdown_watchdog(
-    name: str, timeout_s: float = SHUTDOWN_TIMEOUT_S, exit_process: Callable[[int], Any] = os._exit
+    name: str, timeout_s: float = SHUTDOWN_TIMEOUT_S, exit_process: Callable[[int], Any] | None = None
 ) -> Iterator[None]:
-    """Bound the node's shutdown (stop the worker, destroy the node, shut ROS down).
+    """Bound the node's own shutdown steps (stop the worker, destroy the node, shut ROS down).
 
-    If the block is still running ``timeout_s`` after it began, every thread's stack goes to stderr (so a hang
-    can be read off the log) and the process exits 1: a node that does not exit on Ctrl-C holds up whoever
-    stops it."""
+    If the block is still running ``timeout_s`` after it began, one line and every thread's stack go to stderr
+    (so a hang can be read off the log) and the process exits 1: a node that does not exit on Ctrl-C holds up
+    whoever stops it. ``exit_process`` defaults to ``os._exit``, with faulthandler's C watchdog armed 5 s later
+    as a backstop: it fires even while native code (rclpy, Fast DDS) holds the GIL, which the Python timer
+    cannot. Tests pass their own ``exit_process`` (no backstop)."""
 
     def hung() -> None:
-        print(f"{name}: shutdown still running after {timeout_s:g} s; the threads' stacks follow; exiting with 1",
-              file=sys.stderr, flush=True)
-        with contextlib.suppress(Exception):  # no usable stderr file descriptor: exit all the same
+        with contextlib.suppress(Exception):  # no usable stderr: exit all the same
+            print(f"{name}: shutdown still running after {timeout_s:g} s; the threads' stacks follow; exiting "
+                  "with 1", file=sys.stderr, flush=True)
             faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
-        exit_process(1)
+        (exit_process or os._exit)(1)
 
+    backstop = exit_process is None
+    if backstop:
+        with contextlib.suppress(Exception):  # stderr without a file descriptor: the Python timer alone
+            faulthandler.dump_traceback_later(timeout_s + 5, exit=True, file=sys.stderr)
     timer = threading.Timer(timeout_s, hung)
     timer.daemon = True
     timer.start()
@@ -361,3 +371,5 @@ def shutdown_watchdog(
         yield
     finally:
         timer.cancel()
+        if backstop:
+            faulthandler.cancel_dump_traceback_later()
