@@ -60,12 +60,23 @@ def load_stream(stream: Path) -> dict[str, Any]:
             "T_body_cam": inputs.T_body_cam}
 
 
-def fuse_and_judge(data: dict[str, Any], config: FusionConfig) -> dict[str, Any]:
+def fuse_and_judge(data: dict[str, Any], config: FusionConfig, live: bool = False) -> dict[str, Any]:
+    """Fuse one stream (batch, or ``live``: the iSAM2 path, judged on the poses it publishes frame set by frame
+    set; its ``dropped`` / ``segments`` then count the live gate's windows) and judge it against ground truth."""
     from mucaslam.fusion import fuse, trajectory_metrics
+    from mucaslam.fusion.core import IncrementalFusion
 
     start = time.process_time()
-    fused = fuse(data["stamps"], data["odometry"], data["observations"], data["T_body_cam"], config)
     ok, stamps = data["ok"], data["stamps"][data["ok"]]
+    if live:
+        inc = IncrementalFusion(data["T_body_cam"], config)
+        poses = np.stack([inc.step(int(t), T, obs) for t, T, obs in
+                          zip(data["stamps"], data["odometry"], data["observations"], strict=True)])
+        windows = (inc.gate.rejected, inc.gate.admitted + inc.gate.rejected) if inc.gate else (0, 0)
+        ate = trajectory_metrics(poses[ok], data["gt"][ok], stamps).ate_rmse_m
+        return {"ate_m": round(ate, 4), "constrained": round(inc.trajectory().slam_share, 4), "dropped": windows[0],
+                "segments": windows[1], "fallback": False, "cpu_s": round(time.process_time() - start, 1)}
+    fused = fuse(data["stamps"], data["odometry"], data["observations"], data["T_body_cam"], config)
     ate = trajectory_metrics(fused.poses[ok], data["gt"][ok], stamps).ate_rmse_m
     gate = fused.gate
     return {"ate_m": round(ate, 4), "constrained": round(fused.slam_share, 4),
@@ -93,7 +104,8 @@ def write_table(args: argparse.Namespace, variants: dict[str, FusionConfig], cel
         summary.append(f"{name} ({', '.join(f'{k}={v}' for k, v in changed[name].items()) or 'the defaults'}): "
                        f"worst {max(mine):.2f} x odometry, mean {float(np.mean(mine)):.2f} x over {len(mine)} streams.")
     entry = {"title": args.title or TITLE, "command": args.command, "date": args.date, "machine": args.machine,
-             "columns": COLUMNS, "rows": rows, "notes": [*(args.note or []), *summary]}
+             "columns": [*COLUMNS[:-1], "live gate: windows kept out"] if getattr(args, "live", False) else COLUMNS,
+             "rows": rows, "notes": [*(args.note or []), *summary]}
     return put_table(args.json, entry, "Fusion tuning")
 
 
@@ -107,6 +119,9 @@ def main() -> int:
     parser.add_argument("--variant", action="append", default=[], help="name:field=value,... (repeatable)")
     parser.add_argument("--json", type=Path, help="a results page (docs/results/*.json): the cells as one table")
     parser.add_argument("--title", default=None, help="the table's title (default: %(prog)s's)")
+    parser.add_argument("--live", action="store_true",
+                        help="fuse through the live (iSAM2) path and judge the poses it publishes; the table's "
+                             "'segments dropped' column then counts the live gate's windows")
     add_table_arguments(parser, "python experiments/fusion_tune.py STREAM ... --variant ...")
     args = parser.parse_args()
     variants = dict([("defaults", FusionConfig()), *(parse_variant(v) for v in args.variant)])
@@ -117,7 +132,7 @@ def main() -> int:
         odo = trajectory_metrics(data["odometry"][ok], data["gt"][ok], data["stamps"][ok]).ate_rmse_m
         for name, config in variants.items():
             cell = {"stream": str(stream), "variant": name, "odometry_ate_m": round(odo, 4),
-                    **fuse_and_judge(data, config)}
+                    **fuse_and_judge(data, config, args.live)}
             cell["ratio"] = round(cell["ate_m"] / odo, 3)
             cells.append(cell)
             print(f"{stream}  {name:>14}: x{cell['ratio']:.2f} ({cell['ate_m']:.3f} / {odo:.3f} m), "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -13,7 +14,7 @@ pytest.importorskip("gtsam", reason="gtsam extra not installed")
 pytest.importorskip("evo", reason="slam extra (evo) not installed")
 
 from mucaslam.core.rig import default_rig
-from mucaslam.fusion.core import Observation, fuse
+from mucaslam.fusion.core import IncrementalFusion, Observation, fuse
 from mucaslam.fusion.gate import OdometryEnvelope, segment_weight
 from mucaslam.fusion.graph import FusionConfig
 from mucaslam.fusion.metrics import trajectory_metrics
@@ -144,3 +145,35 @@ def test_a_wandering_map_does_not_make_the_default_fusion_worse_than_odometry(se
     alone = ate(odom, gt, stamps)
     assert ate(fuse(stamps, odom, obs, rig_poses(), PRECISE).poses, gt, stamps) > 1.3 * alone
     assert ate(fuse(stamps, odom, obs, rig_poses()).poses, gt, stamps) <= 1.05 * alone
+
+
+def live(stamps: np.ndarray, odom: np.ndarray, obs: list[list[Observation]], config: FusionConfig
+         ) -> tuple[np.ndarray, IncrementalFusion]:
+    """The live path: the pose published at each frame set (causal), and the fusion."""
+    inc = IncrementalFusion(rig_poses(), config)
+    poses = np.stack([inc.step(int(t), T, o) for t, T, o in zip(stamps, odom, obs, strict=True)])
+    return poses, inc
+
+
+def test_the_live_gate_keeps_a_drifting_map_out_of_the_published_poses() -> None:
+    gt = route(240)
+    stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS
+    odom = simulate_odometry(gt, seed=2, noise=MILD)
+    obs = observations(gt, spin_per_frame=0.008)  # the whole map rotates away from the truth
+    ungated, _ = live(stamps, odom, obs, dataclasses.replace(PRECISE, live_gate=False))
+    gated, inc = live(stamps, odom, obs, PRECISE)
+    assert ate(ungated, gt, stamps) > 1.5 * ate(odom, gt, stamps)  # what the live path published without it
+    assert inc.gate is not None and inc.gate.rejected > 0 and inc.gate.admitted == 0
+    assert ate(gated, gt, stamps) <= 1.05 * ate(odom, gt, stamps)
+
+
+def test_the_live_gate_admits_a_consistent_map_one_window_late() -> None:
+    gt = route(240)
+    stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS
+    odom = simulate_odometry(gt, seed=3, noise=OdometryNoise())
+    config = FusionConfig(odom_trans_per_m=0.03, odom_rot_per_rad=0.03, odom_rot_per_m=0.02, slam_rot_rad=0.002)
+    poses, inc = live(stamps, odom, observations(gt), config)
+    assert inc.gate is not None and inc.gate.admitted > 0 and inc.gate.rejected == 0
+    rot_live = trajectory_metrics(poses, gt, stamps).rpe_1m_rot_deg
+    rot_odom = trajectory_metrics(odom, gt, stamps).rpe_1m_rot_deg
+    assert rot_live is not None and rot_odom is not None and rot_live < 0.5 * rot_odom

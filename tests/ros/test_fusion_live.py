@@ -126,6 +126,8 @@ def test_malformed_odometry_is_counted_in_diagnostics(drive_run: tuple[dict, dic
     assert stats["fusion"]["bad_slam_pose"] == 0
     assert stats["fusion"]["published"] == len(got["fused"])
     assert stats["fusion"]["bridged"] >= len(fd.SLAM_GAP) - 2
+    # the stand-in SLAM agrees with the drive: the live gate lets its windows in and keeps none out
+    assert stats["fusion"]["slam_windows_admitted"] > 0 and stats["fusion"]["slam_windows_rejected"] == 0
     last = got["diagnostics"][-1]["mucaslam: fusion"]
     assert last["values"]["bad_odometry"] == str(len(fd.BAD_ODOMETRY))
     assert last["level"] == 1  # WARN

@@ -115,10 +115,13 @@ class FusionCore:
         T_body_cam: Mapping[str, NDArray[np.float64]],
         weights: Mapping[str, float] | None = None,
         blocked: frozenset[int] = frozenset(),
+        causal_gate: gate.CausalGate | None = None,
     ) -> None:
         """``weights``: sigma inflation per segment name (``inf``: the segment is dropped); ``blocked``: frame sets
-        no SLAM factor may touch (where the gate fell back to odometry)."""
+        no SLAM factor may touch (where the gate fell back to odometry); ``causal_gate``: the live path's gate
+        (each segment's factors enter one agreeing window at a time)."""
         self.config = config
+        self.causal_gate = causal_gate
         self.weights = dict(weights or {})
         self.blocked = blocked
         self.records: dict[str, SegmentRecord] = {}
@@ -152,6 +155,8 @@ class FusionCore:
             base = self.anchor if self.anchor is not None else prev
             initial = base @ np.linalg.inv(prev) @ odom_pose
         self.odometry.append(odom_pose)
+        if self.causal_gate is not None:
+            self.causal_gate.envelope.append(odom_pose)
         self.anchor = initial
         values.insert(X(k), g.Pose3(initial))
         for obs in observations:
@@ -211,7 +216,13 @@ class FusionCore:
                 record.scales.append(local)
             record.map_points.append(obs.map_points)
         if seg.var is not None and record is not None:
-            for i, j, dC, cam_i, cam_j, step in seg.pending:
+            pending = seg.pending
+            if self.causal_gate is not None:
+                offered = [((i, j, dC, self._camera(ci), self._camera(cj)), (i, j, dC, ci, cj, step))
+                           for i, j, dC, ci, cj, step in pending]
+                scale = local if local is not None else seg.ref_scale
+                pending = [p for _, p in self.causal_gate.offer(seg.name, offered, math.log(scale or 1.0))]
+            for i, j, dC, cam_i, cam_j, step in pending:
                 record.factors.append((i, j, dC, cam_i, cam_j))
                 if i in self.blocked or j in self.blocked:
                     continue
@@ -330,7 +341,9 @@ class IncrementalFusion:
     """The live path: the same factors, one frame set at a time, solved by iSAM2."""
 
     def __init__(self, T_body_cam: Mapping[str, NDArray[np.float64]], config: FusionConfig | None = None) -> None:
-        self.core = FusionCore(config or FusionConfig(), T_body_cam)
+        config = config or FusionConfig()
+        self.gate = gate.CausalGate(config) if config.live_gate else None
+        self.core = FusionCore(config, T_body_cam, causal_gate=self.gate)
         g = self.core.gtsam
         params = g.ISAM2Params()
         params.setRelinearizeThreshold(0.01)

@@ -23,10 +23,10 @@ Every decision is counted in :class:`GateReport` (the ``gate`` block of a run's 
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -65,15 +65,33 @@ def _angle(R: F64) -> float:
 
 
 class OdometryEnvelope:
-    """Path length and turn along the odometry, and how far odometry can be wrong between two frame sets."""
+    """Path length and turn along the odometry, and how far odometry can be wrong between two frame sets.
+
+    Built from a whole trajectory (the batch gate) or grown one pose at a time (:meth:`append`, the live gate)."""
 
     def __init__(self, odometry: Sequence[F64] | F64, config: FusionConfig) -> None:
-        odo = np.asarray(odometry, dtype=np.float64)
-        self.odometry = odo
         self.config = config
-        steps = [np.linalg.inv(a) @ b for a, b in itertools.pairwise(odo)]
-        self.path = np.concatenate([[0.0], np.cumsum([np.linalg.norm(d[:3, 3]) for d in steps])])
-        self.turn = np.concatenate([[0.0], np.cumsum([_angle(d[:3, :3]) for d in steps])])
+        self.odometry: list[F64] = []
+        self.path: list[float] = []
+        self.turn: list[float] = []
+        for pose in np.asarray(odometry, dtype=np.float64).reshape(-1, 4, 4):
+            self.append(pose)
+
+    def append(self, pose: F64) -> None:
+        pose = np.asarray(pose, dtype=np.float64)
+        if self.odometry:
+            step = np.linalg.inv(self.odometry[-1]) @ pose
+            self.path.append(self.path[-1] + float(np.linalg.norm(step[:3, 3])))
+            self.turn.append(self.turn[-1] + _angle(step[:3, :3]))
+        else:
+            self.path.append(0.0)
+            self.turn.append(0.0)
+        self.odometry.append(pose)
+
+    def spans_window(self, i: int, j: int) -> bool:
+        """Whether ``i -> j`` covers a gate window: ``gate_window_m`` of path or ``gate_window_rad`` of turn."""
+        c = self.config
+        return self.path[j] - self.path[i] >= c.gate_window_m or self.turn[j] - self.turn[i] >= c.gate_window_rad
 
     def sigmas(self, i: int, j: int) -> tuple[float, float]:
         """``(rotation rad, translation m)`` sigma of odometry's relative motion from frame set ``i`` to ``j``."""
@@ -102,32 +120,61 @@ class OdometryEnvelope:
         return max(e_rot / rot, e_trans / trans)
 
 
-def segment_windows(
-    envelope: OdometryEnvelope,
-    factors: Sequence[tuple[int, int, F64, F64, F64]],
-    log_scale: float,
-) -> list[float]:
-    """``z`` of each window of a segment's consecutive factors ``(i, j, dC, T_body_cam_i, T_body_cam_j)``."""
+Factor = tuple[int, int, F64, F64, F64]  # (i, j, map-frame camera motion dC, T_body_cam_i, T_body_cam_j)
+
+
+def window_z(envelope: OdometryEnvelope, factors: Sequence[Factor], log_scale: float) -> float:
+    """``z`` of consecutive factors composed at ``log_scale`` against odometry over the frame sets they span."""
     c = envelope.config
+    M, var_rot, var_trans = np.eye(4), 0.0, 0.0
+    for fi, fj, dC, T_i, T_j in factors:
+        M = M @ slam_measurement(dC, T_i, T_j, log_scale)
+        var_rot += c.slam_rot_rad**2
+        var_trans += (c.slam_trans_m + c.slam_trans_rel * (envelope.path[fj] - envelope.path[fi])) ** 2
+    return envelope.z(factors[0][0], factors[-1][1], M, math.sqrt(var_rot), math.sqrt(var_trans))
+
+
+def segment_windows(envelope: OdometryEnvelope, factors: Sequence[Factor], log_scale: float) -> list[float]:
+    """``z`` of each window of a segment's consecutive factors."""
     out: list[float] = []
     start = 0
     while start < len(factors):
-        i = factors[start][0]
-        M, var_rot, var_trans, end = np.eye(4), 0.0, 0.0, start
-        while end < len(factors):
-            fi, fj, dC, T_i, T_j = factors[end]
-            M = M @ slam_measurement(dC, T_i, T_j, log_scale)
-            step = envelope.path[fj] - envelope.path[fi]
-            var_rot += c.slam_rot_rad**2
-            var_trans += (c.slam_trans_m + c.slam_trans_rel * step) ** 2
+        end = start + 1
+        while end < len(factors) and not envelope.spans_window(factors[start][0], factors[end - 1][1]):
             end += 1
-            j = fj
-            if envelope.path[j] - envelope.path[i] >= c.gate_window_m or \
-                    envelope.turn[j] - envelope.turn[i] >= c.gate_window_rad:
-                break
-        out.append(envelope.z(i, j, M, math.sqrt(var_rot), math.sqrt(var_trans)))
+        out.append(window_z(envelope, factors[start:end], log_scale))
         start = end
     return out
+
+
+class CausalGate:
+    """The live path's gate: each segment's factors wait until they span one window, and enter the graph only if
+    that window agrees with odometry within ``gate_drop_z`` sigmas (at the segment's scale then).
+
+    iSAM2 keeps what it was given, so a window is judged once, when it completes; a segment that drifts away
+    loses its later windows, not the ones already admitted. The factors lag the frame sets by up to one window
+    (odometry bridges them meanwhile)."""
+
+    def __init__(self, config: FusionConfig) -> None:
+        self.config = config
+        self.envelope = OdometryEnvelope(np.zeros((0, 4, 4)), config)
+        self.waiting: dict[str, list[tuple[Factor, Any]]] = {}
+        self.admitted = 0  # windows
+        self.rejected = 0
+
+    def offer(self, segment: str, factors: Sequence[tuple[Factor, Any]], log_scale: float
+              ) -> list[tuple[Factor, Any]]:
+        """Add a segment's new factors (each with its caller's payload); returns the ones admitted now."""
+        waiting = self.waiting.setdefault(segment, [])
+        waiting.extend(factors)
+        if not waiting or not self.envelope.spans_window(waiting[0][0][0], waiting[-1][0][1]):
+            return []
+        window, self.waiting[segment] = list(waiting), []
+        if window_z(self.envelope, [f for f, _ in window], log_scale) > self.config.gate_drop_z:
+            self.rejected += 1
+            return []
+        self.admitted += 1
+        return window
 
 
 def segment_weight(

@@ -71,6 +71,9 @@ class FusionConfig:
     gate_min_factors: int = opt(20, "segments with fewer factors are down-weighted by sqrt(this / factors)")
     gate_ref_points: int = opt(100, "segments tracking fewer map points are down-weighted by sqrt(this / points)")
     gate_scale_cv: float = opt(0.1, "segments whose local scales spread more (sd / mean) are down-weighted")
+    # not on the offline command line: only the live (iSAM2) path uses it; the batch path has the full gate
+    live_gate: bool = opt(True, "live path: a segment's factors enter one gate window at a time, only when the "
+                                "window agrees with odometry within gate_drop_z sigmas", cli=False)
 
 
 def X(k: int) -> int:

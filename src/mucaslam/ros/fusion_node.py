@@ -138,3 +138,8 @@ class FusionBridge:
             for _ in range(self.core.dropped - self._dropped_counted):
                 self.stats.count("fusion_dropped")  # out-of-order odometry or frame sets, outside the odometry
             self._dropped_counted = self.core.dropped
+            gate = self.core.fusion.gate  # the live gate's windows of SLAM factors: admitted or kept out
+            if gate is not None:
+                for kind, total in (("admitted", gate.admitted), ("rejected", gate.rejected)):
+                    for _ in range(total - self.stats.event("slam_window", kind)):
+                        self.stats.count("slam_window", kind)

@@ -164,6 +164,8 @@ class NodeStats:
                     "bad_odometry": self.events[("bad_odometry", "")],
                     "bad_slam_pose": self.events[("bad_slam_pose", "")],
                     "dropped": self.events[("fusion_dropped", "")],
+                    "slam_windows_admitted": self.events[("slam_window", "admitted")],
+                    "slam_windows_rejected": self.events[("slam_window", "rejected")],
                 }
             return out
 
