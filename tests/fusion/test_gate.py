@@ -177,3 +177,32 @@ def test_the_live_gate_admits_a_consistent_map_one_window_late() -> None:
     rot_live = trajectory_metrics(poses, gt, stamps).rpe_1m_rot_deg
     rot_odom = trajectory_metrics(odom, gt, stamps).rpe_1m_rot_deg
     assert rot_live is not None and rot_odom is not None and rot_live < 0.5 * rot_odom
+
+
+def test_the_live_gate_judges_a_backlog_window_by_window_and_a_segments_tail_when_it_ends() -> None:
+    from mucaslam.fusion.gate import CausalGate
+
+    gate = CausalGate(FusionConfig())
+    poses = []
+    for k in range(70):  # 5 cm per frame set along x: a window (1 m) every 20 frame sets
+        T = np.eye(4)
+        T[0, 3] = 0.05 * k
+        poses.append(T)
+        gate.envelope.append(T)
+    eye = np.eye(4)
+    factors = [((k, k + 1, np.linalg.inv(poses[k]) @ poses[k + 1], eye, eye), k) for k in range(69)]
+    admitted = gate.offer("s:0", factors, 0.0)  # three full windows waited (the scale came late), one part-window
+    assert gate.admitted == 3 and gate.rejected == 0 and [p for _, p in admitted] == list(range(60))
+    assert [p for _, p in gate.close("s:0")] == list(range(60, 69)) and gate.admitted == 4  # the tail, judged
+    assert gate.close("s:0") == []  # closed once
+    bent = [((k, k + 1, _yawed(0.05), eye, eye), k)
+            for k in range(20)]
+    assert gate.offer("s:1", bent, 0.0) == [] and gate.rejected == 1  # a window that turns 57 deg unlike odometry
+
+
+def _yawed(step_m: float) -> np.ndarray:
+    a = 0.05  # rad per frame set, while odometry drives straight
+    T = np.eye(4)
+    T[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+    T[0, 3] = step_m
+    return T

@@ -61,6 +61,7 @@ def test_fused_trajectory_has_every_frame_set_and_beats_odometry(
     assert fused["ate_rmse_m"] < odom["ate_rmse_m"], (fused, odom)
     assert (out / "cam1" / "trajectory_fused.png").stat().st_size > 1000
     assert summary["config"]["fusion"]["config"]["robust"] == "cauchy"
+    assert "live_gate" not in summary["config"]["fusion"]["config"]  # the live path's option: not in the run's stamp
     # the saved SLAM rows fuse again to the same trajectory, and with another config elsewhere
     from mucaslam.fusion.graph import FusionConfig
     from mucaslam.slam.fusion_run import refuse

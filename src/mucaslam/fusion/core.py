@@ -187,6 +187,7 @@ class FusionCore:
             if not (seg.ref_scale / f <= local <= seg.ref_scale * f):
                 cut = ScaleBreak(k, seg.name, local, seg.ref_scale)
         if cut is not None:
+            self._close(seg, graph)
             self.breaks.append(cut)
             log.info("segment %s: %s %.3g vs %.3g at frame set %d: new segment", seg.name, cut.kind,
                      cut.local_scale, cut.ref_scale, k)
@@ -222,16 +223,39 @@ class FusionCore:
                            for i, j, dC, ci, cj, step in pending]
                 scale = local if local is not None else seg.ref_scale
                 pending = [p for _, p in self.causal_gate.offer(seg.name, offered, math.log(scale or 1.0))]
-            for i, j, dC, cam_i, cam_j, step in pending:
-                record.factors.append((i, j, dC, cam_i, cam_j))
-                if i in self.blocked or j in self.blocked:
-                    continue
-                graph.add(self.builder.slam_factor(i, j, seg.var, dC, self._camera(cam_i), self._camera(cam_j),
-                                                   step, weight))
-                self.constrained.update((i, j))
+            self._admit(seg, record, pending, weight, graph)
             seg.pending.clear()
         elif not math.isfinite(weight):
             seg.pending.clear()
+
+    def _admit(self, seg: _Segment, record: SegmentRecord, factors: Sequence[tuple[int, int, NDArray[np.float64],
+               str, str, float]], weight: float, graph: Any) -> None:
+        if seg.var is None:
+            return
+        for i, j, dC, cam_i, cam_j, step in factors:
+            record.factors.append((i, j, dC, cam_i, cam_j))
+            if i in self.blocked or j in self.blocked:
+                continue
+            graph.add(self.builder.slam_factor(i, j, seg.var, dC, self._camera(cam_i), self._camera(cam_j), step,
+                                               weight))
+            self.constrained.update((i, j))
+
+    def _close(self, seg: _Segment, graph: Any) -> None:
+        """A segment ended: the live gate judges its last, shorter window (nothing to do without the gate)."""
+        record = self.records.get(seg.name)
+        if self.causal_gate is None:
+            return
+        tail = [p for _, p in self.causal_gate.close(seg.name)]
+        if record is not None:
+            self._admit(seg, record, tail, self.weights.get(seg.name, 1.0), graph)
+
+    def end_segment(self, segment: str) -> Any:
+        """The live path's map ``segment`` ended (a SLAM gap): the factor graph of what its last window admits."""
+        graph = self.gtsam.NonlinearFactorGraph()
+        seg = self.segments.get(segment)
+        if seg is not None:
+            self._close(seg, graph)
+        return graph
 
     def _rotation_break(self, k: int, seg: _Segment) -> ScaleBreak | None:
         """A cut when the map's rotation over the window disagrees with odometry's (a map that drifts)."""
@@ -364,6 +388,13 @@ class IncrementalFusion:
         pose = np.asarray(self.estimate.atPose3(X(k)).matrix())
         self.core.anchor = pose
         return pose
+
+    def end_segment(self, segment: str) -> None:
+        """Observations of ``segment`` have stopped (the live node's SLAM gap): its last window is judged now."""
+        graph = self.core.end_segment(segment)
+        if graph.size():
+            self.isam.update(graph, self.core.gtsam.Values())
+            self.estimate = self.isam.calculateEstimate()
 
     def trajectory(self) -> FusedTrajectory:
         return self.core.result(np.asarray(self.stamps, dtype=np.int64), self.estimate)

@@ -149,27 +149,40 @@ def segment_windows(envelope: OdometryEnvelope, factors: Sequence[Factor], log_s
 
 class CausalGate:
     """The live path's gate: each segment's factors wait until they span one window, and enter the graph only if
-    that window agrees with odometry within ``gate_drop_z`` sigmas (at the segment's scale then).
+    that window agrees with odometry within ``gate_drop_z`` sigmas (at the segment's scale then: odometry's path
+    over the map's, over its last ``scale_window`` observations).
 
     iSAM2 keeps what it was given, so a window is judged once, when it completes; a segment that drifts away
     loses its later windows, not the ones already admitted. The factors lag the frame sets by up to one window
-    (odometry bridges them meanwhile)."""
+    (odometry bridges them meanwhile). A segment's last, shorter window is judged when it ends (:meth:`close`),
+    as the batch gate judges it."""
 
     def __init__(self, config: FusionConfig) -> None:
         self.config = config
         self.envelope = OdometryEnvelope(np.zeros((0, 4, 4)), config)
-        self.waiting: dict[str, list[tuple[Factor, Any]]] = {}
+        self.waiting: dict[str, tuple[list[tuple[Factor, Any]], float]] = {}  # factors and the latest log scale
         self.admitted = 0  # windows
         self.rejected = 0
 
     def offer(self, segment: str, factors: Sequence[tuple[Factor, Any]], log_scale: float
               ) -> list[tuple[Factor, Any]]:
         """Add a segment's new factors (each with its caller's payload); returns the ones admitted now."""
-        waiting = self.waiting.setdefault(segment, [])
-        waiting.extend(factors)
-        if not waiting or not self.envelope.spans_window(waiting[0][0][0], waiting[-1][0][1]):
-            return []
-        window, self.waiting[segment] = list(waiting), []
+        waiting = [*self.waiting.get(segment, ([], log_scale))[0], *factors]
+        out: list[tuple[Factor, Any]] = []
+        start = 0
+        for end in range(1, len(waiting) + 1):  # every full window, in order
+            if self.envelope.spans_window(waiting[start][0][0], waiting[end - 1][0][1]):
+                out += self._judge(waiting[start:end], log_scale)
+                start = end
+        self.waiting[segment] = (waiting[start:], log_scale)
+        return out
+
+    def close(self, segment: str) -> list[tuple[Factor, Any]]:
+        """The segment ended (a cut, a new map): judge what still waits; returns the factors admitted."""
+        waiting, log_scale = self.waiting.pop(segment, ([], 0.0))
+        return self._judge(waiting, log_scale) if waiting else []
+
+    def _judge(self, window: list[tuple[Factor, Any]], log_scale: float) -> list[tuple[Factor, Any]]:
         if window_z(self.envelope, [f for f, _ in window], log_scale) > self.config.gate_drop_z:
             self.rejected += 1
             return []

@@ -50,6 +50,8 @@ class FusionNodeConfig:
     odom_rot_per_m: float = opt(FusionConfig.odom_rot_per_m, "odometry heading sigma (rad) per metre driven")
     # and the SLAM's: the default is what monocular ORB-SLAM3 measured on synth's route renders (docs/slam.md)
     slam_rot_rad: float = opt(FusionConfig.slam_rot_rad, "SLAM relative rotation sigma per frame set (rad)")
+    live_gate: bool = opt(FusionConfig.live_gate, "admit the SLAM's factors one window at a time, only where they "
+                                                  "agree with odometry (docs/slam.md, the live gate)")
 
 
 @dataclass(frozen=True)
@@ -74,7 +76,8 @@ class LiveFusion:
         if fusion is None:
             cfg = self.config
             fusion = FusionConfig(odom_trans_per_m=cfg.odom_trans_per_m, odom_rot_per_rad=cfg.odom_rot_per_rad,
-                                  odom_rot_per_m=cfg.odom_rot_per_m, slam_rot_rad=cfg.slam_rot_rad)
+                                  odom_rot_per_m=cfg.odom_rot_per_m, slam_rot_rad=cfg.slam_rot_rad,
+                                  live_gate=cfg.live_gate)
         self.fusion = IncrementalFusion(T_body_cam, fusion)
         self.odom_stamps: deque[int] = deque(maxlen=max_odometry)
         self.odom_poses: deque[NDArray[np.float64]] = deque(maxlen=max_odometry)
@@ -140,6 +143,7 @@ class LiveFusion:
         observations = []
         if pose_wc is not None:
             if self.without_slam > self.config.slam_gap_frames:
+                self.fusion.end_segment(f"live:{self.segment}")  # the live gate judges its last window
                 self.segment += 1
             self.without_slam = 0
             observations.append(Observation(f"live:{self.segment}", camera, pose_wc))

@@ -245,7 +245,9 @@ def run_stream(
     if odometry is not None:
         from mucaslam.slam.fusion_run import odometry_digest
 
-        resolved["fusion"] = {"config": to_jsonable(fusion), "odometry": odometry.origin,
+        fusion_config = to_jsonable(fusion)
+        fusion_config.pop("live_gate", None)  # the live (iSAM2) path's option: a run's batch fusion never reads it
+        resolved["fusion"] = {"config": fusion_config, "odometry": odometry.origin,
                               "odometry_digest": odometry_digest(odometry)}
     summary_file = summary_path(stream_dir)
     vocab = config.vocab or (Path(dataset.root) / "voc.txt" if dataset.root else None)
