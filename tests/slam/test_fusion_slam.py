@@ -55,7 +55,13 @@ def test_fused_trajectory_has_every_frame_set_and_beats_odometry(
     assert len(sources) == 80 and set(sources) <= {"slam", "odometry", "both"}
     tracked = summary["streams"]["stream"]["tracked"]
     assert tracked > 30, "ORB-SLAM3 must track most of the textured room"
-    assert sources.count("both") >= tracked - 5 and sources.count("odometry") > 0  # initialisation is bridged
+    # every tracked frame set is constrained by SLAM, except each segment's first ones (until odometry has moved
+    # enough to give its scale; initialisation is bridged) and what the gate left out: ORB-SLAM3 runs differ, and
+    # on some a map is cut or a segment fails the gate
+    gate = fusion["gate"]
+    left_out = gate["blocked_frames"] + sum(s["factors"] for s in gate["segments"] if s["verdict"] == "dropped")
+    assert sources.count("both") >= tracked - 5 * max(1, fusion["segments"]) - left_out
+    assert sources.count("odometry") > 0
     assert fusion["slam_constrained"] == pytest.approx(sources.count("both") / 80, abs=1e-3)
     fused, odom = fusion["fused"], fusion["odometry_alone"]
     assert fused["ate_rmse_m"] < odom["ate_rmse_m"], (fused, odom)
