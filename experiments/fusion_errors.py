@@ -16,6 +16,7 @@ better, whatever its noise model: this table is what the fusion's weights have t
 from __future__ import annotations
 
 import argparse
+import math
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -23,13 +24,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from mucaslam.core.poses import rotation_angle
+
 COLUMNS = ["stream", "separation [frame sets]", "pairs", "rotation error SLAM / odometry [deg]",
            "SLAM rotation closer", "pairs that moved >= 5 cm", "camera travel direction error SLAM / odometry [deg]"]
 MIN_TRAVEL_M = 0.05  # pairs that moved less have no direction of travel to compare
 
 
 def _angle_deg(R: NDArray[np.float64]) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
+    return math.degrees(rotation_angle(R))
 
 
 def _direction_error_deg(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:

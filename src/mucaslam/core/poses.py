@@ -16,6 +16,11 @@ FloatArray = NDArray[np.float64]
 TUM_FIELDS = ("t", "x", "y", "z", "qx", "qy", "qz", "qw")
 
 
+def rotation_angle(R: FloatArray) -> float:
+    """The angle (rad) of a rotation matrix: ``arccos((trace - 1) / 2)``, clipped against rounding."""
+    return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+
+
 def quat_to_matrix(qx: float, qy: float, qz: float, qw: float) -> FloatArray:
     """Unit quaternion (Hamilton, x y z w) to a ``(3, 3)`` rotation matrix."""
     q = np.array([qw, qx, qy, qz], dtype=np.float64)

@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 
 import mucaslam.fusion.gate as gate
 from mucaslam.core.errors import FusionError
+from mucaslam.core.poses import rotation_angle
 from mucaslam.fusion.graph import FactorBuilder, FusionConfig, S, X
 
 log = logging.getLogger(__name__)
@@ -100,10 +101,6 @@ class FusedTrajectory:
     def slam_share(self) -> float:
         """Share of frame sets constrained by a SLAM factor."""
         return float(np.mean([s != "odometry" for s in self.sources])) if self.sources else 0.0
-
-
-def _angle(R: NDArray[np.float64]) -> float:
-    return float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)))
 
 
 class FusionCore:
@@ -242,10 +239,10 @@ class FusionCore:
 
     def _close(self, seg: _Segment, graph: Any) -> None:
         """A segment ended: the live gate judges its last, shorter window (nothing to do without the gate)."""
-        record = self.records.get(seg.name)
         if self.causal_gate is None:
             return
         tail = [p for _, p in self.causal_gate.close(seg.name)]
+        record = self.records.get(seg.name)
         if record is not None:
             self._admit(seg, record, tail, self.weights.get(seg.name, 1.0), graph)
 
@@ -262,7 +259,8 @@ class FusionCore:
         if self.config.rot_tolerance_rad <= 0 or seg.ref_scale is None or len(seg.rotations) < 3:
             return None
         (c0, o0), (c1, o1) = seg.rotations[0], seg.rotations[-1]
-        slam_angle, odo_angle = _angle(c0.T @ c1), _angle(o0.T @ o1)  # conjugation by T_body_cam keeps the angle
+        # conjugation by T_body_cam keeps the angle
+        slam_angle, odo_angle = rotation_angle(c0.T @ c1), rotation_angle(o0.T @ o1)
         if abs(slam_angle - odo_angle) > self.config.rot_tolerance_rad + self.config.rot_tolerance_rel * odo_angle:
             return ScaleBreak(k, seg.name, slam_angle, odo_angle, kind="rotation")
         return None

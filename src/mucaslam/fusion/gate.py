@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from mucaslam.core.poses import rotation_angle
 from mucaslam.fusion.graph import FusionConfig, slam_measurement
 
 F64 = NDArray[np.float64]
@@ -60,10 +61,6 @@ class GateReport:
     fallback: bool  # True: the result is odometry alone
 
 
-def _angle(R: F64) -> float:
-    return float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)))
-
-
 class OdometryEnvelope:
     """Path length and turn along the odometry, and how far odometry can be wrong between two frame sets.
 
@@ -82,7 +79,7 @@ class OdometryEnvelope:
         if self.odometry:
             step = np.linalg.inv(self.odometry[-1]) @ pose
             self.path.append(self.path[-1] + float(np.linalg.norm(step[:3, 3])))
-            self.turn.append(self.turn[-1] + _angle(step[:3, :3]))
+            self.turn.append(self.turn[-1] + rotation_angle(step[:3, :3]))
         else:
             self.path.append(0.0)
             self.turn.append(0.0)
@@ -115,7 +112,7 @@ class OdometryEnvelope:
         odo = np.linalg.inv(self.odometry[i]) @ self.odometry[j]
         rot, trans = self.sigmas(i, j)
         rot, trans = math.hypot(rot, extra_rot), math.hypot(trans, extra_trans)
-        e_rot = _angle(motion[:3, :3].T @ odo[:3, :3])
+        e_rot = rotation_angle(motion[:3, :3].T @ odo[:3, :3])
         e_trans = float(np.linalg.norm(motion[:3, 3] - odo[:3, 3]))
         return max(e_rot / rot, e_trans / trans)
 

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from mucaslam.core.config import opt
 from mucaslam.core.extras import require
+from mucaslam.core.poses import rotation_angle
 
 
 class RobustLoss(enum.Enum):
@@ -97,7 +98,7 @@ def pose3(T: NDArray[np.float64]) -> Any:
 def odometry_sigmas(config: FusionConfig, delta: NDArray[np.float64]) -> NDArray[np.float64]:
     """``(6,)`` sigmas (rotation first, as GTSAM orders Pose3 tangents) of one odometry step."""
     d = float(np.linalg.norm(delta[:3, 3]))
-    angle = float(np.arccos(np.clip((np.trace(delta[:3, :3]) - 1) / 2, -1.0, 1.0)))
+    angle = rotation_angle(delta[:3, :3])
     rot = config.odom_floor_rad + config.odom_rot_per_rad * angle + config.odom_rot_per_m * d
     trans = config.odom_floor_m + config.odom_trans_per_m * d
     return np.array([rot] * 3 + [trans] * 3)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import enum
 import itertools
 import logging
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -24,6 +25,7 @@ from numpy.typing import NDArray
 
 from mucaslam.core.errors import SourceError
 from mucaslam.core.odometry import Odometry
+from mucaslam.core.poses import rotation_angle
 from mucaslam.core.types import Image
 from mucaslam.slam.evaluation import StreamRow
 from mucaslam.slam.worker import CRASHED, NOT_FED
@@ -120,7 +122,7 @@ def _camera_motion(rows: Sequence[StreamRow], fed: Sequence[int], body: NDArray[
         Ta, Tb = body[a] @ T_body_cam[cam], body[b] @ T_body_cam[cam]
         path += float(np.linalg.norm(Tb[:3, 3] - Ta[:3, 3]))
         R = Ta[:3, :3].T @ Tb[:3, :3]
-        turn += float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
+        turn += math.degrees(rotation_angle(R))
     return path, turn
 
 
