@@ -3,9 +3,11 @@
 Each RUN is a ``mucaslam slam --stream selected --odometry seq1/odometry.txt --out RUN`` folder of a fresh ``paper``
 render. Its ``selected`` stream is fused again (``mucaslam.slam.fusion_run.refuse``) four ways: ``before`` (the
 fusion before the gate: odometry sigmas of ``tests/odometry_sim.py``'s noisier model, SLAM rotation sigma 0.002, no
-gate), ``no gate`` (the drift-model odometry sigmas, SLAM 0.002, no gate), ``gated, SLAM 0.002`` (the gate with the
-previous SLAM rotation sigma) and ``defaults`` (gate, SLAM rotation sigma 0.01). ATE of ``trajectory_body.txt`` and
-of the odometry, one SE(3) alignment each to the ground truth; the ratio is fused / odometry::
+gate), ``no gate`` (the drift-model odometry sigmas, SLAM 0.002, no gate), ``SLAM translation 0.01`` (the gate,
+SLAM rotation sigma 0.01, the earlier SLAM translation floor of 0.01 m per step) and ``defaults`` (the same with
+today's floor, 0.05 m). All but the defaults pin the SLAM translation floor at 0.01 m, so their columns keep their
+meaning. ATE of ``trajectory_body.txt`` and of the odometry, one SE(3) alignment each to the ground truth; the ratio
+is fused / odometry::
 
     python experiments/short_route_check.py runs/s23_n240 runs/s31_n240 ... --json docs/results/fusion.json
 """
@@ -21,11 +23,12 @@ from mucaslam.fusion import FusionConfig
 
 TITLE = "Short-route check: fused vs synth's own odometry (the fusion gate)"
 COLUMNS = ["run", "odometry ATE [m]", "before: ATE [m] (x odometry)", "no gate: ATE [m] (x odometry)",
-           "gated, SLAM 0.002: ATE [m] (x odometry)", "defaults: ATE [m] (x odometry)",
+           "SLAM translation 0.01: ATE [m] (x odometry)", "defaults: ATE [m] (x odometry)",
            "constrained by SLAM (defaults)", "segments dropped / down-weighted (defaults)"]
-BEFORE = FusionConfig(odom_trans_per_m=0.03, odom_rot_per_rad=0.03, odom_rot_per_m=0.02, gate=False, slam_rot_rad=0.002)
-VARIANTS = {"before": BEFORE, "no gate": FusionConfig(gate=False, slam_rot_rad=0.002),
-            "gated, SLAM 0.002": FusionConfig(slam_rot_rad=0.002), "defaults": FusionConfig()}
+BEFORE = FusionConfig(odom_trans_per_m=0.03, odom_rot_per_rad=0.03, odom_rot_per_m=0.02, gate=False, slam_rot_rad=0.002,
+                      slam_trans_m=0.01)
+VARIANTS = {"before": BEFORE, "no gate": FusionConfig(gate=False, slam_rot_rad=0.002, slam_trans_m=0.01),
+            "SLAM translation 0.01": FusionConfig(slam_trans_m=0.01), "defaults": FusionConfig()}
 
 
 def row(name: str, blocks: dict[str, dict[str, Any]]) -> list[str]:
@@ -49,7 +52,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", type=Path)
     parser.add_argument("--json", type=Path, required=True)
-    add_table_arguments(parser, "python experiments/short_route_check.py RUN ...", date="2026-01-01")
+    add_table_arguments(parser, "python experiments/short_route_check.py RUN ...")
     args = parser.parse_args()
     rows = []
     for run in args.runs:

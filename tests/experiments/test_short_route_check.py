@@ -12,11 +12,13 @@ def test_row_gives_each_variant_as_a_ratio_of_odometry(script: Callable[[str], M
     blocks = {
         "before": {"fused": {"ate_rmse_m": 0.08}, "odometry_alone": {"ate_rmse_m": 0.04}},
         "no gate": {"fused": {"ate_rmse_m": 0.05}, "odometry_alone": {"ate_rmse_m": 0.04}},
-        "gated, SLAM 0.002": {"fused": {"ate_rmse_m": 0.042}, "odometry_alone": {"ate_rmse_m": 0.04}},
+        "SLAM translation 0.01": {"fused": {"ate_rmse_m": 0.042}, "odometry_alone": {"ate_rmse_m": 0.04}},
         "defaults": {"fused": {"ate_rmse_m": 0.038}, "odometry_alone": {"ate_rmse_m": 0.04}, "slam_constrained": 0.5,
                      "gate": gate},
     }
     assert check.row("s23_n240", blocks) == ["s23_n240", "0.0400", "0.0800 (2.00)", "0.0500 (1.25)",
                                              "0.0420 (1.05)", "0.0380 (0.95)", "50 %", "2 / 1 of 4"]
     assert len(check.COLUMNS) == 8 and not check.VARIANTS["before"].gate and check.VARIANTS["defaults"].gate
-    assert check.VARIANTS["gated, SLAM 0.002"].slam_rot_rad == 0.002
+    # the older columns pin the SLAM translation floor they were measured with, whatever today's default is
+    assert all(check.VARIANTS[v].slam_trans_m == 0.01 for v in ("before", "no gate", "SLAM translation 0.01"))
+    assert check.VARIANTS["no gate"].slam_rot_rad == 0.002
