@@ -51,8 +51,8 @@ class FusionConfig:
     # sqrt(step) on segments of >= 150 factors, 0.06 and more on shorter ones; synth's odometry 0.003
     slam_rot_rad: float = opt(0.01, "SLAM relative rotation sigma per step (rad)")
     # monocular translation is the weak part: over 1 m windows of tuning renders its error (at the solved scale,
-    # which drifts inside a segment) was 3-8x odometry's; 0.05 m (more than a 20 Hz step) leaves odometry the
-    # translation and SLAM the rotation, where it beats odometry on turns
+    # one per segment) was 3-8x odometry's; 0.05 m (more than a 20 Hz step) leaves odometry the translation and
+    # SLAM the rotation, where it often beats odometry on turns
     slam_trans_m: float = opt(0.05, "SLAM relative translation sigma floor per step (m)")
     slam_trans_rel: float = opt(0.05, "SLAM relative translation sigma as a share of the step length")
     robust: RobustLoss = opt(RobustLoss.CAUCHY, "robust loss on the SLAM factors")

@@ -88,7 +88,6 @@ class FusionBridge:
         self.publish = publish
         self.core = LiveFusion(_rig_poses(config.rig), config)
         self.lock = threading.Lock()
-        self._dropped_counted = 0
         self._recent: deque[tuple[int, str]] = deque(maxlen=256)  # (image stamp, camera) of published sets
         self._sets = 0
         self._tracked: tuple[str, int] | None = None  # camera of the latest set with a SLAM pose, its set number
@@ -135,11 +134,10 @@ class FusionBridge:
             for fused in self.core.poll(self.now_ns()):
                 self.publish(fused)
                 self.stats.count("fused", fused.source)
-            for _ in range(self.core.dropped - self._dropped_counted):
-                self.stats.count("fusion_dropped")  # out-of-order odometry or frame sets, outside the odometry
-            self._dropped_counted = self.core.dropped
+            # the fusion keeps running totals: the stats catch up with them (only this bridge counts these)
+            totals = [("fusion_dropped", "", self.core.dropped)]  # out-of-order odometry or frame sets, outside it
             gate = self.core.fusion.gate  # the live gate's windows of SLAM factors: admitted or kept out
             if gate is not None:
-                for kind, total in (("admitted", gate.admitted), ("rejected", gate.rejected)):
-                    for _ in range(total - self.stats.event("slam_window", kind)):
-                        self.stats.count("slam_window", kind)
+                totals += [("slam_window", "admitted", gate.admitted), ("slam_window", "rejected", gate.rejected)]
+            for kind, key, total in totals:
+                self.stats.count(kind, key, total - self.stats.event(kind, key))

@@ -96,9 +96,9 @@ class NodeStats:
             self.last_seen_ns[camera] = now_ns
             self.rates[camera].add(now_ns)
 
-    def count(self, kind: str, camera: str = "") -> None:
+    def count(self, kind: str, camera: str = "", n: int = 1) -> None:
         with self._lock:
-            self.events[(kind, camera)] += 1
+            self.events[(kind, camera)] += n
 
     def on_set(self, complete: bool, excluded: Sequence[str]) -> None:
         with self._lock:
