@@ -1,13 +1,14 @@
 """The short-route check of the fusion: fused vs synth's own odometry, before and after the gate.
 
 Each RUN is a ``mucaslam slam --stream selected --odometry seq1/odometry.txt --out RUN`` folder of a fresh ``paper``
-render. Its ``selected`` stream is fused again (``mucaslam.slam.fusion_run.refuse``) four ways: ``before`` (the
+render. Its ``selected`` stream is fused again (``mucaslam.slam.fusion_run.refuse``) five ways: ``before`` (the
 fusion before the gate: odometry sigmas of ``tests/odometry_sim.py``'s noisier model, SLAM rotation sigma 0.002, no
 gate), ``no gate`` (the drift-model odometry sigmas, SLAM 0.002, no gate), ``SLAM translation 0.01`` (the gate,
-SLAM rotation sigma 0.01, the earlier SLAM translation floor of 0.01 m per step) and ``defaults`` (the same with
-today's floor, 0.05 m). All but the defaults pin the SLAM translation floor at 0.01 m, so their columns keep their
-meaning. ATE of ``trajectory_body.txt`` and of the odometry, one SE(3) alignment each to the ground truth; the ratio
-is fused / odometry::
+SLAM rotation sigma 0.01, the earlier SLAM translation floor of 0.01 m per step), ``one-step gap sigma`` (today's
+floor, 0.05 m, but a factor across a tracking gap with one step's sigma) and ``defaults``. Each column pins what
+it was measured with (the floor, the gap sigma), so it keeps its meaning when a default changes. ATE of
+``trajectory_body.txt`` and of the odometry, one SE(3) alignment each to the ground truth; the ratio is fused /
+odometry::
 
     python experiments/short_route_check.py runs/s23_n240 runs/s31_n240 ... --json docs/results/fusion.json
 """
@@ -23,12 +24,15 @@ from mucaslam.fusion import FusionConfig
 
 TITLE = "Short-route check: fused vs synth's own odometry (the fusion gate)"
 COLUMNS = ["run", "odometry ATE [m]", "before: ATE [m] (x odometry)", "no gate: ATE [m] (x odometry)",
-           "SLAM translation 0.01: ATE [m] (x odometry)", "defaults: ATE [m] (x odometry)",
+           "SLAM translation 0.01: ATE [m] (x odometry)", "one-step gap sigma: ATE [m] (x odometry)",
+           "defaults: ATE [m] (x odometry)",
            "constrained by SLAM (defaults)", "segments dropped / down-weighted (defaults)"]
 BEFORE = FusionConfig(odom_trans_per_m=0.03, odom_rot_per_rad=0.03, odom_rot_per_m=0.02, gate=False, slam_rot_rad=0.002,
-                      slam_trans_m=0.01)
-VARIANTS = {"before": BEFORE, "no gate": FusionConfig(gate=False, slam_rot_rad=0.002, slam_trans_m=0.01),
-            "SLAM translation 0.01": FusionConfig(slam_trans_m=0.01), "defaults": FusionConfig()}
+                      slam_trans_m=0.01, slam_span_sqrt=False)
+VARIANTS = {"before": BEFORE,
+            "no gate": FusionConfig(gate=False, slam_rot_rad=0.002, slam_trans_m=0.01, slam_span_sqrt=False),
+            "SLAM translation 0.01": FusionConfig(slam_trans_m=0.01, slam_span_sqrt=False),
+            "one-step gap sigma": FusionConfig(slam_trans_m=0.05, slam_span_sqrt=False), "defaults": FusionConfig()}
 
 
 def row(name: str, blocks: dict[str, dict[str, Any]]) -> list[str]:

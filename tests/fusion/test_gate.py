@@ -206,3 +206,25 @@ def _yawed(step_m: float) -> np.ndarray:
     T[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
     T[0, 3] = step_m
     return T
+
+
+def test_a_relocalisation_that_lands_off_cannot_pull_the_heading_across_its_gap() -> None:
+    # one map, lost for 180 frame sets; it relocalises 6 degrees off (a rotation of the whole map frame after the
+    # gap), so only the factor across the gap is wrong; its sigma grows like the chained steps it stands for
+    gt = route(480)
+    stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS
+    odom = simulate_odometry(gt, seed=3, noise=MILD)
+    obs = observations(gt)
+    a = math.radians(6.0)
+    off = np.eye(4)
+    off[:3, :3] = [[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]]
+    for k in range(len(gt)):
+        if 150 <= k < 330:
+            obs[k] = []
+        elif k >= 330:
+            obs[k] = [dataclasses.replace(o, pose_wc=off @ o.pose_wc) for o in obs[k]]
+    grown = fuse(stamps, odom, obs, rig_poses())
+    one_step = fuse(stamps, odom, obs, rig_poses(), FusionConfig(slam_span_sqrt=False))
+    assert grown.breaks == () and grown.gate is not None and grown.gate.dropped == 0
+    e_odom, e_grown, e_one = ate(odom, gt, stamps), ate(grown.poses, gt, stamps), ate(one_step.poses, gt, stamps)
+    assert e_grown <= 1.05 * e_odom < e_one, (e_odom, e_grown, e_one)

@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mucaslam.core.poses import rotation_angle
-from mucaslam.fusion.graph import FusionConfig, slam_measurement
+from mucaslam.fusion.graph import FusionConfig, slam_measurement, slam_sigmas
 
 F64 = NDArray[np.float64]
 
@@ -126,8 +126,9 @@ def window_z(envelope: OdometryEnvelope, factors: Sequence[Factor], log_scale: f
     M, var_rot, var_trans = np.eye(4), 0.0, 0.0
     for fi, fj, dC, T_i, T_j in factors:
         M = M @ slam_measurement(dC, T_i, T_j, log_scale)
-        var_rot += c.slam_rot_rad**2
-        var_trans += (c.slam_trans_m + c.slam_trans_rel * (envelope.path[fj] - envelope.path[fi])) ** 2
+        rot, trans = slam_sigmas(c, fj - fi, envelope.path[fj] - envelope.path[fi])
+        var_rot += rot**2
+        var_trans += trans**2
     return envelope.z(factors[0][0], factors[-1][1], M, math.sqrt(var_rot), math.sqrt(var_trans))
 
 

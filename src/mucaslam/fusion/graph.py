@@ -6,7 +6,8 @@ the log scale of SLAM segment ``n`` (metres per map unit = ``exp(s)``).
 * Odometry: a ``BetweenFactorPose3`` between consecutive frame sets with the odometry's relative pose and a
   diagonal noise that grows with the step (translation ``floor + per_m * d``; rotation
   ``floor + per_rad * |angle| + per_m * d``).
-* SLAM: a custom factor on ``(x_i, x_j, s_n)`` for two consecutive observations ``i < j`` of one segment.
+* SLAM: a custom factor on ``(x_i, x_j, s_n)`` for two consecutive observations ``i < j`` of one segment, with
+  sigmas that grow by ``sqrt(j - i)`` across a tracking gap (``slam_span_sqrt``).
   The map-frame camera motion ``dC = C_i^-1 C_j`` has its translation scaled by ``exp(s_n)`` and is mapped
   into the body frame, ``M = T_body_cam_i dC(s) T_body_cam_j^-1`` (the lever arm stays metric); the error
   is ``Log(M^-1 x_i^-1 x_j)``, under a robust (Cauchy or Huber) loss so a scale collapse is an outlier.
@@ -55,6 +56,11 @@ class FusionConfig:
     # SLAM the rotation, where it often beats odometry on turns
     slam_trans_m: float = opt(0.05, "SLAM relative translation sigma floor per step (m)")
     slam_trans_rel: float = opt(0.05, "SLAM relative translation sigma as a share of the step length")
+    # a factor across a gap (a relocalisation into the map) had one step's sigma while odometry's over the gap grows:
+    # on tuning streams such factors erred up to 8 deg over 387 frame sets against odometry's 1.9 and set the worst
+    # fusions (1.38 and 1.43 x odometry alone; with the growth 0.93 and 1.05 x)
+    slam_span_sqrt: bool = opt(True, "SLAM sigmas of a factor spanning n frame sets (across a tracking gap, a "
+                                     "relocalisation) grow by sqrt(n), as n chained steps' would")
     robust: RobustLoss = opt(RobustLoss.CAUCHY, "robust loss on the SLAM factors")
     robust_k: float = opt(2.0, "robust loss threshold (whitened units)")
     scale_prior_sigma: float = opt(1.0, "sigma of the weak prior on each segment's log scale")
@@ -105,6 +111,13 @@ def odometry_sigmas(config: FusionConfig, delta: NDArray[np.float64]) -> NDArray
     rot = config.odom_floor_rad + config.odom_rot_per_rad * angle + config.odom_rot_per_m * d
     trans = config.odom_floor_m + config.odom_trans_per_m * d
     return np.array([rot] * 3 + [trans] * 3)
+
+
+def slam_sigmas(config: FusionConfig, span: int, step_m: float) -> tuple[float, float]:
+    """``(rotation rad, translation m)`` sigma of a SLAM factor between frame sets ``span`` apart, ``step_m`` of
+    odometry path apart."""
+    grow = math.sqrt(max(span, 1)) if config.slam_span_sqrt else 1.0
+    return config.slam_rot_rad * grow, config.slam_trans_m * grow + config.slam_trans_rel * step_m
 
 
 def slam_measurement(
@@ -158,9 +171,8 @@ class FactorBuilder:
         """Relative-pose factor of segment ``n`` between frame sets ``i`` and ``j`` (``step_m``: odometry step);
         ``inflation`` multiplies its sigmas (the gate's weight of the segment)."""
         g = self.gtsam
-        c = self.config
-        trans = c.slam_trans_m + c.slam_trans_rel * step_m
-        sigmas = inflation * np.array([c.slam_rot_rad] * 3 + [trans] * 3)
+        rot, trans = slam_sigmas(self.config, j - i, step_m)
+        sigmas = inflation * np.array([rot] * 3 + [trans] * 3)
         noise = g.noiseModel.Robust.Create(self._robust_est, g.noiseModel.Diagonal.Sigmas(sigmas))
         error = make_slam_error(dC, T_bc_i, T_bc_j)
         return g.CustomFactor(noise, [X(i), X(j), S(n)], error)
