@@ -56,9 +56,9 @@ class FusionConfig:
     # SLAM the rotation, where it often beats odometry on turns
     slam_trans_m: float = opt(0.05, "SLAM relative translation sigma floor per step (m)")
     slam_trans_rel: float = opt(0.05, "SLAM relative translation sigma as a share of the step length")
-    # a factor across a gap (a relocalisation into the map) had one step's sigma while odometry's over the gap grows:
-    # on tuning streams such factors erred up to 8 deg over 387 frame sets against odometry's 1.9 and set the worst
-    # fusions (1.38 and 1.43 x odometry alone; with the growth 0.93 and 1.05 x)
+    # with one step's sigma, a factor across a gap (a relocalisation into the map) outweighs the odometry over the
+    # whole gap: on tuning streams such factors erred up to 8 deg over 387 frame sets against odometry's 1.9 and set
+    # the worst fusions (1.38 and 1.43 x odometry alone; with the growth 0.93 and 1.05 x)
     slam_span_sqrt: bool = opt(True, "SLAM sigmas of a factor spanning n frame sets (across a tracking gap, a "
                                      "relocalisation) grow by sqrt(n), as n chained steps' would")
     robust: RobustLoss = opt(RobustLoss.CAUCHY, "robust loss on the SLAM factors")
