@@ -25,6 +25,14 @@ class OdometryNoise:
     yaw_noise_rad: float = 0.001  # per step
 
 
+def yaw_pose(yaw: float, x: float = 0.0, y: float = 0.0) -> NDArray[np.float64]:
+    """A 4x4 pose turned ``yaw`` about z, at ``(x, y, 0)``."""
+    T = np.eye(4)
+    T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+    T[:2, 3] = [x, y]
+    return T
+
+
 def _yaw(R: NDArray[np.float64]) -> float:
     return float(np.arctan2(R[1, 0], R[0, 0]))
 
@@ -49,10 +57,7 @@ def simulate_odometry(
             x += np.cos(yaw) * dx - np.sin(yaw) * dy
             y += np.sin(yaw) * dx + np.cos(yaw) * dy
             yaw += dyaw
-        T = np.eye(4)
-        T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
-        T[:2, 3] = [x, y]
-        out.append(T)
+        out.append(yaw_pose(yaw, x, y))
     return np.array(out)
 
 
@@ -75,8 +80,5 @@ def legged_route(n: int, leg: int = 60, turn_speed: float = 0.0) -> NDArray[np.f
     for i in range(n):
         v, w = (0.05, 0.0) if (i // leg) % 2 == 0 else (turn_speed, np.pi / 2 / leg)
         x, y, yaw = x + np.cos(yaw) * v, y + np.sin(yaw) * v, yaw + w
-        T = np.eye(4)
-        T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
-        T[:2, 3] = [x, y]
-        poses.append(T)
+        poses.append(yaw_pose(yaw, x, y))
     return np.array(poses)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from odometry_sim import OdometryNoise, legged_route, simulate_odometry
+from odometry_sim import OdometryNoise, legged_route, simulate_odometry, yaw_pose
 
 pytest.importorskip("gtsam", reason="gtsam extra not installed")
 pytest.importorskip("evo", reason="slam extra (evo) not installed")
@@ -174,10 +174,7 @@ def test_a_map_whose_rotation_drifts_from_odometry_is_cut_when_the_rotation_chec
     odom = simulate_odometry(gt, seed=5, noise=DRIFTY)
     obs = slam_observations(gt, np.full(len(gt), 0.5))
     for k in range(100, len(gt)):  # from frame set 100 the map spins 0.02 rad per frame set about the camera's z
-        a = 0.02 * (k - 100)
-        spin = np.eye(4)
-        spin[:3, :3] = [[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]]
-        obs[k] = [Observation(obs[k][0].segment, "cam0", obs[k][0].pose_wc @ spin)]
+        obs[k] = [Observation(obs[k][0].segment, "cam0", obs[k][0].pose_wc @ yaw_pose(0.02 * (k - 100)))]
     assert fuse(stamps, odom, obs, rig_poses()).breaks == ()  # the scale check alone does not see it
     checked = fuse(stamps, odom, obs, rig_poses(), FusionConfig(rot_tolerance_rad=0.1))
     assert checked.breaks and all(b.kind == "rotation" for b in checked.breaks)

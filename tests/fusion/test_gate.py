@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from odometry_sim import OdometryNoise, legged_route, simulate_odometry
+from odometry_sim import OdometryNoise, legged_route, simulate_odometry, yaw_pose
 
 pytest.importorskip("gtsam", reason="gtsam extra not installed")
 pytest.importorskip("evo", reason="slam extra (evo) not installed")
@@ -45,10 +45,7 @@ def observations(gt: np.ndarray, spin_per_frame: float = 0.0, start: int = 0, se
         Tc = T @ T_bc
         Tc[:3, 3] *= scale
         if k >= start and spin_per_frame:
-            a = spin_per_frame * (k - start)
-            spin = np.eye(4)
-            spin[:3, :3] = [[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]]
-            Tc = Tc @ spin
+            Tc = Tc @ yaw_pose(spin_per_frame * (k - start))
         out.append([Observation(segment, "cam0", Tc, 300)])
     return out
 
@@ -130,7 +127,7 @@ def wandering_observations(gt: np.ndarray, seed: int, sd_rad: float) -> list[lis
     out = []
     for (obs,), a in zip(observations(gt), walk, strict=True):
         T = obs.pose_wc.copy()
-        T[:3, :3] = T[:3, :3] @ np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+        T[:3, :3] = T[:3, :3] @ yaw_pose(a)[:3, :3]
         out.append([Observation(obs.segment, obs.camera, T, obs.map_points)])
     return out
 
@@ -201,11 +198,7 @@ def test_the_live_gate_judges_a_backlog_window_by_window_and_a_segments_tail_whe
 
 
 def _yawed(step_m: float) -> np.ndarray:
-    a = 0.05  # rad per frame set, while odometry drives straight
-    T = np.eye(4)
-    T[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
-    T[0, 3] = step_m
-    return T
+    return yaw_pose(0.05, step_m)  # 0.05 rad per frame set, while odometry drives straight
 
 
 def test_a_relocalisation_that_lands_off_cannot_pull_the_heading_across_its_gap() -> None:
@@ -215,9 +208,7 @@ def test_a_relocalisation_that_lands_off_cannot_pull_the_heading_across_its_gap(
     stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS
     odom = simulate_odometry(gt, seed=3, noise=MILD)
     obs = observations(gt)
-    a = math.radians(6.0)
-    off = np.eye(4)
-    off[:3, :3] = [[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]]
+    off = yaw_pose(math.radians(6.0))
     for k in range(len(gt)):
         if 150 <= k < 330:
             obs[k] = []
