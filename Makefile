@@ -34,7 +34,7 @@ install: system-deps $(VENV)/.installed
 lock:
 	$(PYTHON) -m venv $(LOCK_VENV)
 	$(LOCK_VENV)/bin/pip install -q pip==$(PIP_VERSION) pip-tools==$(PIP_TOOLS_VERSION)
-	$(PYTHON) scripts/lockfile.py refresh $(LOCK_VENV)/bin/pip-compile
+	$(PYTHON) scripts/lockfile.py refresh $(LOCK_VENV)/bin/pip-compile $(PACKAGES)
 
 # the product: render a short drive, select with the shipped default, SLAM + odometry fusion, report
 demo: install

@@ -1,7 +1,10 @@
 #!/usr/bin/env python3
 """The lock file requirements/lock.txt: refresh it from pyproject.toml, or check an install against it.
 
-    scripts/lockfile.py refresh PIP_COMPILE   re-resolve every dependency of every extra (pip-compile, with hashes)
+    scripts/lockfile.py refresh PIP_COMPILE [PACKAGE ...]
+                                              re-resolve every dependency of every extra (pip-compile, with hashes);
+                                              with PACKAGEs, keep every other pin and move only those (and what
+                                              their new versions need)
     scripts/lockfile.py check PYTHON          print the locked versions and fail where PYTHON's install differs
 
 The lock carries a digest of pyproject's dependency tables, so a test can tell when the two disagree without
@@ -59,11 +62,16 @@ def lock_digest(lock: Path = LOCK) -> str | None:
     return None
 
 
-def refresh(pip_compile: str) -> None:
+def refresh(pip_compile: str, packages: list[str]) -> None:
     out = LOCK.with_suffix(".tmp")
+    if packages:  # pip-compile keeps the pins it finds in its output file and moves only --upgrade-package ones
+        out.write_text(LOCK.read_text(encoding="utf-8"), encoding="utf-8")
+        upgrade = [arg for name in packages for arg in ("--upgrade-package", name)]
+    else:
+        upgrade = ["--upgrade"]
     command = [
         pip_compile, "--quiet", "--all-extras", "--generate-hashes", "--strip-extras", "--allow-unsafe",
-        "--no-emit-index-url", "--no-emit-find-links", "--no-emit-trusted-host", "--upgrade",
+        "--no-emit-index-url", "--no-emit-find-links", "--no-emit-trusted-host", *upgrade,
         "--output-file", str(out.relative_to(ROOT)), PYPROJECT.name,  # relative: the lock's header names no folder
     ]  # fmt: skip
     subprocess.run(command, check=True, cwd=ROOT)
@@ -99,11 +107,11 @@ def check(python: str) -> int:
 
 
 def main(argv: list[str]) -> int:
-    if len(argv) != 2 or argv[0] not in {"refresh", "check"}:
-        print("\n".join(__doc__.strip().splitlines()[2:4]), file=sys.stderr)
+    if len(argv) < 2 or argv[0] not in {"refresh", "check"} or (argv[0] == "check" and len(argv) != 2):
+        print("\n".join(__doc__.strip().splitlines()[2:7]), file=sys.stderr)
         return 2
     if argv[0] == "refresh":
-        refresh(argv[1])
+        refresh(argv[1], argv[2:])
         return 0
     return check(argv[1])
 

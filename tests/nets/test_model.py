@@ -3,6 +3,7 @@ import logging
 import pytest
 import torch
 
+from backbone_reference import reference_state
 from mucaslam.core.errors import ModelError
 from mucaslam.nets.checkpoint import (
     input_config_of,
@@ -96,14 +97,16 @@ def test_overrides_regress_head_and_grey():
 
 
 def test_weights_file_initialises_backbone(tmp_path):
-    import torchvision
+    from mucaslam.nets.backbones import MobileNetV3Small
 
-    ref = torchvision.models.mobilenet_v3_small(weights=None)
-    torch.save(ref.state_dict(), tmp_path / "mnv3.pth")
+    state = reference_state(MobileNetV3Small().state_dict())  # a file laid out as torchvision's
+    torch.save(state, tmp_path / "mnv3.pth")
     model = build_model("mobilenetv3-small", weights=tmp_path / "mnv3.pth")
-    assert torch.equal(model.backbone.features[0][0].weight, ref.features[0][0].weight)
-    with pytest.raises(ModelError):
+    assert torch.equal(model.backbone.features[0][0].weight, state["features.0.0.weight"])
+    with pytest.raises(ModelError, match="does not exist"):
         build_model("mobilenetv3-small", weights=tmp_path / "missing.pth")
+    with pytest.raises(ModelError, match="do not fit the resnet18 backbone"):
+        build_model("resnet18-low", weights=tmp_path / "mnv3.pth")
 
 
 def test_checkpoint_roundtrip_weights_only_strict(tmp_path):

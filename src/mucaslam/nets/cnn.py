@@ -27,6 +27,7 @@ from torch import nn
 
 from mucaslam.core.config import build, opt
 from mucaslam.core.errors import ModelError
+from mucaslam.nets.backbones import MobileNetV3Small, ResNet18
 from mucaslam.nets.preprocess import (
     GREY_MEAN,
     GREY_STD,
@@ -174,19 +175,6 @@ def _pretrained_state(cfg: ModelConfig, file_name: str) -> dict[str, torch.Tenso
     return {k: v for k, v in state.items() if not k.startswith(("fc.", "classifier."))}
 
 
-def _grey_conv(conv: nn.Conv2d) -> nn.Conv2d:
-    """The same conv on one input channel; weights summed over RGB so grey input keeps its response."""
-    grey = nn.Conv2d(
-        1, conv.out_channels, conv.kernel_size, conv.stride, conv.padding,  # type: ignore[arg-type]
-        bias=conv.bias is not None,
-    )
-    with torch.no_grad():
-        grey.weight.copy_(conv.weight.sum(dim=1, keepdim=True))
-        if conv.bias is not None and grey.bias is not None:
-            grey.bias.copy_(conv.bias)
-    return grey
-
-
 def _load_backbone(net: nn.Module, state: Mapping[str, torch.Tensor], cfg: ModelConfig) -> None:
     """ImageNet backbone weights, strictly: a file for another architecture is an error, not a partial load."""
     try:
@@ -199,34 +187,27 @@ def _load_backbone(net: nn.Module, state: Mapping[str, torch.Tensor], cfg: Model
         ) from err
 
 
-def _torchvision(cfg: ModelConfig, init: bool, name: str, head: str, weights_file: str) -> Any:
-    """A torchvision backbone without weights and without its ``head`` layer, then the pretrained state
-    (of the headless backbone) from a local file when asked."""
-    import torchvision
-
-    net = getattr(torchvision.models, name)(weights=None)
-    setattr(net, head, nn.Identity())
+def _with_imagenet_state(net: nn.Module, cfg: ModelConfig, init: bool, weights_file: str) -> None:
+    """Load the pretrained state of the headless backbone from a local torchvision file when asked."""
     state = _pretrained_state(cfg, weights_file) if init else None
     if state is not None:
         _load_backbone(net, state, cfg)
-    return net
 
 
 def _resnet18(cfg: ModelConfig, init: bool) -> tuple[nn.Module, int]:
-    net = _torchvision(cfg, init, "resnet18", "fc", "resnet18-f37072fd.pth")
+    net = ResNet18()
+    _with_imagenet_state(net, cfg, init, "resnet18-f37072fd.pth")
     if cfg.color is ColorMode.GREY:
-        net.conv1 = _grey_conv(net.conv1)
-    return net, 512
+        net.to_grey()
+    return net, ResNet18.out_features
 
 
 def _mobilenet_v3_small(cfg: ModelConfig, init: bool) -> tuple[nn.Module, int]:
-    net = _torchvision(cfg, init, "mobilenet_v3_small", "classifier", "mobilenet_v3_small-047dcff4.pth")
+    net = MobileNetV3Small()
+    _with_imagenet_state(net, cfg, init, "mobilenet_v3_small-047dcff4.pth")
     if cfg.color is ColorMode.GREY:
-        first = net.features[0][0]
-        if not isinstance(first, nn.Conv2d):
-            raise ModelError("unexpected MobileNetV3 layout: first layer is not a Conv2d")
-        net.features[0][0] = _grey_conv(first)
-    return net, 576
+        net.to_grey()
+    return net, MobileNetV3Small.out_features
 
 
 class TinyCNN(nn.Module):
