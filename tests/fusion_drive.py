@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from odometry_sim import OdometryNoise, simulate_odometry
+from odometry_sim import OdometryNoise, simulate_odometry, yaw_pose
 
 T0_NS = 1000 * 1_000_000_000
 ODOM_PERIOD_NS = 25_000_000  # 40 Hz wheel odometry
@@ -43,10 +43,7 @@ def body_pose(t: float) -> NDArray[np.float64]:
         x = v + v / w * (np.sin(turn + w * s) - np.sin(turn))
         y = -v / w * (np.cos(turn + w * s) - np.cos(turn))
         yaw = turn + w * s
-    T = np.eye(4)
-    T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
-    T[:2, 3] = [x, y]
-    return T
+    return yaw_pose(yaw, x, y)
 
 
 def map_frame() -> NDArray[np.float64]:

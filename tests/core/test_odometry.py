@@ -11,14 +11,7 @@ import pytest
 from mucaslam.core.errors import SourceError
 from mucaslam.core.odometry import Odometry, align_se3, drift, read_odometry_file
 from mucaslam.core.poses import write_tum
-
-
-def _planar(x: float, y: float, yaw: float) -> np.ndarray:
-    T = np.eye(4)
-    c, s = math.cos(yaw), math.sin(yaw)
-    T[:2, :2] = [[c, -s], [s, c]]
-    T[:2, 3] = (x, y)
-    return T
+from odometry_sim import yaw_pose
 
 
 def _yaw(T: np.ndarray) -> float:
@@ -26,7 +19,7 @@ def _yaw(T: np.ndarray) -> float:
 
 
 def test_at_interpolates_translation_linearly_and_rotation_by_slerp() -> None:
-    odo = Odometry(np.array([0, 1_000_000_000], np.int64), np.stack([_planar(0, 0, 0), _planar(2, 4, math.pi / 2)]))
+    odo = Odometry(np.array([0, 1_000_000_000], np.int64), np.stack([yaw_pose(0, 0, 0), yaw_pose(math.pi / 2, 2, 4)]))
     mid, quarter = odo.at([500_000_000, 250_000_000])
     np.testing.assert_allclose(mid[:3, 3], [1, 2, 0], atol=1e-12)
     assert _yaw(mid) == pytest.approx(math.pi / 4)
@@ -36,14 +29,14 @@ def test_at_interpolates_translation_linearly_and_rotation_by_slerp() -> None:
 
 
 def test_slerp_takes_the_short_way_across_the_yaw_wrap() -> None:
-    odo = Odometry(np.array([0, 10], np.int64), np.stack([_planar(0, 0, math.radians(170)),
-                                                          _planar(0, 0, math.radians(-170))]))
+    odo = Odometry(np.array([0, 10], np.int64), np.stack([yaw_pose(math.radians(170), 0, 0),
+                                                          yaw_pose(math.radians(-170), 0, 0)]))
     assert abs(_yaw(odo.at(5)[0])) == pytest.approx(math.pi)
 
 
 def test_between_is_the_relative_body_pose() -> None:
     stamps = np.arange(5, dtype=np.int64) * 100
-    poses = np.stack([_planar(k, 0.5 * k, 0.2 * k) for k in range(5)])
+    poses = np.stack([yaw_pose(0.2 * k, k, 0.5 * k) for k in range(5)])
     odo = Odometry(stamps, poses)
     rel = odo.between(100, 300)
     np.testing.assert_allclose(rel, np.linalg.inv(poses[1]) @ poses[3], atol=1e-12)
@@ -64,7 +57,7 @@ def test_bad_stamps_and_out_of_span_queries_are_refused() -> None:
 
 def test_tum_file_round_trip_keeps_epoch_stamps_exact(tmp_path: Path) -> None:
     stamps = 1_700_000_000_123_456_789 + np.arange(4, dtype=np.int64) * 10_000_001  # float64 seconds lose ~100 ns
-    poses = np.stack([_planar(0.1 * k, -0.2 * k, 0.3 * k) for k in range(4)])
+    poses = np.stack([yaw_pose(0.3 * k, 0.1 * k, -0.2 * k) for k in range(4)])
     write_tum(tmp_path / "odometry.txt", stamps, poses)
     odo = read_odometry_file(tmp_path / "odometry.txt")
     np.testing.assert_array_equal(odo.stamps_ns, stamps)
@@ -75,8 +68,8 @@ def test_tum_file_round_trip_keeps_epoch_stamps_exact(tmp_path: Path) -> None:
 def test_drift_of_a_scaled_and_rotated_copy() -> None:
     stamps = np.arange(200, dtype=np.int64) * 50_000_000
     t = np.linspace(0, 2 * math.pi, 200)
-    gt = np.stack([_planar(3 * math.cos(a), 3 * math.sin(a), a + math.pi / 2) for a in t])
-    offset = _planar(10, -4, 1.0)
+    gt = np.stack([yaw_pose(a + math.pi / 2, 3 * math.cos(a), 3 * math.sin(a)) for a in t])
+    offset = yaw_pose(1.0, 10, -4)
     same = drift(Odometry(stamps, np.stack([offset @ T for T in gt])), stamps, gt)
     assert same.ate_rmse_m == pytest.approx(0, abs=1e-9) and same.final_error_m == pytest.approx(0, abs=1e-9)
     scaled = gt.copy()
@@ -93,7 +86,7 @@ def test_drift_of_a_scaled_and_rotated_copy() -> None:
 def test_align_se3_recovers_a_rigid_motion() -> None:
     rng = np.random.default_rng(0)
     pts = rng.normal(size=(50, 3))
-    T = _planar(1, 2, 0.7)
+    T = yaw_pose(0.7, 1, 2)
     T[2, 3] = 0.5
     moved = pts @ T[:3, :3].T + T[:3, 3]
     np.testing.assert_allclose(align_se3(pts, moved), T, atol=1e-9)

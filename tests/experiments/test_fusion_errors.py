@@ -11,25 +11,18 @@ import numpy as np
 import pytest
 
 from mucaslam.fusion import Observation
-
-
-def _pose(yaw: float, x: float, y: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    T = np.eye(4)
-    T[:2, :2] = [[c, -s], [s, c]]
-    T[:2, 3] = [x, y]
-    return T
+from odometry_sim import yaw_pose
 
 
 def _drive(n: int = 120) -> dict:
     """An arc driven for ``n`` frame sets; the odometry's yaw drifts, the map is exact up to its scale (0.5)."""
     t = np.arange(n) * 0.05
-    gt = np.array([_pose(0.3 * s, 2 * np.sin(0.3 * s), 2 * (1 - np.cos(0.3 * s))) for s in t])
-    odo = np.array([_pose(0.3 * s + 0.002 * k, *g[:2, 3]) for k, (s, g) in enumerate(zip(t, gt, strict=True))])
+    gt = np.array([yaw_pose(0.3 * s, 2 * np.sin(0.3 * s), 2 * (1 - np.cos(0.3 * s))) for s in t])
+    odo = np.array([yaw_pose(0.3 * s + 0.002 * k, *g[:2, 3]) for k, (s, g) in enumerate(zip(t, gt, strict=True))])
     front = np.eye(4)
     front[:3, :3] = [[0, 0, 1], [-1, 0, 0], [0, -1, 0]]  # camera looking forward
     front[:3, 3] = [0.1, 0.0, 0.3]
-    left = _pose(np.pi / 2, 0.0, 0.1) @ front  # camera looking left
+    left = yaw_pose(np.pi / 2, 0.0, 0.1) @ front  # camera looking left
     rig = {"cam0": front, "cam1": left}
     observations = []
     for k, g in enumerate(gt):
