@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mucaslam.core.config import opt
+from mucaslam.core.errors import FusionError
 from mucaslam.core.extras import require
 from mucaslam.core.poses import rotation_angle
 
@@ -48,6 +49,12 @@ class FusionConfig:
     odom_rot_per_m: float = opt(0.006, "odometry heading sigma (rad) per metre driven")
     odom_floor_m: float = opt(0.002, "odometry translation sigma floor per step (m)")
     odom_floor_rad: float = opt(0.002, "odometry rotation sigma floor per step (rad)")
+    # the per-radian error (track width, skid) is one fraction of every turn, the same from step to step; chained
+    # independent steps of per_rad * angle shrink it by sqrt(steps) over a turn (a quarter spot turn at 20 Hz:
+    # 35 steps, 1/6 of the drift model's error) and trust the odometry over the map on turns. 1 by default: on
+    # tuning streams 35 helped where a map's turns were good and broke the 1.05 x rule where they were not
+    odom_turn_correlation_steps: int = opt(1, "steps over which odometry's per-radian error is correlated: a "
+                                              "step's turn sigma is per_rad * angle * sqrt(this)")
     # measured on a tuning render (route seed 11, monocular ORB-SLAM3 against ground truth): 0.013 rad per
     # sqrt(step) on segments of >= 150 factors, 0.06 and more on shorter ones; synth's odometry 0.003
     slam_rot_rad: float = opt(0.01, "SLAM relative rotation sigma per step (rad)")
@@ -85,6 +92,14 @@ class FusionConfig:
     live_gate: bool = opt(True, "live path: a segment's factors enter one gate window at a time, only when the "
                                 "window agrees with odometry within gate_drop_z sigmas", cli=False)
 
+    def __post_init__(self) -> None:
+        for name in ("odom_trans_per_m", "odom_rot_per_rad", "odom_rot_per_m"):
+            if not getattr(self, name) >= 0:
+                raise FusionError(f"{name} = {getattr(self, name)}: a noise-model term must be >= 0")
+        if self.odom_turn_correlation_steps < 1:
+            raise FusionError(f"odom_turn_correlation_steps = {self.odom_turn_correlation_steps}: must be >= 1 "
+                              "(1: independent steps)")
+
 
 def X(k: int) -> int:
     gtsam = _gtsam()
@@ -108,7 +123,8 @@ def odometry_sigmas(config: FusionConfig, delta: NDArray[np.float64]) -> NDArray
     """``(6,)`` sigmas (rotation first, as GTSAM orders Pose3 tangents) of one odometry step."""
     d = float(np.linalg.norm(delta[:3, 3]))
     angle = rotation_angle(delta[:3, :3])
-    rot = config.odom_floor_rad + config.odom_rot_per_rad * angle + config.odom_rot_per_m * d
+    turn = angle * math.sqrt(config.odom_turn_correlation_steps)
+    rot = config.odom_floor_rad + config.odom_rot_per_rad * turn + config.odom_rot_per_m * d
     trans = config.odom_floor_m + config.odom_trans_per_m * d
     return np.array([rot] * 3 + [trans] * 3)
 

@@ -48,6 +48,8 @@ class FusionNodeConfig:
     odom_trans_per_m: float = opt(FusionConfig.odom_trans_per_m, "odometry translation sigma per metre driven")
     odom_rot_per_rad: float = opt(FusionConfig.odom_rot_per_rad, "odometry rotation sigma per radian turned")
     odom_rot_per_m: float = opt(FusionConfig.odom_rot_per_m, "odometry heading sigma (rad) per metre driven")
+    odom_turn_correlation_steps: int = opt(FusionConfig.odom_turn_correlation_steps, "steps over which odometry's "
+                                           "per-radian error is correlated (docs/slam.md)")
     # and the SLAM's: the default is what monocular ORB-SLAM3 measured on synth's route renders (docs/slam.md)
     slam_rot_rad: float = opt(FusionConfig.slam_rot_rad, "SLAM relative rotation sigma per frame set (rad)")
     live_gate: bool = opt(FusionConfig.live_gate, "admit the SLAM's factors one window at a time, only where they "
@@ -76,8 +78,9 @@ class LiveFusion:
         if fusion is None:
             cfg = self.config
             fusion = FusionConfig(odom_trans_per_m=cfg.odom_trans_per_m, odom_rot_per_rad=cfg.odom_rot_per_rad,
-                                  odom_rot_per_m=cfg.odom_rot_per_m, slam_rot_rad=cfg.slam_rot_rad,
-                                  live_gate=cfg.live_gate)
+                                  odom_rot_per_m=cfg.odom_rot_per_m,
+                                  odom_turn_correlation_steps=cfg.odom_turn_correlation_steps,
+                                  slam_rot_rad=cfg.slam_rot_rad, live_gate=cfg.live_gate)
         self.fusion = IncrementalFusion(T_body_cam, fusion)
         self.odom_stamps: deque[int] = deque(maxlen=max_odometry)
         self.odom_poses: deque[NDArray[np.float64]] = deque(maxlen=max_odometry)
