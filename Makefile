@@ -16,9 +16,10 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q pip==$(PIP_VERSION)
 
-# --no-deps + --require-hashes: exactly the locked files, nothing resolved on the day; the project itself last
+# --no-deps + --require-hashes: exactly the locked files, nothing resolved on the day; the project itself last.
+# --no-cache-dir: a cached copy of every wheel would double the disk the install needs (CI ran out once).
 $(VENV)/.installed: requirements/lock.txt pyproject.toml | $(BIN)/python
-	$(BIN)/pip install -q --require-hashes --no-deps -r requirements/lock.txt
+	$(BIN)/pip install -q --no-cache-dir --require-hashes --no-deps -r requirements/lock.txt
 	$(BIN)/pip install -q --no-deps --no-build-isolation -e .
 	$(BIN)/pip check
 	$(PYTHON) scripts/lockfile.py check $(BIN)/python
