@@ -58,7 +58,9 @@ if ! command -v apt-get >/dev/null; then
 fi
 SUDO=""
 [ "$(id -u)" -ne 0 ] && SUDO="sudo"
-$SUDO apt-get update -qq
+# wait for another apt (a new machine's own updates, a second install beside this one) instead of failing at once
+APT_WAIT=(-o DPkg::Lock::Timeout=600)
+$SUDO apt-get "${APT_WAIT[@]}" update -qq
 
 # ROS packages are optional only where the distribution lacks them: say so loudly, install the rest.
 want=("${miss_gl[@]}")
@@ -73,7 +75,7 @@ for p in "${miss_ros[@]}"; do
 done
 [ ${#want[@]} -eq 0 ] && exit 0
 echo "system-deps: installing ${want[*]}"
-DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${want[@]}" >/dev/null
+DEBIAN_FRONTEND=noninteractive $SUDO apt-get "${APT_WAIT[@]}" install -y -qq --no-install-recommends "${want[@]}" >/dev/null
 mapfile -t still < <(missing_of "${want[@]}")
 if [ ${#still[@]} -ne 0 ]; then
   echo "system-deps: ERROR: still not installed: ${still[*]}" >&2
