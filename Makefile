@@ -9,6 +9,8 @@ PAPER_OUT ?= runs/paper
 PIP_VERSION       := 25.3
 PIP_TOOLS_VERSION := 7.5.2
 LOCK_VENV         ?= .venv-lock
+# the folder that holds the locked wheels no registry serves (torch's CPU build): this machine kind's /opt/wheels
+LOCAL_WHEELS ?= /opt/wheels
 
 .PHONY: install system-deps demo paper test lint typecheck unit lock clean
 
@@ -19,7 +21,8 @@ $(BIN)/python:
 # --no-deps + --require-hashes: exactly the locked files, nothing resolved on the day; the project itself last.
 # --no-cache-dir: a cached copy of every wheel would double the disk the install needs (CI ran out once).
 $(VENV)/.installed: requirements/lock.txt pyproject.toml | $(BIN)/python
-	$(BIN)/pip install -q --no-cache-dir --require-hashes --no-deps -r requirements/lock.txt
+	$(PYTHON) scripts/lockfile.py wheels $(LOCAL_WHEELS)
+	$(BIN)/pip install -q --no-cache-dir --require-hashes --no-deps --find-links $(LOCAL_WHEELS) -r requirements/lock.txt
 	$(BIN)/pip install -q --no-deps --no-build-isolation -e .
 	$(BIN)/pip check
 	$(PYTHON) scripts/lockfile.py check $(BIN)/python
@@ -35,7 +38,7 @@ install: system-deps $(VENV)/.installed
 lock:
 	$(PYTHON) -m venv $(LOCK_VENV)
 	$(LOCK_VENV)/bin/pip install -q pip==$(PIP_VERSION) pip-tools==$(PIP_TOOLS_VERSION)
-	$(PYTHON) scripts/lockfile.py refresh $(LOCK_VENV)/bin/pip-compile $(PACKAGES)
+	PIP_FIND_LINKS=$(LOCAL_WHEELS) $(PYTHON) scripts/lockfile.py refresh $(LOCK_VENV)/bin/pip-compile $(PACKAGES)
 
 # the product: render a short drive, select with the shipped default, SLAM + odometry fusion, report
 demo: install

@@ -6,6 +6,8 @@
                                               with PACKAGEs, keep every other pin and move only those (and what
                                               their new versions need)
     scripts/lockfile.py check PYTHON          print the locked versions and fail where PYTHON's install differs
+    scripts/lockfile.py wheels FOLDER         fail, naming them, where pins that no registry serves (a local version
+                                              label, such as torch's +cpu build) have no wheel in FOLDER
 
 The lock carries a digest of pyproject's dependency tables, so a test can tell when the two disagree without
 resolving anything (tests/repo/test_lock.py). Standard library only: it runs before any install.
@@ -62,6 +64,31 @@ def lock_digest(lock: Path = LOCK) -> str | None:
     return None
 
 
+def local_pins(lock: Path = LOCK) -> dict[str, str]:
+    """The pins with a local version label (``2.13.0+cpu``): PyPI serves none of them, a wheel folder must."""
+    return {name: version for name, version in locked_pins(lock).items() if "+" in version}
+
+
+def missing_wheels(folder: Path, lock: Path = LOCK) -> list[str]:
+    """``name==version`` of each local pin with no wheel file in ``folder`` (wheel names use ``_`` for ``-``)."""
+    have = {path.name.lower() for path in folder.glob("*.whl")} if folder.is_dir() else set()
+    missing = []
+    for name, version in sorted(local_pins(lock).items()):
+        prefix = f"{name.replace('-', '_')}-{version}-".lower()
+        if not any(wheel.startswith(prefix) for wheel in have):
+            missing.append(f"{name}=={version}")
+    return missing
+
+
+def wheels(folder: Path) -> int:
+    missing = missing_wheels(folder)
+    if missing:
+        print(f"lockfile: {', '.join(missing)} is on no registry and not in {folder}: put its wheel there, or run "
+              f"make with LOCAL_WHEELS=FOLDER naming the folder that holds it", file=sys.stderr)
+        return 1
+    return 0
+
+
 def refresh(pip_compile: str, packages: list[str]) -> None:
     out = LOCK.with_suffix(".tmp")
     if packages:  # pip-compile keeps the pins it finds in its output file and moves only --upgrade-package ones
@@ -74,11 +101,16 @@ def refresh(pip_compile: str, packages: list[str]) -> None:
         "--no-emit-index-url", "--no-emit-find-links", "--no-emit-trusted-host", *upgrade,
         "--output-file", str(out.relative_to(ROOT)), PYPROJECT.name,  # relative: the lock's header names no folder
     ]  # fmt: skip
-    subprocess.run(command, check=True, cwd=ROOT)
-    body = out.read_text(encoding="utf-8")
+    try:
+        subprocess.run(command, check=True, cwd=ROOT)
+        # pip-compile's header names the file it wrote: name the lock instead
+        body = out.read_text(encoding="utf-8").replace(str(out.relative_to(ROOT)), str(LOCK.relative_to(ROOT)))
+    finally:
+        out.unlink(missing_ok=True)
     header = f"{DIGEST_PREFIX}{pyproject_digest()}\n# refresh: make lock (Python {LOCKED_PYTHON}, x86_64 Linux)\n"
-    LOCK.write_text(header + body, encoding="utf-8")
-    out.unlink()
+    partial = LOCK.with_suffix(".partial")
+    partial.write_text(header + body, encoding="utf-8")
+    partial.replace(LOCK)
     print(f"lockfile: {len(locked_pins())} packages pinned in {LOCK.relative_to(ROOT)}")
 
 
@@ -107,12 +139,18 @@ def check(python: str) -> int:
 
 
 def main(argv: list[str]) -> int:
-    if len(argv) < 2 or argv[0] not in {"refresh", "check"} or (argv[0] == "check" and len(argv) != 2):
-        print("\n".join(__doc__.strip().splitlines()[2:7]), file=sys.stderr)
+    if len(argv) < 2 or argv[0] not in {"refresh", "check", "wheels"} or (argv[0] != "refresh" and len(argv) != 2):
+        print("\n".join(__doc__.strip().splitlines()[2:9]), file=sys.stderr)
         return 2
     if argv[0] == "refresh":
-        refresh(argv[1], argv[2:])
+        try:
+            refresh(argv[1], argv[2:])
+        except (OSError, subprocess.CalledProcessError) as err:
+            print(f"lockfile: refresh failed ({err}); requirements/lock.txt is unchanged", file=sys.stderr)
+            return 1
         return 0
+    if argv[0] == "wheels":
+        return wheels(Path(argv[1]))
     return check(argv[1])
 
 

@@ -75,3 +75,28 @@ def test_pyproject_digest_sees_a_changed_extra(tmp_path: Path) -> None:
     edited.write_text(original.replace('"gtsam>=4.2"', '"gtsam>=4.3"'), encoding="utf-8")
     assert original != edited.read_text(encoding="utf-8")
     assert lockfile.pyproject_digest(edited) != lockfile.pyproject_digest()
+
+
+def test_torch_is_the_cpu_build_without_cuda_packages() -> None:
+    # the CUDA build and its nvidia-* wheels need several GB more than a new machine's disk may hold
+    pins = lockfile.locked_pins()
+    assert pins["torch"].endswith("+cpu"), f"lock pins torch=={pins['torch']}: the CPU build is wanted"
+    cuda = sorted(name for name in pins if name.startswith("nvidia-") or name == "triton")
+    assert not cuda, f"CUDA packages in the lock: {cuda}"
+    assert lockfile.local_pins() == {"torch": pins["torch"]}
+
+
+def test_a_missing_local_wheel_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    lock = tmp_path / "lock.txt"
+    pins = "numpy==2.3.1 \\\n    --hash=sha256:00\ntorch==2.13.0+cpu \\\n    --hash=sha256:11\n"
+    lock.write_text(pins, encoding="utf-8")
+    folder = tmp_path / "wheels"
+    assert lockfile.missing_wheels(folder, lock) == ["torch==2.13.0+cpu"]  # no folder at all
+    folder.mkdir()
+    (folder / "torch-2.13.0-cp311-cp311-manylinux_2_28_x86_64.whl").touch()  # the CUDA build's name: not it
+    assert lockfile.missing_wheels(folder, lock) == ["torch==2.13.0+cpu"]
+    (folder / "torch-2.13.0+cpu-cp311-cp311-manylinux_2_28_x86_64.whl").touch()
+    assert lockfile.missing_wheels(folder, lock) == []
+    assert lockfile.wheels(tmp_path / "nowhere") == 1
+    err = capsys.readouterr().err
+    assert "torch==2.13.0+cpu" in err and "LOCAL_WHEELS" in err and len(err.strip().splitlines()) == 1
