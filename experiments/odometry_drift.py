@@ -146,6 +146,10 @@ def main() -> None:
     parser.add_argument("--json", type=Path, help="write every row here")
     parser.add_argument("--table", type=Path, help="with --budget: write the results table (columns, rows) here")
     args = parser.parse_args()
+    if args.table and not args.budget:
+        parser.error("--table writes the --budget table: add --budget, or drop --table")
+    if args.evo and args.budget:
+        parser.error("--evo applies to the drift rows, not --budget: drop one of them")
     rig = default_rig()
     rows = []
     sequences = tuple(args.sequences)

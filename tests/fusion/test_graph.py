@@ -10,7 +10,7 @@ import pytest
 from mucaslam.core.errors import FusionError
 from mucaslam.core.rig import default_rig
 from mucaslam.fusion.core import Observation, fuse
-from mucaslam.fusion.graph import FusionConfig, odometry_sigmas
+from mucaslam.fusion.graph import NOISE_TERMS, FusionConfig, odometry_sigmas
 from mucaslam.fusion.metrics import trajectory_metrics
 from odometry_sim import OdometryNoise, legged_route, simulate_odometry, yaw_pose
 
@@ -36,12 +36,28 @@ def test_a_correlated_turn_error_is_the_drift_models_fraction_of_a_turn_of_that_
     assert odometry_sigmas(FusionConfig(odom_turn_correlation_steps=steps), yaw_pose(0.001))[0] < 0.0023
 
 
-def test_a_negative_noise_term_is_refused_naming_it() -> None:
-    with pytest.raises(FusionError, match="odom_turn_correlation_steps = -1"):
-        FusionConfig(odom_turn_correlation_steps=-1)
+@pytest.mark.parametrize("name", [*NOISE_TERMS, "slam_rot_rad", "robust_k", "scale_prior_sigma"])
+def test_a_negative_noise_term_is_refused_naming_it(name: str) -> None:
+    with pytest.raises(FusionError, match=f"{name} = -0.01"):
+        FusionConfig(**{name: -0.01})
+    with pytest.raises(FusionError, match=f"{name} = nan"):
+        FusionConfig(**{name: float("nan")})
+    if name in NOISE_TERMS:
+        FusionConfig(**{name: 0.0})  # 0 switches a term off
+    else:
+        with pytest.raises(FusionError, match=f"{name} = 0.0"):
+            FusionConfig(**{name: 0.0})
+
+
+@pytest.mark.parametrize("steps", [0, -1])
+def test_a_correlation_length_under_one_step_is_refused(steps: int) -> None:
+    with pytest.raises(FusionError, match=f"odom_turn_correlation_steps = {steps}: must be >= 1"):
+        FusionConfig(odom_turn_correlation_steps=steps)
 
 
 def test_the_map_corrects_the_odometrys_turn_scale_only_when_the_turn_error_is_correlated() -> None:
+    pytest.importorskip("gtsam", reason="gtsam extra not installed")
+    pytest.importorskip("evo", reason="slam extra (evo) not installed")
     # spot turns; the odometry over-counts every turn by 3 % (track width + skid), the map's rotation is exact
     gt = legged_route(600, leg=40)
     stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS

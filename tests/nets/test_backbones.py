@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from backbone_reference import REFERENCE, reference_input, reference_state
-from mucaslam.nets.backbones import MobileNetV3Small, ResNet18
+from mucaslam.core.errors import ModelError
+from mucaslam.nets.backbones import MobileNetV3Small, ResNet18, grey_conv
 
 REFERENCE_TABLE = json.loads(REFERENCE.read_text(encoding="utf-8"))
 
@@ -48,3 +49,22 @@ def test_grey_input_sees_what_rgb_saw_of_a_grey_image(backbone):
         net.to_grey()
         grey_features = net(grey)
     assert torch.allclose(grey_features, rgb_features, rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("backbone", [ResNet18, MobileNetV3Small])
+def test_a_second_to_grey_is_refused_with_a_model_error(backbone):
+    net = backbone()
+    net.to_grey()
+    with pytest.raises(ModelError, match="got 1 input channels"):
+        net.to_grey()
+
+
+def test_grey_conv_keeps_dilation_padding_mode_and_dtype():
+    rgb = torch.nn.Conv2d(3, 4, 3, padding=2, dilation=2, padding_mode="reflect", dtype=torch.float64)
+    grey = grey_conv(rgb)
+    assert (grey.in_channels, grey.dilation, grey.padding_mode, grey.weight.dtype) == (1, (2, 2), "reflect",
+                                                                                        torch.float64)
+    image = torch.rand(1, 1, 9, 9, dtype=torch.float64)
+    assert torch.allclose(grey(image), rgb(image.expand(1, 3, 9, 9)))
+    with pytest.raises(ModelError, match="groups 3"):
+        grey_conv(torch.nn.Conv2d(3, 3, 3, groups=3))

@@ -37,6 +37,11 @@ class RobustLoss(enum.Enum):
     HUBER = "huber"
 
 
+# the sigma terms that may be 0 (the term is off) but never negative
+NOISE_TERMS = ("odom_trans_per_m", "odom_rot_per_rad", "odom_rot_per_m", "odom_floor_m", "odom_floor_rad",
+               "slam_trans_m", "slam_trans_rel")
+
+
 @dataclass(frozen=True)
 class FusionConfig:
     """Noise model and scale checks of the odometry + SLAM fusion."""
@@ -93,9 +98,12 @@ class FusionConfig:
                                 "window agrees with odometry within gate_drop_z sigmas", cli=False)
 
     def __post_init__(self) -> None:
-        for name in ("odom_trans_per_m", "odom_rot_per_rad", "odom_rot_per_m"):
-            if not getattr(self, name) >= 0:
+        for name in NOISE_TERMS:
+            if not getattr(self, name) >= 0:  # `not >=` also refuses NaN
                 raise FusionError(f"{name} = {getattr(self, name)}: a noise-model term must be >= 0")
+        for name in ("slam_rot_rad", "robust_k", "scale_prior_sigma"):
+            if not getattr(self, name) > 0:
+                raise FusionError(f"{name} = {getattr(self, name)}: must be > 0 (it divides a residual)")
         if self.odom_turn_correlation_steps < 1:
             raise FusionError(f"odom_turn_correlation_steps = {self.odom_turn_correlation_steps}: must be >= 1 "
                               "(1: independent steps)")

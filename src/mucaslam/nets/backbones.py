@@ -15,6 +15,8 @@ from collections.abc import Callable
 import torch
 from torch import nn
 
+from mucaslam.core.errors import ModelError
+
 __all__ = ["MobileNetV3Small", "ResNet18", "grey_conv"]
 
 
@@ -35,9 +37,13 @@ def _kaiming_init(module: nn.Module) -> None:
 
 def grey_conv(conv: nn.Conv2d) -> nn.Conv2d:
     """The same conv on one input channel; weights summed over RGB so grey input keeps its response."""
+    if conv.in_channels != 3 or conv.groups != 1:
+        raise ModelError(f"grey_conv takes an RGB stem conv (3 input channels, groups 1), got {conv.in_channels} "
+                         f"input channels and groups {conv.groups}: call it on a backbone's first conv")
     grey = nn.Conv2d(
         1, conv.out_channels, conv.kernel_size, conv.stride, conv.padding,  # type: ignore[arg-type]
-        bias=conv.bias is not None,
+        dilation=conv.dilation, bias=conv.bias is not None, padding_mode=conv.padding_mode,  # type: ignore[arg-type]
+        device=conv.weight.device, dtype=conv.weight.dtype,
     )
     with torch.no_grad():
         grey.weight.copy_(conv.weight.sum(dim=1, keepdim=True))
@@ -206,7 +212,7 @@ class MobileNetV3Small(nn.Module):
         """Take one grey channel: the first conv's (pretrained) weights summed over RGB."""
         stem = self.features[0]
         if not isinstance(stem, nn.Sequential) or not isinstance(stem[0], nn.Conv2d):
-            raise TypeError("MobileNetV3Small's first layer is not a Conv2d")
+            raise ModelError("MobileNetV3Small's first layer is not a Conv2d: call to_grey() on an unmodified backbone")
         stem[0] = grey_conv(stem[0])
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
