@@ -97,7 +97,7 @@ def write_report(out: Path, summary: dict[str, Any], evaluation: dict[str, Any],
         ("h", 1, "mucaslam demo: camera selection, SLAM and odometry fusion"),
         ("p", "A short synthetic drive with six cameras. The shipped selector picks one camera per frame set; "
               "ORB-SLAM3 runs on that stream and its map segments are fused with the wheel odometry into one "
-              "metric trajectory (docs/slam.md). Ground truth is used only for the numbers below."),
+              "metric trajectory (docs/fusion.md). Ground truth is used only for the numbers below."),
         ("h", 2, "Selection: good features of the chosen camera, % of the label oracle"),
         ("table", ["sequence", "method", "% of oracle", "chosen good features (mean)"], selection_rows(evaluation)),
         ("link", "eval/report.html", "the full selector evaluation (Table I, ROC, switch plots)"),

@@ -48,7 +48,7 @@ class FusionConfig:
 
     # The odometry defaults follow synth's default drift model (synth/odometry.py: 1-2 % wheel scale, 2 % track
     # width + 1 % skid on turns, 0.003 rad/sqrt(m) heading walk + a 0.1 % per-wheel yaw bias): set them from
-    # your robot's drift (docs/slam.md), since the gate judges SLAM against them.
+    # your robot's drift (docs/fusion.md), since the gate judges SLAM against them.
     odom_trans_per_m: float = opt(0.02, "odometry translation sigma per metre driven")
     odom_rot_per_rad: float = opt(0.03, "odometry rotation sigma per radian turned")
     odom_rot_per_m: float = opt(0.006, "odometry heading sigma (rad) per metre driven")

@@ -49,11 +49,11 @@ class FusionNodeConfig:
     odom_rot_per_rad: float = opt(FusionConfig.odom_rot_per_rad, "odometry rotation sigma per radian turned")
     odom_rot_per_m: float = opt(FusionConfig.odom_rot_per_m, "odometry heading sigma (rad) per metre driven")
     odom_turn_correlation_steps: int = opt(FusionConfig.odom_turn_correlation_steps, "steps over which odometry's "
-                                           "per-radian error is correlated (docs/slam.md)")
-    # and the SLAM's: the default is what monocular ORB-SLAM3 measured on synth's route renders (docs/slam.md)
+                                           "per-radian error is correlated (docs/fusion.md)")
+    # and the SLAM's: the default is what monocular ORB-SLAM3 measured on synth's route renders (docs/fusion.md)
     slam_rot_rad: float = opt(FusionConfig.slam_rot_rad, "SLAM relative rotation sigma per frame set (rad)")
     live_gate: bool = opt(FusionConfig.live_gate, "admit the SLAM's factors one window at a time, only where they "
-                                                  "agree with odometry (docs/slam.md, the live gate)")
+                                                  "agree with odometry (docs/fusion.md, the live gate)")
 
 
 @dataclass(frozen=True)
