@@ -19,7 +19,7 @@ from pathlib import Path
 
 from mucaslam.evaluation.real import RealEvalConfig, run_evaluation
 from mucaslam.labels.table import read_frame_table
-from mucaslam.train.features import concat_tables, split_tail
+from mucaslam.train.feature_data import concat_tables, split_tail
 
 
 def main(argv: Sequence[str] | None = None) -> int:

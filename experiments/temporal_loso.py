@@ -45,8 +45,8 @@ from mucaslam.nets.measurements import FeatureConfig, feature_names, frame_featu
 from mucaslam.nets.temporal import ALL_INPUTS, CameraHistory, TemporalConfig, temporal_names
 from mucaslam.select.selector import Selector
 from mucaslam.sources.options import SourceConfig
-from mucaslam.train.feature_data import frame_periods, group_ids, photo_sets
-from mucaslam.train.features import FeatureTrainConfig, KeepEpoch, concat_tables, fit, real_provenance
+from mucaslam.train.feature_data import concat_tables, frame_periods, group_ids, photo_sets, real_provenance
+from mucaslam.train.features import FeatureTrainConfig, KeepEpoch, fit
 
 # name -> (temporal inputs, whether real frames are trained on)
 VARIANTS: dict[str, tuple[tuple[str, ...], bool]] = {

@@ -14,7 +14,7 @@ from mucaslam.labels.table import read_frame_table
 from mucaslam.select.selector import Selector
 from mucaslam.sources import open_dataset
 from mucaslam.train.dataset import frame_loader
-from mucaslam.train.features import concat_tables, split_tail
+from mucaslam.train.feature_data import concat_tables, split_tail
 
 
 def _tiny_cnn(root: Path) -> Path:

@@ -13,9 +13,9 @@ from mucaslam.evaluation.evaluate import EvaluateConfig
 from mucaslam.evaluation.evaluate import run as evaluate
 from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureNet, fuse, load
 from mucaslam.select.selector import Selector
-from mucaslam.train.feature_data import photo_sets
+from mucaslam.train.feature_data import photo_sets, set_probabilities
 from mucaslam.train.feature_loss import RankLoss, learning_rate, loss_terms
-from mucaslam.train.features import FeatureTrainConfig, run, set_probabilities
+from mucaslam.train.features import FeatureTrainConfig, run
 
 
 @pytest.fixture(scope="module")

@@ -129,7 +129,7 @@ def evaluate_step(config: FitConfig, labels: Path, model: Path) -> Path:
     from mucaslam.evaluation.real import RealEvalConfig, run_evaluation
     from mucaslam.labels.table import read_frame_table
     from mucaslam.select.selector import DEFAULT_MODEL, DEFAULT_NAME
-    from mucaslam.train.features import split_tail
+    from mucaslam.train.feature_data import split_tail
 
     out = Path(config.out)
     report = out / "report.json"

@@ -4,12 +4,14 @@
 sequence (``<cache>/<sequence>.npz`` with a :class:`~mucaslam.core.stamps.Stamp` of the measurement config,
 the sequence's labels and the content of its frames, written atomically: an interrupted run keeps the
 sequences it finished). :func:`photo_sets` makes groups of six
-degraded photo views labelled with the labelling code. Torch-free; :mod:`mucaslam.train.features` fits on
-what these return.
+degraded photo views labelled with the labelling code. The table helpers (:func:`split_tail`,
+:func:`concat_tables`), :func:`drop_history`, :func:`set_probabilities` and :func:`real_provenance` shape what the
+fit sees and records. Torch-free; :mod:`mucaslam.train.features` fits on what these return.
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -20,6 +22,7 @@ from numpy.typing import NDArray
 
 from mucaslam.core.atomic import atomic_path
 from mucaslam.core.config import to_jsonable
+from mucaslam.core.errors import TrainError
 from mucaslam.core.sequence import Dataset
 from mucaslam.core.stamps import Stamp
 from mucaslam.core.threads import opencv_threads
@@ -245,3 +248,55 @@ def real_sets(dataset: Dataset, table: FrameTable, n_sets: int, seed: int, stren
         np.savez(fh, features=feats, n_good=n_good, groups=groups)
     stamp.write(path)
     return feats, n_good, groups
+
+
+def drop_history(x: NDArray[np.float32], fcfg: FeatureConfig, share: float, seed: int) -> NDArray[np.float32]:
+    """``x`` with the temporal entries of a seeded ``share`` of its rows with history set to the fallback (0)."""
+    if fcfg.temporal is None or share <= 0:
+        return x
+    first = len(single_frame_names(fcfg))
+    rows = np.flatnonzero(x[:, first] > 0)
+    picked = rows[np.random.default_rng([seed, 31]).random(len(rows)) < share]
+    out = x.copy()
+    out[picked, first:] = 0.0
+    return out
+
+
+def split_tail(table: FrameTable, fraction: float) -> tuple[FrameTable, FrameTable]:
+    """Each ``sequence/camera`` stream's frames before and from its last ``fraction`` (by frame index)."""
+    if not 0.0 < fraction < 1.0:
+        raise TrainError(f"--val-tail {fraction} must be in (0, 1)")
+    keys = np.char.add(np.char.add(table.sequence.astype(str), "/"), table.camera.astype(str))
+    tail = np.zeros(len(table), dtype=bool)
+    for k in np.unique(keys):
+        rows = np.flatnonzero(keys == k)
+        cut = np.sort(table.frame[rows])[int(len(rows) * (1.0 - fraction))] if len(rows) > 1 else np.inf
+        tail[rows] = table.frame[rows] >= cut
+    return table.take(~tail), table.take(tail)
+
+
+def concat_tables(a: FrameTable, b: FrameTable) -> FrameTable:
+    def cat(name: str) -> NDArray[Any]:
+        return np.concatenate([getattr(a, name), getattr(b, name)])
+
+    return FrameTable(cat("sequence"), cat("camera"), cat("frame"), cat("timestamp_ns"), cat("n_good"),
+                      origin=a.origin or b.origin)
+
+
+def real_provenance(real: Path, sequences: tuple[str, ...]) -> dict[str, Any]:
+    """What the real training frames were and under which licence (from ``<real>/sources.json`` when there)."""
+    info: dict[str, Any] = {"data": str(real), "sequences": list(sequences)}
+    path = Path(real) / "sources.json"
+    if path.exists():
+        entries = {e.get("name"): e for e in json.loads(path.read_text()) if isinstance(e, dict)}
+        info["sources"] = {q: {k: entries[q][k] for k in ("source", "licence", "scene") if k in entries[q]}
+                           for q in sequences if q in entries}
+    return info
+
+
+def set_probabilities(photo_sets: NDArray[np.bool_], share: float) -> NDArray[np.float64] | None:
+    """Sampling probability per frame set so that photo sets make ``share`` of the draws (None: uniform)."""
+    n_photo = int(photo_sets.sum())
+    if share <= 0 or n_photo == 0 or n_photo == len(photo_sets):
+        return None
+    return np.where(photo_sets, share / n_photo, (1.0 - share) / (len(photo_sets) - n_photo))

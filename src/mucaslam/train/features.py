@@ -42,11 +42,22 @@ from mucaslam.labels import labels_file
 from mucaslam.labels.table import FrameTable, read_frame_table
 from mucaslam.nets.export import save_feature_model
 from mucaslam.nets.features_mlp import FeatureEnsemble, FeatureModel, FeatureNet
-from mucaslam.nets.measurements import FeatureConfig, Level, feature_names, single_frame_names
+from mucaslam.nets.measurements import FeatureConfig, Level, feature_names
 from mucaslam.nets.temporal import TemporalConfig
 from mucaslam.sources.options import SourceConfig
 from mucaslam.train.dataset import split_by_sequence
-from mucaslam.train.feature_data import frame_periods, group_ids, measure, photo_sets, real_sets
+from mucaslam.train.feature_data import (
+    concat_tables,
+    drop_history,
+    frame_periods,
+    group_ids,
+    measure,
+    photo_sets,
+    real_provenance,
+    real_sets,
+    set_probabilities,
+    split_tail,
+)
 from mucaslam.train.feature_loss import RankLoss, learning_rate, loss_terms
 
 log = logging.getLogger(__name__)
@@ -139,52 +150,8 @@ def feature_config(config: FeatureTrainConfig) -> FeatureConfig:
                          fast_border=config.feature_border, temporal=temporal)
 
 
-def drop_history(x: NDArray[np.float32], fcfg: FeatureConfig, share: float, seed: int) -> NDArray[np.float32]:
-    """``x`` with the temporal entries of a seeded ``share`` of its rows with history set to the fallback (0)."""
-    if fcfg.temporal is None or share <= 0:
-        return x
-    first = len(single_frame_names(fcfg))
-    rows = np.flatnonzero(x[:, first] > 0)
-    picked = rows[np.random.default_rng([seed, 31]).random(len(rows)) < share]
-    out = x.copy()
-    out[picked, first:] = 0.0
-    return out
-
-
 def _outputs(out: Path) -> list[Path]:
     return [out / name for name in ("model.safetensors", "model.json", "model.onnx")]
-
-
-def split_tail(table: FrameTable, fraction: float) -> tuple[FrameTable, FrameTable]:
-    """Each ``sequence/camera`` stream's frames before and from its last ``fraction`` (by frame index)."""
-    if not 0.0 < fraction < 1.0:
-        raise TrainError(f"--val-tail {fraction} must be in (0, 1)")
-    keys = np.char.add(np.char.add(table.sequence.astype(str), "/"), table.camera.astype(str))
-    tail = np.zeros(len(table), dtype=bool)
-    for k in np.unique(keys):
-        rows = np.flatnonzero(keys == k)
-        cut = np.sort(table.frame[rows])[int(len(rows) * (1.0 - fraction))] if len(rows) > 1 else np.inf
-        tail[rows] = table.frame[rows] >= cut
-    return table.take(~tail), table.take(tail)
-
-
-def concat_tables(a: FrameTable, b: FrameTable) -> FrameTable:
-    def cat(name: str) -> NDArray[Any]:
-        return np.concatenate([getattr(a, name), getattr(b, name)])
-
-    return FrameTable(cat("sequence"), cat("camera"), cat("frame"), cat("timestamp_ns"), cat("n_good"),
-                      origin=a.origin or b.origin)
-
-
-def real_provenance(real: Path, sequences: tuple[str, ...]) -> dict[str, Any]:
-    """What the real training frames were and under which licence (from ``<real>/sources.json`` when there)."""
-    info: dict[str, Any] = {"data": str(real), "sequences": list(sequences)}
-    path = Path(real) / "sources.json"
-    if path.exists():
-        entries = {e.get("name"): e for e in json.loads(path.read_text()) if isinstance(e, dict)}
-        info["sources"] = {q: {k: entries[q][k] for k in ("source", "licence", "scene") if k in entries[q]}
-                           for q in sequences if q in entries}
-    return info
 
 
 def _real_table(config: FeatureTrainConfig, train_t: FrameTable) -> FrameTable | None:
@@ -314,14 +281,6 @@ def _run(config: FeatureTrainConfig) -> Path:
 
 
 TrainArrays = tuple[NDArray[np.float32], NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]
-
-
-def set_probabilities(photo_sets: NDArray[np.bool_], share: float) -> NDArray[np.float64] | None:
-    """Sampling probability per frame set so that photo sets make ``share`` of the draws (None: uniform)."""
-    n_photo = int(photo_sets.sum())
-    if share <= 0 or n_photo == 0 or n_photo == len(photo_sets):
-        return None
-    return np.where(photo_sets, share / n_photo, (1.0 - share) / (len(photo_sets) - n_photo))
 
 
 def fit(config: FeatureTrainConfig, train: TrainArrays, x_val: NDArray[np.float32], val_t: FrameTable,
