@@ -9,7 +9,8 @@ PAPER_OUT ?= runs/paper
 PIP_VERSION       := 25.3
 PIP_TOOLS_VERSION := 7.5.2
 LOCK_VENV         ?= .venv-lock
-# the folder that holds the locked wheels no registry serves (torch's CPU build): this machine kind's /opt/wheels
+# the folder that holds the locked wheels PyPI does not serve (torch's CPU build, from download.pytorch.org/whl/cpu);
+# the default is where the project's build machines keep it
 LOCAL_WHEELS ?= /opt/wheels
 
 .PHONY: install system-deps demo paper test lint typecheck unit lock clean
@@ -38,6 +39,7 @@ install: system-deps $(VENV)/.installed
 lock:
 	$(PYTHON) -m venv $(LOCK_VENV)
 	$(LOCK_VENV)/bin/pip install -q pip==$(PIP_VERSION) pip-tools==$(PIP_TOOLS_VERSION)
+	$(PYTHON) scripts/lockfile.py wheels $(LOCAL_WHEELS)  # without the CPU wheel pip-compile would pick the CUDA build
 	PIP_FIND_LINKS=$(LOCAL_WHEELS) $(PYTHON) scripts/lockfile.py refresh $(LOCK_VENV)/bin/pip-compile $(PACKAGES)
 
 # the product: render a short drive, select with the shipped default, SLAM + odometry fusion, report

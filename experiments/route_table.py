@@ -15,7 +15,7 @@ finished stream is skipped on a rerun by its content stamp): the switched rows o
 ``--selected-repeats`` times, every other row ``--other-repeats`` times. The 6xSLAM row is composed from the six
 fixed-camera runs of the same repeat: it is the same six independent ORB-SLAM3 instances, each fed its own camera's
 every frame, fused together (and its SLAM CPU is their sum). ``table`` writes one table per OUT into the results
-JSON. ``refuse OUT...`` fuses every finished stream again with today's FusionConfig defaults from its saved SLAM
+JSON. ``refuse OUT...`` fuses every finished stream again with the current FusionConfig defaults from its saved SLAM
 rows (no ORB-SLAM3 rerun) and composes each 6xSLAM row again.
 """
 
@@ -369,7 +369,7 @@ def main() -> int:
     r.add_argument("--only", nargs="*", default=[], help="run only rows whose name contains one of these")
     r.add_argument("--selector", default="default", help="the selector's rows read choices_<SELECTOR>.parquet")
     r.set_defaults(func=cmd_run)
-    f = sub.add_parser("refuse", help="fuse every finished stream again with today's FusionConfig defaults")
+    f = sub.add_parser("refuse", help="fuse every finished stream again with the current FusionConfig defaults")
     f.add_argument("outs", nargs="+", type=Path)
     f.add_argument("--jobs", type=int, default=2, help="streams fused at once")
     f.set_defaults(func=cmd_refuse)

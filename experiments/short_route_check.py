@@ -4,7 +4,7 @@ Each RUN is a ``mucaslam slam --stream selected --odometry seq1/odometry.txt --o
 render. Its ``selected`` stream is fused again (``mucaslam.slam.fusion_run.refuse``) five ways: ``before`` (the
 fusion before the gate: odometry sigmas of ``tests/odometry_sim.py``'s noisier model, SLAM rotation sigma 0.002, no
 gate), ``no gate`` (the drift-model odometry sigmas, SLAM 0.002, no gate), ``SLAM translation 0.01`` (the gate,
-SLAM rotation sigma 0.01, the earlier SLAM translation floor of 0.01 m per step), ``one-step gap sigma`` (today's
+SLAM rotation sigma 0.01, a SLAM translation floor of 0.01 m per step), ``one-step gap sigma`` (the default
 floor, 0.05 m, but a factor across a tracking gap with one step's sigma) and ``defaults``. Each column pins what
 it was measured with (the floor, the gap sigma), so it keeps its meaning when a default changes. ATE of
 ``trajectory_body.txt`` and of the odometry, one SE(3) alignment each to the ground truth; the ratio is fused /

@@ -69,6 +69,10 @@ def local_pins(lock: Path = LOCK) -> dict[str, str]:
     return {name: version for name, version in locked_pins(lock).items() if "+" in version}
 
 
+# where torch's CPU builds come from when a machine does not keep them on disk
+TORCH_CPU_INDEX = "https://download.pytorch.org/whl/cpu"
+
+
 def missing_wheels(folder: Path, lock: Path = LOCK) -> list[str]:
     """``name==version`` of each local pin with no wheel file in ``folder`` (wheel names use ``_`` for ``-``)."""
     have = {path.name.lower() for path in folder.glob("*.whl")} if folder.is_dir() else set()
@@ -83,8 +87,9 @@ def missing_wheels(folder: Path, lock: Path = LOCK) -> list[str]:
 def wheels(folder: Path) -> int:
     missing = missing_wheels(folder)
     if missing:
-        print(f"lockfile: {', '.join(missing)} is on no registry and not in {folder}: put its wheel there, or run "
-              f"make with LOCAL_WHEELS=FOLDER naming the folder that holds it", file=sys.stderr)
+        print(f"lockfile: {', '.join(missing)} is on no registry pip is given and not in {folder}: put its wheel there "
+              f"(PyTorch's CPU index, {TORCH_CPU_INDEX}, serves it), or run make with LOCAL_WHEELS=FOLDER naming the "
+              "folder that holds it", file=sys.stderr)
         return 1
     return 0
 

@@ -60,7 +60,13 @@ SUDO=""
 [ "$(id -u)" -ne 0 ] && SUDO="sudo"
 # wait for another apt (a new machine's own updates, a second install beside this one) instead of failing at once
 APT_WAIT=(-o DPkg::Lock::Timeout=600)
-$SUDO apt-get "${APT_WAIT[@]}" update -qq
+# the timeout covers dpkg's lock, not always the package lists' lock that `update` takes: retry that
+for try in $(seq 1 30); do
+  $SUDO apt-get "${APT_WAIT[@]}" update -qq && break
+  [ "$try" -eq 30 ] && { echo "system-deps: ERROR: apt-get update failed 30 times; is another apt still running?" >&2; exit 1; }
+  echo "system-deps: apt-get update failed (another apt holds its lock?); retrying in 20 s" >&2
+  sleep 20
+done
 
 # ROS packages are optional only where the distribution lacks them: say so loudly, install the rest.
 want=("${miss_gl[@]}")
@@ -75,7 +81,7 @@ for p in "${miss_ros[@]}"; do
 done
 [ ${#want[@]} -eq 0 ] && exit 0
 echo "system-deps: installing ${want[*]}"
-DEBIAN_FRONTEND=noninteractive $SUDO apt-get "${APT_WAIT[@]}" install -y -qq --no-install-recommends "${want[@]}" >/dev/null
+$SUDO env DEBIAN_FRONTEND=noninteractive apt-get "${APT_WAIT[@]}" install -y -qq --no-install-recommends "${want[@]}" >/dev/null
 mapfile -t still < <(missing_of "${want[@]}")
 if [ ${#still[@]} -ne 0 ]; then
   echo "system-deps: ERROR: still not installed: ${still[*]}" >&2

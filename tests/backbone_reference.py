@@ -2,7 +2,7 @@
 
 ``tests/data/backbone_reference.json`` holds, per backbone, torchvision's parameter names and shapes
 and the features its model computes from :func:`reference_state` and :func:`reference_input`.
-The project no longer installs torchvision; the file was written with torchvision 0.29.1 by
+The project does not install torchvision; the file was written with torchvision 0.29.1 by
 
     python tests/backbone_reference.py tests/data/backbone_reference.json
 

@@ -3,8 +3,8 @@
 The parameter names, shapes and forward passes match ``torchvision.models.resnet18`` and
 ``mobilenet_v3_small`` with their classification layer removed, so torchvision's ImageNet files
 (``resnet18-f37072fd.pth``, ``mobilenet_v3_small-047dcff4.pth``) load into them with ``strict=True``.
-They live here so the package needs torch alone: torchvision's wheels come only as a CUDA build of
-torch on this platform, several GB that a small robot computer and CI do not need.
+They live here so the package needs torch alone: torchvision's PyPI wheels come only with a CUDA build of
+torch on x86_64 Linux, several GB that a small robot computer and CI do not need.
 ``tests/nets/test_backbones.py`` holds both to a reference that torchvision itself produced.
 """
 

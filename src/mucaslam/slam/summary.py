@@ -4,7 +4,7 @@ Two files, both JSON objects:
 
 - ``OUT/<label>/summary.json``, one stream: the resolved config, frame count, wall ``seconds`` and ``slam_cpu_s``,
   crashes and map resets, per-stream metrics, ``initialisation`` and ``warnings``, and with odometry the ``fusion``
-  block (see docs/slam.md, "Reading the outputs");
+  block (see docs/fusion.md, "Outputs");
 - ``OUT/summary.json``, every stream run into OUT: ``{"runs": {label: <that stream's summary>}}``.
 
 Every error is a :class:`~mucaslam.core.errors.SlamError` naming the file.
