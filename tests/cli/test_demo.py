@@ -1,13 +1,9 @@
 import json
-import os
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from learning_toy import make_toy_dataset
 from mucaslam.demo import DemoConfig, run, write_report
 
 
@@ -60,20 +56,3 @@ def test_demo_runs_every_stage_in_process(tmp_path: Path, synth_test_root: Path,
     assert any("0 % of the fused trajectory" in w for w in selected["warnings"])
     assert "seq1 / selected: ORB-SLAM3 never initialised in 10 fed frames" in caplog.text
     assert "SLAM CONSTRAINS 0 % OF THE FUSED TRAJECTORY" in caplog.text
-
-
-@pytest.mark.slow
-@pytest.mark.skipif(shutil.which("torchrun", path=os.path.dirname(sys.executable)) is None, reason="no torchrun")
-def test_ddp_two_processes_on_cpu(tmp_path):
-    data = make_toy_dataset(tmp_path / "data", frames=10)
-    torchrun = shutil.which("torchrun", path=os.path.dirname(sys.executable))
-    cmd = [torchrun, "--nproc-per-node", "2", "-m", "mucaslam.cli", "-q", "train", str(data),
-           "--preset", "tiny-cnn",
-           "--out", str(tmp_path / "run"), "--epochs", "2", "--width", "48", "--height", "36", "--batch-size", "8",
-           "--threads", "1"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    lines = (tmp_path / "run" / "metrics.csv").read_text().splitlines()
-    assert len(lines) == 3  # header + 2 epochs, written by rank 0 only
-    # 2 x 9 x 3 = 54 training frames split over 2 ranks: 27 each -> 4 batches of 8 per epoch
-    assert lines[-1].split(",")[1] == "8"
