@@ -10,7 +10,7 @@ import pytest
 from mucaslam.core.errors import FusionError
 from mucaslam.core.rig import default_rig
 from mucaslam.fusion.core import Observation, fuse
-from mucaslam.fusion.graph import NOISE_TERMS, FusionConfig, odometry_sigmas
+from mucaslam.fusion.graph import NOISE_TERMS, POSITIVE_TERMS, FusionConfig, odometry_sigmas
 from mucaslam.fusion.metrics import trajectory_metrics
 from odometry_sim import OdometryNoise, legged_route, simulate_odometry, yaw_pose
 
@@ -36,7 +36,7 @@ def test_a_correlated_turn_error_is_the_drift_models_fraction_of_a_turn_of_that_
     assert odometry_sigmas(FusionConfig(odom_turn_correlation_steps=steps), yaw_pose(0.001))[0] < 0.0023
 
 
-@pytest.mark.parametrize("name", [*NOISE_TERMS, "slam_rot_rad", "robust_k", "scale_prior_sigma"])
+@pytest.mark.parametrize("name", [*NOISE_TERMS, *POSITIVE_TERMS])
 def test_a_negative_noise_term_is_refused_naming_it(name: str) -> None:
     with pytest.raises(FusionError, match=f"{name} = -0.01"):
         FusionConfig(**{name: -0.01})

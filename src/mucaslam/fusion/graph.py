@@ -40,6 +40,8 @@ class RobustLoss(enum.Enum):
 # the sigma terms that may be 0 (the term is off) but never negative
 NOISE_TERMS = ("odom_trans_per_m", "odom_rot_per_rad", "odom_rot_per_m", "odom_floor_m", "odom_floor_rad",
                "slam_trans_m", "slam_trans_rel")
+# the terms a residual is divided by: they must be > 0
+POSITIVE_TERMS = ("slam_rot_rad", "robust_k", "scale_prior_sigma")
 
 
 @dataclass(frozen=True)
@@ -101,7 +103,7 @@ class FusionConfig:
         for name in NOISE_TERMS:
             if not getattr(self, name) >= 0:  # `not >=` also refuses NaN
                 raise FusionError(f"{name} = {getattr(self, name)}: a noise-model term must be >= 0")
-        for name in ("slam_rot_rad", "robust_k", "scale_prior_sigma"):
+        for name in POSITIVE_TERMS:
             if not getattr(self, name) > 0:
                 raise FusionError(f"{name} = {getattr(self, name)}: must be > 0 (it divides a residual)")
         if self.odom_turn_correlation_steps < 1:
