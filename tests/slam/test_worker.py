@@ -120,3 +120,30 @@ def test_timestamps_must_increase(room_vocab: Path, tmp_path: Path, room_frames:
         worker.submit(room_frames[1], stamp(1), 1)
     with pytest.raises(SlamError, match="does not exist"):
         SlamWorker(CAMERA, tmp_path / "missing.txt")
+
+
+def test_a_map_that_stops_tracking_leaves_its_refined_keyframes(
+    room_frames: list[np.ndarray], room_vocab: Path, tmp_path: Path
+) -> None:
+    from mucaslam.slam.keyframes import read_snapshots
+
+    blank = np.full_like(room_frames[0], 128)
+    frames = [*room_frames[:30], blank, blank, blank]
+    maps = tmp_path / "maps"
+    with SlamWorker(CAMERA, room_vocab, work_dir=tmp_path, pace_ms=30, maps_dir=maps) as worker:
+        assert worker.start()
+        results = [worker.track(f, stamp(i), i) for i, f in enumerate(frames)]
+        worker.save(tmp_path / "out")
+    tracked = {stamp(i): np.asarray(r.pose_wc).reshape(4, 4) for i, r in enumerate(results) if r.tracked}
+    lost = next(i for i, r in enumerate(results) if i >= 30 and not r.tracked)
+    snapshots = read_snapshots(maps, np.array([stamp(i) for i in range(len(frames))]))
+    assert [s.index for s in snapshots] == [lost], "one file, written at the first frame the map stopped tracking"
+    (snap,) = snapshots
+    assert len(snap.stamps_ns) >= 2
+    # every keyframe is a frame the map tracked, but the first: the reference frame monocular initialisation used
+    first = min(tracked)
+    assert snap.stamps_ns[0] < first and set(snap.stamps_ns[1:].tolist()) <= set(tracked)
+    for t, T in zip(snap.stamps_ns[1:], snap.poses_wc[1:], strict=True):
+        assert np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-5)
+        R = T[:3, :3].T @ tracked[int(t)][:3, :3]  # optimised, yet the same frame: within a few degrees
+        assert np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))) < 5.0

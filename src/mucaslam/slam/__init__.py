@@ -16,6 +16,7 @@ from mucaslam.core.lazy import lazy_names
 if TYPE_CHECKING:
     from mucaslam.slam.config import SlamConfig
     from mucaslam.slam.fusion_run import refuse
+    from mucaslam.slam.keyframes import MapSnapshot, read_snapshots
     from mucaslam.slam.runs import run_stream
     from mucaslam.slam.stage import SlamRun, run
     from mucaslam.slam.summary import read_runs, read_summary
@@ -29,6 +30,7 @@ __getattr__ = lazy_names(
     {
         "mucaslam.slam.config": ("SlamConfig",),
         "mucaslam.slam.fusion_run": ("refuse",),
+        "mucaslam.slam.keyframes": ("MapSnapshot", "read_snapshots"),
         "mucaslam.slam.runs": ("run_stream",),
         "mucaslam.slam.stage": ("SlamRun", "run"),
         "mucaslam.slam.summary": ("read_runs", "read_summary"),
@@ -42,6 +44,7 @@ __getattr__ = lazy_names(
 )
 
 __all__ = [
+    "MapSnapshot",
     "SlamConfig",
     "SlamRun",
     "SlamWorker",
@@ -49,6 +52,7 @@ __all__ = [
     "build_vocabulary",
     "load_vocabulary",
     "read_runs",
+    "read_snapshots",
     "read_summary",
     "refuse",
     "run",

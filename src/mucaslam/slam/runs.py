@@ -42,6 +42,7 @@ from mucaslam.select.policy import PolicyConfig, sticky_order
 from mucaslam.slam.config import SlamConfig, Switching, relevant, stream_label
 from mucaslam.slam.diagnose import ExtractorOptions, body_poses_at, explain_initialisation
 from mucaslam.slam.evaluation import StreamRow, evaluate_stream
+from mucaslam.slam.keyframes import MAPS_DIR
 from mucaslam.slam.outputs import convert_keyframes, frames_table, record_stream, write_camera_poses
 from mucaslam.slam.plans import stream_plan
 from mucaslam.slam.summary import merge_summary, read_summary, summary_path, write_summary
@@ -61,10 +62,18 @@ def pick_sequence(dataset: Dataset, name: str | None) -> Sequence:
 class _Instances:
     """SLAM workers by instance name, started on first use and restarted (new map) after a crash."""
 
-    def __init__(self, dataset: Dataset, vocab: Path, work_dir: Path, config: SlamConfig) -> None:
+    def __init__(self, dataset: Dataset, vocab: Path, work_dir: Path, config: SlamConfig,
+                 trajectories: Path | None = None) -> None:
+        """``trajectories``: the stream's folder of per-instance outputs; each worker writes its maps' keyframes
+        into ``<trajectories>/<instance>/maps`` (:mod:`mucaslam.slam.keyframes`), emptied here for the new run."""
+        import shutil
+
         self.rig = dataset.rig
         self.vocab = vocab
         self.work_dir = work_dir
+        self.trajectories = trajectories or work_dir
+        for stale in self.trajectories.glob(f"*/{MAPS_DIR}"):
+            shutil.rmtree(stale)
         self.config = config
         self.workers: dict[str, SlamWorker] = {}
         self.crashes: list[str] = []
@@ -87,6 +96,7 @@ class _Instances:
                 cam,
                 self.vocab,
                 work_dir=self.work_dir / instance,
+                maps_dir=self.trajectories / instance / MAPS_DIR,
                 pace_ms=self.config.pace_ms,
                 settings=orbslam3_settings(
                     cam,
@@ -270,7 +280,7 @@ def run_stream(
         raise SlamError(f"sequence {sequence.name!r} has no frame sets")
     plan = stream_plan(config, policy, dataset, sequence, framesets)
     gt = _ground_truth(dataset, sequence, framesets)  # checked against the frame sets before any SLAM runs
-    instances = _Instances(dataset, Path(vocab), stream_dir / "work", config)
+    instances = _Instances(dataset, Path(vocab), stream_dir / "work", config, stream_dir / "trajectories")
     start = time.perf_counter()
     try:
         streams = feed(plan, framesets, instances, config.stream == "all", config.switching, config.lost_reset_frames,

@@ -97,6 +97,7 @@ class SlamWorker:
         pace_ms: float = 40.0,
         start_timeout_s: float = 300.0,
         frame_timeout_s: float = 60.0,
+        maps_dir: Path | None = None,
     ) -> None:
         self.camera = camera
         self.vocabulary = Path(vocabulary)
@@ -111,6 +112,8 @@ class SlamWorker:
             settings = orbslam3_settings(camera)
         self.settings_path.write_text(settings)
         self.log_path = self.work_dir / f"orbslam3_{camera.name}.log"
+        # each map's keyframes as ORB-SLAM3 optimised them, written when the map stops tracking (slam.keyframes)
+        self.maps_dir = Path(maps_dir) if maps_dir else self.work_dir / "maps"
         self.pace_ms = pace_ms
         self.start_timeout_s = start_timeout_s
         self.frame_timeout_s = frame_timeout_s
@@ -144,6 +147,7 @@ class SlamWorker:
             str(self.settings_path),
             str(self.log_path),
             str(self.pace_ms),
+            str(self.maps_dir),
         ]
         with open(self.log_path, "ab") as log_file:
             self._process = subprocess.Popen(

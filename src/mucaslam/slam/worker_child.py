@@ -1,6 +1,6 @@
 """The worker process's side of :mod:`mucaslam.slam.worker`: one ORB-SLAM3 system serving requests.
 
-Run as ``python -m mucaslam.slam.worker_child SOCKET VOCAB SETTINGS LOG PACE_MS`` by
+Run as ``python -m mucaslam.slam.worker_child SOCKET VOCAB SETTINGS LOG PACE_MS MAPS_DIR`` by
 :class:`~mucaslam.slam.worker.SlamWorker`; the auth key comes in ``MUCASLAM_WORKER_KEY``. It listens on
 the Unix socket, accepts the parent, points fds 1 and 2 at the log and answers until told to stop.
 """
@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from mucaslam.slam.keyframes import snapshot_path
 from mucaslam.slam.worker import TRACKING_STATES
 
 
@@ -27,7 +28,34 @@ def _redirect_output(log_path: str) -> None:
     os.close(fd)
 
 
-def _worker_main(conn: Connection, vocabulary: str, settings: str, log_path: str, pace_ms: float) -> None:
+class _Snapshots:
+    """Writes the active map's keyframes, refined by ORB-SLAM3's bundle adjustment and loop closing, when the
+    map stops tracking and at the end (:mod:`mucaslam.slam.keyframes` reads them; later files supersede).
+
+    The per-frame poses a track call returns are ORB-SLAM3's first estimate, never corrected afterwards; its
+    keyframes keep being optimised while their map lives, and a monocular map's keyframes are the only
+    optimised poses pyorbslam3 gives out (``save_keyframe_trajectory_tum`` writes the active map's)."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self.tracking = False
+        self.last_index = 0
+
+    def after_frame(self, system: Any, index: int, tracked: bool) -> None:
+        if self.tracking and not tracked:  # the map stops tracking while it is still the active, live map
+            self.write(system, index)
+        self.tracking, self.last_index = tracked, index
+
+    def write(self, system: Any, index: int) -> None:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        final = snapshot_path(self.folder, index, os.getpid())
+        tmp = final.with_suffix(".tmp")
+        system.save_keyframe_trajectory_tum(str(tmp))
+        os.replace(tmp, final)
+
+
+def _worker_main(conn: Connection, vocabulary: str, settings: str, log_path: str, pace_ms: float,
+                 maps_dir: str) -> None:
     """Child process: build the system, then serve track / save / stop until told to stop."""
     _redirect_output(log_path)
     sys.stdout = open(1, "w", buffering=1, closefd=False)  # noqa: SIM115 - lives as long as the process
@@ -41,13 +69,14 @@ def _worker_main(conn: Connection, vocabulary: str, settings: str, log_path: str
         return
     conn.send(("ready", {"pid": os.getpid()}))
     ever_tracked = False
+    snapshots = _Snapshots(Path(maps_dir))
     while True:
         try:
             msg = conn.recv()
         except EOFError:
             break
         try:
-            reply, ever_tracked = _serve(system, msg, ever_tracked, pace_ms)
+            reply, ever_tracked = _serve(system, msg, ever_tracked, pace_ms, snapshots)
         except Exception as err:  # a binding error ends this worker; the parent records it as a crash
             conn.send(("error", f"{msg[0]}: {type(err).__name__}: {err}"))
             break
@@ -56,7 +85,8 @@ def _worker_main(conn: Connection, vocabulary: str, settings: str, log_path: str
             break
 
 
-def _serve(system: Any, msg: tuple[Any, ...], ever_tracked: bool, pace_ms: float) -> tuple[tuple[Any, ...], bool]:
+def _serve(system: Any, msg: tuple[Any, ...], ever_tracked: bool, pace_ms: float,
+           snapshots: _Snapshots) -> tuple[tuple[Any, ...], bool]:
     """Answer one request inside the child; returns the reply and whether anything was ever tracked."""
     kind = msg[0]
     if kind == "track":
@@ -82,6 +112,7 @@ def _serve(system: Any, msg: tuple[Any, ...], ever_tracked: bool, pace_ms: float
         if rest > 0:
             time.sleep(rest)
         # after a map reset ORB-SLAM3's writers abort (futex error) or segfault: only save a live map
+        snapshots.after_frame(system, index, state in TRACKING_STATES)
         if state in TRACKING_STATES:
             return reply, True
         return reply, ever_tracked and state not in ("NOT_INITIALIZED", "NO_IMAGES_YET")
@@ -94,6 +125,8 @@ def _serve(system: Any, msg: tuple[Any, ...], ever_tracked: bool, pace_ms: float
             path = folder / "keyframes_euroc.txt"
             system.save_keyframe_trajectory_euroc(str(path))
             files.append(str(path))
+            if snapshots.tracking:  # the map still tracking at the end: its keyframes as they stand now
+                snapshots.write(system, snapshots.last_index + 1)
         return ("saved", files), ever_tracked
     if kind == "reset":
         system.reset_active_map()
@@ -106,11 +139,11 @@ def _serve(system: Any, msg: tuple[Any, ...], ever_tracked: bool, pace_ms: float
 
 
 def _child(argv: list[str]) -> int:
-    """Entry point of the worker process: ``python -m mucaslam.slam.worker SOCKET VOCAB SETTINGS LOG PACE_MS``."""
-    address, vocabulary, settings, log_path, pace = argv
+    """Entry point of the worker process (``python -m mucaslam.slam.worker_child SOCKET ... MAPS_DIR``)."""
+    address, vocabulary, settings, log_path, pace, maps_dir = argv
     key = os.environ.pop("MUCASLAM_WORKER_KEY", "").encode()
     with Listener(address, family="AF_UNIX", authkey=key) as listener, listener.accept() as conn:
-        _worker_main(conn, vocabulary, settings, log_path, float(pace))
+        _worker_main(conn, vocabulary, settings, log_path, float(pace), maps_dir)
     return 0
 
 
