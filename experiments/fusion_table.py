@@ -79,6 +79,7 @@ def refuse_stream(stream_dir: Path) -> str:
         return f"{stream_dir}: up to date (fused with today's FusionConfig)"
     summary["fusion"] = refuse(stream_dir, config)
     summary["config"]["fusion"]["config"] = to_jsonable(config)
+    summary["config"]["slam"]["revisits"] = True  # refuse() closes the loops at the revisits
     write_summary(summary_path(stream_dir), summary)
     return f"{stream_dir}: fused ATE {summary['fusion']['fused']['ate_rmse_m']:.3f} m"
 

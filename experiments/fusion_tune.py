@@ -39,10 +39,11 @@ def parse_variant(text: str) -> tuple[str, FusionConfig]:
     return name, dataclasses.replace(FusionConfig(), **changes)
 
 
-def load_stream(stream: Path) -> dict[str, Any]:
-    """Everything one fusion of a saved stream needs, read once."""
+def load_stream(stream: Path, revisits: bool = True) -> dict[str, Any]:
+    """Everything one fusion of a saved stream needs, read once (``revisits``: find the drive's loop closures in
+    its dataset's frames, as ``mucaslam slam`` does)."""
     from mucaslam.slam.evaluation import ground_truth_at
-    from mucaslam.slam.fusion_run import fusion_inputs, observations_from_rows, odometry_at_frames
+    from mucaslam.slam.fusion_run import dataset_revisits, fusion_inputs, observations_from_rows, odometry_at_frames
     from mucaslam.slam.summary import read_summary, summary_path
 
     summary = read_summary(summary_path(stream))
@@ -57,12 +58,15 @@ def load_stream(stream: Path) -> dict[str, Any]:
     gt, ok = ground_truth_at(*inputs.ground_truth, stamps)
     return {"stamps": stamps, "odometry": odometry_at_frames(inputs.odometry, stamps),
             "observations": observations_from_rows(inputs.streams), "gt": gt, "ok": ok,
-            "T_body_cam": inputs.T_body_cam}
+            "T_body_cam": inputs.T_body_cam,
+            "revisits": dataset_revisits(stream, inputs, run_config or summary["config"]) if revisits else []}
 
 
-def fuse_and_judge(data: dict[str, Any], config: FusionConfig, live: bool = False) -> dict[str, Any]:
+def fuse_and_judge(data: dict[str, Any], config: FusionConfig, live: bool = False, revisits: bool = True
+                   ) -> dict[str, Any]:
     """Fuse one stream (batch, or ``live``: the iSAM2 path, judged on the poses it publishes frame set by frame
-    set; its ``dropped`` / ``segments`` then count the live gate's windows) and judge it against ground truth."""
+    set; its ``dropped`` / ``segments`` then count the live gate's windows) and judge it against ground truth.
+    ``revisits``: with the drive's loop closures (the batch path only: the live path has none)."""
     from mucaslam.fusion import fuse, trajectory_metrics
     from mucaslam.fusion.core import IncrementalFusion
 
@@ -76,7 +80,8 @@ def fuse_and_judge(data: dict[str, Any], config: FusionConfig, live: bool = Fals
         ate = trajectory_metrics(poses[ok], data["gt"][ok], stamps).ate_rmse_m
         return {"ate_m": round(ate, 4), "constrained": round(inc.trajectory().slam_share, 4), "dropped": windows[0],
                 "segments": windows[1], "fallback": False, "cpu_s": round(time.process_time() - start, 1)}
-    fused = fuse(data["stamps"], data["odometry"], data["observations"], data["T_body_cam"], config)
+    fused = fuse(data["stamps"], data["odometry"], data["observations"], data["T_body_cam"], config,
+                 data.get("revisits", ()) if revisits else ())
     ate = trajectory_metrics(fused.poses[ok], data["gt"][ok], stamps).ate_rmse_m
     gate = fused.gate
     return {"ate_m": round(ate, 4), "constrained": round(fused.slam_share, 4),
@@ -119,6 +124,7 @@ def main() -> int:
     parser.add_argument("--variant", action="append", default=[], help="name:field=value,... (repeatable)")
     parser.add_argument("--json", type=Path, help="a results page (docs/results/*.json): the cells as one table")
     parser.add_argument("--title", default=None, help="the table's title (default: %(prog)s's)")
+    parser.add_argument("--no-revisits", action="store_true", help="fuse without the drive's loop closures")
     parser.add_argument("--live", action="store_true",
                         help="fuse through the live (iSAM2) path and judge the poses it publishes; the table's "
                              "'segments dropped' column then counts the live gate's windows")
@@ -127,7 +133,7 @@ def main() -> int:
     variants = dict([("defaults", FusionConfig()), *(parse_variant(v) for v in args.variant)])
     cells: list[dict[str, Any]] = []
     for stream in args.streams:
-        data = load_stream(stream)
+        data = load_stream(stream, revisits=not args.no_revisits and not args.live)
         ok = data["ok"]
         odo = trajectory_metrics(data["odometry"][ok], data["gt"][ok], data["stamps"][ok]).ate_rmse_m
         for name, config in variants.items():

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import statistics
 from collections.abc import Callable
 from pathlib import Path
@@ -178,6 +179,7 @@ def compose_all(rep: Path) -> Path | None:
     from mucaslam.core.odometry import read_odometry_file
     from mucaslam.core.poses import read_tum
     from mucaslam.core.rig import load_rig
+    from mucaslam.fusion import Revisit
     from mucaslam.slam.fusion_run import fuse_stream, read_rows
     from mucaslam.slam.summary import read_summary, summary_path, write_summary
 
@@ -194,7 +196,11 @@ def compose_all(rep: Path) -> Path | None:
     gt = read_tum(dataset / sequence / "groundtruth_body.txt")
     out = rep / "all"
     out.mkdir(parents=True, exist_ok=True)
-    fusion = fuse_stream(streams, odometry, {c.name: c.pose for c in rig.cameras}, gt, FusionConfig(), out, "all")
+    T_body_cam = {c.name: c.pose for c in rig.cameras}
+    # the revisits depend on the drive, not on the stream: those the fixed runs found (none where they predate them)
+    revisits = [Revisit(r["first"], r["second"], math.radians(r["yaw_deg"]), r["views"])
+                for r in first["fusion"].get("revisits", [])]
+    fusion = fuse_stream(streams, odometry, T_body_cam, gt, FusionConfig(), out, "all", revisits=revisits)
     tracked = [[r.result.tracked for r in rows] for rows in streams.values()]
     any_tracked = [any(col) for col in zip(*tracked, strict=True)]
     summary = {
@@ -239,6 +245,34 @@ def collect(out: Path, selectors: list[str] | None = None) -> dict[str, list[dic
     return found
 
 
+REVISITS_ROW = "odometry + revisits (no SLAM)"
+
+
+def odometry_with_revisits(run: dict[str, Any]) -> dict[str, Any] | None:
+    """Metrics of odometry fused with the drive's revisits alone (no SLAM factor), from one run's summary: its
+    revisits, odometry and ground truth. None when the run has no revisits (fused before they existed)."""
+    from mucaslam.core.config import to_jsonable
+    from mucaslam.core.odometry import read_odometry_file
+    from mucaslam.core.poses import read_tum
+    from mucaslam.core.rig import load_rig
+    from mucaslam.fusion import Revisit, fuse, trajectory_metrics
+    from mucaslam.slam.evaluation import ground_truth_at
+    from mucaslam.slam.fusion_run import odometry_at_frames
+
+    fusion = run["fusion"]
+    if "revisits" not in fusion:
+        return None
+    config = run.get("config") or {}
+    dataset, sequence = Path(config["dataset"]), config["sequence"]
+    stamps, _ = read_tum(Path(run["_dir"]) / "trajectory_body.txt")
+    odom = odometry_at_frames(read_odometry_file(Path(fusion["odometry"])), stamps)
+    revisits = [Revisit(r["first"], r["second"], math.radians(r["yaw_deg"]), r["views"]) for r in fusion["revisits"]]
+    rig = load_rig(dataset / "rig.yaml")
+    fused = fuse(stamps, odom, [[] for _ in stamps], {c.name: c.pose for c in rig.cameras}, FusionConfig(), revisits)
+    gt, ok = ground_truth_at(*read_tum(dataset / sequence / "groundtruth_body.txt"), stamps)
+    return dict(to_jsonable(trajectory_metrics(fused.poses[ok], gt[ok], stamps[ok])), revisits=len(revisits))
+
+
 def table_rows(found: dict[str, list[dict[str, Any]]]) -> tuple[list[list[str]], dict[str, list[float]]]:
     """Rendered rows and the fused ATE of every repeat per row name (``odometry alone`` too)."""
     def pick(runs: list[dict[str, Any]], get: Callable[[dict[str, Any]], Any]) -> list[float]:
@@ -248,6 +282,15 @@ def table_rows(found: dict[str, list[dict[str, Any]]]) -> tuple[list[list[str]],
     table = [["odometry alone", "deterministic", f"{odo['ate_rmse_m']:.3f}", "1.00", f"{odo['rpe_1m_rmse_m']:.3f}",
               mean_spread(pick([odo], lambda m: m.get("rpe_10s_rmse_m")), ".3f"), "0 %", "—", "—", "0"]]
     ates = {"odometry alone": [float(odo["ate_rmse_m"])]}
+    first = next((r for runs in found.values() for r in runs if r.get("config")), None)
+    with_revisits = odometry_with_revisits(first) if first is not None else None
+    if with_revisits is not None:
+        alone = float(with_revisits["ate_rmse_m"])
+        table.append([f"{REVISITS_ROW}, {with_revisits['revisits']} revisits", "deterministic", f"{alone:.3f}",
+                      f"{alone / float(odo['ate_rmse_m']):.2f}", f"{with_revisits['rpe_1m_rmse_m']:.3f}",
+                      mean_spread(pick([with_revisits], lambda m: m.get("rpe_10s_rmse_m")), ".3f"), "0 %", "—", "—",
+                      "0"])
+        ates[REVISITS_ROW] = [alone]
     for name in found:
         runs = found[name]
         ate = pick(runs, lambda r: r["fusion"]["fused"]["ate_rmse_m"])
@@ -286,6 +329,7 @@ def goal_notes(found: dict[str, list[dict[str, Any]]], ates: dict[str, list[floa
         return "**met**" if ok else "**not met**"
 
     odo = ates["odometry alone"][0]
+    revisits_only = ates.get(REVISITS_ROW, [None])[0]
     fixed = {n: float(statistics.fmean(ates[n])) for n in LABELS if n.startswith("cam") and ates.get(n)}
     best_fixed = min(fixed, key=lambda n: fixed[n]) if fixed else None
     six = mean("6xSLAM (all six cameras) + odometry")
@@ -304,11 +348,14 @@ def goal_notes(found: dict[str, list[dict[str, Any]]], ates: dict[str, list[floa
             share = f", at {c_sel / c_six:.2f} of its SLAM CPU" if c_sel and c_six else ""
             parts.append(f"{m / six:.2f} x 6xSLAM{share} (goal <= 1.1 at <= 1/3: "
                          f"{verdict(m <= 1.1 * six and bool(c_sel and c_six and c_sel <= c_six / 3))})")
+        if revisits_only is not None:
+            parts.append(f"{m / revisits_only:.2f} x odometry + revisits without SLAM ({revisits_only:.3f} m)")
         constrained = [float(r["fusion"]["slam_constrained"]) for r in found[name]]
         parts.append(f"constrained by SLAM {100 * statistics.fmean(constrained):.1f} % "
                      f"(goal >= 90 %: {verdict(min(constrained) >= 0.9)})")
         notes.append("; ".join(parts) + ".")
-    worst = max((a / odo, n) for n, values in ates.items() if n != "odometry alone" for a in values)
+    worst = max((a / odo, n) for n, values in ates.items() if n not in ("odometry alone", REVISITS_ROW)
+                for a in values)
     notes.append(f"Never worse than odometry (every repeat of every row <= 1.05 x odometry alone): "
                  f"{verdict(worst[0] <= 1.05)}; the worst repeat is {worst[1]} at {worst[0]:.2f} x.")
     tracked = {n.split()[0]: 100 * statistics.fmean(float(r["streams"]["stream"]["coverage"]) for r in found[n])

@@ -10,6 +10,7 @@ from odometry_sim import OdometryNoise, legged_route, simulate_odometry, yaw_pos
 pytest.importorskip("gtsam", reason="gtsam extra not installed")
 pytest.importorskip("evo", reason="slam extra (evo) not installed")
 
+from mucaslam.core.errors import FusionError
 from mucaslam.core.rig import default_rig
 from mucaslam.fusion.core import FusedTrajectory, IncrementalFusion, Observation, fuse
 from mucaslam.fusion.graph import FusionConfig, slam_measurement
@@ -211,3 +212,29 @@ def test_the_slam_factor_error_is_the_measured_body_motion_against_the_poses() -
     assert np.allclose(factor.unwhitenedError(values), 0.0, atol=1e-9)  # poses that match the measurement: no error
     values.update(3, np.array([log_scale + 0.1]))
     assert np.linalg.norm(factor.unwhitenedError(values)) > 1e-3  # another scale: an error
+
+
+def test_revisits_bound_the_heading_drift_and_a_wrong_one_is_an_outlier() -> None:
+    from mucaslam.fusion.core import Revisit
+
+    gt = route(480)  # two laps of a 3 m square: frame k + 240 is frame k's place and heading again
+    stamps = np.arange(len(gt), dtype=np.int64) * RATE_NS
+    odom = simulate_odometry(gt, seed=1, noise=DRIFTY)
+    no_slam: list[list[Observation]] = [[] for _ in gt]
+
+    def yaw(R: np.ndarray) -> float:
+        return float(np.arctan2(R[1, 0], R[0, 0]))
+
+    true = [Revisit(k, k + 240, yaw(gt[k][:3, :3].T @ gt[k + 240][:3, :3])) for k in range(0, 240, 20)]
+    ate_odom = trajectory_metrics(odom, gt, stamps).ate_rmse_m
+    fused = fuse(stamps, odom, no_slam, rig_poses(), FOR_DRIFTY, true)
+    ate = trajectory_metrics(fused.poses, gt, stamps).ate_rmse_m
+    assert fused.revisits == len(true) and fused.slam_share == 0.0
+    assert ate < 0.7 * ate_odom, (ate, ate_odom)
+    # a wrong match 90 deg off, among the right ones: the robust loss leaves it out
+    wrong = [*true, Revisit(100, 400, true[5].yaw_rad + np.pi / 2)]
+    ate_wrong = trajectory_metrics(fuse(stamps, odom, no_slam, rig_poses(), FOR_DRIFTY, wrong).poses, gt,
+                                   stamps).ate_rmse_m
+    assert ate_wrong < 1.05 * ate, (ate_wrong, ate)
+    with pytest.raises(FusionError, match="revisit"):
+        fuse(stamps, odom, no_slam, rig_poses(), FOR_DRIFTY, [Revisit(300, 200, 0.0)])

@@ -2,7 +2,8 @@
 
 * :mod:`mucaslam.fusion.graph` — the noise model (:class:`FusionConfig`) and the GTSAM factors;
 * :mod:`mucaslam.fusion.core` — :class:`FusionCore` (causal segment bookkeeping, scale checks), the batch
-  :func:`fuse` (Levenberg-Marquardt) and the live :class:`IncrementalFusion` (iSAM2);
+  :func:`fuse` (Levenberg-Marquardt; also takes :class:`Revisit` loop closures) and the live
+  :class:`IncrementalFusion` (iSAM2);
 * :mod:`mucaslam.fusion.live` — :class:`LiveFusion`, the ROS-free buffer that turns stamped odometry, frame
   sets and SLAM poses into fused poses in stamp order (the ROS nodes hand it their messages);
 * :mod:`mucaslam.fusion.metrics` — ATE after one SE(3) alignment and RPE of a whole body trajectory (evo).
@@ -18,7 +19,7 @@ from typing import TYPE_CHECKING
 from mucaslam.core.lazy import lazy_names
 
 if TYPE_CHECKING:
-    from mucaslam.fusion.core import FusedTrajectory, Observation, fuse
+    from mucaslam.fusion.core import FusedTrajectory, Observation, Revisit, fuse
     from mucaslam.fusion.graph import FusionConfig
     from mucaslam.fusion.live import FusedPose, FusionNodeConfig, LiveFusion
     from mucaslam.fusion.metrics import se3_aligned, trajectory_metrics
@@ -27,7 +28,7 @@ if TYPE_CHECKING:
 __getattr__ = lazy_names(
     __name__,
     {
-        "mucaslam.fusion.core": ("FusedTrajectory", "Observation", "fuse"),
+        "mucaslam.fusion.core": ("FusedTrajectory", "Observation", "Revisit", "fuse"),
         "mucaslam.fusion.graph": ("FusionConfig",),
         "mucaslam.fusion.live": ("FusedPose", "FusionNodeConfig", "LiveFusion"),
         "mucaslam.fusion.metrics": ("se3_aligned", "trajectory_metrics"),
@@ -41,6 +42,7 @@ __all__ = [
     "FusionNodeConfig",
     "LiveFusion",
     "Observation",
+    "Revisit",
     "fuse",
     "se3_aligned",
     "trajectory_metrics",

@@ -51,6 +51,17 @@ class Observation:
     map_points: int = 0  # map points the SLAM tracked in this frame (0: unknown)
 
 
+@dataclass(frozen=True)
+class Revisit:
+    """The body's yaw from frame set ``first`` to frame set ``second`` (``first < second``), measured where the robot
+    came back to a place it had seen (``slam/revisits.py``): a loop closure that holds the heading only."""
+
+    first: int
+    second: int
+    yaw_rad: float
+    views: int = 1  # camera pairs whose two-view yaws it is the median of
+
+
 @dataclass
 class _Segment:
     name: str
@@ -96,6 +107,7 @@ class FusedTrajectory:
     segments: int
     segment_scales: tuple[float, ...]
     gate: Any = None  # the GateReport of the batch fusion (mucaslam.fusion.gate); None on the live path
+    revisits: int = 0  # revisit factors in the graph that gave these poses
 
     @property
     def slam_share(self) -> float:
@@ -291,18 +303,23 @@ def fuse(
     observations: Sequence[Sequence[Observation]],
     T_body_cam: Mapping[str, NDArray[np.float64]],
     config: FusionConfig | None = None,
+    revisits: Sequence[Revisit] = (),
 ) -> FusedTrajectory:
     """Batch fusion (Levenberg-Marquardt) of ``(N, 4, 4)`` odometry poses and per-frame-set observations, then the
-    gate (:mod:`mucaslam.fusion.gate`, unless ``config.gate`` is off)."""
+    gate (:mod:`mucaslam.fusion.gate`, unless ``config.gate`` is off). ``revisits`` enter every solve; where the
+    gate falls back to odometry alone, they are left out too."""
     if len(stamps_ns) != len(odometry) or len(odometry) != len(observations):
         raise FusionError(f"fusion needs one odometry pose and one observation list per frame set "
                           f"({len(stamps_ns)} stamps, {len(odometry)} poses, {len(observations)} lists)")
     if len(stamps_ns) == 0:
         raise FusionError("fusion needs at least one frame set")
     config = config or FusionConfig()
-    core, estimate = _solve(odometry, observations, T_body_cam, config)
+    for r in revisits:
+        if not (0 <= r.first < r.second < len(stamps_ns)) or not math.isfinite(r.yaw_rad):
+            raise FusionError(f"revisit {r}: needs 0 <= first < second < {len(stamps_ns)} frame sets and a finite yaw")
+    core, estimate = _solve(odometry, observations, T_body_cam, config, revisits=revisits)
     if not config.gate:
-        return core.result(stamps_ns, estimate)
+        return dataclasses.replace(core.result(stamps_ns, estimate), revisits=len(revisits))
     envelope = gate.OdometryEnvelope(odometry, config)
     verdicts = []
     for rec in core.records.values():
@@ -318,8 +335,8 @@ def fuse(
     solves = 1
     for _ in range(config.gate_passes + 1):
         solves += 1
-        core, estimate = _solve(odometry, observations, T_body_cam, config, weights, frozenset(blocked))
-        fused = core.result(stamps_ns, estimate)
+        core, estimate = _solve(odometry, observations, T_body_cam, config, weights, frozenset(blocked), revisits)
+        fused = dataclasses.replace(core.result(stamps_ns, estimate), revisits=len(revisits))
         failed = gate.failing_windows(envelope, fused.poses)
         if not failed:
             break
@@ -346,6 +363,7 @@ def _solve(
     config: FusionConfig,
     weights: Mapping[str, float] | None = None,
     blocked: frozenset[int] = frozenset(),
+    revisits: Sequence[Revisit] = (),
 ) -> tuple[FusionCore, Any]:
     core = FusionCore(config, T_body_cam, weights, blocked)
     g = core.gtsam
@@ -354,6 +372,8 @@ def _solve(
         new_graph, new_values = core.add(T, obs)
         graph.push_back(new_graph)
         values.insert(new_values)
+    for r in revisits:
+        graph.add(core.builder.revisit_factor(r.first, r.second, r.yaw_rad))
     params = g.LevenbergMarquardtParams()
     params.setMaxIterations(100)
     return core, g.LevenbergMarquardtOptimizer(graph, values, params).optimize()

@@ -11,6 +11,10 @@ the log scale of SLAM segment ``n`` (metres per map unit = ``exp(s)``).
   The map-frame camera motion ``dC = C_i^-1 C_j`` has its translation scaled by ``exp(s_n)`` and is mapped
   into the body frame, ``M = T_body_cam_i dC(s) T_body_cam_j^-1`` (the lever arm stays metric); the error
   is ``Log(M^-1 x_i^-1 x_j)``, under a robust (Cauchy or Huber) loss so a scale collapse is an outlier.
+* Revisits: a ``BetweenFactorPose3`` on ``(x_i, x_j)`` that holds only the body's yaw between two visits of one
+  place (measured from two images, ``slam/revisits.py``): roll, pitch and translation get sigmas so loose that
+  they leave those to the rest of the graph; robust loss as SLAM's. They bound the heading drift that odometry
+  accumulates between the visits.
 * Priors: the first pose (the gauge) and a weak prior on each segment's log scale at its first estimate
   (keeps a segment that sees no translation solvable).
 """
@@ -41,7 +45,9 @@ class RobustLoss(enum.Enum):
 NOISE_TERMS = ("odom_trans_per_m", "odom_rot_per_rad", "odom_rot_per_m", "odom_floor_m", "odom_floor_rad",
                "slam_trans_m", "slam_trans_rel")
 # the terms a residual is divided by: they must be > 0
-POSITIVE_TERMS = ("slam_rot_rad", "robust_k", "scale_prior_sigma")
+POSITIVE_TERMS = ("slam_rot_rad", "robust_k", "scale_prior_sigma", "revisit_yaw_rad")
+# a revisit factor holds the yaw only: these sigmas (rad, m) leave roll, pitch and translation free
+_FREE_ROT_RAD, _FREE_TRANS_M = 10.0, 1e3
 
 
 @dataclass(frozen=True)
@@ -75,7 +81,11 @@ class FusionConfig:
     # the worst fusions (1.38 and 1.43 x odometry alone; with the growth 0.93 and 1.05 x)
     slam_span_sqrt: bool = opt(True, "SLAM sigmas of a factor spanning n frame sets (across a tracking gap, a "
                                      "relocalisation) grow by sqrt(n), as n chained steps' would")
-    robust: RobustLoss = opt(RobustLoss.CAUCHY, "robust loss on the SLAM factors")
+    # two-view yaw at the odometry's revisits on the tuning render (route seed 11): 0.9 deg median error against
+    # ground truth, against odometry's 1.7 deg over the same spans (experiments/fusion_ceiling.py)
+    revisit_yaw_rad: float = opt(0.0175, "yaw sigma of a revisit factor (rad): the body's yaw between two visits "
+                                         "of one place, from two images")
+    robust: RobustLoss = opt(RobustLoss.CAUCHY, "robust loss on the SLAM and revisit factors")
     robust_k: float = opt(2.0, "robust loss threshold (whitened units)")
     scale_prior_sigma: float = opt(1.0, "sigma of the weak prior on each segment's log scale")
     scale_window: int = opt(15, "observations in the sliding window that measures a segment's local scale")
@@ -182,6 +192,16 @@ class FactorBuilder:
         delta = np.linalg.inv(T_k) @ T_next
         noise = g.noiseModel.Diagonal.Sigmas(odometry_sigmas(self.config, delta))
         return g.BetweenFactorPose3(X(k), X(k + 1), pose3(delta), noise)
+
+    def revisit_factor(self, i: int, j: int, yaw_rad: float) -> Any:
+        """The body's yaw from frame set ``i`` to ``j`` (a revisit), nothing else."""
+        g = self.gtsam
+        D = np.eye(4)
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        D[:2, :2] = [[c, -s], [s, c]]
+        sigmas = np.array([_FREE_ROT_RAD, _FREE_ROT_RAD, self.config.revisit_yaw_rad] + [_FREE_TRANS_M] * 3)
+        noise = g.noiseModel.Robust.Create(self._robust_est, g.noiseModel.Diagonal.Sigmas(sigmas))
+        return g.BetweenFactorPose3(X(i), X(j), pose3(D), noise)
 
     def slam_factor(
         self,

@@ -61,6 +61,10 @@ class SlamConfig:
         True, "fuse the sequence's wheel odometry (its odometry.txt, a bag topic or --odometry FILE) with the SLAM "
         "into one metric body trajectory (extra gtsam); without odometry nothing is fused"
     )
+    revisits: bool = opt(
+        True, "fusion: close loops where the odometry comes back to a place (the body's yaw between the two visits "
+        "from two images, slam/revisits.py)"
+    )
     rerun: str | None = opt(None, "log each stream's poses to Rerun: FILE.rrd, spawn, serve or a rerun+http:// URL")
     allow_guessed_intrinsics: bool = opt(
         False, "run even when the cameras' intrinsics are guessed (no rig file or CameraInfo: fx = 0.8 * width, "

@@ -10,10 +10,11 @@ returns the ``fusion`` block of the stream's ``summary.json``.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,8 +22,11 @@ from numpy.typing import NDArray
 from mucaslam.core.config import to_jsonable
 from mucaslam.core.errors import FusionError, SlamError, SourceError
 from mucaslam.core.odometry import Odometry
-from mucaslam.fusion import FusedTrajectory, FusionConfig, Observation, fuse
+from mucaslam.fusion import FusedTrajectory, FusionConfig, Observation, Revisit, fuse
 from mucaslam.slam.evaluation import StreamRow, ground_truth_at, map_ids
+
+if TYPE_CHECKING:
+    from mucaslam.core.types import Camera, FrameSet
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +47,19 @@ def odometry_at_frames(odometry: Odometry, stamps_ns: NDArray[np.int64]) -> NDAr
     except SourceError as err:
         raise SlamError(f"the odometry does not cover the frame sets ({err}); pass the odometry of this sequence "
                         "or --no-fuse") from err
+
+
+def stream_revisits(framesets: Sequence[FrameSet], odometry: Odometry, cameras: Sequence[Camera]) -> list[Revisit]:
+    """The drive's revisits (:mod:`mucaslam.slam.revisits`) from its frame sets' images and the odometry."""
+    from mucaslam.slam.revisits import find_revisits
+
+    stamps = np.array([fs.timestamp_ns for fs in framesets], dtype=np.int64)
+
+    def frame(k: int, camera: str) -> Any:
+        ref = framesets[k].frames.get(camera)
+        return None if ref is None else ref.load()
+
+    return find_revisits(stamps, odometry_at_frames(odometry, stamps), cameras, frame)
 
 
 def write_sources(path: Path, stamps_ns: NDArray[np.int64], sources: Sequence[str]) -> None:
@@ -129,17 +146,41 @@ def fusion_inputs(
 
 
 def refuse(
-    stream_dir: Path, config: FusionConfig, out_dir: Path | None = None, odometry: Odometry | None = None
+    stream_dir: Path, config: FusionConfig, out_dir: Path | None = None, odometry: Odometry | None = None,
+    revisits: bool = True,
 ) -> dict[str, Any]:
     """Fuse a finished stream again (another noise model or scale check) from its ``slam_rows.csv``.
 
-    ``odometry`` defaults to the TUM file the run used (a bag topic's odometry must be passed).
+    ``odometry`` defaults to the TUM file the run used (a bag topic's odometry must be passed); ``revisits``
+    finds the loop closures again in the run's dataset folder (its frames are needed).
     """
     inputs = fusion_inputs(stream_dir, odometry)
     out = Path(out_dir or stream_dir)
     out.mkdir(parents=True, exist_ok=True)
+    found = dataset_revisits(stream_dir, inputs) if revisits else []
     return fuse_stream(inputs.streams, inputs.odometry, inputs.T_body_cam, inputs.ground_truth, config, out,
-                       inputs.label, sequence=inputs.sequence)
+                       inputs.label, sequence=inputs.sequence, revisits=found)
+
+
+def dataset_revisits(stream_dir: Path, inputs: FusionInputs, run_config: Mapping[str, Any] | None = None
+                     ) -> list[Revisit]:
+    """The revisits of a finished stream's drive, from the frames of its dataset folder (matched by stamp)."""
+    from mucaslam.slam.summary import read_summary, summary_path
+    from mucaslam.sources.folder import open_folder
+
+    config = run_config or read_summary(summary_path(Path(stream_dir)))["config"]
+    dataset = open_folder(Path(config["dataset"]))
+    sequence = inputs.sequence
+    if sequence is None or sequence not in dataset.sequences:
+        raise SlamError(f"{config['dataset']} has no sequence {sequence!r}: cannot find the revisits")
+    by_stamp = {fs.timestamp_ns: fs for fs in dataset.sequences[sequence].framesets()}
+    rows = next(iter(inputs.streams.values()))
+    missing = [r.result.timestamp_ns for r in rows if r.result.timestamp_ns not in by_stamp]
+    if missing:
+        raise SlamError(f"{len(missing)} frame sets of {stream_dir} are not in {config['dataset']} (first "
+                        f"{missing[0]}): pass revisits=False or the run's dataset")
+    framesets = [by_stamp[r.result.timestamp_ns] for r in rows]
+    return stream_revisits(framesets, inputs.odometry, dataset.rig.cameras)
 
 
 def fuse_stream(
@@ -151,17 +192,19 @@ def fuse_stream(
     stream_dir: Path,
     label: str,
     sequence: str | None = None,
+    revisits: Sequence[Revisit] = (),
 ) -> dict[str, Any]:
     """Fuse the stream(s) of one run with the odometry; write the outputs; the summary's ``fusion`` block.
 
-    ``sequence`` only names the run in the log lines (``seq1 / selected``)."""
+    ``sequence`` only names the run in the log lines (``seq1 / selected``); ``revisits`` are loop closures
+    (:func:`stream_revisits`)."""
     from mucaslam.core.poses import write_tum
 
     write_rows(stream_dir / "slam_rows.csv", streams)
     rows = next(iter(streams.values()))
     stamps = np.array([r.result.timestamp_ns for r in rows], dtype=np.int64)
     odom = odometry_at_frames(odometry, stamps)
-    fused = fuse(stamps, odom, observations_from_rows(streams), T_body_cam, config)
+    fused = fuse(stamps, odom, observations_from_rows(streams), T_body_cam, config, revisits)
     write_tum(stream_dir / "trajectory_body.txt", stamps, fused.poses)
     write_tum(stream_dir / "odometry_body.txt", stamps, odom)
     write_sources(stream_dir / "trajectory_source.csv", stamps, fused.sources)
@@ -176,6 +219,10 @@ def fuse_stream(
         "scale_breaks": len(fused.breaks),
         "breaks": [to_jsonable(b) for b in fused.breaks],
         "gate": to_jsonable(fused.gate) if fused.gate is not None else None,
+        # loop closures at the odometry's revisits: frame sets, the body's yaw between them, camera pairs
+        "revisits": [{"first": r.first, "second": r.second, "yaw_deg": round(math.degrees(r.yaw_rad), 3),
+                      "views": r.views} for r in revisits],
+        "revisits_used": fused.revisits,
     }
     gate = fused.gate
     where = label if sequence is None else f"{sequence} / {label}"

@@ -331,10 +331,11 @@ def run_stream(
             log.warning("%s: ORB-SLAM3 %s", where, init.describe())
     convert_keyframes(stream_dir / "trajectories", stamps_ns)
     if odometry is not None:
-        from mucaslam.slam.fusion_run import fuse_stream
+        from mucaslam.slam.fusion_run import fuse_stream, stream_revisits
 
+        found = stream_revisits(framesets, odometry, dataset.rig.cameras) if config.revisits else []
         result["fusion"] = fuse_stream(streams, odometry, T_body_cam, gt, fusion, stream_dir, label,
-                                       sequence=sequence.name)
+                                       sequence=sequence.name, revisits=found)
         if result["fusion"]["slam_constrained"] == 0.0:
             warnings.append(f"{sequence.name} / {label}: SLAM constrains 0 % of the fused trajectory: "
                             "trajectory_body.txt is wheel odometry alone")
