@@ -66,17 +66,18 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def refuse_stream(stream_dir: Path) -> str:
-    """Fuse one finished stream again with today's FusionConfig defaults (its SLAM rows are kept)."""
+def refuse_stream(stream_dir: Path, force: bool = False) -> str:
+    """Fuse one finished stream again with the current FusionConfig defaults (its SLAM rows are kept); ``force``:
+    even when it was fused with the same config (the fusion's code changed)."""
     from mucaslam.core.config import to_jsonable
     from mucaslam.slam.fusion_run import refuse
     from mucaslam.slam.summary import read_summary, summary_path, write_summary
 
     config = FusionConfig()
     summary = read_summary(summary_path(stream_dir))
-    if summary.get("fusion", {}).get("config") == to_jsonable(config):
+    if not force and summary.get("fusion", {}).get("config") == to_jsonable(config):
         # the SLAM rows of a finished stream never change: the same fusion config gives the same fusion
-        return f"{stream_dir}: up to date (fused with today's FusionConfig)"
+        return f"{stream_dir}: up to date (fused with the current FusionConfig)"
     summary["fusion"] = refuse(stream_dir, config)
     summary["config"]["fusion"]["config"] = to_jsonable(config)
     summary["config"]["slam"]["revisits"] = True  # refuse() closes the loops at the revisits
@@ -85,7 +86,7 @@ def refuse_stream(stream_dir: Path) -> str:
 
 
 def cmd_refuse(args: argparse.Namespace) -> int:
-    """Fuse every finished stream again with today's FusionConfig defaults (the SLAM rows are kept)."""
+    """Fuse every finished stream again with the current FusionConfig defaults (the SLAM rows are kept)."""
     from mucaslam.slam.summary import SUMMARY_NAME, read_summary
 
     for path in sorted(args.out.glob(f"rep*/*/{SUMMARY_NAME}")):

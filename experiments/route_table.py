@@ -166,7 +166,7 @@ def cmd_refuse(args: argparse.Namespace) -> int:
     streams = [p.parent for out in args.outs for p in sorted(out.glob(f"rep*/*/*/{SUMMARY_NAME}"))
                if (p.parent / "slam_rows.csv").is_file() and p.parent.parent.name != "all"]
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        for line in pool.map(refuse_stream, streams):
+        for line in pool.map(refuse_stream, streams, [args.force] * len(streams)):
             print(line, flush=True)
     for rep in sorted(r for out in args.outs for r in out.glob("rep*")):
         if compose_all(rep) is not None:
@@ -198,7 +198,8 @@ def compose_all(rep: Path) -> Path | None:
     out.mkdir(parents=True, exist_ok=True)
     T_body_cam = {c.name: c.pose for c in rig.cameras}
     # the revisits depend on the drive, not on the stream: those the fixed runs found (none where they predate them)
-    revisits = [Revisit(r["first"], r["second"], math.radians(r["yaw_deg"]), r["views"])
+    revisits = [Revisit(r["first"], r["second"], math.radians(r["yaw_deg"]), r["views"],
+                        math.radians(r.get("spread_deg", 0.0)))
                 for r in first["fusion"].get("revisits", [])]
     fusion = fuse_stream(streams, odometry, T_body_cam, gt, FusionConfig(), out, "all", revisits=revisits)
     tracked = [[r.result.tracked for r in rows] for rows in streams.values()]
@@ -266,7 +267,8 @@ def odometry_with_revisits(run: dict[str, Any]) -> dict[str, Any] | None:
     dataset, sequence = Path(config["dataset"]), config["sequence"]
     stamps, _ = read_tum(Path(run["_dir"]) / "trajectory_body.txt")
     odom = odometry_at_frames(read_odometry_file(Path(fusion["odometry"])), stamps)
-    revisits = [Revisit(r["first"], r["second"], math.radians(r["yaw_deg"]), r["views"]) for r in fusion["revisits"]]
+    revisits = [Revisit(r["first"], r["second"], math.radians(r["yaw_deg"]), r["views"],
+                        math.radians(r.get("spread_deg", 0.0))) for r in fusion["revisits"]]
     rig = load_rig(dataset / "rig.yaml")
     fused = fuse(stamps, odom, [[] for _ in stamps], {c.name: c.pose for c in rig.cameras}, FusionConfig(), revisits)
     gt, ok = ground_truth_at(*read_tum(dataset / sequence / "groundtruth_body.txt"), stamps)
@@ -419,6 +421,7 @@ def main() -> int:
     f = sub.add_parser("refuse", help="fuse every finished stream again with the current FusionConfig defaults")
     f.add_argument("outs", nargs="+", type=Path)
     f.add_argument("--jobs", type=int, default=2, help="streams fused at once")
+    f.add_argument("--force", action="store_true", help="fuse again even streams fused with the same config")
     f.set_defaults(func=cmd_refuse)
     t = sub.add_parser("table", help="write one table per OUT into the results JSON")
     t.add_argument("outs", nargs="+", type=Path)

@@ -36,6 +36,15 @@ from mucaslam.core.errors import FusionError
 from mucaslam.core.poses import rotation_angle
 from mucaslam.fusion.graph import FactorBuilder, FusionConfig, S, X
 
+
+def revisit_sigma(config: FusionConfig, revisit: Revisit) -> float:
+    """A revisit's yaw sigma: as uncertain as its camera pairs disagree, never below ``revisit_yaw_rad``; one pair
+    gives no such evidence and gets 3 x ``revisit_yaw_rad``. On the tuning render one 4.5 deg wrong revisit among
+    34 moved the fused ATE from 0.56 to 0.80 x odometry with one sigma for all; with these 0.56-0.60 x."""
+    if revisit.views < 2:
+        return 3.0 * config.revisit_yaw_rad
+    return max(config.revisit_yaw_rad, revisit.spread_rad)
+
 log = logging.getLogger(__name__)
 
 SOURCES = ("slam", "odometry", "both")
@@ -60,6 +69,7 @@ class Revisit:
     second: int
     yaw_rad: float
     views: int = 1  # camera pairs whose two-view yaws it is the median of
+    spread_rad: float = 0.0  # their range (largest minus smallest yaw; 0 with one pair)
 
 
 @dataclass
@@ -373,7 +383,7 @@ def _solve(
         graph.push_back(new_graph)
         values.insert(new_values)
     for r in revisits:
-        graph.add(core.builder.revisit_factor(r.first, r.second, r.yaw_rad))
+        graph.add(core.builder.revisit_factor(r.first, r.second, r.yaw_rad, revisit_sigma(config, r)))
     params = g.LevenbergMarquardtParams()
     params.setMaxIterations(100)
     return core, g.LevenbergMarquardtOptimizer(graph, values, params).optimize()

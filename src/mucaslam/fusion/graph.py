@@ -83,8 +83,8 @@ class FusionConfig:
                                      "relocalisation) grow by sqrt(n), as n chained steps' would")
     # two-view yaw at the odometry's revisits on the tuning render (route seed 11): 0.9 deg median error against
     # ground truth, against odometry's 1.7 deg over the same spans (experiments/fusion_ceiling.py)
-    revisit_yaw_rad: float = opt(0.0175, "yaw sigma of a revisit factor (rad): the body's yaw between two visits "
-                                         "of one place, from two images")
+    revisit_yaw_rad: float = opt(0.0175, "least yaw sigma of a revisit factor (rad; the camera pairs' spread "
+                                         "when larger, 3x with one pair): the body's yaw between two visits")
     robust: RobustLoss = opt(RobustLoss.CAUCHY, "robust loss on the SLAM and revisit factors")
     robust_k: float = opt(2.0, "robust loss threshold (whitened units)")
     scale_prior_sigma: float = opt(1.0, "sigma of the weak prior on each segment's log scale")
@@ -193,13 +193,13 @@ class FactorBuilder:
         noise = g.noiseModel.Diagonal.Sigmas(odometry_sigmas(self.config, delta))
         return g.BetweenFactorPose3(X(k), X(k + 1), pose3(delta), noise)
 
-    def revisit_factor(self, i: int, j: int, yaw_rad: float) -> Any:
-        """The body's yaw from frame set ``i`` to ``j`` (a revisit), nothing else."""
+    def revisit_factor(self, i: int, j: int, yaw_rad: float, sigma_rad: float) -> Any:
+        """The body's yaw from frame set ``i`` to ``j`` (a revisit) with sigma ``sigma_rad``, nothing else."""
         g = self.gtsam
         D = np.eye(4)
         c, s = math.cos(yaw_rad), math.sin(yaw_rad)
         D[:2, :2] = [[c, -s], [s, c]]
-        sigmas = np.array([_FREE_ROT_RAD, _FREE_ROT_RAD, self.config.revisit_yaw_rad] + [_FREE_TRANS_M] * 3)
+        sigmas = np.array([_FREE_ROT_RAD, _FREE_ROT_RAD, sigma_rad] + [_FREE_TRANS_M] * 3)
         noise = g.noiseModel.Robust.Create(self._robust_est, g.noiseModel.Diagonal.Sigmas(sigmas))
         return g.BetweenFactorPose3(X(i), X(j), pose3(D), noise)
 

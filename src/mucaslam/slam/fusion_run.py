@@ -220,8 +220,8 @@ def fuse_stream(
         "breaks": [to_jsonable(b) for b in fused.breaks],
         "gate": to_jsonable(fused.gate) if fused.gate is not None else None,
         # loop closures at the odometry's revisits: frame sets, the body's yaw between them, camera pairs
-        "revisits": [{"first": r.first, "second": r.second, "yaw_deg": round(math.degrees(r.yaw_rad), 3),
-                      "views": r.views} for r in revisits],
+        "revisits": [{"first": r.first, "second": r.second, "yaw_deg": round(math.degrees(r.yaw_rad), 4),
+                      "views": r.views, "spread_deg": round(math.degrees(r.spread_rad), 4)} for r in revisits],
         "revisits_used": fused.revisits,
     }
     gate = fused.gate

@@ -14,11 +14,12 @@ between them. But a robot that comes back to a place sees it again, whichever ma
    ``i``, mapped into the body with the rig's ``T_body_cam``;
 3. **checked against odometry**: a body yaw more than :data:`AGREE_DEG` from odometry's between ``i`` and ``j``
    is a wrong match (odometry's heading drifts a few degrees over a 150 s drive); the median of the camera
-   pairs that pass is the revisit's yaw (:class:`mucaslam.fusion.Revisit`).
+   pairs that pass is the revisit's yaw, their range its spread (:class:`mucaslam.fusion.Revisit`).
 
 Only the yaw is kept: the robot drives on a floor, and a two-view rotation's roll and pitch are its least
-certain part. The fusion adds each revisit as a yaw-only factor under the robust loss
-(``FusionConfig.revisit_yaw_rad``). On the tuning render (route seed 11) the revisits' yaw erred 0.9 deg
+certain part. The fusion adds each revisit as a yaw-only factor under the robust loss, with a sigma of the camera
+pairs' spread, at least ``FusionConfig.revisit_yaw_rad``, and 3x that for a single pair
+(:func:`mucaslam.fusion.core.revisit_sigma`). On the tuning render (route seed 11) the revisits' yaw erred 0.9 deg
 (median) against ground truth, odometry's 1.7 deg over the same spans (``experiments/fusion_ceiling.py``).
 
 Cost: ORB on two frames per camera pair and candidate, about 12 frames per candidate; a 150 s drive with
@@ -149,6 +150,7 @@ def find_revisits(
             if abs(offset) <= math.radians(AGREE_DEG):
                 offsets.append(offset)
         if offsets:
-            found.append(Revisit(i, j, _wrap(yaw_odo + float(np.median(offsets))), len(offsets)))
+            found.append(Revisit(i, j, _wrap(yaw_odo + float(np.median(offsets))), len(offsets),
+                                 float(max(offsets) - min(offsets))))
     log.info("revisits: %d of %d odometry candidates confirmed by two views", len(found), len(pairs))
     return found
