@@ -238,3 +238,14 @@ def test_revisits_bound_the_heading_drift_and_a_wrong_one_is_an_outlier() -> Non
     assert ate_wrong < 1.05 * ate, (ate_wrong, ate)
     with pytest.raises(FusionError, match="revisit"):
         fuse(stamps, odom, no_slam, rig_poses(), FOR_DRIFTY, [Revisit(300, 200, 0.0)])
+
+
+def test_a_revisit_is_as_uncertain_as_its_camera_pairs_disagree() -> None:
+    from mucaslam.fusion.core import Revisit, revisit_sigma
+
+    config = FusionConfig(revisit_yaw_rad=0.01)
+    assert revisit_sigma(config, Revisit(0, 9, 0.3, views=1)) == pytest.approx(0.03)  # one pair: no evidence
+    assert revisit_sigma(config, Revisit(0, 9, 0.3, views=3, spread_rad=0.002)) == pytest.approx(0.01)  # the floor
+    assert revisit_sigma(config, Revisit(0, 9, 0.3, views=2, spread_rad=0.05)) == pytest.approx(0.05)
+    with pytest.raises(FusionError, match="revisit_yaw_rad"):
+        FusionConfig(revisit_yaw_rad=0.0)
