@@ -83,7 +83,8 @@ def keyframe_observations(stream: Path, streams: dict[str, Any], stamps: NDArray
             if not chosen:
                 continue
             snap = chosen[-1]
-            ks = sorted((at[int(t)], T) for t, T in zip(snap.stamps_ns, snap.poses_wc, strict=True) if int(t) in at)
+            ks = sorted(((at[int(t)], T) for t, T in zip(snap.stamps_ns, snap.poses_wc, strict=True) if int(t) in at),
+                        key=lambda p: p[0])
             for k, T in ks:
                 row = rows[k]
                 out[k].append(Observation(f"{key}/{instance}:{map_id}", row.result.camera, T, row.result.n_tracked))

@@ -75,7 +75,9 @@ def refuse_stream(stream_dir: Path, force: bool = False) -> str:
 
     config = FusionConfig()
     summary = read_summary(summary_path(stream_dir))
-    if not force and summary.get("fusion", {}).get("config") == to_jsonable(config):
+    fused_before = summary.get("fusion", {})
+    if not force and fused_before.get("config") == to_jsonable(config) and "revisits" in fused_before \
+            and summary["config"]["slam"].get("revisits", False):
         # the SLAM rows of a finished stream never change: the same fusion config gives the same fusion
         return f"{stream_dir}: up to date (fused with the current FusionConfig)"
     summary["fusion"] = refuse(stream_dir, config)

@@ -272,7 +272,7 @@ def odometry_with_revisits(run: dict[str, Any]) -> dict[str, Any] | None:
     rig = load_rig(dataset / "rig.yaml")
     fused = fuse(stamps, odom, [[] for _ in stamps], {c.name: c.pose for c in rig.cameras}, FusionConfig(), revisits)
     gt, ok = ground_truth_at(*read_tum(dataset / sequence / "groundtruth_body.txt"), stamps)
-    return dict(to_jsonable(trajectory_metrics(fused.poses[ok], gt[ok], stamps[ok])), revisits=len(revisits))
+    return dict(to_jsonable(trajectory_metrics(fused.poses[ok], gt[ok], stamps[ok])), revisits=fused.revisits)
 
 
 def table_rows(found: dict[str, list[dict[str, Any]]]) -> tuple[list[list[str]], dict[str, list[float]]]:

@@ -124,3 +124,10 @@ def test_ground_truth_of_another_recording_is_refused_before_slam_runs(tmp_path:
     with pytest.raises(SlamError, match=r"groundtruth_body.txt matches 0 of 6 frame sets"):
         run_stream(SlamConfig(stream="cam0", fuse=False), open_dataset(root), tmp_path / "out")
     assert not (tmp_path / "out" / "cam0" / "work").exists()  # no SLAM instance was started
+
+
+def test_revisits_only_count_towards_a_rerun_when_the_stream_is_fused() -> None:
+    fused = [relevant(SlamConfig(stream="cam0", revisits=r), PolicyConfig())[0] for r in (True, False)]
+    unfused = [relevant(SlamConfig(stream="cam0", fuse=False, revisits=r), PolicyConfig())[0] for r in (True, False)]
+    assert fused[0] != fused[1], "loop closures change the fused trajectory: a rerun"
+    assert unfused[0] == unfused[1], "without fusion they change nothing: the finished stream is up to date"

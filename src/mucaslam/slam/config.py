@@ -93,6 +93,8 @@ def stream_label(config: SlamConfig, policy: PolicyConfig) -> str:
 def relevant(config: SlamConfig, policy: PolicyConfig) -> tuple[SlamConfig, PolicyConfig | None]:
     """The config with options that cannot change this stream's result cleared (so reruns are skipped)."""
     config = dataclasses.replace(config, rerun=None)  # where it is logged never changes a result
+    if not config.fuse:  # loop closures only enter the fusion
+        config = dataclasses.replace(config, revisits=True)
     if config.stream not in ("selected", "oracle"):
         return dataclasses.replace(config, choices=None, rescore=False, model=None, labels=None, standby=0,
                                    standby_hold=20, sticky=False, oracle_log=False, return_grace_frames=0), None

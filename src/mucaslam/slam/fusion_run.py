@@ -177,8 +177,9 @@ def dataset_revisits(stream_dir: Path, inputs: FusionInputs, run_config: Mapping
     rows = next(iter(inputs.streams.values()))
     missing = [r.result.timestamp_ns for r in rows if r.result.timestamp_ns not in by_stamp]
     if missing:
-        raise SlamError(f"{len(missing)} frame sets of {stream_dir} are not in {config['dataset']} (first "
-                        f"{missing[0]}): pass revisits=False or the run's dataset")
+        raise SlamError(f"{len(missing)} frame sets of {stream_dir} are not among {config['dataset']}'s frame sets "
+                        f"with the default sync (first {missing[0]}): pass the run's dataset, or revisits=False for a "
+                        "run made with another sync")
     framesets = [by_stamp[r.result.timestamp_ns] for r in rows]
     return stream_revisits(framesets, inputs.odometry, dataset.rig.cameras)
 

@@ -2,10 +2,11 @@
 
 The pose a track call returns is ORB-SLAM3's first estimate of that frame and is never corrected; a map's
 keyframes keep being optimised while the map lives. pyorbslam3 gives out a monocular map's optimised poses only
-as a keyframe file of the active map, so each worker writes one when its map stops tracking and one at the end:
-``map_<frame index>_<pid>.txt``, TUM (``t x y z qx qy qz qw``, seconds, ``T_map_cam``), written by ORB-SLAM3's
-``SaveKeyFrameTrajectoryTUM`` (the frame index is the stream position the file was written at; a map written again
-later, after a relocalisation, supersedes its earlier file). On the route renders these keyframes err about half as
+as a keyframe file of the active map, so each worker writes one when its map stops tracking and, for a map still
+tracking at the end, one then: ``map_<frame index>_<pid>.txt``, TUM (``t x y z qx qy qz qw``, seconds,
+``T_map_cam``), written by ORB-SLAM3's ``SaveKeyFrameTrajectoryTUM``. The frame index is the stream position of
+the first frame the map did not track (one past the last fed frame for the end-of-run file); a map written again
+later, after a relocalisation, supersedes its earlier file. On the route renders these keyframes err about half as
 much as the per-frame poses between the same two frames (``experiments/fusion_ceiling.py``).
 """
 
@@ -24,7 +25,8 @@ MAPS_DIR = "maps"  # per instance, under the stream's trajectories/<instance>/
 
 
 def snapshot_path(folder: Path, index: int, pid: int) -> Path:
-    """Where a worker writes the keyframes of the map that stops tracking at stream position ``index``."""
+    """Where a worker writes the keyframes of the map that stops tracking at stream position ``index`` (one past the
+    last fed frame at the end of the run)."""
     return Path(folder) / f"map_{int(index):07d}_{int(pid)}.txt"
 
 

@@ -47,11 +47,15 @@ class _Snapshots:
         self.tracking, self.last_index = tracked, index
 
     def write(self, system: Any, index: int) -> None:
-        self.folder.mkdir(parents=True, exist_ok=True)
+        """A side output: a file that cannot be written is reported in the worker's log, never ends the worker."""
         final = snapshot_path(self.folder, index, os.getpid())
         tmp = final.with_suffix(".tmp")
-        system.save_keyframe_trajectory_tum(str(tmp))
-        os.replace(tmp, final)
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            system.save_keyframe_trajectory_tum(str(tmp))
+            os.replace(tmp, final)
+        except OSError as err:
+            print(f"mucaslam: keyframes of the map not written to {final}: {err}", file=sys.stderr, flush=True)
 
 
 def _worker_main(conn: Connection, vocabulary: str, settings: str, log_path: str, pace_ms: float,
