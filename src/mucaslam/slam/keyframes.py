@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from mucaslam.core.errors import SlamError, SourceError
 from mucaslam.core.poses import read_tum
+from mucaslam.slam.outputs import snap_stamps
 
 MAPS_DIR = "maps"  # per instance, under the stream's trajectories/<instance>/
 
@@ -42,7 +43,8 @@ class MapSnapshot:
 
 def read_snapshots(folder: Path, frame_stamps_ns: NDArray[np.int64]) -> list[MapSnapshot]:
     """The map files under ``folder``, oldest first, stamps snapped to the nearest frame-set stamp (ORB-SLAM3
-    writes seconds with 6 decimals); keyframes more than 1 ms from any frame set are an error."""
+    writes seconds with 6 decimals; :func:`~mucaslam.slam.outputs.snap_stamps`); keyframes further than its
+    :data:`~mucaslam.slam.outputs.SNAP_NS` (1 ms) from every frame set are an error."""
     stamps = np.sort(np.asarray(frame_stamps_ns, dtype=np.int64))
     if not len(stamps):
         raise SlamError("reading keyframe files needs the stream's frame-set stamps (none given)")
@@ -55,10 +57,8 @@ def read_snapshots(folder: Path, frame_stamps_ns: NDArray[np.int64]) -> list[Map
             raise SlamError(f"{path}: not a keyframe file written by a SLAM worker ({err})") from err
         if not len(ns):
             continue  # a map without keyframes (ORB-SLAM3 writes the file all the same)
-        j = np.searchsorted(stamps, ns)
-        lo, hi = stamps[np.clip(j - 1, 0, len(stamps) - 1)], stamps[np.clip(j, 0, len(stamps) - 1)]
-        near = np.where(np.abs(ns - lo) <= np.abs(hi - ns), lo, hi)
-        if (np.abs(near - ns) > 1_000_000).any():
+        near = snap_stamps(ns, stamps)
+        if not np.isin(near, stamps).all():
             raise SlamError(f"{path}: keyframe stamps are not those of the stream's frame sets")
         out.append(MapSnapshot(path, index, near, poses))
     return sorted(out, key=lambda s: s.index)

@@ -60,12 +60,16 @@ def write_camera_poses(path: Path, rows: Sequence[StreamRow]) -> None:
     write_tum(path, stamps, poses)
 
 
-def _snap(ns: int, stamps: NDArray[np.int64]) -> int:
+def snap_stamps(ns: NDArray[np.int64], stamps: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Each of ``ns`` replaced by the nearest of the sorted frame-set ``stamps`` when within :data:`SNAP_NS`
+    (ORB-SLAM3 writes float seconds), else kept as it is."""
+    ns = np.asarray(ns, dtype=np.int64)
     if len(stamps) == 0:
         return ns
-    k = int(np.clip(np.searchsorted(stamps, ns), 1, max(1, len(stamps) - 1)))
-    near = min(stamps[max(0, k - 1):k + 1], key=lambda s: abs(int(s) - ns))
-    return int(near) if abs(int(near) - ns) <= SNAP_NS else ns
+    k = np.searchsorted(stamps, ns)
+    lo, hi = stamps[np.clip(k - 1, 0, len(stamps) - 1)], stamps[np.clip(k, 0, len(stamps) - 1)]
+    near = np.where(np.abs(ns - lo) <= np.abs(hi - ns), lo, hi)
+    return np.where(np.abs(near - ns) <= SNAP_NS, near, ns)
 
 
 def convert_keyframes(folder: Path, frame_stamps_ns: NDArray[np.int64] | None = None) -> list[Path]:
@@ -81,7 +85,7 @@ def convert_keyframes(folder: Path, frame_stamps_ns: NDArray[np.int64] | None = 
             parts = line.split()
             if len(parts) != 8 or line.startswith("#"):
                 continue
-            ns = _snap(round(float(parts[0])), stamps)
+            ns = int(snap_stamps(np.array([round(float(parts[0]))]), stamps)[0])
             x, y, z, qx, qy, qz, qw = parts[1:]
             tum.append(f"{ns // 1_000_000_000}.{ns % 1_000_000_000:09d} {x} {y} {z} {qx} {qy} {qz} {qw}")
             euroc.append(f"{ns},{x},{y},{z},{qw},{qx},{qy},{qz}")
