@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import statistics
 from collections.abc import Callable
 from pathlib import Path
@@ -179,8 +178,7 @@ def compose_all(rep: Path) -> Path | None:
     from mucaslam.core.odometry import read_odometry_file
     from mucaslam.core.poses import read_tum
     from mucaslam.core.rig import load_rig
-    from mucaslam.fusion import Revisit
-    from mucaslam.slam.fusion_run import fuse_stream, read_rows
+    from mucaslam.slam.fusion_run import fuse_stream, read_rows, revisits_from_json
     from mucaslam.slam.summary import read_summary, summary_path, write_summary
 
     runs = {cam: rep / "fixed" / cam for cam in CAMERAS}
@@ -198,9 +196,7 @@ def compose_all(rep: Path) -> Path | None:
     out.mkdir(parents=True, exist_ok=True)
     T_body_cam = {c.name: c.pose for c in rig.cameras}
     # the revisits depend on the drive, not on the stream: those the fixed runs found (none where they predate them)
-    revisits = [Revisit(r["first"], r["second"], math.radians(r["yaw_deg"]), r["views"],
-                        math.radians(r.get("spread_deg", 0.0)))
-                for r in first["fusion"].get("revisits", [])]
+    revisits = revisits_from_json(first["fusion"])
     fusion = fuse_stream(streams, odometry, T_body_cam, gt, FusionConfig(), out, "all", revisits=revisits)
     tracked = [[r.result.tracked for r in rows] for rows in streams.values()]
     any_tracked = [any(col) for col in zip(*tracked, strict=True)]
@@ -256,9 +252,9 @@ def odometry_with_revisits(run: dict[str, Any]) -> dict[str, Any] | None:
     from mucaslam.core.odometry import read_odometry_file
     from mucaslam.core.poses import read_tum
     from mucaslam.core.rig import load_rig
-    from mucaslam.fusion import Revisit, fuse, trajectory_metrics
+    from mucaslam.fusion import fuse, trajectory_metrics
     from mucaslam.slam.evaluation import ground_truth_at
-    from mucaslam.slam.fusion_run import odometry_at_frames
+    from mucaslam.slam.fusion_run import odometry_at_frames, revisits_from_json
 
     fusion = run["fusion"]
     if "revisits" not in fusion:
@@ -267,8 +263,7 @@ def odometry_with_revisits(run: dict[str, Any]) -> dict[str, Any] | None:
     dataset, sequence = Path(config["dataset"]), config["sequence"]
     stamps, _ = read_tum(Path(run["_dir"]) / "trajectory_body.txt")
     odom = odometry_at_frames(read_odometry_file(Path(fusion["odometry"])), stamps)
-    revisits = [Revisit(r["first"], r["second"], math.radians(r["yaw_deg"]), r["views"],
-                        math.radians(r.get("spread_deg", 0.0))) for r in fusion["revisits"]]
+    revisits = revisits_from_json(fusion)
     rig = load_rig(dataset / "rig.yaml")
     fused = fuse(stamps, odom, [[] for _ in stamps], {c.name: c.pose for c in rig.cameras}, FusionConfig(), revisits)
     gt, ok = ground_truth_at(*read_tum(dataset / sequence / "groundtruth_body.txt"), stamps)

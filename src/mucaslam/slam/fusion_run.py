@@ -62,6 +62,19 @@ def stream_revisits(framesets: Sequence[FrameSet], odometry: Odometry, cameras: 
     return find_revisits(stamps, odometry_at_frames(odometry, stamps), cameras, frame)
 
 
+def revisits_to_json(revisits: Sequence[Revisit]) -> list[dict[str, Any]]:
+    """The ``revisits`` list of a summary's ``fusion`` block: frame sets, the body's yaw between them, camera
+    pairs and their spread (degrees)."""
+    return [{"first": r.first, "second": r.second, "yaw_deg": round(math.degrees(r.yaw_rad), 4), "views": r.views,
+             "spread_deg": round(math.degrees(r.spread_rad), 4)} for r in revisits]
+
+
+def revisits_from_json(block: Mapping[str, Any]) -> list[Revisit]:
+    """The revisits of a summary's ``fusion`` block (none in a block fused before revisits existed)."""
+    return [Revisit(r["first"], r["second"], math.radians(r["yaw_deg"]), r["views"],
+                    math.radians(r.get("spread_deg", 0.0))) for r in block.get("revisits", [])]
+
+
 def write_sources(path: Path, stamps_ns: NDArray[np.int64], sources: Sequence[str]) -> None:
     from mucaslam.core.atomic import write_text_atomic
 
@@ -220,9 +233,7 @@ def fuse_stream(
         "scale_breaks": len(fused.breaks),
         "breaks": [to_jsonable(b) for b in fused.breaks],
         "gate": to_jsonable(fused.gate) if fused.gate is not None else None,
-        # loop closures at the odometry's revisits: frame sets, the body's yaw between them, camera pairs
-        "revisits": [{"first": r.first, "second": r.second, "yaw_deg": round(math.degrees(r.yaw_rad), 4),
-                      "views": r.views, "spread_deg": round(math.degrees(r.spread_rad), 4)} for r in revisits],
+        "revisits": revisits_to_json(revisits),  # loop closures at the odometry's revisits
         "revisits_used": fused.revisits,
     }
     gate = fused.gate
