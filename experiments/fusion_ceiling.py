@@ -140,7 +140,7 @@ def main() -> int:
     from render_results import add_table_arguments, put_table
 
     from mucaslam.fusion import trajectory_metrics
-    from mucaslam.slam.fusion_run import fusion_inputs, read_rows
+    from mucaslam.slam.fusion_run import dataset_revisits, fusion_inputs
     from mucaslam.slam.summary import read_summary, summary_path
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -150,13 +150,18 @@ def main() -> int:
                                 "docs/results/fusion-tuning.json")
     args = parser.parse_args()
     rows_out, pair_rows = [], []
-    seen: set[tuple[str, str]] = set()
+    # the revisits depend on the drive, not on the stream: found once per render (ORB on a dozen frames each)
+    revisits_by_render: dict[tuple[str, str], list[Revisit]] = {}
     for stream in args.streams:
-        data = load_stream(stream)
         summary = read_summary(summary_path(stream))
         config = summary.get("config") or read_summary(summary_path(Path(summary["composed_from"][0])))["config"]
-        streams = read_rows(stream / "slam_rows.csv")
         inputs = fusion_inputs(stream, run_config=config)
+        render = (str(config["dataset"]), str(config["sequence"]))
+        first = render not in revisits_by_render
+        if first:
+            revisits_by_render[render] = dataset_revisits(stream, inputs, config)
+        data = {**load_stream(stream, revisits=False), "revisits": revisits_by_render[render]}
+        streams = inputs.streams
         cameras = {o.camera for obs in data["observations"] for o in obs}
         gt = camera_ground_truth(Path(config["dataset"]), config["sequence"], cameras)
         ok = data["ok"]
@@ -181,9 +186,6 @@ def main() -> int:
                   f"constrained {100 * cell['constrained']:.0f} %", flush=True)
             rows_out.append([str(stream), name, f"{odo:.3f}", f"{cell['ate_m']:.3f}", f"{ratio:.2f}",
                              f"{100 * cell['constrained']:.0f} %"])
-        render = (str(config["dataset"]), str(config["sequence"]))
-        first = render not in seen
-        seen.add(render)
         loops = {"measured": data["revisits"], "ground truth": true_revisits(data["revisits"], data["gt"])}
         if first:
             yaw_err = [abs(np.degrees(np.angle(np.exp(1j * (m.yaw_rad - t.yaw_rad)))))
